@@ -1,0 +1,1 @@
+"""Pure core of the method: numpy/scipy only, no rclpy."""
