@@ -1,0 +1,614 @@
+"""Bag input and output for simulate, replay and record, through `rosbags` only (no rclpy).
+
+Writing: :class:`BagWriter` makes a rosbag2 bag (metadata version 9, MCAP storage) and
+serializes messages with the ROS 2 Jazzy type store of `rosbags`. A bag appears at its path
+only when it is complete: it is written into a hidden sibling folder and renamed into place on
+a clean exit; an exception leaves nothing behind.
+
+Reading: a rosbag2 folder (with ``metadata.yaml``), a bare ``.mcap`` (or ``.db3``) file, or a
+ROS 1 ``.bag`` file. Every failure, from a missing path to a corrupt file, is a
+:class:`BagError` with a one-line message.
+
+Two things `rosbags` 0.11 does on its own that this module works around:
+
+* Its folder reader matches each topic of ``metadata.yaml`` to the storage's channels by QoS
+  as well as by name and type; when they disagree (the mcap Go tool's ``talker`` bag in
+  rosbag2's own tests does), it yields no message at all, silently. For an uncompressed MCAP
+  folder this module therefore reads the storage files themselves, as rosbag2 does, after
+  the folder's metadata has been validated.
+* Its high-level ``AnyReader`` parses the embedded definitions of every topic and fails on the
+  whole bag if one of them does not parse (service event types, for instance). Here only the
+  definitions of the topics actually read are parsed, with the Jazzy store as the fallback.
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import ExitStack
+from pathlib import Path
+from types import TracebackType
+from typing import Any, NamedTuple
+
+import numpy as np
+import yaml
+from rosbags.interfaces import (
+    Connection,
+    MessageDefinitionFormat,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag2 import Reader as Reader2
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+__all__ = [
+    "DEFAULT_QOS",
+    "IMU_TYPE",
+    "JOINT_STATE_TYPE",
+    "RATES_TOPIC",
+    "TYPESTORE",
+    "BagError",
+    "BagWriter",
+    "RatesMsg",
+    "count_messages",
+    "diagnostic_array",
+    "header",
+    "imu",
+    "joint_state",
+    "list_topics",
+    "read_imu_angular_velocity",
+    "read_messages",
+    "read_rates",
+    "stamp_to_ns",
+    "time_msg",
+]
+
+#: The ROS 2 Jazzy message classes and CDR (de)serializers.
+TYPESTORE: Typestore = get_typestore(Stores.ROS2_JAZZY)
+
+RATES_TOPIC = "imu_array/rates"
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+IMU_TYPE = "sensor_msgs/msg/Imu"
+DIAGNOSTIC_ARRAY_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+
+_INFINITE = QosTime(sec=9223372036, nsec=854775807)
+
+#: What `ros2 bag record` stores for a default publisher: reliable, volatile.
+DEFAULT_QOS = Qos(
+    history=QosHistory.UNKNOWN,
+    depth=0,
+    reliability=QosReliability.RELIABLE,
+    durability=QosDurability.VOLATILE,
+    deadline=_INFINITE,
+    lifespan=_INFINITE,
+    liveliness=QosLiveliness.AUTOMATIC,
+    liveliness_lease_duration=_INFINITE,
+    avoid_ros_namespace_conventions=False,
+)
+
+_BAG_SUFFIXES = (".mcap", ".db3", ".bag")
+
+
+class BagError(Exception):
+    """A bag cannot be written or read; the message is one human-readable line."""
+
+
+def _one_line(err: BaseException, limit: int = 300) -> str:
+    text = " ".join(str(err).split()) or type(err).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _norm_topic(name: str) -> str:
+    """Topic names compare with or without their leading slash."""
+    return "/" + name.strip().lstrip("/")
+
+
+# ---------------------------------------------------------------------------------------------
+# Message builders
+# ---------------------------------------------------------------------------------------------
+
+_T = TYPESTORE.types
+_Time = _T["builtin_interfaces/msg/Time"]
+_Header = _T["std_msgs/msg/Header"]
+_JointState = _T[JOINT_STATE_TYPE]
+_Imu = _T[IMU_TYPE]
+_Quaternion = _T["geometry_msgs/msg/Quaternion"]
+_Vector3 = _T["geometry_msgs/msg/Vector3"]
+_DiagnosticArray = _T[DIAGNOSTIC_ARRAY_TYPE]
+_DiagnosticStatus = _T["diagnostic_msgs/msg/DiagnosticStatus"]
+_KeyValue = _T["diagnostic_msgs/msg/KeyValue"]
+
+_NOT_PROVIDED = np.array([-1.0, 0, 0, 0, 0, 0, 0, 0, 0])  # REP 145
+
+
+def time_msg(stamp_ns: int) -> Any:
+    """builtin_interfaces/Time from integer nanoseconds since the epoch."""
+    stamp_ns = int(stamp_ns)
+    if stamp_ns < 0:
+        raise BagError(f"negative stamp {stamp_ns} ns")
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    return _Time(sec=sec, nanosec=nanosec)
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time (or a ROS 1 time)."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def header(stamp_ns: int, frame_id: str) -> Any:
+    """std_msgs/Header."""
+    return _Header(stamp=time_msg(stamp_ns), frame_id=str(frame_id))
+
+
+def joint_state(
+    stamp_ns: int, frame_id: str, names: Sequence[str], velocities: Sequence[float] | np.ndarray
+) -> Any:
+    """sensor_msgs/JointState carrying one rate per sensor in ``velocity`` (the rates topic)."""
+    vel = np.array(velocities, dtype=np.float64).reshape(-1)
+    names = [str(x) for x in names]
+    if len(names) != vel.size:
+        raise BagError(f"{len(names)} names but {vel.size} velocities")
+    empty = np.zeros(0, dtype=np.float64)
+    return _JointState(
+        header=header(stamp_ns, frame_id), name=names, position=empty, velocity=vel, effort=empty
+    )
+
+
+def imu(
+    stamp_ns: int,
+    frame_id: str,
+    angular_velocity: Sequence[float] | np.ndarray,
+    covariance: Sequence[float] | np.ndarray,
+) -> Any:
+    """sensor_msgs/Imu with a body rate only (orientation and acceleration: REP 145 unknown)."""
+    w = np.array(angular_velocity, dtype=np.float64).reshape(-1)
+    cov = np.array(covariance, dtype=np.float64).reshape(-1)
+    if w.size != 3:
+        raise BagError(f"angular_velocity needs 3 values, got {w.size}")
+    if cov.size != 9:
+        raise BagError(f"angular_velocity_covariance needs 9 values (3x3), got {cov.size}")
+    return _Imu(
+        header=header(stamp_ns, frame_id),
+        orientation=_Quaternion(x=0.0, y=0.0, z=0.0, w=0.0),
+        orientation_covariance=_NOT_PROVIDED.copy(),
+        angular_velocity=_Vector3(x=float(w[0]), y=float(w[1]), z=float(w[2])),
+        angular_velocity_covariance=cov,
+        linear_acceleration=_Vector3(x=0.0, y=0.0, z=0.0),
+        linear_acceleration_covariance=_NOT_PROVIDED.copy(),
+    )
+
+
+Status = tuple[int, str, str, str, Sequence[tuple[str, str]]]
+
+
+def diagnostic_array(stamp_ns: int, statuses: Iterable[Status]) -> Any:
+    """diagnostic_msgs/DiagnosticArray from (level, name, message, hardware_id, [(key, value)]).
+
+    ``level`` is the DiagnosticStatus byte (OK 0, WARN 1, ERROR 2, STALE 3); rosbags holds it
+    as a Python int.
+    """
+    out = []
+    for level, name, message, hardware_id, values in statuses:
+        if isinstance(level, bool) or not isinstance(level, int | np.integer):
+            raise BagError(f"diagnostic level must be an int, got {level!r}")
+        if not 0 <= int(level) <= 255:
+            raise BagError(f"diagnostic level {level} does not fit in a byte")
+        out.append(
+            _DiagnosticStatus(
+                level=int(level),
+                name=str(name),
+                message=str(message),
+                hardware_id=str(hardware_id),
+                values=[_KeyValue(key=str(k), value=str(v)) for k, v in values],
+            )
+        )
+    return _DiagnosticArray(header=header(stamp_ns, ""), status=out)
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------------------------
+
+
+class BagWriter:
+    """Write a rosbag2 bag (metadata version 9, MCAP storage) that appears only when complete.
+
+    Use as a context manager::
+
+        with BagWriter(Path('out/run1')) as bag:
+            bag.add_topic('imu_array/rates', 'sensor_msgs/msg/JointState')
+            bag.write('imu_array/rates', stamp_ns, joint_state(stamp_ns, 'imu_array', ids, m))
+
+    Topic names are stored absolute (``/imu_array/rates``), as ``ros2 bag record`` does.
+    """
+
+    typestore: Typestore = TYPESTORE
+
+    def __init__(self, path: Path | str, overwrite: bool = False) -> None:
+        self.path = Path(path).absolute()
+        self.overwrite = overwrite
+        if self.path.name in ("", ".", ".."):
+            raise BagError(f"not a usable bag path: {path}")
+        self._check_target()
+        self._partial: Path | None = None
+        self._writer: Writer | None = None
+        self._connections: dict[str, Connection] = {}
+
+    def _check_target(self) -> None:
+        if (self.path.exists() or self.path.is_symlink()) and not self.overwrite:
+            raise BagError(f"{self.path} exists already; refusing to overwrite it")
+
+    def __enter__(self) -> BagWriter:
+        if self._writer is not None:
+            raise BagError(f"bag {self.path} is already open")
+        self._check_target()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = Path(
+                tempfile.mkdtemp(prefix=f".{self.path.name}.partial-", dir=self.path.parent)
+            )
+            writer = Writer(
+                self._partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP
+            )
+            writer.open()
+        except Exception as err:
+            self._discard()
+            raise BagError(f"cannot create bag {self.path}: {_one_line(err)}") from err
+        self._writer = writer
+        self._connections = {}
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> bool:
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return False
+        if exc_type is not None:
+            try:
+                writer.abort()
+            finally:
+                self._discard()
+            return False
+        try:
+            writer.close()
+            self._commit()
+        except BagError:
+            self._discard()
+            raise
+        except Exception as err:
+            self._discard()
+            raise BagError(f"cannot finish bag {self.path}: {_one_line(err)}") from err
+        return False
+
+    def _commit(self) -> None:
+        assert self._partial is not None
+        built = self._partial / self.path.name
+        old: Path | None = None
+        if self.path.exists() or self.path.is_symlink():
+            if not self.overwrite:
+                raise BagError(f"{self.path} appeared while writing; refusing to overwrite it")
+            old = self._partial / ".replaced"
+            os.rename(self.path, old)
+        try:
+            os.rename(built, self.path)
+        except OSError:
+            if old is not None:
+                os.rename(old, self.path)
+            raise
+        self._discard()
+
+    def _discard(self) -> None:
+        partial, self._partial = self._partial, None
+        if partial is not None:
+            shutil.rmtree(partial, ignore_errors=True)
+
+    def _open_writer(self) -> Writer:
+        if self._writer is None:
+            raise BagError(f"bag {self.path} is not open (use BagWriter as a context manager)")
+        return self._writer
+
+    def add_topic(self, name: str, msgtype: str, qos: str | None = None) -> None:
+        """Add a topic of a Jazzy message type.
+
+        ``qos`` is the offered QoS profile list as rosbag2 stores it in ``metadata.yaml``: a YAML
+        list of profiles with numeric (version 8) or named (version 9) enums. By default:
+        reliable, volatile, what ``ros2 bag record`` stores for a default publisher.
+        """
+        writer = self._open_writer()
+        topic = _norm_topic(name)
+        if topic in self._connections:
+            raise BagError(f"topic {topic} added twice")
+        if msgtype not in TYPESTORE.types:
+            raise BagError(f"unknown message type {msgtype!r} (not in the ROS 2 Jazzy type store)")
+        try:
+            profiles = parse_qos(qos) if qos else [DEFAULT_QOS]
+        except Exception as err:
+            raise BagError(f"bad QoS profile for {topic}: {_one_line(err)}") from err
+        self._connections[topic] = writer.add_connection(
+            topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=profiles
+        )
+
+    def _connection(self, topic: str) -> Connection:
+        self._open_writer()
+        try:
+            return self._connections[_norm_topic(topic)]
+        except KeyError:
+            raise BagError(f"topic {_norm_topic(topic)} was not added to {self.path}") from None
+
+    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        """Serialize ``msg`` (a rosbags message object) and write it with log time ``stamp_ns``."""
+        conn = self._connection(topic)
+        msgtype = getattr(msg, "__msgtype__", None)
+        if msgtype != conn.msgtype:
+            raise BagError(f"topic {conn.topic} takes {conn.msgtype}, got {msgtype or type(msg)}")
+        try:
+            data = TYPESTORE.serialize_cdr(msg, conn.msgtype)
+        except Exception as err:
+            raise BagError(f"cannot serialize {conn.msgtype}: {_one_line(err)}") from err
+        self._write(conn, stamp_ns, data)
+
+    def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
+        """Write an already CDR-serialized message."""
+        self._write(self._connection(topic), stamp_ns, data)
+
+    def _write(self, conn: Connection, stamp_ns: int, data: bytes | memoryview) -> None:
+        stamp_ns = int(stamp_ns)
+        if stamp_ns < 0:
+            raise BagError(f"negative log time {stamp_ns} ns")
+        self._open_writer().write(conn, stamp_ns, data)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------------
+
+
+class RatesMsg(NamedTuple):
+    """One epoch of ``imu_array/rates``."""
+
+    stamp_ns: int  # header.stamp
+    log_time_ns: int  # time the message was recorded
+    frame_id: str
+    names: list[str]
+    velocities: np.ndarray  # float64, rad/s, in the order of names
+
+
+class _Bag:
+    """An open bag of any supported kind, with deserializers built only for what is read."""
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.ros1 = False
+        self._stack = ExitStack()
+        self._decoders: dict[str, tuple[Typestore, str]] = {}
+        try:
+            self.readers = self._open()
+            # Snapshot: the reader owning each connection is found by identity.
+            self.connections: list[Connection] = []
+            self._reader_of: dict[int, int] = {}
+            for idx, reader in enumerate(self.readers):
+                for conn in reader.connections:
+                    self.connections.append(conn)
+                    self._reader_of[id(conn)] = idx
+        except BagError:
+            self.close()
+            raise
+        except Exception as err:
+            self.close()
+            hint = ""
+            if self.path.suffix == ".mcap" and "magic" in str(err).lower():
+                hint = " (truncated, or not an MCAP file)"
+            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}{hint}") from err
+
+    def _open(self) -> list[Any]:
+        path = self.path
+        if not path.exists():
+            raise BagError(f"bag not found: {path}")
+        if path.is_dir():
+            return self._open_folder(path)
+        if path.suffix not in _BAG_SUFFIXES:
+            raise BagError(
+                f"not a bag: {path} (expected a rosbag2 folder, a .mcap file or a ROS 1 .bag)"
+            )
+        if path.suffix == ".bag":
+            self.ros1 = True
+            reader: Any = Reader1(path)
+        else:
+            reader = Reader2(path)
+        self._stack.enter_context(reader)
+        return [reader]
+
+    def _open_folder(self, path: Path) -> list[Any]:
+        meta_path = path / "metadata.yaml"
+        if not meta_path.is_file():
+            raise BagError(f"not a bag: {path} (a folder without metadata.yaml)")
+        folder = Reader2(path)
+        with folder:  # validates metadata.yaml and that the storage files exist
+            pass
+        info = (yaml.safe_load(meta_path.read_text()) or {})["rosbag2_bagfile_information"]
+        compressed = (info.get("compression_mode") or "").lower() not in ("", "none")
+        if info.get("storage_identifier") != "mcap" or compressed:
+            self._stack.enter_context(folder)
+            return [folder]
+        readers = []
+        for rel in info["relative_file_paths"]:
+            reader = Reader2(path / Path(rel).name)
+            self._stack.enter_context(reader)
+            readers.append(reader)
+        return readers
+
+    def close(self) -> None:
+        self._stack.close()
+
+    def __enter__(self) -> _Bag:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def topics(self) -> dict[str, str]:
+        out: dict[str, set[str]] = {}
+        for c in self.connections:
+            out.setdefault(c.topic, set()).add(c.msgtype)
+        return {t: ",".join(sorted(types)) for t, types in sorted(out.items())}
+
+    def select(self, topic: str, msgtype: str | None = None) -> list[Connection]:
+        want = _norm_topic(topic)
+        conns = [c for c in self.connections if _norm_topic(c.topic) == want]
+        if not conns:
+            there = ", ".join(self.topics()) or "none"
+            raise BagError(f"topic {want} not in bag {self.path} (topics: {there})")
+        if msgtype is not None:
+            wrong = sorted({c.msgtype for c in conns if c.msgtype != msgtype})
+            if wrong:
+                raise BagError(
+                    f"topic {want} in bag {self.path} is {', '.join(wrong)}, expected {msgtype}"
+                )
+        return conns
+
+    def messages(self, conns: Sequence[Connection]) -> Iterator[tuple[Connection, int, Any]]:
+        """Deserialized messages of ``conns`` in log time order."""
+        if not conns:
+            return
+        for c in conns:
+            self._decoder(c)
+        by_reader: dict[int, list[Connection]] = {}
+        for c in conns:
+            by_reader.setdefault(self._reader_of[id(c)], []).append(c)
+        gens = [self.readers[i].messages(connections=cs) for i, cs in sorted(by_reader.items())]
+        merged = heapq.merge(*gens, key=lambda x: x[1]) if len(gens) > 1 else gens[0]
+        try:
+            for conn, log_ns, raw in merged:
+                store, typename = self._decoder(conn)
+                if self.ros1:
+                    msg = store.deserialize_ros1(raw, typename)
+                else:
+                    msg = store.deserialize_cdr(raw, typename)
+                yield conn, log_ns, msg
+        except BagError:
+            raise
+        except Exception as err:
+            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
+
+    def _decoder(self, conn: Connection) -> tuple[Typestore, str]:
+        """The type store that decodes ``conn``: its embedded definition, else the Jazzy one."""
+        msgtype = conn.msgtype
+        if msgtype in self._decoders:
+            return self._decoders[msgtype]
+        store: Typestore | None = None
+        for c in self.connections:
+            if c.msgtype == msgtype and c.msgdef.format != MessageDefinitionFormat.NONE:
+                try:
+                    store = _store_from_definition(c)
+                    break
+                except Exception:  # fall back to the Jazzy definitions below
+                    continue
+        if store is None:
+            if self.ros1 or msgtype not in TYPESTORE.types:
+                raise BagError(f"cannot decode {msgtype} in bag {self.path}: no usable definition")
+            store = TYPESTORE
+        self._decoders[msgtype] = (store, msgtype)
+        return store, msgtype
+
+
+def _store_from_definition(conn: Connection) -> Typestore:
+    data = conn.msgdef.data
+    if conn.msgdef.format == MessageDefinitionFormat.MSG:
+        typs = get_types_from_msg(data, conn.msgtype)
+    else:
+        sep = "=" * 80 + "\n"
+        typs = {}
+        if data.startswith(f"{sep}IDL: "):
+            for part in data.split(sep)[1:]:
+                typs.update(get_types_from_idl(part.split("\n", 1)[1]))
+        else:
+            typs.update(get_types_from_idl(data))
+    store = get_typestore(Stores.EMPTY)
+    store.register(typs)
+    if conn.msgtype not in store.types:
+        raise BagError(f"definition of {conn.msgtype} does not define it")
+    return store
+
+
+def list_topics(path: Path | str) -> dict[str, str]:
+    """Topic name (as stored, usually with a leading '/') to message type."""
+    with _Bag(path) as bag:
+        return bag.topics()
+
+
+def count_messages(path: Path | str, topic: str) -> int:
+    """Messages on ``topic``, from the bag's index (no message is read)."""
+    with _Bag(path) as bag:
+        return sum(int(c.msgcount) for c in bag.select(topic))
+
+
+def read_messages(
+    path: Path | str, topics: Iterable[str] | str | None = None
+) -> Iterator[tuple[str, int, Any]]:
+    """(topic, log_time_ns, message) for ``topics`` (all if None), in log time order."""
+    with _Bag(path) as bag:
+        if topics is None:
+            conns = list(bag.connections)
+        else:
+            names = [topics] if isinstance(topics, str) else list(topics)
+            conns = [c for name in dict.fromkeys(names) for c in bag.select(name)]
+        for conn, log_ns, msg in bag.messages(conns):
+            yield conn.topic, log_ns, msg
+
+
+def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]:
+    """The sensor_msgs/JointState epochs of ``topic``, in log time order."""
+    with _Bag(path) as bag:
+        conns = bag.select(topic, JOINT_STATE_TYPE)
+        for _conn, log_ns, msg in bag.messages(conns):
+            yield RatesMsg(
+                stamp_ns=stamp_to_ns(msg.header.stamp),
+                log_time_ns=int(log_ns),
+                frame_id=str(msg.header.frame_id),
+                names=[str(x) for x in msg.name],
+                velocities=np.array(msg.velocity, dtype=np.float64),
+            )
+
+
+def read_imu_angular_velocity(
+    path: Path | str, topic: str | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s) and N x 3 angular velocities (rad/s) of a sensor_msgs/Imu topic.
+
+    Works on ROS 1 and ROS 2 bags. Times come from ``header.stamp``, or from the log time where
+    the stamp is zero. With ``topic=None`` the bag must hold exactly one Imu topic.
+    """
+    with _Bag(path) as bag:
+        if topic is None:
+            imus = sorted(t for t, ty in bag.topics().items() if ty == IMU_TYPE)
+            if len(imus) != 1:
+                there = ", ".join(imus) if imus else "none"
+                raise BagError(
+                    f"bag {bag.path} must hold exactly one {IMU_TYPE} topic to pick one, "
+                    f"found {there}; name the topic"
+                )
+            topic = imus[0]
+        conns = bag.select(topic, IMU_TYPE)
+        times: list[float] = []
+        rates: list[tuple[float, float, float]] = []
+        for _conn, log_ns, msg in bag.messages(conns):
+            ns = stamp_to_ns(msg.header.stamp) or int(log_ns)
+            times.append(ns / 1e9)
+            w = msg.angular_velocity
+            rates.append((float(w.x), float(w.y), float(w.z)))
+    return np.array(times, dtype=np.float64), np.array(rates, dtype=np.float64).reshape(-1, 3)
