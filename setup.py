@@ -4,28 +4,28 @@ from glob import glob
 
 from setuptools import find_packages, setup
 
-PACKAGE_NAME = 'skewed_imu_fdi'
+PACKAGE_NAME = "skewed_imu_fdi"
 
 setup(
     name=PACKAGE_NAME,
-    version='0.1.0',
-    packages=find_packages(exclude=['test', 'test.*']),
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
     data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
-        ('share/' + PACKAGE_NAME, ['package.xml']),
-        ('share/' + PACKAGE_NAME + '/config', sorted(glob('config/*.yaml'))),
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
+        ("share/" + PACKAGE_NAME, ["package.xml"]),
+        ("share/" + PACKAGE_NAME + "/config", sorted(glob("config/*.yaml"))),
     ],
-    install_requires=['setuptools'],
+    install_requires=["setuptools"],
     zip_safe=True,
-    maintainer='skewed_imu_fdi developers',
-    maintainer_email='skewed_imu_fdi@users.noreply.github.com',
-    description='Fault detection, isolation and reconfiguration for redundant skewed gyro arrays.',
-    license='Apache-2.0',
-    tests_require=['pytest'],
+    maintainer="skewed_imu_fdi developers",
+    maintainer_email="skewed_imu_fdi@users.noreply.github.com",
+    description="Fault detection, isolation and reconfiguration for redundant skewed gyro arrays.",
+    license="Apache-2.0",
+    tests_require=["pytest"],
     entry_points={
-        'console_scripts': [
-            'simulate = skewed_imu_fdi.cli.simulate:main',
-            'replay = skewed_imu_fdi.cli.replay:main',
+        "console_scripts": [
+            "simulate = skewed_imu_fdi.cli.simulate:main",
+            "replay = skewed_imu_fdi.cli.replay:main",
         ],
     },
 )
