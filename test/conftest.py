@@ -1,0 +1,55 @@
+"""Shared test set-up: DDS stays on loopback, each ROS test gets its own domain."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+# Forced, not defaulted: no test may let DDS discovery leave this machine.
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def find_shared_dir() -> Path | None:
+    """The project's shared/ folder: ``../shared`` beside the repository, else
+    ``$SKEWED_IMU_FDI_SHARED``."""
+    candidates = [REPO_ROOT.parent / "shared"]
+    env = os.environ.get("SKEWED_IMU_FDI_SHARED")
+    if env:
+        candidates.append(Path(env))
+    for cand in candidates:
+        if (cand / "real_bags").is_dir():
+            return cand.resolve()
+    return None
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    found = find_shared_dir()
+    if found is None:
+        pytest.skip(
+            f"shared/ folder not found at {REPO_ROOT.parent / 'shared'} "
+            "and SKEWED_IMU_FDI_SHARED is not set"
+        )
+    return found
+
+
+@pytest.fixture
+def ros_domain_id(monkeypatch: pytest.MonkeyPatch) -> Iterator[int]:
+    """A ROS_DOMAIN_ID reserved for this test (domain_coordinator), set in os.environ."""
+    import domain_coordinator
+
+    with domain_coordinator.domain_id() as domain:
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        yield domain
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "build: runs colcon build in a scratch workspace (bounded to about 60 s)"
+    )

@@ -1,0 +1,368 @@
+"""Bag I/O: round trips, interoperability with rosbags and mcap, real bags, failure modes."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rosbags.highlevel import AnyReader
+
+from skewed_imu_fdi import bagio
+from skewed_imu_fdi.bagio import BagError, BagWriter
+
+T0 = 1_700_000_000_123_456_789
+IDS = ["gyro_1", "gyro_2", "gyro_3", "gyro_4", "gyro_5", "gyro_6"]
+
+
+def write_sample_bag(path: Path, epochs: int = 5, seed: int = 7) -> dict:
+    """A bag with the three message types this package writes; returns what went in."""
+    rng = np.random.default_rng(seed)
+    rates = rng.normal(0.0, 0.3, size=(epochs, len(IDS)))
+    body = rng.normal(0.0, 0.3, size=(epochs, 3))
+    cov = np.diag([1e-6, 2e-6, 3e-6]).ravel()
+    stamps = [T0 + k * 5_000_000 for k in range(epochs)]
+    with BagWriter(path) as bag:
+        bag.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
+        bag.add_topic("fdi/imu", bagio.IMU_TYPE)
+        bag.add_topic("/diagnostics", bagio.DIAGNOSTIC_ARRAY_TYPE)
+        for k, stamp in enumerate(stamps):
+            bag.write(
+                "imu_array/rates", stamp, bagio.joint_state(stamp, "imu_array", IDS, rates[k])
+            )
+            bag.write("fdi/imu", stamp, bagio.imu(stamp, "imu_array", body[k], cov))
+            statuses = [
+                (2, "skewed_imu_fdi: gyro_5", "isolated", "gyro_5", [("state", "isolated")]),
+                (0, "skewed_imu_fdi: array", "ok", "imu_array", [("healthy", "5"), ("k", str(k))]),
+            ]
+            bag.write("/diagnostics", stamp, bagio.diagnostic_array(stamp, statuses))
+    return {"rates": rates, "body": body, "cov": cov, "stamps": stamps}
+
+
+@pytest.fixture
+def sample_bag(tmp_path: Path) -> tuple[Path, dict]:
+    path = tmp_path / "sample"
+    return path, write_sample_bag(path)
+
+
+def assert_one_line_bag_error(excinfo: pytest.ExceptionInfo[BagError]) -> str:
+    text = str(excinfo.value)
+    assert text and "\n" not in text
+    return text
+
+
+# ---------------------------------------------------------------------------------------------
+# Round trip and interoperability
+# ---------------------------------------------------------------------------------------------
+
+
+def test_round_trip_values_exact(sample_bag: tuple[Path, dict]) -> None:
+    path, sent = sample_bag
+    got = list(bagio.read_rates(path))
+    assert [m.stamp_ns for m in got] == sent["stamps"]
+    assert [m.log_time_ns for m in got] == sent["stamps"]
+    for k, msg in enumerate(got):
+        assert msg.frame_id == "imu_array"
+        assert msg.names == IDS
+        assert msg.velocities.dtype == np.float64
+        np.testing.assert_array_equal(msg.velocities, sent["rates"][k])
+
+    imus = [m for _, _, m in bagio.read_messages(path, ["fdi/imu"])]
+    assert len(imus) == len(sent["stamps"])
+    for k, msg in enumerate(imus):
+        assert bagio.stamp_to_ns(msg.header.stamp) == sent["stamps"][k]
+        w = msg.angular_velocity
+        assert [w.x, w.y, w.z] == list(sent["body"][k])
+        np.testing.assert_array_equal(msg.angular_velocity_covariance, sent["cov"])
+        assert msg.orientation_covariance[0] == -1.0
+        assert msg.linear_acceleration_covariance[0] == -1.0
+
+    diags = list(bagio.read_messages(path, "/diagnostics"))
+    assert len(diags) == len(sent["stamps"])
+    topic, log_ns, arr = diags[-1]
+    assert topic == "/diagnostics" and log_ns == sent["stamps"][-1]
+    assert [s.level for s in arr.status] == [2, 0]
+    assert arr.status[0].hardware_id == "gyro_5"
+    assert arr.status[0].message == "isolated"
+    assert [(v.key, v.value) for v in arr.status[1].values] == [("healthy", "5"), ("k", "4")]
+
+
+def test_topics_counts_and_slash_insensitive(sample_bag: tuple[Path, dict]) -> None:
+    path, sent = sample_bag
+    assert bagio.list_topics(path) == {
+        "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+        "/fdi/imu": "sensor_msgs/msg/Imu",
+        "/imu_array/rates": "sensor_msgs/msg/JointState",
+    }
+    n = len(sent["stamps"])
+    assert bagio.count_messages(path, "imu_array/rates") == n
+    assert bagio.count_messages(path, "/imu_array/rates") == n
+    assert len(list(bagio.read_rates(path, "/imu_array/rates"))) == n
+    assert len(list(bagio.read_messages(path))) == 3 * n
+
+
+def test_written_bag_is_rosbag2_v9_mcap(sample_bag: tuple[Path, dict]) -> None:
+    path, sent = sample_bag
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9
+    assert meta["storage_identifier"] == "mcap"
+    assert meta["relative_file_paths"] == ["sample.mcap"]
+    assert meta["message_count"] == 3 * len(sent["stamps"])
+    qos = {
+        t["topic_metadata"]["name"]: t["topic_metadata"] for t in meta["topics_with_message_count"]
+    }
+    profile = qos["/imu_array/rates"]["offered_qos_profiles"][0]
+    assert profile["reliability"] == "reliable" and profile["durability"] == "volatile"
+
+    with AnyReader([path]) as reader:
+        assert set(reader.topics) == {"/imu_array/rates", "/fdi/imu", "/diagnostics"}
+        conns = [c for c in reader.connections if c.topic == "/imu_array/rates"]
+        msgs = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(conns)]
+    assert len(msgs) == len(sent["stamps"])
+    np.testing.assert_array_equal(msgs[0].velocity, sent["rates"][0])
+
+    with (path / "sample.mcap").open("rb") as stream:
+        reader = make_reader(stream)
+        assert reader.get_header().profile == "ros2"
+        counts: dict[str, int] = {}
+        for schema, channel, message in reader.iter_messages():
+            assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            assert message.log_time >= T0
+    assert counts == {t: len(sent["stamps"]) for t in qos}
+
+
+def test_bare_mcap_file(sample_bag: tuple[Path, dict], tmp_path: Path) -> None:
+    path, sent = sample_bag
+    bare = tmp_path / "alone" / "run.mcap"
+    bare.parent.mkdir()
+    shutil.copy(path / "sample.mcap", bare)
+    got = list(bagio.read_rates(bare))
+    assert [m.stamp_ns for m in got] == sent["stamps"]
+    np.testing.assert_array_equal(got[-1].velocities, sent["rates"][-1])
+    assert bagio.count_messages(bare, "fdi/imu") == len(sent["stamps"])
+
+
+def test_header_stamp_zero_falls_back_to_log_time(tmp_path: Path) -> None:
+    path = tmp_path / "imu"
+    with BagWriter(path) as bag:
+        bag.add_topic("imu/data", bagio.IMU_TYPE)
+        bag.write("imu/data", 5_000_000_000, bagio.imu(0, "base", [1, 2, 3], np.zeros(9)))
+        bag.write(
+            "imu/data", 6_000_000_000, bagio.imu(7_500_000_000, "base", [4, 5, 6], np.zeros(9))
+        )
+    times, rates = bagio.read_imu_angular_velocity(path)
+    np.testing.assert_array_equal(times, [5.0, 7.5])
+    np.testing.assert_array_equal(rates, [[1, 2, 3], [4, 5, 6]])
+
+
+# ---------------------------------------------------------------------------------------------
+# Writer safety
+# ---------------------------------------------------------------------------------------------
+
+
+def test_overwrite_refused_then_allowed(sample_bag: tuple[Path, dict]) -> None:
+    path, _ = sample_bag
+    with pytest.raises(BagError) as excinfo:
+        BagWriter(path)
+    assert "exists" in assert_one_line_bag_error(excinfo)
+    assert bagio.count_messages(path, "imu_array/rates") == 5
+
+    write_sample_bag_over(path)
+    assert bagio.count_messages(path, "imu_array/rates") == 2
+    assert sorted(p.name for p in path.parent.iterdir()) == ["sample"]
+
+
+def write_sample_bag_over(path: Path) -> None:
+    with BagWriter(path, overwrite=True) as bag:
+        bag.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
+        for k in range(2):
+            bag.write("imu_array/rates", T0 + k, bagio.joint_state(T0 + k, "imu_array", ["a"], [k]))
+
+
+def test_exception_inside_with_leaves_nothing(tmp_path: Path) -> None:
+    path = tmp_path / "broken"
+    with pytest.raises(RuntimeError, match="boom"), BagWriter(path) as bag:
+        bag.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
+        bag.write("imu_array/rates", T0, bagio.joint_state(T0, "imu_array", ["a"], [1.0]))
+        assert any(p.name.startswith(".broken.partial-") for p in tmp_path.iterdir())
+        assert not path.exists()
+        raise RuntimeError("boom")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_failed_overwrite_keeps_old_bag(sample_bag: tuple[Path, dict]) -> None:
+    path, _ = sample_bag
+    with pytest.raises(RuntimeError), BagWriter(path, overwrite=True) as bag:
+        bag.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
+        raise RuntimeError("stop")
+    assert bagio.count_messages(path, "imu_array/rates") == 5
+    assert sorted(p.name for p in path.parent.iterdir()) == ["sample"]
+
+
+def test_writer_rejects_misuse(tmp_path: Path) -> None:
+    with BagWriter(tmp_path / "b") as bag:
+        bag.add_topic("x", bagio.JOINT_STATE_TYPE)
+        with pytest.raises(BagError):
+            bag.add_topic("/x", bagio.JOINT_STATE_TYPE)
+        with pytest.raises(BagError):
+            bag.add_topic("y", "no_such/msg/Type")
+        with pytest.raises(BagError):
+            bag.write("not_added", T0, bagio.joint_state(T0, "f", [], []))
+        with pytest.raises(BagError):
+            bag.write("x", T0, bagio.imu(T0, "f", [0, 0, 0], np.zeros(9)))
+    with pytest.raises(BagError):
+        bagio.joint_state(T0, "f", ["a", "b"], [1.0])
+    with pytest.raises(BagError):
+        bagio.diagnostic_array(T0, [(256, "n", "m", "h", [])])
+
+
+def test_custom_qos_string(tmp_path: Path) -> None:
+    qos = (
+        "- history: 1\n  depth: 10\n  reliability: 2\n  durability: 2\n"
+        "  deadline: {sec: 0, nsec: 0}\n  lifespan: {sec: 0, nsec: 0}\n  liveliness: 1\n"
+        "  liveliness_lease_duration: {sec: 0, nsec: 0}\n  avoid_ros_namespace_conventions: false"
+    )
+    path = tmp_path / "qos"
+    with BagWriter(path) as bag:
+        bag.add_topic("fast", bagio.JOINT_STATE_TYPE, qos=qos)
+    meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    profile = meta["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"][0]
+    assert profile["reliability"] == "best_effort" and profile["depth"] == 10
+
+
+# ---------------------------------------------------------------------------------------------
+# Bags recorded by other tools (shared/real_bags)
+# ---------------------------------------------------------------------------------------------
+
+
+def test_talker_bag_has_no_rates_topic(shared_dir: Path) -> None:
+    talker = shared_dir / "real_bags" / "rosbag2_mcap" / "talker"
+    with pytest.raises(BagError) as excinfo:
+        list(bagio.read_rates(talker))
+    text = assert_one_line_bag_error(excinfo)
+    assert "/imu_array/rates" in text and "/topic" in text
+
+
+def test_talker_bag_messages_are_read(shared_dir: Path) -> None:
+    # Its metadata.yaml (v4) and MCAP channels disagree on QoS; the messages must still come.
+    talker = shared_dir / "real_bags" / "rosbag2_mcap" / "talker"
+    for path in (talker, talker / "talker.mcap"):
+        data = [m.data for _, _, m in bagio.read_messages(path, "topic")]
+        assert data == [f"Hello, world! {k}" for k in range(10)]
+    with pytest.raises(BagError) as excinfo:
+        list(bagio.read_rates(talker, "topic"))
+    assert "std_msgs/msg/String" in assert_one_line_bag_error(excinfo)
+
+
+def test_ros1_imu_bag(shared_dir: Path) -> None:
+    times, rates = bagio.read_imu_angular_velocity(
+        shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+    )
+    assert times.dtype == np.float64 and rates.shape == (2144, 3)
+    assert times.shape == (2144,)
+    assert 30.0 < times[-1] - times[0] < 32.0
+    assert np.all(np.isfinite(rates)) and np.all(np.isfinite(times))
+    assert 1.0 < np.abs(rates).max() < 100.0
+
+
+def test_service_event_bag_can_be_listed(shared_dir: Path) -> None:
+    path = shared_dir / "real_bags" / "rosbag2_mcap" / "bag_with_topics_and_service_events"
+    topics = bagio.list_topics(path)
+    assert topics["/test_topic1"] == "test_msgs/msg/Strings"
+    assert topics["/test_service1/_service_event"] == "test_msgs/srv/BasicTypes_Event"
+    ((topic, _, msg),) = list(bagio.read_messages(path, "test_topic1"))
+    assert topic == "/test_topic1" and msg.string_value_default1 == "Hello world!"
+    with pytest.raises(BagError) as excinfo:
+        list(bagio.read_rates(path))
+    assert "/test_topic2" in assert_one_line_bag_error(excinfo)
+    with pytest.raises(BagError) as excinfo:
+        bagio.read_imu_angular_velocity(path)
+    assert "none" in assert_one_line_bag_error(excinfo)
+
+
+# ---------------------------------------------------------------------------------------------
+# Unreadable input: always a one-line BagError
+# ---------------------------------------------------------------------------------------------
+
+
+def test_missing_and_not_a_bag(tmp_path: Path) -> None:
+    with pytest.raises(BagError) as excinfo:
+        list(bagio.read_rates(tmp_path / "nope"))
+    assert "not found" in assert_one_line_bag_error(excinfo)
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(BagError) as excinfo:
+        bagio.list_topics(tmp_path / "folder")
+    assert "metadata.yaml" in assert_one_line_bag_error(excinfo)
+    (tmp_path / "notes.txt").write_text("hello")
+    with pytest.raises(BagError) as excinfo:
+        bagio.list_topics(tmp_path / "notes.txt")
+    assert "not a bag" in assert_one_line_bag_error(excinfo)
+
+
+@pytest.mark.parametrize("suffix", [".mcap", ".bag", ".db3"])
+def test_random_bytes_file(tmp_path: Path, suffix: str) -> None:
+    rng = np.random.default_rng(1234)
+    path = tmp_path / f"garbage{suffix}"
+    path.write_bytes(rng.integers(0, 256, size=4096, dtype=np.uint8).tobytes())
+    with pytest.raises(BagError) as excinfo:
+        list(bagio.read_rates(path))
+    assert_one_line_bag_error(excinfo)
+
+
+def test_empty_mcap_file(tmp_path: Path) -> None:
+    path = tmp_path / "empty.mcap"
+    path.write_bytes(b"")
+    with pytest.raises(BagError):
+        bagio.list_topics(path)
+
+
+def test_corrupt_folder_bags(sample_bag: tuple[Path, dict], tmp_path: Path) -> None:
+    path, _ = sample_bag
+    rng = np.random.default_rng(99)
+    bad_storage = tmp_path / "bad_storage"
+    shutil.copytree(path, bad_storage)
+    (bad_storage / "sample.mcap").write_bytes(rng.integers(0, 256, 2048, np.uint8).tobytes())
+    bad_meta = tmp_path / "bad_meta"
+    shutil.copytree(path, bad_meta)
+    (bad_meta / "metadata.yaml").write_text("rosbag2_bagfile_information: [1, 2\n")
+    lost_file = tmp_path / "lost_file"
+    shutil.copytree(path, lost_file)
+    (lost_file / "sample.mcap").unlink()
+    for bad in (bad_storage, bad_meta, lost_file):
+        with pytest.raises(BagError) as excinfo:
+            list(bagio.read_rates(bad))
+        assert_one_line_bag_error(excinfo)
+
+
+@pytest.mark.parametrize("keep", [0.3, 0.6, 0.95])
+def test_truncated_mcap(sample_bag: tuple[Path, dict], tmp_path: Path, keep: float) -> None:
+    path, _ = sample_bag
+    data = (path / "sample.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * keep)])
+    with pytest.raises(BagError) as excinfo:
+        list(bagio.read_rates(cut))
+    assert_one_line_bag_error(excinfo)
+
+
+def test_imu_topic_choice(sample_bag: tuple[Path, dict], tmp_path: Path) -> None:
+    path, sent = sample_bag
+    times, rates = bagio.read_imu_angular_velocity(path)  # the single Imu topic: /fdi/imu
+    np.testing.assert_array_equal(rates, sent["body"])
+    np.testing.assert_array_equal(times, np.array(sent["stamps"]) / 1e9)
+    two = tmp_path / "two_imus"
+    with BagWriter(two) as bag:
+        bag.add_topic("a/imu", bagio.IMU_TYPE)
+        bag.add_topic("b/imu", bagio.IMU_TYPE)
+    with pytest.raises(BagError) as excinfo:
+        bagio.read_imu_angular_velocity(two)
+    assert "/a/imu" in assert_one_line_bag_error(excinfo)
+    times, rates = bagio.read_imu_angular_velocity(two, "a/imu")
+    assert times.shape == (0,) and rates.shape == (0, 3)
+    with pytest.raises(BagError) as excinfo:
+        bagio.read_imu_angular_velocity(path, "imu_array/rates")
+    assert "expected sensor_msgs/msg/Imu" in assert_one_line_bag_error(excinfo)
