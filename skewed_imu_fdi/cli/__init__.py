@@ -1,0 +1,1 @@
+"""Command-line tools: simulate, replay, demo, bench (no ROS graph needed)."""

@@ -1,0 +1,177 @@
+"""replay: run a bag through the same FDI engine as fdi_node (CONTRACT.md, 'replay').
+
+    replay INPUT_BAG --params-file PARAMS.yaml [--output OUT_BAG] [--events EVENTS.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..bagio import (
+    DIAGNOSTIC_ARRAY_TYPE,
+    IMU_TYPE,
+    BagError,
+    BagWriter,
+    diagnostic_array,
+    imu,
+    read_rates,
+)
+from ..core.config import ConfigError
+from ..core.engine import FdiConfig, FdiEngine, StepResult
+from ..core.inputs import NameMapper
+from ..reporting import DiagnosticsSchedule, diagnostic_statuses
+from ..scenario import SCENARIO_PARAMETERS
+from .common import fail, load_params
+
+PROG = "replay"
+NODE_PARAMETERS = ("diagnostics_rate", "stale_timeout", "qos_depth")
+IMU_TOPIC = "fdi/imu"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+
+
+@dataclass
+class ReplayResult:
+    summary: dict[str, Any]
+    rates: list[tuple[int, np.ndarray]] = field(default_factory=list)
+
+
+def fdi_config_from_file(path: str | Path, node_name: str = "fdi_node") -> FdiConfig:
+    """The engine settings in a parameter file (the scenario's own parameters ignored)."""
+    params = load_params(path, [node_name, "replay"])
+    ignore = tuple(s.name for s in SCENARIO_PARAMETERS) + NODE_PARAMETERS
+    return FdiConfig.from_parameters(params, ignore=ignore)
+
+
+def load_epochs(path: Path, topic: str) -> list[tuple[int, list[str], np.ndarray]]:
+    """All epochs of the rates topic, sorted by header stamp (stable for equal stamps)."""
+    epochs = [(m.stamp_ns, m.names, m.velocities) for m in read_rates(path, topic)]
+    epochs.sort(key=lambda e: e[0])
+    return epochs
+
+
+def replay(
+    input_bag: Path,
+    config: FdiConfig,
+    *,
+    output: Path | None = None,
+    overwrite: bool = False,
+    node_name: str = "fdi_node",
+    diagnostics_rate: float = 10.0,
+    keep_rates: bool = False,
+) -> ReplayResult:
+    """Process every epoch of `input_bag` in stamp order; optionally write fdi_node's topics."""
+    epochs = load_epochs(input_bag, config.rates_topic)
+    if not epochs:
+        raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
+    mapper = NameMapper(config.sensor_ids)
+    first_names = set(epochs[0][1])
+    if not first_names & set(config.sensor_ids):
+        raise ConfigError(
+            f"readings do not match sensor_ids: the bag has {', '.join(sorted(first_names))}, "
+            f"the parameters {', '.join(config.sensor_ids)}"
+        )
+    engine = FdiEngine(config)
+    schedule = DiagnosticsSchedule(diagnostics_rate)
+    result = ReplayResult(summary={})
+    writer = BagWriter(output, overwrite=overwrite) if output is not None else None
+    input_problems = 0
+
+    def emit(bag: BagWriter | None, res: StepResult, problem: str) -> None:
+        if bag is None:
+            return
+        if res.rate is not None:
+            bag.write(IMU_TOPIC, res.stamp_ns,
+                      imu(res.stamp_ns, config.frame_id, res.rate, res.rate_covariance.ravel()))
+        if schedule.due(res.stamp_ns, bool(res.events)):
+            statuses = diagnostic_statuses(engine, node_name, input_problem=problem)
+            bag.write(DIAGNOSTICS_TOPIC, res.stamp_ns,
+                      diagnostic_array(res.stamp_ns, [tuple(vars(s).values()) for s in statuses]))
+
+    def run(bag: BagWriter | None) -> None:
+        nonlocal input_problems
+        if bag is not None:
+            bag.add_topic(IMU_TOPIC, IMU_TYPE)
+            bag.add_topic(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY_TYPE)
+        for stamp_ns, names, values in epochs:
+            m, problem, kind = mapper.to_array(names, values)
+            if m is None:
+                res = engine.reject(stamp_ns, problem, kind)
+            else:
+                res = engine.step_array(stamp_ns, m)
+            if not res.accepted:
+                input_problems += 1
+            if keep_rates and res.rate is not None:
+                result.rates.append((res.stamp_ns, res.rate))
+            emit(bag, res, res.reason)
+
+    if writer is not None:
+        with writer as bag:
+            run(bag)
+    else:
+        run(None)
+    result.summary = engine.summary()
+    return result
+
+
+def write_json(path: Path, summary: dict[str, Any]) -> None:
+    """Write JSON atomically (temporary file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(summary, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    lines = [f"{summary['samples']} epochs, sensors {', '.join(summary['sensor_ids'])}"]
+    for ev in summary["events"]:
+        who = ", ".join(ev["sensors"]) or "-"
+        lines.append(f"  {ev['stamp']:.3f} s  sample {ev['sample']:>7}  {ev['kind']:<10} {who}")
+    if not summary["events"]:
+        lines.append("  no fault detected")
+    lines.append(f"excluded: {', '.join(summary['excluded']) or 'none'}; "
+                 f"redundancy mode: {summary['mode']}")
+    if summary["rejected"]:
+        lines.append("rejected epochs: " + ", ".join(f"{k} {v}" for k, v in
+                                                     summary["rejected"].items()))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("input_bag", type=Path, help="rosbag2 folder or .mcap file")
+    ap.add_argument("--params-file", required=True, type=Path, help="ROS 2 parameter file")
+    ap.add_argument("--output", type=Path, help="write /diagnostics and fdi/imu to this new bag")
+    ap.add_argument("--events", type=Path, help="write the events JSON here")
+    ap.add_argument("--node-name", default="fdi_node",
+                    help="section of the parameter file to read, besides /** (default fdi_node)")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
+    ap.add_argument("-q", "--quiet", action="store_true", help="print no summary")
+    args = ap.parse_args(argv)
+    try:
+        config = fdi_config_from_file(args.params_file, args.node_name)
+        for w in config.warnings:
+            print(f"{PROG}: warning: {w}", file=sys.stderr)
+        result = replay(args.input_bag, config, output=args.output, overwrite=args.overwrite,
+                        node_name=args.node_name)
+        if args.events:
+            write_json(args.events, result.summary)
+    except (BagError, ConfigError, OSError) as exc:
+        fail(PROG, str(exc))
+    if not args.quiet:
+        print(format_summary(result.summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

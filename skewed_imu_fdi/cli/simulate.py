@@ -1,0 +1,134 @@
+"""simulate: write a scenario straight to a rosbag2 MCAP bag, without ROS running.
+
+    simulate --params-file SCENARIO.yaml --output BAG [--truth TRUTH.json]
+
+The bag holds `imu_array/rates` (sensor_msgs/JointState, the contract's input), the true
+body rate on `sim/truth` (sensor_msgs/Imu) and the injected faults on `sim/faults`
+(diagnostic_msgs/DiagnosticArray, at 1 Hz and at every fault start), the same topics
+`simulator_node` publishes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..bagio import (
+    DIAGNOSTIC_ARRAY_TYPE,
+    IMU_TYPE,
+    JOINT_STATE_TYPE,
+    BagError,
+    BagWriter,
+    diagnostic_array,
+    imu,
+    joint_state,
+)
+from ..core.config import ConfigError
+from ..scenario import Scenario
+from .common import fail, load_params
+from .replay import write_json
+
+PROG = "simulate"
+RATES_TOPIC = "imu_array/rates"
+TRUTH_TOPIC = "sim/truth"
+FAULTS_TOPIC = "sim/faults"
+
+
+def load_scenario(
+    path: str | Path, node_name: str = "simulator_node"
+) -> tuple[Scenario, list[str]]:
+    params = load_params(path, [node_name, "simulate"])
+    return Scenario.from_parameters(params, base_dir=Path(path).resolve().parent,
+                                    ignore=("diagnostics_rate", "stale_timeout", "qos_depth",
+                                            "exit_when_done"))
+
+
+def fault_statuses(scenario: Scenario, t: float) -> list[tuple[int, str, str, str, list]]:
+    """One status per fault: ERROR while active, OK before it starts or after it ends."""
+    out = []
+    for f in scenario.faults:
+        active = t >= f.start and (f.end is None or t < f.end)
+        values = [("type", f.kind), ("start", f"{scenario.start_time + f.start:.9f}"),
+                  ("magnitude", f"{f.magnitude:.9g}"),
+                  ("end", "never" if f.end is None else f"{scenario.start_time + f.end:.9f}")]
+        out.append((2 if active else 0, f"simulator: {f.sensor}",
+                    f"{f.kind} fault {'active' if active else 'inactive'}", f.sensor, values))
+    return out
+
+
+def truth_record(scenario: Scenario) -> dict[str, Any]:
+    errors = scenario.draw_errors()
+    return {
+        "sensor_ids": list(scenario.geometry.sensor_ids),
+        "start_time": scenario.start_time,
+        "rate_hz": scenario.rate_hz,
+        "duration": scenario.duration,
+        "faults": [
+            {"sensor": f.sensor, "kind": f.kind, "start": scenario.start_time + f.start,
+             "magnitude": f.magnitude,
+             "end": None if f.end is None else scenario.start_time + f.end}
+            for f in scenario.faults
+        ],
+        "errors": {
+            "scale_factor": errors.scale_factor.tolist(),
+            "misalignment": errors.misalignment.tolist(),
+            "bias": errors.bias.tolist(),
+        },
+    }
+
+
+def write_scenario_bag(scenario: Scenario, output: Path, *, overwrite: bool = False) -> int:
+    """Generate the run and write it; returns the number of epochs."""
+    sim = scenario.run()
+    stamps = scenario.stamps_ns(sim.t)
+    ids = list(scenario.geometry.sensor_ids)
+    frame = scenario.frame_id
+    zero_cov = np.zeros(9)
+    fault_times = sorted({f.start for f in scenario.faults})
+    next_fault = 0
+    next_second = 0.0
+    with BagWriter(output, overwrite=overwrite) as bag:
+        bag.add_topic(RATES_TOPIC, JOINT_STATE_TYPE)
+        bag.add_topic(TRUTH_TOPIC, IMU_TYPE)
+        bag.add_topic(FAULTS_TOPIC, DIAGNOSTIC_ARRAY_TYPE)
+        for j, ns in enumerate(stamps.tolist()):
+            t = float(sim.t[j])
+            bag.write(RATES_TOPIC, ns, joint_state(ns, frame, ids, sim.readings[j]))
+            bag.write(TRUTH_TOPIC, ns, imu(ns, frame, sim.truth[j], zero_cov))
+            starts_now = next_fault < len(fault_times) and t >= fault_times[next_fault]
+            if scenario.faults and (t >= next_second or starts_now):
+                bag.write(FAULTS_TOPIC, ns, diagnostic_array(ns, fault_statuses(scenario, t)))
+                next_second = np.floor(t) + 1.0
+                while next_fault < len(fault_times) and t >= fault_times[next_fault]:
+                    next_fault += 1
+    return len(stamps)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("--params-file", required=True, type=Path, help="scenario parameter file")
+    ap.add_argument("--output", required=True, type=Path, help="bag folder to create")
+    ap.add_argument("--truth", type=Path, help="also write the ground truth as JSON here")
+    ap.add_argument("--node-name", default="simulator_node",
+                    help="section of the parameter file to read, besides /**")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    args = ap.parse_args(argv)
+    try:
+        scenario, warnings = load_scenario(args.params_file, args.node_name)
+        for w in warnings:
+            print(f"{PROG}: warning: {w}", file=sys.stderr)
+        n = write_scenario_bag(scenario, args.output, overwrite=args.overwrite)
+        if args.truth:
+            write_json(args.truth, truth_record(scenario))
+    except (BagError, ConfigError, OSError, ValueError) as exc:
+        fail(PROG, str(exc))
+    print(f"{PROG}: wrote {n} epochs of {scenario.geometry.n} gyros to {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

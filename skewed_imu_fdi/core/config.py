@@ -1,0 +1,206 @@
+"""Parameters: one table of specs shared by the engine, the simulator, the ROS nodes and the
+README, and the loading of ROS 2 parameter files (``NODE: ros__parameters:`` or ``/**:``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A parameter file or value that cannot be used; the message names the parameter."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: ROS type, default, allowed range or choices, one-line description."""
+
+    name: str
+    type: str  # 'string', 'string[]', 'double', 'double[]', 'integer', 'bool'
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = True
+    exclusive_minimum: bool = False
+
+
+SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("sensor_ids", "string[]", None, "n sensor ids, matched by name in imu_array/rates"),
+    ParamSpec("sensor_axes", "double[]", None,
+              "unit input axes in the body frame, row by row (3n values)"),
+    ParamSpec("noise_stddev", "double", None, "white-noise standard deviation of one sample, rad/s",
+              minimum=0.0, exclusive_minimum=True),
+    ParamSpec("misalignment_stddev", "double", 0.0, "prior 1-sigma input-axis misalignment, rad",
+              minimum=0.0, maximum=0.1),
+    ParamSpec("scale_factor_stddev", "double", 0.0, "prior 1-sigma scale-factor error",
+              minimum=0.0, maximum=0.1),
+    ParamSpec("bias_stddev", "double", 0.0, "prior 1-sigma constant bias, rad/s", minimum=0.0),
+    ParamSpec("frame_id", "string", "imu_array", "body frame of sensor_axes and of fdi/imu"),
+)
+
+FDI_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("detector", "string", "mvt",
+              "decision test: 'mvt' (mean value test, isolation by excluded-sensor hypotheses, "
+              "eqs. 8-15) or 'glt' (generalized likelihood test, max-DFI isolation)",
+              choices=("mvt", "glt")),
+    ParamSpec("parity_design", "string", "optimal_robust",
+              "parity basis: 'optimal_robust' (eqs. 6-7) or 'potter'",
+              choices=("optimal_robust", "potter")),
+    ParamSpec("window", "integer", 50,
+              "samples k in the sliding mean of the parity vector, eq. (10)",
+              minimum=1, maximum=100000),
+    ParamSpec("false_alarm_probability", "double", 1e-8,
+              "per-epoch false-alarm probability of the detection test (sets its chi-square "
+              "threshold)", minimum=1e-15, maximum=0.5),
+    ParamSpec("isolation_probability", "double", 0.0,
+              "per-epoch probability of wrongly rejecting the true hypothesis in isolation "
+              "(0 = same as false_alarm_probability)", minimum=0.0, maximum=0.5),
+    ParamSpec("max_simultaneous_faults", "integer", 2,
+              "largest fault set the isolation hypotheses consider (1 = single faults)",
+              minimum=1, maximum=3),
+    ParamSpec("confirm_epochs", "integer", 3,
+              "epochs the same unique hypothesis must hold before its sensors are excluded",
+              minimum=1, maximum=100000),
+    ParamSpec("ambiguity_epochs", "integer", 0,
+              "epochs a detected fault may stay unresolved before 'ambiguous' is reported "
+              "(0 = window)", minimum=0, maximum=1000000),
+    ParamSpec("clear_epochs", "integer", 0,
+              "quiet epochs after which an unisolated detection is cleared (0 = window)",
+              minimum=0, maximum=1000000),
+    ParamSpec("withhold_rate_on_detection", "bool", True,
+              "publish no rate while a detected fault is not yet isolated"),
+    ParamSpec("compensation", "string", "auto",
+              "sensor-error compensation filter (section 4): 'auto' (on when any error prior "
+              "is non-zero), 'on' or 'off'", choices=("auto", "on", "off")),
+    ParamSpec("rates_topic", "string", "imu_array/rates", "input topic (sensor_msgs/JointState)"),
+)
+
+
+def _type_ok(spec: ParamSpec, value: Any) -> Any:
+    """Check (and lightly coerce: int → double) a value against its spec; return it."""
+    t = spec.type
+    name = spec.name
+    if t == "string":
+        if not isinstance(value, str):
+            raise ConfigError(f"parameter '{name}' must be a string, got {value!r}")
+        if spec.choices and value not in spec.choices:
+            raise ConfigError(
+                f"parameter '{name}' is '{value}', expected one of: {', '.join(spec.choices)}"
+            )
+        return value
+    if t == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"parameter '{name}' must be true or false, got {value!r}")
+        return value
+    if t == "integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"parameter '{name}' must be an integer, got {value!r}")
+        _range_ok(spec, value)
+        return value
+    if t == "double":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"parameter '{name}' must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"parameter '{name}' must be finite, got {value!r}")
+        _range_ok(spec, value)
+        return value
+    if t in ("string[]", "double[]"):
+        if isinstance(value, str) or not isinstance(value, Sequence):
+            raise ConfigError(f"parameter '{name}' must be a list, got {value!r}")
+        if t == "string[]":
+            if not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"parameter '{name}' must be a list of strings")
+            return [str(v) for v in value]
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+            raise ConfigError(f"parameter '{name}' must be a list of numbers")
+        return [float(v) for v in value]
+    raise AssertionError(t)
+
+
+def _range_ok(spec: ParamSpec, value: float) -> None:
+    lo, hi = spec.minimum, spec.maximum
+    if lo is not None and (value < lo or (spec.exclusive_minimum and value <= lo)):
+        rel = ">" if spec.exclusive_minimum else ">="
+        raise ConfigError(f"parameter '{spec.name}' is {value!r}, must be {rel} {lo:g}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"parameter '{spec.name}' is {value!r}, must be <= {hi:g}")
+
+
+def resolve(
+    specs: Sequence[ParamSpec], params: Mapping[str, Any], *, ignore: Sequence[str] = ()
+) -> tuple[dict[str, Any], list[str]]:
+    """Validate `params` against `specs`, fill defaults; return (values, warnings).
+
+    Unknown names give a warning (a typo in a parameter file should not pass silently);
+    a missing parameter without a default is an error.
+    """
+    by_name = {s.name: s for s in specs}
+    out: dict[str, Any] = {}
+    for spec in specs:
+        if spec.name in params and params[spec.name] is not None:
+            out[spec.name] = _type_ok(spec, params[spec.name])
+        elif spec.default is None:
+            raise ConfigError(f"parameter '{spec.name}' is required ({spec.description})")
+        else:
+            out[spec.name] = spec.default
+    warnings = [
+        f"unknown parameter '{k}' ignored"
+        for k in params
+        if k not in by_name and k not in ignore and not k.startswith("qos_overrides")
+        and k != "use_sim_time"
+    ]
+    return out, warnings
+
+
+def load_parameter_file(path: str | Path, node_names: Sequence[str] = ()) -> dict[str, Any]:
+    """Read a ROS 2 parameter file; merge ``/**`` then each of `node_names` (later wins)."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"parameter file {p} is not valid YAML: {exc}".splitlines()[0]) from None
+    if not isinstance(doc, dict):
+        raise ConfigError(f"parameter file {p} must map node names to 'ros__parameters'")
+    merged: dict[str, Any] = {}
+    found = False
+    wanted = ["/**", *node_names, *(f"/{n}" for n in node_names)]
+    keys = [k for k in wanted if k in doc]
+    if not keys and len(doc) == 1:
+        keys = list(doc)
+    for key in keys:
+        entry = doc[key]
+        if not isinstance(entry, dict) or not isinstance(entry.get("ros__parameters"), dict):
+            raise ConfigError(f"parameter file {p}: '{key}' has no 'ros__parameters' mapping")
+        merged.update(_flatten(entry["ros__parameters"]))
+        found = True
+    if not found:
+        raise ConfigError(
+            f"parameter file {p} has no section for {', '.join(wanted)} "
+            f"(sections: {', '.join(map(str, doc))})"
+        )
+    return merged
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """ROS nested parameter namespaces become dotted names."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out

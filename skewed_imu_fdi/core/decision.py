@@ -1,0 +1,151 @@
+"""Decision tests on the windowed parity mean: GLT and MVT, and the hypothesis bank.
+
+For an active sensor set the bank stacks, for every fault hypothesis S (the empty set for
+detection, single and pair exclusions for isolation), an orthonormal basis P_S of the
+parity space of the sensors not in S. With the window mean r̄ of the compensated readings,
+
+    T_S = k ‖P_S r̄‖² / σ²  ~  χ²(n_a − |S| − 3)   when exactly S is faulty,
+
+the mean value test of eqs. (8)–(10) in vector form; for |S| = 1 and |S| = 2 its rows span
+the paper's leave-one-out and leave-two-out vectors of eqs. (12) and (15), so a test that
+stays quiet names the excluded sensors (the paper's figures 1–4). GLT (Daly, Gai and
+Harrison 1979) detects with the same χ² on the full parity vector and isolates the sensor
+maximising DFI_j = (v_jᵀ p̄)² / (v_jᵀ v_j).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from .parity import error_covariance, optimal_robust, potter, subset_parity_basis
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the tests say at one epoch."""
+
+    detected: bool
+    #: hypotheses (tuples of geometry indices) consistent with the data, smallest size first;
+    #: empty when nothing is detected
+    consistent: tuple[tuple[int, ...], ...]
+    #: the unique smallest consistent hypothesis, or None
+    isolated: tuple[int, ...] | None
+
+
+class HypothesisBank:
+    """Parity bases and thresholds of every hypothesis for one active sensor set."""
+
+    def __init__(
+        self,
+        H: np.ndarray,
+        active: tuple[int, ...],
+        *,
+        max_faults: int,
+        false_alarm_probability: float,
+        isolation_probability: float,
+        parity_design: str = "optimal_robust",
+        misalignment_stddev: float = 0.0,
+        scale_factor_stddev: float = 0.0,
+    ) -> None:
+        self.active = tuple(active)
+        na = len(self.active)
+        Ha = H[list(self.active)]
+        self.n_active = na
+        self.H_active = Ha
+        if na > 3:
+            if parity_design == "potter":
+                V = potter(Ha)
+            else:
+                Q = error_covariance(Ha, misalignment_stddev, scale_factor_stddev)
+                V = optimal_robust(Ha, uncertainty=Q)
+        else:
+            V = np.zeros((0, na))
+        #: the detection parity matrix (rows: parity components, columns: active sensors)
+        self.V = V
+        hyps: list[tuple[int, ...]] = [()]
+        for size in range(1, max_faults + 1):
+            if na - size < 3:
+                break
+            hyps += list(itertools.combinations(range(na), size))
+        blocks = [V] + [subset_parity_basis(Ha, h) for h in hyps[1:]]
+        #: hypotheses as tuples of geometry indices
+        self.hypotheses: tuple[tuple[int, ...], ...] = tuple(
+            tuple(self.active[i] for i in h) for h in hyps
+        )
+        self.sizes = np.array([len(h) for h in hyps], dtype=int)
+        self.dof = np.array([b.shape[0] for b in blocks], dtype=int)
+        self.stacked = np.vstack(blocks) if any(b.size for b in blocks) else np.zeros((0, na))
+        starts = np.concatenate([[0], np.cumsum(self.dof)[:-1]])
+        # reduceat needs valid, non-empty segments: compute via a segment-id matrix instead
+        self._segments = np.zeros((len(hyps), self.stacked.shape[0]))
+        for i, (s, d) in enumerate(zip(starts, self.dof, strict=True)):
+            self._segments[i, s : s + d] = 1.0
+        alpha_iso = isolation_probability or false_alarm_probability
+        thr = np.full(len(hyps), np.inf)
+        for i, d in enumerate(self.dof):
+            if d > 0:
+                a = false_alarm_probability if i == 0 else alpha_iso
+                thr[i] = stats.chi2.isf(a, int(d))
+        self.thresholds = thr
+        # GLT isolation: columns v_j of the detection matrix
+        self._glt_colnorm2 = np.sum(V * V, axis=0) if V.size else np.zeros(na)
+        self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
+        self.n_rows = self.stacked.shape[0]
+        self.can_detect = self.dof[0] > 0
+
+    def project(self, r: np.ndarray) -> np.ndarray:
+        """Stacked parity values of every hypothesis for readings r (active sensors)."""
+        return self.stacked @ r
+
+    def statistics(self, z_mean: np.ndarray, k: int, sigma: float) -> np.ndarray:
+        """T_S for every hypothesis from the window mean of the stacked parity values."""
+        return self._segments @ (z_mean * z_mean) * (k / (sigma * sigma))
+
+    def parity_mean(self, z_mean: np.ndarray) -> np.ndarray:
+        """p̄ of the detection matrix (the first block)."""
+        return z_mean[: self.dof[0]]
+
+    def glt_dfi(self, z_mean: np.ndarray, k: int, sigma: float) -> np.ndarray:
+        """DFI_j = (v_jᵀ p̄)² / (v_jᵀ v_j) for each active sensor, scaled by k/σ²."""
+        p = self.parity_mean(z_mean)
+        proj = self.V.T @ (self._VVt_inv @ p) if p.size else np.zeros(self.n_active)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dfi = np.where(self._glt_colnorm2 > 0, proj**2 / self._glt_colnorm2, 0.0)
+        return dfi * (k / (sigma * sigma))
+
+    def glt_detection(self, z_mean: np.ndarray, k: int, sigma: float) -> float:
+        p = self.parity_mean(z_mean)
+        return float(p @ self._VVt_inv @ p) * k / (sigma * sigma)
+
+    def decide_mvt(self, T: np.ndarray) -> Decision:
+        """Detection by the full test; isolation by the smallest consistent hypotheses.
+
+        Tests without a parity relation left (χ² with 0 degrees of freedom) cannot reject,
+        so they count as consistent: with four sensors every single fault explains the
+        data, which is the honest answer 'ambiguous'.
+        """
+        if not self.can_detect or T[0] <= self.thresholds[0]:
+            return Decision(False, (), None)
+        ok = self.thresholds >= T
+        ok[0] = False
+        for size in range(1, int(self.sizes.max(initial=0)) + 1):
+            idx = np.flatnonzero(ok & (self.sizes == size))
+            if idx.size:
+                cons = tuple(self.hypotheses[i] for i in idx)
+                return Decision(True, cons, cons[0] if len(cons) == 1 else None)
+        return Decision(True, (), None)
+
+    def decide_glt(self, T: np.ndarray, dfi: np.ndarray) -> Decision:
+        """GLT: detect with the full test, isolate argmax DFI (a single-fault rule)."""
+        if not self.can_detect or T[0] <= self.thresholds[0]:
+            return Decision(False, (), None)
+        if self.n_active < 5:
+            # four sensors: DFI would name a sensor, but parity cannot tell them apart
+            cons = tuple((a,) for a in self.active)
+            return Decision(True, cons, None)
+        j = int(np.argmax(dfi))
+        return Decision(True, ((self.active[j],),), (self.active[j],))

@@ -1,0 +1,402 @@
+"""The FDI engine: one epoch in, one result out. `fdi_node` and `replay` both call exactly
+`FdiEngine.step`, so a bag replayed offline and streamed live give identical results.
+
+Per epoch: compensate the readings (section 4), project them on every hypothesis' parity
+basis, update the sliding window mean (eq. (10)), decide (GLT or MVT, eqs. (8)–(15)),
+manage the redundancy (exclude and latch isolated sensors, recompute the parity design for
+the remaining set) and reconfigure the rate from the healthy sensors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
+from .decision import Decision, HypothesisBank
+from .geometry import Geometry, GeometryError
+from .reconfiguration import LeastSquaresRate, redundancy_mode
+
+HEALTHY, SUSPECT, EXCLUDED = "healthy", "suspect", "excluded"
+DETECTED, ISOLATED, AMBIGUOUS = "detected", "isolated", "ambiguous"
+
+
+@dataclass(frozen=True)
+class FdiConfig:
+    """Validated engine settings (CONTRACT.md shared parameters + the FDI's own)."""
+
+    geometry: Geometry
+    noise_stddev: float
+    misalignment_stddev: float = 0.0
+    scale_factor_stddev: float = 0.0
+    bias_stddev: float = 0.0
+    frame_id: str = "imu_array"
+    detector: str = "mvt"
+    parity_design: str = "optimal_robust"
+    window: int = 50
+    false_alarm_probability: float = 1e-8
+    isolation_probability: float = 0.0
+    max_simultaneous_faults: int = 2
+    confirm_epochs: int = 3
+    ambiguity_epochs: int = 0
+    clear_epochs: int = 0
+    withhold_rate_on_detection: bool = True
+    compensation: str = "auto"
+    rates_topic: str = "imu_array/rates"
+    warnings: tuple[str, ...] = field(default=(), compare=False)
+
+    @classmethod
+    def from_parameters(
+        cls, params: Mapping[str, Any], *, ignore: Sequence[str] = ()
+    ) -> FdiConfig:
+        """From a flat parameter mapping (a parameter file's ``ros__parameters``)."""
+        values, warnings = resolve(SHARED_PARAMETERS + FDI_PARAMETERS, params, ignore=ignore)
+        try:
+            geometry = Geometry.from_parameters(values.pop("sensor_ids"), values.pop("sensor_axes"))
+        except GeometryError as exc:
+            raise ConfigError(f"bad geometry: {exc}") from None
+        return cls(geometry=geometry, warnings=tuple(warnings) + geometry.warnings, **values)
+
+    @property
+    def sensor_ids(self) -> tuple[str, ...]:
+        return self.geometry.sensor_ids
+
+    @property
+    def compensation_enabled(self) -> bool:
+        if self.compensation == "auto":
+            return any(
+                v > 0
+                for v in (self.misalignment_stddev, self.scale_factor_stddev, self.bias_stddev)
+            )
+        return self.compensation == "on"
+
+
+@dataclass(frozen=True)
+class Event:
+    """A detection, isolation or ambiguity, with the sensors it names (ids)."""
+
+    stamp_ns: int
+    sample: int
+    kind: str
+    sensors: tuple[str, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "stamp": self.stamp_ns / 1e9,
+            "sample": self.sample,
+            "kind": self.kind,
+            "sensors": list(self.sensors),
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """The engine's answer for one epoch."""
+
+    stamp_ns: int
+    sample: int
+    accepted: bool
+    reason: str
+    states: tuple[str, ...]
+    events: tuple[Event, ...]
+    rate: np.ndarray | None
+    rate_covariance: np.ndarray | None
+    detected: bool
+    mode: str
+    calibrating: bool
+
+
+class _Window:
+    """Sliding window of the stacked parity values and of the compensated readings."""
+
+    def __init__(self, k: int, n: int, rows: int) -> None:
+        self.k = k
+        self.r = np.zeros((k, n))
+        self.z = np.zeros((k, rows))
+        self.z_sum = np.zeros(rows)
+        self.count = 0
+        self.pos = 0
+        self._since_resum = 0
+
+    def push(self, r: np.ndarray, z: np.ndarray) -> None:
+        pos = self.pos
+        if self.count == self.k:
+            self.z_sum -= self.z[pos]
+        else:
+            self.count += 1
+        self.z_sum += z
+        self.z[pos] = z
+        self.r[pos] = r
+        self.pos = (pos + 1) % self.k
+        self._since_resum += 1
+        if self._since_resum >= 16 * self.k:  # bound the rounding drift of the running sum
+            self._resum()
+
+    def _resum(self) -> None:
+        self._since_resum = 0
+        self.z_sum = self.z[: self.count].sum(axis=0) if self.count < self.k else self.z.sum(0)
+
+    def mean(self) -> np.ndarray:
+        return self.z_sum / self.count
+
+    def reproject(self, bank: HypothesisBank) -> None:
+        """Recompute the stacked values for a new active set from the stored readings."""
+        rows = bank.n_rows
+        z = np.zeros((self.k, rows))
+        if self.count:
+            used = self._used_slots()
+            z[used] = self.r[used][:, list(bank.active)] @ bank.stacked.T
+        self.z = z
+        self._resum()
+
+    def _used_slots(self) -> np.ndarray:
+        if self.count == self.k:
+            return np.arange(self.k)
+        return np.arange(self.count)  # filled from 0 before the first wrap
+
+    def clear(self) -> None:
+        self.count = 0
+        self.pos = 0
+        self.z_sum[:] = 0.0
+        self._since_resum = 0
+
+
+class FdiEngine:
+    """Fault detection, isolation and reconfiguration for one skewed gyro array."""
+
+    def __init__(self, config: FdiConfig) -> None:
+        self.config = config
+        self.geometry = config.geometry
+        self.sensor_ids = config.geometry.sensor_ids
+        self._index = {s: i for i, s in enumerate(self.sensor_ids)}
+        n = self.geometry.n
+        self.n = n
+        self.sigma = config.noise_stddev
+        self.ambiguity_epochs = config.ambiguity_epochs or config.window
+        self.clear_epochs = config.clear_epochs or config.window
+        self._banks: dict[tuple[int, ...], HypothesisBank] = {}
+        self._rates: dict[tuple[int, ...], LeastSquaresRate] = {}
+        self._states = [HEALTHY] * n
+        self.excluded: list[int] = []
+        self.exclusion_log: list[tuple[int, tuple[str, ...], str]] = []
+        self.events: list[Event] = []
+        self.sample = -1
+        self.last_stamp_ns: int | None = None
+        self.rejected: dict[str, int] = {}
+        self.last_statistics: np.ndarray = np.zeros(0)
+        self.last_dfi: np.ndarray = np.zeros(0)
+        self.last_decision = Decision(False, (), None)
+        self._set_active(tuple(range(n)))
+        self._window = _Window(config.window, n, self.bank.n_rows)
+        self._reset_episode()
+        self._states_tuple = tuple(self._states)
+
+    # ----------------------------------------------------------------- redundancy management
+    def _set_active(self, active: tuple[int, ...]) -> None:
+        self.active = active
+        self._active_list = list(active)
+        if active not in self._banks:
+            cfg = self.config
+            self._banks[active] = HypothesisBank(
+                self.geometry.H,
+                active,
+                max_faults=cfg.max_simultaneous_faults,
+                false_alarm_probability=cfg.false_alarm_probability,
+                isolation_probability=cfg.isolation_probability,
+                parity_design=cfg.parity_design,
+                misalignment_stddev=cfg.misalignment_stddev,
+                scale_factor_stddev=cfg.scale_factor_stddev,
+            )
+            self._rates[active] = LeastSquaresRate(self.geometry.H[list(active)], self.sigma)
+        self.bank = self._banks[active]
+        self.rate_solver = self._rates[active]
+        self.mode = redundancy_mode(len(active))
+
+    def _reset_episode(self) -> None:
+        self.detected = False
+        self._detected_since = -1
+        self._candidate: tuple[int, ...] | None = None
+        self._candidate_count = 0
+        self._ambiguity_reported = False
+        self._quiet = 0
+        self._suspects: frozenset[int] = frozenset()
+
+    def _exclude(self, sensors: tuple[int, ...], reason: str) -> None:
+        for i in sensors:
+            self._states[i] = EXCLUDED
+        self.excluded = sorted(set(self.excluded) | set(sensors))
+        self.exclusion_log.append((self.sample, tuple(self.sensor_ids[i] for i in sensors), reason))
+        self._set_active(tuple(i for i in self.active if i not in sensors))
+        self._window.reproject(self.bank)
+
+    def _emit(self, events: list[Event], stamp_ns: int, kind: str, sensors: Sequence[int]) -> None:
+        ev = Event(stamp_ns, self.sample, kind, tuple(self.sensor_ids[i] for i in sorted(sensors)))
+        events.append(ev)
+        self.events.append(ev)
+
+    # ------------------------------------------------------------------------------- step
+    def readings_array(self, readings: Mapping[str, float]) -> np.ndarray:
+        """Readings by sensor id → array in configuration order (NaN where missing)."""
+        m = np.full(self.n, np.nan)
+        idx = self._index
+        unknown = [k for k in readings if k not in idx]
+        if unknown:
+            raise KeyError(", ".join(sorted(map(str, unknown))))
+        for k, v in readings.items():
+            m[idx[k]] = v
+        return m
+
+    def step(self, stamp_ns: int, readings: Mapping[str, float]) -> StepResult:
+        """Process one epoch of readings by sensor id (rad/s)."""
+        try:
+            m = self.readings_array(readings)
+        except KeyError as exc:
+            return self.reject(stamp_ns, f"unknown sensor names: {exc.args[0]}", "unknown_name")
+        except (TypeError, ValueError):
+            return self.reject(stamp_ns, "readings are not numbers", "not_a_number")
+        return self.step_array(stamp_ns, m)
+
+    def step_array(self, stamp_ns: int, m: np.ndarray) -> StepResult:
+        """Process one epoch; `m` in configuration order, NaN for a missing reading."""
+        stamp_ns = int(stamp_ns)
+        if stamp_ns <= 0:
+            return self.reject(stamp_ns, "stamp is zero or negative", "bad_stamp")
+        if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
+            kind = "duplicate_stamp" if stamp_ns == self.last_stamp_ns else "stamp_backwards"
+            return self.reject(stamp_ns, kind.replace("_", " "), kind)
+        ma = m[self._active_list]
+        if not np.all(np.isfinite(ma)):
+            bad = [self.sensor_ids[i] for i in self.active if not math.isfinite(m[i])]
+            return self.reject(stamp_ns, f"no finite reading from {', '.join(bad)}", "missing")
+        self.sample += 1
+        self.last_stamp_ns = stamp_ns
+        events: list[Event] = []
+        bank = self.bank
+        r = m  # compensated readings (compensation hooks in here)
+        ra = ma
+        if bank.n_rows:
+            self._window.push(r, bank.project(ra))
+            zbar = self._window.mean()
+            k = self._window.count
+            T = bank.statistics(zbar, k, self.sigma)
+            if self.config.detector == "glt":
+                dfi = bank.glt_dfi(zbar, k, self.sigma)
+                self.last_dfi = dfi
+                decision = bank.decide_glt(T, dfi)
+            else:
+                decision = bank.decide_mvt(T)
+            self.last_statistics = T
+            self._manage(decision, stamp_ns, events)
+        else:
+            self.last_statistics = np.zeros(0)
+            decision = Decision(False, (), None)
+        self.last_decision = decision
+        solver = self.rate_solver
+        rate = cov = None
+        if solver.available and not (self.detected and self.config.withhold_rate_on_detection):
+            rate = solver.gain @ r[self._active_list]
+            cov = solver.covariance
+        return StepResult(
+            stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
+            self.detected, self.mode, False,
+        )
+
+    def _manage(self, d: Decision, stamp_ns: int, events: list[Event]) -> None:
+        """The episode logic: detect, confirm an isolation, report ambiguity, clear."""
+        if d.detected:
+            self._quiet = 0
+            if not self.detected:
+                self.detected = True
+                self._detected_since = self.sample
+                self._emit(events, stamp_ns, DETECTED, ())
+            if d.isolated is not None:
+                if d.isolated == self._candidate:
+                    self._candidate_count += 1
+                else:
+                    self._candidate, self._candidate_count = d.isolated, 1
+                if self._candidate_count >= self.config.confirm_epochs:
+                    sensors = self._candidate
+                    self._emit(events, stamp_ns, ISOLATED, sensors)
+                    self._exclude(sensors, f"isolated by {self.config.detector}")
+                    self._reset_episode()
+                    self._refresh_states()
+                    return
+            else:
+                self._candidate, self._candidate_count = None, 0
+                if (
+                    not self._ambiguity_reported
+                    and self.sample - self._detected_since + 1 >= self.ambiguity_epochs
+                    and len(d.consistent) != 1
+                ):
+                    involved = sorted({i for h in d.consistent for i in h}) or list(self.active)
+                    self._emit(events, stamp_ns, AMBIGUOUS, involved)
+                    self._ambiguity_reported = True
+            suspects = frozenset(i for h in d.consistent for i in h) or frozenset(self.active)
+            if suspects != self._suspects:
+                self._suspects = suspects
+                self._refresh_states()
+        elif self.detected:
+            self._quiet += 1
+            self._candidate, self._candidate_count = None, 0
+            if self._quiet >= self.clear_epochs:
+                self._reset_episode()
+                self._refresh_states()
+
+    def _refresh_states(self) -> None:
+        for i in range(self.n):
+            if self._states[i] != EXCLUDED:
+                self._states[i] = SUSPECT if i in self._suspects else HEALTHY
+        self._states_tuple = tuple(self._states)
+
+    def reject(self, stamp_ns: int, reason: str, kind: str) -> StepResult:
+        """Count an epoch that cannot be used (also for problems found before the engine)."""
+        self.sample += 1
+        self.rejected[kind] = self.rejected.get(kind, 0) + 1
+        return StepResult(
+            stamp_ns, self.sample, False, reason, self._states_tuple, (), None, None,
+            self.detected, self.mode, False,
+        )
+
+    # ------------------------------------------------------------------------- reporting
+    @property
+    def states(self) -> tuple[str, ...]:
+        return self._states_tuple
+
+    @property
+    def excluded_ids(self) -> list[str]:
+        return [self.sensor_ids[i] for i in self.excluded]
+
+    def hypothesis_names(self) -> list[str]:
+        """Names of the current bank's hypotheses: 'all' for detection, else excluded ids."""
+        return [
+            "all" if not h else "without " + "+".join(self.sensor_ids[i] for i in h)
+            for h in self.bank.hypotheses
+        ]
+
+    def sensor_statistics(self) -> list[dict[str, float]]:
+        """Per sensor: its leave-one-out statistic and threshold, and GLT's DFI (if any)."""
+        out: list[dict[str, float]] = [{} for _ in range(self.n)]
+        T = self.last_statistics
+        if T.size:
+            for h_i, h in enumerate(self.bank.hypotheses):
+                if len(h) == 1:
+                    out[h[0]]["leave_out_statistic"] = float(T[h_i])
+                    out[h[0]]["leave_out_threshold"] = float(self.bank.thresholds[h_i])
+        if self.config.detector == "glt" and self.last_dfi.size:
+            for j, i in enumerate(self.active):
+                out[i]["dfi"] = float(self.last_dfi[j])
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "sensor_ids": list(self.sensor_ids),
+            "samples": self.sample + 1,
+            "events": [e.to_json() for e in self.events],
+            "excluded": self.excluded_ids,
+            "mode": self.mode,
+            "rejected": dict(sorted(self.rejected.items())),
+        }

@@ -1,0 +1,119 @@
+"""What the FDI shows: diagnostic statuses and their schedule, shared by `fdi_node` and
+`replay` so that a live run and a replayed bag publish the same thing (pure Python).
+
+Vocabulary follows ros/diagnostics `diagnostic_updater`: one status per sensor named
+``NODE: SENSOR_ID`` (hardware_id = the sensor id) and a summary ``NODE: array``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .core.engine import EXCLUDED, SUSPECT, Event, FdiEngine
+from .core.reconfiguration import MODES
+
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class Status:
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...]
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.6g}"
+
+
+def event_text(ev: Event) -> str:
+    who = ", ".join(ev.sensors) if ev.sensors else "sensor not yet known"
+    return f"{ev.kind} ({who}) at {ev.stamp_ns * 1e-9:.3f} s, sample {ev.sample}"
+
+
+def diagnostic_statuses(
+    engine: FdiEngine,
+    node_name: str,
+    *,
+    stale: frozenset[int] = frozenset(),
+    input_problem: str = "",
+) -> list[Status]:
+    """Per-sensor statuses and the array summary for the engine's current state."""
+    cfg = engine.config
+    ids = engine.sensor_ids
+    stats = engine.sensor_statistics()
+    vis = engine.geometry.fault_visibility
+    excl_reason = {s: (sample, reason) for sample, sensors, reason in engine.exclusion_log
+                   for s in sensors}
+    out: list[Status] = []
+    for i, sid in enumerate(ids):
+        state = engine.states[i]
+        if i in stale and state != EXCLUDED:
+            level, msg = STALE, "no data"
+        elif state == EXCLUDED:
+            sample, reason = excl_reason.get(sid, (-1, "excluded"))
+            level, msg = ERROR, f"excluded: {reason} at sample {sample}"
+        elif state == SUSPECT:
+            level, msg = WARN, "suspect: a detected fault may be on this sensor"
+        else:
+            level, msg = OK, "healthy"
+        values = [("state", "stale" if level == STALE else state),
+                  ("fault visibility (1 - A_ii)", _fmt(vis[i]))]
+        for key, label in (("leave_out_statistic", "test statistic without this sensor"),
+                           ("leave_out_threshold", "threshold without this sensor"),
+                           ("dfi", "GLT isolation function DFI")):
+            if key in stats[i]:
+                values.append((label, _fmt(stats[i][key])))
+        out.append(Status(level, f"{node_name}: {sid}", msg, sid, tuple(values)))
+
+    healthy = sum(1 for s in engine.states if s != EXCLUDED)
+    last = engine.events[-1] if engine.events else None
+    withheld = engine.detected and cfg.withhold_rate_on_detection and engine.mode != "no_rate"
+    if engine.mode == "no_rate":
+        level, msg = ERROR, f"fewer than 3 healthy sensors ({healthy}): no rate"
+    elif input_problem:
+        level, msg = ERROR, input_problem
+    elif withheld:
+        level, msg = ERROR, "fault detected, not yet isolated: rate withheld"
+    elif engine.excluded or engine.mode in ("detection_only", "no_redundancy"):
+        level, msg = WARN, f"degraded: {MODES[engine.mode]}"
+    else:
+        level, msg = OK, f"all {healthy} sensors healthy"
+    T = engine.last_statistics
+    values = [
+        ("healthy sensors", str(healthy)),
+        ("excluded", ", ".join(engine.excluded_ids) or "none"),
+        ("redundancy mode", engine.mode),
+        ("fault detected", "yes" if engine.detected else "no"),
+        ("last event", event_text(last) if last else "none"),
+        ("samples", str(engine.sample + 1)),
+        ("detector", cfg.detector),
+        ("window", str(cfg.window)),
+    ]
+    if T.size:
+        values += [("detection statistic", _fmt(T[0])),
+                   ("detection threshold", _fmt(engine.bank.thresholds[0]))]
+    for kind, count in sorted(engine.rejected.items()):
+        values.append((f"rejected epochs: {kind.replace('_', ' ')}", str(count)))
+    out.append(Status(level, f"{node_name}: array", msg, cfg.frame_id, tuple(values)))
+    return out
+
+
+class DiagnosticsSchedule:
+    """Publish diagnostics every `period` of stamp time, and at once on an event."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
+        self._last: int | None = None
+
+    def due(self, stamp_ns: int, has_events: bool) -> bool:
+        if (
+            has_events
+            or self._last is None
+            or (self.period_ns and stamp_ns - self._last >= self.period_ns)
+        ):
+            self._last = stamp_ns
+            return True
+        return False
