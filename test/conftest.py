@@ -30,6 +30,8 @@ def find_shared_dir() -> Path | None:
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
     found = find_shared_dir()
+    if found is None and os.environ.get("CI"):
+        pytest.fail(f"CI must have the shared/ folder at {REPO_ROOT.parent / 'shared'}")
     if found is None:
         pytest.skip(
             f"shared/ folder not found at {REPO_ROOT.parent / 'shared'} "
