@@ -1,10 +1,20 @@
 """Build script of the skewed_imu_fdi ament_python package (colcon uses this file)."""
 
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = "skewed_imu_fdi"
+
+
+def config_data_files() -> list[tuple[str, list[str]]]:
+    """Every config/**/*.yaml to share/skewed_imu_fdi/config, keeping sub-folders."""
+    by_dir: dict[str, list[str]] = {}
+    for path in sorted(glob("config/**/*.yaml", recursive=True)):
+        by_dir.setdefault(os.path.dirname(path), []).append(path)
+    return [(os.path.join("share", PACKAGE_NAME, d), files) for d, files in by_dir.items()]
+
 
 setup(
     name=PACKAGE_NAME,
@@ -13,7 +23,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
-        ("share/" + PACKAGE_NAME + "/config", sorted(glob("config/*.yaml"))),
+        *config_data_files(),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -77,6 +77,10 @@ def test_colcon_build_in_a_workspace(tmp_path: Path) -> None:
         assert os.access(exe, os.X_OK), f"{exe} is not executable"
         assert exe.read_text().startswith("#!"), f"{exe} has no shebang"
     assert (prefix / "share" / PKG / "package.xml").is_file()
+    configs = sorted(p.relative_to(src) for p in (src / "config").rglob("*.yaml"))
+    assert configs, "config/ holds no YAML file"
+    for rel in configs:
+        assert (prefix / "share" / PKG / rel).is_file(), f"{rel} not installed"
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PKG).is_file()
     assert list(prefix.glob(f"lib/python3*/site-packages/{PKG}/bagio.py"))
     assert (ws / "install" / "setup.bash").is_file()
