@@ -1,0 +1,77 @@
+"""Decision tests: false-alarm rates match their configured probability; thresholds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from helpers import SIGMA, T0_NS, config, run_sim
+from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.core.sensor_model import Motion
+
+
+@pytest.mark.parametrize("name", ["dodecahedron6", "cone5"])
+@pytest.mark.parametrize("detector", ["mvt", "glt"])
+def test_false_alarm_rate_of_every_test_matches_its_probability(name: str, detector: str) -> None:
+    """Healthy data, α = 0.05: each hypothesis' statistic exceeds its threshold on 5% of
+    independent epochs (one per window), within a binomial tolerance of 4.5 sigma."""
+    alpha, k = 0.05, 8
+    cfg = config(name, detector=detector, window=k, false_alarm_probability=alpha,
+                 confirm_epochs=10**5, ambiguity_epochs=10**6)
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, seed=11, duration=120.0, rate_hz=200.0)
+    exceed = np.zeros(len(engine.bank.hypotheses))
+    trials = 0
+    for j in range(sim.t.size):
+        engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
+        if j >= k and (j + 1) % k == 0:  # disjoint windows: independent samples
+            exceed += engine.last_statistics > engine.bank.thresholds
+            trials += 1
+    assert engine.excluded == []  # nothing isolated: the bank is the same throughout
+    tol = 4.5 * np.sqrt(trials * alpha * (1 - alpha))
+    counts = dict(zip(engine.hypothesis_names(), exceed.astype(int).tolist(), strict=True))
+    testable = engine.bank.dof > 0  # a hypothesis with no parity relation left cannot reject
+    assert testable.sum() == (22 if name == "dodecahedron6" else 6)
+    assert np.all(np.abs(exceed[testable] - alpha * trials) < tol), (trials, counts)
+    assert np.all(exceed[~testable] == 0)
+
+
+def test_thresholds_come_from_the_chi_square_quantiles() -> None:
+    cfg = config("dodecahedron6")
+    bank = FdiEngine(cfg).bank
+    assert bank.thresholds[0] == pytest.approx(stats.chi2.isf(1e-8, 3))
+    sizes = bank.sizes
+    assert np.allclose(bank.thresholds[sizes == 1], stats.chi2.isf(1e-8, 2))
+    assert np.allclose(bank.thresholds[sizes == 2], stats.chi2.isf(1e-8, 1))
+    assert len(bank.hypotheses) == 1 + 6 + 15
+
+
+def test_defaults_raise_no_false_alarm_in_half_an_hour_at_200_hz() -> None:
+    """Default α = 1e-8 per epoch: 360 000 healthy epochs expect 0.0036 alarms (union bound)."""
+    cfg = config("dodecahedron6")
+    engine = FdiEngine(cfg)
+    epochs = 0
+    for chunk in range(6):
+        sim = run_sim(cfg.geometry, seed=100 + chunk, duration=300.0,
+                      motion=Motion("sinusoid", amplitude=(1.0, 0.5, 0.2),
+                                    frequency=(0.3, 0.5, 0.7)))
+        for j in range(sim.t.size):
+            res = engine.step_array(T0_NS + (epochs + j) * 5_000_000, sim.readings[j])
+            assert not res.events, res.events
+        epochs += sim.t.size
+    assert epochs == 360_000
+    assert engine.events == []
+
+
+def test_statistic_is_the_windowed_mean_of_eq_10() -> None:
+    """T_all equals k‖V r̄‖²/σ² computed by hand from the last k readings."""
+    k = 20
+    cfg = config("cone5", window=k)
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, seed=3, duration=1.0)
+    for j in range(sim.t.size):
+        engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
+    rbar = sim.readings[-k:].mean(axis=0)
+    p = engine.bank.V @ rbar
+    assert engine.last_statistics[0] == pytest.approx(k * p @ p / SIGMA**2, rel=1e-7)

@@ -1,0 +1,163 @@
+"""The engine: isolation of single and double faults, GLT's weakness, redundancy, rate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from helpers import SIGMA, T0_NS, config, events_of, feed, run_sim
+from skewed_imu_fdi.core.engine import EXCLUDED, FdiEngine
+from skewed_imu_fdi.core.sensor_model import Fault
+
+START = 1.25
+
+
+def _isolations(results):
+    return [(t, s) for t, kind, s in events_of(results) if kind == "isolated"]
+
+
+@pytest.mark.parametrize("name", ["dodecahedron6", "cone5"])
+def test_defaults_isolate_a_20_sigma_bias_on_any_sensor_within_0_1_s(name: str) -> None:
+    cfg = config(name)
+    for i, sid in enumerate(cfg.sensor_ids):
+        for seed in (1, 2):
+            engine = FdiEngine(cfg)
+            results = feed(engine, run_sim(cfg.geometry, [Fault(sid, "bias", START, 20 * SIGMA)],
+                                           seed=10 * i + seed))
+            iso = _isolations(results)
+            assert [s for _, s in iso] == [(sid,)], (sid, seed, events_of(results))
+            assert START <= iso[0][0] <= START + 0.1
+            assert engine.states[i] == EXCLUDED
+            assert engine.mode == ("single_isolation" if name == "dodecahedron6"
+                                   else "detection_only")
+
+
+CASE_E = [Fault("gyro_1", "bias", START, 40 * SIGMA), Fault("gyro_4", "bias", START, 32 * SIGMA)]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_case_e_mvt_isolates_the_pair_glt_names_a_wrong_sensor(seed: int) -> None:
+    """The paper's case (e): gyro_1 and gyro_4 fail together."""
+    mvt = config("dodecahedron6")
+    results = feed(FdiEngine(mvt), run_sim(mvt.geometry, CASE_E, seed=seed))
+    assert [s for _, s in _isolations(results)] == [("gyro_1", "gyro_4")]
+    glt = config("dodecahedron6", detector="glt")
+    results = feed(FdiEngine(glt), run_sim(glt.geometry, CASE_E, seed=seed))
+    first = _isolations(results)[0][1]
+    assert first not in (("gyro_1",), ("gyro_4",)), first
+
+
+def test_equal_double_fault_on_the_dodecahedron_is_ambiguous_not_guessed() -> None:
+    """Equal biases on gyro_1 and gyro_4 are explained as well by {gyro_2, gyro_6}."""
+    cfg = config("dodecahedron6")
+    faults = [Fault("gyro_1", "bias", START, 30 * SIGMA),
+              Fault("gyro_4", "bias", START, 30 * SIGMA)]
+    engine = FdiEngine(cfg)
+    results = feed(engine, run_sim(cfg.geometry, faults, seed=4))
+    kinds = [k for _, k, _ in events_of(results)]
+    assert kinds == ["detected", "ambiguous"]
+    amb = [s for _, k, s in events_of(results) if k == "ambiguous"][0]
+    assert set(amb) == {"gyro_1", "gyro_2", "gyro_4", "gyro_6"}
+    assert engine.excluded == []
+    assert results[-1].rate is None  # withheld: the rate would carry the fault
+
+
+@pytest.mark.parametrize("seed", range(1, 6))
+def test_cone_double_fault_is_detected_or_ambiguous_never_isolated_wrongly(seed: int) -> None:
+    cfg = config("cone5")
+    faults = [Fault("gyro_1", "bias", START, 30 * SIGMA),
+              Fault("gyro_2", "bias", START, -18 * SIGMA)]
+    engine = FdiEngine(cfg)
+    results = feed(engine, run_sim(cfg.geometry, faults, seed=seed))
+    evs = events_of(results)
+    assert evs and evs[0][1] == "detected"
+    assert any(k == "ambiguous" for _, k, _ in evs)
+    for _, sensors in _isolations(results):
+        assert set(sensors) <= {"gyro_1", "gyro_2"}, evs
+
+
+def test_healthy_rate_matches_truth_within_its_covariance() -> None:
+    cfg = config("dodecahedron6")
+    sim = run_sim(cfg.geometry, seed=5, duration=20.0)
+    results = feed(FdiEngine(cfg), sim)
+    err = np.array([r.rate for r in results]) - sim.truth
+    cov = results[0].rate_covariance
+    np.testing.assert_allclose(cov, SIGMA**2 * np.linalg.inv(cfg.geometry.H.T @ cfg.geometry.H))
+    nees = np.einsum("ij,jk,ik->i", err, np.linalg.inv(cov), err)
+    # mean NEES of χ²(3) over 4000 epochs: 3 ± 4.5·sqrt(6/4000)
+    assert abs(nees.mean() - 3.0) < 4.5 * np.sqrt(6 / nees.size)
+
+
+def test_rate_after_exclusion_uses_the_healthy_sensors_only() -> None:
+    cfg = config("dodecahedron6")
+    sim = run_sim(cfg.geometry, [Fault("gyro_2", "bias", START, 1e4 * SIGMA)], seed=6)
+    engine = FdiEngine(cfg)
+    results = feed(engine, sim)
+    after = [(j, r) for j, r in enumerate(results) if sim.t[j] > START + 0.2]
+    Hh = np.delete(cfg.geometry.H, 1, axis=0)
+    cov = SIGMA**2 * np.linalg.inv(Hh.T @ Hh)
+    for j, r in after:
+        np.testing.assert_allclose(r.rate_covariance, cov)
+        e = r.rate - sim.truth[j]
+        assert e @ np.linalg.solve(cov, e) < stats.chi2.isf(1e-6, 3)
+    # while the fault was detected but not yet isolated, no rate went out
+    during = [r for r in results if r.detected]
+    assert during and all(r.rate is None for r in during)
+
+
+def test_sequential_faults_six_to_four_then_detection_only() -> None:
+    cfg = config("dodecahedron6")
+    faults = [Fault("gyro_2", "bias", 1.0, 30 * SIGMA), Fault("gyro_5", "bias", 2.0, 30 * SIGMA),
+              Fault("gyro_3", "bias", 3.0, 30 * SIGMA)]
+    engine = FdiEngine(cfg)
+    results = feed(engine, run_sim(cfg.geometry, faults, seed=7, duration=4.5))
+    modes = []
+    for r in results:
+        if not modes or modes[-1] != r.mode:
+            modes.append(r.mode)
+    assert modes == ["double_isolation", "single_isolation", "detection_only"]
+    assert [s for _, s in _isolations(results)] == [("gyro_2",), ("gyro_5",)]
+    kinds_after_3 = [k for t, k, _ in events_of(results) if t >= 3.0]
+    assert kinds_after_3 == ["detected", "ambiguous"]  # 4 sensors: detected, not isolated
+    # four sensors left: any of them explains the fault
+    assert engine.states == ("suspect", EXCLUDED, "suspect", "suspect", EXCLUDED, "suspect")
+
+
+def test_no_false_alarm_right_after_an_exclusion() -> None:
+    """The window is re-projected on the remaining sensors: the old faulty data is gone."""
+    cfg = config("dodecahedron6")
+    sim = run_sim(cfg.geometry, [Fault("gyro_6", "bias", START, 200 * SIGMA)], seed=8)
+    results = feed(FdiEngine(cfg), sim)
+    assert [k for _, k, _ in events_of(results)] == ["detected", "isolated"]
+
+
+def test_bad_epochs_are_rejected_and_counted_without_touching_the_state() -> None:
+    cfg = config("cone5")
+    engine = FdiEngine(cfg)
+    m = np.zeros(5)
+    assert engine.step_array(T0_NS, m).accepted
+    assert not engine.step_array(T0_NS, m).accepted  # duplicate
+    assert not engine.step_array(T0_NS - 1, m).accepted  # backwards
+    assert not engine.step_array(0, m).accepted  # zero
+    bad = m.copy()
+    bad[2] = np.nan
+    r = engine.step_array(T0_NS + 10, bad)
+    assert not r.accepted and "gyro_3" in r.reason and r.rate is None
+    r = engine.step(T0_NS + 20, {"gyro_1": 0.0, "nope": 1.0})
+    assert not r.accepted and "nope" in r.reason
+    assert engine.rejected == {"duplicate_stamp": 1, "stamp_backwards": 1, "bad_stamp": 1,
+                               "missing": 1, "unknown_name": 1}
+    r = engine.step(T0_NS + 30, {s: 0.0 for s in reversed(cfg.sensor_ids)})
+    assert r.accepted and r.rate is not None
+    assert engine.summary()["samples"] == 7
+
+
+def test_engine_is_deterministic() -> None:
+    cfg = config("dodecahedron6")
+    sim = run_sim(cfg.geometry, CASE_E, seed=9)
+    a, b = FdiEngine(cfg), FdiEngine(cfg)
+    ra, rb = feed(a, sim), feed(b, sim)
+    assert a.summary() == b.summary()
+    for x, y in zip(ra, rb, strict=True):
+        assert (x.rate is None and y.rate is None) or np.array_equal(x.rate, y.rate)
