@@ -14,36 +14,47 @@ from skewed_imu_fdi.core.sensor_model import Motion
 @pytest.mark.parametrize("name", ["dodecahedron6", "cone5"])
 @pytest.mark.parametrize("detector", ["mvt", "glt"])
 def test_false_alarm_rate_of_every_test_matches_its_probability(name: str, detector: str) -> None:
-    """Healthy data, α = 0.05: each hypothesis' statistic exceeds its threshold on 5% of
-    independent epochs (one per window), within a binomial tolerance of 4.5 sigma."""
+    """Healthy data, α = 0.05 split between the window test and the snapshot test: each
+    hypothesis' statistic exceeds its threshold on α/2 of independent epochs (one per window),
+    within a binomial tolerance of 4.5 sigma, and the detector fires on at most α of them."""
     alpha, k = 0.05, 8
     cfg = config(name, detector=detector, window=k, false_alarm_probability=alpha,
                  confirm_epochs=10**5, ambiguity_epochs=10**6)
     engine = FdiEngine(cfg)
     sim = run_sim(cfg.geometry, seed=11, duration=120.0, rate_hz=200.0)
-    exceed = np.zeros(len(engine.bank.hypotheses))
-    trials = 0
+    n_h = len(engine.bank.hypotheses)
+    exceed_window, exceed_snapshot = np.zeros(n_h), np.zeros(n_h)
+    detections = trials = 0
     for j in range(sim.t.size):
         engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
         if j >= k and (j + 1) % k == 0:  # disjoint windows: independent samples
-            exceed += engine.last_statistics > engine.bank.thresholds
+            thr = engine.bank.thresholds
+            exceed_window += engine.last_statistics > thr
+            exceed_snapshot += engine.last_snapshot_statistics > thr
+            detections += engine.last_decision.detected
             trials += 1
     assert engine.excluded == []  # nothing isolated: the bank is the same throughout
-    tol = 4.5 * np.sqrt(trials * alpha * (1 - alpha))
-    counts = dict(zip(engine.hypothesis_names(), exceed.astype(int).tolist(), strict=True))
+    p = alpha / 2
+    tol = 4.5 * np.sqrt(trials * p * (1 - p))
     testable = engine.bank.dof > 0  # a hypothesis with no parity relation left cannot reject
     assert testable.sum() == (22 if name == "dodecahedron6" else 6)
-    assert np.all(np.abs(exceed[testable] - alpha * trials) < tol), (trials, counts)
-    assert np.all(exceed[~testable] == 0)
+    for exceed in (exceed_window, exceed_snapshot):
+        counts = dict(zip(engine.hypothesis_names(), exceed.astype(int).tolist(), strict=True))
+        assert np.all(np.abs(exceed[testable] - p * trials) < tol), (trials, counts)
+        assert np.all(exceed[~testable] == 0)
+    assert p * trials - tol < detections < alpha * trials + tol
 
 
 def test_thresholds_come_from_the_chi_square_quantiles() -> None:
     cfg = config("dodecahedron6")
     bank = FdiEngine(cfg).bank
-    assert bank.thresholds[0] == pytest.approx(stats.chi2.isf(1e-8, 3))
+    # 1e-8 per epoch, half to the window test and half to the snapshot test
+    assert bank.thresholds[0] == pytest.approx(stats.chi2.isf(0.5e-8, 3))
     sizes = bank.sizes
-    assert np.allclose(bank.thresholds[sizes == 1], stats.chi2.isf(1e-8, 2))
-    assert np.allclose(bank.thresholds[sizes == 2], stats.chi2.isf(1e-8, 1))
+    assert np.allclose(bank.thresholds[sizes == 1], stats.chi2.isf(0.5e-8, 2))
+    assert np.allclose(bank.thresholds[sizes == 2], stats.chi2.isf(0.5e-8, 1))
+    plain = FdiEngine(config("dodecahedron6", snapshot_test=False)).bank
+    assert plain.thresholds[0] == pytest.approx(stats.chi2.isf(1e-8, 3))
     assert len(bank.hypotheses) == 1 + 6 + 15
 
 

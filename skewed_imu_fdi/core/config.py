@@ -75,6 +75,10 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("clear_epochs", "integer", 0,
               "quiet epochs after which an unisolated detection is cleared (0 = window)",
               minimum=0, maximum=1000000),
+    ParamSpec("snapshot_test", "bool", True,
+              "also test every epoch on its own (k = 1), so that a large fault is caught at "
+              "its first sample; the window and the snapshot test each get half of "
+              "false_alarm_probability"),
     ParamSpec("withhold_rate_on_detection", "bool", True,
               "publish no rate while a detected fault is not yet isolated"),
     ParamSpec("compensation", "string", "auto",

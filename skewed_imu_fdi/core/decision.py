@@ -117,20 +117,17 @@ class HypothesisBank:
             dfi = np.where(self._glt_colnorm2 > 0, proj**2 / self._glt_colnorm2, 0.0)
         return dfi * (k / (sigma * sigma))
 
-    def glt_detection(self, z_mean: np.ndarray, k: int, sigma: float) -> float:
-        p = self.parity_mean(z_mean)
-        return float(p @ self._VVt_inv @ p) * k / (sigma * sigma)
-
-    def decide_mvt(self, T: np.ndarray) -> Decision:
+    def decide_mvt(self, rejected: np.ndarray) -> Decision:
         """Detection by the full test; isolation by the smallest consistent hypotheses.
 
-        Tests without a parity relation left (χ² with 0 degrees of freedom) cannot reject,
-        so they count as consistent: with four sensors every single fault explains the
-        data, which is the honest answer 'ambiguous'.
+        `rejected[i]` says whether hypothesis i's test exceeds its threshold (in any of the
+        engine's windows). Tests without a parity relation left (χ² with 0 degrees of
+        freedom) cannot reject, so they count as consistent: with four sensors every single
+        fault explains the data, which is the honest answer 'ambiguous'.
         """
-        if not self.can_detect or T[0] <= self.thresholds[0]:
+        if not self.can_detect or not rejected[0]:
             return Decision(False, (), None)
-        ok = self.thresholds >= T
+        ok = ~rejected
         ok[0] = False
         for size in range(1, int(self.sizes.max(initial=0)) + 1):
             idx = np.flatnonzero(ok & (self.sizes == size))
@@ -139,9 +136,9 @@ class HypothesisBank:
                 return Decision(True, cons, cons[0] if len(cons) == 1 else None)
         return Decision(True, (), None)
 
-    def decide_glt(self, T: np.ndarray, dfi: np.ndarray) -> Decision:
+    def decide_glt(self, rejected: np.ndarray, dfi: np.ndarray) -> Decision:
         """GLT: detect with the full test, isolate argmax DFI (a single-fault rule)."""
-        if not self.can_detect or T[0] <= self.thresholds[0]:
+        if not self.can_detect or not rejected[0]:
             return Decision(False, (), None)
         if self.n_active < 5:
             # four sensors: DFI would name a sensor, but parity cannot tell them apart

@@ -45,6 +45,7 @@ class FdiConfig:
     ambiguity_epochs: int = 0
     clear_epochs: int = 0
     withhold_rate_on_detection: bool = True
+    snapshot_test: bool = True
     compensation: str = "auto"
     rates_topic: str = "imu_array/rates"
     warnings: tuple[str, ...] = field(default=(), compare=False)
@@ -177,6 +178,9 @@ class FdiEngine:
         self.n = n
         self.sigma = config.noise_stddev
         self.ambiguity_epochs = config.ambiguity_epochs or config.window
+        # two tests per hypothesis (window and this epoch): each gets half the probability
+        self._snapshot = config.snapshot_test and config.window > 1
+        self._alpha_split = 0.5 if self._snapshot else 1.0
         self.clear_epochs = config.clear_epochs or config.window
         self._banks: dict[tuple[int, ...], HypothesisBank] = {}
         self._rates: dict[tuple[int, ...], LeastSquaresRate] = {}
@@ -188,6 +192,7 @@ class FdiEngine:
         self.last_stamp_ns: int | None = None
         self.rejected: dict[str, int] = {}
         self.last_statistics: np.ndarray = np.zeros(0)
+        self.last_snapshot_statistics: np.ndarray = np.zeros(0)
         self.last_dfi: np.ndarray = np.zeros(0)
         self.last_decision = Decision(False, (), None)
         self._set_active(tuple(range(n)))
@@ -205,8 +210,8 @@ class FdiEngine:
                 self.geometry.H,
                 active,
                 max_faults=cfg.max_simultaneous_faults,
-                false_alarm_probability=cfg.false_alarm_probability,
-                isolation_probability=cfg.isolation_probability,
+                false_alarm_probability=cfg.false_alarm_probability * self._alpha_split,
+                isolation_probability=cfg.isolation_probability * self._alpha_split,
                 parity_design=cfg.parity_design,
                 misalignment_stddev=cfg.misalignment_stddev,
                 scale_factor_stddev=cfg.scale_factor_stddev,
@@ -279,16 +284,26 @@ class FdiEngine:
         r = m  # compensated readings (compensation hooks in here)
         ra = ma
         if bank.n_rows:
-            self._window.push(r, bank.project(ra))
+            z = bank.project(ra)
+            self._window.push(r, z)
             zbar = self._window.mean()
             k = self._window.count
-            T = bank.statistics(zbar, k, self.sigma)
+            sigma = self.sigma
+            T = bank.statistics(zbar, k, sigma)
+            rejected = bank.thresholds < T
+            snapshot = self._snapshot
+            if snapshot:
+                # the same tests on this epoch alone catch a large fault at its first sample
+                T1 = bank.statistics(z, 1, sigma)
+                rejected |= bank.thresholds < T1
+                self.last_snapshot_statistics = T1
             if self.config.detector == "glt":
-                dfi = bank.glt_dfi(zbar, k, self.sigma)
+                use_window = not snapshot or T[0] > bank.thresholds[0]
+                dfi = bank.glt_dfi(zbar, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
                 self.last_dfi = dfi
-                decision = bank.decide_glt(T, dfi)
+                decision = bank.decide_glt(rejected, dfi)
             else:
-                decision = bank.decide_mvt(T)
+                decision = bank.decide_mvt(rejected)
             self.last_statistics = T
             self._manage(decision, stamp_ns, events)
         else:
