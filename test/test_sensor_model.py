@@ -1,0 +1,141 @@
+"""Sensor and fault model (eq. (16)), scenarios from parameter files, real IMU motion."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from helpers import SIGMA, geometry_params
+from skewed_imu_fdi.core.config import ConfigError
+from skewed_imu_fdi.core.geometry import Geometry
+from skewed_imu_fdi.core.sensor_model import (
+    Fault,
+    Motion,
+    SensorErrors,
+    effective_axes,
+    perpendicular_frames,
+    simulate,
+)
+from skewed_imu_fdi.scenario import Scenario
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _geometry() -> Geometry:
+    p = geometry_params("dodecahedron6")
+    return Geometry.from_parameters(p["sensor_ids"], p["sensor_axes"])
+
+
+def test_effective_axes_follow_eq_16() -> None:
+    g = _geometry()
+    err = SensorErrors.draw(6, np.random.default_rng(1), 3e-3, 1e-3, 0.0)
+    U = perpendicular_frames(g.H)
+    np.testing.assert_allclose(np.einsum("ijk,ik->ij", U, g.H), 0.0, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(U, axis=2), 1.0)
+    He = effective_axes(g.H, err)
+    for i in range(6):
+        want = (1 + err.scale_factor[i]) * (g.H[i] + err.misalignment[i] @ U[i])
+        np.testing.assert_allclose(He[i], want)
+
+
+def test_readings_are_the_model_plus_white_noise() -> None:
+    g = _geometry()
+    err = SensorErrors.draw(6, np.random.default_rng(2), 3e-3, 1e-3, 1e-6)
+    motion = Motion("sinusoid", amplitude=(1.0, 0.5, 0.2), frequency=(0.5, 0.2, 0.1))
+    sim = simulate(g, rate_hz=100, duration=50, noise_stddev=SIGMA, errors=err, motion=motion,
+                   rng=np.random.default_rng(3))
+    resid = sim.readings - sim.truth @ effective_axes(g.H, err).T - err.bias
+    assert resid.std() == pytest.approx(SIGMA, rel=0.02)
+    assert abs(resid.mean()) < 5 * SIGMA / np.sqrt(resid.size)
+
+
+@pytest.mark.parametrize(
+    ("kind", "magnitude"),
+    [("bias", 5e-6), ("ramp", 2e-6), ("stuck", 0.0), ("noise", 5e-6), ("intermittent", 1e-4),
+     ("scale", 0.01)],
+)
+def test_each_fault_kind_changes_only_its_sensor_while_on(kind: str, magnitude: float) -> None:
+    g = _geometry()
+    motion = Motion("sinusoid", amplitude=(1.0, 0.5, 0.2), frequency=(0.5, 0.2, 0.1))
+    kw = dict(rate_hz=100, duration=4, noise_stddev=SIGMA, errors=SensorErrors.none(6),
+              motion=motion)
+    clean = simulate(g, rng=np.random.default_rng(4), **kw)
+    faulty = simulate(g, faults=[Fault("gyro_2", kind, 1.0, magnitude, end=3.0, duty=0.3)],
+                      rng=np.random.default_rng(4), **kw)
+    d = faulty.readings - clean.readings
+    np.testing.assert_array_equal(np.delete(d, 1, axis=1), 0.0)
+    before, during, after = sim_slices(clean.t)
+    assert np.all(d[before, 1] == 0) and np.all(d[after, 1] == 0)
+    assert np.any(d[during, 1] != 0)
+    assert faulty.faulty[during, 1].all() and not faulty.faulty[before, 1].any()
+    if kind == "stuck":
+        assert np.unique(faulty.readings[during, 1]).size == 1
+    if kind == "ramp":
+        np.testing.assert_allclose(d[during, 1], magnitude * (clean.t[during] - 1.0), atol=1e-18)
+
+
+def sim_slices(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return t < 1.0, (t >= 1.0) & (t < 3.0), t >= 3.0
+
+
+def test_motion_from_a_real_imu_recording(shared_dir: Path) -> None:
+    from skewed_imu_fdi.bagio import read_imu_angular_velocity
+
+    bag = shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+    t, w = read_imu_angular_velocity(bag)
+    assert t.size == 2144 and np.all(np.isfinite(w))
+    motion = Motion("recording", recording=(t, w))
+    ts = np.arange(0, 30, 0.005)  # resampled to 200 Hz
+    wr = motion.rate(ts)
+    # linear interpolation of the recording (Earth rate on top)
+    j = 500
+    tt = ts[j]
+    k = np.searchsorted(t - t[0], tt)
+    lo, hi = (t - t[0])[k - 1], (t - t[0])[k]
+    expected = w[k - 1] + (w[k] - w[k - 1]) * (tt - lo) / (hi - lo)
+    np.testing.assert_allclose(wr[j], expected, atol=1e-4)
+    assert np.abs(wr).max() > 5.0  # hand-held motion: several rad/s
+
+
+def test_scenario_file_with_a_recording_motion(tmp_path: Path, shared_dir: Path) -> None:
+    bag = shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+    params = {**geometry_params("cone5"), "noise_stddev": 1e-4, "motion": "recording",
+              "motion_bag": str(bag), "duration": 2.0, "rate_hz": 100.0}
+    sc, warnings = Scenario.from_parameters(params)
+    assert warnings == []
+    sim = sc.run()
+    assert sim.readings.shape == (200, 5)
+    assert np.abs(sim.truth).max() > 0.1
+
+
+@pytest.mark.parametrize(
+    ("override", "needle"),
+    [
+        ({"fault_sensors": ["gyro_1"], "fault_kinds": ["bias"], "fault_starts": [1.0]},
+         "'fault_magnitudes' has 0 entries"),
+        ({"fault_sensors": ["gyro_9"], "fault_kinds": ["bias"], "fault_starts": [1.0],
+          "fault_magnitudes": [1.0]}, "not in sensor_ids"),
+        ({"fault_sensors": ["gyro_1"], "fault_kinds": ["melt"], "fault_starts": [1.0],
+          "fault_magnitudes": [1.0]}, "fault kind 'melt' unknown"),
+        ({"motion": "recording"}, "needs parameter 'motion_bag'"),
+        ({"motion": "recording", "motion_bag": "/nonexistent.bag"}, "motion_bag: bag not found"),
+        ({"motion_amplitude": [1.0, 2.0]}, "needs 3 values"),
+        ({"rate_hz": -5.0}, "'rate_hz' is -5.0"),
+    ],
+)
+def test_bad_scenarios(override: dict, needle: str) -> None:
+    params = {**geometry_params("cone5"), "noise_stddev": 1e-4, **override}
+    with pytest.raises(ConfigError, match=needle):
+        Scenario.from_parameters(params)
+
+
+def test_scenario_is_seeded() -> None:
+    params = {**geometry_params("cone5"), "noise_stddev": 1e-4, "bias_stddev": 1e-5,
+              "seed": 5, "duration": 1.0}
+    a, _ = Scenario.from_parameters(params)
+    b, _ = Scenario.from_parameters(params)
+    np.testing.assert_array_equal(a.run().readings, b.run().readings)
+    c, _ = Scenario.from_parameters({**params, "seed": 6})
+    assert not np.array_equal(a.run().readings, c.run().readings)
