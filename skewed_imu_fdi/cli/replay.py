@@ -16,26 +16,19 @@ from typing import Any
 
 import numpy as np
 
-from ..bagio import (
-    DIAGNOSTIC_ARRAY_TYPE,
-    IMU_TYPE,
-    BagError,
-    BagWriter,
-    diagnostic_array,
-    imu,
-    read_rates,
-)
+from ..bagio import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, BagError, BagWriter, read_rates
 from ..core.config import ConfigError
-from ..core.engine import FdiConfig, FdiEngine, StepResult
+from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
-from ..reporting import DiagnosticsSchedule, diagnostic_statuses
+from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, FdiOutputs
+from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
 from ..scenario import SCENARIO_PARAMETERS
 from .common import fail, load_params
 
 PROG = "replay"
-NODE_PARAMETERS = ("diagnostics_rate", "stale_timeout", "qos_depth")
-IMU_TOPIC = "fdi/imu"
-DIAGNOSTICS_TOPIC = "/diagnostics"
+#: fdi_node's and simulator_node's own parameters: not the engine's, ignored here.
+NODE_PARAMETERS = tuple(dict.fromkeys(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES))
+__all__ = ["DIAGNOSTICS_TOPIC", "IMU_TOPIC", "NODE_PARAMETERS", "ReplayResult", "replay"]
 
 
 @dataclass
@@ -80,27 +73,17 @@ def replay(
             f"the parameters {', '.join(config.sensor_ids)}"
         )
     engine = FdiEngine(config)
-    schedule = DiagnosticsSchedule(diagnostics_rate)
     result = ReplayResult(summary={})
     writer = BagWriter(output, overwrite=overwrite) if output is not None else None
     input_problems = 0
 
-    def emit(bag: BagWriter | None, res: StepResult, problem: str) -> None:
-        if bag is None:
-            return
-        if res.rate is not None:
-            bag.write(IMU_TOPIC, res.stamp_ns,
-                      imu(res.stamp_ns, config.frame_id, res.rate, res.rate_covariance.ravel()))
-        if schedule.due(res.stamp_ns, bool(res.events)):
-            statuses = diagnostic_statuses(engine, node_name, input_problem=problem)
-            bag.write(DIAGNOSTICS_TOPIC, res.stamp_ns,
-                      diagnostic_array(res.stamp_ns, [tuple(vars(s).values()) for s in statuses]))
-
     def run(bag: BagWriter | None) -> None:
         nonlocal input_problems
+        outputs = None
         if bag is not None:
             bag.add_topic(IMU_TOPIC, IMU_TYPE)
             bag.add_topic(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY_TYPE)
+            outputs = FdiOutputs(engine, node_name, bag, diagnostics_rate)
         for stamp_ns, names, values in epochs:
             m, problem, kind = mapper.to_array(names, values)
             if m is None:
@@ -111,7 +94,8 @@ def replay(
                 input_problems += 1
             if keep_rates and res.rate is not None:
                 result.rates.append((res.stamp_ns, res.rate))
-            emit(bag, res, res.reason)
+            if outputs is not None:
+                outputs.epoch(res)
 
     if writer is not None:
         with writer as bag:

@@ -28,6 +28,7 @@ from ..bagio import (
     joint_state,
 )
 from ..core.config import ConfigError
+from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
 from ..scenario import Scenario
 from .common import fail, load_params
 from .replay import write_json
@@ -43,8 +44,8 @@ def load_scenario(
 ) -> tuple[Scenario, list[str]]:
     params = load_params(path, [node_name, "simulate"])
     return Scenario.from_parameters(params, base_dir=Path(path).resolve().parent,
-                                    ignore=("diagnostics_rate", "stale_timeout", "qos_depth",
-                                            "exit_when_done"))
+                                    ignore=FDI_NODE_PARAMETER_NAMES
+                                    + SIMULATOR_NODE_PARAMETER_NAMES)
 
 
 def fault_statuses(scenario: Scenario, t: float) -> list[tuple[int, str, str, str, list]]:
@@ -57,6 +58,25 @@ def fault_statuses(scenario: Scenario, t: float) -> list[tuple[int, str, str, st
                   ("end", "never" if f.end is None else f"{scenario.start_time + f.end:.9f}")]
         out.append((2 if active else 0, f"simulator: {f.sensor}",
                     f"{f.kind} fault {'active' if active else 'inactive'}", f.sensor, values))
+    return out
+
+
+def fault_report_samples(scenario: Scenario, t: np.ndarray) -> list[int]:
+    """The samples at which sim/faults is sent: about once a second and at every fault
+    start (none without faults). Shared by `simulate` and `simulator_node`."""
+    if not scenario.faults:
+        return []
+    fault_times = sorted({f.start for f in scenario.faults})
+    next_fault = 0
+    next_second = 0.0
+    out = []
+    for j, tj in enumerate(t.tolist()):
+        starts_now = next_fault < len(fault_times) and tj >= fault_times[next_fault]
+        if tj >= next_second or starts_now:
+            out.append(j)
+            next_second = np.floor(tj) + 1.0
+            while next_fault < len(fault_times) and tj >= fault_times[next_fault]:
+                next_fault += 1
     return out
 
 
@@ -88,23 +108,17 @@ def write_scenario_bag(scenario: Scenario, output: Path, *, overwrite: bool = Fa
     ids = list(scenario.geometry.sensor_ids)
     frame = scenario.frame_id
     zero_cov = np.zeros(9)
-    fault_times = sorted({f.start for f in scenario.faults})
-    next_fault = 0
-    next_second = 0.0
+    reports = set(fault_report_samples(scenario, sim.t))
     with BagWriter(output, overwrite=overwrite) as bag:
         bag.add_topic(RATES_TOPIC, JOINT_STATE_TYPE)
         bag.add_topic(TRUTH_TOPIC, IMU_TYPE)
         bag.add_topic(FAULTS_TOPIC, DIAGNOSTIC_ARRAY_TYPE)
         for j, ns in enumerate(stamps.tolist()):
-            t = float(sim.t[j])
             bag.write(RATES_TOPIC, ns, joint_state(ns, frame, ids, sim.readings[j]))
             bag.write(TRUTH_TOPIC, ns, imu(ns, frame, sim.truth[j], zero_cov))
-            starts_now = next_fault < len(fault_times) and t >= fault_times[next_fault]
-            if scenario.faults and (t >= next_second or starts_now):
-                bag.write(FAULTS_TOPIC, ns, diagnostic_array(ns, fault_statuses(scenario, t)))
-                next_second = np.floor(t) + 1.0
-                while next_fault < len(fault_times) and t >= fault_times[next_fault]:
-                    next_fault += 1
+            if j in reports:
+                bag.write(FAULTS_TOPIC, ns,
+                          diagnostic_array(ns, fault_statuses(scenario, float(sim.t[j]))))
     return len(stamps)
 
 

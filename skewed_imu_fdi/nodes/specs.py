@@ -1,0 +1,42 @@
+"""The nodes' own parameters (besides the engine's and the scenario's tables in core/config.py
+and scenario.py), as ParamSpec tables. Pure Python: replay and simulate import the names so
+that a parameter file shared with the nodes gives them no 'unknown parameter' warning.
+"""
+
+from __future__ import annotations
+
+from ..core.config import ParamSpec
+
+FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("diagnostics_rate", "double", 10.0,
+              "/diagnostics publications per second of stamp time (plus one at once on every "
+              "event, and from a wall-clock timer while the input is silent)",
+              minimum=0.0, maximum=1000.0, exclusive_minimum=True, read_only=False),
+    ParamSpec("stale_timeout", "double", 0.5,
+              "wall-clock seconds without a finite reading after which a sensor is STALE",
+              minimum=0.0, maximum=3600.0, exclusive_minimum=True, read_only=False),
+    ParamSpec("qos_depth", "integer", 1000,
+              "history depth of the imu_array/rates subscription (best effort, keep last)",
+              minimum=1, maximum=100000),
+    ParamSpec("events_file", "string", "",
+              "write the events JSON (the format of replay --events) here on shutdown "
+              "('' = do not)", read_only=False),
+)
+
+SIMULATOR_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("qos_depth", "integer", 1000,
+              "history depth of the publishers (reliable, keep last)", minimum=1,
+              maximum=100000),
+    ParamSpec("wait_for_subscribers", "integer", 0,
+              "before the first sample, wait until imu_array/rates has this many subscriptions "
+              "and sim/truth and sim/faults one each (0 = start at once)",
+              minimum=0, maximum=1000),
+    ParamSpec("wait_timeout", "double", 30.0,
+              "longest wait for the subscribers, s; then the run starts anyway, with a warning",
+              minimum=0.0, maximum=3600.0),
+    ParamSpec("exit_when_done", "bool", True,
+              "exit (status 0) when the duration ends; false: stay up, publishing nothing"),
+)
+
+FDI_NODE_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in FDI_NODE_PARAMETERS)
+SIMULATOR_NODE_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in SIMULATOR_NODE_PARAMETERS)
