@@ -36,6 +36,9 @@ setup(
         "console_scripts": [
             "simulate = skewed_imu_fdi.cli.simulate:main",
             "replay = skewed_imu_fdi.cli.replay:main",
+            "simulator_node = skewed_imu_fdi.nodes.simulator_node:main",
+            "fdi_node = skewed_imu_fdi.nodes.fdi_node:main",
+            "record = skewed_imu_fdi.nodes.record:main",
         ],
     },
 )

@@ -1,0 +1,126 @@
+"""What the nodes share: start-up and shutdown in the demo_nodes_py way (clean exit on Ctrl-C
+and SIGTERM, a one-line error and a non-zero status for bad parameters), message classes by
+type name, and CDR bytes of the package's `rosbags` messages for raw publishing.
+
+Publishing the bytes that :mod:`..bagio` makes (rather than building rclpy messages) means
+fdi_node publishes exactly what replay writes, and simulator_node exactly what simulate
+writes.
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from .. import bagio
+from ..core.config import ConfigError
+
+EXIT_CONFIG = 2  # bad parameters (the status argparse uses for bad arguments)
+
+# bagio's fast Imu encoder where this version of bagio has it, else rosbags' serializer:
+# the same bytes either way.
+_encode_imu: Callable[..., bytes] | None = getattr(bagio, "encode_imu", None)
+
+
+def cdr(msg: Any) -> bytes:
+    """CDR bytes of a `rosbags` message (what rmw publishes and bags hold)."""
+    return bytes(bagio.TYPESTORE.serialize_cdr(msg, msg.__msgtype__))
+
+
+def imu_cdr(
+    stamp_ns: int, frame_id: str, rate: np.ndarray, covariance: np.ndarray
+) -> bytes:
+    """CDR bytes of ``bagio.imu(stamp_ns, frame_id, rate, covariance)``."""
+    if _encode_imu is not None:
+        return _encode_imu(stamp_ns, frame_id, rate, covariance)
+    return cdr(bagio.imu(stamp_ns, frame_id, rate, covariance))
+
+
+def message_class(type_name: str) -> Any:
+    """The rclpy message class of 'pkg/msg/Name'."""
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def one_line(text: object) -> str:
+    """An rcl error as one readable line (without its C source locations)."""
+    s = " ".join(str(text).split())
+    s = re.sub(r",? at /\S+:\d+", "", s)
+    return s
+
+
+def params_file_dir(args: Sequence[str] | None) -> Path | None:
+    """Folder of the last ``--params-file`` in the ROS arguments (for relative paths in it)."""
+    argv = list(sys.argv if args is None else args)
+    found = None
+    for i, a in enumerate(argv[:-1]):
+        if a == "--params-file":
+            found = argv[i + 1]
+    return Path(found).resolve().parent if found else None
+
+
+def _no_keyboard_interrupt(signum: int, frame: object) -> None:
+    """Python's half of SIGINT: nothing (rclpy's half shuts the context down)."""
+
+
+def quiet_sigint() -> None:
+    """Make Ctrl-C shut rclpy down without a KeyboardInterrupt.
+
+    rclpy's signal handler (installed by ``rclpy.init``) shuts the context down, so that
+    spinning ends with ExternalShutdownException between callbacks, and then chains to the
+    handler that was there before, Python's, which would raise KeyboardInterrupt wherever the
+    main thread is, possibly in the middle of a callback writing a bag. Installed before
+    ``rclpy.init``, this no-op is what rclpy chains to.
+    """
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, _no_keyboard_interrupt)
+
+
+def run_node(
+    prog: str,
+    factory: Callable[[], Node],
+    args: Sequence[str] | None = None,
+    *,
+    until: Callable[[Node], bool] | None = None,
+) -> int:
+    """Init rclpy, build the node, spin it until shutdown (or until `until(node)` is true),
+    then call its ``finish()`` if it has one. Returns the exit status."""
+    quiet_sigint()
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:
+        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+        return EXIT_CONFIG
+    node: Node | None = None
+    status = 0
+    try:
+        node = factory()
+        if until is None:
+            rclpy.spin(node)
+        else:
+            while rclpy.ok() and not until(node):
+                rclpy.spin_once(node, timeout_sec=0.1)
+    except ConfigError as exc:
+        print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
+        status = EXIT_CONFIG
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            finish = getattr(node, "finish", None)
+            if finish is not None:
+                finish()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

@@ -1,0 +1,235 @@
+"""fdi_node: compensation filtering, detection, isolation and reconfiguration, live.
+
+    ros2 run skewed_imu_fdi fdi_node --ros-args --params-file PARAMS.yaml
+
+Subscribes to ``imu_array/rates`` (sensor_msgs/JointState), runs every epoch through the
+same :class:`FdiEngine` as ``replay`` and publishes ``fdi/imu`` (sensor_msgs/Imu, the
+reconfigured rate) and ``/diagnostics`` through the same :class:`FdiOutputs`, so a bag
+streamed to this node and the same bag replayed give the same events and messages.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from sensor_msgs.msg import Imu, JointState
+
+from ..cli.replay import write_json
+from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
+from ..core.engine import FdiConfig, FdiEngine, StepResult
+from ..core.inputs import NameMapper
+from ..core.reconfiguration import MODES
+from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, FdiOutputs
+from ..reporting import event_text
+from ..scenario import SCENARIO_PARAMETERS
+from .common import cdr, imu_cdr, run_node
+from .params import declare, unknown_overrides
+from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
+
+NODE_NAME = "fdi_node"
+
+
+def rates_qos(depth: int) -> QoSProfile:
+    """The imu_array/rates subscription: BEST_EFFORT, KEEP_LAST(depth), VOLATILE.
+
+    Why: a subscription matches a publisher only if it asks for no more than the publisher
+    offers. A RELIABLE subscription would not match a best-effort driver at all (rmw reports
+    incompatible QoS and no data flows), whereas a BEST_EFFORT one matches both reliable and
+    best-effort publishers. Between a reliable publisher and this subscription the link is
+    best effort: nothing is re-sent, so an epoch can only be lost if it never reaches this
+    process (on loopback or shared memory, practically never) or if this node falls `depth`
+    epochs behind. The deep KEEP_LAST history covers the second: 1000 epochs are a second at
+    1 kHz, far more than any executor stall. A best-effort reading is never worse than no
+    reading here: the engine counts gaps and duplicates by stamp. Users who want a RELIABLE
+    (or KEEP_ALL) subscription for a reliable driver can set it with
+    ``qos_overrides./imu_array/rates.subscription.reliability`` in the parameter file.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+class _Publishers:
+    """FdiOutputs' sink: serializes the package's messages and publishes the bytes."""
+
+    def __init__(self, node: Node) -> None:
+        self.imu = node.create_publisher(Imu, IMU_TOPIC, 100)
+        self.diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+
+    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        pub = self.imu if topic == IMU_TOPIC else self.diagnostics
+        pub.publish(cdr(msg))
+
+    def write_imu(
+        self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
+    ) -> None:
+        self.imu.publish(imu_cdr(stamp_ns, frame_id, rate, cov))
+
+
+class FdiNode(Node):
+    """The FDI engine behind a JointState subscription, an Imu and a diagnostics publisher."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        values = declare(
+            self, SHARED_PARAMETERS + FDI_PARAMETERS + FDI_NODE_PARAMETERS, self._on_change
+        )
+        node_values = {s.name: values.pop(s.name, s.default) for s in FDI_NODE_PARAMETERS}
+        self.config = FdiConfig.from_parameters(values)  # ConfigError: caught by main
+        log = self.get_logger()
+        for w in self.config.warnings:
+            log.warning(w)
+        known = [s.name for s in SCENARIO_PARAMETERS] + list(SIMULATOR_NODE_PARAMETER_NAMES)
+        for name in unknown_overrides(self, known + ["use_sim_time"]):
+            log.warning(f"unknown parameter '{name}' ignored")
+
+        self.engine = FdiEngine(self.config)
+        self.mapper = NameMapper(self.config.sensor_ids)
+        self.diagnostics_rate = float(node_values["diagnostics_rate"])
+        self.stale_timeout = float(node_values["stale_timeout"])
+        self.events_file = str(node_values["events_file"])
+        self._publishers_sink = _Publishers(self)
+        self.outputs = FdiOutputs(
+            self.engine, self.get_name(), self._publishers_sink, self.diagnostics_rate
+        )
+        self.received = 0
+        self._kinds_logged: set[str] = set()
+        self._mode = self.engine.mode
+        now = time.monotonic()
+        self._started = now
+        self._last_msg: float | None = None
+        self._last_seen = np.full(self.engine.n, now)  # a sensor never seen is stale too
+        self._last_diag = -np.inf
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(self._tick_period(), self._on_tick, clock=self._steady)
+        depth = int(node_values["qos_depth"])
+        self._subscription = self.create_subscription(
+            JointState, self.config.rates_topic, self._on_rates, rates_qos(depth),
+            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+        )
+        cfg = self.config
+        log.info(
+            f"{len(cfg.sensor_ids)} sensors ({', '.join(cfg.sensor_ids)}), detector "
+            f"{cfg.detector}, window {cfg.window}, compensation "
+            f"{'on' if cfg.compensation_enabled else 'off'}, mode {self.engine.mode}; "
+            f"listening on {self._subscription.topic_name} (best effort, depth {depth})"
+        )
+
+    # ------------------------------------------------------------------------------ input
+    def _on_rates(self, msg: JointState) -> None:
+        stamp = msg.header.stamp
+        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        now = time.monotonic()
+        self.received += 1
+        self._last_msg = now
+        m, problem, kind = self.mapper.to_array(msg.name, msg.velocity)
+        if m is None:
+            res = self.engine.reject(stamp_ns, problem, kind)
+        else:
+            self._last_seen[np.isfinite(m)] = now
+            res = self.engine.step_array(stamp_ns, m)
+        if self.outputs.epoch(res, stale=self._stale(now)):
+            self._last_diag = now
+        self._report(res)
+
+    def _report(self, res: StepResult) -> None:
+        """One log line per event, per change of redundancy mode and per rejected epoch
+        (the first of each kind at once, then at most one a second)."""
+        log = self.get_logger()
+        for ev in res.events:
+            log.warning(f"event: {event_text(ev)}")
+        if res.mode != self._mode:
+            log.warning(
+                f"redundancy mode: {self._mode} -> {res.mode} ({MODES[res.mode]}); excluded: "
+                f"{', '.join(self.engine.excluded_ids) or 'none'}"
+            )
+            self._mode = res.mode
+        if not res.accepted:
+            count = sum(self.engine.rejected.values())
+            text = f"rejected epoch at {res.stamp_ns * 1e-9:.6f} s: {res.reason} ({count} so far)"
+            new_kinds = self.engine.rejected.keys() - self._kinds_logged
+            if new_kinds:
+                self._kinds_logged |= new_kinds
+                log.warning(text)
+            else:
+                log.warning(text, throttle_duration_sec=1.0)
+
+    # ----------------------------------------------------------------------------- timers
+    def _tick_period(self) -> float:
+        return max(0.005, 0.25 / self.diagnostics_rate)
+
+    def _stale(self, now: float) -> frozenset[int]:
+        old = np.flatnonzero(now - self._last_seen > self.stale_timeout)
+        return frozenset(int(i) for i in old)
+
+    def _on_tick(self) -> None:
+        """Diagnostics from wall time when the input is silent (so STALE shows), at most
+        `diagnostics_rate` a second."""
+        now = time.monotonic()
+        if now - self._last_diag < 1.2 / self.diagnostics_rate:
+            return
+        since = now - (self._last_msg if self._last_msg is not None else self._started)
+        problem = ""
+        if since > self.stale_timeout:
+            problem = ("no input yet" if self._last_msg is None
+                       else f"no input for {since:.1f} s") + f" on {self.config.rates_topic}"
+        self.outputs.diagnostics(
+            self.get_clock().now().nanoseconds, stale=self._stale(now), input_problem=problem
+        )
+        self._last_diag = now
+
+    def _on_change(self, name: str, value: Any) -> None:
+        """Run-time changes of the writable parameters (validated before this is called)."""
+        if name == "diagnostics_rate":
+            self.diagnostics_rate = float(value)
+            self.outputs.set_diagnostics_rate(self.diagnostics_rate)
+            self._timer.cancel()
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(self._tick_period(), self._on_tick,
+                                            clock=self._steady)
+        elif name == "stale_timeout":
+            self.stale_timeout = float(value)
+        elif name == "events_file":
+            self.events_file = str(value)
+        self.get_logger().info(f"parameter {name} set to {value!r}")
+
+    # --------------------------------------------------------------------------- shutdown
+    def summary(self) -> dict[str, Any]:
+        """The events JSON (replay --events' format) plus the messages received."""
+        return {**self.engine.summary(), "received": self.received}
+
+    def finish(self) -> None:
+        """Write the events file, if one is set (called once, at shutdown)."""
+        if not self.events_file:
+            return
+        path = Path(self.events_file)
+        try:
+            write_json(path, self.summary())
+        except OSError as exc:
+            print(f"{self.get_name()}: error: cannot write {path}: {exc.strerror}",
+                  file=sys.stderr)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(NODE_NAME, FdiNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

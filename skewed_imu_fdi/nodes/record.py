@@ -1,0 +1,185 @@
+"""record: record live topics to a rosbag2 MCAP bag (metadata version 9).
+
+    record OUTPUT_BAG [--topics T ...] [--duration S] [--overwrite] [--ros-args ...]
+
+Subscribes in raw form (the CDR bytes, never deserialized) to each topic once it appears in
+the ROS graph with a publisher, with the message type the graph reports and a QoS that
+matches every publisher (as ``ros2 bag record`` does: reliable only if all publishers are,
+transient-local only if all are), and stores the publishers' offered QoS in metadata.yaml.
+Stops on Ctrl-C, SIGTERM or after --duration seconds, and then closes the bag properly; the
+bag appears at OUTPUT_BAG only once complete. An existing OUTPUT_BAG is left alone unless
+--overwrite is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import yaml
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.topic_endpoint_info import TopicEndpointInfo
+from rclpy.utilities import remove_ros_args
+
+from ..bagio import TYPESTORE, BagError, BagWriter
+from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC
+from .common import message_class, one_line, quiet_sigint
+
+PROG = "record"
+DEFAULT_TOPICS = ("imu_array/rates", "sim/truth", "sim/faults", IMU_TOPIC, DIAGNOSTICS_TOPIC)
+DEPTH = 1000
+
+
+def absolute(topic: str) -> str:
+    return "/" + topic.strip().lstrip("/")
+
+
+def _time(duration: Any) -> dict[str, int]:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def offered_qos_yaml(infos: Sequence[TopicEndpointInfo]) -> str:
+    """The publishers' QoS as rosbag2 stores it in metadata.yaml (version 9: named enums)."""
+    profiles = []
+    for info in infos:
+        q = info.qos_profile
+        profiles.append({
+            "history": q.history.name.lower(),
+            "depth": int(q.depth),
+            "reliability": q.reliability.name.lower(),
+            "durability": q.durability.name.lower(),
+            "deadline": _time(q.deadline),
+            "lifespan": _time(q.lifespan),
+            "liveliness": q.liveliness.name.lower(),
+            "liveliness_lease_duration": _time(q.liveliness_lease_duration),
+            "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions),
+        })
+    return yaml.safe_dump(profiles, sort_keys=False)
+
+
+def subscription_qos(infos: Sequence[TopicEndpointInfo]) -> QoSProfile:
+    """A QoS that every one of these publishers matches, losing as little as possible."""
+    reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+class Recorder(Node):
+    """Raw subscriptions to the wanted topics, written to an open BagWriter."""
+
+    def __init__(
+        self, bag: BagWriter, topics: Sequence[str], duration: float | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__("record", **kwargs)
+        self.bag = bag
+        self.pending = {absolute(t) for t in topics}
+        self.counts: dict[str, int] = {}
+        self.deadline = None if duration is None else time.monotonic() + duration
+        self._discovery = self.create_timer(0.05, self._discover)
+        self._discover()
+
+    @property
+    def done(self) -> bool:
+        return self.deadline is not None and time.monotonic() >= self.deadline
+
+    def _discover(self) -> None:
+        """Subscribe to the wanted topics that now have a publisher."""
+        if not self.pending:
+            return
+        types = dict(self.get_topic_names_and_types())
+        for topic in sorted(self.pending):
+            if topic not in types:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue  # only subscribers so far: the offered QoS is not known yet
+            self.pending.discard(topic)
+            msgtype = types[topic][0]
+            if len(types[topic]) > 1:
+                self.get_logger().warning(f"{topic} has several types; recording {msgtype}")
+            if msgtype not in TYPESTORE.types:
+                self.get_logger().error(f"{topic}: type {msgtype} unknown, not recorded")
+                continue
+            self.bag.add_topic(topic, msgtype, offered_qos_yaml(infos))
+            qos = subscription_qos(infos)
+            self.counts[topic] = 0
+            self.create_subscription(
+                message_class(msgtype), topic, partial(self._on_message, topic), qos, raw=True
+            )
+            self.get_logger().info(
+                f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
+                f"{qos.durability.name.lower()})"
+            )
+        if not self.pending:
+            self._discovery.cancel()
+            self.get_logger().info("all topics subscribed")
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
+        self.counts[topic] += 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_in = list(sys.argv if argv is None else [PROG, *argv])
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("output", type=Path, help="bag folder to create")
+    ap.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS),
+                    help=f"topics to record (default: {' '.join(DEFAULT_TOPICS)})")
+    ap.add_argument("--duration", type=float, help="stop after this many seconds")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    args = ap.parse_args(remove_ros_args(args_in)[1:])
+    if args.duration is not None and not args.duration > 0:
+        ap.error("--duration must be > 0")
+    try:
+        writer = BagWriter(args.output, overwrite=args.overwrite)
+    except BagError as exc:
+        hint = " (use --overwrite to replace it)" if "exists" in str(exc) else ""
+        print(f"{PROG}: error: {exc}{hint}", file=sys.stderr)
+        return 2
+    quiet_sigint()
+    try:
+        rclpy.init(args=args_in)
+    except RCLError as exc:
+        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
+        return 2
+    counts: dict[str, int] = {}
+    try:
+        with writer as bag:
+            node = Recorder(bag, args.topics, args.duration)
+            try:
+                while rclpy.ok() and not node.done:
+                    rclpy.spin_once(node, timeout_sec=0.1)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                pass
+            finally:
+                counts = dict(node.counts)
+                node.destroy_node()
+    except BagError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        rclpy.try_shutdown()
+    total = sum(counts.values())
+    detail = ", ".join(f"{t} {n}" for t, n in sorted(counts.items())) or "no topic appeared"
+    print(f"{PROG}: wrote {total} messages to {writer.path} ({detail})", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

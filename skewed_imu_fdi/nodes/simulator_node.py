@@ -1,0 +1,206 @@
+"""simulator_node: publishes the skewed gyro readings of a scenario, live.
+
+    ros2 run skewed_imu_fdi simulator_node --ros-args --params-file SCENARIO.yaml
+
+The run comes from :meth:`Scenario.run` (the sensor and fault model of ``simulate``) and is
+published at the scenario's rate: ``imu_array/rates`` (sensor_msgs/JointState), the true
+body rate on ``sim/truth`` (sensor_msgs/Imu) and the injected faults on ``sim/faults``
+(diagnostic_msgs/DiagnosticArray, about once a second and at every fault start). The
+messages are the bytes ``simulate`` writes, stamped from this node's clock: the first epoch
+at the clock's time when publishing starts, epoch j exactly j/rate_hz later. When the
+duration ends the node stops publishing and exits with status 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+
+from ..bagio import diagnostic_array, joint_state
+from ..cli.simulate import (
+    FAULTS_TOPIC,
+    RATES_TOPIC,
+    TRUTH_TOPIC,
+    fault_report_samples,
+    fault_statuses,
+)
+from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
+from ..scenario import SCENARIO_PARAMETERS, Scenario
+from .common import cdr, imu_cdr, params_file_dir, run_node
+from .params import declare, unknown_overrides
+from .specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETERS
+
+NODE_NAME = "simulator_node"
+ACK_TIMEOUT = 5.0  # s
+
+
+class SimulatorNode(Node):
+    """Precomputes a scenario, then publishes it on a wall-clock schedule from a thread."""
+
+    def __init__(
+        self, node_name: str = NODE_NAME, *, params_dir: Path | None = None, **kwargs: Any
+    ) -> None:
+        super().__init__(node_name, **kwargs)
+        values = declare(self, SHARED_PARAMETERS + SCENARIO_PARAMETERS + SIMULATOR_NODE_PARAMETERS)
+        own = {s.name: values.pop(s.name, s.default) for s in SIMULATOR_NODE_PARAMETERS}
+        self.scenario, warnings = Scenario.from_parameters(values, base_dir=params_dir)
+        log = self.get_logger()
+        for w in warnings:
+            log.warning(w)
+        known = [s.name for s in FDI_PARAMETERS] + list(FDI_NODE_PARAMETER_NAMES)
+        for name in unknown_overrides(self, known + ["use_sim_time"]):
+            log.warning(f"unknown parameter '{name}' ignored")
+        self.wait_for_subscribers = int(own["wait_for_subscribers"])
+        self.wait_timeout = float(own["wait_timeout"])
+        self.exit_when_done = bool(own["exit_when_done"])
+
+        self.sim = self.scenario.run()
+        self.offsets_ns = np.round(self.sim.t * 1e9).astype(np.int64)
+        self.reports = set(fault_report_samples(self.scenario, self.sim.t))
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=int(own["qos_depth"]),
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+        self.rates_pub = self.create_publisher(JointState, RATES_TOPIC, qos)
+        self.truth_pub = self.create_publisher(Imu, TRUTH_TOPIC, qos)
+        self.faults_pub = self.create_publisher(DiagnosticArray, FAULTS_TOPIC, 10)
+
+        self.published = 0
+        self.max_late = 0.0
+        self.start_ns: int | None = None
+        self.done = threading.Event()  # set when the run has ended (or was stopped)
+        self._stop = threading.Event()
+        sc = self.scenario
+        log.info(
+            f"{sc.geometry.n} gyros, {len(self.sim.t)} epochs at {sc.rate_hz:g} Hz "
+            f"({sc.duration:g} s), faults: "
+            + (", ".join(f"{f.kind} on {f.sensor} at {f.start:g} s" for f in sc.faults)
+               or "none")
+        )
+        self._thread = threading.Thread(target=self._run, name="simulator", daemon=True)
+        self._thread.start()
+
+    @property
+    def epochs(self) -> int:
+        return int(self.sim.t.size)
+
+    def finished(self) -> bool:
+        """True once the run is over and the node should exit."""
+        return self.done.is_set() and self.exit_when_done
+
+    # ------------------------------------------------------------------------- publishing
+    def _subscribers_ready(self) -> bool:
+        n = self.wait_for_subscribers
+        return (
+            self.rates_pub.get_subscription_count() >= n
+            and self.truth_pub.get_subscription_count() >= 1
+            and self.faults_pub.get_subscription_count() >= 1
+        )
+
+    def _wait_for_subscribers(self) -> None:
+        if self.wait_for_subscribers <= 0:
+            return
+        deadline = time.monotonic() + self.wait_timeout
+        while not self._subscribers_ready():
+            if self._stop.is_set():
+                return
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f"starting without all subscribers after {self.wait_timeout:g} s: "
+                    f"{RATES_TOPIC} has {self.rates_pub.get_subscription_count()}, "
+                    f"wanted {self.wait_for_subscribers}"
+                )
+                return
+            time.sleep(0.01)
+
+    def _run(self) -> None:
+        try:
+            self._wait_for_subscribers()
+            if not self._stop.is_set():
+                self._publish_all()
+        except Exception:
+            if self.context.ok() and not self._stop.is_set():
+                raise
+            # shut down while publishing (Ctrl-C, SIGTERM): nothing more to send
+        finally:
+            self.done.set()
+
+    def _publish_all(self) -> None:
+        """Publish epoch j at t0 + t_j of wall time; when late, publish at once (catching up)
+        instead of skipping, so every epoch goes out and the stamps stay exact."""
+        sc = self.scenario
+        sim = self.sim
+        ids = list(sc.geometry.sensor_ids)
+        frame = sc.frame_id
+        zero_cov = np.zeros(9)
+        start_ns = self.get_clock().now().nanoseconds
+        t0 = time.monotonic()
+        self.start_ns = start_ns
+        live = dataclasses.replace(sc, start_time=start_ns / 1e9)  # fault starts as stamps
+        self.get_logger().info(f"publishing {self.epochs} epochs from {start_ns * 1e-9:.3f} s")
+        t = sim.t.tolist()
+        offsets = self.offsets_ns.tolist()
+        for j in range(len(t)):
+            while True:
+                delay = t0 + t[j] - time.monotonic()
+                if delay <= 0 or self._stop.is_set():
+                    break
+                time.sleep(min(delay, 0.05))
+            if self._stop.is_set():
+                break
+            self.max_late = max(self.max_late, -delay)
+            ns = start_ns + offsets[j]
+            self.rates_pub.publish(cdr(joint_state(ns, frame, ids, sim.readings[j])))
+            self.truth_pub.publish(imu_cdr(ns, frame, sim.truth[j], zero_cov))
+            if j in self.reports:
+                self.faults_pub.publish(cdr(diagnostic_array(ns, fault_statuses(live, t[j]))))
+            self.published += 1
+        elapsed = time.monotonic() - t0
+        self.get_logger().info(
+            f"published {self.published} of {self.epochs} epochs in {elapsed:.2f} s (at worst "
+            f"{self.max_late * 1e3:.1f} ms behind schedule)"
+        )
+        # A reliable subscriber (record) may still miss the last epochs and need them again:
+        # the node stays until they are acknowledged. Fast DDS asks for acknowledgements with
+        # its heartbeat (every 3 s by default), so this can take that long.
+        for pub in (self.rates_pub, self.truth_pub, self.faults_pub):
+            if self._stop.is_set():
+                break
+            if not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT)):
+                self.get_logger().warning(
+                    f"{pub.topic_name}: not acknowledged by every reliable subscriber "
+                    f"within {ACK_TIMEOUT:g} s"
+                )
+
+    def finish(self) -> None:
+        """Stop the publishing thread (at shutdown)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    params_dir = params_file_dir(args)
+    return run_node(
+        NODE_NAME,
+        lambda: SimulatorNode(params_dir=params_dir),
+        args,
+        until=lambda node: node.finished(),  # type: ignore[attr-defined]
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
