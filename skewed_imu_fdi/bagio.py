@@ -19,6 +19,15 @@ Two things `rosbags` 0.11 does on its own that this module works around:
 * Its high-level ``AnyReader`` parses the embedded definitions of every topic and fails on the
   whole bag if one of them does not parse (service event types, for instance). Here only the
   definitions of the topics actually read are parsed, with the Jazzy store as the fallback.
+
+The two hot message types have specialised little-endian CDR codecs here, because rosbags'
+generic (de)serializers dominate replay's time: :func:`decode_joint_state` (used by
+:func:`read_rates`) and :func:`encode_imu` (used by :meth:`BagWriter.write_imu`). They
+produce exactly what rosbags produces, byte for byte and value for value, and anything they
+do not handle (big-endian or other encapsulations, a bag whose definition of the type is not
+the Jazzy one, ROS 1 bags, malformed data) goes to rosbags. The bag container stays rosbags':
+its MCAP reader yields a raw message in about 4 us, the ``mcap`` library's in 9 to 16 us
+(measured on a 20,000-epoch bag).
 """
 
 from __future__ import annotations
@@ -26,6 +35,8 @@ from __future__ import annotations
 import heapq
 import os
 import shutil
+import struct
+import sys
 import tempfile
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import ExitStack
@@ -56,13 +67,16 @@ __all__ = [
     "DEFAULT_QOS",
     "IMU_TYPE",
     "JOINT_STATE_TYPE",
+    "JointStateDecoder",
     "RATES_TOPIC",
     "TYPESTORE",
     "BagError",
     "BagWriter",
     "RatesMsg",
     "count_messages",
+    "decode_joint_state",
     "diagnostic_array",
+    "encode_imu",
     "header",
     "imu",
     "joint_state",
@@ -217,6 +231,154 @@ def diagnostic_array(stamp_ns: int, statuses: Iterable[Status]) -> Any:
 
 
 # ---------------------------------------------------------------------------------------------
+# Specialised CDR codecs of sensor_msgs/JointState (decode) and sensor_msgs/Imu (encode)
+# ---------------------------------------------------------------------------------------------
+#
+# CDR (XCDR1, what rosbags and rmw write): a 4-byte encapsulation header (00 01 = little
+# endian, 00 00 = big endian, two option bytes), then the fields, each aligned to its own size
+# relative to the byte after the header. Strings are a uint32 length that counts a trailing
+# NUL, the UTF-8 bytes and the NUL. Sequences are a uint32 count, then (float64 only if the
+# count is non-zero, as rosbags and Fast CDR do) padding to 8, then the elements.
+
+_CDR_LE = b"\x00\x01"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")  # header.stamp.sec, .nanosec
+_IMU_HEAD = struct.Struct("<BBxxiII")  # encapsulation, stamp, len(frame_id) + 1
+_IMU_BODY = struct.Struct("<37d")  # orientation .. linear_acceleration_covariance
+_IMU_BEFORE_RATE = (0.0, 0.0, 0.0, 0.0, -1.0) + (0.0,) * 8  # orientation (0,0,0,0), REP 145
+_IMU_AFTER_COV = (0.0, 0.0, 0.0, -1.0) + (0.0,) * 8  # linear_acceleration, REP 145
+_FAST_CODECS = sys.byteorder == "little"  # rosbags serializes in native order
+
+
+def _joint_state_head(b: bytes) -> tuple[str, tuple[str, ...], int] | None:
+    """frame_id, names and the offset after ``name[]``, or None (see decode_joint_state)."""
+    n = len(b)
+    if n < 16:
+        return None
+    unpack_u32 = _U32.unpack_from
+    (size,) = unpack_u32(b, 12)
+    end = 16 + size
+    if size < 1 or end > n or b[end - 1]:
+        return None
+    try:
+        frame_id = b[16 : end - 1].decode()
+        i = (end + 3) & -4  # offsets from the buffer start: 4-alignment is the same
+        if i + 4 > n:
+            return None
+        (count,) = unpack_u32(b, i)
+        i += 4
+        names = []
+        for _ in range(count):
+            i = (i + 3) & -4
+            if i + 4 > n:
+                return None
+            (size,) = unpack_u32(b, i)
+            end = i + 4 + size
+            if size < 1 or end > n or b[end - 1]:
+                return None
+            names.append(b[i + 4 : end - 1].decode())
+            i = end
+    except UnicodeDecodeError:
+        return None
+    return frame_id, tuple(names), i
+
+
+class JointStateDecoder:
+    """Decode little-endian CDR sensor_msgs/JointState of the Jazzy definition, fast.
+
+    Calling it returns (stamp ns, frame_id, names, velocities), or None for anything else
+    (another encapsulation, a truncated or malformed message, invalid UTF-8): the caller then
+    asks rosbags, which decodes it or says what is wrong. Whatever this accepts, rosbags'
+    ``deserialize_cdr`` accepts with the same values.
+
+    Consecutive messages of one topic usually repeat frame_id and names byte for byte; the
+    decoder keeps the bytes from frame_id's length to the end of ``name[]`` of the last
+    message and parses that part again only when it changes.
+    """
+
+    __slots__ = ("_frame_id", "_names", "_prefix", "_end")
+
+    def __init__(self) -> None:
+        self._prefix = b""
+        self._frame_id = ""
+        self._names: tuple[str, ...] = ()
+        self._end = 0
+
+    def __call__(self, raw: bytes | memoryview) -> tuple[int, str, list[str], np.ndarray] | None:
+        b = raw if isinstance(raw, bytes) else bytes(raw)
+        if b[:2] != _CDR_LE:
+            return None
+        if self._prefix and b.startswith(self._prefix, 12):
+            frame_id, names, i = self._frame_id, self._names, self._end
+        else:
+            head = _joint_state_head(b)
+            if head is None:
+                return None
+            frame_id, names, i = head
+            self._prefix, self._frame_id, self._names, self._end = b[12:i], frame_id, names, i
+        n = len(b)
+        unpack_u32 = _U32.unpack_from
+        velocity_at = velocity_count = 0
+        for field in range(3):  # position, velocity, effort
+            i = (i + 3) & -4
+            if i + 4 > n:
+                return None
+            (count,) = unpack_u32(b, i)
+            i += 4
+            if count:
+                i = ((i + 3) & -8) + 4  # 8-alignment after the header: i - 4 a multiple of 8
+                if i + 8 * count > n:
+                    return None
+                if field == 1:
+                    velocity_at, velocity_count = i, count
+                i += 8 * count
+        if i + 3 < n:  # rosbags' own check: at most 3 bytes of padding may follow
+            return None
+        sec, nanosec = _STAMP.unpack_from(b, 4)
+        velocities = np.frombuffer(b, "<f8", velocity_count, velocity_at).astype(np.float64)
+        return sec * 1_000_000_000 + nanosec, frame_id, list(names), velocities
+
+
+def decode_joint_state(
+    raw: bytes | memoryview,
+) -> tuple[int, str, list[str], np.ndarray] | None:
+    """One message through a fresh :class:`JointStateDecoder` (no state kept)."""
+    return JointStateDecoder()(raw)
+
+
+def encode_imu(
+    stamp_ns: int,
+    frame_id: str,
+    angular_velocity: Sequence[float] | np.ndarray,
+    covariance: Sequence[float] | np.ndarray,
+) -> bytes:
+    """Little-endian CDR of :func:`imu`'s message: the bytes rosbags' ``serialize_cdr`` makes.
+
+    The layout is fixed apart from the frame_id: header, padding to 8, then 37 float64
+    (orientation 4, its covariance 9, angular_velocity 3 and covariance 9, linear_acceleration
+    3 and covariance 9).
+    """
+    w = np.asarray(angular_velocity, dtype=np.float64).reshape(-1)
+    cov = np.asarray(covariance, dtype=np.float64).reshape(-1)
+    if w.size != 3:
+        raise BagError(f"angular_velocity needs 3 values, got {w.size}")
+    if cov.size != 9:
+        raise BagError(f"angular_velocity_covariance needs 9 values (3x3), got {cov.size}")
+    stamp_ns = int(stamp_ns)
+    if stamp_ns < 0:
+        raise BagError(f"negative stamp {stamp_ns} ns")
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    try:
+        text = str(frame_id).encode()
+        head = _IMU_HEAD.pack(0, 1, sec, nanosec, len(text) + 1)
+    except (UnicodeError, struct.error) as err:
+        raise BagError(f"cannot serialize {IMU_TYPE}: {_one_line(err)}") from err
+    pad = b"\x00" * (((len(text) + 13 + 7) & -8) - len(text) - 12)  # NUL, then to 8
+    body = _IMU_BODY.pack(*_IMU_BEFORE_RATE, *w.tolist(), *cov.tolist(), *_IMU_AFTER_COV)
+    return b"".join((head, text, pad, body))
+
+
+# ---------------------------------------------------------------------------------------------
 # Writing
 # ---------------------------------------------------------------------------------------------
 
@@ -362,6 +524,24 @@ class BagWriter:
             raise BagError(f"cannot serialize {conn.msgtype}: {_one_line(err)}") from err
         self._write(conn, stamp_ns, data)
 
+    def write_imu(
+        self,
+        topic: str,
+        stamp_ns: int,
+        frame_id: str,
+        angular_velocity: Sequence[float] | np.ndarray,
+        covariance: Sequence[float] | np.ndarray,
+    ) -> None:
+        """Write ``imu(stamp_ns, frame_id, angular_velocity, covariance)`` at log time
+        ``stamp_ns``, the same bytes as :meth:`write` makes, several times faster."""
+        conn = self._connection(topic)
+        if conn.msgtype != IMU_TYPE:
+            raise BagError(f"topic {conn.topic} takes {conn.msgtype}, got {IMU_TYPE}")
+        if not _FAST_CODECS:
+            self.write(topic, stamp_ns, imu(stamp_ns, frame_id, angular_velocity, covariance))
+            return
+        self._write(conn, stamp_ns, encode_imu(stamp_ns, frame_id, angular_velocity, covariance))
+
     def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
         """Write an already CDR-serialized message."""
         self._write(self._connection(topic), stamp_ns, data)
@@ -481,8 +661,10 @@ class _Bag:
                 )
         return conns
 
-    def messages(self, conns: Sequence[Connection]) -> Iterator[tuple[Connection, int, Any]]:
-        """Deserialized messages of ``conns`` in log time order."""
+    def raw_messages(
+        self, conns: Sequence[Connection]
+    ) -> Iterator[tuple[Connection, int, bytes | memoryview]]:
+        """Undecoded messages of ``conns`` in log time order."""
         if not conns:
             return
         for c in conns:
@@ -493,17 +675,37 @@ class _Bag:
         gens = [self.readers[i].messages(connections=cs) for i, cs in sorted(by_reader.items())]
         merged = heapq.merge(*gens, key=lambda x: x[1]) if len(gens) > 1 else gens[0]
         try:
-            for conn, log_ns, raw in merged:
-                store, typename = self._decoder(conn)
-                if self.ros1:
-                    msg = store.deserialize_ros1(raw, typename)
-                else:
-                    msg = store.deserialize_cdr(raw, typename)
-                yield conn, log_ns, msg
-        except BagError:
-            raise
+            yield from merged
         except Exception as err:
             raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
+
+    def decode(self, conn: Connection, raw: bytes | memoryview) -> Any:
+        """One message of ``conn``, deserialized by rosbags."""
+        store, typename = self._decoder(conn)
+        try:
+            if self.ros1:
+                return store.deserialize_ros1(raw, typename)
+            return store.deserialize_cdr(raw, typename)
+        except Exception as err:
+            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
+
+    def messages(self, conns: Sequence[Connection]) -> Iterator[tuple[Connection, int, Any]]:
+        """Deserialized messages of ``conns`` in log time order."""
+        for conn, log_ns, raw in self.raw_messages(conns):
+            yield conn, log_ns, self.decode(conn, raw)
+
+    def is_jazzy_cdr(self, conn: Connection) -> bool:
+        """Whether ``conn`` holds CDR of the ROS 2 Jazzy definition of its type (same RIHS01
+        type hash), so that a codec written for that definition may read it."""
+        if self.ros1 or conn.msgtype not in TYPESTORE.types:
+            return False
+        store, typename = self._decoder(conn)
+        if store is TYPESTORE:
+            return True
+        try:
+            return store.hash_rihs01(typename) == TYPESTORE.hash_rihs01(typename)
+        except Exception:
+            return False
 
     def _decoder(self, conn: Connection) -> tuple[Typestore, str]:
         """The type store that decodes ``conn``: its embedded definition, else the Jazzy one."""
@@ -572,10 +774,21 @@ def read_messages(
 
 
 def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]:
-    """The sensor_msgs/JointState epochs of ``topic``, in log time order."""
+    """The sensor_msgs/JointState epochs of ``topic``, in log time order.
+
+    Little-endian CDR of the Jazzy definition is decoded by :class:`JointStateDecoder`,
+    everything else by rosbags; the values are the same either way.
+    """
     with _Bag(path) as bag:
         conns = bag.select(topic, JOINT_STATE_TYPE)
-        for _conn, log_ns, msg in bag.messages(conns):
+        fast = {id(c) for c in conns if bag.is_jazzy_cdr(c)}
+        decode = JointStateDecoder()
+        for conn, log_ns, raw in bag.raw_messages(conns):
+            got = decode(raw) if id(conn) in fast else None
+            if got is not None:
+                yield RatesMsg(got[0], int(log_ns), got[1], got[2], got[3])
+                continue
+            msg = bag.decode(conn, raw)
             yield RatesMsg(
                 stamp_ns=stamp_to_ns(msg.header.stamp),
                 log_time_ns=int(log_ns),

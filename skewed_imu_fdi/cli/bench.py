@@ -1,0 +1,181 @@
+"""bench: replay throughput in epochs per second, for n = 6 and n = 12, on one core.
+
+    bench [--epochs N] [--repeat R] [--sizes 6,12] [--json FILE]
+
+For each array size a seeded healthy scenario (n = 6: the dodecahedron; n = 12: random unit
+axes) is written with `simulate`'s bag writer into a temporary folder. Then, best of R:
+
+* engine: `FdiEngine.step_array` over the readings already in memory;
+* replay: `replay()` end to end without an output bag (bag reading, name mapping, engine);
+* replay --output: the same, also writing `/diagnostics` and `fdi/imu` to a new bag.
+
+The process is first pinned to one core (CPU 0, or the lowest one it may use). This is a
+benchmark, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import shlex
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.engine import FdiConfig, FdiEngine
+from ..core.geometry import dodecahedron6
+from ..scenario import Scenario
+from .replay import replay
+from .simulate import write_scenario_bag
+
+PROG = "bench"
+RATE_HZ = 1000.0
+NOISE = 6.871368e-08  # the paper's noise, rad/s
+SEED = 7
+
+
+def geometry(n: int, seed: int = SEED) -> tuple[list[str], np.ndarray]:
+    """n = 6: the dodecahedron; otherwise n seeded random unit axes."""
+    if n == 6:
+        return dodecahedron6()
+    rng = np.random.default_rng([seed, n])
+    H = rng.normal(size=(n, 3))
+    H /= np.linalg.norm(H, axis=1, keepdims=True)
+    return [f"gyro_{i + 1}" for i in range(n)], H
+
+
+def shared_parameters(n: int) -> dict[str, Any]:
+    """The contract's shared parameters for an n-gyro array (FDI settings: defaults)."""
+    ids, H = geometry(n)
+    return {"sensor_ids": ids, "sensor_axes": [float(x) for x in H.ravel()],
+            "noise_stddev": NOISE}
+
+
+def scenario(n: int, epochs: int) -> Scenario:
+    """A healthy, seeded run of ``epochs`` samples at 1 kHz with a sinusoidal maneuver."""
+    params = {
+        **shared_parameters(n),
+        "rate_hz": RATE_HZ,
+        "duration": epochs / RATE_HZ,
+        "seed": SEED,
+        "motion": "sinusoid",
+        "motion_amplitude": [0.5, 0.3, 0.2],
+        "motion_frequency": [0.4, 0.3, 0.2],
+    }
+    return Scenario.from_parameters(params)[0]
+
+
+def best_of(repeat: int, fn: Callable[[], object]) -> float:
+    """Shortest wall time of ``repeat`` calls, in seconds (garbage collector off while timed)."""
+    best = float("inf")
+    for _ in range(repeat):
+        gc.collect()
+        gc.disable()
+        try:
+            t0 = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t0)
+        finally:
+            gc.enable()
+    return best
+
+
+def measure(n: int, epochs: int, repeat: int, work: Path) -> dict[str, Any]:
+    """Epochs per second of the three stages for one array size."""
+    scen = scenario(n, epochs)
+    bag = work / f"n{n}"
+    count = write_scenario_bag(scen, bag)
+    sim = scen.run()
+    readings = sim.readings
+    stamps = scen.stamps_ns(sim.t).tolist()
+    config = FdiConfig.from_parameters(shared_parameters(n))
+
+    def engine_only() -> None:
+        engine = FdiEngine(config)
+        for k, stamp in enumerate(stamps):
+            engine.step_array(stamp, readings[k])
+
+    out = work / f"n{n}-out"
+    seconds = {
+        "engine": best_of(repeat, engine_only),
+        "replay": best_of(repeat, lambda: replay(bag, config)),
+        "replay_output": best_of(repeat, lambda: replay(bag, config, output=out, overwrite=True)),
+    }
+    return {"n": n, "epochs": count, "seconds": seconds,
+            "epochs_per_s": {k: count / v for k, v in seconds.items()}}
+
+
+def machine() -> dict[str, Any]:
+    """CPU model, Python version and the cores this process may run on."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": cpu, "python": platform.python_version(), "platform": platform.platform(),
+            "affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+            else None}
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    head = f"{'n':>3} {'epochs':>7} {'engine':>12} {'replay':>12} {'replay --output':>16}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        e = r["epochs_per_s"]
+        lines.append(f"{r['n']:>3} {r['epochs']:>7} {e['engine']:>12,.0f} {e['replay']:>12,.0f} "
+                     f"{e['replay_output']:>16,.0f}")
+    lines.append("(epochs per second, best of the repeats, one core)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("--epochs", type=int, default=20000, help="epochs per scenario (20000)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs per figure, best kept (3)")
+    ap.add_argument("--sizes", default="6,12", help="array sizes, comma separated (6,12)")
+    ap.add_argument("--json", type=Path, help="also write the figures as JSON here")
+    args = ap.parse_args(argv)
+    try:
+        sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+    except ValueError:
+        ap.error(f"--sizes: not a list of integers: {args.sizes!r}")
+    if args.epochs < 1 or args.repeat < 1 or not sizes or min(sizes) < 4:
+        ap.error("--epochs and --repeat must be at least 1, sizes at least 4")
+
+    if hasattr(os, "sched_setaffinity"):
+        allowed = os.sched_getaffinity(0)
+        try:
+            os.sched_setaffinity(0, {0} if 0 in allowed else {min(allowed)})
+        except OSError as exc:
+            print(f"{PROG}: warning: cannot pin to one core: {exc}", file=sys.stderr)
+    info = machine()
+    args_given = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["python", "-m", "skewed_imu_fdi.cli.bench", *args_given])
+    print(f"command: {command}")
+    print(f"machine: {info['cpu']}, Python {info['python']}, cores {info['affinity']}")
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="skewed_imu_fdi-bench-") as tmp:
+        for n in sizes:
+            rows.append(measure(n, args.epochs, args.repeat, Path(tmp)))
+    print(format_table(rows))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"command": command, "machine": info, "epochs":
+                                         args.epochs, "repeat": args.repeat, "results": rows},
+                                        indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
