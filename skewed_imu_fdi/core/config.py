@@ -84,6 +84,18 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("compensation", "string", "auto",
               "sensor-error compensation filter (section 4): 'auto' (on when any error prior "
               "is non-zero), 'on' or 'off'", choices=("auto", "on", "off")),
+    ParamSpec("rate_process_noise", "double", 10.0,
+              "random-walk density of the body rate in the compensation filter, rad/s/sqrt(s) "
+              "(eq. (18)); large for a maneuvering robot, ~2e-6 for the paper's static unit",
+              minimum=0.0),
+    ParamSpec("compensation_period", "integer", 5,
+              "once calibrated, epochs between updates of the compensation filter (1 = every "
+              "epoch); the estimates are converged by then, and slower adaptation is the "
+              "bounded adaptation that keeps a slowly growing fault from being learned",
+              minimum=1, maximum=10000),
+    ParamSpec("suspicion_probability", "double", 1e-3,
+              "per-epoch probability above which an epoch counts as suspicious: the "
+              "compensation filter then does not learn from it", minimum=1e-15, maximum=0.5),
     ParamSpec("rates_topic", "string", "imu_array/rates", "input topic (sensor_msgs/JointState)"),
 )
 

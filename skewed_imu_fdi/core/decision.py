@@ -96,14 +96,46 @@ class HypothesisBank:
         self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
         self.n_rows = self.stacked.shape[0]
         self.can_detect = self.dof[0] > 0
+        self._row_hypothesis = np.repeat(np.arange(len(hyps)), self.dof)
+        self._masks = np.ones((len(hyps), na))
+        for i, h in enumerate(hyps):
+            self._masks[i, list(h)] = 0.0
+        #: the stacked matrix applied to readings: nominal, or corrected for estimated axes
+        self.effective = self.stacked
+
+    def set_effective_axes(self, A: np.ndarray | None) -> None:
+        """Make every hypothesis' parity blind to the estimated effective axes A (n_a×3).
+
+        Row block S becomes P_S (I − E_R Ã_R⁺) with E = A − H and Ã_R the rows of A not in S:
+        it annihilates Ã_R exactly, so a rate seen through misaligned, mis-scaled axes does
+        not leak into parity, while the basis stays the nominal one (window sums of parity
+        values computed before and after a recalibration remain comparable).
+        """
+        if A is None or not self.n_rows:
+            self.effective = self.stacked
+            return
+        E = A - self.H_active
+        At = self._masks[:, :, None] * A[None]  # n_h × n_a × 3, rows of S zeroed
+        M = np.linalg.pinv(At)  # n_h × 3 × n_a: Ã_R⁺
+        PE = self.stacked @ E  # rows × 3
+        corr = np.einsum("rk,rkj->rj", PE, M[self._row_hypothesis])
+        self.effective = self.stacked - corr
 
     def project(self, r: np.ndarray) -> np.ndarray:
         """Stacked parity values of every hypothesis for readings r (active sensors)."""
-        return self.stacked @ r
+        return self.effective @ r
 
-    def statistics(self, z_mean: np.ndarray, k: int, sigma: float) -> np.ndarray:
-        """T_S for every hypothesis from the window mean of the stacked parity values."""
-        return self._segments @ (z_mean * z_mean) * (k / (sigma * sigma))
+    def statistics(
+        self, z_mean: np.ndarray, k: int, sigma: float, uncertainty: float = 0.0
+    ) -> np.ndarray:
+        """T_S for every hypothesis from the window mean of the stacked parity values.
+
+        `uncertainty` (in units of σ², the largest eigenvalue of the parity covariance of
+        the compensation error) widens the tests: the mean of k samples then has variance at
+        most σ²(1/k + uncertainty) in every parity direction, so T_S stays below χ².
+        """
+        scale = k / (sigma * sigma * (1.0 + k * uncertainty))
+        return self._segments @ (z_mean * z_mean) * scale
 
     def parity_mean(self, z_mean: np.ndarray) -> np.ndarray:
         """p̄ of the detection matrix (the first block)."""

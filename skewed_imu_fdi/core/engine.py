@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
+from .compensation import CompensationFilter, Linearisation
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
 from .decision import Decision, HypothesisBank
 from .geometry import Geometry, GeometryError
@@ -23,6 +25,9 @@ from .reconfiguration import LeastSquaresRate, redundancy_mode
 
 HEALTHY, SUSPECT, EXCLUDED = "healthy", "suspect", "excluded"
 DETECTED, ISOLATED, AMBIGUOUS = "detected", "isolated", "ambiguous"
+#: start-up ends when the compensation error adds at most this to the window mean's
+#: variance, in units of its noise variance σ²/k (tests then lose at most ~10 % sensitivity)
+CALIBRATED_UNCERTAINTY = 0.25
 
 
 @dataclass(frozen=True)
@@ -46,6 +51,9 @@ class FdiConfig:
     clear_epochs: int = 0
     withhold_rate_on_detection: bool = True
     snapshot_test: bool = True
+    rate_process_noise: float = 10.0
+    compensation_period: int = 5
+    suspicion_probability: float = 1e-3
     compensation: str = "auto"
     rates_topic: str = "imu_array/rates"
     warnings: tuple[str, ...] = field(default=(), compare=False)
@@ -150,7 +158,7 @@ class _Window:
         z = np.zeros((self.k, rows))
         if self.count:
             used = self._used_slots()
-            z[used] = self.r[used][:, list(bank.active)] @ bank.stacked.T
+            z[used] = self.r[used][:, list(bank.active)] @ bank.effective.T
         self.z = z
         self._resum()
 
@@ -195,6 +203,26 @@ class FdiEngine:
         self.last_snapshot_statistics: np.ndarray = np.zeros(0)
         self.last_dfi: np.ndarray = np.zeros(0)
         self.last_decision = Decision(False, (), None)
+        self.filter: CompensationFilter | None = None
+        if config.compensation_enabled:
+            self.filter = CompensationFilter(
+                self.geometry.H,
+                noise_stddev=config.noise_stddev,
+                misalignment_stddev=config.misalignment_stddev,
+                scale_factor_stddev=config.scale_factor_stddev,
+                bias_stddev=config.bias_stddev,
+                rate_process_noise=config.rate_process_noise,
+            )
+        self.calibrating = self.filter is not None
+        self.calibrated_at: tuple[int, int] | None = None
+        self._calibration_epochs = 0
+        self.compensation_uncertainty = 0.0
+        self._lin: Linearisation | None = None
+        self._next_update = 0
+        self._last_recalibration = 0
+        self._rate_cov_terms: np.ndarray | None = None
+        self._rate_cov_noise = np.zeros((3, 3))
+        self._suspicion: dict[tuple[int, ...], float] = {}
         self._set_active(tuple(range(n)))
         self._window = _Window(config.window, n, self.bank.n_rows)
         self._reset_episode()
@@ -220,6 +248,13 @@ class FdiEngine:
         self.bank = self._banks[active]
         self.rate_solver = self._rates[active]
         self.mode = redundancy_mode(len(active))
+        if active not in self._suspicion:
+            dof = int(self.bank.dof[0]) if self.bank.dof.size else 0
+            self._suspicion[active] = (
+                float(stats.chi2.isf(self.config.suspicion_probability, dof)) if dof else np.inf
+            )
+        if self.filter is not None:
+            self.bank.set_effective_axes(self.filter.effective_axes()[list(active)])
 
     def _reset_episode(self) -> None:
         self.detected = False
@@ -281,20 +316,33 @@ class FdiEngine:
         self.last_stamp_ns = stamp_ns
         events: list[Event] = []
         bank = self.bank
-        r = m  # compensated readings (compensation hooks in here)
-        ra = ma
+        active = self._active_list
+        flt = self.filter
+        lin = None
+        if flt is not None:
+            # biases removed here; the bank's effective matrix removes the axis errors
+            r = m - flt.biases()
+            if self._lin is None or self.calibrating or self.sample >= self._next_update:
+                flt.predict(stamp_ns)
+                lin = self._lin = flt.linearise(m, self.active)
+            unc = self._lin.uncertainty
+        else:
+            unc, r = 0.0, m
+        ra = r[active]
+        T = T1 = None
+        decision = Decision(False, (), None)
         if bank.n_rows:
             z = bank.project(ra)
             self._window.push(r, z)
             zbar = self._window.mean()
             k = self._window.count
             sigma = self.sigma
-            T = bank.statistics(zbar, k, sigma)
+            T = bank.statistics(zbar, k, sigma, unc)
             rejected = bank.thresholds < T
             snapshot = self._snapshot
             if snapshot:
                 # the same tests on this epoch alone catch a large fault at its first sample
-                T1 = bank.statistics(z, 1, sigma)
+                T1 = bank.statistics(z, 1, sigma, unc)
                 rejected |= bank.thresholds < T1
                 self.last_snapshot_statistics = T1
             if self.config.detector == "glt":
@@ -305,20 +353,74 @@ class FdiEngine:
             else:
                 decision = bank.decide_mvt(rejected)
             self.last_statistics = T
-            self._manage(decision, stamp_ns, events)
+            # while compensating, the first window has too little data to judge; after it
+            # the tests are widened by the remaining estimate uncertainty
+            if flt is None or self._calibration_epochs >= self.config.window:
+                self._manage(decision, stamp_ns, events)
         else:
             self.last_statistics = np.zeros(0)
-            decision = Decision(False, (), None)
         self.last_decision = decision
-        solver = self.rate_solver
+        self.compensation_uncertainty = unc * self.config.window
         rate = cov = None
-        if solver.available and not (self.detected and self.config.withhold_rate_on_detection):
-            rate = solver.gain @ r[self._active_list]
-            cov = solver.covariance
+        withhold = self.detected and self.config.withhold_rate_on_detection
+        if flt is not None:
+            if lin is not None:
+                suspicious = (
+                    decision.detected
+                    or self.detected
+                    or (T is not None and T[0] > self._suspicion[self.bank.active])
+                    or (T1 is not None and T1[0] > self._suspicion[self.bank.active])
+                )
+                # the filter sees the set as it was tested (an exclusion applies next epoch)
+                flt.update(lin, freeze_errors=suspicious, excluded=tuple(self.excluded))
+                self._next_update = self.sample + self.config.compensation_period
+                self._after_update(stamp_ns)
+            if self._lin.active != self.active:
+                self._lin = None  # a sensor was excluded: relinearise on the next epoch
+            elif not withhold:
+                rate, cov = self._compensated_rate(ra, fresh=lin is not None)
+        elif self.rate_solver.available and not withhold:
+            rate = self.rate_solver.gain @ r[self._active_list]
+            cov = self.rate_solver.covariance
         return StepResult(
             stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
-            self.detected, self.mode, False,
+            self.detected, self.mode, self.calibrating,
         )
+
+    def _compensated_rate(self, y: np.ndarray, fresh: bool) -> tuple[np.ndarray, np.ndarray]:
+        """ω̂ = A⁺ (m − b̂) through the estimated axes of the healthy sensors, with covariance
+        σ² (AᵀA)⁻¹ + G Φ(ω̂) P_θ Φ(ω̂)ᵀ Gᵀ, what the uncertainty of the error estimates adds.
+
+        Φ is linear in ω, so the second term is a quadratic form in [1, ω̂] whose 4×4 blocks
+        are refreshed at each filter update and evaluated at every epoch's own rate.
+        """
+        lin = self._lin
+        w = lin.A_pinv @ y
+        if fresh or self._rate_cov_terms is None:
+            GPhi = (lin.A_pinv @ self.filter.error_jacobian_basis(lin.active)).reshape(12, -1)
+            T = (GPhi @ self.filter.P[3:, 3:] @ GPhi.T).reshape(4, 3, 4, 3)
+            self._rate_cov_terms = T.transpose(0, 2, 1, 3).reshape(16, 9)
+            self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
+        w1 = np.array([1.0, w[0], w[1], w[2]])
+        cov = self._rate_cov_noise + (np.outer(w1, w1).ravel() @ self._rate_cov_terms).reshape(3, 3)
+        return w, cov
+
+    def _after_update(self, stamp_ns: int) -> None:
+        """Recalibrate the parity design to the estimated axes; end the start-up phase."""
+        flt = self.filter
+        cfg = self.config
+        if self.calibrating:
+            self._calibration_epochs += 1
+            if (
+                self._calibration_epochs >= cfg.window
+                and self.compensation_uncertainty <= CALIBRATED_UNCERTAINTY
+            ):
+                self.calibrating = False
+                self.calibrated_at = (stamp_ns, self.sample)
+                self._window.clear()  # residuals of unconverged estimates: start afresh
+        if self.calibrating or self.sample - self._last_recalibration >= cfg.window:
+            self._last_recalibration = self.sample
+            self.bank.set_effective_axes(flt.effective_axes()[self._active_list])
 
     def _manage(self, d: Decision, stamp_ns: int, events: list[Event]) -> None:
         """The episode logic: detect, confirm an isolation, report ambiguity, clear."""
@@ -414,4 +516,8 @@ class FdiEngine:
             "excluded": self.excluded_ids,
             "mode": self.mode,
             "rejected": dict(sorted(self.rejected.items())),
+            "compensation": self.filter is not None,
+            "calibrating": self.calibrating,
+            "calibrated": None if self.calibrated_at is None else {
+                "stamp": self.calibrated_at[0] / 1e9, "sample": self.calibrated_at[1]},
         }

@@ -1,0 +1,312 @@
+"""Parity-vector compensation by nonlinear filtering (paper section 4).
+
+An extended Kalman filter on the measurement model (16)
+
+    m_i = (1 + s_i)(h_i + μ_i1 u_i1 + μ_i2 u_i2) · ω + b_i + η_i
+
+with state x = [ω, s, μ, b] (17): ω a random walk, the error states constant (18). Its
+estimates give the compensated parity vector p* = V(m − m̂(x̂)) of eq. (19), which tends to
+V η once they converge, so the decision tests keep constant thresholds.
+
+Numerics. The state is scaled (errors in units of their prior σ, readings whitened by the
+noise σ) and each epoch's measurement is split by an orthogonal transform into its parity
+part (blind to ω at the linearisation point, informs the error states) and its range part
+(informs ω): two sequential Joseph-form updates of the same linearised model. This keeps
+the update well conditioned even when ω's process noise is many orders of magnitude above
+the sensor noise (a maneuvering robot with good gyros). Small dense solves go straight to
+LAPACK (Cholesky), whose call overhead is a fraction of numpy.linalg's at these sizes.
+
+Only the parity part updates the error states: what the range part could say about them
+is indistinguishable from the body rate (see `update`). Protection against absorbing a
+fault: `update(..., freeze_errors=True)` skips the parity update, so nothing the tests find
+suspicious reaches the error estimates; the rows of excluded sensors are dropped and their
+states get no gain at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from .parity import potter
+from .sensor_model import perpendicular_frames
+
+
+@dataclass
+class Linearisation:
+    """One epoch's linearised measurement, shared by the tests and the update."""
+
+    active: tuple[int, ...]
+    innovation: np.ndarray  # whitened m − m̂(x̂⁻) of the active sensors
+    J: np.ndarray  # whitened, scaled Jacobian (n_a × N)
+    A: np.ndarray  # estimated effective axes of the active sensors (n_a × 3)
+    AtA: np.ndarray  # AᵀA
+    AtA_inv: np.ndarray  # (AᵀA)⁻¹
+    A_pinv: np.ndarray  # (AᵀA)⁻¹Aᵀ
+    W: np.ndarray  # parity rows blind to A: W A = 0 (the parity part of the measurement)
+    Jp: np.ndarray  # W J: the parity part's Jacobian (its ω columns vanish)
+    Rp: np.ndarray  # W Wᵀ: covariance of the parity part's noise (whitened)
+    Sp: np.ndarray  # covariance of the parity innovation (whitened)
+    rate: np.ndarray  # least-squares rate through the estimated axes, rad/s
+    #: bound (Frobenius norm) on the parity covariance of the compensation error, in units
+    #: of σ² (0 when converged): the tests widen by it
+    uncertainty: float
+
+
+class _ActiveIndex:
+    """Per active sensor set: its nominal parity rows and where the Jacobian's error
+    columns sit (one flat scatter per epoch instead of one assignment per group)."""
+
+    def __init__(self, f: CompensationFilter, active: tuple[int, ...]) -> None:
+        act = np.asarray(active, dtype=int)
+        na = act.size
+        self.list = list(active)
+        self.V = potter(f.H[self.list])
+        rows = np.arange(na)
+        flat: list[np.ndarray] = []
+        stack_rows: list[np.ndarray] = []  # rows of the filter's [Ht; U0; U1] stack
+        if f.sd_s > 0:
+            flat.append(rows * f.N + f.i_s.start + act)
+            stack_rows.append(act)
+        if f.sd_m > 0:
+            flat.append(rows * f.N + f.i_m.start + 2 * act)
+            flat.append(rows * f.N + f.i_m.start + 2 * act + 1)
+            stack_rows += [f.n + act, 2 * f.n + act]
+        self.flat = np.concatenate(flat) if flat else np.zeros(0, dtype=int)
+        self.stack_rows = np.concatenate(stack_rows) if stack_rows else np.zeros(0, dtype=int)
+        # constant part of the whitened Jacobian: the bias columns
+        self.template = np.zeros((na, f.N))
+        if f.sd_b > 0:
+            self.template[rows, f.i_b.start + act] = f.sd_b / f.sigma
+
+
+class CompensationFilter:
+    """EKF estimating body rate, scale factors, misalignments and biases, eqs. (16)–(18)."""
+
+    def __init__(
+        self,
+        H: np.ndarray,
+        *,
+        noise_stddev: float,
+        misalignment_stddev: float,
+        scale_factor_stddev: float,
+        bias_stddev: float,
+        rate_process_noise: float,
+        initial_rate_stddev: float = 10.0,
+    ) -> None:
+        n = H.shape[0]
+        self.n = n
+        self.H = np.asarray(H, dtype=float)
+        self.U = perpendicular_frames(self.H)  # n×2×3
+        self._U0, self._U1 = self.U[:, 0].copy(), self.U[:, 1].copy()
+        self.sigma = float(noise_stddev)
+        self.q = float(rate_process_noise)
+        # state layout: ω(3) | s(n) | μ(2n, row by row) | b(n); groups with a zero prior
+        # are left out (known to be zero)
+        self.sd_s, self.sd_m, self.sd_b = scale_factor_stddev, misalignment_stddev, bias_stddev
+        sizes = [3, n if self.sd_s > 0 else 0, 2 * n if self.sd_m > 0 else 0,
+                 n if self.sd_b > 0 else 0]
+        offs = np.cumsum([0] + sizes)
+        self.i_s = slice(offs[1], offs[2])
+        self.i_m = slice(offs[2], offs[3])
+        self.i_b = slice(offs[3], offs[4])
+        self.N = int(offs[4])
+        self.x = np.zeros(self.N)
+        self.P = np.eye(self.N)
+        self.P[:3, :3] *= initial_rate_stddev**2
+        # which sensor each state belongs to (−1 for ω), to freeze excluded sensors
+        owner = np.full(self.N, -1)
+        if sizes[1]:
+            owner[self.i_s] = np.arange(n)
+        if sizes[2]:
+            owner[self.i_m] = np.repeat(np.arange(n), 2)
+        if sizes[3]:
+            owner[self.i_b] = np.arange(n)
+        self.owner = owner
+        self._eye = np.eye(self.N)
+        self._eye3 = np.eye(3)
+        self._index: dict[tuple[int, ...], _ActiveIndex] = {}
+        self._frozen: dict[tuple[int, ...], np.ndarray] = {}
+        self.last_stamp_ns: int | None = None
+        self.updates = 0
+        self._projectors: dict[tuple[int, ...], np.ndarray] = {}
+        self._refresh()
+
+    # ---------------------------------------------------------------- physical estimates
+    def _refresh(self) -> None:
+        """Physical estimates of all n sensors after the state changed."""
+        x = self.x
+        n = self.n
+        self._s = x[self.i_s] * self.sd_s if self.sd_s > 0 else np.zeros(n)
+        self._mu = (x[self.i_m] * self.sd_m).reshape(n, 2) if self.sd_m > 0 else np.zeros((n, 2))
+        self._b = x[self.i_b] * self.sd_b if self.sd_b > 0 else np.zeros(n)
+        self._s1 = 1.0 + self._s
+        self._Ht = self.H + self._mu[:, :1] * self._U0 + self._mu[:, 1:] * self._U1
+        self._A = self._s1[:, None] * self._Ht
+        # ∂m/∂θ per unit rate, rows [s; μ1; μ2]: (Ht·ω) σ_s, (1+s)(u1·ω) σ_μ, (1+s)(u2·ω) σ_μ
+        self._stack = np.vstack([self._Ht * self.sd_s, (self._s1 * self.sd_m)[:, None] * self._U0,
+                                 (self._s1 * self.sd_m)[:, None] * self._U1])
+
+    def _projector(self, active: tuple[int, ...]) -> np.ndarray:
+        """I − N Nᵀ over the (scaled) error states, N spanning what parity cannot see.
+
+        An error δθ is invisible when the reading change it causes, D(δθ) ω with rows
+        δs_i h_i + Σ_j δμ_ij u_ij, lies in the range of H for every ω (V D(δθ) = 0), and a
+        bias change when V δb = 0. With scale factors and misalignments both estimated
+        that is any linear map of the body rate (nine directions: a common rotation, scale
+        and strain of the axes), plus the three biases in the range of H. Linearised at
+        moving estimates, an EKF would gain spurious confidence along them (as EKF-SLAM does
+        along its unobservable directions); projecting them out of the parity Jacobian keeps
+        their prior uncertainty, which the reconfigured rate's covariance then honestly
+        carries. They are found at the nominal axes, so they stay fixed while the estimates
+        move (a projector that followed the estimates would let information leak in).
+        """
+        act = list(active)
+        V = potter(self.H[act])  # (n_a−3) × n_a
+        r = V.shape[0]
+        L = np.zeros((4 * r, self.N - 3))  # [vec(V D) for the 3 rate axes; V δb]
+        for j, i in enumerate(act):
+            vi = V[:, j]
+            if self.sd_s > 0:
+                L[: 3 * r, self.i_s.start - 3 + i] = np.outer(vi, self.H[i] * self.sd_s).ravel()
+            if self.sd_m > 0:
+                for k, u in enumerate((self._U0[i], self._U1[i])):
+                    col = self.i_m.start - 3 + 2 * i + k
+                    L[: 3 * r, col] = np.outer(vi, u * self.sd_m).ravel()
+            if self.sd_b > 0:
+                L[3 * r :, self.i_b.start - 3 + i] = vi * self.sd_b
+        owned = np.isin(self.owner[3:], act)
+        _, sv, vt = np.linalg.svd(L[:, owned])
+        rank = int(np.sum(sv > 1e-9 * max(sv.max(initial=0.0), 1e-300)))
+        N_own = vt[rank:].T  # null space among the active sensors' states
+        Nm = np.zeros((self.N - 3, N_own.shape[1]))
+        Nm[owned] = N_own
+        return np.eye(self.N - 3) - Nm @ Nm.T
+
+    @property
+    def rate(self) -> np.ndarray:
+        return self.x[:3]
+
+    def scale_factors(self) -> np.ndarray:
+        return self._s
+
+    def misalignments(self) -> np.ndarray:
+        return self._mu
+
+    def biases(self) -> np.ndarray:
+        return self._b
+
+    def effective_axes(self) -> np.ndarray:
+        """Estimated (I + Ĥ_se)(H + Ĥ_me), eq. (16)."""
+        return self._A
+
+    # ------------------------------------------------------------------------- filter
+    def predict(self, stamp_ns: int) -> None:
+        """ω random walk (18): its covariance grows by q² dt; the error states are constant."""
+        if self.last_stamp_ns is not None:
+            dt = max(0.0, (stamp_ns - self.last_stamp_ns) * 1e-9)
+            self.P[:3, :3] += self._eye3 * (self.q * self.q * dt)
+        self.last_stamp_ns = stamp_ns
+
+    def _idx(self, active: tuple[int, ...]) -> _ActiveIndex:
+        idx = self._index.get(active)
+        if idx is None:
+            idx = self._index[active] = _ActiveIndex(self, active)
+        return idx
+
+    def error_jacobian(self, active: tuple[int, ...], w: np.ndarray) -> np.ndarray:
+        """∂m/∂θ of the active readings at rate w, per scaled error state (rad/s), n_a × N−3."""
+        return self._jacobian(self._idx(active), self._A[list(active)], w, 1.0)[:, 3:]
+
+    def _jacobian(self, idx: _ActiveIndex, A: np.ndarray, w: np.ndarray,
+                  scale: float) -> np.ndarray:
+        J = idx.template * (scale * self.sigma)  # the template is whitened (scale 1/σ)
+        J[:, :3] = A * scale
+        if idx.flat.size:
+            J.flat[idx.flat] = (self._stack[idx.stack_rows] @ w) * scale
+        return J
+
+    def linearise(self, m: np.ndarray, active: tuple[int, ...]) -> Linearisation:
+        """Innovation, Jacobian and the parity/range split of this epoch's readings.
+
+        The parity part uses W = V(I − A A⁺), the nominal parity rows made blind to the
+        estimated axes A, so it does not see ω at the linearisation point; the range part
+        uses Aᵀ. Their noises are uncorrelated (W A = 0), so they update one after the other.
+        The error-state columns are evaluated at this epoch's least-squares rate rather than
+        the random-walk prediction, which may lag a maneuver by far more than the noise.
+        """
+        idx = self._idx(active)
+        act = idx.list
+        inv_sig = 1.0 / self.sigma
+        A = self._A[act]
+        y = m[act] - self._b[act]
+        At = A.T
+        AtA = At @ A
+        AtA_inv = lapack.dposv(AtA, self._eye3)[1]
+        A_pinv = AtA_inv @ At
+        w_lin = A_pinv @ y
+        W = idx.V - (idx.V @ A) @ A_pinv
+        J = self._jacobian(idx, A, w_lin, inv_sig)
+        Jp = W @ J
+        # observability constraint: no information along what parity cannot see
+        proj = self._projectors.get(active)
+        if proj is None:
+            proj = self._projectors[active] = self._projector(active)
+        Jp[:, 3:] = Jpe = Jp[:, 3:] @ proj
+        Se = Jpe @ self.P[3:, 3:] @ Jpe.T
+        Rp = W @ W.T
+        return Linearisation(active, (y - A @ self.x[:3]) * inv_sig, J, A, AtA, AtA_inv, A_pinv,
+                             W, Jp, Rp, Se + Rp, w_lin, float(np.sqrt(np.vdot(Se, Se))))
+
+    def update(self, lin: Linearisation, *, freeze_errors: bool,
+               excluded: tuple[int, ...]) -> None:
+        """Parity update (error states), then range update (ω); Joseph form for both."""
+        P = self.P
+        frozen = self._frozen.get(excluded)
+        if frozen is None:
+            frozen = self._frozen[excluded] = np.isin(self.owner, list(excluded))
+        any_frozen = bool(excluded)
+        dx = None
+        if not freeze_errors and lin.W.shape[0] and self.N > 3:
+            K = lapack.dposv(lin.Sp, lin.Jp @ P)[1].T
+            if any_frozen:
+                K[frozen] = 0.0
+            dx = K @ (lin.W @ lin.innovation)
+            P = self._joseph(P, K, lin.Jp, lin.Rp)
+        At = lin.A.T
+        Jr = At @ lin.J
+        nu = At @ lin.innovation
+        if dx is not None:
+            nu = nu - Jr @ dx
+        Rr = lin.AtA
+        JrP = Jr @ P
+        K = lapack.dposv(JrP @ Jr.T + Rr, JrP)[1].T
+        # The range part informs ω only (a Schmidt, consider-state update): what it could
+        # say about the errors — a common rotation or scale of all axes, the range part of
+        # the biases — is indistinguishable from the body rate itself, and an EKF that
+        # linearises at a moving rate would otherwise gain spurious confidence there.
+        K[3:] = 0.0
+        step = K @ nu
+        self.x = self.x + (step if dx is None else dx + step)
+        self.P = self._joseph(P, K, Jr, Rr)
+        self.updates += 0 if freeze_errors else 1
+        self._refresh()
+
+    def _joseph(self, P: np.ndarray, K: np.ndarray, J: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """P⁺ = (I − KJ) P (I − KJ)ᵀ + K R Kᵀ: symmetric, positive definite for any gain."""
+        A = self._eye - K @ J
+        P = A @ P @ A.T + K @ R @ K.T
+        return 0.5 * (P + P.T)
+
+    # ------------------------------------------------------------------- uncertainty
+    def error_jacobian_basis(self, active: tuple[int, ...]) -> np.ndarray:
+        """[Φ_b, Φ_x, Φ_y, Φ_z] (4 × n_a × N−3): ∂m/∂θ = Φ_b + Σ_k ω_k Φ_k, linear in ω."""
+        Phi_b = self.error_jacobian(active, np.zeros(3))
+        return np.stack([Phi_b] + [self.error_jacobian(active, e) - Phi_b for e in self._eye3])
+
+    def reading_covariance(self, active: tuple[int, ...], w: np.ndarray) -> np.ndarray:
+        """Covariance of the compensation error of the active readings at rate w, (rad/s)²."""
+        Phi = self.error_jacobian(active, w)
+        return Phi @ self.P[3:, 3:] @ Phi.T
