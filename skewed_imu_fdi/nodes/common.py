@@ -57,6 +57,8 @@ def one_line(text: object) -> str:
     """An rcl error as one readable line (without its C source locations)."""
     s = " ".join(str(text).split())
     s = re.sub(r",? at /\S+:\d+", "", s)
+    if "Sequence should be of same type" in s:
+        s += " (write every number of a list of doubles with a decimal point: 0.0, not 0)"
     return s
 
 

@@ -72,15 +72,22 @@ class _Publishers:
     def __init__(self, node: Node) -> None:
         self.imu = node.create_publisher(Imu, IMU_TOPIC, 100)
         self.diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.rates_published = 0
+        self.diagnostics_published = 0
 
     def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
-        pub = self.imu if topic == IMU_TOPIC else self.diagnostics
-        pub.publish(cdr(msg))
+        if topic == IMU_TOPIC:
+            self.imu.publish(cdr(msg))
+            self.rates_published += 1
+        else:
+            self.diagnostics.publish(cdr(msg))
+            self.diagnostics_published += 1
 
     def write_imu(
         self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
     ) -> None:
         self.imu.publish(imu_cdr(stamp_ns, frame_id, rate, cov))
+        self.rates_published += 1
 
 
 class FdiNode(Node):
@@ -105,9 +112,9 @@ class FdiNode(Node):
         self.diagnostics_rate = float(node_values["diagnostics_rate"])
         self.stale_timeout = float(node_values["stale_timeout"])
         self.events_file = str(node_values["events_file"])
-        self._publishers_sink = _Publishers(self)
+        self.sink = _Publishers(self)
         self.outputs = FdiOutputs(
-            self.engine, self.get_name(), self._publishers_sink, self.diagnostics_rate
+            self.engine, self.get_name(), self.sink, self.diagnostics_rate
         )
         self.received = 0
         self._kinds_logged: set[str] = set()

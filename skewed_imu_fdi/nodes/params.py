@@ -96,6 +96,9 @@ def _coerce_overrides(node: Node, specs: Sequence[ParamSpec]) -> None:
         p = overrides.get(spec.name)
         if p is None or p.type_ == Parameter.Type.NOT_SET:
             continue
+        if spec.type.endswith("[]") and isinstance(p.value, Sequence) and not p.value:
+            del overrides[spec.name]  # [] (typed a byte array by rclpy): the default, empty
+            continue
         value = check(spec, p.value)  # raises ConfigError on a wrong type or range
         if spec.type == "double" and p.type_ == Parameter.Type.INTEGER:
             overrides[spec.name] = Parameter(spec.name, Parameter.Type.DOUBLE, value)

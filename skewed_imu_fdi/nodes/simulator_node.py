@@ -177,14 +177,17 @@ class SimulatorNode(Node):
         # A reliable subscriber (record) may still miss the last epochs and need them again:
         # the node stays until they are acknowledged. Fast DDS asks for acknowledgements with
         # its heartbeat (every 3 s by default), so this can take that long.
+        deadline = time.monotonic() + ACK_TIMEOUT
         for pub in (self.rates_pub, self.truth_pub, self.faults_pub):
-            if self._stop.is_set():
-                break
-            if not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT)):
-                self.get_logger().warning(
-                    f"{pub.topic_name}: not acknowledged by every reliable subscriber "
-                    f"within {ACK_TIMEOUT:g} s"
-                )
+            while not pub.wait_for_all_acked(Duration(seconds=0.1)):
+                if self._stop.is_set():
+                    return
+                if time.monotonic() > deadline:
+                    self.get_logger().warning(
+                        f"{pub.topic_name}: not acknowledged by every reliable subscriber "
+                        f"within {ACK_TIMEOUT:g} s"
+                    )
+                    break
 
     def finish(self) -> None:
         """Stop the publishing thread (at shutdown)."""

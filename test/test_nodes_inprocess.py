@@ -1,0 +1,335 @@
+"""simulator_node and fdi_node in one process: an isolated rclpy context, one executor, real
+DDS on loopback in a domain of the test's own."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import SCENARIOS, Observer, isolated_context, overrides, spin_until
+from scipy.stats import chi2
+from sensor_msgs.msg import JointState
+
+from helpers import geometry_params
+from skewed_imu_fdi.core.config import ConfigError
+from skewed_imu_fdi.core.geometry import dodecahedron6
+from skewed_imu_fdi.nodes.fdi_node import FdiNode
+from skewed_imu_fdi.nodes.simulator_node import SimulatorNode
+
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+DOUBLE_FAULT = SCENARIOS / "double_fault_dodecahedron6.yaml"
+ISOLATION_BOUND = 0.5  # s after the fault starts
+
+
+def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=overrides(DOUBLE_FAULT, "fdi_node"))
+        observer = Observer(ctx)
+        sim = SimulatorNode(
+            context=ctx,
+            parameter_overrides=overrides(DOUBLE_FAULT, "simulator_node",
+                                          wait_for_subscribers=1),
+        )
+        executor = SingleThreadedExecutor(context=ctx)
+        for node in (fdi, observer, sim):
+            executor.add_node(node)
+        try:
+            n = sim.epochs
+            spin_until(
+                executor,
+                lambda: sim.published == n and fdi.engine.sample + 1 == n
+                and len(observer.truth) == n and len(observer.rates) == fdi.sink.rates_published
+                and observer.last_array().get("samples") == str(n),
+                timeout=30.0, what="the whole run through fdi_node",
+            )
+        finally:
+            sim.finish()
+            for node in (sim, observer, fdi):
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+
+    assert sim.start_ns is not None
+    scenario = sim.scenario
+    fault_start = sim.start_ns + round(scenario.faults[0].start * 1e9)
+    period_ns = round(1e9 / scenario.rate_hz)
+    # every epoch arrived once, in order, with the exact stamps start + j/rate
+    truth_stamps = sorted(observer.truth)
+    assert np.all(np.diff(truth_stamps) == period_ns)
+    assert fdi.received == n and not fdi.engine.rejected
+
+    # the faulty pair is isolated, within the bound; nothing before the fault
+    events = fdi.engine.events
+    assert events and events[0].kind == "detected"
+    assert events[0].stamp_ns >= fault_start
+    isolated = [e for e in events if e.kind == "isolated"]
+    assert [e.sensors for e in isolated] == [("gyro_1", "gyro_4")]
+    assert isolated[0].stamp_ns - fault_start <= ISOLATION_BOUND * 1e9
+    assert fdi.engine.excluded_ids == ["gyro_1", "gyro_4"]
+    assert fdi.engine.mode == "detection_only"
+
+    # the published rate matches the truth within its covariance (chi-square, 3 dof); the
+    # only epochs excused are those between the fault's start and its detection
+    d2 = []
+    for s, (w, cov) in observer.rates.items():
+        if fault_start <= s < events[0].stamp_ns:
+            continue
+        e = w - observer.truth[s]
+        d2.append(float(e @ np.linalg.solve(cov, e)))
+    assert len(d2) > 0.9 * n
+    assert max(d2) < chi2.ppf(1 - 1e-6, 3)
+    assert 2.5 < np.mean(d2) < 3.5
+    # no rate while the fault was detected but not isolated
+    assert not [s for s in observer.rates if events[0].stamp_ns <= s < isolated[0].stamp_ns]
+    msg = observer.imu_msgs[0]
+    assert msg.orientation_covariance[0] == -1.0
+    assert msg.linear_acceleration_covariance[0] == -1.0
+    assert observer.imu_frames == {"imu_array"}
+
+    # diagnostics: isolated ERROR, the others OK, the array degraded (WARN)
+    last = observer.diagnostics[-1].statuses
+    for sid in scenario.geometry.sensor_ids:
+        level, _, values = last[f"fdi_node: {sid}"]
+        assert level == (ERROR if sid in ("gyro_1", "gyro_4") else OK), sid
+    level, _, values = last["fdi_node: array"]
+    assert level == WARN
+    assert values["redundancy mode"] == "detection_only"
+    assert values["excluded"] == "gyro_1, gyro_4"
+    # published at once on the isolation event, stamped with its epoch
+    assert any(snap.stamp_ns == isolated[0].stamp_ns for snap in observer.diagnostics)
+    # sim/faults names the injected faults, ERROR once active
+    active = observer.faults[-1].statuses
+    assert {name: lv for name, (lv, _, _) in active.items()} == {
+        "simulator: gyro_1": ERROR, "simulator: gyro_4": ERROR}
+
+
+# ------------------------------------------------------------------------------------------
+# fdi_node against a hand-driven publisher: bad inputs, parameters at run time
+# ------------------------------------------------------------------------------------------
+
+SIGMA = 1e-3
+T0 = 1_700_000_000_000_000_000
+DT = 5_000_000
+IDS, H = dodecahedron6()
+OMEGA = np.array([0.1, -0.2, 0.05])
+
+
+def fdi_overrides(**extra: object) -> list[Parameter]:
+    values = {**geometry_params("dodecahedron6"), "noise_stddev": SIGMA, "window": 10,
+              "diagnostics_rate": 50.0, **extra}
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+class Driver:
+    """fdi_node, a reliable JointState publisher and an observer on one executor."""
+
+    def __init__(self, ctx: object, **params: object) -> None:
+        self.fdi = FdiNode(context=ctx, parameter_overrides=fdi_overrides(**params))
+        self.observer = Observer(ctx)
+        self.node = self.observer  # publishes from the observer node
+        self.pub = self.node.create_publisher(
+            JointState, "imu_array/rates", QoSProfile(depth=100,
+                                                      reliability=ReliabilityPolicy.RELIABLE))
+        self.executor = SingleThreadedExecutor(context=ctx)
+        self.executor.add_node(self.fdi)
+        self.executor.add_node(self.observer)
+        self.rng = np.random.default_rng(1)
+        spin_until(self.executor, lambda: self.pub.get_subscription_count() >= 1, 20.0,
+                   "fdi_node to subscribe")
+
+    def close(self) -> None:
+        for node in (self.observer, self.fdi):
+            self.executor.remove_node(node)
+            node.destroy_node()
+        self.executor.shutdown()
+
+    def readings(self) -> np.ndarray:
+        return H @ OMEGA + SIGMA * self.rng.standard_normal(len(IDS))
+
+    def publish(self, stamp: int, names: list[str], velocity: list[float]) -> None:
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        msg.header.frame_id = "imu_array"
+        msg.name = names
+        msg.velocity = velocity
+        self.pub.publish(msg)
+
+    def good(self, stamp: int) -> None:
+        self.publish(stamp, list(IDS), self.readings().tolist())
+
+    def wait_processed(self, count: int) -> None:
+        spin_until(self.executor, lambda: self.fdi.engine.sample + 1 >= count, 10.0,
+                   f"{count} epochs processed")
+
+
+def _good_names() -> list[str]:
+    return list(IDS)
+
+
+BAD_INPUTS = {
+    # case: (stamp from the last good one, names, velocities from good readings, kind)
+    "empty_message": (lambda s: s + DT, lambda: [], lambda v: [], "empty"),
+    "wrong_array_length": (lambda s: s + DT, _good_names, lambda v: v[:5], "wrong_length"),
+    "duplicated_names": (lambda s: s + DT, lambda: ["gyro_1", *IDS[1:5], "gyro_1"],
+                         lambda v: v, "duplicate_names"),
+    "unknown_name": (lambda s: s + DT, lambda: [*IDS[:5], "gyro_7"], lambda v: v,
+                     "unknown_names"),
+    "missing_sensor": (lambda s: s + DT, lambda: list(IDS[:5]), lambda v: v[:5], "missing"),
+    "nan_reading": (lambda s: s + DT, _good_names, lambda v: [math.nan, *v[1:]], "missing"),
+    "inf_reading": (lambda s: s + DT, _good_names, lambda v: [*v[:3], math.inf, *v[4:]],
+                    "missing"),
+    "zero_stamp": (lambda s: 0, _good_names, lambda v: v, "bad_stamp"),
+    "duplicated_stamp": (lambda s: s, _good_names, lambda v: v, "duplicate_stamp"),
+    "backwards_stamp": (lambda s: s - 3 * DT, _good_names, lambda v: v, "stamp_backwards"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input_is_counted_and_publishes_no_rate(ros_domain_id: int, case: str) -> None:
+    stamp_of, names_of, values_of, kind = BAD_INPUTS[case]
+    with isolated_context(ros_domain_id) as ctx:
+        d = Driver(ctx)
+        try:
+            good = [T0 + k * DT for k in range(3)]
+            for s in good:
+                d.good(s)
+            d.wait_processed(3)
+            bad_stamp = stamp_of(good[-1])
+            d.publish(bad_stamp, names_of(), values_of(d.readings().tolist()))
+            d.wait_processed(4)
+            after = good[-1] + 2 * DT
+            d.good(after)
+            label = f"rejected epochs: {kind.replace('_', ' ')}"
+            spin_until(
+                d.executor,
+                lambda: d.fdi.engine.sample + 1 == 5 and len(d.observer.rate_stamps) == 4
+                and d.observer.last_array().get(label) == "1",
+                10.0, f"diagnostics counting '{label}'",
+            )
+        finally:
+            d.close()
+    assert d.fdi.engine.rejected == {kind: 1}
+    # a rate for every good epoch, once, and none for the bad one
+    assert d.observer.rate_stamps == [*good, after]
+    # the node is alive and still right: the epoch after the bad one gave a good rate
+    w, cov = d.observer.rates[after]
+    e = w - OMEGA
+    assert float(e @ np.linalg.solve(cov, e)) < chi2.ppf(1 - 1e-6, 3)
+    assert d.fdi.engine.events == []
+
+
+def test_readings_are_matched_by_name_not_order(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        d = Driver(ctx)
+        try:
+            m = d.readings()
+            d.publish(T0, list(IDS), m.tolist())
+            order = [3, 0, 5, 1, 4, 2]
+            d.publish(T0 + DT, [IDS[i] for i in order], m[order].tolist())
+            spin_until(d.executor, lambda: len(d.observer.rate_stamps) == 2, 10.0,
+                       "two rates")
+        finally:
+            d.close()
+    np.testing.assert_array_equal(d.observer.rates[T0][0], d.observer.rates[T0 + DT][0])
+    assert not d.fdi.engine.rejected
+
+
+def _levels(d: Driver) -> dict[str, int]:
+    snap = d.observer.diagnostics[-1] if d.observer.diagnostics else None
+    return {} if snap is None else {sid: snap.statuses[f"fdi_node: {sid}"][0] for sid in IDS}
+
+
+def test_silent_input_goes_stale(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        d = Driver(ctx, stale_timeout=0.2)
+        try:
+            for k in range(3):
+                d.good(T0 + k * DT)
+            d.wait_processed(3)
+            spin_until(d.executor, lambda: set(_levels(d).values()) == {STALE}, 10.0,
+                       "every sensor STALE after the timeout")
+        finally:
+            d.close()
+    level, message, _ = d.observer.diagnostics[-1].statuses["fdi_node: array"]
+    assert level == ERROR and "no input for" in message
+
+
+def test_a_sensor_that_stops_appearing_goes_stale(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        d = Driver(ctx, stale_timeout=0.2)
+        stamp = T0
+        try:
+            d.good(stamp)
+            d.wait_processed(1)
+
+            def only_gyro_6_stale() -> bool:
+                nonlocal stamp
+                stamp += DT  # keep publishing without gyro_6, paced by the spinning
+                d.publish(stamp, list(IDS[:5]), d.readings().tolist()[:5])
+                levels = _levels(d)
+                return levels.get("gyro_6") == STALE and all(
+                    levels[s] == OK for s in IDS[:5])
+
+            spin_until(d.executor, only_gyro_6_stale, 10.0, "gyro_6 alone STALE")
+        finally:
+            d.close()
+    assert set(d.fdi.engine.rejected) == {"missing"}
+    assert d.observer.rate_stamps == [T0]  # no rate without gyro_6: nothing it could trust
+
+
+def test_parameters_have_descriptors_and_reject_bad_values(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=fdi_overrides())
+        try:
+            d = fdi.describe_parameter("window")
+            assert d.read_only and d.type == ParameterType.PARAMETER_INTEGER
+            assert d.integer_range[0].from_value == 1
+            d = fdi.describe_parameter("false_alarm_probability")
+            assert d.read_only and d.floating_point_range[0].to_value == 0.5
+            assert "mvt" in fdi.describe_parameter("detector").additional_constraints
+
+            [res] = fdi.set_parameters([Parameter("window", value=20)])
+            assert not res.successful and "read-only" in res.reason
+            [res] = fdi.set_parameters([Parameter("diagnostics_rate", value=-1.0)])
+            assert not res.successful and "diagnostics_rate" in res.reason
+            [res] = fdi.set_parameters([Parameter("stale_timeout", value="soon")])
+            assert not res.successful
+            [res] = fdi.set_parameters([Parameter("diagnostics_rate", value=2.0)])
+            assert res.successful
+            assert fdi.outputs.schedule.period_ns == 500_000_000
+        finally:
+            fdi.destroy_node()
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        ({"noise_stddev": "abc"}, "parameter 'noise_stddev' must be a number"),
+        ({"window": 0}, "parameter 'window' is 0, must be >= 1"),
+        ({"detector": "foo"}, "expected one of: mvt, glt"),
+        ({"sensor_axes": [1.0, 0.0, 0.0] * 6}, "bad geometry"),
+    ],
+)
+def test_bad_parameters_raise_one_clear_error(
+    ros_domain_id: int, extra: dict[str, object], message: str
+) -> None:
+    with isolated_context(ros_domain_id) as ctx, pytest.raises(ConfigError, match=message) as info:
+        FdiNode(context=ctx, parameter_overrides=fdi_overrides(**extra))
+    assert "\n" not in str(info.value)
+
+
+def test_integers_are_accepted_for_double_parameters(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=fdi_overrides(
+            noise_stddev=1, diagnostics_rate=20, stale_timeout=2))
+        try:
+            assert fdi.config.noise_stddev == 1.0
+            assert fdi.get_parameter("diagnostics_rate").type_ == Parameter.Type.DOUBLE
+            assert fdi.outputs.schedule.period_ns == 50_000_000
+        finally:
+            fdi.destroy_node()
