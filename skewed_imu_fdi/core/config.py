@@ -58,8 +58,9 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "samples k in the sliding mean of the parity vector, eq. (10)",
               minimum=1, maximum=100000),
     ParamSpec("false_alarm_probability", "double", 1e-8,
-              "per-epoch false-alarm probability of the detection test (sets its chi-square "
-              "threshold)", minimum=1e-15, maximum=0.5),
+              "per-epoch false-alarm probability of the detector (sets the chi-square "
+              "thresholds; split between the window and the snapshot test)",
+              minimum=1e-15, maximum=0.5),
     ParamSpec("isolation_probability", "double", 0.0,
               "per-epoch probability of wrongly rejecting the true hypothesis in isolation "
               "(0 = same as false_alarm_probability)", minimum=0.0, maximum=0.5),
