@@ -77,6 +77,8 @@ def diagnostic_statuses(
         level, msg = ERROR, input_problem
     elif withheld:
         level, msg = ERROR, "fault detected, not yet isolated: rate withheld"
+    elif engine.calibrating:
+        level, msg = WARN, "calibrating: the compensation filter is estimating the sensor errors"
     elif engine.excluded or engine.mode in ("detection_only", "no_redundancy"):
         level, msg = WARN, f"degraded: {MODES[engine.mode]}"
     else:
@@ -92,6 +94,17 @@ def diagnostic_statuses(
         ("detector", cfg.detector),
         ("window", str(cfg.window)),
     ]
+    if engine.filter is not None:
+        cal = engine.calibrated_at
+        values += [
+            ("compensation", "calibrating" if engine.calibrating else "on"),
+            ("calibrated at",
+             "not yet" if cal is None else f"{cal[0] / 1e9:.3f} s, sample {cal[1]}"),
+            ("compensation uncertainty (x noise of the window mean)",
+             _fmt(engine.compensation_uncertainty)),
+        ]
+    else:
+        values.append(("compensation", "off"))
     if T.size:
         values += [("detection statistic", _fmt(T[0])),
                    ("detection threshold", _fmt(engine.bank.thresholds[0]))]

@@ -44,18 +44,25 @@ def test_replaying_each_bag_gives_its_expected_events(tmp_path: Path, name: str)
         assert g["sensors"] == e["sensors"]
         assert e["not_before"] <= g["stamp"] <= e["not_after"]
     assert got["excluded"] == exp["excluded"]
-    assert got["samples"] == 800
-    assert got["sensor_ids"] == json.loads((REPO / "bags" / f"{name}.truth.json").read_text())[
-        "sensor_ids"]
+    truth = json.loads((REPO / "bags" / f"{name}.truth.json").read_text())
+    epochs = int(round(truth["duration"] * truth["rate_hz"]))
+    assert got["samples"] == epochs
+    assert got["sensor_ids"] == truth["sensor_ids"]
+    if "calibrated_by" in exp:  # a scenario with sensor errors: the compensation filter ran
+        assert got["compensation"] and not got["calibrating"]
+        assert got["calibrated"]["stamp"] <= exp["calibrated_by"]
+    else:
+        assert not got["compensation"]
 
     # the output bag holds what fdi_node publishes
     imu = [m for _, _, m in read_messages(out, "fdi/imu")]
     diags = [m for _, _, m in read_messages(out, "/diagnostics")]
-    withheld = 800 - len(imu)
+    withheld = epochs - len(imu)
     assert (withheld == 0) == (not exp["kinds"])
     assert all(m.orientation_covariance[0] == -1 and m.linear_acceleration_covariance[0] == -1
                for m in imu)
-    assert 40 <= len(diags) <= 50  # 10 Hz over 4 s, plus one per event
+    # 10 Hz of stamp time, plus one per event
+    assert abs(len(diags) - (10 * truth["duration"] + len(got["events"]))) <= 2
     last = {s.hardware_id: s for s in diags[-1].status}
     for sid in got["sensor_ids"]:
         assert last[sid].level == (2 if sid in exp["excluded"] else 0)

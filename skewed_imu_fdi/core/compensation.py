@@ -50,8 +50,8 @@ class Linearisation:
     Rp: np.ndarray  # W Wᵀ: covariance of the parity part's noise (whitened)
     Sp: np.ndarray  # covariance of the parity innovation (whitened)
     rate: np.ndarray  # least-squares rate through the estimated axes, rad/s
-    #: bound (Frobenius norm) on the parity covariance of the compensation error, in units
-    #: of σ² (0 when converged): the tests widen by it
+    #: largest eigenvalue of the parity covariance of the compensation error, in units of σ²
+    #: (0 when converged): the tests widen by it
     uncertainty: float
 
 
@@ -257,8 +257,9 @@ class CompensationFilter:
         Jp[:, 3:] = Jpe = Jp[:, 3:] @ proj
         Se = Jpe @ self.P[3:, 3:] @ Jpe.T
         Rp = W @ W.T
+        lam = float(np.linalg.eigvalsh(Se)[-1]) if Se.size else 0.0
         return Linearisation(active, (y - A @ self.x[:3]) * inv_sig, J, A, AtA, AtA_inv, A_pinv,
-                             W, Jp, Rp, Se + Rp, w_lin, float(np.sqrt(np.vdot(Se, Se))))
+                             W, Jp, Rp, Se + Rp, w_lin, max(lam, 0.0))
 
     def update(self, lin: Linearisation, *, freeze_errors: bool,
                excluded: tuple[int, ...]) -> None:

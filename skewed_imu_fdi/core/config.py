@@ -5,6 +5,7 @@ README, and the loading of ROS 2 parameter files (``NODE: ros__parameters:`` or 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -178,6 +179,17 @@ def resolve(
     return out, warnings
 
 
+class _ParamLoader(yaml.SafeLoader):
+    """YAML as ROS reads parameter files: '1e-5' is a number (PyYAML's YAML 1.1 wants '1.0e-5')."""
+
+
+_ParamLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
 def load_parameter_file(path: str | Path, node_names: Sequence[str] = ()) -> dict[str, Any]:
     """Read a ROS 2 parameter file; merge ``/**`` then each of `node_names` (later wins)."""
     p = Path(path)
@@ -186,7 +198,7 @@ def load_parameter_file(path: str | Path, node_names: Sequence[str] = ()) -> dic
     except OSError as exc:
         raise ConfigError(f"cannot read parameter file {p}: {exc.strerror}") from None
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_ParamLoader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.YAMLError as exc:
         raise ConfigError(f"parameter file {p} is not valid YAML: {exc}".splitlines()[0]) from None
     if not isinstance(doc, dict):
