@@ -22,12 +22,15 @@ def test_bench_prints_and_writes_its_figures(tmp_path: Path) -> None:
     assert "machine: " in proc.stdout and "Python " in proc.stdout
     data = json.loads(out.read_text())
     assert data["machine"]["affinity"] is None or len(data["machine"]["affinity"]) == 1
-    assert [r["n"] for r in data["results"]] == [6, 12]
-    for row in data["results"]:
+    rows = data["results"]
+    assert [(r["n"], r["compensation"]) for r in rows] == [(6, False), (12, False), (6, True),
+                                                           (12, True)]
+    for row in rows:
         assert row["epochs"] == 150
         assert set(row["epochs_per_s"]) == {"engine", "replay", "replay_output"}
         assert all(v > 0 for v in row["epochs_per_s"].values())
-        assert f"{row['n']:>3} {150:>7}" in proc.stdout
+        comp = "on" if row["compensation"] else "off"
+        assert f"{row['n']:>3} {comp:>12} {150:>7}" in proc.stdout
 
 
 def test_bench_rejects_bad_options() -> None:

@@ -1,9 +1,12 @@
 """bench: replay throughput in epochs per second, for n = 6 and n = 12, on one core.
 
-    bench [--epochs N] [--repeat R] [--sizes 6,12] [--json FILE]
+    bench [--epochs N] [--repeat R] [--sizes 6,12] [--compensation off,on] [--json FILE]
 
 For each array size a seeded healthy scenario (n = 6: the dodecahedron; n = 12: random unit
-axes) is written with `simulate`'s bag writer into a temporary folder. Then, best of R:
+axes) is written with `simulate`'s bag writer into a temporary folder: without sensor
+errors (compensation off), or with tactical-grade gyros, misalignment 3.1e-3 rad, scale
+factor 0.001 and biases of 3 sigma under rates of up to 2 rad/s (compensation on: the
+section 4 filter runs). Then, best of R:
 
 * engine: `FdiEngine.step_array` over the readings already in memory;
 * replay: `replay()` end to end without an output bag (bag reading, name mapping, engine);
@@ -52,22 +55,28 @@ def geometry(n: int, seed: int = SEED) -> tuple[list[str], np.ndarray]:
     return [f"gyro_{i + 1}" for i in range(n)], H
 
 
-def shared_parameters(n: int) -> dict[str, Any]:
+#: sensor errors of the compensated runs (the maneuvering scenarios of config/scenarios/)
+ERRORS = {"noise_stddev": 1e-5, "misalignment_stddev": 3.1416e-3, "scale_factor_stddev": 1e-3,
+          "bias_stddev": 3e-5}
+
+
+def shared_parameters(n: int, compensation: bool = False) -> dict[str, Any]:
     """The contract's shared parameters for an n-gyro array (FDI settings: defaults)."""
     ids, H = geometry(n)
-    return {"sensor_ids": ids, "sensor_axes": [float(x) for x in H.ravel()],
-            "noise_stddev": NOISE}
+    out = {"sensor_ids": ids, "sensor_axes": [float(x) for x in H.ravel()],
+           "noise_stddev": NOISE}
+    return {**out, **ERRORS} if compensation else out
 
 
-def scenario(n: int, epochs: int) -> Scenario:
+def scenario(n: int, epochs: int, compensation: bool = False) -> Scenario:
     """A healthy, seeded run of ``epochs`` samples at 1 kHz with a sinusoidal maneuver."""
     params = {
-        **shared_parameters(n),
+        **shared_parameters(n, compensation),
         "rate_hz": RATE_HZ,
         "duration": epochs / RATE_HZ,
         "seed": SEED,
         "motion": "sinusoid",
-        "motion_amplitude": [0.5, 0.3, 0.2],
+        "motion_amplitude": [2.0, 1.0, 0.5] if compensation else [0.5, 0.3, 0.2],
         "motion_frequency": [0.4, 0.3, 0.2],
     }
     return Scenario.from_parameters(params)[0]
@@ -88,28 +97,31 @@ def best_of(repeat: int, fn: Callable[[], object]) -> float:
     return best
 
 
-def measure(n: int, epochs: int, repeat: int, work: Path) -> dict[str, Any]:
+def measure(n: int, epochs: int, repeat: int, work: Path,
+            compensation: bool = False) -> dict[str, Any]:
     """Epochs per second of the three stages for one array size."""
-    scen = scenario(n, epochs)
-    bag = work / f"n{n}"
+    scen = scenario(n, epochs, compensation)
+    tag = f"n{n}{'-comp' if compensation else ''}"
+    bag = work / tag
     count = write_scenario_bag(scen, bag)
     sim = scen.run()
     readings = sim.readings
     stamps = scen.stamps_ns(sim.t).tolist()
-    config = FdiConfig.from_parameters(shared_parameters(n))
+    config = FdiConfig.from_parameters(shared_parameters(n, compensation))
+    assert config.compensation_enabled == compensation
 
     def engine_only() -> None:
         engine = FdiEngine(config)
         for k, stamp in enumerate(stamps):
             engine.step_array(stamp, readings[k])
 
-    out = work / f"n{n}-out"
+    out = work / f"{tag}-out"
     seconds = {
         "engine": best_of(repeat, engine_only),
         "replay": best_of(repeat, lambda: replay(bag, config)),
         "replay_output": best_of(repeat, lambda: replay(bag, config, output=out, overwrite=True)),
     }
-    return {"n": n, "epochs": count, "seconds": seconds,
+    return {"n": n, "compensation": compensation, "epochs": count, "seconds": seconds,
             "epochs_per_s": {k: count / v for k, v in seconds.items()}}
 
 
@@ -129,12 +141,14 @@ def machine() -> dict[str, Any]:
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
-    head = f"{'n':>3} {'epochs':>7} {'engine':>12} {'replay':>12} {'replay --output':>16}"
+    head = (f"{'n':>3} {'compensation':>12} {'epochs':>7} {'engine':>12} {'replay':>12} "
+            f"{'replay --output':>16}")
     lines = [head, "-" * len(head)]
     for r in rows:
         e = r["epochs_per_s"]
-        lines.append(f"{r['n']:>3} {r['epochs']:>7} {e['engine']:>12,.0f} {e['replay']:>12,.0f} "
-                     f"{e['replay_output']:>16,.0f}")
+        comp = "on" if r.get("compensation") else "off"
+        lines.append(f"{r['n']:>3} {comp:>12} {r['epochs']:>7} {e['engine']:>12,.0f} "
+                     f"{e['replay']:>12,.0f} {e['replay_output']:>16,.0f}")
     lines.append("(epochs per second, best of the repeats, one core)")
     return "\n".join(lines)
 
@@ -144,12 +158,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=20000, help="epochs per scenario (20000)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per figure, best kept (3)")
     ap.add_argument("--sizes", default="6,12", help="array sizes, comma separated (6,12)")
+    ap.add_argument("--compensation", default="off,on",
+                    help="without and/or with sensor errors and the compensation filter (off,on)")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON here")
     args = ap.parse_args(argv)
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     except ValueError:
         ap.error(f"--sizes: not a list of integers: {args.sizes!r}")
+    modes = [m.strip() for m in args.compensation.split(",") if m.strip()]
+    if not modes or any(m not in ("off", "on") for m in modes):
+        ap.error(f"--compensation: a list of off and on, got {args.compensation!r}")
     if args.epochs < 1 or args.repeat < 1 or not sizes or min(sizes) < 4:
         ap.error("--epochs and --repeat must be at least 1, sizes at least 4")
 
@@ -166,8 +185,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {info['cpu']}, Python {info['python']}, cores {info['affinity']}")
     rows = []
     with tempfile.TemporaryDirectory(prefix="skewed_imu_fdi-bench-") as tmp:
-        for n in sizes:
-            rows.append(measure(n, args.epochs, args.repeat, Path(tmp)))
+        for mode in modes:
+            for n in sizes:
+                rows.append(measure(n, args.epochs, args.repeat, Path(tmp), mode == "on"))
     print(format_table(rows))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
