@@ -24,16 +24,17 @@ DEFAULT_SCENARIO = "scenarios/double_fault_dodecahedron6.yaml"
 
 
 def config_dir() -> Path:
-    """The package's config/ folder: installed share/ if found, else the source tree."""
+    """The package's config/ folder: the source tree's when run from a clone (its scenario
+    files name bags by paths relative to it), else the installed share/ folder."""
+    source = Path(__file__).resolve().parents[2] / "config"
+    if (source / "scenarios").is_dir():
+        return source
     try:
         from ament_index_python.packages import get_package_share_directory
 
-        share = Path(get_package_share_directory("skewed_imu_fdi")) / "config"
-        if share.is_dir():
-            return share
-    except Exception:  # not installed or no ament index on the path: use the source tree
-        pass
-    return Path(__file__).resolve().parents[2] / "config"
+        return Path(get_package_share_directory("skewed_imu_fdi")) / "config"
+    except Exception:  # no ament index on the path: nothing better to offer
+        return source
 
 
 def truth_rates(bag: Path) -> dict[int, np.ndarray]:

@@ -1,0 +1,118 @@
+"""compensation_report: what the compensation filter (paper section 4) buys, on the scenario
+files of config/scenarios with sensor errors (a benchmark, not a test).
+
+    python -m skewed_imu_fdi.cli.compensation_report [--minutes M] [--jobs J] [--json FILE]
+
+For each scenario, with compensation and without: the healthy run (its faults removed, M
+minutes) gives the calibration time, the alarms raised, the healthy gyros wrongly excluded
+and the share of epochs (once calibrated) whose window statistic exceeds its threshold;
+the scenario as
+written (with its fault) gives the detection and isolation delay and what was isolated.
+Prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from ..core.engine import FdiEngine
+from .demo import config_dir
+from .replay import fdi_config_from_file
+from .simulate import load_scenario
+
+PROG = "compensation_report"
+SCENARIOS = ("paper_dodecahedron6", "paper_cone5", "maneuvering_dodecahedron6",
+             "maneuvering_cone5", "maneuvering_recording_dodecahedron6")
+
+
+def run_case(path: str, compensation: str, healthy: bool, minutes: float) -> dict[str, Any]:
+    """One run of the engine over a scenario; the figures of the report."""
+    scenario, _ = load_scenario(path)
+    if healthy:
+        scenario = dataclasses.replace(scenario, faults=(), duration=60.0 * minutes)
+    base = fdi_config_from_file(path)
+    config = dataclasses.replace(base, compensation=compensation)
+    sim = scenario.run()
+    stamps = scenario.stamps_ns(sim.t)
+    engine = FdiEngine(config)
+    exceed = tested = 0
+    for j, m in enumerate(sim.readings):
+        engine.step_array(int(stamps[j]), m)
+        if engine.last_statistics.size and not engine.calibrating:
+            tested += 1
+            exceed += bool(engine.last_statistics[0] > engine.bank.thresholds[0])
+    faulty = {f.sensor for f in scenario.faults}
+    start = scenario.start_time + min((f.start for f in scenario.faults), default=0.0)
+    events = [e.to_json() for e in engine.events]
+    first = {k: next((e["stamp"] - start for e in events if e["kind"] == k), None)
+             for k in ("detected", "isolated")}
+    return {
+        "scenario": Path(path).stem,
+        "compensation": compensation,
+        "healthy": healthy,
+        "duration": scenario.duration,
+        "calibrated": None if engine.calibrated_at is None
+        else engine.calibrated_at[0] / 1e9 - scenario.start_time,
+        "alarms": sum(1 for e in events if e["kind"] == "detected"),
+        "wrongly_excluded": sorted(set(engine.excluded_ids) - faulty),
+        "excluded": engine.excluded_ids,
+        "exceed_share": exceed / tested if tested else 0.0,
+        "detection_delay": first["detected"],
+        "isolation_delay": first["isolated"],
+    }
+
+
+def _fmt_delay(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return f"{1e3 * x:.0f} ms" if x >= 0 else f"{-x:.2f} s before the fault"
+
+
+def table(rows: list[dict[str, Any]]) -> str:
+    out = ["| scenario | compensation | calibrated after | healthy run: alarms / healthy gyros "
+           "excluded / epochs over threshold | with its fault: isolated (delay) |",
+           "| --- | --- | --- | --- | --- |"]
+    by = {(r["scenario"], r["compensation"], r["healthy"]): r for r in rows}
+    for name in dict.fromkeys(r["scenario"] for r in rows):
+        for comp in ("auto", "off"):
+            h, f = by[(name, comp, True)], by[(name, comp, False)]
+            cal = "-" if h["calibrated"] is None else f"{h['calibrated']:.2f} s"
+            wrong = ", ".join(h["wrongly_excluded"]) or "none"
+            iso = ", ".join(f["excluded"]) or "nothing"
+            if f["wrongly_excluded"]:
+                iso += " (WRONG)"
+            out.append(
+                f"| {name} | {'on' if comp == 'auto' else 'off'} | {cal} | {h['alarms']} in "
+                f"{h['duration'] / 60:g} min / {wrong} / {100 * h['exceed_share']:.3g} % | "
+                f"{iso} ({_fmt_delay(f['isolation_delay'])}) |")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=10.0, help="healthy run length (10)")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    ap.add_argument("--json", type=Path, help="also write the rows as JSON here")
+    ap.add_argument("--scenarios", default=",".join(SCENARIOS),
+                    help="scenario names in config/scenarios, comma separated")
+    args = ap.parse_args(argv)
+    folder = config_dir() / "scenarios"
+    cases = [(str(folder / f"{name}.yaml"), comp, healthy, args.minutes)
+             for name in args.scenarios.split(",") for comp in ("auto", "off")
+             for healthy in (True, False)]
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        rows = list(pool.map(run_case, *zip(*cases, strict=True)))
+    print(table(rows))
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

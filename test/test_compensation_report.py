@@ -1,0 +1,23 @@
+"""The compensation report runs and says what compensation buys (short runs)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from skewed_imu_fdi.cli.compensation_report import run_case, table
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_report_rows_for_the_paper_cone() -> None:
+    path = str(REPO / "config" / "scenarios" / "paper_cone5.yaml")
+    rows = [run_case(path, comp, healthy, 0.25) for comp in ("auto", "off")
+            for healthy in (True, False)]
+    on_h, on_f, off_h, off_f = rows
+    assert on_h["calibrated"] is not None and on_h["calibrated"] < 2.0
+    assert on_h["alarms"] == 0 and on_h["wrongly_excluded"] == []
+    assert on_f["excluded"] == ["gyro_1"] and 0 <= on_f["isolation_delay"] <= 0.1
+    assert off_h["alarms"] > 0 and off_h["wrongly_excluded"]  # the errors look like faults
+    assert off_h["exceed_share"] > 0.5
+    text = table(rows)
+    assert "| paper_cone5 | on | " in text and "(WRONG)" in text
