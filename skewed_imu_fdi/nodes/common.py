@@ -9,6 +9,7 @@ writes.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import re
 import signal
@@ -20,7 +21,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from .. import bagio
@@ -89,6 +90,14 @@ def quiet_sigint() -> None:
         signal.signal(signal.SIGINT, _no_keyboard_interrupt)
 
 
+def shut_down_meanwhile(exc: BaseException) -> bool:
+    """Whether `exc` only says that the context was shut down (by Ctrl-C or SIGTERM) while
+    rclpy was busy, e.g. starting the executor: rclpy then fails on the dead context."""
+    return isinstance(exc, KeyboardInterrupt | ExternalShutdownException) or (
+        isinstance(exc, RCLError | AttributeError | RuntimeError) and not rclpy.ok()
+    )
+
+
 def run_node(
     prog: str,
     factory: Callable[[], Node],
@@ -97,7 +106,8 @@ def run_node(
     until: Callable[[Node], bool] | None = None,
 ) -> int:
     """Init rclpy, build the node, spin it until shutdown (or until `until(node)` is true),
-    then call its ``finish()`` if it has one. Returns the exit status."""
+    then call its ``finish()`` if it has one. Returns the exit status: 0 also after Ctrl-C
+    or SIGTERM, EXIT_CONFIG for bad parameters."""
     quiet_sigint()
     try:
         rclpy.init(args=args)
@@ -105,24 +115,28 @@ def run_node(
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_CONFIG
     node: Node | None = None
+    executor: SingleThreadedExecutor | None = None
     status = 0
     try:
+        executor = SingleThreadedExecutor()
         node = factory()
-        if until is None:
-            rclpy.spin(node)
-        else:
-            while rclpy.ok() and not until(node):
-                rclpy.spin_once(node, timeout_sec=0.1)
+        executor.add_node(node)
+        while rclpy.ok() and not (until is not None and until(node)):
+            executor.spin_once(timeout_sec=None if until is None else 0.1)
     except ConfigError as exc:
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         status = EXIT_CONFIG
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+    except BaseException as exc:
+        if not shut_down_meanwhile(exc):
+            raise
     finally:
         if node is not None:
             finish = getattr(node, "finish", None)
             if finish is not None:
                 finish()
             node.destroy_node()
+        if executor is not None:
+            with contextlib.suppress(Exception):
+                executor.shutdown()
         rclpy.try_shutdown()
     return status

@@ -24,7 +24,7 @@ from typing import Any
 import rclpy
 import yaml
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_endpoint_info import TopicEndpointInfo
@@ -32,7 +32,7 @@ from rclpy.utilities import remove_ros_args
 
 from ..bagio import TYPESTORE, BagError, BagWriter
 from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC
-from .common import message_class, one_line, quiet_sigint
+from .common import message_class, one_line, quiet_sigint, shut_down_meanwhile
 
 PROG = "record"
 DEFAULT_TOPICS = ("imu_array/rates", "sim/truth", "sim/faults", IMU_TOPIC, DIAGNOSTICS_TOPIC)
@@ -161,15 +161,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     counts: dict[str, int] = {}
     try:
         with writer as bag:
-            node = Recorder(bag, args.topics, args.duration)
+            node: Recorder | None = None
             try:
+                executor = SingleThreadedExecutor()
+                node = Recorder(bag, args.topics, args.duration)
+                executor.add_node(node)
                 while rclpy.ok() and not node.done:
-                    rclpy.spin_once(node, timeout_sec=0.1)
-            except (KeyboardInterrupt, ExternalShutdownException):
-                pass
+                    executor.spin_once(timeout_sec=0.1)
+            except BaseException as exc:
+                if not shut_down_meanwhile(exc):
+                    raise  # the bag is then discarded: nothing half-written stays
             finally:
-                counts = dict(node.counts)
-                node.destroy_node()
+                if node is not None:
+                    counts = dict(node.counts)
+                    node.destroy_node()
     except BagError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1

@@ -1,0 +1,241 @@
+"""The installed executables as processes (the path `ros2 run` uses), over real DDS in the
+test's own domain: a live run recorded and replayed, record's shutdown, bad parameters."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_helpers import SCENARIOS, isolated_context, spin_until
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import Imu
+
+from skewed_imu_fdi.cli.live_demo import Child, executable, ros_env, run_live, summarize
+from skewed_imu_fdi.nodes.record import offered_qos_yaml, subscription_qos
+
+DOUBLE_FAULT = SCENARIOS / "double_fault_dodecahedron6.yaml"
+GEOMETRY = yaml.safe_load(DOUBLE_FAULT.read_text())["/**"]["ros__parameters"]
+
+
+def mcap_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic, read with the mcap library (which needs a properly closed file)."""
+    [path] = bag.glob("*.mcap")
+    counts: dict[str, int] = {}
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None, "no summary: the bag was not closed"
+        for _schema, channel, _msg in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+def rosbags_counts(bag: Path) -> dict[str, int]:
+    with Reader(bag) as r:
+        return {c.topic: c.msgcount for c in r.connections}
+
+
+def raw_messages(bag: Path, topic: str) -> list[bytes]:
+    with Reader(bag) as r:
+        conns = [c for c in r.connections if c.topic == topic]
+        return [bytes(raw) for _c, _t, raw in r.messages(connections=conns)]
+
+
+def test_live_run_is_recorded_and_replays_to_the_same_events(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    run = run_live(DOUBLE_FAULT, tmp_path / "live", echo=None)
+    n = 800
+    assert run.published == n and run.processed == n
+    live = run.events
+    assert live["samples"] == n and live["received"] == n and live["rejected"] == {}
+    assert live["excluded"] == ["gyro_1", "gyro_4"]
+    assert [e["kind"] for e in live["events"]] == ["detected", "isolated"]
+
+    # the bag opens with rosbags and with mcap, with every epoch and the publishers' QoS
+    counts = rosbags_counts(run.bag)
+    assert counts == mcap_counts(run.bag)
+    assert counts["/imu_array/rates"] == n and counts["/sim/truth"] == n
+    assert counts["/fdi/imu"] > 0.9 * n and counts["/diagnostics"] > 0 and counts["/sim/faults"]
+    meta = yaml.safe_load((run.bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in meta["topics_with_message_count"]}
+    assert qos["/imu_array/rates"][0]["reliability"] == "reliable"
+    assert qos["/fdi/imu"][0]["durability"] == "volatile"
+
+    # replay (the installed executable) of the recorded bag: the live run's events
+    events = tmp_path / "replay.json"
+    out = tmp_path / "replayed"
+    proc = subprocess.run(
+        [str(executable("replay")), str(run.bag), "--params-file", str(DOUBLE_FAULT),
+         "--events", str(events), "--output", str(out), "-q"],
+        env=ros_env(), capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    offline = json.loads(events.read_text())
+    assert offline["samples"] == live["samples"]
+    assert offline["excluded"] == live["excluded"]
+    assert offline["events"] == live["events"]
+    # ... and the same messages, byte for byte: every rate, and every diagnostics message
+    # of the stamp schedule (live adds wall-clock ones while its input is silent)
+    assert raw_messages(out, "/fdi/imu") == raw_messages(run.bag, "/fdi/imu")
+    live_diag = set(raw_messages(run.bag, "/diagnostics"))
+    assert set(raw_messages(out, "/diagnostics")) <= live_diag
+
+    s = summarize(run)
+    assert s.replay_same and s.recorded == n
+    assert s.rate is not None and 2.5 < s.rate.mean_d2 < 3.5
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_record_closes_the_bag_on_a_signal(
+    ros_domain_id: int, tmp_path: Path, sig: signal.Signals
+) -> None:
+    bag = tmp_path / "bag"
+    sent = 50
+    with isolated_context(ros_domain_id) as ctx:
+        node = Node("test_talker", context=ctx)
+        pub = node.create_publisher(Imu, "test/imu", QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        rec = Child("record", [str(executable("record")), str(bag), "--topics", "test/imu"],
+                    ros_env(), None)
+        try:
+            rec.wait_for("recording /test/imu ", 30.0)
+            spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0, "record")
+            for _ in range(sent):
+                pub.publish(Imu())
+            # reliable: once acknowledged, record has every message
+            assert pub.wait_for_all_acked(Duration(seconds=20.0))
+            rec.proc.send_signal(sig)
+            assert rec.proc.wait(20.0) == 0, rec.tail()
+        finally:
+            if rec.proc.poll() is None:
+                rec.stop()
+            node.destroy_node()
+            executor.shutdown()
+    assert f"wrote {sent} messages" in rec.tail(1)
+    counts = rosbags_counts(bag)
+    assert counts == mcap_counts(bag) == {"/test/imu": sent}
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    [topic] = meta["topics_with_message_count"]
+    [offered] = topic["topic_metadata"]["offered_qos_profiles"]
+    assert offered["reliability"] == "reliable" and offered["durability"] == "transient_local"
+
+
+def _endpoint(reliability: ReliabilityPolicy, durability: DurabilityPolicy) -> object:
+    return SimpleNamespace(qos_profile=QoSProfile(depth=10, reliability=reliability,
+                                                  durability=durability))
+
+
+def test_record_matches_every_publisher() -> None:
+    reliable = _endpoint(ReliabilityPolicy.RELIABLE, DurabilityPolicy.TRANSIENT_LOCAL)
+    best_effort = _endpoint(ReliabilityPolicy.BEST_EFFORT, DurabilityPolicy.VOLATILE)
+    qos = subscription_qos([reliable])
+    assert qos.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    qos = subscription_qos([reliable, best_effort])
+    assert qos.reliability == ReliabilityPolicy.BEST_EFFORT
+    assert qos.durability == DurabilityPolicy.VOLATILE
+    profiles = yaml.safe_load(offered_qos_yaml([reliable, best_effort]))
+    assert [p["reliability"] for p in profiles] == ["reliable", "best_effort"]
+    assert profiles[1]["deadline"] == {"sec": 0, "nsec": 0}
+
+
+def test_record_refuses_to_overwrite_and_stops_after_its_duration(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "keep").write_text("x")
+    proc = subprocess.run([str(executable("record")), str(bag)], env=ros_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode != 0
+    assert "refusing to overwrite" in proc.stderr and "--overwrite" in proc.stderr
+    assert (bag / "keep").read_text() == "x"
+    proc = subprocess.run(
+        [str(executable("record")), str(bag), "--overwrite", "--duration", "0.5",
+         "--topics", "nothing/here"],
+        env=ros_env(), capture_output=True, text=True, timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert not (bag / "keep").exists()
+    assert rosbags_counts(bag) == {} and mcap_counts(bag) == {}
+
+
+def write_params(path: Path, section: str = "/**", **values: object) -> Path:
+    params = {**GEOMETRY, **values}
+    params = {k: v for k, v in params.items() if v is not None}
+    path.write_text(yaml.safe_dump({section: {"ros__parameters": params}}))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("node", "values", "message"),
+    [
+        ("fdi_node", {"noise_stddev": "abc"}, "parameter 'noise_stddev' must be a number"),
+        ("fdi_node", {"window": 0}, "parameter 'window' is 0, must be >= 1"),
+        ("fdi_node", {"false_alarm_probability": 0.9}, "must be <= 0.5"),
+        ("fdi_node", {"sensor_axes": [1.0, 0.0, 0.0] * 3 + [0.0, 1.0, 0.0] * 3},
+         "bad geometry: the sensor axes span fewer than 3 dimensions"),
+        ("fdi_node", {"noise_stddev": None}, "parameter 'noise_stddev' is required"),
+        ("simulator_node", {"fault_sensors": ["gyro_9"], "fault_kinds": ["bias"],
+                            "fault_starts": [1.0], "fault_magnitudes": [1e-6]},
+         "fault on 'gyro_9', which is not in sensor_ids"),
+        ("simulator_node", {"rate_hz": -5.0}, "parameter 'rate_hz' is -5.0, must be >= 0.1"),
+    ],
+)
+def test_bad_parameter_file_exits_non_zero_with_one_line(
+    ros_domain_id: int, tmp_path: Path, node: str, values: dict[str, object], message: str
+) -> None:
+    params = write_params(tmp_path / "bad.yaml", **values)
+    proc = subprocess.run([str(executable(node)), "--ros-args", "--params-file", str(params)],
+                          env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"{node}: error: ") and message in last, proc.stderr
+
+
+def test_mixed_number_list_is_a_clear_error(ros_domain_id: int, tmp_path: Path) -> None:
+    params = tmp_path / "mixed.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    sensor_axes: [1, 0.5, 0]\n")
+    proc = subprocess.run(
+        [str(executable("fdi_node")), "--ros-args", "--params-file", str(params)],
+        env=ros_env(), capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("fdi_node: error: ") and "decimal point" in last
+
+
+def test_fdi_node_integer_doubles_and_sigterm_writes_events(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    events = tmp_path / "events.json"
+    params = write_params(tmp_path / "p.yaml", section="fdi_node", noise_stddev=1,
+                          diagnostics_rate=5, events_file=str(events))
+    fdi = Child("fdi_node", [str(executable("fdi_node")), "--ros-args", "--params-file",
+                             str(params)], ros_env(), None)
+    try:
+        fdi.wait_for("listening on /imu_array/rates", 30.0)
+        fdi.proc.send_signal(signal.SIGTERM)
+        assert fdi.proc.wait(20.0) == 0, fdi.tail()
+    finally:
+        if fdi.proc.poll() is None:
+            fdi.stop()
+    summary = json.loads(events.read_text())
+    assert summary["samples"] == 0 and summary["events"] == []
+    assert summary["sensor_ids"] == GEOMETRY["sensor_ids"]
+    assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
