@@ -149,20 +149,27 @@ class CompensationFilter:
         self._stack = np.vstack([self._Ht * self.sd_s, (self._s1 * self.sd_m)[:, None] * self._U0,
                                  (self._s1 * self.sd_m)[:, None] * self._U1])
 
-    def _projector(self, active: tuple[int, ...]) -> np.ndarray:
+    def observable_projector(self, active: tuple[int, ...]) -> np.ndarray:
         """I − N Nᵀ over the (scaled) error states, N spanning what parity cannot see.
 
         An error δθ is invisible when the reading change it causes, D(δθ) ω with rows
         δs_i h_i + Σ_j δμ_ij u_ij, lies in the range of H for every ω (V D(δθ) = 0), and a
         bias change when V δb = 0. With scale factors and misalignments both estimated
         that is any linear map of the body rate (nine directions: a common rotation, scale
-        and strain of the axes), plus the three biases in the range of H. Linearised at
-        moving estimates, an EKF would gain spurious confidence along them (as EKF-SLAM does
-        along its unobservable directions); projecting them out of the parity Jacobian keeps
-        their prior uncertainty, which the reconfigured rate's covariance then honestly
-        carries. They are found at the nominal axes, so they stay fixed while the estimates
-        move (a projector that followed the estimates would let information leak in).
+        and strain of the axes), plus the three biases in the range of H: each changes the
+        readings by what a different body rate explains exactly. The parity Jacobian at the
+        estimate is blind to them already (W A = 0), but as the estimate moves, so do they,
+        and the filter's covariance along them shrinks without information (as EKF-SLAM's
+        does along its unobservable directions). Parity does not care; the reconfigured
+        rate does, so its covariance takes these directions at their prior (`engine`).
+        Found at the nominal axes, cached per active set.
         """
+        proj = self._projectors.get(active)
+        if proj is None:
+            proj = self._projectors[active] = self._projector(active)
+        return proj
+
+    def _projector(self, active: tuple[int, ...]) -> np.ndarray:
         act = list(active)
         V = potter(self.H[act])  # (n_a−3) × n_a
         r = V.shape[0]
@@ -249,12 +256,8 @@ class CompensationFilter:
         w_lin = A_pinv @ y
         W = idx.V - (idx.V @ A) @ A_pinv
         J = self._jacobian(idx, A, w_lin, inv_sig)
-        Jp = W @ J
-        # observability constraint: no information along what parity cannot see
-        proj = self._projectors.get(active)
-        if proj is None:
-            proj = self._projectors[active] = self._projector(active)
-        Jp[:, 3:] = Jpe = Jp[:, 3:] @ proj
+        Jp = W @ J  # blind, exactly, to the unobservable directions at the estimate (W A = 0)
+        Jpe = Jp[:, 3:]
         Se = Jpe @ self.P[3:, 3:] @ Jpe.T
         Rp = W @ W.T
         lam = float(np.linalg.eigvalsh(Se)[-1]) if Se.size else 0.0

@@ -330,6 +330,7 @@ class FdiEngine:
             unc, r = 0.0, m
         ra = r[active]
         T = T1 = None
+        windowed = not self.calibrating
         decision = Decision(False, (), None)
         if bank.n_rows:
             z = bank.project(ra)
@@ -338,15 +339,17 @@ class FdiEngine:
             k = self._window.count
             sigma = self.sigma
             T = bank.statistics(zbar, k, sigma, unc)
-            rejected = bank.thresholds < T
-            snapshot = self._snapshot
+            # While calibrating, the window holds residuals of earlier, worse estimates than
+            # the uncertainty now widening the tests: only this epoch's own test is fair.
+            rejected = bank.thresholds < T if windowed else np.zeros(T.size, dtype=bool)
+            snapshot = self._snapshot or not windowed
             if snapshot:
                 # the same tests on this epoch alone catch a large fault at its first sample
                 T1 = bank.statistics(z, 1, sigma, unc)
                 rejected |= bank.thresholds < T1
                 self.last_snapshot_statistics = T1
             if self.config.detector == "glt":
-                use_window = not snapshot or T[0] > bank.thresholds[0]
+                use_window = windowed and (not snapshot or T[0] > bank.thresholds[0])
                 dfi = bank.glt_dfi(zbar, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
                 self.last_dfi = dfi
                 decision = bank.decide_glt(rejected, dfi)
@@ -368,7 +371,7 @@ class FdiEngine:
                 suspicious = (
                     decision.detected
                     or self.detected
-                    or (T is not None and T[0] > self._suspicion[self.bank.active])
+                    or (windowed and T is not None and T[0] > self._suspicion[self.bank.active])
                     or (T1 is not None and T1[0] > self._suspicion[self.bank.active])
                 )
                 # the filter sees the set as it was tested (an exclusion applies next epoch)
@@ -397,8 +400,13 @@ class FdiEngine:
         lin = self._lin
         w = lin.A_pinv @ y
         if fresh or self._rate_cov_terms is None:
-            GPhi = (lin.A_pinv @ self.filter.error_jacobian_basis(lin.active)).reshape(12, -1)
-            T = (GPhi @ self.filter.P[3:, 3:] @ GPhi.T).reshape(4, 3, 4, 3)
+            flt = self.filter
+            GPhi = (lin.A_pinv @ flt.error_jacobian_basis(lin.active)).reshape(12, -1)
+            # what parity can see, as the filter knows it; what it cannot, at the prior
+            # (scaled states: the prior is I)
+            Pc = flt.observable_projector(lin.active)
+            P = Pc @ flt.P[3:, 3:] @ Pc + (np.eye(Pc.shape[0]) - Pc)
+            T = (GPhi @ P @ GPhi.T).reshape(4, 3, 4, 3)
             self._rate_cov_terms = T.transpose(0, 2, 1, 3).reshape(16, 9)
             self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
         w1 = np.array([1.0, w[0], w[1], w[2]])
