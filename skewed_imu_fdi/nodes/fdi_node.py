@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -41,6 +42,7 @@ from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
 
 NODE_NAME = "fdi_node"
+DRAIN_MAX = 100  # queued epochs taken per callback beyond its own (timers run in between)
 
 
 def rates_qos(depth: int) -> QoSProfile:
@@ -70,7 +72,9 @@ class _Publishers:
     """FdiOutputs' sink: serializes the package's messages and publishes the bytes."""
 
     def __init__(self, node: Node) -> None:
-        self.imu = node.create_publisher(Imu, IMU_TOPIC, 100)
+        self.imu = node.create_publisher(
+            Imu, IMU_TOPIC, 100,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self.diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.rates_published = 0
         self.diagnostics_published = 0
@@ -79,9 +83,11 @@ class _Publishers:
         if topic == IMU_TOPIC:
             self.imu.publish(cdr(msg))
             self.rates_published += 1
-        else:
+        elif topic == DIAGNOSTICS_TOPIC:
             self.diagnostics.publish(cdr(msg))
             self.diagnostics_published += 1
+        else:
+            raise KeyError(f"fdi_node has no publisher for {topic}")
 
     def write_imu(
         self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
@@ -130,7 +136,12 @@ class FdiNode(Node):
         self._subscription = self.create_subscription(
             JointState, self.config.rates_topic, self._on_rates, rates_qos(depth),
             qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+            # best effort, volatile: no publisher can be incompatible, so no QoS-event
+            # waitable in every turn of the executor
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
         )
+        # rclpy's own way to take a message (Executor._take_subscription), for draining
+        self._take = getattr(self._subscription.handle, "take_message", None)
         cfg = self.config
         log.info(
             f"{len(cfg.sensor_ids)} sensors ({', '.join(cfg.sensor_ids)}), detector "
@@ -141,6 +152,27 @@ class FdiNode(Node):
 
     # ------------------------------------------------------------------------------ input
     def _on_rates(self, msg: JointState) -> None:
+        """One epoch, then those already waiting (at most DRAIN_MAX more).
+
+        The executor's cost per wake-up (rebuilding its wait set) is several times the
+        engine's per epoch; when the node has fallen behind, taking the queued epochs here
+        catches up at the engine's speed instead of the executor's.
+        """
+        self._epoch(msg)
+        take = self._take
+        if take is None:
+            return
+        for _ in range(DRAIN_MAX):
+            try:
+                with self._subscription.handle:
+                    taken = take(JointState, False)
+            except Exception:  # rclpy's internals changed, or shutting down: stop draining
+                return
+            if taken is None:
+                return
+            self._epoch(taken[0])
+
+    def _epoch(self, msg: JointState) -> None:
         stamp = msg.header.stamp
         stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
         now = time.monotonic()
@@ -219,8 +251,10 @@ class FdiNode(Node):
 
     # --------------------------------------------------------------------------- shutdown
     def summary(self) -> dict[str, Any]:
-        """The events JSON (replay --events' format) plus the messages received."""
-        return {**self.engine.summary(), "received": self.received}
+        """The events JSON (replay --events' format) plus the messages received and the rates
+        published."""
+        return {**self.engine.summary(), "received": self.received,
+                "published_rates": self.sink.rates_published}
 
     def finish(self) -> None:
         """Write the events file, if one is set (called once, at shutdown)."""

@@ -63,6 +63,7 @@ class SimulatorNode(Node):
         for name in unknown_overrides(self, known + ["use_sim_time"]):
             log.warning(f"unknown parameter '{name}' ignored")
         self.wait_for_subscribers = int(own["wait_for_subscribers"])
+        self.wait_for_sim_topics = bool(own["wait_for_sim_topics"])
         self.wait_timeout = float(own["wait_timeout"])
         self.exit_when_done = bool(own["exit_when_done"])
 
@@ -104,10 +105,10 @@ class SimulatorNode(Node):
 
     # ------------------------------------------------------------------------- publishing
     def _subscribers_ready(self) -> bool:
-        n = self.wait_for_subscribers
-        return (
-            self.rates_pub.get_subscription_count() >= n
-            and self.truth_pub.get_subscription_count() >= 1
+        if self.rates_pub.get_subscription_count() < self.wait_for_subscribers:
+            return False
+        return not self.wait_for_sim_topics or (
+            self.truth_pub.get_subscription_count() >= 1
             and self.faults_pub.get_subscription_count() >= 1
         )
 
@@ -121,8 +122,10 @@ class SimulatorNode(Node):
             if time.monotonic() > deadline:
                 self.get_logger().warning(
                     f"starting without all subscribers after {self.wait_timeout:g} s: "
-                    f"{RATES_TOPIC} has {self.rates_pub.get_subscription_count()}, "
-                    f"wanted {self.wait_for_subscribers}"
+                    f"{RATES_TOPIC} has {self.rates_pub.get_subscription_count()} of "
+                    f"{self.wait_for_subscribers}, {TRUTH_TOPIC} "
+                    f"{self.truth_pub.get_subscription_count()}, {FAULTS_TOPIC} "
+                    f"{self.faults_pub.get_subscription_count()}"
                 )
                 return
             time.sleep(0.01)

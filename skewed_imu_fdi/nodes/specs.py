@@ -29,8 +29,10 @@ SIMULATOR_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               maximum=100000),
     ParamSpec("wait_for_subscribers", "integer", 0,
               "before the first sample, wait until imu_array/rates has this many subscriptions "
-              "and sim/truth and sim/faults one each (0 = start at once)",
-              minimum=0, maximum=1000),
+              "(0 = start at once)", minimum=0, maximum=1000),
+    ParamSpec("wait_for_sim_topics", "bool", True,
+              "with wait_for_subscribers > 0, also wait until sim/truth and sim/faults have a "
+              "subscription each (a recorder's)"),
     ParamSpec("wait_timeout", "double", 30.0,
               "longest wait for the subscribers, s; then the run starts anyway, with a warning",
               minimum=0.0, maximum=3600.0),

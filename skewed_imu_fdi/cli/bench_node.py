@@ -1,0 +1,249 @@
+"""bench_node: fdi_node fed at 1 kHz over DDS: messages lost, latency, CPU (not a test).
+
+    python -m skewed_imu_fdi.cli.bench_node [--duration S] [--rate HZ] [--compensation on|off]
+                                            [--json FILE]
+
+Runs the installed simulator_node (the maneuvering six-gyro scenario of
+config/scenarios/maneuvering_dodecahedron6.yaml, at --rate for --duration s, a bias fault at
+a third of the run) into the installed fdi_node (compensation on by default), and watches
+both from this process: every ``imu_array/rates`` and ``fdi/imu`` message is timed on
+arrival against its ``header.stamp``. Since simulator_node stamps epoch j with
+start + j/rate and publishes it at that wall time, "stamp to fdi/imu arrival" is the
+latency from the sample's time to the reconfigured rate: fdi_node's stamp-to-publish
+latency plus one DDS hop to this observer (an upper bound of it); "stamp to rates arrival"
+is the input's own share. CPU: fdi_node's user + system time over the publishing interval,
+as a share of one core (from /proc). Lost: epochs published but never taken by fdi_node,
+and fdi/imu messages fdi_node published but this observer never received.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import struct
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..core.config import load_parameter_file
+from .live_demo import Child, LiveError, executable, package_prefix, ros_env
+from .live_demo import _domain as private_domain
+
+PROG = "bench_node"
+SCENARIO = "maneuvering_dodecahedron6.yaml"
+_STAMP = struct.Struct("<iI")
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICKS
+
+
+class Watcher:
+    """Times the arrival of imu_array/rates and fdi/imu (raw: only the stamp is decoded)."""
+
+    def __init__(self, expected: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Imu, JointState
+
+        n = expected + 16
+        self.rates_lat = np.full(n, np.nan)
+        self.out_lat = np.full(n, np.nan)
+        self.rates_count = 0
+        self.out_count = 0
+        self._ctx = Context()
+        rclpy.init(context=self._ctx)
+        self._node = rclpy.create_node("bench_node_watcher", context=self._ctx)
+        deep = 100000
+        self._node.create_subscription(
+            JointState, "imu_array/rates", self._on_rates,
+            QoSProfile(depth=deep, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+        self._node.create_subscription(
+            Imu, "fdi/imu", self._on_out,
+            QoSProfile(depth=deep, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+        self._executor = SingleThreadedExecutor(context=self._ctx)
+        self._executor.add_node(self._node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            while self._ctx.ok():
+                self._executor.spin_once(timeout_sec=0.1)
+        except ExternalShutdownException:
+            pass
+
+    @staticmethod
+    def _latency(data: bytes, now_ns: int) -> float:
+        sec, nanosec = _STAMP.unpack_from(data, 4)  # header.stamp after the CDR header
+        return (now_ns - (sec * 1_000_000_000 + nanosec)) / 1e9
+
+    def _on_rates(self, data: bytes) -> None:
+        lat = self._latency(data, time.time_ns())
+        if self.rates_count < self.rates_lat.size:
+            self.rates_lat[self.rates_count] = lat
+        self.rates_count += 1
+
+    def _on_out(self, data: bytes) -> None:
+        lat = self._latency(data, time.time_ns())
+        if self.out_count < self.out_lat.size:
+            self.out_lat[self.out_count] = lat
+        self.out_count += 1
+
+    def close(self) -> None:
+        self._ctx.try_shutdown()
+        self._thread.join(timeout=5.0)
+        self._executor.shutdown()
+
+
+def write_params(path: Path, rate: float, duration: float, compensation: str) -> Path:
+    src = package_prefix() / "share" / "skewed_imu_fdi" / "config" / "scenarios" / SCENARIO
+    params = load_parameter_file(src)
+    params.update(rate_hz=float(rate), duration=float(duration), compensation=compensation,
+                  fault_starts=[round(duration / 3.0, 3)])
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
+    return path
+
+
+def percentiles(x: np.ndarray) -> dict[str, float]:
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return {}
+    p50, p99 = np.percentile(x, [50, 99]) * 1e3
+    return {"p50_ms": float(p50), "p99_ms": float(p99), "max_ms": float(x.max() * 1e3),
+            "count": int(x.size)}
+
+
+def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str, Any]:
+    env = ros_env()
+    log = print if echo else None
+    with tempfile.TemporaryDirectory(prefix="bench_node.") as tmp:
+        params = write_params(Path(tmp) / "params.yaml", rate, duration, compensation)
+        events = Path(tmp) / "events.json"
+        epochs = int(round(rate * duration))
+        watcher = Watcher(epochs)
+        children: list[Child] = []
+        try:
+            fdi = Child("fdi_node", [str(executable("fdi_node")), "--ros-args", "--params-file",
+                                     str(params), "-p", f"events_file:={events}"], env, log)
+            children.append(fdi)
+            fdi.wait_for("listening on", 30.0)
+            sim = Child("simulator_node", [str(executable("simulator_node")), "--ros-args",
+                                           "--params-file", str(params),
+                                           "-p", "wait_for_subscribers:=2",
+                                           "-p", "wait_for_sim_topics:=false"], env, log)
+            children.append(sim)
+            sim.wait_for(r"publishing \d+ epochs from", 60.0, (fdi,))
+            cpu0, sim_cpu0, t0 = cpu_seconds(fdi.proc.pid), cpu_seconds(sim.proc.pid), \
+                time.monotonic()
+            sim.wait_for(r"published \d+ of", duration + 120.0, (fdi,))
+            cpu1, sim_cpu1, t1 = cpu_seconds(fdi.proc.pid), cpu_seconds(sim.proc.pid), \
+                time.monotonic()
+            m = sim.find(r"published (\d+) of (\d+) epochs in ([\d.]+) s \(at worst ([\d.]+) ms")
+            assert m is not None
+            published = int(m.group(1))
+            sim.proc.wait(30.0)
+            # the last fdi/imu messages: wait until none has come for half a second
+            deadline, seen, quiet_since = time.monotonic() + 10.0, -1, time.monotonic()
+            while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.5:
+                if watcher.out_count != seen:
+                    seen, quiet_since = watcher.out_count, time.monotonic()
+                time.sleep(0.02)
+            fdi.stop()
+            summary = json.loads(events.read_text())
+        finally:
+            for c in children:
+                if c.proc.poll() is None:
+                    c.stop()
+            watcher.close()
+    wall = t1 - t0
+    out = {
+        "command": " ".join([f"python -m skewed_imu_fdi.cli.{PROG}", "--duration", f"{duration:g}",
+                             "--rate", f"{rate:g}", "--compensation", compensation]),
+        "rate_hz": rate,
+        "duration_s": duration,
+        "compensation": compensation,
+        "sensors": len(summary["sensor_ids"]),
+        "published": published,
+        "taken_by_fdi_node": summary["received"],
+        "lost_to_fdi_node": published - summary["received"],
+        "rejected": summary["rejected"],
+        "fdi_imu_published": summary.get("published_rates"),
+        "fdi_imu_received": watcher.out_count,
+        "lost_fdi_imu": (summary["published_rates"] - watcher.out_count
+                         if "published_rates" in summary else None),
+        "events": [(e["kind"], e["sensors"]) for e in summary["events"]],
+        "latency_stamp_to_fdi_imu": percentiles(watcher.out_lat),
+        "latency_stamp_to_rates": percentiles(watcher.rates_lat),
+        "simulator_worst_lateness_ms": float(m.group(4)),
+        "fdi_node_cpu_share": (cpu1 - cpu0) / wall,
+        "simulator_node_cpu_share": (sim_cpu1 - sim_cpu0) / wall,
+        "cpus": os.cpu_count(),
+        "load_average_1min": os.getloadavg()[0],
+    }
+    return out
+
+
+def format_report(r: dict[str, Any]) -> str:
+    lo, li = r["latency_stamp_to_fdi_imu"], r["latency_stamp_to_rates"]
+    lines = [
+        f"command: {r['command']}",
+        f"fdi_node fed at {r['rate_hz']:g} Hz, n = {r['sensors']}, compensation "
+        f"{r['compensation']}, {r['duration_s']:g} s ({r['cpus']} CPUs, load average "
+        f"{r['load_average_1min']:.2f} at the end)",
+        f"  epochs published {r['published']}, taken by fdi_node {r['taken_by_fdi_node']}: "
+        f"lost {r['lost_to_fdi_node']}; rejected {sum(r['rejected'].values())}",
+        f"  fdi/imu published {r['fdi_imu_published']}, received {r['fdi_imu_received']}: "
+        f"lost {r['lost_fdi_imu']}",
+        "  events: " + ("; ".join(f"{k} {','.join(s)}" for k, s in r["events"]) or "none"),
+    ]
+    if lo:
+        lines.append(f"  latency stamp -> fdi/imu arrival: p50 {lo['p50_ms']:.3f} ms, p99 "
+                     f"{lo['p99_ms']:.3f} ms, max {lo['max_ms']:.3f} ms ({lo['count']} messages)")
+    if li:
+        lines.append(f"  (input alone, stamp -> imu_array/rates arrival: p50 {li['p50_ms']:.3f} ms,"
+                     f" p99 {li['p99_ms']:.3f} ms, max {li['max_ms']:.3f} ms)")
+    lines.append(f"  CPU: fdi_node {100 * r['fdi_node_cpu_share']:.1f} % of one core "
+                 f"(simulator_node {100 * r['simulator_node_cpu_share']:.1f} %); simulator at "
+                 f"worst {r['simulator_worst_lateness_ms']:.1f} ms behind its schedule")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap.add_argument("duration_arg", nargs="?", type=float, help="same as --duration")
+    ap.add_argument("--duration", type=float, default=60.0, help="seconds of input (60)")
+    ap.add_argument("--rate", type=float, default=1000.0, help="input rate, Hz (1000)")
+    ap.add_argument("--compensation", choices=("on", "off"), default="on")
+    ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument("-v", "--verbose", action="store_true", help="echo the nodes' logs")
+    args = ap.parse_args(argv)
+    duration = args.duration_arg or args.duration
+    try:
+        with private_domain():
+            report = run(duration, args.rate, args.compensation, args.verbose)
+    except (LiveError, OSError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    print(format_report(report))
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

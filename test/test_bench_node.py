@@ -1,0 +1,26 @@
+"""bench_node (a benchmark, not a test of speed) runs end to end and reports its figures."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+
+def test_bench_node_reports_loss_latency_and_cpu(ros_domain_id: int, tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "skewed_imu_fdi.cli.bench_node", "--duration", "1",
+         "--rate", "200", "--json", str(out)],
+        capture_output=True, text=True, timeout=180,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "latency stamp -> fdi/imu arrival: p50" in proc.stdout
+    r = json.loads(out.read_text())
+    assert r["published"] == 200 and r["sensors"] == 6 and r["compensation"] == "on"
+    assert r["taken_by_fdi_node"] + r["lost_to_fdi_node"] == r["published"]
+    assert r["fdi_imu_received"] <= r["fdi_imu_published"] <= r["taken_by_fdi_node"]
+    lat = r["latency_stamp_to_fdi_imu"]
+    assert lat["count"] == r["fdi_imu_received"] and 0 < lat["p50_ms"] <= lat["p99_ms"]
+    assert 0 < r["fdi_node_cpu_share"] < 2
