@@ -426,7 +426,9 @@ class FdiEngine:
                 self.calibrating = False
                 self.calibrated_at = (stamp_ns, self.sample)
                 self._window.clear()  # residuals of unconverged estimates: start afresh
-        if self.calibrating or self.sample - self._last_recalibration >= cfg.window:
+        # the estimates move fast while calibrating: follow them more closely then
+        every = cfg.compensation_period if self.calibrating else cfg.window
+        if self.sample - self._last_recalibration >= every:
             self._last_recalibration = self.sample
             self.bank.set_effective_axes(flt.effective_axes()[self._active_list])
 
