@@ -27,8 +27,10 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
+from ..bagio import JointStateDecoder
 from ..cli.replay import write_json
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..core.engine import FdiConfig, FdiEngine, StepResult
@@ -42,6 +44,7 @@ from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
 
 NODE_NAME = "fdi_node"
+_NONE: frozenset[int] = frozenset()
 DRAIN_MAX = 100  # queued epochs taken per callback beyond its own (timers run in between)
 
 
@@ -123,6 +126,7 @@ class FdiNode(Node):
             self.engine, self.get_name(), self.sink, self.diagnostics_rate
         )
         self.received = 0
+        self._decoder = JointStateDecoder()
         self._kinds_logged: set[str] = set()
         self._mode = self.engine.mode
         now = time.monotonic()
@@ -139,6 +143,7 @@ class FdiNode(Node):
             # best effort, volatile: no publisher can be incompatible, so no QoS-event
             # waitable in every turn of the executor
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
+            raw=True,  # decoded by bagio's JointStateDecoder, as replay decodes bags
         )
         # rclpy's own way to take a message (Executor._take_subscription), for draining
         self._take = getattr(self._subscription.handle, "take_message", None)
@@ -151,34 +156,43 @@ class FdiNode(Node):
         )
 
     # ------------------------------------------------------------------------------ input
-    def _on_rates(self, msg: JointState) -> None:
+    def _on_rates(self, data: bytes) -> None:
         """One epoch, then those already waiting (at most DRAIN_MAX more).
 
         The executor's cost per wake-up (rebuilding its wait set) is several times the
         engine's per epoch; when the node has fallen behind, taking the queued epochs here
         catches up at the engine's speed instead of the executor's.
         """
-        self._epoch(msg)
+        self._epoch(data)
         take = self._take
         if take is None:
             return
         for _ in range(DRAIN_MAX):
             try:
                 with self._subscription.handle:
-                    taken = take(JointState, False)
+                    taken = take(JointState, True)
             except Exception:  # rclpy's internals changed, or shutting down: stop draining
                 return
             if taken is None:
                 return
             self._epoch(taken[0])
 
-    def _epoch(self, msg: JointState) -> None:
+    def _decode(self, data: bytes) -> tuple[int, Any, Any]:
+        """(stamp ns, names, velocities) of a JointState's CDR bytes: bagio's decoder (the
+        one replay reads bags with), else rclpy's for whatever it does not handle."""
+        fast = self._decoder(data)
+        if fast is not None:
+            return fast[0], fast[2], fast[3]
+        msg = deserialize_message(data, JointState)
         stamp = msg.header.stamp
-        stamp_ns = stamp.sec * 1_000_000_000 + stamp.nanosec
+        return stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.velocity
+
+    def _epoch(self, data: bytes) -> None:
+        stamp_ns, names, velocities = self._decode(data)
         now = time.monotonic()
         self.received += 1
         self._last_msg = now
-        m, problem, kind = self.mapper.to_array(msg.name, msg.velocity)
+        m, problem, kind = self.mapper.to_array(names, velocities)
         if m is None:
             res = self.engine.reject(stamp_ns, problem, kind)
         else:
@@ -215,6 +229,9 @@ class FdiNode(Node):
         return max(0.005, 0.25 / self.diagnostics_rate)
 
     def _stale(self, now: float) -> frozenset[int]:
+        """Sensors without a finite reading for longer than stale_timeout (wall clock)."""
+        if now - self._last_seen.min() <= self.stale_timeout:
+            return _NONE  # the usual case, checked without building a set
         old = np.flatnonzero(now - self._last_seen > self.stale_timeout)
         return frozenset(int(i) for i in old)
 
