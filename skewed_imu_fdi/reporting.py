@@ -61,6 +61,8 @@ def diagnostic_statuses(
             level, msg = OK, "healthy"
         values = [("state", "stale" if level == STALE else state),
                   ("fault visibility (1 - A_ii)", _fmt(vis[i]))]
+        if engine.missing.get(sid):
+            values.append(("epochs without a finite reading", str(engine.missing[sid])))
         for key, label in (("leave_out_statistic", "test statistic without this sensor"),
                            ("leave_out_threshold", "threshold without this sensor"),
                            ("dfi", "GLT isolation function DFI")):
@@ -110,6 +112,10 @@ def diagnostic_statuses(
                    ("detection threshold", _fmt(engine.bank.thresholds[0]))]
     for kind, count in sorted(engine.rejected.items()):
         values.append((f"rejected epochs: {kind.replace('_', ' ')}", str(count)))
+    for sid, count in sorted(engine.missing.items()):
+        values.append((f"epochs without {sid}", str(count)))
+    if engine.gaps:
+        values.append(("gaps in the stamps (window restarted)", str(engine.gaps)))
     out.append(Status(level, f"{node_name}: array", msg, cfg.frame_id, tuple(values)))
     return out
 

@@ -142,15 +142,20 @@ def test_bad_epochs_are_rejected_and_counted_without_touching_the_state() -> Non
     assert not engine.step_array(0, m).accepted  # zero
     bad = m.copy()
     bad[2] = np.nan
-    r = engine.step_array(T0_NS + 10, bad)
-    assert not r.accepted and "gyro_3" in r.reason and r.rate is None
+    r = engine.step_array(T0_NS + 10, bad)  # one silent sensor: the others give the rate
+    assert r.accepted and "gyro_3" in r.reason and r.rate is not None
+    Hh = np.delete(cfg.geometry.H, 2, axis=0)
+    np.testing.assert_allclose(r.rate_covariance, SIGMA**2 * np.linalg.inv(Hh.T @ Hh))
+    assert engine.missing == {"gyro_3": 1}
     r = engine.step(T0_NS + 20, {"gyro_1": 0.0, "nope": 1.0})
     assert not r.accepted and "nope" in r.reason
     assert engine.rejected == {"duplicate_stamp": 1, "stamp_backwards": 1, "bad_stamp": 1,
-                               "missing": 1, "unknown_name": 1}
+                               "unknown_name": 1}
     r = engine.step(T0_NS + 30, {s: 0.0 for s in reversed(cfg.sensor_ids)})
     assert r.accepted and r.rate is not None
     assert engine.summary()["samples"] == 7
+    r = engine.step_array(T0_NS + 40, np.full(5, np.inf))
+    assert not r.accepted and r.rate is None and engine.rejected["no_reading"] == 1
 
 
 def test_engine_is_deterministic() -> None:

@@ -179,10 +179,6 @@ BAD_INPUTS = {
                          lambda v: v, "duplicate_names"),
     "unknown_name": (lambda s: s + DT, lambda: [*IDS[:5], "gyro_7"], lambda v: v,
                      "unknown_names"),
-    "missing_sensor": (lambda s: s + DT, lambda: list(IDS[:5]), lambda v: v[:5], "missing"),
-    "nan_reading": (lambda s: s + DT, _good_names, lambda v: [math.nan, *v[1:]], "missing"),
-    "inf_reading": (lambda s: s + DT, _good_names, lambda v: [*v[:3], math.inf, *v[4:]],
-                    "missing"),
     "zero_stamp": (lambda s: 0, _good_names, lambda v: v, "bad_stamp"),
     "duplicated_stamp": (lambda s: s, _good_names, lambda v: v, "duplicate_stamp"),
     "backwards_stamp": (lambda s: s - 3 * DT, _good_names, lambda v: v, "stamp_backwards"),
@@ -218,6 +214,45 @@ def test_bad_input_is_counted_and_publishes_no_rate(ros_domain_id: int, case: st
     assert d.observer.rate_stamps == [*good, after]
     # the node is alive and still right: the epoch after the bad one gave a good rate
     w, cov = d.observer.rates[after]
+    e = w - OMEGA
+    assert float(e @ np.linalg.solve(cov, e)) < chi2.ppf(1 - 1e-6, 3)
+    assert d.fdi.engine.events == []
+
+
+PARTIAL_INPUTS = {
+    "missing_sensor": (lambda: list(IDS[:5]), lambda v: v[:5], IDS[5]),
+    "nan_reading": (_good_names, lambda v: [math.nan, *v[1:]], IDS[0]),
+    "inf_reading": (_good_names, lambda v: [*v[:3], math.inf, *v[4:]], IDS[3]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PARTIAL_INPUTS))
+def test_a_silent_sensor_is_counted_and_the_others_give_the_rate(ros_domain_id: int,
+                                                                 case: str) -> None:
+    names_of, values_of, silent = PARTIAL_INPUTS[case]
+    with isolated_context(ros_domain_id) as ctx:
+        d = Driver(ctx)
+        try:
+            good = [T0 + k * DT for k in range(3)]
+            for s in good:
+                d.good(s)
+            d.wait_processed(3)
+            partial = good[-1] + DT
+            d.publish(partial, names_of(), values_of(d.readings().tolist()))
+            d.wait_processed(4)
+            label = f"epochs without {silent}"
+            spin_until(
+                d.executor,
+                lambda: len(d.observer.rate_stamps) == 4
+                and d.observer.last_array().get(label) == "1",
+                10.0, f"diagnostics counting '{label}'",
+            )
+        finally:
+            d.close()
+    assert d.fdi.engine.rejected == {}
+    assert d.fdi.engine.missing == {silent: 1}
+    assert d.observer.rate_stamps == [*good, partial]
+    w, cov = d.observer.rates[partial]  # from the five that reported: still right
     e = w - OMEGA
     assert float(e @ np.linalg.solve(cov, e)) < chi2.ppf(1 - 1e-6, 3)
     assert d.fdi.engine.events == []
@@ -259,27 +294,42 @@ def test_silent_input_goes_stale(ros_domain_id: int) -> None:
     assert level == ERROR and "no input for" in message
 
 
+def _publish_without_gyro_6_until(d: Driver, done: object) -> None:
+    stamp = [T0]
+    d.good(T0)
+    d.wait_processed(1)
+
+    def step() -> bool:
+        stamp[0] += DT  # keep publishing without gyro_6, paced by the spinning
+        d.publish(stamp[0], list(IDS[:5]), d.readings().tolist()[:5])
+        return done()
+
+    spin_until(d.executor, step, 10.0, "the expected gyro_6 status")
+
+
 def test_a_sensor_that_stops_appearing_goes_stale(ros_domain_id: int) -> None:
     with isolated_context(ros_domain_id) as ctx:
-        d = Driver(ctx, stale_timeout=0.2)
-        stamp = T0
+        # the engine would exclude it after 0.1 s of stamps; here it may not, to see STALE
+        d = Driver(ctx, stale_timeout=0.2, missing_timeout=1000.0)
         try:
-            d.good(stamp)
-            d.wait_processed(1)
-
-            def only_gyro_6_stale() -> bool:
-                nonlocal stamp
-                stamp += DT  # keep publishing without gyro_6, paced by the spinning
-                d.publish(stamp, list(IDS[:5]), d.readings().tolist()[:5])
-                levels = _levels(d)
-                return levels.get("gyro_6") == STALE and all(
-                    levels[s] == OK for s in IDS[:5])
-
-            spin_until(d.executor, only_gyro_6_stale, 10.0, "gyro_6 alone STALE")
+            _publish_without_gyro_6_until(d, lambda: _levels(d).get("gyro_6") == STALE and all(
+                _levels(d)[s] == OK for s in IDS[:5]))
         finally:
             d.close()
-    assert set(d.fdi.engine.rejected) == {"missing"}
-    assert d.observer.rate_stamps == [T0]  # no rate without gyro_6: nothing it could trust
+    assert d.fdi.engine.rejected == {} and d.fdi.engine.missing["gyro_6"] >= 1
+    # the five that report keep the rate coming
+    assert len([s for s in d.observer.rate_stamps if s > T0]) >= 10
+
+
+def test_a_sensor_silent_past_missing_timeout_is_excluded(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        d = Driver(ctx, missing_timeout=0.05)
+        try:
+            _publish_without_gyro_6_until(d, lambda: _levels(d).get("gyro_6") == ERROR)
+        finally:
+            d.close()
+    assert [(e.kind, e.sensors) for e in d.fdi.engine.events] == [("isolated", ("gyro_6",))]
+    assert d.fdi.engine.mode == "single_isolation"
 
 
 def test_parameters_have_descriptors_and_reject_bad_values(ros_domain_id: int) -> None:

@@ -98,6 +98,25 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("suspicion_probability", "double", 1e-3,
               "per-epoch probability above which an epoch counts as suspicious: the "
               "compensation filter then does not learn from it", minimum=1e-15, maximum=0.5),
+    ParamSpec("glitch_samples", "integer", 3,
+              "a burst of up to this many bad epochs is a glitch: one epoch's share of the "
+              "window is bounded so that such a burst cannot set off the window test, and "
+              "what only the snapshot test sees must outlast it before anything is excluded",
+              minimum=1, maximum=1000),
+    ParamSpec("missing_timeout", "double", 0.1,
+              "stamp time a sensor may give no finite reading (missing, NaN, inf) before it is "
+              "excluded; until then the epochs skip the tests and the rate uses the others",
+              minimum=0.0, exclusive_minimum=True),
+    ParamSpec("max_gap", "double", 1.0,
+              "a jump of the stamps longer than this (s) starts the test window afresh",
+              minimum=0.0, exclusive_minimum=True),
+    ParamSpec("intermittent_hits", "integer", 5,
+              "epochs whose own test names the same sensors, within intermittent_period, "
+              "that isolate an intermittent fault (spikes that never fill a window)",
+              minimum=2, maximum=100000),
+    ParamSpec("intermittent_period", "double", 1.0,
+              "the period, s, over which intermittent_hits are counted", minimum=0.0,
+              exclusive_minimum=True),
     ParamSpec("rates_topic", "string", "imu_array/rates", "input topic (sensor_msgs/JointState)"),
 )
 

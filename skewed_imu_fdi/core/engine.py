@@ -54,6 +54,11 @@ class FdiConfig:
     rate_process_noise: float = 10.0
     compensation_period: int = 5
     suspicion_probability: float = 1e-3
+    glitch_samples: int = 3
+    missing_timeout: float = 0.1
+    max_gap: float = 1.0
+    intermittent_hits: int = 5
+    intermittent_period: float = 1.0
     compensation: str = "auto"
     rates_topic: str = "imu_array/rates"
     warnings: tuple[str, ...] = field(default=(), compare=False)
@@ -223,6 +228,13 @@ class FdiEngine:
         self._rate_cov_terms: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
         self._suspicion: dict[tuple[int, ...], float] = {}
+        self._clip2: dict[tuple[int, ...], float] = {}
+        self._missing_since: dict[int, int] = {}
+        self.missing: dict[str, int] = {}
+        self._max_gap_ns = int(config.max_gap * 1e9)
+        self._missing_timeout_ns = int(config.missing_timeout * 1e9)
+        self.gaps = 0
+        self._intermittent: dict[tuple[int, ...], list[int]] = {}
         self._set_active(tuple(range(n)))
         self._window = _Window(config.window, n, self.bank.n_rows)
         self._reset_episode()
@@ -252,6 +264,12 @@ class FdiEngine:
             dof = int(self.bank.dof[0]) if self.bank.dof.size else 0
             self._suspicion[active] = (
                 float(stats.chi2.isf(self.config.suspicion_probability, dof)) if dof else np.inf
+            )
+            # a burst of glitch_samples epochs at this size stays below the window threshold
+            g = self.config.glitch_samples
+            self._clip2[active] = (
+                self.config.window * float(self.bank.thresholds[0]) * self.sigma**2 / (g * g)
+                if dof else np.inf
             )
         if self.filter is not None:
             self.bank.set_effective_axes(self.filter.effective_axes()[list(active)])
@@ -310,11 +328,18 @@ class FdiEngine:
             return self.reject(stamp_ns, kind.replace("_", " "), kind)
         ma = m[self._active_list]
         if not np.all(np.isfinite(ma)):
-            bad = [self.sensor_ids[i] for i in self.active if not math.isfinite(m[i])]
-            return self.reject(stamp_ns, f"no finite reading from {', '.join(bad)}", "missing")
+            return self._partial_epoch(stamp_ns, m)
         self.sample += 1
+        gap = self.last_stamp_ns is not None and \
+            stamp_ns - self.last_stamp_ns > self._max_gap_ns
         self.last_stamp_ns = stamp_ns
         events: list[Event] = []
+        if self._missing_since:
+            self._missing_since.clear()
+        if gap:
+            # data from before a long gap says nothing about now: the window starts afresh
+            self.gaps += 1
+            self._window.clear()
         bank = self.bank
         active = self._active_list
         flt = self.filter
@@ -334,7 +359,12 @@ class FdiEngine:
         decision = Decision(False, (), None)
         if bank.n_rows:
             z = bank.project(ra)
-            self._window.push(r, z)
+            # One epoch's share of the window is bounded (at the snapshot test's own
+            # threshold), so that a single glitch cannot carry the window test for k epochs;
+            # the whole stacked vector scales, so the hypotheses keep their proportions.
+            p_norm2 = float(z[: bank.dof[0]] @ z[: bank.dof[0]])
+            clip2 = self._clip2[bank.active] * (1.0 + unc)
+            self._window.push(r, z if p_norm2 <= clip2 else z * math.sqrt(clip2 / p_norm2))
             zbar = self._window.mean()
             k = self._window.count
             sigma = self.sigma
@@ -348,6 +378,12 @@ class FdiEngine:
                 T1 = bank.statistics(z, 1, sigma, unc)
                 rejected |= bank.thresholds < T1
                 self.last_snapshot_statistics = T1
+            excluded_now = False
+            if (snapshot and T1[0] > bank.thresholds[0] and self.config.detector == "mvt"
+                    and not (windowed and T[0] > bank.thresholds[0])):
+                # this epoch alone alarms, the window does not: a spike, or one of many
+                excluded_now = self._count_intermittent(
+                    bank.decide_mvt(bank.thresholds < T1), stamp_ns, events)
             if self.config.detector == "glt":
                 use_window = windowed and (not snapshot or T[0] > bank.thresholds[0])
                 dfi = bank.glt_dfi(zbar, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
@@ -358,8 +394,11 @@ class FdiEngine:
             self.last_statistics = T
             # while compensating, the first window has too little data to judge; after it
             # the tests are widened by the remaining estimate uncertainty
-            if flt is None or self._calibration_epochs >= self.config.window:
-                self._manage(decision, stamp_ns, events)
+            if excluded_now:
+                decision = Decision(False, (), None)
+            elif flt is None or self._calibration_epochs >= self.config.window:
+                self._manage(decision, stamp_ns, events,
+                             window_alarm=windowed and T[0] > bank.thresholds[0])
         else:
             self.last_statistics = np.zeros(0)
         self.last_decision = decision
@@ -402,16 +441,19 @@ class FdiEngine:
         if fresh or self._rate_cov_terms is None:
             flt = self.filter
             GPhi = (lin.A_pinv @ flt.error_jacobian_basis(lin.active)).reshape(12, -1)
-            # what parity can see, as the filter knows it; what it cannot, at the prior
-            # (scaled states: the prior is I)
-            Pc = flt.observable_projector(lin.active)
-            P = Pc @ flt.P[3:, 3:] @ Pc + (np.eye(Pc.shape[0]) - Pc)
-            T = (GPhi @ P @ GPhi.T).reshape(4, 3, 4, 3)
+            T = (GPhi @ self._error_covariance(lin.active) @ GPhi.T).reshape(4, 3, 4, 3)
             self._rate_cov_terms = T.transpose(0, 2, 1, 3).reshape(16, 9)
             self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
         w1 = np.array([1.0, w[0], w[1], w[2]])
         cov = self._rate_cov_noise + (np.outer(w1, w1).ravel() @ self._rate_cov_terms).reshape(3, 3)
         return w, cov
+
+    def _error_covariance(self, active: tuple[int, ...]) -> np.ndarray:
+        """Covariance of the (scaled) error states for the rate: what parity can see, as the
+        filter knows it; what it cannot, at the prior (scaled states: the prior is I)."""
+        flt = self.filter
+        Pc = flt.observable_projector(active)
+        return Pc @ flt.P[3:, 3:] @ Pc + (np.eye(Pc.shape[0]) - Pc)
 
     def _after_update(self, stamp_ns: int) -> None:
         """Recalibrate the parity design to the estimated axes; end the start-up phase."""
@@ -432,7 +474,86 @@ class FdiEngine:
             self._last_recalibration = self.sample
             self.bank.set_effective_axes(flt.effective_axes()[self._active_list])
 
-    def _manage(self, d: Decision, stamp_ns: int, events: list[Event]) -> None:
+    def _partial_epoch(self, stamp_ns: int, m: np.ndarray) -> StepResult:
+        """An epoch with some active sensors silent (missing, NaN or infinite).
+
+        The tests and the compensation filter skip it (their window and estimates need every
+        active sensor); the rate comes from the sensors that did report, if three or more
+        span the space; a sensor silent for longer than `missing_timeout` (stamp time) is
+        excluded as faulty: that needs no parity, so it works down to the last three.
+        """
+        silent = [i for i in self.active if not math.isfinite(m[i])]
+        if len(silent) == len(self.active):
+            return self.reject(stamp_ns, "no finite reading from any sensor", "no_reading")
+        self.sample += 1
+        self.last_stamp_ns = stamp_ns
+        events: list[Event] = []
+        for i in silent:
+            sid = self.sensor_ids[i]
+            self.missing[sid] = self.missing.get(sid, 0) + 1
+            self._missing_since.setdefault(i, stamp_ns)
+        for i in list(self._missing_since):
+            if i not in silent:
+                del self._missing_since[i]
+        stale = tuple(sorted(i for i, t0 in self._missing_since.items()
+                             if stamp_ns - t0 >= self._missing_timeout_ns))
+        if stale:
+            secs = (stamp_ns - min(self._missing_since[i] for i in stale)) / 1e9
+            self._emit(events, stamp_ns, ISOLATED, stale)
+            self._exclude(stale, f"no finite reading for {secs:.3g} s")
+            for i in stale:
+                del self._missing_since[i]
+            self._refresh_states()
+            self._lin = None
+        rate = cov = None
+        reporting = tuple(i for i in self.active if math.isfinite(m[i]))
+        if len(reporting) >= 3 and not (self.detected and self.config.withhold_rate_on_detection):
+            flt = self.filter
+            A = self.geometry.H[list(reporting)] if flt is None else \
+                flt.effective_axes()[list(reporting)]
+            y = m[list(reporting)] - (0.0 if flt is None else flt.biases()[list(reporting)])
+            info = A.T @ A
+            if np.linalg.cond(info) < 1e8:
+                info_inv = np.linalg.inv(info)
+                A_pinv = info_inv @ A.T
+                rate = A_pinv @ y
+                cov = self.sigma**2 * info_inv
+                if flt is not None:
+                    GPhi = A_pinv @ flt.error_jacobian(reporting, rate)
+                    cov = cov + GPhi @ self._error_covariance(reporting) @ GPhi.T
+        who = ", ".join(self.sensor_ids[i] for i in silent if i in self.active) or "-"
+        return StepResult(
+            stamp_ns, self.sample, True, f"no finite reading from {who}", self._states_tuple,
+            tuple(events), rate, cov, self.detected, self.mode, self.calibrating,
+        )
+
+    def _count_intermittent(self, d: Decision, stamp_ns: int, events: list[Event]) -> bool:
+        """Epochs whose own test names one hypothesis: a sensor named `intermittent_hits`
+        times within `intermittent_period` is isolated even if no window ever fills (spikes);
+        a lone glitch never is."""
+        if d.isolated is None:
+            return False
+        hits = self._intermittent.setdefault(d.isolated, [])
+        hits.append(stamp_ns)
+        horizon = stamp_ns - int(self.config.intermittent_period * 1e9)
+        while hits and hits[0] < horizon:
+            hits.pop(0)
+        if len(hits) >= self.config.intermittent_hits and not self.calibrating:
+            if not self.detected:
+                self.detected = True
+                self._detected_since = self.sample
+                self._emit(events, stamp_ns, DETECTED, ())
+            self._emit(events, stamp_ns, ISOLATED, d.isolated)
+            self._exclude(d.isolated, f"isolated by {self.config.detector} (intermittent)")
+            self._intermittent.clear()
+            self._reset_episode()
+            self._refresh_states()
+            return True
+        return False
+
+    def _manage(
+        self, d: Decision, stamp_ns: int, events: list[Event], window_alarm: bool = True
+    ) -> None:
         """The episode logic: detect, confirm an isolation, report ambiguity, clear."""
         if d.detected:
             self._quiet = 0
@@ -445,7 +566,11 @@ class FdiEngine:
                     self._candidate_count += 1
                 else:
                     self._candidate, self._candidate_count = d.isolated, 1
-                if self._candidate_count >= self.config.confirm_epochs:
+                # a burst of up to glitch_samples epochs seen only by the snapshot test is a
+                # glitch: it must outlast the burst, or the window must agree
+                needed = self.config.confirm_epochs if window_alarm else \
+                    max(self.config.confirm_epochs, self.config.glitch_samples + 1)
+                if self._candidate_count >= needed:
                     sensors = self._candidate
                     self._emit(events, stamp_ns, ISOLATED, sensors)
                     self._exclude(sensors, f"isolated by {self.config.detector}")
