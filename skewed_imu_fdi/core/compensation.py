@@ -309,8 +309,3 @@ class CompensationFilter:
         """[Φ_b, Φ_x, Φ_y, Φ_z] (4 × n_a × N−3): ∂m/∂θ = Φ_b + Σ_k ω_k Φ_k, linear in ω."""
         Phi_b = self.error_jacobian(active, np.zeros(3))
         return np.stack([Phi_b] + [self.error_jacobian(active, e) - Phi_b for e in self._eye3])
-
-    def reading_covariance(self, active: tuple[int, ...], w: np.ndarray) -> np.ndarray:
-        """Covariance of the compensation error of the active readings at rate w, (rad/s)²."""
-        Phi = self.error_jacobian(active, w)
-        return Phi @ self.P[3:, 3:] @ Phi.T

@@ -359,9 +359,9 @@ class FdiEngine:
         decision = Decision(False, (), None)
         if bank.n_rows:
             z = bank.project(ra)
-            # One epoch's share of the window is bounded (at the snapshot test's own
-            # threshold), so that a single glitch cannot carry the window test for k epochs;
-            # the whole stacked vector scales, so the hypotheses keep their proportions.
+            # One epoch's share of the window is bounded, so that a burst of glitch_samples
+            # bad epochs cannot carry the window test for k epochs; the whole stacked vector
+            # scales, so the hypotheses keep their proportions.
             p_norm2 = float(z[: bank.dof[0]] @ z[: bank.dof[0]])
             clip2 = self._clip2[bank.active] * (1.0 + unc)
             self._window.push(r, z if p_norm2 <= clip2 else z * math.sqrt(clip2 / p_norm2))

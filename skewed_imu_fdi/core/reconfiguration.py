@@ -38,6 +38,3 @@ class LeastSquaresRate:
             self.covariance = sigma * sigma * self.info_inv
         else:
             self.info_inv = self.gain = self.covariance = None
-
-    def rate(self, r_healthy: np.ndarray) -> np.ndarray | None:
-        return self.gain @ r_healthy if self.available else None
