@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 import yaml
 from mcap.reader import make_reader
@@ -17,11 +18,12 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from ros_helpers import SCENARIOS, isolated_context, spin_until
+from ros_helpers import SCENARIOS, Observer, isolated_context, spin_until
 from rosbags.rosbag2 import Reader
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, JointState
 
 from skewed_imu_fdi.cli.live_demo import Child, executable, ros_env, run_live, summarize
+from skewed_imu_fdi.cli.simulate import load_scenario
 from skewed_imu_fdi.nodes.record import offered_qos_yaml, subscription_qos
 
 DOUBLE_FAULT = SCENARIOS / "double_fault_dodecahedron6.yaml"
@@ -239,3 +241,36 @@ def test_fdi_node_integer_doubles_and_sigterm_writes_events(
     assert summary["samples"] == 0 and summary["events"] == []
     assert summary["sensor_ids"] == GEOMETRY["sensor_ids"]
     assert os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+
+def test_simulator_node_moves_with_a_real_imu_bag(
+    ros_domain_id: int, tmp_path: Path, shared_dir: Path
+) -> None:
+    """motion 'recording': the truth is the real bag's angular velocity, found relative to
+    the parameter file, exactly as simulate computes it."""
+    bag = shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+    params = write_params(tmp_path / "scenario.yaml", motion="recording", duration=1.0,
+                          motion_bag=os.path.relpath(bag, tmp_path))
+    expected = load_scenario(params)[0]
+    assert expected.motion.recording is not None and expected.duration == 1.0
+    truth = expected.run().truth
+    with isolated_context(ros_domain_id) as ctx:
+        observer = Observer(ctx)
+        observer.create_subscription(JointState, "imu_array/rates", lambda m: None, 10)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(observer)
+        sim = Child("simulator_node", [str(executable("simulator_node")), "--ros-args",
+                                       "--params-file", str(params),
+                                       "-p", "wait_for_subscribers:=1"], ros_env(), None)
+        try:
+            spin_until(executor, lambda: len(observer.truth) == len(truth), 60.0,
+                       "the whole run on sim/truth")
+            assert sim.proc.wait(30.0) == 0, sim.tail()
+        finally:
+            if sim.proc.poll() is None:
+                sim.stop()
+            observer.destroy_node()
+            executor.shutdown()
+    got = np.array([observer.truth[s] for s in sorted(observer.truth)])
+    np.testing.assert_array_equal(got, truth)
+    assert np.ptp(truth, axis=0).max() > 0.1  # it really moves
