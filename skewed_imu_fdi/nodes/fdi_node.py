@@ -203,8 +203,8 @@ class FdiNode(Node):
         self._report(res)
 
     def _report(self, res: StepResult) -> None:
-        """One log line per event, per change of redundancy mode and per rejected epoch
-        (the first of each kind at once, then at most one a second)."""
+        """One log line per event and per change of redundancy mode; for rejected epochs and
+        epochs with silent sensors, the first of each kind at once, then one a second."""
         log = self.get_logger()
         for ev in res.events:
             log.warning(f"event: {event_text(ev)}")
@@ -220,6 +220,14 @@ class FdiNode(Node):
             new_kinds = self.engine.rejected.keys() - self._kinds_logged
             if new_kinds:
                 self._kinds_logged |= new_kinds
+                log.warning(text)
+            else:
+                log.warning(text, throttle_duration_sec=1.0)
+        elif res.reason:  # accepted without some sensors (missing, NaN or inf readings)
+            text = f"epoch at {res.stamp_ns * 1e-9:.6f} s: {res.reason}"
+            silent = {f"silent {k}" for k in getattr(self.engine, "missing", {})}
+            if silent - self._kinds_logged:
+                self._kinds_logged |= silent
                 log.warning(text)
             else:
                 log.warning(text, throttle_duration_sec=1.0)
