@@ -12,7 +12,7 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PKG = "skewed_imu_fdi"
-EXECUTABLES = ("simulate", "replay")
+EXECUTABLES = ("simulate", "replay", "simulator_node", "fdi_node", "record")
 SKIP_PARTS = {".git", ".venv", "build", "install", "log", "__pycache__", ".pytest_cache"}
 
 
