@@ -90,7 +90,7 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "random-walk density of the body rate in the compensation filter, rad/s/sqrt(s) "
               "(eq. (18)); large for a maneuvering robot, ~2e-6 for the paper's static unit",
               minimum=0.0),
-    ParamSpec("compensation_period", "integer", 5,
+    ParamSpec("compensation_period", "integer", 10,
               "once calibrated, epochs between updates of the compensation filter (1 = every "
               "epoch); the estimates are converged by then, and slower adaptation is the "
               "bounded adaptation that keeps a slowly growing fault from being learned",

@@ -116,7 +116,11 @@ class HypothesisBank:
             return
         E = A - self.H_active
         At = self._masks[:, :, None] * A[None]  # n_h × n_a × 3, rows of S zeroed
-        M = np.linalg.pinv(At)  # n_h × 3 × n_a: Ã_R⁺
+        Att = np.transpose(At, (0, 2, 1))
+        try:  # Ã_R⁺ = (Ã_RᵀÃ_R)⁻¹Ã_Rᵀ, batched: far cheaper than an SVD per hypothesis
+            M = np.linalg.solve(Att @ At, Att)  # n_h × 3 × n_a
+        except np.linalg.LinAlgError:  # a remaining set that does not span 3-D
+            M = np.linalg.pinv(At)
         PE = self.stacked @ E  # rows × 3
         corr = np.einsum("rk,rkj->rj", PE, M[self._row_hypothesis])
         self.effective = self.stacked - corr

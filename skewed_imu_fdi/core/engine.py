@@ -52,7 +52,7 @@ class FdiConfig:
     withhold_rate_on_detection: bool = True
     snapshot_test: bool = True
     rate_process_noise: float = 10.0
-    compensation_period: int = 5
+    compensation_period: int = 10
     suspicion_probability: float = 1e-3
     glitch_samples: int = 3
     missing_timeout: float = 0.1
@@ -469,7 +469,7 @@ class FdiEngine:
                 self.calibrated_at = (stamp_ns, self.sample)
                 self._window.clear()  # residuals of unconverged estimates: start afresh
         # the estimates move fast while calibrating: follow them more closely then
-        every = cfg.compensation_period if self.calibrating else cfg.window
+        every = 1 if self.calibrating else cfg.window
         if self.sample - self._last_recalibration >= every:
             self._last_recalibration = self.sample
             self.bank.set_effective_axes(flt.effective_axes()[self._active_list])
