@@ -39,6 +39,8 @@ setup(
             "simulator_node = skewed_imu_fdi.nodes.simulator_node:main",
             "fdi_node = skewed_imu_fdi.nodes.fdi_node:main",
             "record = skewed_imu_fdi.nodes.record:main",
+            "evaluate = skewed_imu_fdi.cli.evaluate:main",
+            "plot = skewed_imu_fdi.cli.plot:main",
         ],
     },
 )

@@ -5,24 +5,54 @@ Per engine result: the reconfigured rate as ``sensor_msgs/Imu`` on ``fdi/imu`` w
 engine gives one, and ``/diagnostics`` when the :class:`~.reporting.DiagnosticsSchedule` says
 so (every period of stamp time, and at once on an event).
 
+The test statistics go to ``fdi/statistics`` (``diagnostic_msgs/DiagnosticArray``, see
+:func:`statistics_message`): never (``statistics="off"``, the default, so that a sink without
+a publisher for it is not handed messages it cannot route), with the diagnostics (``"diagnostics"``:
+their rate plus every event) or at every accepted epoch (``"every_epoch"``, for plots; it
+costs throughput).
+
 A *sink* is what :class:`~.bagio.BagWriter` is: ``write(topic, stamp_ns, message)`` for a
-`rosbags` message and, where it has one, the faster ``write_imu(topic, stamp_ns, frame_id,
-rate, covariance)`` that makes the same bytes without building the message. fdi_node's sink
-publishes instead of writing.
+`rosbags` message and, where it has them, the faster ``write_imu(topic, stamp_ns, frame_id,
+rate, covariance)`` that makes the same bytes without building the message and
+``write_raw(topic, stamp_ns, cdr_bytes)`` for messages already serialized (fdi/statistics).
+fdi_node's sink publishes instead of writing.
 """
 
 from __future__ import annotations
 
+import struct
+import sys
 from typing import Any, Protocol
 
 import numpy as np
 
-from .bagio import diagnostic_array, imu
+from .bagio import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, diagnostic_array, imu
+from .core.decision import HypothesisBank
 from .core.engine import FdiEngine, StepResult
-from .reporting import DiagnosticsSchedule, diagnostic_statuses
+from .reporting import OK, WARN, DiagnosticsSchedule, diagnostic_statuses
 
 IMU_TOPIC = "fdi/imu"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+STATISTICS_TOPIC = "fdi/statistics"
+#: (topic, type) of everything fdi_node and replay may emit
+OUTPUT_TOPICS = (
+    (IMU_TOPIC, IMU_TYPE),
+    (DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY_TYPE),
+    (STATISTICS_TOPIC, DIAGNOSTIC_ARRAY_TYPE),
+)
+#: when fdi/statistics is emitted: never, with the diagnostics, or at every accepted epoch
+STATISTICS_MODES = ("off", "diagnostics", "every_epoch")
+
+
+def output_topics(statistics: str = "off") -> tuple[tuple[str, str], ...]:
+    """(topic, type) of what FdiOutputs emits with this statistics mode."""
+    return tuple(t for t in OUTPUT_TOPICS if t[0] != STATISTICS_TOPIC or statistics != "off")
+
+
+#: name of the first status of fdi/statistics (the array-wide values), after "NODE: "
+TESTS_STATUS = "tests"
+#: name of GLT's isolation-function status, after "NODE: "
+DFI_STATUS = "glt dfi"
 
 
 class Sink(Protocol):
@@ -45,18 +75,175 @@ def diagnostics_message(
     return diagnostic_array(stamp_ns, [tuple(vars(s).values()) for s in statuses])
 
 
+def _g(x: float) -> str:
+    return f"{x:.9g}"
+
+
+def hypothesis_name(engine: FdiEngine, hypothesis: tuple[int, ...]) -> str:
+    """'all' for detection, else 'without ID[+ID]': the sensors the test is blind to."""
+    if not hypothesis:
+        return "all"
+    return "without " + "+".join(engine.sensor_ids[i] for i in hypothesis)
+
+
+StatusTuple = tuple[int, str, str, str, list[tuple[str, str]]]
+
+
+class _BankText:
+    """The constant text of one hypothesis bank's statuses (names, kinds, thresholds)."""
+
+    def __init__(self, engine: FdiEngine, node_name: str, bank: HypothesisBank) -> None:
+        ids = engine.sensor_ids
+        self.names = [f"{node_name}: {hypothesis_name(engine, h)}" for h in bank.hypotheses]
+        kinds = ["detection" if not h else "leave-one-out" if len(h) == 1
+                 else f"leave-{len(h)}-out" for h in bank.hypotheses]
+        self.messages = [(f"{k} test accepts", f"{k} test rejects") for k in kinds]
+        self.hardware_ids = ["+".join(ids[j] for j in h) for h in bank.hypotheses]
+        self.thresholds = [float(x) for x in bank.thresholds]
+        self.threshold_text = [_g(x) for x in self.thresholds]
+        self.dof_text = [str(int(d)) for d in bank.dof]
+        self.active = " ".join(ids[i] for i in bank.active)
+        self.dfi_keys = [ids[a] for a in bank.active]
+        self.summary_message = f"{len(bank.hypotheses)} hypotheses, detector "
+
+
+def statistics_statuses(
+    engine: FdiEngine, node_name: str, res: StepResult, bank: HypothesisBank | None = None,
+    text: _BankText | None = None,
+) -> list[StatusTuple]:
+    """The statuses of ``fdi/statistics`` for one accepted epoch (see
+    :func:`statistics_message` for their meaning)."""
+    bank = engine.bank if bank is None else bank
+    text = _BankText(engine, node_name, bank) if text is None else text
+    T = engine.last_statistics
+    T1 = engine.last_snapshot_statistics
+    cfg = engine.config
+    events = "; ".join(f"{e.kind} {'+'.join(e.sensors)}".rstrip() for e in res.events)
+    statuses: list[StatusTuple] = [(
+        WARN if res.detected else OK, f"{node_name}: {TESTS_STATUS}",
+        text.summary_message + cfg.detector, cfg.frame_id,
+        [("sample", str(res.sample)), ("detector", cfg.detector), ("window", str(cfg.window)),
+         ("active sensors", text.active), ("calibrating", "yes" if res.calibrating else "no"),
+         ("fault detected", "yes" if res.detected else "no"), ("events", events)],
+    )]
+    n = len(text.names)
+    if T.size != n:
+        return statuses
+    t_list = T.tolist()
+    t1_list = T1.tolist() if T1.size == n else [float("nan")] * n
+    for i in range(n):
+        thr = text.thresholds[i]
+        t, t1 = t_list[i], t1_list[i]
+        rejected = t > thr or t1 > thr  # NaN compares False
+        statuses.append((
+            WARN if rejected else OK, text.names[i], text.messages[i][rejected],
+            text.hardware_ids[i],
+            [("statistic", _g(t)), ("snapshot statistic", _g(t1)),
+             ("threshold", text.threshold_text[i]), ("dof", text.dof_text[i])],
+        ))
+    dfi = engine.last_dfi
+    if cfg.detector == "glt" and dfi.size == len(text.dfi_keys):
+        statuses.append((OK, f"{node_name}: {DFI_STATUS}",
+                         "GLT isolation functions DFI_j (largest: isolated)", cfg.frame_id,
+                         [(k, _g(v)) for k, v in zip(text.dfi_keys, dfi.tolist(), strict=True)]))
+    return statuses
+
+
+def statistics_message(
+    engine: FdiEngine, node_name: str, res: StepResult, bank: HypothesisBank | None = None
+) -> Any:
+    """``fdi/statistics``: this epoch's test statistics, one status per hypothesis.
+
+    Status 0, ``NODE: tests`` (hardware_id = frame): ``sample``, ``detector``, ``window``,
+    ``active sensors`` (space separated), ``calibrating``, ``fault detected`` and ``events``
+    (this epoch's, ``KIND SENSOR+SENSOR`` separated by ``; ``). Then per hypothesis S of the
+    bank the statistics were computed with, ``NODE: all`` (detection) or ``NODE: without
+    gyro_1`` / ``without gyro_1+gyro_4`` (leave-one-out / leave-two-out, eqs. (12), (15)),
+    hardware_id the excluded ids joined by ``+`` (empty for detection), level OK when the test
+    accepts and WARN when it rejects, values ``statistic`` (T_S = k‖P_S r̄‖²/σ² of the window
+    mean, eq. (10) in χ² form), ``snapshot statistic`` (the same for this epoch alone, k = 1),
+    ``threshold`` (the χ² quantile both are compared with), ``dof`` (0: no parity relation
+    left, the test cannot reject). With the GLT detector a last status ``NODE: glt dfi`` holds
+    DFI_j = k (v_jᵀp̄)²/(σ² v_jᵀv_j) per active sensor id.
+    """
+    return diagnostic_array(res.stamp_ns, statistics_statuses(engine, node_name, res, bank))
+
+
+_CDR_HEAD = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_FAST_CDR = sys.byteorder == "little"  # rosbags serializes in native order
+
+
+def encode_diagnostic_array(stamp_ns: int, statuses: list[StatusTuple]) -> bytes:
+    """Little-endian CDR of ``diagnostic_array(stamp_ns, statuses)``: the bytes rosbags'
+    ``serialize_cdr`` makes (header with an empty frame_id, then the statuses), several
+    times faster than building the message."""
+    buf = bytearray(_CDR_HEAD)
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    buf += _STAMP.pack(sec, nanosec)
+    buf += b"\x01\x00\x00\x00\x00"  # frame_id "": length 1, NUL
+    pack = _U32.pack
+
+    def string(text: str) -> None:
+        pad = -(len(buf) - 4) % 4  # offsets count from after the encapsulation header
+        if pad:
+            buf.extend(b"\x00" * pad)
+        raw = text.encode()
+        buf.extend(pack(len(raw) + 1))
+        buf.extend(raw)
+        buf.append(0)
+
+    def count(n: int) -> None:
+        pad = -(len(buf) - 4) % 4
+        if pad:
+            buf.extend(b"\x00" * pad)
+        buf.extend(pack(n))
+
+    count(len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        buf.append(level)
+        string(name)
+        string(message)
+        string(hardware_id)
+        count(len(values))
+        for key, value in values:
+            string(key)
+            string(value)
+    return bytes(buf)
+
+
 class FdiOutputs:
-    """Turns each :class:`StepResult` into the messages of ``fdi/imu`` and ``/diagnostics``."""
+    """Turns each :class:`StepResult` into the messages of ``fdi/imu``, ``/diagnostics`` and
+    (unless `statistics` is ``"off"``) ``fdi/statistics``.
+
+    Call :meth:`epoch` for every result of the engine, in order: the statistics of an epoch
+    that isolates a sensor belong to the hypotheses before the exclusion, which this object
+    remembers from the previous call.
+    """
 
     def __init__(
-        self, engine: FdiEngine, node_name: str, sink: Sink, diagnostics_rate: float = 10.0
+        self,
+        engine: FdiEngine,
+        node_name: str,
+        sink: Sink,
+        diagnostics_rate: float = 10.0,
+        statistics: str = "off",
     ) -> None:
+        if statistics not in STATISTICS_MODES:
+            raise ValueError(
+                f"statistics is '{statistics}', expected one of: {', '.join(STATISTICS_MODES)}"
+            )
         self.engine = engine
         self.node_name = node_name
         self.sink = sink
         self.frame_id = engine.config.frame_id
         self.schedule = DiagnosticsSchedule(diagnostics_rate)
+        self.statistics_mode = statistics
+        self._bank = engine.bank  # the hypotheses of the next epoch's statistics
+        self._bank_text: dict[tuple[int, ...], _BankText] = {}
         self._write_imu = getattr(sink, "write_imu", None)
+        self._write_raw = getattr(sink, "write_raw", None) if _FAST_CDR else None
 
     def set_diagnostics_rate(self, rate_hz: float) -> None:
         """Change the period; the next epoch publishes at once."""
@@ -70,10 +257,31 @@ class FdiOutputs:
         """
         if res.rate is not None and res.rate_covariance is not None:
             self.rate(res.stamp_ns, res.rate, res.rate_covariance)
+        bank, self._bank = self._bank, self.engine.bank
+        mode = self.statistics_mode
+        if mode == "every_epoch" and res.accepted:
+            self.statistics(res, bank)
         if self.schedule.due(res.stamp_ns, bool(res.events)):
+            if mode == "diagnostics" and res.accepted:
+                self.statistics(res, bank)
             self.diagnostics(res.stamp_ns, stale=stale, input_problem=res.reason)
             return True
         return False
+
+    def statistics(self, res: StepResult, bank: HypothesisBank | None = None) -> None:
+        """Emit one ``fdi/statistics`` message for an accepted epoch's result: CDR bytes
+        through the sink's ``write_raw`` where it has one, else a `rosbags` message."""
+        bank = self.engine.bank if bank is None else bank
+        text = self._bank_text.get(bank.active)
+        if text is None:
+            text = self._bank_text[bank.active] = _BankText(self.engine, self.node_name, bank)
+        statuses = statistics_statuses(self.engine, self.node_name, res, bank, text)
+        if self._write_raw is not None:
+            self._write_raw(STATISTICS_TOPIC, res.stamp_ns,
+                            encode_diagnostic_array(res.stamp_ns, statuses))
+        else:
+            self.sink.write(STATISTICS_TOPIC, res.stamp_ns, diagnostic_array(res.stamp_ns,
+                                                                            statuses))
 
     def rate(self, stamp_ns: int, rate: np.ndarray, covariance: np.ndarray) -> None:
         """Emit one ``fdi/imu`` message."""

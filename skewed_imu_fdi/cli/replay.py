@@ -1,6 +1,7 @@
 """replay: run a bag through the same FDI engine as fdi_node (CONTRACT.md, 'replay').
 
     replay INPUT_BAG --params-file PARAMS.yaml [--output OUT_BAG] [--events EVENTS.json]
+           [--statistics off|diagnostics|every_epoch]
 """
 
 from __future__ import annotations
@@ -16,11 +17,17 @@ from typing import Any
 
 import numpy as np
 
-from ..bagio import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, BagError, BagWriter, read_rates
+from ..bagio import BagError, BagWriter, read_rates
 from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
-from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, FdiOutputs
+from ..fdi_outputs import (
+    DIAGNOSTICS_TOPIC,
+    IMU_TOPIC,
+    STATISTICS_MODES,
+    FdiOutputs,
+    output_topics,
+)
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
 from ..scenario import SCENARIO_PARAMETERS
 from .common import fail, load_params
@@ -60,8 +67,10 @@ def replay(
     node_name: str = "fdi_node",
     diagnostics_rate: float = 10.0,
     keep_rates: bool = False,
+    statistics: str = "diagnostics",
 ) -> ReplayResult:
-    """Process every epoch of `input_bag` in stamp order; optionally write fdi_node's topics."""
+    """Process every epoch of `input_bag` in stamp order; optionally write fdi_node's topics
+    (`statistics`: when ``fdi/statistics`` is written, one of ``STATISTICS_MODES``)."""
     epochs = load_epochs(input_bag, config.rates_topic)
     if not epochs:
         raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
@@ -81,9 +90,9 @@ def replay(
         nonlocal input_problems
         outputs = None
         if bag is not None:
-            bag.add_topic(IMU_TOPIC, IMU_TYPE)
-            bag.add_topic(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY_TYPE)
-            outputs = FdiOutputs(engine, node_name, bag, diagnostics_rate)
+            for topic, msgtype in output_topics(statistics):
+                bag.add_topic(topic, msgtype)
+            outputs = FdiOutputs(engine, node_name, bag, diagnostics_rate, statistics)
         for stamp_ns, names, values in epochs:
             m, problem, kind = mapper.to_array(names, values)
             if m is None:
@@ -140,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--node-name", default="fdi_node",
                     help="section of the parameter file to read, besides /** (default fdi_node)")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
+    ap.add_argument("--statistics", choices=STATISTICS_MODES, default="diagnostics",
+                    help="when to write the test statistics on fdi/statistics: with the "
+                    "diagnostics (10 Hz and every event, the default), at every epoch (for "
+                    "`plot`; slower) or never")
     ap.add_argument("-q", "--quiet", action="store_true", help="print no summary")
     args = ap.parse_args(argv)
     try:
@@ -147,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         for w in config.warnings:
             print(f"{PROG}: warning: {w}", file=sys.stderr)
         result = replay(args.input_bag, config, output=args.output, overwrite=args.overwrite,
-                        node_name=args.node_name)
+                        node_name=args.node_name, statistics=args.statistics)
         if args.events:
             write_json(args.events, result.summary)
     except (BagError, ConfigError, OSError) as exc:

@@ -1,0 +1,208 @@
+"""evaluate: the paper's qualitative claims on small, seeded Monte Carlo runs, the physical
+limit, results.json's schema and its reproducibility (same seed, any --jobs)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from skewed_imu_fdi.cli import evaluate as ev
+
+GLT, MVT = "potter+glt", "optimal_robust+mvt"
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def doc() -> dict[str, Any]:
+    """(a), (b), (d), (e) with 8 runs per sensor, on two processes."""
+    return ev.evaluate(ev.Settings(runs=8, seed=1), ["a", "b", "d", "e"], jobs=2,
+                       progress=False)
+
+
+@pytest.fixture(scope="module")
+def doc_c() -> dict[str, Any]:
+    """(c), with compensation the slow one: 2 runs per sensor."""
+    return ev.evaluate(ev.Settings(runs=2, seed=1), ["c"], jobs=2, progress=False)
+
+
+def _arr(xs: list[float | None]) -> np.ndarray:
+    return np.array([np.nan if x is None else x for x in xs], dtype=float)
+
+
+def test_physical_limit_is_designs_formula() -> None:
+    s = ev.Settings()
+    # window test at alpha/2 = 5e-9 two-sided, beta = 0.1, k = 50, 1 - A_jj = 1/2
+    z = stats.norm.isf(5e-9 / 2) + stats.norm.isf(0.1)
+    expected = z * ev.SIGMA / math.sqrt(50 * 0.5)
+    assert ev.physical_limit(s, np.array([0.5]))[0] == pytest.approx(expected, rel=1e-12)
+    assert expected == pytest.approx(1.4262 * ev.SIGMA, rel=1e-3)
+    # Lorden: ln(1e8) / (b^2 (1 - A_jj) / (2 sigma^2)) samples
+    assert ev.lorden_bound(s, 2 * ev.SIGMA, 0.5) == pytest.approx(math.log(1e8) / 1.0)
+
+
+def test_bisection_and_quantile() -> None:
+    calls: list[float] = []
+
+    def detects(b: float) -> bool:
+        calls.append(b)
+        return b >= 0.731
+
+    c = ev.critical_size(detects, 1.0)
+    assert 0.731 <= c <= 0.731 + ev.BISECTION_TOLERANCE
+    assert len(calls) < 15  # bisection, not a grid
+    assert ev.critical_size(lambda b: True, 1.0) == 0.0
+    assert ev.critical_size(lambda b: False, 1.0) == math.inf
+    # the smallest size at which at least 90 % of the runs detect
+    sizes = [float(i) for i in range(1, 11)]
+    assert ev.quantile_size(sizes, 0.9) == 9.0
+    assert ev.quantile_size(sizes, 0.95) == 10.0
+    assert ev.quantile_size([*sizes[:9], math.inf], 0.9) == 9.0
+
+
+@pytest.mark.parametrize("key", ["a", "b"])
+def test_without_errors_mvt_detects_as_glt_and_within_the_limit(doc: dict[str, Any],
+                                                                 key: str) -> None:
+    """(a), (b): MVT's MDF close to GLT's (here the same: both detect with the χ² test on
+    the full parity vector, and Potter's basis and the optimal robust one span the same
+    space); MVT's MDF within 1.25 times the physical limit for every sensor."""
+    r = doc[key]
+    limit = _arr(r["mdf"]["limit"])
+    glt, mvt = _arr(r["mdf"][GLT]), _arr(r["mdf"][MVT])
+    assert np.all(np.isfinite(glt)) and np.all(np.isfinite(mvt))
+    np.testing.assert_allclose(mvt, glt, rtol=0.02)
+    assert np.all(mvt <= 1.25 * limit), mvt / limit
+    # and not absurdly below it: a multi-look horizon gains, but not a factor of two
+    assert np.all(mvt >= 0.5 * limit), mvt / limit
+    # isolation: GLT names the largest DFI at once, MVT waits for every other test to reject
+    giso, miso = _arr(r["isolation_mdf"][GLT]), _arr(r["isolation_mdf"][MVT])
+    assert np.all(giso >= 0.98 * glt)
+    assert np.mean(miso) > np.mean(giso)
+    assert r["false_alarm_before_fault"] == {GLT: 0.0, MVT: 0.0}
+
+
+def test_with_errors_compensation_keeps_mdf_and_without_it_false_alarms(
+    doc_c: dict[str, Any],
+) -> None:
+    """(c): the paper claims MVT's MDF below GLT's with sensor errors. In this engine both
+    detect with the same test on the compensated parity, so their MDFs are equal; with
+    compensation they stay near the physical limit, without it the biases (1σ ≈ 10 noise σ)
+    raise a false alarm before any fault."""
+    r = doc_c["c"]
+    limit = _arr(r["mdf"]["limit"])
+    glt, mvt = _arr(r["mdf"][GLT]), _arr(r["mdf"][MVT])
+    np.testing.assert_allclose(mvt, glt, rtol=0.02)
+    assert np.all(mvt <= 1.5 * limit), mvt / limit
+    assert r["false_alarm_before_fault"][GLT] == 0.0
+    assert r["false_alarm_before_fault"][MVT] == 0.0
+    assert r["calibrating_at_fault"][MVT] == 0.0
+    for m in (GLT, MVT):
+        off = m + ev.COMP_OFF
+        assert r["false_alarm_before_fault"][off] >= 0.9
+        assert all(x is None for x in r["mdf"][off])
+
+
+def test_single_fault_both_isolate(doc: dict[str, Any]) -> None:
+    """(d): both methods isolate gyro_1; GLT's DFI_1 is the largest."""
+    r = doc["d"]
+    assert r["faulty"] == ["gyro_1"]
+    assert r["isolated"] == {GLT: ["gyro_1"], MVT: ["gyro_1"]}
+    dfi = r["glt_dfi"]
+    assert len(dfi) == 6 and int(np.argmax(dfi)) == 0
+    for m in (GLT, MVT):
+        assert r["outcome_rates"][m]["correct"] >= 0.9
+
+
+def test_double_fault_glt_wrong_mvt_right(doc: dict[str, Any]) -> None:
+    """(e): GLT's single-fault rule isolates a wrong sensor, MVT isolates the pair. (The
+    paper's GLT names gyro_6; on this array DFI_2 and DFI_6 have the same expectation for
+    any faults on 1 and 4, so the noise picks gyro_2 or gyro_6.)"""
+    r = doc["e"]
+    assert r["faulty"] == ["gyro_1", "gyro_4"]
+    assert r["isolated"][GLT] in (["gyro_2"], ["gyro_6"])
+    assert r["isolated"][MVT] == ["gyro_1", "gyro_4"]
+    assert int(np.argmax(r["glt_dfi"])) in (1, 5)
+    assert r["outcome_rates"][GLT]["wrong"] >= 0.9
+    assert set(r["first_isolated_counts"][GLT]) <= {"gyro_2", "gyro_6"}
+    assert r["outcome_rates"][MVT]["correct"] >= 0.9
+    assert r["first_isolated_counts"][MVT] == {"gyro_1+gyro_4": r["runs"]}
+    # the curve: the test blind to both faults stays under its threshold, the others cross
+    cv = r["curves"]
+    stat = dict(zip(cv["hypotheses"], cv["statistics"], strict=True))
+    t = np.array(cv["t"])
+    late = t > 0.3
+    assert np.all(np.array(stat["gyro_1+gyro_4"])[late] < cv["threshold"])
+    assert all(np.all(np.array(v)[late] > cv["threshold"]) for h, v in stat.items()
+               if h != "gyro_1+gyro_4")
+
+
+def test_delay_beside_lorden(doc: dict[str, Any]) -> None:
+    d = doc["a"]["delay"]
+    mean = _arr(d["mean_delay_samples"])
+    bound = _arr(d["lorden_bound_samples"])
+    sizes = np.array(d["sizes_sigma"])
+    assert d["detected_fraction"] == [1.0] * len(sizes)
+    assert np.all(np.diff(mean) <= 1.0)  # bigger faults, shorter delays
+    assert np.all(mean >= 1.0)
+    # Lorden's bound is asymptotic; from 1.5σ on the engine is clearly above it
+    assert np.all(mean[sizes >= 1.5] >= bound[sizes >= 1.5])
+    assert mean[-1] == 1.0  # a 20σ step: the snapshot test, at its first sample
+
+
+def _check_schema(doc: dict[str, Any], keys: list[str]) -> None:
+    assert set(keys) <= set(doc)
+    for key in keys:
+        r = doc[key]
+        ids = r["sensor_ids"]
+        assert r["units"] == "rad/s"
+        assert r["geometry"] in ("dodecahedron6", "cone5")
+        assert len(ids) == (5 if r["geometry"] == "cone5" else 6)
+        if key in "abc":
+            assert {GLT, MVT, "limit"} <= set(r["mdf"])
+            for vals in r["mdf"].values():
+                assert len(vals) == len(ids)
+                assert all(v is None or (isinstance(v, float) and v > 0) for v in vals)
+        else:
+            assert set(r["faulty"]) <= set(ids)
+            assert set(r["isolated"]) == {GLT, MVT}
+            for got in r["isolated"].values():
+                assert isinstance(got, list) and set(got) <= set(ids)
+
+
+def test_results_json_schema_and_files(doc: dict[str, Any], tmp_path: Path) -> None:
+    written = ev.write_outputs(doc, tmp_path)
+    back = json.loads((tmp_path / "results.json").read_text())
+    _check_schema(back, ["a", "b", "d", "e"])
+    md = (tmp_path / "results.md").read_text()
+    assert "## (a)" in md and "## (e)" in md and "| gyro_1 |" in md
+    pngs = [p for p in written if p.suffix == ".png"]
+    names = {p.name for p in pngs}
+    assert {"mdf_a.png", "mdf_b.png", "delay.png", "isolation_probability.png",
+            "isolation_curves_d.png", "isolation_curves_e.png"} <= names
+    for p in pngs:
+        assert p.read_bytes()[:8] == PNG
+
+
+def test_same_seed_same_json_whatever_jobs(tmp_path: Path) -> None:
+    args = ["--experiments", "b,e", "--runs", "2", "--no-figures", "-q"]
+    assert ev.main([*args, "--seed", "5", "--jobs", "1", "--out", str(tmp_path / "j1")]) == 0
+    assert ev.main([*args, "--seed", "5", "--jobs", "2", "--out", str(tmp_path / "j2")]) == 0
+    assert ev.main([*args, "--seed", "6", "--jobs", "2", "--out", str(tmp_path / "s6")]) == 0
+    one = (tmp_path / "j1" / "results.json").read_bytes()
+    assert one == (tmp_path / "j2" / "results.json").read_bytes()
+    assert one != (tmp_path / "s6" / "results.json").read_bytes()
+    _check_schema(json.loads(one), ["b", "e"])
+    assert (tmp_path / "j1" / "results.md").read_text() == (
+        tmp_path / "j2" / "results.md").read_text()
+
+
+def test_bad_arguments_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        ev.main(["--experiments", "a,x", "--out", "/tmp/never"])
+    assert exc.value.code == 2
+    assert "unknown x" in capsys.readouterr().err
