@@ -1,0 +1,840 @@
+"""campaign: every fault the field knows, on every sensor, from the MDF to large (issue 6).
+
+    python -m skewed_imu_fdi.cli.campaign [--quick] [--jobs J] [--json FILE] [--no-progress]
+
+Runs `FdiEngine` (the engine `fdi_node` and `replay` call) over seeded simulations and
+prints a pass table (markdown, one row per fault type x geometry x condition) and a
+summary line. Exit status 0 when every case and every sequence passes, 1 otherwise.
+
+Geometries: the dodecahedron (6), the cone (5) and a seven-sensor random skewed array (the
+first draw of ``SeedSequence([7, 7, 0])``, unit normal vectors). Every fault goes on every
+sensor of each.
+
+Conditions (200 Hz, engine defaults: window k = 50, false-alarm probability 1e-8):
+
+* ``errors``: tactical-grade gyros, noise 1e-5 rad/s, misalignment 3.1416e-3 rad, scale
+  factor 1e-3, bias 3e-5 rad/s (drawn per case), maneuver (2, 1, 0.5) rad/s at
+  (0.3, 0.5, 0.7) Hz; compensation on. The filter calibrates in 2-6 s: faults start at 8 s.
+* ``clean``: the paper's noise 6.871368e-08 rad/s, no sensor errors, a smaller maneuver
+  (0.5, 0.3, 0.2) rad/s at (0.4, 0.3, 0.2) Hz; faults start at 2 s.
+* ``static``: the same gyros on a static array (Earth rate only, the paper's setting).
+
+Every run lasts 4 s after the fault starts.
+
+Sizes. The physical limit of DESIGN.md for a bias on sensor j,
+b_min,j = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)), with the engine's k = 50, a = 1e-8 / 2
+(the engine gives half of its false-alarm probability to the window test and half to the
+snapshot test) and detection probability 1 - b = 0.9; the k = 1 limit b1_j is the same for
+a single epoch (the snapshot test). Multiples 1, 1.5, 3, 10, 100 and 1000 of:
+
+* bias: b_min,j (rad/s);
+* ramp: b_min,j per second (rad/s^2): the drift crosses the multiple of the MDF 1 s after
+  it starts;
+* scale: b_min,j / rms(h_j . w) over the faulty part of the run (dimensionless): the
+  reading error delta_s h_j . w then has the multiple of the MDF as its rms (on the static
+  array the Earth rate makes it exactly a bias of that size);
+* noise: b1_j (extra white noise of that std: one faulty epoch is typically the size the
+  snapshot test catches);
+* intermittent: spikes of b1_j on 10 % of the epochs.
+
+Isolation has a limit of its own: every test but the faulty sensor's must reject, and the
+hardest, 'without i', sees only the share s_j = min_i (1 - A^(-i)_jj) of the fault, so
+b_iso,j = (z_{a/2} + z_b) sigma / sqrt(k s_j): 1.12 x b_min on the dodecahedron, 1.70 x on the
+cone (s_j = 0.138: the two neighbours of a cone sensor nearly explain its fault), 1.07 to
+1.33 x on random7.
+
+Sizeless faults: stuck-at (output frozen at its last healthy value), NaN readings, +inf
+readings, the sensor missing from the message. Stuck-at on the static array is left out: a
+constant input frozen is the input plus one frozen noise sample, a bias of about 1 sigma
+below the MDF and no change of the mean at all; nothing in the readings tells it apart.
+
+Disturbances that must not exclude anything: ``dropout`` (NaN for 50 ms, half of
+missing_timeout), ``glitch`` (a burst of glitch_samples = 3 epochs of 10 and 1000 b1_j) and
+``late`` (2 % of the messages delivered 1 to 400 epochs late, plus one duplicate: their
+stamps go back, the engine rejects them; nothing else may change).
+
+Sequences: on every geometry and condition, starting from each sensor in turn, bias faults
+of 3 x the isolation limit of the remaining set, one after the other, isolated by parity
+down to four sensors (the next sensor in cyclic order that the remaining set can isolate at
+all, s_j >= 0.05: random7 without gyro_5 and gyro_6 cannot tell gyro_2 from gyro_7, whose
+parity columns are 0.9996 parallel, so such a sensor is passed over and recorded), then one
+sensor reads NaN (4 -> 3) and one goes missing from the message (3 -> 2):
+both excluded after missing_timeout. Checked: each exclusion names the right sensor in its
+time bound, the redundancy mode after each, the rate with three gyros (normalised error
+squared against the reported covariance) and no rate with fewer than three.
+
+A case passes when nothing is wrongly isolated, nothing is detected before the fault, every
+fault at or above 1.5 x its MDF (and every sizeless one) is detected, and every fault at or
+above 1.5 x its isolation limit (and every sizeless one) has its sensor isolated (all three
+geometries isolate single faults: n >= 5). Rate NEES: mean of
+e' P^-1 e over the epochs after the faulty sensor's exclusion (e = rate - truth, P the
+reported covariance; about 3 when the covariance is right).
+
+Seeds: each case's sensor errors and noise come from ``SeedSequence`` of its parameters
+(geometry, condition, sensor); the sizes and kinds of one sensor share that realisation
+(common random numbers), so the engine runs to the fault start once per sensor and each
+case continues from a copy of it. Cases run in parallel over --jobs processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import shlex
+import statistics
+import sys
+import time
+import zlib
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+from ..core.engine import ISOLATED, FdiConfig, FdiEngine, StepResult
+from ..core.geometry import Geometry, cone5, dodecahedron6, projection
+from ..core.sensor_model import Fault, Motion, SensorErrors, simulate
+
+PROG = "campaign"
+SEED = 20240606
+RATE_HZ = 200.0
+T0_NS = 1_700_000_000_000_000_000
+PAPER_NOISE = 6.871368e-08  # rad/s
+ERRORS = {"noise_stddev": 1e-5, "misalignment_stddev": 3.1416e-3, "scale_factor_stddev": 1e-3,
+          "bias_stddev": 3e-5}
+MULTIPLES = (1.0, 1.5, 3.0, 10.0, 100.0, 1000.0)
+GLITCH_MULTIPLES = (10.0, 1000.0)
+#: faults at or above this multiple of their MDF must be detected and isolated
+MUST_DETECT = 1.5
+AFTER = 4.0  # s of run after the fault start
+POWER = 0.9
+DROPOUT_S = 0.05
+LATE_SHARE = 0.02
+SEQUENCE_SPACING = 2.5  # s between the faults of a sequence
+SEQUENCE_MULTIPLE = 3.0
+PARITY_BOUND = 1.0  # s: a bias of 3 x the isolation limit is isolated within this
+MIN_SHARE = 0.05  # a sequence's next parity fault goes on a sensor the rest can isolate
+SCHEMA_VERSION = 1
+
+
+# ------------------------------------------------------------------------------ settings
+@dataclass(frozen=True)
+class Condition:
+    """Sensor grade, errors and motion of one column of the campaign."""
+
+    name: str
+    noise: float
+    errors: bool
+    motion: Motion
+    fault_start: float
+
+    def describe(self) -> str:
+        m = self.motion
+        motion = "static" if m.kind == "static" else \
+            f"sinusoid {tuple(m.amplitude)} rad/s at {tuple(m.frequency)} Hz"
+        errs = ", ".join(f"{k} {v:g}" for k, v in ERRORS.items() if k != "noise_stddev")
+        return (f"noise {self.noise:g} rad/s, " + (f"{errs}, compensation on, " if self.errors
+                                                   else "no sensor errors, ")
+                + f"{motion}, faults at {self.fault_start:g} s")
+
+
+CONDITIONS: dict[str, Condition] = {
+    "errors": Condition("errors", ERRORS["noise_stddev"], True,
+                        Motion("sinusoid", amplitude=(2.0, 1.0, 0.5),
+                               frequency=(0.3, 0.5, 0.7), phase=(0.0, 1.0, 2.0)), 8.0),
+    "clean": Condition("clean", PAPER_NOISE, False,
+                       Motion("sinusoid", amplitude=(0.5, 0.3, 0.2),
+                              frequency=(0.4, 0.3, 0.2)), 2.0),
+    "static": Condition("static", PAPER_NOISE, False, Motion("static"), 2.0),
+}
+
+
+def random7() -> tuple[list[str], np.ndarray]:
+    """Seven seeded random unit axes (the first draw of SeedSequence([7, 7, 0]))."""
+    rng = np.random.default_rng(np.random.SeedSequence([7, 7, 0]))
+    H = rng.normal(size=(7, 3))
+    H /= np.linalg.norm(H, axis=1, keepdims=True)
+    return [f"gyro_{i + 1}" for i in range(7)], H
+
+
+GEOMETRIES: dict[str, Callable[[], tuple[list[str], np.ndarray]]] = {
+    "dodecahedron6": dodecahedron6, "cone5": cone5, "random7": random7,
+}
+
+
+@dataclass(frozen=True)
+class Kind:
+    """A fault type: how its size is given and what the engine must do about it."""
+
+    name: str
+    multiples: tuple[float, ...] | None  # None: sizeless
+    expect: str  # 'isolate' or 'ignore' (nothing may be excluded)
+    unit: str = ""
+    may_detect: bool = False  # for 'ignore' kinds: a detection is fine (a glitch is seen)
+
+
+KINDS: dict[str, Kind] = {k.name: k for k in (
+    Kind("bias", MULTIPLES, "isolate", "rad/s"),
+    Kind("ramp", MULTIPLES, "isolate", "rad/s^2"),
+    Kind("stuck", None, "isolate"),
+    Kind("noise", MULTIPLES, "isolate", "rad/s"),
+    Kind("scale", MULTIPLES, "isolate", "1"),
+    Kind("intermittent", MULTIPLES, "isolate", "rad/s"),
+    Kind("nan", None, "isolate"),
+    Kind("inf", None, "isolate"),
+    Kind("missing", None, "isolate"),
+    Kind("dropout", None, "ignore"),
+    Kind("glitch", GLITCH_MULTIPLES, "ignore", "rad/s", may_detect=True),
+    Kind("late", None, "ignore"),
+)}
+
+
+def applicable(kind: str, condition: str) -> bool:
+    """Stuck-at on a static array is physically invisible (see the module docstring)."""
+    return not (kind == "stuck" and condition == "static")
+
+
+def build_geometry(name: str) -> Geometry:
+    ids, H = GEOMETRIES[name]()
+    return Geometry.from_parameters(ids, H.ravel())
+
+
+def engine_config(geometry: Geometry, condition: Condition) -> FdiConfig:
+    params: dict[str, Any] = {"sensor_ids": list(geometry.sensor_ids),
+                              "sensor_axes": geometry.flat_axes(),
+                              "noise_stddev": condition.noise}
+    if condition.errors:
+        params.update({k: v for k, v in ERRORS.items() if k != "noise_stddev"})
+    return FdiConfig.from_parameters(params)
+
+
+def detection_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
+                    power: float = POWER) -> np.ndarray:
+    """b_min,j = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)) per sensor of H (DESIGN.md),
+    a = false_alarm / 2 (the engine's window and snapshot tests share it)."""
+    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
+    vis = 1.0 - np.diag(projection(H))
+    return z * sigma / np.sqrt(k * vis)
+
+
+def isolation_shares(H: np.ndarray) -> np.ndarray:
+    """s_j = min over i != j of 1 - A^(-i)_jj: the share of a fault on j that reaches the
+    parity space of the hypothesis 'without i' hardest to reject (0: not isolable)."""
+    n = H.shape[0]
+    out = np.zeros(n)
+    for f in range(n):
+        shares = []
+        for i in range(n):
+            if i == f:
+                continue
+            keep = [x for x in range(n) if x != i]
+            if len(keep) <= 3:
+                shares.append(0.0)
+                continue
+            k = keep.index(f)
+            shares.append(max(0.0, 1.0 - float(projection(H[keep])[k, k])))
+        out[f] = min(shares)
+    return out
+
+
+def isolation_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
+                    power: float = POWER) -> np.ndarray:
+    """The same limit for isolation: every test but the faulty sensor's must reject, and the
+    hardest one sees the share s_j of the fault (`isolation_shares`); inf where s_j = 0."""
+    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
+    s = isolation_shares(H)
+    with np.errstate(divide="ignore"):
+        return np.where(s > 0, z * sigma / np.sqrt(k * np.maximum(s, 1e-300)), np.inf)
+
+
+def seed_sequence(*parts: object) -> np.random.SeedSequence:
+    """A SeedSequence from case parameters (stable across runs and machines)."""
+    words = [zlib.crc32(str(p).encode()) for p in parts]
+    return np.random.SeedSequence([SEED, *words])
+
+
+# --------------------------------------------------------------------------------- plan
+@dataclass(frozen=True)
+class Task:
+    """One realisation (geometry, condition, sensor): its cases share the run to the fault."""
+
+    geometry: str
+    condition: str
+    sensor: int
+    cases: tuple[tuple[str, float | None], ...]
+
+
+@dataclass(frozen=True)
+class SequenceTask:
+    geometry: str
+    condition: str
+    first: int  # the order starts from this sensor
+
+
+def plan(quick: bool = False) -> tuple[list[Task], list[SequenceTask]]:
+    """Every case (or the --quick subset: sizes 1.5 x and 1000 x only, glitches of 1000 x,
+    one sequence per geometry and condition)."""
+    tasks: list[Task] = []
+    seqs: list[SequenceTask] = []
+    for cname in CONDITIONS:
+        for gname in GEOMETRIES:
+            geom = build_geometry(gname)
+            for j in range(geom.n):
+                cases: list[tuple[str, float | None]] = []
+                for kind in KINDS.values():
+                    if not applicable(kind.name, cname):
+                        continue
+                    if kind.multiples is None:
+                        cases.append((kind.name, None))
+                        continue
+                    mults = kind.multiples
+                    if quick:
+                        mults = tuple(m for m in mults if m in (MUST_DETECT, 1000.0))
+                    cases += [(kind.name, m) for m in mults]
+                tasks.append(Task(gname, cname, j, tuple(cases)))
+            firsts = [0] if quick else list(range(geom.n))
+            seqs += [SequenceTask(gname, cname, f) for f in firsts]
+    return tasks, seqs
+
+
+# ------------------------------------------------------------------------------ running
+Payload = np.ndarray | dict[str, float]
+
+
+def _run(engine: FdiEngine, stream: Iterable[tuple[int, int, Payload]]
+         ) -> list[tuple[int, StepResult]]:
+    out = []
+    for j, stamp, payload in stream:
+        if isinstance(payload, dict):
+            out.append((j, engine.step(stamp, payload)))
+        else:
+            out.append((j, engine.step_array(stamp, payload)))
+    return out
+
+
+def _nees(pairs: Sequence[tuple[int, StepResult]], truth: np.ndarray) -> list[float]:
+    out = []
+    for j, r in pairs:
+        if r.rate is None or r.rate_covariance is None:
+            continue
+        e = r.rate - truth[j]
+        out.append(float(e @ np.linalg.solve(r.rate_covariance, e)))
+    return out
+
+
+@dataclass
+class Realisation:
+    """The healthy run of one task and the engine at the fault start."""
+
+    geometry: Geometry
+    condition: Condition
+    config: FdiConfig
+    t: np.ndarray
+    stamps: np.ndarray
+    truth: np.ndarray
+    readings: np.ndarray
+    errors: SensorErrors
+    noise_seed: np.random.SeedSequence
+    j0: int
+    engine: FdiEngine
+    prefix_events: list[Any] = field(default_factory=list)
+
+
+def realise(gname: str, cname: str, tag: object, duration: float,
+            fault_start: float) -> Realisation:
+    geom = build_geometry(gname)
+    cond = CONDITIONS[cname]
+    err_seed, noise_seed = seed_sequence(gname, cname, tag).spawn(2)
+    if cond.errors:
+        errors = SensorErrors.draw(geom.n, np.random.default_rng(err_seed),
+                                   ERRORS["misalignment_stddev"], ERRORS["scale_factor_stddev"],
+                                   ERRORS["bias_stddev"])
+    else:
+        errors = SensorErrors.none(geom.n)
+    sim = simulate(geom, rate_hz=RATE_HZ, duration=duration, noise_stddev=cond.noise,
+                   errors=errors, motion=cond.motion, rng=np.random.default_rng(noise_seed))
+    stamps = T0_NS + np.round(sim.t * 1e9).astype(np.int64)
+    j0 = int(np.searchsorted(sim.t, fault_start - 1e-12))
+    cfg = engine_config(geom, cond)
+    engine = FdiEngine(cfg)
+    pre = _run(engine, ((j, int(stamps[j]), sim.readings[j]) for j in range(j0)))
+    events = [e for _, r in pre for e in r.events]
+    return Realisation(geom, cond, cfg, sim.t, stamps, sim.truth, sim.readings, errors,
+                       noise_seed, j0, engine, events)
+
+
+def magnitude(kind: str, multiple: float, j: int, real: Realisation) -> float:
+    """The fault size for a multiple of sensor j's limit (see the module docstring)."""
+    cfg = real.config
+    H = real.geometry.H
+    sigma = real.condition.noise
+    if kind in ("noise", "intermittent", "glitch"):
+        return float(multiple * detection_limit(H, sigma, 1, cfg.false_alarm_probability)[j])
+    b = float(multiple * detection_limit(H, sigma, cfg.window, cfg.false_alarm_probability)[j])
+    if kind == "scale":
+        rms = float(np.sqrt(np.mean((real.truth[real.j0:] @ H[j]) ** 2)))
+        return b / rms
+    return b  # bias rad/s; ramp rad/s per s
+
+
+def _simulated(real: Realisation, fault: Fault) -> np.ndarray:
+    sim = simulate(real.geometry, rate_hz=RATE_HZ, duration=real.t.size / RATE_HZ,
+                   noise_stddev=real.condition.noise, errors=real.errors,
+                   motion=real.condition.motion, faults=[fault],
+                   rng=np.random.default_rng(real.noise_seed))
+    # the same seed: the healthy part is the realisation's, bit for bit
+    assert np.array_equal(sim.readings[: real.j0], real.readings[: real.j0])
+    return sim.readings
+
+
+def fault_stream(kind: str, size: float | None, j: int, real: Realisation,
+                 rng: np.random.Generator) -> tuple[list[tuple[int, int, Payload]], int]:
+    """The epochs from the fault start as delivered, and how many the engine must reject."""
+    sid = real.geometry.sensor_ids[j]
+    start = float(real.t[real.j0])
+    idx = range(real.j0, real.t.size)
+    readings = real.readings
+    if kind in ("bias", "ramp", "stuck", "noise", "scale", "intermittent"):
+        readings = _simulated(real, Fault(sid, kind, start, size or 0.0))
+    elif kind in ("nan", "inf", "dropout", "glitch"):
+        readings = readings.copy()
+        stop = real.t.size
+        if kind == "dropout":
+            stop = real.j0 + int(round(DROPOUT_S * RATE_HZ))
+        elif kind == "glitch":
+            stop = real.j0 + real.config.glitch_samples
+        if kind == "glitch":
+            readings[real.j0:stop, j] += size or 0.0
+        else:
+            readings[real.j0:stop, j] = np.inf if kind == "inf" else np.nan
+    stamps = real.stamps
+    if kind == "missing":
+        others = [i for i in range(real.geometry.n) if i != j]
+        ids = real.geometry.sensor_ids
+        stream: list[tuple[int, int, Payload]] = [
+            (k, int(stamps[k]), {ids[i]: float(readings[k, i]) for i in others}) for k in idx]
+        return stream, 0
+    if kind != "late":
+        return [(k, int(stamps[k]), readings[k]) for k in idx], 0
+    # late: some messages are delivered 1 to 400 epochs after their turn, one twice
+    keys = np.arange(real.j0, real.t.size, dtype=float)
+    late = rng.random(keys.size) < LATE_SHARE
+    delays = rng.choice([1, 2, 5, 20, 400], size=keys.size)
+    keys[late] += delays[late] + 0.5
+    order = [real.j0 + int(i) for i in np.argsort(keys, kind="stable")]
+    dup = int(rng.integers(real.j0 + 1, real.t.size - 1))
+    order.insert(order.index(dup) + 1, dup)
+    expected, newest = 0, int(stamps[real.j0 - 1]) if real.j0 else -1
+    for k in order:
+        if int(stamps[k]) <= newest:
+            expected += 1
+        newest = max(newest, int(stamps[k]))
+    return [(k, int(stamps[k]), readings[k]) for k in order], expected
+
+
+def evaluate(kind: Kind, multiple: float | None, j: int, real: Realisation,
+             pairs: list[tuple[int, StepResult]], rejected_expected: int,
+             rejected: int, isolation_ratio: float) -> dict[str, Any]:
+    """One case's record: detection, isolation, wrong isolations, rate NEES, pass."""
+    sid = real.geometry.sensor_ids[j]
+    start_ns = int(real.stamps[real.j0])
+    pre_isolated = [s for e in real.prefix_events if e.kind == ISOLATED for s in e.sensors]
+    events = [e for _, r in pairs for e in r.events]
+    first = events[0] if events else None
+    isolated_sets = [list(e.sensors) for e in events if e.kind == ISOLATED]
+    excluded_now = [s for xs in isolated_sets for s in xs]
+    faulty = {sid} if kind.expect == "isolate" else set()
+    wrong = len([s for s in pre_isolated + excluded_now if s not in faulty])
+    iso_at = next((k for k, (_, r) in enumerate(pairs)
+                   if any(e.kind == ISOLATED and sid in e.sensors for e in r.events)), None)
+    detected = first is not None
+    must_detect = kind.expect == "isolate" and (multiple is None or multiple >= MUST_DETECT)
+    must_isolate = must_detect and (
+        multiple is None or multiple >= MUST_DETECT * max(1.0, isolation_ratio))
+    if kind.expect == "isolate":
+        correct = iso_at is not None
+        nees = _nees(pairs[iso_at + 1:], real.truth) if iso_at is not None else []
+    else:
+        correct = not excluded_now and (kind.may_detect or not detected)
+        nees = _nees(pairs, real.truth)
+    missed = (must_detect and not detected) or (must_isolate and not correct)
+    false_alarms = len(real.prefix_events)
+    late_ok = True
+    if kind.name == "late":
+        late_ok = rejected == rejected_expected
+        correct = correct and late_ok
+    passed = wrong == 0 and not missed and false_alarms == 0 and \
+        (kind.expect == "isolate" or correct)
+    delay = (first.stamp_ns - start_ns) / 1e9 if first is not None else None
+    iso_delay = ((pairs[iso_at][1].stamp_ns - start_ns) / 1e9) if iso_at is not None else None
+    return {
+        "kind": kind.name, "sensor": sid, "multiple": multiple, "expect": kind.expect,
+        "detected": detected, "detection_delay": delay, "isolation_delay": iso_delay,
+        "first_event": None if first is None else first.kind,
+        "isolated": isolated_sets, "wrong_isolations": wrong, "correct": bool(correct),
+        "missed": bool(missed), "false_alarms": false_alarms,
+        "must_detect": must_detect, "must_isolate": must_isolate,
+        "rejected": rejected, "rejected_expected": rejected_expected,
+        "nees_mean": float(np.mean(nees)) if nees else None,
+        "nees_max": float(np.max(nees)) if nees else None, "nees_epochs": len(nees),
+        "final_mode": pairs[-1][1].mode if pairs else None, "passed": bool(passed),
+    }
+
+
+def run_task(task: Task) -> list[dict[str, Any]]:
+    """Every case of one task (runs in a worker process)."""
+    cond = CONDITIONS[task.condition]
+    real = realise(task.geometry, task.condition, task.sensor, cond.fault_start + AFTER,
+                   cond.fault_start)
+    vis = float(real.geometry.fault_visibility[task.sensor])
+    mdf = float(detection_limit(real.geometry.H, cond.noise, real.config.window,
+                                real.config.false_alarm_probability)[task.sensor])
+    iso = float(isolation_limit(real.geometry.H, cond.noise, real.config.window,
+                                real.config.false_alarm_probability)[task.sensor])
+    out = []
+    for kind_name, multiple in task.cases:
+        kind = KINDS[kind_name]
+        rng = np.random.default_rng(seed_sequence(task.geometry, task.condition, task.sensor,
+                                                  kind_name, multiple))
+        size = None if multiple is None else magnitude(kind_name, multiple, task.sensor, real)
+        stream, expected = fault_stream(kind_name, size, task.sensor, real, rng)
+        engine = copy.deepcopy(real.engine)
+        before = sum(engine.rejected.values())
+        pairs = _run(engine, stream)
+        rec = evaluate(kind, multiple, task.sensor, real, pairs, expected,
+                       sum(engine.rejected.values()) - before, iso / mdf)
+        rec.update(geometry=task.geometry, condition=task.condition, magnitude=size,
+                   unit=kind.unit, mdf=mdf, isolation_limit=iso, visibility=vis,
+                   seed=[SEED, task.geometry, task.condition, task.sensor, kind_name, multiple])
+        out.append(rec)
+    return out
+
+
+def run_sequence(task: SequenceTask) -> dict[str, Any]:
+    """Sensors fail one after the other down to two (see the module docstring)."""
+    geom = build_geometry(task.geometry)
+    cond = CONDITIONS[task.condition]
+    n = geom.n
+    cfg = engine_config(geom, cond)
+    parity_steps = n - 4  # isolated by parity: n -> 4
+    kinds = ["bias"] * parity_steps + ["nan", "missing"]
+    cyclic = [(task.first + i) % n for i in range(n)]
+    active = list(range(n))
+    order: list[int] = []
+    sizes: list[float] = []
+    passed_over: list[str] = []
+    for _ in range(parity_steps):
+        H = geom.H[active]
+        shares = isolation_shares(H)
+        iso = isolation_limit(H, cond.noise, cfg.window, cfg.false_alarm_probability)
+        # the next sensor (cyclically) that the remaining set can isolate at all
+        pick = None
+        for i in cyclic:
+            if i in active and shares[active.index(i)] >= MIN_SHARE:
+                pick = i
+                break
+            if i in active and geom.sensor_ids[i] not in passed_over:
+                passed_over.append(geom.sensor_ids[i])
+        assert pick is not None
+        order.append(pick)
+        sizes.append(float(SEQUENCE_MULTIPLE * iso[active.index(pick)]))
+        active.remove(pick)
+    order += [i for i in cyclic if i in active][:2]
+    starts = [cond.fault_start + SEQUENCE_SPACING * i for i in range(len(kinds))]
+    duration = starts[-1] + SEQUENCE_SPACING
+    real = realise(task.geometry, task.condition, f"sequence-{task.first}", duration,
+                   starts[0])
+    faults = [Fault(geom.sensor_ids[i], "bias", starts[k], sizes[k])
+              for k, i in enumerate(order[:parity_steps])]
+    sim = simulate(geom, rate_hz=RATE_HZ, duration=duration, noise_stddev=cond.noise,
+                   errors=real.errors, motion=cond.motion, faults=faults,
+                   rng=np.random.default_rng(real.noise_seed))
+    assert np.array_equal(sim.readings[: real.j0], real.readings[: real.j0])
+    readings = sim.readings.copy()
+    t = real.t
+    i_nan, i_missing = order[parity_steps], order[parity_steps + 1]
+    readings[t >= starts[parity_steps] - 1e-12, i_nan] = np.nan
+    gone = t >= starts[-1] - 1e-12
+    ids = geom.sensor_ids
+    stream: list[tuple[int, int, Payload]] = []
+    for k in range(real.j0, t.size):
+        if gone[k]:
+            stream.append((k, int(real.stamps[k]),
+                           {ids[i]: float(readings[k, i]) for i in range(n) if i != i_missing}))
+        else:
+            stream.append((k, int(real.stamps[k]), readings[k]))
+    engine = copy.deepcopy(real.engine)
+    pairs = _run(engine, stream)
+    start_ns = [T0_NS + int(round(s * 1e9)) for s in starts]
+    iso = [(r.stamp_ns, e.sensors) for _, r in pairs for e in r.events if e.kind == ISOLATED]
+    pre_iso = [e.sensors for e in real.prefix_events if e.kind == ISOLATED]
+    steps = []
+    expected_sensors = [ids[i] for i in order]
+    iso_by_sensor = {s: ns for ns, ss in iso for s in ss}
+    timeout = cfg.missing_timeout
+    for step, (i, kind) in enumerate(zip(order, kinds, strict=True)):
+        sid = ids[i]
+        at = iso_by_sensor.get(sid)
+        delay = None if at is None else (at - start_ns[step]) / 1e9
+        if kind == "bias":
+            bound = (0.0, PARITY_BOUND)
+        else:
+            bound = (timeout - 1e-9, timeout + 2.0 / RATE_HZ + 1e-9)
+        mode_after = None
+        if at is not None:
+            mode_after = next(r.mode for _, r in pairs if r.stamp_ns >= at)
+        expected_mode = _mode_for(n - step - 1)
+        ok = delay is not None and bound[0] <= delay <= bound[1] and mode_after == expected_mode
+        steps.append({"sensor": sid, "kind": kind, "start": starts[step], "delay": delay,
+                      "bound": list(bound), "mode_after": mode_after,
+                      "expected_mode": expected_mode, "ok": bool(ok)})
+    wrong = len([s for ss in pre_iso for s in ss]) + len(
+        [s for _, ss in iso for s in ss if s not in expected_sensors])
+    modes: list[str] = []
+    for _, r in pairs:
+        if not modes or modes[-1] != r.mode:
+            modes.append(r.mode)
+    expected_modes = list(dict.fromkeys(_mode_for(m) for m in range(n, 1, -1)))
+    # three gyros, all reporting: from the NaN sensor's exclusion to the last fault
+    three_from = iso_by_sensor.get(ids[i_nan])
+    three = [(j, r) for j, r in pairs if three_from is not None
+             and three_from < r.stamp_ns < start_ns[-1]]
+    nees = _nees(three, sim.truth)
+    three_with_rate = sum(r.rate is not None for _, r in three)
+    # fewer than three healthy or reporting: never a rate
+    below = [(j, r) for j, r in pairs if r.stamp_ns >= start_ns[-1]]
+    rate_below = sum(r.rate is not None for _, r in below)
+    nees_mean = float(np.mean(nees)) if nees else None
+    passed = (all(s["ok"] for s in steps) and wrong == 0 and modes == expected_modes
+              and bool(three) and three_with_rate == len(three) and rate_below == 0
+              and not real.prefix_events)
+    return {"geometry": task.geometry, "condition": task.condition,
+            "order": expected_sensors, "kinds": kinds, "passed_over": passed_over,
+            "steps": steps, "modes": modes,
+            "expected_modes": expected_modes, "wrong_isolations": wrong,
+            "false_alarms": len(real.prefix_events),
+            "three_gyro_epochs": len(three), "three_gyro_epochs_with_rate": three_with_rate,
+            "three_gyro_nees_mean": nees_mean,
+            "three_gyro_nees_max": float(np.max(nees)) if nees else None,
+            "rate_epochs_below_three": rate_below, "passed": bool(passed)}
+
+
+def _mode_for(healthy: int) -> str:
+    from ..core.reconfiguration import redundancy_mode
+
+    return redundancy_mode(healthy)
+
+
+# ---------------------------------------------------------------------------- reporting
+ROW_KEYS = ("kind", "geometry", "condition")
+
+
+def rows_of(cases: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per fault type x geometry x condition."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for c in cases:
+        groups.setdefault(tuple(c[k] for k in ROW_KEYS), []).append(c)
+    order = {k: i for i, k in enumerate(KINDS)}
+    gorder = {k: i for i, k in enumerate(GEOMETRIES)}
+    corder = {k: i for i, k in enumerate(CONDITIONS)}
+    rows = []
+    for key in sorted(groups, key=lambda k: (order[k[0]], gorder[k[1]], corder[k[2]])):
+        cs = groups[key]
+        delays = [c["detection_delay"] for c in cs if c["detection_delay"] is not None]
+        nees = [c["nees_mean"] for c in cs if c["nees_mean"] is not None]
+        rows.append({
+            **dict(zip(ROW_KEYS, key, strict=True)), "expect": cs[0]["expect"],
+            "cases": len(cs), "detected": sum(c["detected"] for c in cs),
+            "correct": sum(c["correct"] for c in cs),
+            "wrong_isolations": sum(c["wrong_isolations"] for c in cs),
+            "missed": sum(c["missed"] for c in cs),
+            "false_alarms": sum(c["false_alarms"] > 0 for c in cs),
+            "median_delay": statistics.median(delays) if delays else None,
+            "max_nees": max(nees) if nees else None,
+            "failed": sum(not c["passed"] for c in cs),
+        })
+    return rows
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def format_table(rows: Sequence[dict[str, Any]]) -> str:
+    head = ("| fault | geometry | errors | cases | detected | correctly isolated | "
+            "wrong isolations | missed | median detection delay (ms) | "
+            "max rate NEES | false alarms | pass |")
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        lines.append(
+            f"| {r['kind']} | {r['geometry']} | {r['condition']} | {r['cases']} | "
+            f"{r['detected']} | {r['correct']}{'' if r['expect'] == 'isolate' else '*'} | "
+            f"{r['wrong_isolations']} | {r['missed']} | "
+            f"{_fmt(None if r['median_delay'] is None else 1e3 * r['median_delay'], '.0f')} | "
+            f"{_fmt(r['max_nees'], '.2f')} | {r['false_alarms']} | "
+            f"{'yes' if not r['failed'] else 'NO (' + str(r['failed']) + ')'} |")
+    lines.append("")
+    lines.append("Missed: not detected at or above 1.5 x the MDF, or not isolated at or above "
+                 "1.5 x the isolation limit (sizeless faults: either). `*` dropout, glitch, "
+                 "late: 'correctly isolated' counts cases where nothing was excluded (and, for "
+                 "dropout and late, nothing detected; for late, every late message rejected). "
+                 "Max rate NEES: the largest per-case mean over the epochs after the exclusion "
+                 "(about 3 when the covariance is right). False alarms: cases with an event "
+                 "before the fault.")
+    return "\n".join(lines)
+
+
+def format_sequences(seqs: Sequence[dict[str, Any]]) -> str:
+    lines = ["| geometry | errors | order | exclusion delays (ms) | modes ok | three-gyro "
+             "NEES | rate below three | wrong | pass |", "|" + "---|" * 9]
+    for s in seqs:
+        delays = ", ".join(_fmt(None if st["delay"] is None else 1e3 * st["delay"], ".0f")
+                           for st in s["steps"])
+        lines.append(
+            f"| {s['geometry']} | {s['condition']} | {' '.join(x[5:] for x in s['order'])} | "
+            f"{delays} | {'yes' if s['modes'] == s['expected_modes'] else 'NO'} | "
+            f"{_fmt(s['three_gyro_nees_mean'], '.2f')} | {s['rate_epochs_below_three']} | "
+            f"{s['wrong_isolations']} | {'yes' if s['passed'] else 'NO'} |")
+    return "\n".join(lines)
+
+
+def summary_of(cases: Sequence[dict[str, Any]], seqs: Sequence[dict[str, Any]]
+               ) -> dict[str, Any]:
+    return {
+        "cases": len(cases), "passed": sum(c["passed"] for c in cases),
+        "wrong_isolations": sum(c["wrong_isolations"] for c in cases),
+        "missed_above_mdf": sum(c["missed"] for c in cases),
+        "cases_with_false_alarms": sum(c["false_alarms"] > 0 for c in cases),
+        "sequences": len(seqs), "sequences_passed": sum(s["passed"] for s in seqs),
+        "sequence_wrong_isolations": sum(s["wrong_isolations"] for s in seqs),
+    }
+
+
+def format_summary(s: dict[str, Any], seconds: float) -> str:
+    ok = s["passed"] == s["cases"] and s["sequences_passed"] == s["sequences"]
+    return (f"{'PASS' if ok else 'FAIL'}: {s['passed']}/{s['cases']} cases passed, "
+            f"{s['wrong_isolations']} wrong isolations, {s['missed_above_mdf']} missed at or "
+            f"above {MUST_DETECT:g} x MDF, {s['cases_with_false_alarms']} with false alarms; "
+            f"sequences {s['sequences_passed']}/{s['sequences']} passed "
+            f"({s['sequence_wrong_isolations']} wrong isolations); {seconds:.0f} s")
+
+
+def limits() -> dict[str, Any]:
+    """Per geometry and condition: 1 - A_jj and the k = 50 and k = 1 limits per sensor."""
+    out: dict[str, Any] = {}
+    defaults = FdiConfig(geometry=build_geometry("cone5"), noise_stddev=1.0)
+    for gname in GEOMETRIES:
+        g = build_geometry(gname)
+        out[gname] = {"sensor_ids": list(g.sensor_ids),
+                      "visibility": [float(v) for v in g.fault_visibility]}
+        for cname, cond in CONDITIONS.items():
+            if cname == "static":
+                continue  # same noise as clean
+            out[gname][f"mdf_{cname}"] = [float(x) for x in detection_limit(
+                g.H, cond.noise, defaults.window, defaults.false_alarm_probability)]
+            out[gname][f"snapshot_limit_{cname}"] = [float(x) for x in detection_limit(
+                g.H, cond.noise, 1, defaults.false_alarm_probability)]
+    return out
+
+
+def format_limits(lim: dict[str, Any]) -> str:
+    lines = []
+    for gname, d in lim.items():
+        vis = ", ".join(f"{v:.3f}" for v in d["visibility"])
+        mdf = ", ".join(f"{x / PAPER_NOISE:.2f}" for x in d["mdf_clean"])
+        lines.append(f"{gname}: 1 - A_jj = {vis}; MDF (k = 50) in sigma = {mdf}")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------- main
+def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True
+                 ) -> dict[str, Any]:
+    """Run the plan over `jobs` processes; returns the JSON document."""
+    tasks, seq_tasks = plan(quick)
+    # the longest (compensated) tasks first, so that the pool ends evenly
+    tasks.sort(key=lambda t: (t.condition != "errors", t.geometry, t.sensor))
+    total = sum(len(t.cases) for t in tasks) + len(seq_tasks)
+    t0 = time.perf_counter()
+    cases: list[dict[str, Any]] = []
+    seqs: list[dict[str, Any]] = []
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="case", desc=PROG, disable=not progress, file=sys.stderr)
+    try:
+        if jobs <= 1:
+            for t in tasks:
+                cases += run_task(t)
+                bar.update(len(t.cases))
+            for s in seq_tasks:
+                seqs.append(run_sequence(s))
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = {pool.submit(run_task, t): len(t.cases) for t in tasks}
+                futures.update({pool.submit(run_sequence, s): 1 for s in seq_tasks})
+                for fut in as_completed(futures):
+                    res = fut.result()
+                    if isinstance(res, list):
+                        cases += res
+                    else:
+                        seqs.append(res)
+                    bar.update(futures[fut])
+    finally:
+        bar.close()
+    kind_order = {k: i for i, k in enumerate(KINDS)}
+    cases.sort(key=lambda c: (c["condition"], c["geometry"], c["sensor"],
+                              kind_order[c["kind"]], c["multiple"] or 0.0))
+    seqs.sort(key=lambda s: (s["condition"], s["geometry"], s["order"]))
+    seconds = time.perf_counter() - t0
+    return {
+        "schema": SCHEMA_VERSION, "quick": quick, "jobs": jobs, "seconds": seconds,
+        "settings": {"rate_hz": RATE_HZ, "after_fault_s": AFTER, "multiples": list(MULTIPLES),
+                     "must_detect_multiple": MUST_DETECT, "detection_power": POWER,
+                     "seed": SEED,
+                     "conditions": {k: c.describe() for k, c in CONDITIONS.items()}},
+        "limits": limits(),
+        "cases": cases, "rows": rows_of(cases), "sequences": seqs,
+        "summary": summary_of(cases, seqs),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="\n".join(__doc__.splitlines()[2:]))
+    ap.add_argument("--quick", action="store_true",
+                    help="a subset: sizes 1.5x and 1000x only, one sequence per geometry "
+                    "and condition")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    ap.add_argument("--json", type=Path, help="also write every case and row as JSON here")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    if args.jobs < 1:
+        ap.error("--jobs must be at least 1")
+    args_given = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["python", "-m", f"skewed_imu_fdi.cli.{PROG}", *args_given])
+    doc = run_campaign(args.quick, args.jobs, not args.no_progress)
+    doc["command"] = command
+    print(f"command: {command}")
+    for name, desc in doc["settings"]["conditions"].items():
+        print(f"{name}: {desc}")
+    print(format_limits(doc["limits"]))
+    print()
+    print(format_table(doc["rows"]))
+    print()
+    print(format_sequences(doc["sequences"]))
+    print()
+    print(format_summary(doc["summary"], doc["seconds"]))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(doc, indent=1) + "\n")
+    s = doc["summary"]
+    return 0 if s["passed"] == s["cases"] and s["sequences_passed"] == s["sequences"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

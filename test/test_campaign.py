@@ -1,0 +1,201 @@
+"""The fault campaign's quick subset: no wrong isolation, no miss above the limits, every
+sequence down to two gyros right, and the JSON it writes (cli/campaign.py).
+
+Rows the engine fails today are xfail(strict=True) with the name of the minimal reproducer
+below them (``test_repro_*``): fix the core, and the strict xfail turns into a failure that
+says to remove the mark.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from helpers import SIGMA, T0_NS, config, run_sim
+from skewed_imu_fdi.cli import campaign
+from skewed_imu_fdi.core.engine import FdiEngine
+
+REPRO_GLITCH = "test_repro_a_glitch_burst_is_not_isolated"
+REPRO_RATE = "test_repro_no_compensated_rate_below_three_sensors"
+
+#: quick rows that fail today, and why (see the reproducers)
+KNOWN_ROWS = {
+    ("glitch", "dodecahedron6", "errors"): REPRO_GLITCH,
+    ("glitch", "dodecahedron6", "clean"): REPRO_GLITCH,
+    ("glitch", "dodecahedron6", "static"): REPRO_GLITCH,
+    ("glitch", "cone5", "clean"): REPRO_GLITCH,
+    ("glitch", "cone5", "static"): REPRO_GLITCH,
+    ("glitch", "random7", "clean"): REPRO_GLITCH,
+    ("glitch", "random7", "static"): REPRO_GLITCH,
+}
+KNOWN_SEQUENCES = {(g, "errors"): REPRO_RATE for g in campaign.GEOMETRIES}
+
+_TASKS, _SEQS = campaign.plan(quick=True)
+ROWS = sorted({(kind, t.geometry, t.condition) for t in _TASKS for kind, _ in t.cases})
+SEQS = sorted({(s.geometry, s.condition) for s in _SEQS})
+
+
+def _param(key: tuple[str, ...], known: dict[tuple[str, ...], str]) -> Any:
+    if key in known:
+        return pytest.param(*key, marks=pytest.mark.xfail(strict=True, reason=known[key]))
+    return pytest.param(*key)
+
+
+@pytest.fixture(scope="module")
+def quick() -> dict[str, Any]:
+    return campaign.run_campaign(quick=True, jobs=2, progress=False)
+
+
+def test_the_quick_subset_covers_every_row_of_the_table() -> None:
+    kinds = {k for k, _, _ in ROWS}
+    assert kinds == set(campaign.KINDS)
+    assert {(g, c) for _, g, c in ROWS} == {(g, c) for g in campaign.GEOMETRIES
+                                           for c in campaign.CONDITIONS}
+    assert ("stuck", "dodecahedron6", "static") not in ROWS  # physically invisible
+    # at or above 1.5 x the limit, and far above it, for every sized kind
+    sized = {(k, m) for t in _TASKS for k, m in t.cases if m is not None}
+    assert {m for k, m in sized if k == "bias"} == {1.5, 1000.0}
+    for g in campaign.GEOMETRIES:  # on every sensor
+        n = campaign.build_geometry(g).n
+        assert sorted(t.sensor for t in _TASKS if t.geometry == g and t.condition == "clean") \
+            == list(range(n))
+
+
+@pytest.mark.parametrize(("kind", "geometry", "condition"),
+                         [_param(r, KNOWN_ROWS) for r in ROWS])
+def test_row_has_no_wrong_isolation_and_no_miss(quick: dict[str, Any], kind: str,
+                                                geometry: str, condition: str) -> None:
+    cases = [c for c in quick["cases"]
+             if (c["kind"], c["geometry"], c["condition"]) == (kind, geometry, condition)]
+    assert cases
+    bad = [(c["sensor"], c["multiple"], c["isolated"], c["detection_delay"]) for c in cases
+           if c["wrong_isolations"] or c["missed"] or c["false_alarms"] or not c["passed"]]
+    assert not bad, bad
+    for c in cases:
+        if c["must_isolate"]:
+            # detected after the fault started, the faulty sensor (only) excluded, and the
+            # rate after the exclusion consistent with its covariance (3 for chi-square(3))
+            assert c["detection_delay"] >= 0.0
+            assert c["isolated"] == [[c["sensor"]]]
+            assert c["nees_epochs"] > 0
+            if c["nees_epochs"] >= 100:
+                assert c["nees_mean"] < 12.0, c
+        elif c["expect"] == "ignore":
+            assert c["isolated"] == []
+
+
+@pytest.mark.parametrize(("geometry", "condition"), [_param(s, KNOWN_SEQUENCES) for s in SEQS])
+def test_sequence_down_to_two_gyros(quick: dict[str, Any], geometry: str,
+                                    condition: str) -> None:
+    (seq,) = [s for s in quick["sequences"]
+              if (s["geometry"], s["condition"]) == (geometry, condition)]
+    assert seq["wrong_isolations"] == 0
+    assert [st["ok"] for st in seq["steps"]] == [True] * len(seq["steps"]), seq["steps"]
+    assert seq["modes"] == seq["expected_modes"]
+    assert seq["modes"][-2:] == ["no_redundancy", "no_rate"]
+    assert seq["three_gyro_epochs"] > 300
+    assert seq["three_gyro_epochs_with_rate"] == seq["three_gyro_epochs"]
+    assert seq["three_gyro_nees_mean"] < 12.0
+    assert seq["rate_epochs_below_three"] == 0
+    assert seq["passed"]
+
+
+def test_summary_counts_match_the_cases(quick: dict[str, Any]) -> None:
+    s = quick["summary"]
+    assert s["cases"] == len(quick["cases"]) == sum(r["cases"] for r in quick["rows"])
+    assert s["wrong_isolations"] == sum(c["wrong_isolations"] for c in quick["cases"])
+    assert s["missed_above_mdf"] == sum(c["missed"] for c in quick["cases"]) == 0
+    assert s["sequences"] == len(SEQS)
+
+
+def test_json_schema_and_the_printed_table(quick: dict[str, Any], tmp_path: Path,
+                                           monkeypatch: pytest.MonkeyPatch,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(campaign, "run_campaign", lambda *a, **k: quick)
+    out = tmp_path / "c.json"
+    rc = campaign.main(["--quick", "--json", str(out), "--no-progress"])
+    text = capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert rc == (0 if doc["summary"]["passed"] == doc["summary"]["cases"]
+                  and doc["summary"]["sequences_passed"] == doc["summary"]["sequences"] else 1)
+    assert doc["command"] == "python -m skewed_imu_fdi.cli.campaign --quick --json " \
+        f"{out} --no-progress"
+    assert doc["schema"] == campaign.SCHEMA_VERSION and doc["quick"] is True
+    assert set(doc) >= {"settings", "limits", "cases", "rows", "sequences", "summary", "seconds"}
+    case_types = {"geometry": str, "condition": str, "kind": str, "sensor": str,
+                  "expect": str, "detected": bool, "correct": bool, "missed": bool,
+                  "wrong_isolations": int, "false_alarms": int, "isolated": list,
+                  "nees_epochs": int, "passed": bool, "mdf": float, "isolation_limit": float,
+                  "visibility": float, "seed": list, "rejected": int}
+    optional = {"multiple": float, "magnitude": float, "detection_delay": float,
+                "isolation_delay": float, "nees_mean": float, "nees_max": float}
+    for c in doc["cases"]:
+        for k, t in case_types.items():
+            assert isinstance(c[k], t), (k, c[k])
+        for k, t in optional.items():
+            assert c[k] is None or isinstance(c[k], t | int), (k, c[k])
+        assert c["expect"] in ("isolate", "ignore")
+    for r in doc["rows"]:
+        assert set(r) >= {"kind", "geometry", "condition", "cases", "detected", "correct",
+                          "wrong_isolations", "missed", "median_delay", "max_nees", "failed"}
+    for s in doc["sequences"]:
+        assert set(s) >= {"order", "steps", "modes", "expected_modes", "three_gyro_nees_mean",
+                          "rate_epochs_below_three", "passed"}
+    for g, lim in doc["limits"].items():
+        assert len(lim["mdf_clean"]) == len(lim["sensor_ids"]) == len(lim["visibility"]), g
+    # the markdown table: a header, one line per row, and the summary line
+    assert "| fault | geometry | errors | cases | detected | correctly isolated |" in text
+    assert sum(line.startswith("| ") for line in text.splitlines()) >= len(doc["rows"])
+    assert text.rstrip().splitlines()[-1].startswith(("PASS: ", "FAIL: "))
+
+
+def test_limits_follow_design_md() -> None:
+    """b_min = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)) with a = 1e-8 / 2, 1 - b = 0.9."""
+    from scipy import stats
+
+    geom = campaign.build_geometry("dodecahedron6")
+    b = campaign.detection_limit(geom.H, SIGMA, 50, 1e-8)
+    z = stats.norm.isf(2.5e-9) + stats.norm.isf(0.1)
+    np.testing.assert_allclose(b, z * SIGMA / np.sqrt(50 * 0.5))
+    cone = campaign.build_geometry("cone5")
+    ratio = campaign.isolation_limit(cone.H, 1.0, 50, 1e-8) / \
+        campaign.detection_limit(cone.H, 1.0, 50, 1e-8)
+    np.testing.assert_allclose(ratio, 1.70, atol=0.01)  # neighbours nearly explain a fault
+
+
+# ----------------------------------------------------------------------- reproducers
+@pytest.mark.xfail(strict=True, reason="core: a glitch_samples burst can set off the window")
+def test_repro_a_glitch_burst_is_not_isolated() -> None:
+    """A burst of glitch_samples = 3 epochs of 100 sigma is a glitch: never excluded.
+
+    The window clips one epoch's share at sqrt(k thr sigma^2) / glitch_samples, so three
+    clipped epochs put the window statistic exactly at its threshold, the noise of the rest
+    takes it over about half the time (16 of 20 seeds), and confirm_epochs = 3 then excludes
+    the sensor, at the burst's third epoch (seed 1) or later from the window alone (seed 3).
+    """
+    cfg = config("dodecahedron6")
+    readings = run_sim(cfg.geometry, seed=1, duration=2.0).readings.copy()
+    readings[300:303, 0] += 100 * SIGMA
+    engine = FdiEngine(cfg)
+    for j, m in enumerate(readings):
+        engine.step_array(T0_NS + j * 5_000_000, m)
+    assert engine.excluded_ids == []
+
+
+@pytest.mark.xfail(strict=True, reason="core: the compensated rate ignores the 3-sensor floor")
+def test_repro_no_compensated_rate_below_three_sensors() -> None:
+    """With compensation on, once two sensors are left the engine still returns a rate
+    (NaN, with a covariance) and the filter overflows; without compensation it returns none."""
+    cfg = config("cone5", misalignment_stddev=1e-3)
+    readings = run_sim(cfg.geometry, seed=1, duration=1.0).readings.copy()
+    readings[100:, :3] = np.nan  # three of five sensors die at 0.5 s
+    engine = FdiEngine(cfg)
+    with np.errstate(all="ignore"):
+        results = [engine.step_array(T0_NS + j * 5_000_000, m) for j, m in enumerate(readings)]
+    assert engine.mode == "no_rate"
+    assert [r.rate for r in results if r.mode == "no_rate"] == [None] * sum(
+        r.mode == "no_rate" for r in results)
