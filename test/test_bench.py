@@ -39,3 +39,41 @@ def test_bench_rejects_bad_options() -> None:
         cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
     )
     assert proc.returncode == 2 and "sizes at least 4" in proc.stderr
+
+
+def test_bench_scale_table_counts_hypotheses_and_parity_rows(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "skewed_imu_fdi.cli.bench", "--epochs", "60", "--repeat", "1",
+         "--sizes", "6", "--compensation", "off", "--scale", "--scale-epochs", "80",
+         "--json", str(out)],
+        cwd=REPO, capture_output=True, text=True, timeout=300, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert [(r["n"], r["compensation"]) for r in data["results"]] == [(6, False)]
+    sizes = [4, 6, 8, 12, 16]
+    rows = data["scale"]
+    assert [(r["n"], r["compensation"]) for r in rows] == \
+        [(n, False) for n in sizes] + [(n, True) for n in sizes]
+    for r in rows:
+        n = r["n"]
+        pairs = n * (n - 1) // 2 if n >= 5 else 0  # a pair needs 3 sensors left + 1 relation
+        assert r["hypotheses"] == 1 + n + pairs
+        assert r["parity_rows"] == (n - 3) + n * (n - 4) + pairs * (n - 5)
+        assert r["epochs"] == 80 and r["epochs_per_s"] > 0
+        assert r["real_time_1khz"] == (r["epochs_per_s"] >= 1000)
+    lines = proc.stdout.splitlines()
+    head = lines.index(next(x for x in lines if "hypotheses" in x and "parity rows" in x))
+    assert [int(x.split()[0]) for x in lines[head + 2 : head + 2 + len(sizes)]] == sizes
+    assert lines[head + 2].split()[1:3] == ["5", "1"]  # n = 4: detection + 4 singles, 1 row
+
+
+def test_bench_default_output_has_no_scale_table(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "skewed_imu_fdi.cli.bench", "--epochs", "60", "--repeat", "1",
+         "--sizes", "6", "--compensation", "off"],
+        cwd=REPO, capture_output=True, text=True, timeout=120, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "hypotheses" not in proc.stdout and "replay --output" in proc.stdout

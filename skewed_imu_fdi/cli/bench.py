@@ -1,6 +1,7 @@
 """bench: replay throughput in epochs per second, for n = 6 and n = 12, on one core.
 
     bench [--epochs N] [--repeat R] [--sizes 6,12] [--compensation off,on] [--json FILE]
+          [--scale [--scale-sizes 4,6,8,12,16] [--scale-epochs N]]
 
 For each array size a seeded healthy scenario (n = 6: the dodecahedron; n = 12: random unit
 axes) is written with `simulate`'s bag writer into a temporary folder: without sensor
@@ -11,6 +12,13 @@ section 4 filter runs). Then, best of R:
 * engine: `FdiEngine.step_array` over the readings already in memory;
 * replay: `replay()` end to end without an output bag (bag reading, name mapping, engine);
 * replay --output: the same, also writing `/diagnostics` and `fdi/imu` to a new bag.
+
+With --scale, a second table follows: the engine alone (`FdiEngine.step_array`, readings in
+memory, the same seeded scenarios) for n = 4, 6, 8, 12 and 16 (n = 6 the dodecahedron, the
+others random unit axes), without and with compensation, beside the number of isolation
+hypotheses (``len(engine.bank.hypotheses)``: detection, every single and every pair
+exclusion that leaves a parity relation) and of stacked parity rows (``engine.bank.n_rows``)
+that every epoch projects; "real time" marks at least 1000 epochs/s (a 1 kHz array).
 
 The process is first pinned to one core (CPU 0, or the lowest one it may use). This is a
 benchmark, not a test.
@@ -125,6 +133,48 @@ def measure(n: int, epochs: int, repeat: int, work: Path,
             "epochs_per_s": {k: count / v for k, v in seconds.items()}}
 
 
+def measure_engine(n: int, epochs: int, repeat: int, compensation: bool) -> dict[str, Any]:
+    """Epochs per second of the engine alone, and the size of its hypothesis bank."""
+    scen = scenario(n, epochs, compensation)
+    sim = scen.run()
+    readings = sim.readings
+    stamps = scen.stamps_ns(sim.t).tolist()
+    config = FdiConfig.from_parameters(shared_parameters(n, compensation))
+    assert config.compensation_enabled == compensation
+    bank = FdiEngine(config).bank
+
+    def engine_only() -> None:
+        engine = FdiEngine(config)
+        for k, stamp in enumerate(stamps):
+            engine.step_array(stamp, readings[k])
+
+    seconds = best_of(repeat, engine_only)
+    return {"n": n, "compensation": compensation, "epochs": len(stamps),
+            "hypotheses": len(bank.hypotheses), "parity_rows": int(bank.n_rows),
+            "seconds": seconds, "epochs_per_s": len(stamps) / seconds,
+            "real_time_1khz": len(stamps) / seconds >= RATE_HZ}
+
+
+def format_scale_table(rows: list[dict[str, Any]]) -> str:
+    by = {(r["n"], r["compensation"]): r for r in rows}
+    sizes = sorted({r["n"] for r in rows})
+    head = (f"{'n':>3} {'hypotheses':>10} {'parity rows':>11} {'engine, comp. off':>18} "
+            f"{'engine, comp. on':>17}")
+    lines = [head, "-" * len(head)]
+    for n in sizes:
+        any_row = by.get((n, False)) or by[(n, True)]
+        cells = []
+        for comp in (False, True):
+            r = by.get((n, comp))
+            cells.append("-" if r is None else
+                         f"{r['epochs_per_s']:,.0f}{'' if r['real_time_1khz'] else ' (!)'}")
+        lines.append(f"{n:>3} {any_row['hypotheses']:>10} {any_row['parity_rows']:>11} "
+                     f"{cells[0]:>18} {cells[1]:>17}")
+    lines.append(f"(epochs per second of FdiEngine.step_array alone, best of the repeats, one "
+                 f"core; (!) below {RATE_HZ:,.0f}/s: not real time at 1 kHz)")
+    return "\n".join(lines)
+
+
 def machine() -> dict[str, Any]:
     """CPU model, Python version and the cores this process may run on."""
     cpu = platform.processor() or platform.machine()
@@ -161,6 +211,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--compensation", default="off,on",
                     help="without and/or with sensor errors and the compensation filter (off,on)")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON here")
+    ap.add_argument("--scale", action="store_true",
+                    help="also the scale table: the engine alone for --scale-sizes, "
+                    "hypotheses and parity rows")
+    ap.add_argument("--scale-sizes", default="4,6,8,12,16",
+                    help="array sizes of the scale table (4,6,8,12,16)")
+    ap.add_argument("--scale-epochs", type=int,
+                    help="epochs per scale scenario (default: --epochs)")
     args = ap.parse_args(argv)
     try:
         sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
@@ -171,6 +228,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--compensation: a list of off and on, got {args.compensation!r}")
     if args.epochs < 1 or args.repeat < 1 or not sizes or min(sizes) < 4:
         ap.error("--epochs and --repeat must be at least 1, sizes at least 4")
+    try:
+        scale_sizes = [int(s) for s in args.scale_sizes.split(",") if s.strip()]
+    except ValueError:
+        ap.error(f"--scale-sizes: not a list of integers: {args.scale_sizes!r}")
+    scale_epochs = args.epochs if args.scale_epochs is None else args.scale_epochs
+    if args.scale and (not scale_sizes or min(scale_sizes) < 4 or scale_epochs < 1):
+        ap.error("--scale-sizes at least 4, --scale-epochs at least 1")
 
     if hasattr(os, "sched_setaffinity"):
         allowed = os.sched_getaffinity(0)
@@ -189,11 +253,20 @@ def main(argv: list[str] | None = None) -> int:
             for n in sizes:
                 rows.append(measure(n, args.epochs, args.repeat, Path(tmp), mode == "on"))
     print(format_table(rows))
+    scale: list[dict[str, Any]] = []
+    if args.scale:
+        for comp in (False, True):
+            for n in scale_sizes:
+                scale.append(measure_engine(n, scale_epochs, args.repeat, comp))
+        print()
+        print(format_scale_table(scale))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"command": command, "machine": info, "epochs":
-                                         args.epochs, "repeat": args.repeat, "results": rows},
-                                        indent=2) + "\n")
+        doc: dict[str, Any] = {"command": command, "machine": info, "epochs": args.epochs,
+                               "repeat": args.repeat, "results": rows}
+        if args.scale:
+            doc["scale"] = scale
+        args.json.write_text(json.dumps(doc, indent=2) + "\n")
     return 0
 
 
