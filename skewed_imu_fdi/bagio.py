@@ -9,6 +9,13 @@ Reading: a rosbag2 folder (with ``metadata.yaml``), a bare ``.mcap`` (or ``.db3`
 ROS 1 ``.bag`` file. Every failure, from a missing path to a corrupt file, is a
 :class:`BagError` with a one-line message.
 
+A bag truncated mid-file (a recorder killed, a copy cut short: an MCAP file without its
+closing magic) is not refused: :func:`read_rates` then reads it sequentially up to the last
+complete record, including the complete records of a cut uncompressed chunk, and raises
+:class:`BagTruncated` after the last message it could read, so that the caller keeps what
+came before the break. The record framing (opcode, length) is walked here; the record bodies
+are parsed by the ``mcap`` library's record classes.
+
 Two things `rosbags` 0.11 does on its own that this module works around:
 
 * Its folder reader matches each topic of ``metadata.yaml`` to the storage's channels by QoS
@@ -71,6 +78,7 @@ __all__ = [
     "RATES_TOPIC",
     "TYPESTORE",
     "BagError",
+    "BagTruncated",
     "BagWriter",
     "RatesMsg",
     "count_messages",
@@ -116,6 +124,17 @@ _BAG_SUFFIXES = (".mcap", ".db3", ".bag")
 
 class BagError(Exception):
     """A bag cannot be written or read; the message is one human-readable line."""
+
+
+class BagTruncated(BagError):
+    """Raised after the last message of a bag that ends mid-file: what came before was read.
+
+    ``messages`` is how many messages of the topic were read before the break.
+    """
+
+    def __init__(self, message: str, messages: int) -> None:
+        super().__init__(message)
+        self.messages = messages
 
 
 def _one_line(err: BaseException, limit: int = 300) -> str:
@@ -777,8 +796,13 @@ def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]
     """The sensor_msgs/JointState epochs of ``topic``, in log time order.
 
     Little-endian CDR of the Jazzy definition is decoded by :class:`JointStateDecoder`,
-    everything else by rosbags; the values are the same either way.
+    everything else by rosbags; the values are the same either way. A bag truncated mid-file
+    yields the messages before the break (in file order), then raises :class:`BagTruncated`.
     """
+    files = _truncated_mcap_storage(Path(path))
+    if files is not None:
+        yield from _recover_rates(Path(path), files, topic)
+        return
     with _Bag(path) as bag:
         conns = bag.select(topic, JOINT_STATE_TYPE)
         fast = {id(c) for c in conns if bag.is_jazzy_cdr(c)}
@@ -796,6 +820,157 @@ def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]
                 names=[str(x) for x in msg.name],
                 velocities=np.array(msg.velocity, dtype=np.float64),
             )
+
+
+# ---------------------------------------------------------------------------------------------
+# Truncated MCAP files
+# ---------------------------------------------------------------------------------------------
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_RECORD = struct.Struct("<BQ")  # opcode, body length
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x0F
+
+
+def _is_truncated_mcap(path: Path) -> bool:
+    """An MCAP file (opening magic) that lacks its closing magic."""
+    try:
+        with path.open("rb") as f:
+            if f.read(8) != _MCAP_MAGIC:
+                return False
+            size = f.seek(0, os.SEEK_END)
+            if size < 16:
+                return True
+            f.seek(size - 8)
+            return f.read(8) != _MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def _truncated_mcap_storage(path: Path) -> list[Path] | None:
+    """The MCAP files of a bag if one of them is truncated, else None (the normal readers)."""
+    if path.is_file() and path.suffix == ".mcap":
+        files = [path]
+    elif path.is_dir() and (path / "metadata.yaml").is_file():
+        try:
+            info = yaml.safe_load((path / "metadata.yaml").read_text())[
+                "rosbag2_bagfile_information"]
+            if info.get("storage_identifier") != "mcap" or \
+                    (info.get("compression_mode") or "").lower() not in ("", "none"):
+                return None
+            files = [path / Path(rel).name for rel in info["relative_file_paths"]]
+        except Exception:  # let the normal reader say what is wrong
+            return None
+    else:
+        return None
+    return files if any(_is_truncated_mcap(f) for f in files) else None
+
+
+class _McapScan:
+    """Sequential read of one MCAP file up to its last complete record."""
+
+    def __init__(self, path: Path) -> None:
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Channel, Chunk, Message, Schema
+
+        self._stream = ReadDataStream
+        self._types = Channel, Chunk, Message, Schema
+        self.path = path
+        self.buf = path.read_bytes()
+        self.schemas: dict[int, str] = {}
+        self.channels: dict[int, tuple[str, str, int]] = {}  # topic, encoding, schema id
+        self.complete = False
+
+    def _body(self, cls: Any, body: bytes, *args: Any) -> Any:
+        from io import BytesIO
+
+        return cls.read(self._stream(BytesIO(body)), *args)
+
+    def _walk(self, buf: bytes, pos: int, top: bool) -> Iterator[tuple[int, int, bytes]]:
+        """(channel id, log time, data) of the messages in buf[pos:], up to the break."""
+        Channel, Chunk, Message, Schema = self._types
+        end = len(buf)
+        while pos + _RECORD.size <= end:
+            op, length = _RECORD.unpack_from(buf, pos)
+            body_end = pos + _RECORD.size + length
+            body = buf[pos + _RECORD.size : min(body_end, end)]
+            if body_end > end:
+                if top and op == _OP_CHUNK:  # a cut chunk: its complete records still count
+                    yield from self._partial_chunk(body)
+                break
+            if op == _OP_SCHEMA:
+                rec = self._body(Schema, body)
+                self.schemas[rec.id] = rec.name
+            elif op == _OP_CHANNEL:
+                rec = self._body(Channel, body)
+                self.channels[rec.id] = (rec.topic, rec.message_encoding, rec.schema_id)
+            elif op == _OP_MESSAGE:
+                rec = self._body(Message, body, length)
+                yield rec.channel_id, rec.log_time, rec.data
+            elif op == _OP_CHUNK and top:
+                chunk = self._body(Chunk, body)
+                from mcap.stream_reader import get_chunk_data_stream
+
+                stream, size = get_chunk_data_stream(chunk)
+                yield from self._walk(stream.read(size) if size else b"", 0, False)
+            elif op == _OP_DATA_END and top:
+                self.complete = True
+                return
+            pos = body_end
+
+    def _partial_chunk(self, body: bytes) -> Iterator[tuple[int, int, bytes]]:
+        Chunk = self._types[1]
+        try:
+            chunk = self._body(Chunk, body)
+        except Exception:  # the cut is inside the chunk's own header
+            return
+        if chunk.compression == "":
+            yield from self._walk(chunk.data, 0, False)
+
+    def messages(self) -> Iterator[tuple[int, int, bytes]]:
+        if self.buf[:8] != _MCAP_MAGIC:
+            raise BagError(f"cannot read bag {self.path}: not an MCAP file")
+        yield from self._walk(self.buf, 8, True)
+
+
+def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[RatesMsg]:
+    """read_rates for a bag with a truncated MCAP file: every message before the break."""
+    want = _norm_topic(topic)
+    decode = JointStateDecoder()
+    count = 0
+    breaks = []
+    seen_topics: set[str] = set()
+    for f in files:
+        scan = _McapScan(f)
+        try:
+            for cid, log_ns, raw in scan.messages():
+                t, encoding, schema_id = scan.channels.get(cid, ("", "", 0))
+                seen_topics.add(t)
+                if _norm_topic(t) != want:
+                    continue
+                msgtype = scan.schemas.get(schema_id, "")
+                if msgtype != JOINT_STATE_TYPE or encoding != "cdr":
+                    raise BagError(f"topic {want} in bag {path} is {msgtype or 'untyped'} "
+                                   f"({encoding}), expected {JOINT_STATE_TYPE}")
+                got = decode(raw)
+                if got is None:
+                    try:
+                        msg = TYPESTORE.deserialize_cdr(raw, JOINT_STATE_TYPE)
+                    except Exception as err:
+                        raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
+                    got = (stamp_to_ns(msg.header.stamp), str(msg.header.frame_id),
+                           [str(x) for x in msg.name], np.array(msg.velocity, dtype=np.float64))
+                count += 1
+                yield RatesMsg(got[0], int(log_ns), got[1], got[2], got[3])
+        except (struct.error, UnicodeDecodeError, ValueError) as err:
+            raise BagError(f"cannot read bag {path}: {f.name}: {_one_line(err)}") from err
+        if not scan.complete:
+            breaks.append(f"{f.name} stops mid-record after {len(scan.buf)} bytes")
+    if not count and not any(_norm_topic(t) == want for t in seen_topics):
+        there = ", ".join(sorted(_norm_topic(t) for t in seen_topics if t)) or "none"
+        raise BagError(f"topic {want} not in bag {path} (truncated: {'; '.join(breaks)}; "
+                       f"topics before the break: {there})")
+    raise BagTruncated(f"bag {path} is truncated ({'; '.join(breaks)}): read the {count} "
+                       f"messages of {want} before the break, the rest is lost", count)
 
 
 def read_imu_angular_velocity(

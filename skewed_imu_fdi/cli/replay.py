@@ -2,6 +2,11 @@
 
     replay INPUT_BAG --params-file PARAMS.yaml [--output OUT_BAG] [--events EVENTS.json]
            [--statistics off|diagnostics|every_epoch]
+
+Exit status: 0 on success; 3 when INPUT_BAG is truncated mid-file: every epoch before the
+break is processed and the outputs are written, flagged ("truncated": true and a "warning"
+in the events JSON, a warning on stderr); 1 with a one-line error for an unreadable bag, a
+missing topic or bad parameters (no output is written); 2 for bad command-line usage.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..bagio import BagError, BagWriter, read_rates
+from ..bagio import BagError, BagTruncated, BagWriter, read_rates
 from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
@@ -33,6 +38,7 @@ from ..scenario import SCENARIO_PARAMETERS
 from .common import fail, load_params
 
 PROG = "replay"
+EXIT_TRUNCATED = 3  # the input bag ended mid-file: results up to the break, flagged
 #: fdi_node's and simulator_node's own parameters: not the engine's, ignored here.
 NODE_PARAMETERS = tuple(dict.fromkeys(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES))
 __all__ = ["DIAGNOSTICS_TOPIC", "IMU_TOPIC", "NODE_PARAMETERS", "ReplayResult", "replay"]
@@ -51,9 +57,22 @@ def fdi_config_from_file(path: str | Path, node_name: str = "fdi_node") -> FdiCo
     return FdiConfig.from_parameters(params, ignore=ignore)
 
 
-def load_epochs(path: Path, topic: str) -> list[tuple[int, list[str], np.ndarray]]:
-    """All epochs of the rates topic, sorted by header stamp (stable for equal stamps)."""
-    epochs = [(m.stamp_ns, m.names, m.velocities) for m in read_rates(path, topic)]
+def load_epochs(
+    path: Path, topic: str, warnings: list[str] | None = None
+) -> list[tuple[int, list[str], np.ndarray]]:
+    """All epochs of the rates topic, sorted by header stamp (stable for equal stamps).
+
+    A bag truncated mid-file raises BagTruncated, unless `warnings` is given: then the
+    epochs before the break are returned and the reason appended to it.
+    """
+    epochs: list[tuple[int, list[str], np.ndarray]] = []
+    try:
+        for m in read_rates(path, topic):
+            epochs.append((m.stamp_ns, m.names, m.velocities))
+    except BagTruncated as exc:
+        if warnings is None:
+            raise
+        warnings.append(str(exc))
     epochs.sort(key=lambda e: e[0])
     return epochs
 
@@ -71,7 +90,8 @@ def replay(
 ) -> ReplayResult:
     """Process every epoch of `input_bag` in stamp order; optionally write fdi_node's topics
     (`statistics`: when ``fdi/statistics`` is written, one of ``STATISTICS_MODES``)."""
-    epochs = load_epochs(input_bag, config.rates_topic)
+    truncation: list[str] = []
+    epochs = load_epochs(input_bag, config.rates_topic, truncation)
     if not epochs:
         raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
     mapper = NameMapper(config.sensor_ids)
@@ -112,6 +132,8 @@ def replay(
     else:
         run(None)
     result.summary = engine.summary()
+    if truncation:
+        result.summary.update(truncated=True, warning=truncation[0])
     return result
 
 
@@ -141,7 +163,9 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog=PROG, description=__doc__.splitlines()[0],
+        epilog="exit status: " + " ".join(__doc__.split("Exit status:", 1)[1].split()))
     ap.add_argument("input_bag", type=Path, help="rosbag2 folder or .mcap file")
     ap.add_argument("--params-file", required=True, type=Path, help="ROS 2 parameter file")
     ap.add_argument("--output", type=Path, help="write /diagnostics and fdi/imu to this new bag")
@@ -167,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
         fail(PROG, str(exc))
     if not args.quiet:
         print(format_summary(result.summary))
+    if result.summary.get("truncated"):
+        print(f"{PROG}: warning: {result.summary['warning']}; exit status {EXIT_TRUNCATED}",
+              file=sys.stderr)
+        return EXIT_TRUNCATED
     return 0
 
 

@@ -1,0 +1,450 @@
+"""Bad input, in the engine and in replay: each gives a clear message or a counted rejection,
+never a crash, and nothing already good is lost (issue 6, 'Bad input'; the fdi_node side is
+test_nodes_inprocess.py). Truncated bags: the epochs before the break, flagged; a failure
+mid-replay leaves no half-written output bag."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from helpers import SIGMA, T0_NS, config, run_sim
+from skewed_imu_fdi import bagio
+from skewed_imu_fdi.bagio import BagError, BagTruncated, BagWriter, joint_state
+from skewed_imu_fdi.cli import replay as replay_cli
+from skewed_imu_fdi.core.config import ConfigError
+from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
+from skewed_imu_fdi.core.inputs import NameMapper
+from skewed_imu_fdi.core.sensor_model import Fault
+
+REPO = Path(__file__).resolve().parents[1]
+PARAMS = REPO / "config" / "dodecahedron6.yaml"
+IDS = [f"gyro_{i + 1}" for i in range(6)]
+DT = 5_000_000  # 200 Hz
+HOURS = 3 * 3600 * 10**9
+
+
+# --------------------------------------------------------------------------- the engine
+def test_engine_message_problems_are_named_and_counted() -> None:
+    cfg = config("dodecahedron6")
+    mapper = NameMapper(cfg.sensor_ids)
+    engine = FdiEngine(cfg)
+    good = np.zeros(6)
+    cases = [
+        (([], []), "empty", "empty message"),
+        ((IDS, np.zeros(5)), "wrong_length", "6 names but 5 velocities"),
+        ((IDS[:5] + ["gyro_1"], np.zeros(6)), "duplicate_names", "duplicated names: gyro_1"),
+        ((IDS[:5] + ["gyro_9"], np.zeros(6)), "unknown_names", "unknown names: gyro_9"),
+        ((IDS, ["a"] * 6), "not_a_number", "not numbers"),
+    ]
+    assert engine.step_array(T0_NS, good).accepted
+    for k, ((names, values), kind, text) in enumerate(cases, start=1):
+        m, problem, got = mapper.to_array(names, values)
+        assert m is None and got == kind and text in problem
+        r = engine.reject(T0_NS + k * DT, problem, got)
+        assert not r.accepted and r.rate is None and r.reason == problem
+    assert engine.rejected == {c[1]: 1 for c in cases}
+    # readings by name: an empty mapping, unknown names
+    assert not engine.step(T0_NS + 10 * DT, {}).accepted
+    r = engine.step(T0_NS + 11 * DT, {"gyro_1": 0.0, "gyro_x": 0.0})
+    assert not r.accepted and "gyro_x" in r.reason
+    assert engine.rejected["no_reading"] == 1 and engine.rejected["unknown_name"] == 1
+    # a missing name is a silent sensor: the others give the rate, nothing is excluded
+    m, problem, _ = mapper.to_array(IDS[1:], np.zeros(5))
+    assert problem == "" and np.isnan(m[0]) and np.all(m[1:] == 0)
+    r = engine.step_array(T0_NS + 12 * DT, m)
+    assert r.accepted and "gyro_1" in r.reason and r.rate is not None
+    assert engine.missing == {"gyro_1": 1} and engine.excluded == []
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_engine_non_finite_values(bad: float) -> None:
+    cfg = config("cone5")
+    engine = FdiEngine(cfg)
+    assert engine.step_array(T0_NS, np.zeros(5)).accepted
+    m = np.zeros(5)
+    m[3] = bad
+    r = engine.step_array(T0_NS + DT, m)
+    assert r.accepted and "gyro_4" in r.reason and r.rate is not None
+    assert np.all(np.isfinite(r.rate)) and np.all(np.isfinite(r.rate_covariance))
+    r = engine.step_array(T0_NS + 2 * DT, np.full(5, bad))
+    assert not r.accepted and r.rate is None and engine.rejected == {"no_reading": 1}
+    assert engine.excluded == []
+
+
+def test_engine_stamps_zero_duplicated_backwards_and_hours_ahead() -> None:
+    cfg = config("dodecahedron6")
+    engine = FdiEngine(cfg)
+    m = np.zeros(6)
+    assert engine.step_array(T0_NS, m).accepted
+    kinds = []
+    for stamp in (0, -5, T0_NS, T0_NS - DT):
+        r = engine.step_array(stamp, m)
+        assert not r.accepted and r.rate is None
+        kinds.append(r.reason)
+    assert kinds == ["stamp is zero or negative"] * 2 + ["duplicate stamp", "stamp backwards"]
+    assert engine.rejected == {"bad_stamp": 2, "duplicate_stamp": 1, "stamp_backwards": 1}
+    r = engine.step_array(T0_NS + HOURS, m)
+    assert r.accepted and engine.gaps == 1 and r.rate is not None
+
+
+def test_engine_rejected_epochs_change_nothing_that_was_good() -> None:
+    """The same run with bad epochs interleaved: the same events and, bit for bit, the same
+    rates for every good epoch (compensation on: the filter must not see them either)."""
+    cfg = config("dodecahedron6", misalignment_stddev=1e-4, bias_stddev=1e-6)
+    sim = run_sim(cfg.geometry, [Fault("gyro_2", "bias", 1.0, 200 * SIGMA)], seed=3,
+                  duration=2.0)
+    stamps = [T0_NS + j * DT for j in range(sim.t.size)]
+    mapper = NameMapper(cfg.sensor_ids)
+    clean, noisy = FdiEngine(cfg), FdiEngine(cfg)
+    a, b = [], []
+    for j, stamp in enumerate(stamps):
+        a.append(clean.step_array(stamp, sim.readings[j]))
+        b.append(noisy.step_array(stamp, sim.readings[j]))
+        if j % 7 == 3:  # every kind of rejected epoch, again and again
+            assert not noisy.step_array(stamp, sim.readings[j]).accepted
+            assert not noisy.step_array(stamp - DT, sim.readings[j]).accepted
+            assert not noisy.step_array(0, sim.readings[j]).accepted
+            for names in ([], IDS + ["gyro_1"], IDS[:5] + ["x"]):
+                m, problem, kind = mapper.to_array(names, np.zeros(len(names)))
+                assert m is None
+                noisy.reject(stamp, problem, kind)
+    assert sum(noisy.rejected.values()) == 6 * sum(j % 7 == 3 for j in range(sim.t.size))
+    ev = [(e.stamp_ns, e.kind, e.sensors) for e in clean.events]
+    assert ev == [(e.stamp_ns, e.kind, e.sensors) for e in noisy.events]
+    assert [k for _, k, _ in ev] == ["detected", "isolated"]
+    for x, y in zip(a, b, strict=True):
+        assert (x.rate is None) == (y.rate is None)
+        if x.rate is not None:
+            assert np.array_equal(x.rate, y.rate) and np.array_equal(x.rate_covariance,
+                                                                     y.rate_covariance)
+
+
+@pytest.mark.xfail(strict=True, reason="core: step_array does not check the array's shape")
+def test_repro_step_array_wrong_length() -> None:
+    """step_array with 5 or 7 readings for 6 sensors: IndexError, or ValueError after the
+    stamp and sample were already taken (the next good epoch at that stamp is then
+    'duplicate'). Wanted: a counted rejection (or a clear error before any state changes)."""
+    engine = FdiEngine(config("dodecahedron6"))
+    assert engine.step_array(T0_NS, np.zeros(6)).accepted
+    for k, size in enumerate((5, 7, 0), start=1):
+        before = (engine.sample, engine.last_stamp_ns)
+        try:
+            r = engine.step_array(T0_NS + k * DT, np.zeros(size))
+        except ValueError as exc:  # acceptable only if nothing moved and it says why
+            assert (engine.sample, engine.last_stamp_ns) == before
+            assert "6" in str(exc)
+        else:
+            assert not r.accepted and r.rate is None
+    assert engine.step_array(T0_NS + 10 * DT, np.zeros(6)).accepted
+
+
+def _cfg(**override: Any) -> FdiConfig:
+    params = yaml.safe_load(PARAMS.read_text())["/**"]["ros__parameters"]
+    params.update(override)
+    return FdiConfig.from_parameters(params)
+
+
+BAD_PARAMETERS = [
+    ({"noise_stddev": "loud"}, "parameter 'noise_stddev' must be a number"),
+    ({"window": 2.5}, "parameter 'window' must be an integer"),
+    ({"snapshot_test": "yes"}, "parameter 'snapshot_test' must be true or false"),
+    ({"sensor_ids": "gyro_1"}, "parameter 'sensor_ids' must be a list"),
+    ({"sensor_axes": ["x"] * 18}, "parameter 'sensor_axes' must be a list of numbers"),
+    ({"window": 0}, "parameter 'window' is 0, must be >= 1"),
+    ({"false_alarm_probability": 0.9}, "parameter 'false_alarm_probability' is 0.9, must be <="),
+    ({"noise_stddev": 0.0}, "parameter 'noise_stddev' is 0.0, must be > 0"),
+    ({"missing_timeout": -1.0}, "parameter 'missing_timeout' is -1.0, must be > 0"),
+    ({"max_simultaneous_faults": 4}, "parameter 'max_simultaneous_faults' is 4, must be <= 3"),
+    ({"sensor_axes": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0] * 3}, "fewer than 3 dimensions"),
+    ({"sensor_axes": [1.0, 0.0, 0.0] * 6}, "fewer than 3 dimensions"),
+    ({"sensor_axes": [2.0, 0.0, 0.0] + [0.0, 1.0, 0.0] * 5}, "axis of gyro_1 has length 2"),
+    ({"sensor_axes": [1.0, 0.0, 0.0] * 5}, "sensor_axes has 15 values, expected 3 per sensor"),
+    ({"sensor_ids": IDS[:5] + ["gyro_1"]}, "duplicate sensor ids: gyro_1"),
+    ({"sensor_ids": IDS[:3], "sensor_axes": [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0]},
+     "at least 4 are needed"),
+    ({"sensor_axes": [float("nan")] + [0.0] * 17}, "not finite"),
+]
+
+
+@pytest.mark.parametrize(("override", "needle"), BAD_PARAMETERS)
+def test_engine_bad_parameters(override: dict, needle: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        _cfg(**override)
+    text = str(exc.value)
+    assert needle in text and "\n" not in text, text
+
+
+# --------------------------------------------------------------------------------- replay
+def _write(path: Path, epochs: list[tuple[int, list[str], Any]],
+           raw: dict[int, bytes] | None = None, topic: str = "imu_array/rates") -> Path:
+    """A rates bag; `raw` replaces epoch k by already serialized bytes."""
+    with BagWriter(path) as bag:
+        bag.add_topic(topic, bagio.JOINT_STATE_TYPE)
+        for k, (stamp, names, values) in enumerate(epochs):
+            log = max(stamp, 1)
+            if raw and k in raw:
+                bag.write_raw(topic, log, raw[k])
+            else:
+                bag.write(topic, log, joint_state(stamp, "imu_array", names, values))
+    return path
+
+
+def _raw_joint_state(stamp: int, names: list[str], velocity: np.ndarray) -> bytes:
+    """A JointState whose arrays disagree in length (joint_state refuses to build one)."""
+    js = joint_state(stamp, "imu_array", names, np.zeros(len(names)))
+    js.velocity = np.asarray(velocity, dtype=np.float64)
+    return bytes(bagio.TYPESTORE.serialize_cdr(js, bagio.JOINT_STATE_TYPE))
+
+
+def _run(tmp_path: Path, bag: Path, *extra: str,
+         params: Path = PARAMS) -> tuple[int, dict[str, Any], Path]:
+    events = tmp_path / f"{bag.name}.events.json"
+    out = tmp_path / f"{bag.name}.out"
+    rc = replay_cli.main([str(bag), "--params-file", str(params), "--events", str(events),
+                          "--output", str(out), "-q", *extra])
+    return rc, json.loads(events.read_text()), out
+
+
+def _healthy(seconds: float = 3.0, seed: int = 5) -> list[tuple[int, list[str], Any]]:
+    cfg = config("dodecahedron6")
+    sim = run_sim(cfg.geometry, seed=seed, duration=seconds)
+    return [(T0_NS + j * DT, list(IDS), sim.readings[j]) for j in range(sim.t.size)]
+
+
+def test_replay_bad_messages_are_counted_and_the_good_ones_kept(tmp_path: Path) -> None:
+    good = _healthy()
+    n = len(good)
+    rows = list(good)
+    raw = {}
+    bad = {  # position in the file -> what is wrong with it
+        10: (T0_NS + 10 * DT + 1, [], np.zeros(0)),  # empty
+        20: (T0_NS + 20 * DT + 1, IDS[:5] + ["gyro_1"], np.zeros(6)),  # duplicated
+        30: (T0_NS + 30 * DT + 1, IDS[:5] + ["gyro_7"], np.zeros(6)),  # unknown
+        40: (0, IDS, np.zeros(6)),  # stamp zero
+        51: (T0_NS + 50 * DT, IDS, np.zeros(6)),  # the stamp of the epoch before, again
+    }
+    wrong_length_at = 60
+    for pos in sorted(bad, reverse=True):
+        rows.insert(pos, bad[pos])
+    rows.insert(wrong_length_at, (T0_NS + 60 * DT + 1, IDS, np.zeros(6)))
+    raw[wrong_length_at] = _raw_joint_state(T0_NS + 60 * DT + 1, IDS, np.zeros(5))
+    # accepted, with a silent sensor: a missing name, NaN, inf
+    partial = {70: "missing", 80: "nan", 90: "inf"}
+    for pos, what in partial.items():
+        stamp, names, values = rows[pos]
+        values = np.array(values, dtype=float)
+        if what == "missing":
+            names, values = names[1:], values[1:]
+        else:
+            values[2 if what == "nan" else 4] = np.nan if what == "nan" else np.inf
+        rows[pos] = (stamp, names, values)
+    # going backwards in the file (replay goes by stamp) and jumping ahead by hours
+    rows[100], rows[101] = rows[101], rows[100]
+    rows += [(T0_NS + HOURS + j * DT, list(IDS), good[j][2]) for j in range(100)]
+    bag = _write(tmp_path / "bad", rows, raw)
+    rc, got, out = _run(tmp_path, bag)
+    assert rc == 0
+    assert got["rejected"] == {"bad_stamp": 1, "duplicate_names": 1, "duplicate_stamp": 1,
+                               "empty": 1, "unknown_names": 1, "wrong_length": 1}
+    assert got["samples"] == len(rows) == n + 100 + 6
+    assert got["events"] == [] and got["excluded"] == []
+    assert "truncated" not in got
+    # the good epochs give the rates they give without the bad ones, bit for bit
+    clean = _write(tmp_path / "clean", good)
+    _, ref, ref_out = _run(tmp_path, clean)
+    assert ref["rejected"] == {} and ref["samples"] == n
+    rates = {bagio.stamp_to_ns(m.header.stamp): m for _, _, m in
+             bagio.read_messages(out, "fdi/imu")}
+    ref_rates = [m for _, _, m in bagio.read_messages(ref_out, "fdi/imu")]
+    assert len(ref_rates) == n
+    silent = {rows[p][0] for p in partial}
+    for m in ref_rates:
+        stamp = bagio.stamp_to_ns(m.header.stamp)
+        got_m = rates[stamp]
+        if stamp in silent:  # the rate from the five that reported
+            continue
+        assert (got_m.angular_velocity.x, got_m.angular_velocity.y, got_m.angular_velocity.z) \
+            == (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z)
+    assert len(rates) == n + 100  # every accepted epoch has its rate, hours later too
+
+
+def test_replay_a_bag_without_the_topic(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                        ) -> None:
+    bag = _write(tmp_path / "other", _healthy(0.2), topic="some/other_topic")
+    with pytest.raises(SystemExit) as exc:
+        replay_cli.main([str(bag), "--params-file", str(PARAMS), "--output",
+                         str(tmp_path / "out")])
+    assert exc.value.code == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "topic /imu_array/rates not in bag" in err
+    assert "/some/other_topic" in err
+    assert not (tmp_path / "out").exists()
+
+
+def _truncate(src: Path, dst: Path, fraction: float) -> Path:
+    shutil.copytree(src, dst)
+    mcap = next(dst.glob("*.mcap"))
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[: int(len(data) * fraction)])
+    return dst
+
+
+def test_replay_a_truncated_bag_gives_the_results_up_to_the_break(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    name = "single_fault_dodecahedron6"
+    params = REPO / "config" / "scenarios" / f"{name}.yaml"
+    full_rc, full, _ = _run(tmp_path, REPO / "bags" / name, params=params)
+    assert full_rc == 0 and full["samples"] == 800
+    bag = _truncate(REPO / "bags" / name, tmp_path / "cut", 0.6)
+    capsys.readouterr()
+    rc, got, out = _run(tmp_path, bag, params=params)
+    assert rc == replay_cli.EXIT_TRUNCATED == 3
+    err = capsys.readouterr().err
+    assert "replay: warning: bag" in err and "is truncated" in err
+    assert got["truncated"] is True and "truncated" in got["warning"]
+    assert f"read the {got['samples']} messages" in got["warning"]
+    assert 300 < got["samples"] < 800
+    # everything before the break is what the whole bag gives there
+    last = 1700000000.0 + (got["samples"] - 1) / 200.0
+    assert got["events"] == [e for e in full["events"] if e["stamp"] <= last]
+    assert got["excluded"] == ["gyro_3"]
+    rates = list(bagio.read_messages(out, "fdi/imu"))  # a complete, readable output bag
+    assert 0 < len(rates) < got["samples"]
+    # the rates before the break, from a bag cut inside its one chunk, are the bag's own
+    msgs = list(bagio.read_rates(REPO / "bags" / name))[: got["samples"]]
+    with pytest.raises(BagTruncated) as exc:
+        cut = []
+        for m in bagio.read_rates(bag):
+            cut.append(m)
+    assert exc.value.messages == len(cut) == got["samples"]
+    for a, b in zip(cut, msgs, strict=True):
+        assert a.stamp_ns == b.stamp_ns and np.array_equal(a.velocities, b.velocities)
+
+
+@pytest.mark.parametrize("fraction", [0.0005, 0.002])
+def test_replay_a_bag_truncated_before_any_epoch(tmp_path: Path, fraction: float,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    bag = _truncate(REPO / "bags" / "healthy_dodecahedron6", tmp_path / "cut", fraction)
+    with pytest.raises(SystemExit) as exc:
+        replay_cli.main([str(bag), "--params-file", str(PARAMS), "--events",
+                         str(tmp_path / "e.json")])
+    assert exc.value.code == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "imu_array/rates" in err
+    assert not (tmp_path / "e.json").exists()
+
+
+def test_a_bare_truncated_mcap_file_too(tmp_path: Path) -> None:
+    src = next((REPO / "bags" / "healthy_dodecahedron6").glob("*.mcap"))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
+    with pytest.raises(BagTruncated) as exc:
+        list(bagio.read_rates(cut))
+    assert exc.value.messages > 0 and "cut.mcap stops mid-record" in str(exc.value)
+
+
+class _Boom(OSError):
+    pass
+
+
+def test_a_failure_mid_replay_leaves_no_output_bag(tmp_path: Path,
+                                                   monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    from skewed_imu_fdi import fdi_outputs
+
+    calls = {"n": 0}
+    real_epoch = fdi_outputs.FdiOutputs.epoch
+
+    def failing(self: Any, res: Any) -> Any:
+        calls["n"] += 1
+        if calls["n"] == 300:
+            raise _Boom(28, "No space left on device")
+        return real_epoch(self, res)
+
+    monkeypatch.setattr(fdi_outputs.FdiOutputs, "epoch", failing)
+    out = tmp_path / "out"
+    events = tmp_path / "events.json"
+    with pytest.raises(SystemExit) as exc:
+        replay_cli.main([str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file",
+                         str(PARAMS), "--output", str(out), "--events", str(events)])
+    assert exc.value.code == 1 and calls["n"] == 300
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "No space left on device" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no bag, no partial, no JSON
+    # and a replay that is not interrupted writes its bag where it was asked to
+    monkeypatch.setattr(fdi_outputs.FdiOutputs, "epoch", real_epoch)
+    assert replay_cli.main([str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file",
+                            str(PARAMS), "--output", str(out), "-q"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_crash_mid_replay_leaves_no_output_bag(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    calls = {"n": 0}
+    real = FdiEngine.step_array
+
+    def crashing(self: FdiEngine, stamp_ns: int, m: np.ndarray) -> Any:
+        calls["n"] += 1
+        if calls["n"] == 100:
+            raise RuntimeError("injected")
+        return real(self, stamp_ns, m)
+
+    monkeypatch.setattr(FdiEngine, "step_array", crashing)
+    config = replay_cli.fdi_config_from_file(PARAMS)
+    with pytest.raises(RuntimeError, match="injected"):
+        replay_cli.replay(REPO / "bags" / "healthy_dodecahedron6", config,
+                          output=tmp_path / "out")
+    assert list(tmp_path.iterdir()) == []
+
+
+PARAMETER_FILES = [
+    ({"window": "50"}, "parameter 'window' must be an integer"),
+    ({"snapshot_test": "yes"}, "parameter 'snapshot_test' must be true or false"),
+    ({"sensor_ids": "gyro_1"}, "parameter 'sensor_ids' must be a list"),
+    ({"false_alarm_probability": 0.9}, "parameter 'false_alarm_probability' is 0.9"),
+    ({"missing_timeout": 0.0}, "parameter 'missing_timeout' is 0.0, must be > 0"),
+    ({"noise_stddev": -1e-5}, "parameter 'noise_stddev' is -1e-05, must be > 0"),
+    ({"sensor_axes": [0.6, 0.8, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0] * 2},
+     "fewer than 3 dimensions"),
+    ({"sensor_axes": [1.0, 0.0, 0.0] * 6}, "fewer than 3 dimensions"),
+]
+
+
+@pytest.mark.parametrize(("override", "needle"), PARAMETER_FILES)
+def test_replay_bad_parameter_files(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                    override: dict, needle: str) -> None:
+    doc = yaml.safe_load(PARAMS.read_text())
+    doc["/**"]["ros__parameters"].update(override)
+    params = tmp_path / "p.yaml"
+    params.write_text(yaml.safe_dump(doc))
+    with pytest.raises(SystemExit) as exc:
+        replay_cli.main([str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file",
+                         str(params), "--output", str(tmp_path / "out"), "--events",
+                         str(tmp_path / "e.json")])
+    assert exc.value.code == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.yaml"]
+
+
+def test_replay_a_parameter_file_that_is_not_a_mapping(tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    params = tmp_path / "p.yaml"
+    params.write_text("- just\n- a list\n")
+    with pytest.raises(SystemExit) as exc:
+        replay_cli.main([str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file",
+                         str(params)])
+    assert exc.value.code == 1
+    assert "must map node names" in capsys.readouterr().err
+
+
+def test_bag_error_for_truncated_is_a_bag_error() -> None:
+    assert issubclass(BagTruncated, BagError)
