@@ -383,3 +383,17 @@ def test_integers_are_accepted_for_double_parameters(ros_domain_id: int) -> None
             assert fdi.outputs.schedule.period_ns == 50_000_000
         finally:
             fdi.destroy_node()
+
+
+def test_rates_subscription_qos_is_best_effort_unless_overridden(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=fdi_overrides(qos_depth=321))
+        qos = fdi._subscription.qos_profile
+        fdi.destroy_node()
+        key = "qos_overrides./imu_array/rates.subscription.reliability"
+        fdi = FdiNode(context=ctx, parameter_overrides=[*fdi_overrides(),
+                                                        Parameter(key, value="reliable")])
+        overridden = fdi._subscription.qos_profile
+        fdi.destroy_node()
+    assert qos.reliability == ReliabilityPolicy.BEST_EFFORT and qos.depth == 321
+    assert overridden.reliability == ReliabilityPolicy.RELIABLE

@@ -55,13 +55,13 @@ def rates_qos(depth: int) -> QoSProfile:
     offers. A RELIABLE subscription would not match a best-effort driver at all (rmw reports
     incompatible QoS and no data flows), whereas a BEST_EFFORT one matches both reliable and
     best-effort publishers. Between a reliable publisher and this subscription the link is
-    best effort: nothing is re-sent, so an epoch can only be lost if it never reaches this
-    process (on loopback or shared memory, practically never) or if this node falls `depth`
-    epochs behind. The deep KEEP_LAST history covers the second: 1000 epochs are a second at
-    1 kHz, far more than any executor stall. A best-effort reading is never worse than no
-    reading here: the engine counts gaps and duplicates by stamp. Users who want a RELIABLE
-    (or KEEP_ALL) subscription for a reliable driver can set it with
-    ``qos_overrides./imu_array/rates.subscription.reliability`` in the parameter file.
+    best effort: nothing is re-sent, so an epoch is lost only if it never reaches this
+    process (on loopback or shared memory, practically never) or if this node falls more than
+    `depth` epochs behind. The deep KEEP_LAST history covers the second: 1000 epochs are a
+    second at 1 kHz (bench_node loses none at 1 kHz unless the machine starves the node for
+    a second). A lost epoch is a gap, which the engine handles by stamp, never a wrong rate.
+    Users who want a RELIABLE (or KEEP_ALL) subscription for a reliable driver can set it
+    with ``qos_overrides./imu_array/rates.subscription.reliability`` in the parameter file.
     """
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
@@ -148,11 +148,13 @@ class FdiNode(Node):
         # rclpy's own way to take a message (Executor._take_subscription), for draining
         self._take = getattr(self._subscription.handle, "take_message", None)
         cfg = self.config
+        qos = self._subscription.qos_profile
         log.info(
             f"{len(cfg.sensor_ids)} sensors ({', '.join(cfg.sensor_ids)}), detector "
             f"{cfg.detector}, window {cfg.window}, compensation "
             f"{'on' if cfg.compensation_enabled else 'off'}, mode {self.engine.mode}; "
-            f"listening on {self._subscription.topic_name} (best effort, depth {depth})"
+            f"listening on {self._subscription.topic_name} ({qos.reliability.name.lower()}, "
+            f"{qos.history.name.lower()} {qos.depth})"
         )
 
     # ------------------------------------------------------------------------------ input
