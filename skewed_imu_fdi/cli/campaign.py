@@ -717,8 +717,9 @@ def summary_of(cases: Sequence[dict[str, Any]], seqs: Sequence[dict[str, Any]]
 def format_summary(s: dict[str, Any], seconds: float) -> str:
     ok = s["passed"] == s["cases"] and s["sequences_passed"] == s["sequences"]
     return (f"{'PASS' if ok else 'FAIL'}: {s['passed']}/{s['cases']} cases passed, "
-            f"{s['wrong_isolations']} wrong isolations, {s['missed_above_mdf']} missed at or "
-            f"above {MUST_DETECT:g} x MDF, {s['cases_with_false_alarms']} with false alarms; "
+            f"{s['wrong_isolations']} wrong isolations, {s['missed_above_mdf']} missed (at or "
+            f"above {MUST_DETECT:g} x the MDF or the isolation limit), "
+            f"{s['cases_with_false_alarms']} with false alarms; "
             f"sequences {s['sequences_passed']}/{s['sequences']} passed "
             f"({s['sequence_wrong_isolations']} wrong isolations); {seconds:.0f} s")
 
