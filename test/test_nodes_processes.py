@@ -69,6 +69,7 @@ def test_live_run_is_recorded_and_replays_to_the_same_events(
     assert counts == mcap_counts(run.bag)
     assert counts["/imu_array/rates"] == n and counts["/sim/truth"] == n
     assert counts["/fdi/imu"] > 0.9 * n and counts["/diagnostics"] > 0 and counts["/sim/faults"]
+    assert counts["/fdi/statistics"] > 0
     meta = yaml.safe_load((run.bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"
     qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
@@ -89,11 +90,15 @@ def test_live_run_is_recorded_and_replays_to_the_same_events(
     assert offline["samples"] == live["samples"]
     assert offline["excluded"] == live["excluded"]
     assert offline["events"] == live["events"]
-    # ... and the same messages, byte for byte: every rate, and every diagnostics message
-    # of the stamp schedule (live adds wall-clock ones while its input is silent)
-    assert raw_messages(out, "/fdi/imu") == raw_messages(run.bag, "/fdi/imu")
-    live_diag = set(raw_messages(run.bag, "/diagnostics"))
-    assert set(raw_messages(out, "/diagnostics")) <= live_diag
+    # ... and the same messages, byte for byte (up to the zeros DDS pads a message with to a
+    # multiple of 4): every rate and test statistic, and every diagnostics message of the
+    # stamp schedule (live adds wall-clock ones while its input is silent)
+    def wire(bag: Path, topic: str) -> list[bytes]:
+        return [b + b"\0" * (-len(b) % 4) for b in raw_messages(bag, topic)]
+
+    assert wire(out, "/fdi/imu") == wire(run.bag, "/fdi/imu")
+    assert wire(out, "/fdi/statistics") == wire(run.bag, "/fdi/statistics")
+    assert set(wire(out, "/diagnostics")) <= set(wire(run.bag, "/diagnostics"))
 
     s = summarize(run)
     assert s.replay_same and s.recorded == n

@@ -251,7 +251,8 @@ def run_live(params_file: Path, out_dir: Path, *, echo: Echo = print) -> LiveRun
         fdi = start("fdi_node", "--ros-args", "--params-file", params,
                     "-p", f"events_file:={events_file}")
         rec = start("record", str(bag), "--overwrite")
-        for topic in ("/fdi/imu", "/diagnostics"):  # fdi_node's outputs, before any input
+        # fdi_node's outputs, before any input
+        for topic in ("/fdi/imu", "/diagnostics", "/fdi/statistics"):
             rec.wait_for(f"recording {topic} ", READY_TIMEOUT, (fdi,))
         sim = start("simulator_node", "--ros-args", "--params-file", params,
                     "-p", "wait_for_subscribers:=2")

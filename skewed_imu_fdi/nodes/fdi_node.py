@@ -4,8 +4,9 @@
 
 Subscribes to ``imu_array/rates`` (sensor_msgs/JointState), runs every epoch through the
 same :class:`FdiEngine` as ``replay`` and publishes ``fdi/imu`` (sensor_msgs/Imu, the
-reconfigured rate) and ``/diagnostics`` through the same :class:`FdiOutputs`, so a bag
-streamed to this node and the same bag replayed give the same events and messages.
+reconfigured rate), ``/diagnostics`` and ``fdi/statistics`` (the tests' statistics; parameter
+``statistics``) through the same :class:`FdiOutputs`, so a bag streamed to this node and the
+same bag replayed give the same events and messages.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import MODES
-from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, FdiOutputs
+from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC, FdiOutputs
 from ..reporting import event_text
 from ..scenario import SCENARIO_PARAMETERS
 from .common import cdr, imu_cdr, run_node
@@ -74,23 +75,33 @@ def rates_qos(depth: int) -> QoSProfile:
 class _Publishers:
     """FdiOutputs' sink: serializes the package's messages and publishes the bytes."""
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, statistics: bool) -> None:
         self.imu = node.create_publisher(
             Imu, IMU_TOPIC, 100,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self.diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._by_topic = {IMU_TOPIC: self.imu, DIAGNOSTICS_TOPIC: self.diagnostics}
+        if statistics:
+            self._by_topic[STATISTICS_TOPIC] = node.create_publisher(
+                DiagnosticArray, STATISTICS_TOPIC, 100)
         self.rates_published = 0
         self.diagnostics_published = 0
 
+    def _publisher(self, topic: str) -> Any:
+        try:
+            return self._by_topic[topic]
+        except KeyError:
+            raise KeyError(f"fdi_node has no publisher for {topic}") from None
+
     def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        self.write_raw(topic, stamp_ns, cdr(msg))
+
+    def write_raw(self, topic: str, stamp_ns: int, data: bytes) -> None:
+        self._publisher(topic).publish(bytes(data))
         if topic == IMU_TOPIC:
-            self.imu.publish(cdr(msg))
             self.rates_published += 1
         elif topic == DIAGNOSTICS_TOPIC:
-            self.diagnostics.publish(cdr(msg))
             self.diagnostics_published += 1
-        else:
-            raise KeyError(f"fdi_node has no publisher for {topic}")
 
     def write_imu(
         self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
@@ -121,9 +132,10 @@ class FdiNode(Node):
         self.diagnostics_rate = float(node_values["diagnostics_rate"])
         self.stale_timeout = float(node_values["stale_timeout"])
         self.events_file = str(node_values["events_file"])
-        self.sink = _Publishers(self)
+        statistics = str(node_values["statistics"])
+        self.sink = _Publishers(self, statistics != "off")
         self.outputs = FdiOutputs(
-            self.engine, self.get_name(), self.sink, self.diagnostics_rate
+            self.engine, self.get_name(), self.sink, self.diagnostics_rate, statistics
         )
         self.received = 0
         self._decoder = JointStateDecoder()

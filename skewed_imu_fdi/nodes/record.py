@@ -31,11 +31,12 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
 
 from ..bagio import TYPESTORE, BagError, BagWriter
-from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC
+from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .common import message_class, one_line, quiet_sigint, shut_down_meanwhile
 
 PROG = "record"
-DEFAULT_TOPICS = ("imu_array/rates", "sim/truth", "sim/faults", IMU_TOPIC, DIAGNOSTICS_TOPIC)
+DEFAULT_TOPICS = ("imu_array/rates", "sim/truth", "sim/faults", IMU_TOPIC, DIAGNOSTICS_TOPIC,
+                  STATISTICS_TOPIC)
 DEPTH = 1000
 
 

@@ -6,6 +6,7 @@ that a parameter file shared with the nodes gives them no 'unknown parameter' wa
 from __future__ import annotations
 
 from ..core.config import ParamSpec
+from ..fdi_outputs import STATISTICS_MODES
 
 FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("diagnostics_rate", "double", 10.0,
@@ -18,6 +19,11 @@ FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("qos_depth", "integer", 1000,
               "history depth of the imu_array/rates subscription (best effort, keep last)",
               minimum=1, maximum=100000),
+    ParamSpec("statistics", "string", "diagnostics",
+              "when fdi/statistics (the test statistics of every hypothesis) is published: "
+              "'diagnostics' (with /diagnostics' schedule, as replay writes it by default), "
+              "'every_epoch' (for plots; it costs CPU) or 'off'",
+              choices=STATISTICS_MODES),
     ParamSpec("events_file", "string", "",
               "write the events JSON (the format of replay --events) here on shutdown "
               "('' = do not)", read_only=False),
