@@ -126,11 +126,9 @@ def test_engine_rejected_epochs_change_nothing_that_was_good() -> None:
                                                                      y.rate_covariance)
 
 
-@pytest.mark.xfail(strict=True, reason="core: step_array does not check the array's shape")
-def test_repro_step_array_wrong_length() -> None:
-    """step_array with 5 or 7 readings for 6 sensors: IndexError, or ValueError after the
-    stamp and sample were already taken (the next good epoch at that stamp is then
-    'duplicate'). Wanted: a counted rejection (or a clear error before any state changes)."""
+def test_step_array_with_the_wrong_length_is_a_counted_rejection() -> None:
+    """step_array with 5, 7 or 0 readings for 6 sensors: rejected and counted before any
+    state changes, so the next good epoch goes through."""
     engine = FdiEngine(config("dodecahedron6"))
     assert engine.step_array(T0_NS, np.zeros(6)).accepted
     for k, size in enumerate((5, 7, 0), start=1):
@@ -143,6 +141,7 @@ def test_repro_step_array_wrong_length() -> None:
         else:
             assert not r.accepted and r.rate is None
     assert engine.step_array(T0_NS + 10 * DT, np.zeros(6)).accepted
+    assert engine.rejected == {"wrong_length": 3}
 
 
 def _cfg(**override: Any) -> FdiConfig:

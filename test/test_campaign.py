@@ -19,20 +19,9 @@ from helpers import SIGMA, T0_NS, config, run_sim
 from skewed_imu_fdi.cli import campaign
 from skewed_imu_fdi.core.engine import FdiEngine
 
-REPRO_GLITCH = "test_repro_a_glitch_burst_is_not_isolated"
-REPRO_RATE = "test_repro_no_compensated_rate_below_three_sensors"
-
-#: quick rows that fail today, and why (see the reproducers)
-KNOWN_ROWS = {
-    ("glitch", "dodecahedron6", "errors"): REPRO_GLITCH,
-    ("glitch", "dodecahedron6", "clean"): REPRO_GLITCH,
-    ("glitch", "dodecahedron6", "static"): REPRO_GLITCH,
-    ("glitch", "cone5", "clean"): REPRO_GLITCH,
-    ("glitch", "cone5", "static"): REPRO_GLITCH,
-    ("glitch", "random7", "clean"): REPRO_GLITCH,
-    ("glitch", "random7", "static"): REPRO_GLITCH,
-}
-KNOWN_SEQUENCES = {(g, "errors"): REPRO_RATE for g in campaign.GEOMETRIES}
+#: quick rows that fail today, and why (see the reproducers): none at present
+KNOWN_ROWS: dict[tuple[str, ...], str] = {}
+KNOWN_SEQUENCES: dict[tuple[str, ...], str] = {}
 
 _TASKS, _SEQS = campaign.plan(quick=True)
 ROWS = sorted({(kind, t.geometry, t.condition) for t in _TASKS for kind, _ in t.cases})
@@ -168,7 +157,6 @@ def test_limits_follow_design_md() -> None:
 
 
 # ----------------------------------------------------------------------- reproducers
-@pytest.mark.xfail(strict=True, reason="core: a glitch_samples burst can set off the window")
 def test_repro_a_glitch_burst_is_not_isolated() -> None:
     """A burst of glitch_samples = 3 epochs of 100 sigma is a glitch: never excluded.
 
@@ -186,7 +174,6 @@ def test_repro_a_glitch_burst_is_not_isolated() -> None:
     assert engine.excluded_ids == []
 
 
-@pytest.mark.xfail(strict=True, reason="core: the compensated rate ignores the 3-sensor floor")
 def test_repro_no_compensated_rate_below_three_sensors() -> None:
     """With compensation on, once two sensors are left the engine still returns a rate
     (NaN, with a covariance) and the filter overflows; without compensation it returns none."""

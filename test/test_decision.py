@@ -18,8 +18,10 @@ def test_false_alarm_rate_of_every_test_matches_its_probability(name: str, detec
     hypothesis' statistic exceeds its threshold on α/2 of independent epochs (one per window),
     within a binomial tolerance of 4.5 sigma, and the detector fires on at most α of them."""
     alpha, k = 0.05, 8
+    # the glitch gate leaves alarming bursts out of the window: off, so the window keeps
+    # its plain χ² law at this large α
     cfg = config(name, detector=detector, window=k, false_alarm_probability=alpha,
-                 confirm_epochs=10**5, ambiguity_epochs=10**6)
+                 confirm_epochs=10**5, ambiguity_epochs=10**6, glitch_samples=0)
     engine = FdiEngine(cfg)
     sim = run_sim(cfg.geometry, seed=11, duration=120.0, rate_hz=200.0)
     n_h = len(engine.bank.hypotheses)
@@ -77,12 +79,13 @@ def test_defaults_raise_no_false_alarm_in_half_an_hour_at_200_hz() -> None:
 
 def test_statistic_is_the_windowed_mean_of_eq_10() -> None:
     """T_all equals k‖V r̄‖²/σ² computed by hand from the last k readings."""
-    k = 20
-    cfg = config("cone5", window=k)
+    k, g = 20, 3
+    cfg = config("cone5", window=k, glitch_samples=g)
     engine = FdiEngine(cfg)
     sim = run_sim(cfg.geometry, seed=3, duration=1.0)
     for j in range(sim.t.size):
         engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
-    rbar = sim.readings[-k:].mean(axis=0)
+    # the window lags the glitch gate's g epochs
+    rbar = sim.readings[-k - g : -g].mean(axis=0)
     p = engine.bank.V @ rbar
     assert engine.last_statistics[0] == pytest.approx(k * p @ p / SIGMA**2, rel=1e-7)

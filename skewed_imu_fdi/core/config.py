@@ -99,10 +99,10 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "per-epoch probability above which an epoch counts as suspicious: the "
               "compensation filter then does not learn from it", minimum=1e-15, maximum=0.5),
     ParamSpec("glitch_samples", "integer", 3,
-              "a burst of up to this many bad epochs is a glitch: one epoch's share of the "
-              "window is bounded so that such a burst cannot set off the window test, and "
-              "what only the snapshot test sees must outlast it before anything is excluded",
-              minimum=1, maximum=1000),
+              "a burst of up to this many epochs that alarm the snapshot test is a glitch: "
+              "it is left out of the window (which lags this many epochs to know), and what "
+              "only the snapshot test sees must outlast it before anything is excluded "
+              "(0 = off)", minimum=0, maximum=1000),
     ParamSpec("missing_timeout", "double", 0.1,
               "stamp time a sensor may give no finite reading (missing, NaN, inf) before it is "
               "excluded; until then the epochs skip the tests and the rate uses the others",

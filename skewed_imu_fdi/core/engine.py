@@ -10,6 +10,7 @@ the remaining set) and reconfigure the rate from the healthy sensors.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -179,6 +180,63 @@ class _Window:
         self._since_resum = 0
 
 
+class _GlitchGate:
+    """Holds each epoch back `g` epochs before it joins the window: a burst of at most g
+    epochs that alarm the snapshot test, and that has ended by then, is a glitch and is left
+    out, so it cannot set off the window test for the next k epochs. A fault that lasts
+    longer joins in full. (The snapshot test itself sees every epoch at once.)"""
+
+    def __init__(self, g: int) -> None:
+        self.g = g
+        self.queue: deque[list] = deque()  # [r, z, run id or None]
+        self.runs: dict[int, list] = {}  # run id -> [length, ended, epochs still queued]
+        self.current: int | None = None
+        self._next = 0
+        self.glitches = 0
+
+    def push(
+        self, r: np.ndarray, z: np.ndarray, alarm: bool
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        if self.g <= 0:
+            return [(r, z)]
+        run = None
+        if alarm:
+            if self.current is None:
+                self.current, self._next = self._next, self._next + 1
+                self.runs[self.current] = [0, False, 0]
+            run = self.current
+            self.runs[run][0] += 1
+            self.runs[run][2] += 1
+        elif self.current is not None:
+            self.runs[self.current][1] = True
+            self.current = None
+        self.queue.append([r, z, run])
+        out = []
+        while len(self.queue) > self.g:
+            r0, z0, run0 = self.queue.popleft()
+            if run0 is not None:
+                length, ended, queued = self.runs[run0]
+                self.runs[run0][2] = queued - 1
+                if queued == 1 and ended:
+                    del self.runs[run0]
+                if ended and length <= self.g:
+                    if queued == length:  # count each glitch once, at its first epoch
+                        self.glitches += 1
+                    continue
+            out.append((r0, z0))
+        return out
+
+    def reproject(self, bank: HypothesisBank) -> None:
+        cols = list(bank.active)
+        for entry in self.queue:
+            entry[1] = bank.effective @ entry[0][cols]
+
+    def clear(self) -> None:
+        self.queue.clear()
+        self.runs.clear()
+        self.current = None
+
+
 class FdiEngine:
     """Fault detection, isolation and reconfiguration for one skewed gyro array."""
 
@@ -228,7 +286,6 @@ class FdiEngine:
         self._rate_cov_terms: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
         self._suspicion: dict[tuple[int, ...], float] = {}
-        self._clip2: dict[tuple[int, ...], float] = {}
         self._missing_since: dict[int, int] = {}
         self.missing: dict[str, int] = {}
         self._max_gap_ns = int(config.max_gap * 1e9)
@@ -237,6 +294,7 @@ class FdiEngine:
         self._intermittent: dict[tuple[int, ...], list[int]] = {}
         self._set_active(tuple(range(n)))
         self._window = _Window(config.window, n, self.bank.n_rows)
+        self._gate = _GlitchGate(config.glitch_samples if config.window > 1 else 0)
         self._reset_episode()
         self._states_tuple = tuple(self._states)
 
@@ -265,12 +323,6 @@ class FdiEngine:
             self._suspicion[active] = (
                 float(stats.chi2.isf(self.config.suspicion_probability, dof)) if dof else np.inf
             )
-            # a burst of glitch_samples epochs at this size stays below the window threshold
-            g = self.config.glitch_samples
-            self._clip2[active] = (
-                self.config.window * float(self.bank.thresholds[0]) * self.sigma**2 / (g * g)
-                if dof else np.inf
-            )
         if self.filter is not None:
             self.bank.set_effective_axes(self.filter.effective_axes()[list(active)])
 
@@ -290,6 +342,7 @@ class FdiEngine:
         self.exclusion_log.append((self.sample, tuple(self.sensor_ids[i] for i in sensors), reason))
         self._set_active(tuple(i for i in self.active if i not in sensors))
         self._window.reproject(self.bank)
+        self._gate.reproject(self.bank)
 
     def _emit(self, events: list[Event], stamp_ns: int, kind: str, sensors: Sequence[int]) -> None:
         ev = Event(stamp_ns, self.sample, kind, tuple(self.sensor_ids[i] for i in sorted(sensors)))
@@ -321,6 +374,9 @@ class FdiEngine:
     def step_array(self, stamp_ns: int, m: np.ndarray) -> StepResult:
         """Process one epoch; `m` in configuration order, NaN for a missing reading."""
         stamp_ns = int(stamp_ns)
+        if np.shape(m) != (self.n,):
+            return self.reject(stamp_ns, f"{np.size(m)} readings for {self.n} sensors",
+                               "wrong_length")
         if stamp_ns <= 0:
             return self.reject(stamp_ns, "stamp is zero or negative", "bad_stamp")
         if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
@@ -340,9 +396,11 @@ class FdiEngine:
             # data from before a long gap says nothing about now: the window starts afresh
             self.gaps += 1
             self._window.clear()
+            self._gate.clear()
         bank = self.bank
         active = self._active_list
-        flt = self.filter
+        # below three sensors there is no rate to estimate: the filter rests
+        flt = self.filter if len(self.active) >= 3 else None
         lin = None
         if flt is not None:
             # biases removed here; the bank's effective matrix removes the axis errors
@@ -352,32 +410,32 @@ class FdiEngine:
                 lin = self._lin = flt.linearise(m, self.active)
             unc = self._lin.uncertainty
         else:
-            unc, r = 0.0, m
+            unc, r = 0.0, (m if self.filter is None else m - self.filter.biases())
         ra = r[active]
         T = T1 = None
         windowed = not self.calibrating
         decision = Decision(False, (), None)
         if bank.n_rows:
             z = bank.project(ra)
-            # One epoch's share of the window is bounded, so that a burst of glitch_samples
-            # bad epochs cannot carry the window test for k epochs; the whole stacked vector
-            # scales, so the hypotheses keep their proportions.
-            p_norm2 = float(z[: bank.dof[0]] @ z[: bank.dof[0]])
-            clip2 = self._clip2[bank.active] * (1.0 + unc)
-            self._window.push(r, z if p_norm2 <= clip2 else z * math.sqrt(clip2 / p_norm2))
-            zbar = self._window.mean()
-            k = self._window.count
             sigma = self.sigma
-            T = bank.statistics(zbar, k, sigma, unc)
+            # the same tests on this epoch alone catch a large fault at its first sample
+            T1 = bank.statistics(z, 1, sigma, unc)
+            self.last_snapshot_statistics = T1
+            for r0, z0 in self._gate.push(r, z, bool(T1[0] > bank.thresholds[0])):
+                self._window.push(r0, z0)
+            k = self._window.count
+            if k:
+                zbar = self._window.mean()
+                T = bank.statistics(zbar, k, sigma, unc)
+            else:  # nothing has cleared the glitch gate yet
+                zbar, T = np.zeros_like(z), np.zeros_like(T1)
+                windowed = False
             # While calibrating, the window holds residuals of earlier, worse estimates than
             # the uncertainty now widening the tests: only this epoch's own test is fair.
             rejected = bank.thresholds < T if windowed else np.zeros(T.size, dtype=bool)
             snapshot = self._snapshot or not windowed
             if snapshot:
-                # the same tests on this epoch alone catch a large fault at its first sample
-                T1 = bank.statistics(z, 1, sigma, unc)
                 rejected |= bank.thresholds < T1
-                self.last_snapshot_statistics = T1
             excluded_now = False
             if (snapshot and T1[0] > bank.thresholds[0] and self.config.detector == "mvt"
                     and not (windowed and T[0] > bank.thresholds[0])):
@@ -468,6 +526,7 @@ class FdiEngine:
                 self.calibrating = False
                 self.calibrated_at = (stamp_ns, self.sample)
                 self._window.clear()  # residuals of unconverged estimates: start afresh
+                self._gate.clear()
         # the estimates move fast while calibrating: follow them more closely then
         every = 1 if self.calibrating else cfg.window
         if self.sample - self._last_recalibration >= every:
