@@ -11,9 +11,11 @@ arrival against its ``header.stamp``. Since simulator_node stamps epoch j with
 start + j/rate and publishes it at that wall time, "stamp to fdi/imu arrival" is the
 latency from the sample's time to the reconfigured rate: fdi_node's stamp-to-publish
 latency plus one DDS hop to this observer (an upper bound of it); "stamp to rates arrival"
-is the input's own share. CPU: fdi_node's user + system time over the publishing interval,
-as a share of one core (from /proc). Lost: epochs published but never taken by fdi_node,
-and fdi/imu messages fdi_node published but this observer never received.
+is the input's own share, and "rates arrival to fdi/imu arrival" of the same epoch what
+fdi_node adds (its processing and one more hop). CPU: fdi_node's user + system time over
+the publishing interval, as a share of one core (from /proc). Lost: epochs published but
+never taken by fdi_node, and fdi/imu messages fdi_node published but this observer never
+received.
 """
 
 from __future__ import annotations
@@ -59,8 +61,9 @@ class Watcher:
         from sensor_msgs.msg import Imu, JointState
 
         n = expected + 16
-        self.rates_lat = np.full(n, np.nan)
-        self.out_lat = np.full(n, np.nan)
+        # (stamp, arrival) in ns of every message, both from the system clock
+        self.rates = np.zeros((n, 2), dtype=np.int64)
+        self.out = np.zeros((n, 2), dtype=np.int64)
         self.rates_count = 0
         self.out_count = 0
         self._ctx = Context()
@@ -88,21 +91,35 @@ class Watcher:
             pass
 
     @staticmethod
-    def _latency(data: bytes, now_ns: int) -> float:
-        sec, nanosec = _STAMP.unpack_from(data, 4)  # header.stamp after the CDR header
-        return (now_ns - (sec * 1_000_000_000 + nanosec)) / 1e9
+    def _keep(table: np.ndarray, i: int, data: bytes) -> None:
+        now = time.time_ns()
+        if i < table.shape[0]:
+            sec, nanosec = _STAMP.unpack_from(data, 4)  # header.stamp after the CDR header
+            table[i, 0] = sec * 1_000_000_000 + nanosec
+            table[i, 1] = now
 
     def _on_rates(self, data: bytes) -> None:
-        lat = self._latency(data, time.time_ns())
-        if self.rates_count < self.rates_lat.size:
-            self.rates_lat[self.rates_count] = lat
+        self._keep(self.rates, self.rates_count, data)
         self.rates_count += 1
 
     def _on_out(self, data: bytes) -> None:
-        lat = self._latency(data, time.time_ns())
-        if self.out_count < self.out_lat.size:
-            self.out_lat[self.out_count] = lat
+        self._keep(self.out, self.out_count, data)
         self.out_count += 1
+
+    def latencies(self, skip_s: float = 0.0) -> dict[str, np.ndarray]:
+        """Seconds: stamp to fdi/imu arrival, stamp to rates arrival, and rates arrival to
+        fdi/imu arrival of the same epoch (fdi_node's share); epochs in the first `skip_s`
+        seconds of stamps left out."""
+        rates = self.rates[: min(self.rates_count, self.rates.shape[0])]
+        out = self.out[: min(self.out_count, self.out.shape[0])]
+        if not len(rates) or not len(out):
+            return {"out": np.zeros(0), "rates": np.zeros(0), "fdi": np.zeros(0)}
+        t0 = rates[:, 0].min() + int(skip_s * 1e9)
+        rates, out = rates[rates[:, 0] >= t0], out[out[:, 0] >= t0]
+        _, i, j = np.intersect1d(rates[:, 0], out[:, 0], return_indices=True)
+        return {"out": (out[:, 1] - out[:, 0]) / 1e9,
+                "rates": (rates[:, 1] - rates[:, 0]) / 1e9,
+                "fdi": (out[j, 1] - rates[i, 1]) / 1e9}
 
     def close(self) -> None:
         self._ctx.try_shutdown()
@@ -171,6 +188,7 @@ def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str
                     c.stop()
             watcher.close()
     wall = t1 - t0
+    lat, late = watcher.latencies(), watcher.latencies(skip_s=5.0)
     out = {
         "command": " ".join([f"python -m skewed_imu_fdi.cli.{PROG}", "--duration", f"{duration:g}",
                              "--rate", f"{rate:g}", "--compensation", compensation]),
@@ -187,8 +205,10 @@ def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str
         "lost_fdi_imu": (summary["published_rates"] - watcher.out_count
                          if "published_rates" in summary else None),
         "events": [(e["kind"], e["sensors"]) for e in summary["events"]],
-        "latency_stamp_to_fdi_imu": percentiles(watcher.out_lat),
-        "latency_stamp_to_rates": percentiles(watcher.rates_lat),
+        "latency_stamp_to_fdi_imu": percentiles(lat["out"]),
+        "latency_stamp_to_rates": percentiles(lat["rates"]),
+        "latency_rates_to_fdi_imu": percentiles(lat["fdi"]),
+        "latency_stamp_to_fdi_imu_after_5s": percentiles(late["out"]),
         "simulator_worst_lateness_ms": float(m.group(4)),
         "fdi_node_cpu_share": (cpu1 - cpu0) / wall,
         "simulator_node_cpu_share": (sim_cpu1 - sim_cpu0) / wall,
@@ -198,8 +218,14 @@ def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str
     return out
 
 
+def _lat_text(p: dict[str, float]) -> str:
+    if not p:
+        return "none measured"
+    return (f"p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, max {p['max_ms']:.3f} ms "
+            f"({p['count']} messages)")
+
+
 def format_report(r: dict[str, Any]) -> str:
-    lo, li = r["latency_stamp_to_fdi_imu"], r["latency_stamp_to_rates"]
     lines = [
         f"command: {r['command']}",
         f"fdi_node fed at {r['rate_hz']:g} Hz, n = {r['sensors']}, compensation "
@@ -210,16 +236,17 @@ def format_report(r: dict[str, Any]) -> str:
         f"  fdi/imu published {r['fdi_imu_published']}, received {r['fdi_imu_received']}: "
         f"lost {r['lost_fdi_imu']}",
         "  events: " + ("; ".join(f"{k} {','.join(s)}" for k, s in r["events"]) or "none"),
+        "  latency stamp -> fdi/imu arrival: " + _lat_text(r["latency_stamp_to_fdi_imu"]),
+        "    after the first 5 s (compensation calibrating): "
+        + _lat_text(r["latency_stamp_to_fdi_imu_after_5s"]),
+        "    input alone, stamp -> imu_array/rates arrival: "
+        + _lat_text(r["latency_stamp_to_rates"]),
+        "    fdi_node's share, rates arrival -> fdi/imu arrival: "
+        + _lat_text(r["latency_rates_to_fdi_imu"]),
+        f"  CPU: fdi_node {100 * r['fdi_node_cpu_share']:.1f} % of one core "
+        f"(simulator_node {100 * r['simulator_node_cpu_share']:.1f} %); simulator at worst "
+        f"{r['simulator_worst_lateness_ms']:.1f} ms behind its schedule",
     ]
-    if lo:
-        lines.append(f"  latency stamp -> fdi/imu arrival: p50 {lo['p50_ms']:.3f} ms, p99 "
-                     f"{lo['p99_ms']:.3f} ms, max {lo['max_ms']:.3f} ms ({lo['count']} messages)")
-    if li:
-        lines.append(f"  (input alone, stamp -> imu_array/rates arrival: p50 {li['p50_ms']:.3f} ms,"
-                     f" p99 {li['p99_ms']:.3f} ms, max {li['max_ms']:.3f} ms)")
-    lines.append(f"  CPU: fdi_node {100 * r['fdi_node_cpu_share']:.1f} % of one core "
-                 f"(simulator_node {100 * r['simulator_node_cpu_share']:.1f} %); simulator at "
-                 f"worst {r['simulator_worst_lateness_ms']:.1f} ms behind its schedule")
     return "\n".join(lines)
 
 
