@@ -83,6 +83,12 @@ def test_without_errors_mvt_detects_as_glt_and_within_the_limit(doc: dict[str, A
     giso, miso = _arr(r["isolation_mdf"][GLT]), _arr(r["isolation_mdf"][MVT])
     assert np.all(giso >= 0.98 * glt)
     assert np.mean(miso) > np.mean(giso)
+    # ... and is bound by the weakest leave-one-out test that must reject: on the cone that
+    # test sees 0.138 of a fault's power, not 0.4, so MVT's isolation MDF is 1.3-1.6 times
+    # the detection limit but within 1.25 times its own limit
+    iso_limit = _arr(r["isolation_mdf"]["limit"])
+    assert np.all(miso <= 1.25 * iso_limit), miso / iso_limit
+    assert np.all(iso_limit >= limit)
     assert r["false_alarm_before_fault"] == {GLT: 0.0, MVT: 0.0}
 
 

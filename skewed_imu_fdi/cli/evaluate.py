@@ -56,7 +56,7 @@ import numpy as np
 from scipy import stats
 
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine
-from ..core.geometry import Geometry, cone5, dodecahedron6
+from ..core.geometry import Geometry, cone5, dodecahedron6, projection
 from ..core.sensor_model import Motion, SensorErrors, simulate
 
 PROG = "evaluate"
@@ -76,6 +76,7 @@ METHODS: dict[str, dict[str, str]] = {
     "optimal_robust+mvt": {"parity_design": "optimal_robust", "detector": "mvt"},
 }
 COMP_OFF = ", compensation off"
+GLT_NAME, MVT_NAME = METHODS
 #: the paper's minimum detectable faults, deg/s (section 5)
 PAPER_MDF_DEG: dict[str, dict[str, list[float]]] = {
     "a": {"potter+glt": [3.6e-5, 3.6e-5, 3.9e-5, 2.7e-5, 9e-6, 3.9e-5]},
@@ -182,6 +183,19 @@ def physical_limit(settings: Settings, visibility: np.ndarray) -> np.ndarray:
     alpha = settings.false_alarm / 2.0
     z = stats.norm.isf(alpha / 2.0) + stats.norm.isf(1.0 - settings.detection_probability)
     return z * settings.sigma / np.sqrt(settings.window * np.asarray(visibility))
+
+
+def isolation_visibility(geom: Geometry) -> np.ndarray:
+    """Per sensor j, min over i ≠ j of 1 − A⁽⁻ⁱ⁾_jj: the share of j's fault seen by the weakest
+    leave-one-out test that must reject for MVT to isolate j (A⁽⁻ⁱ⁾ without sensor i)."""
+    n = geom.n
+    out = np.full(n, np.inf)
+    for i in range(n):
+        keep = [k for k in range(n) if k != i]
+        vis = 1.0 - np.diag(projection(geom.H[keep]))
+        for jj, j in enumerate(keep):
+            out[j] = min(out[j], vis[jj])
+    return out
 
 
 def lorden_bound(settings: Settings, size: float, visibility: float) -> float:
@@ -535,6 +549,8 @@ def aggregate_mdf(settings: Settings, key: str, rows: dict[tuple[int, int], dict
     geom = geometry(exp.geometry)
     vis = geom.fault_visibility
     limit = physical_limit(settings, vis)
+    iso_vis = isolation_visibility(geom)
+    iso_limit = physical_limit(settings, iso_vis)
     p = settings.detection_probability
     names = [name for name, _ in exp.variants]
     mdf: dict[str, list[float | None]] = {}
@@ -560,7 +576,7 @@ def aggregate_mdf(settings: Settings, key: str, rows: dict[tuple[int, int], dict
             interval[name].append([_num(v) for v in
                                    quantile_interval([x["detection"] for x in good], p)])
             ratio[name].append(_num(d / limit[s]))
-            iso_ratio[name].append(_num(i / limit[s]))
+            iso_ratio[name].append(_num(i / iso_limit[s]))
         false_alarms[name] = fa / total
         calibrating[name] = cal / total
     return {
@@ -573,8 +589,9 @@ def aggregate_mdf(settings: Settings, key: str, rows: dict[tuple[int, int], dict
         "runs": settings.runs,
         "fault_visibility": [_num(v) for v in vis],
         "mdf": {**mdf, "limit": [_num(v) for v in limit]},
-        "isolation_mdf": iso,
+        "isolation_mdf": {**iso, "limit": [_num(v) for v in iso_limit]},
         "ratio": ratio,
+        "isolation_visibility": [_num(v) for v in iso_vis],
         "isolation_ratio": iso_ratio,
         "mdf_interval_90": interval,
         "false_alarm_before_fault": false_alarms,
@@ -716,6 +733,8 @@ def markdown(doc: dict[str, Any]) -> str:
         f"with α' = α/2 = {st['window_test_false_alarm']:g} (the window test's share), "
         f"β = {1 - st['detection_probability']:.2g}. Ratio: MDF / limit.",
         "",
+        f"Reproduce: `{command(doc)}` (any `--jobs`: the same numbers).",
+        "",
     ]
     for key in ("a", "b", "c"):
         if key not in doc:
@@ -731,13 +750,22 @@ def markdown(doc: dict[str, Any]) -> str:
                 f"{r['sensor_errors']['scale_factor_stddev']:g}, bias 1σ "
                 f"{r['sensor_errors']['bias_stddev']:.5g} rad/s; fault at "
                 f"{r['fault_start_s']:g} s (after the compensation filter's start-up).", ""]
-        head = ["sensor", "1 − A_jj", "limit"] + [f"{m} MDF (ratio)" for m in methods] + [
-            f"{m} isolation MDF (ratio)" for m in methods]
-        lines += ["Minimum detectable faults, rad/s:", "",
+        head = ["sensor", "1 − A_jj", "limit"] + [f"{m} (ratio)" for m in methods]
+        lines += ["Minimum detectable faults (detection within the horizon), rad/s:", "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for j, sid in enumerate(ids):
             row = [sid, f"{r['fault_visibility'][j]:.3f}", _e(r["mdf"]["limit"][j])]
             row += [f"{_e(r['mdf'][m][j])} ({_r(r['ratio'][m][j])})" for m in methods]
+            lines.append("| " + " | ".join(row) + " |")
+        head = ["sensor", "weakest 1 − A⁽⁻ⁱ⁾_jj", "isolation limit"] + [
+            f"{m} (ratio)" for m in methods]
+        lines += ["", "Isolation MDF (the engine's `isolated` event names the sensor within the "
+                  "horizon), rad/s, beside the limit of the weakest leave-one-out test that "
+                  "must reject for MVT to isolate it:", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for j, sid in enumerate(ids):
+            row = [sid, f"{r['isolation_visibility'][j]:.3f}",
+                   _e(r["isolation_mdf"]["limit"][j])]
             row += [f"{_e(r['isolation_mdf'][m][j])} ({_r(r['isolation_ratio'][m][j])})"
                     for m in methods]
             lines.append("| " + " | ".join(row) + " |")
@@ -805,6 +833,24 @@ def markdown(doc: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def command(doc: dict[str, Any]) -> str:
+    """The evaluate command line that makes `doc` (options at their defaults left out)."""
+    st = doc["settings"]
+    default = Settings()
+    args = ["evaluate"]
+    exps = [k for k in EXPERIMENTS if k in doc]
+    if exps != list(EXPERIMENTS):
+        args += ["--experiments", ",".join(exps)]
+    args += ["--runs", str(st["runs"]), "--seed", str(st["seed"])]
+    for opt, field in (("--rate", "rate_hz"), ("--window", "window"),
+                       ("--false-alarm", "false_alarm"),
+                       ("--detection-probability", "detection_probability"),
+                       ("--horizon", "horizon_windows")):
+        if st[field] != getattr(default, field):
+            args += [opt, f"{st[field]:g}"]
+    return " ".join(args + ["--out", "DIR"])
+
+
 def _deg(x: float | None) -> str:
     return "—" if x is None else f"{x * DEG:.2g}"
 
@@ -832,7 +878,8 @@ def figures(doc: dict[str, Any], out: Path) -> list[Path]:
         methods = [m for m in r["mdf"] if m != "limit" and COMP_OFF not in m]
         ids = r["sensor_ids"]
         x = np.arange(len(ids))
-        bars = [("limit", r["mdf"]["limit"], "0.6", "")]
+        bars = [("limit", r["mdf"]["limit"], "0.6", ""),
+                ("isolation limit", r["isolation_mdf"]["limit"], "0.8", "//")]
         colors = ["tab:blue", "tab:orange"]
         for m, c in zip(methods, colors, strict=False):
             bars.append((f"{m}: detection", r["mdf"][m], c, ""))
@@ -884,7 +931,8 @@ def figures(doc: dict[str, Any], out: Path) -> list[Path]:
                 f", {r['faulty'][1]} at {r['magnitudes_sigma'][1] / r['magnitudes_sigma'][0]:g}×"
                 if len(r["faulty"]) > 1 else ""))
             ax.set_ylabel("probability within the horizon")
-            ax.set_title(f"({key}) isolation of {' and '.join(r['faulty'])}", fontsize=10)
+            ax.set_title(f"({key}) isolation of {' and '.join(r['faulty'])} (dashed: "
+                         f"{GLT_NAME}, solid: {MVT_NAME})", fontsize=9)
             ax.set_ylim(-0.02, 1.02)
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7)
