@@ -1,5 +1,5 @@
 # The paper's case (e): gyro_1 and gyro_4 fail together at 1.25 s, bias steps of 40 and 32
-# sigma. MVT isolates the pair; GLT's single-fault rule names gyro_6. (Equal magnitudes on
+# sigma. MVT isolates the pair; GLT's single-fault rule names gyro_2 or gyro_6. (Equal magnitudes on
 # this array are truly ambiguous: the pair {gyro_2, gyro_6} explains them as well.)
 /**:
   ros__parameters:

@@ -121,9 +121,9 @@ def projection(H: np.ndarray) -> np.ndarray:
 def dodecahedron6() -> tuple[list[str], np.ndarray]:
     """Six axes normal to the faces of a dodecahedron: all A_ii = 1/2, eq. (5) holds.
 
-    Every pair of axes is 63.4° apart. The numbering puts sensor 6 at an obtuse angle to
-    both 1 and 4, so that, as in the paper's case (e), GLT's single-fault rule names 6 for a
-    double fault on 1 and 4 of similar size.
+    Every pair of axes is 63.4° apart. The numbering puts sensors 2 and 6 where, as in the
+    paper's case (e), GLT's single-fault rule names a healthy sensor (2 or 6, whose DFIs
+    have the same expectation) for a double fault on 1 and 4 of similar size.
     """
     alpha = math.atan(2.0) / 2.0  # half the angle between adjacent face normals
     s, c = math.sin(alpha), math.cos(alpha)
