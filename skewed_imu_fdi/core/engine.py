@@ -527,8 +527,9 @@ class FdiEngine:
                 self.calibrated_at = (stamp_ns, self.sample)
                 self._window.clear()  # residuals of unconverged estimates: start afresh
                 self._gate.clear()
-        # the estimates move fast while calibrating: follow them more closely then
-        every = 1 if self.calibrating else cfg.window
+        # the estimates move fast while calibrating: follow them closely then (every other
+        # epoch; a parity design ten epochs stale there raised false alarms)
+        every = 2 if self.calibrating else cfg.window
         if self.sample - self._last_recalibration >= every:
             self._last_recalibration = self.sample
             self.bank.set_effective_axes(flt.effective_axes()[self._active_list])
