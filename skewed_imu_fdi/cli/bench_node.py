@@ -106,6 +106,16 @@ class Watcher:
         self._keep(self.out, self.out_count, data)
         self.out_count += 1
 
+    @property
+    def out_lat(self) -> np.ndarray:
+        """Stamp to fdi/imu arrival of every message received, s."""
+        return self.latencies()["out"]
+
+    @property
+    def rates_lat(self) -> np.ndarray:
+        """Stamp to imu_array/rates arrival of every message received, s."""
+        return self.latencies()["rates"]
+
     def latencies(self, skip_s: float = 0.0) -> dict[str, np.ndarray]:
         """Seconds: stamp to fdi/imu arrival, stamp to rates arrival, and rates arrival to
         fdi/imu arrival of the same epoch (fdi_node's share); epochs in the first `skip_s`
