@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from helpers import SIGMA, T0_NS, config, events_of, feed, run_sim
-from skewed_imu_fdi.core.engine import EXCLUDED, FdiEngine
+from skewed_imu_fdi.core.engine import EXCLUDED, FdiConfig, FdiEngine
 from skewed_imu_fdi.core.sensor_model import Fault
 
 START = 1.25
@@ -166,3 +166,18 @@ def test_engine_is_deterministic() -> None:
     assert a.summary() == b.summary()
     for x, y in zip(ra, rb, strict=True):
         assert (x.rate is None and y.rate is None) or np.array_equal(x.rate, y.rate)
+
+
+def test_opposed_axes_a_fault_is_ambiguous_between_the_pair() -> None:
+    """±x, ±y, ±z: without the pair on x the rest cannot see x; a fault on +x is told from
+    one on −x by nothing, and the engine says so instead of crashing or guessing."""
+    cfg = FdiConfig.from_parameters({
+        "sensor_ids": [f"g{i}" for i in range(6)],
+        "sensor_axes": [1, 0, 0, 0, 1, 0, 0, 0, 1, -1, 0, 0, 0, -1, 0, 0, 0, -1],
+        "noise_stddev": SIGMA})
+    faults = [Fault("g0", "bias", START, 50 * SIGMA)]
+    engine = FdiEngine(cfg)
+    results = feed(engine, run_sim(cfg.geometry, faults, seed=10))
+    assert [(k, s) for _, k, s in events_of(results)] == [("detected", ()),
+                                                          ("ambiguous", ("g0", "g3"))]
+    assert engine.excluded == []

@@ -147,11 +147,14 @@ def subset_parity_basis(H: np.ndarray, excluded: Sequence[int]) -> np.ndarray:
     """Orthonormal basis of the parity space of the sensors not in `excluded`, embedded in
     n columns (zeros on `excluded`): the general hypothesis test of DESIGN.md.
 
-    Shape (n − |S| − 3) × n; empty when the remaining sensors have no redundancy.
+    Shape (n − |S| − 3) × n (more rows if the remaining axes span less than 3-D, as ±x,
+    ±y, ±z without the pair on x); empty when the remaining sensors have no redundancy.
     """
     n = H.shape[0]
     keep = [i for i in range(n) if i not in set(excluded)]
-    out = np.zeros((max(0, len(keep) - 3), n))
-    if len(keep) > 3:
-        out[:, keep] = potter(H[keep])
+    if len(keep) <= 3:
+        return np.zeros((0, n))
+    V = potter(H[keep])  # more rows when the remaining axes span less than 3-D
+    out = np.zeros((V.shape[0], n))
+    out[:, keep] = V
     return out
