@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 4995000000
+    nanoseconds: 2995000000
   files:
   - duration:
-      nanoseconds: 4995000000
-    message_count: 2006
+      nanoseconds: 2995000000
+    message_count: 1204
     path: paper_dodecahedron6.mcap
     starting_time:
       nanoseconds_since_epoch: 1700000000000000000
-  message_count: 2006
+  message_count: 1204
   relative_file_paths:
   - paper_dodecahedron6.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 1700000000000000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1000
+  - message_count: 600
     topic_metadata:
       name: /imu_array/rates
       offered_qos_profiles:
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/JointState
       type_description_hash: 
         RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-  - message_count: 1000
+  - message_count: 600
     topic_metadata:
       name: /sim/truth
       offered_qos_profiles:
@@ -65,7 +65,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 6
+  - message_count: 4
     topic_metadata:
       name: /sim/faults
       offered_qos_profiles:

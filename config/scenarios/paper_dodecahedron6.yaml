@@ -20,7 +20,7 @@
     bias_stddev: 6.981317e-07
     rate_process_noise: 9.72e-07
     rate_hz: 200.0
-    duration: 5.0
+    duration: 3.0
     start_time: 1700000000.0
     motion: static
     seed: 11
