@@ -44,6 +44,16 @@ _STAMP = struct.Struct("<iI")
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
+def wait_until_quiet(watcher: Watcher, timeout: float, quiet: float = 0.5) -> None:
+    """Wait for the last fdi/imu messages: until none has come for `quiet` seconds (polled
+    state of a watcher spinning in its own thread, bounded by `timeout`)."""
+    deadline, seen, quiet_since = time.monotonic() + timeout, -1, time.monotonic()
+    while time.monotonic() < deadline and time.monotonic() - quiet_since < quiet:
+        if watcher.out_count != seen:
+            seen, quiet_since = watcher.out_count, time.monotonic()
+        time.sleep(0.02)
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of a process so far (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -184,12 +194,7 @@ def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str
             assert m is not None
             published = int(m.group(1))
             sim.proc.wait(30.0)
-            # the last fdi/imu messages: wait until none has come for half a second
-            deadline, seen, quiet_since = time.monotonic() + 10.0, -1, time.monotonic()
-            while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.5:
-                if watcher.out_count != seen:
-                    seen, quiet_since = watcher.out_count, time.monotonic()
-                time.sleep(0.02)
+            wait_until_quiet(watcher, 10.0)
             fdi.stop()
             summary = json.loads(events.read_text())
         finally:

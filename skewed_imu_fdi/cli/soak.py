@@ -28,7 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from .bench_node import Watcher, cpu_seconds, percentiles, private_domain, write_params
+from .bench_node import (
+    Watcher,
+    cpu_seconds,
+    percentiles,
+    private_domain,
+    wait_until_quiet,
+    write_params,
+)
 from .live_demo import Child, LiveError, executable, ros_env
 
 PROG = "soak"
@@ -87,11 +94,7 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
                 raise LiveError("simulator_node stopped before it finished publishing")
             published = int(m.group(1))
             sim.proc.wait(60.0)
-            deadline, seen, quiet_since = time.monotonic() + 20.0, -1, time.monotonic()
-            while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.5:
-                if watcher.out_count != seen:
-                    seen, quiet_since = watcher.out_count, time.monotonic()
-                time.sleep(0.02)
+            wait_until_quiet(watcher, 20.0)
             fdi.stop()
             summary = json.loads(events.read_text())
         finally:
