@@ -18,24 +18,28 @@ from sensor_msgs.msg import JointState
 from helpers import geometry_params
 from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.geometry import dodecahedron6
+from skewed_imu_fdi.nodes.common import make_executor
 from skewed_imu_fdi.nodes.fdi_node import FdiNode
 from skewed_imu_fdi.nodes.simulator_node import SimulatorNode
+from skewed_imu_fdi.nodes.specs import EXECUTORS
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 DOUBLE_FAULT = SCENARIOS / "double_fault_dodecahedron6.yaml"
 ISOLATION_BOUND = 0.5  # s after the fault starts
 
 
-def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int) -> None:
+@pytest.mark.parametrize("kind", EXECUTORS)
+def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: str) -> None:
     with isolated_context(ros_domain_id) as ctx:
-        fdi = FdiNode(context=ctx, parameter_overrides=overrides(DOUBLE_FAULT, "fdi_node"))
+        fdi = FdiNode(context=ctx, parameter_overrides=overrides(DOUBLE_FAULT, "fdi_node",
+                                                                 executor=kind))
         observer = Observer(ctx)
         sim = SimulatorNode(
             context=ctx,
             parameter_overrides=overrides(DOUBLE_FAULT, "simulator_node",
                                           wait_for_subscribers=1),
         )
-        executor = SingleThreadedExecutor(context=ctx)
+        executor = make_executor(kind, ctx)
         for node in (fdi, observer, sim):
             executor.add_node(node)
         try:

@@ -25,6 +25,7 @@ from sensor_msgs.msg import Imu, JointState
 from skewed_imu_fdi.cli.live_demo import Child, executable, ros_env, run_live, summarize
 from skewed_imu_fdi.cli.simulate import load_scenario
 from skewed_imu_fdi.nodes.record import offered_qos_yaml, subscription_qos
+from skewed_imu_fdi.nodes.specs import EXECUTORS
 
 DOUBLE_FAULT = SCENARIOS / "double_fault_dodecahedron6.yaml"
 GEOMETRY = yaml.safe_load(DOUBLE_FAULT.read_text())["/**"]["ros__parameters"]
@@ -199,6 +200,8 @@ def write_params(path: Path, section: str = "/**", **values: object) -> Path:
         ("fdi_node", {"sensor_axes": [1.0, 0.0, 0.0] * 3 + [0.0, 1.0, 0.0] * 3},
          "bad geometry: the sensor axes span fewer than 3 dimensions"),
         ("fdi_node", {"noise_stddev": None}, "parameter 'noise_stddev' is required"),
+        ("fdi_node", {"executor": "multi_threaded"},
+         "parameter 'executor' is 'multi_threaded', expected one of: events, single_threaded"),
         ("simulator_node", {"fault_sensors": ["gyro_9"], "fault_kinds": ["bias"],
                             "fault_starts": [1.0], "fault_magnitudes": [1e-6]},
          "fault on 'gyro_9', which is not in sensor_ids"),
@@ -227,16 +230,17 @@ def test_mixed_number_list_is_a_clear_error(ros_domain_id: int, tmp_path: Path) 
     assert last.startswith("fdi_node: error: ") and "decimal point" in last
 
 
+@pytest.mark.parametrize("kind", EXECUTORS)
 def test_fdi_node_integer_doubles_and_sigterm_writes_events(
-    ros_domain_id: int, tmp_path: Path
+    ros_domain_id: int, tmp_path: Path, kind: str
 ) -> None:
     events = tmp_path / "events.json"
     params = write_params(tmp_path / "p.yaml", section="fdi_node", noise_stddev=1,
-                          diagnostics_rate=5, events_file=str(events))
+                          diagnostics_rate=5, events_file=str(events), executor=kind)
     fdi = Child("fdi_node", [str(executable("fdi_node")), "--ros-args", "--params-file",
                              str(params)], ros_env(), None)
     try:
-        fdi.wait_for("listening on /imu_array/rates", 30.0)
+        fdi.wait_for(f"listening on /imu_array/rates .*; executor {kind}\\)", 30.0)
         fdi.proc.send_signal(signal.SIGTERM)
         assert fdi.proc.wait(20.0) == 0, fdi.tail()
     finally:

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from .. import bagio
@@ -98,6 +99,22 @@ def shut_down_meanwhile(exc: BaseException) -> bool:
     )
 
 
+def make_executor(kind: str, context: Context | None = None) -> Executor:
+    """The executor named by a node's ``executor`` parameter: ``events`` is rclpy's
+    EventsExecutor (C++, rclpy >= 7.1.4 on Jazzy), ``single_threaded`` rclpy's
+    SingleThreadedExecutor; an rclpy without the EventsExecutor gets the latter, with a
+    warning."""
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            rclpy.logging.get_logger("skewed_imu_fdi").warning(
+                "this rclpy has no EventsExecutor: using the SingleThreadedExecutor")
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
 def run_node(
     prog: str,
     factory: Callable[[], Node],
@@ -107,7 +124,11 @@ def run_node(
 ) -> int:
     """Init rclpy, build the node, spin it until shutdown (or until `until(node)` is true),
     then call its ``finish()`` if it has one. Returns the exit status: 0 also after Ctrl-C
-    or SIGTERM, EXIT_CONFIG for bad parameters."""
+    or SIGTERM, EXIT_CONFIG for bad parameters.
+
+    The executor is the one the node's ``executor_kind`` attribute names (see
+    :func:`make_executor`; nodes without one get the SingleThreadedExecutor).
+    """
     quiet_sigint()
     try:
         rclpy.init(args=args)
@@ -115,14 +136,17 @@ def run_node(
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_CONFIG
     node: Node | None = None
-    executor: SingleThreadedExecutor | None = None
+    executor: Executor | None = None
     status = 0
     try:
-        executor = SingleThreadedExecutor()
         node = factory()
+        executor = make_executor(getattr(node, "executor_kind", "single_threaded"))
         executor.add_node(node)
+        # the EventsExecutor's spin_once(None) may not return on shutdown: poll at 10 Hz
+        timeout = 0.1 if until is not None or not isinstance(
+            executor, SingleThreadedExecutor) else None
         while rclpy.ok() and not (until is not None and until(node)):
-            executor.spin_once(timeout_sec=None if until is None else 0.1)
+            executor.spin_once(timeout_sec=timeout)
     except ConfigError as exc:
         print(f"{prog}: error: {one_line(exc)}", file=sys.stderr)
         status = EXIT_CONFIG
@@ -130,6 +154,9 @@ def run_node(
         if not shut_down_meanwhile(exc):
             raise
     finally:
+        if executor is not None:
+            with contextlib.suppress(Exception):
+                executor.remove_node(node)
         if node is not None:
             finish = getattr(node, "finish", None)
             if finish is not None:

@@ -132,6 +132,7 @@ class FdiNode(Node):
         self.diagnostics_rate = float(node_values["diagnostics_rate"])
         self.stale_timeout = float(node_values["stale_timeout"])
         self.events_file = str(node_values["events_file"])
+        self.executor_kind = str(node_values["executor"])  # read by run_node
         statistics = str(node_values["statistics"])
         self.sink = _Publishers(self, statistics != "off")
         self.outputs = FdiOutputs(
@@ -157,8 +158,11 @@ class FdiNode(Node):
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
             raw=True,  # decoded by bagio's JointStateDecoder, as replay decodes bags
         )
-        # rclpy's own way to take a message (Executor._take_subscription), for draining
-        self._take = getattr(self._subscription.handle, "take_message", None)
+        # rclpy's own way to take a message (Executor._take_subscription), for draining the
+        # queue under the SingleThreadedExecutor; the EventsExecutor takes every message
+        # itself (and cheaply), so the node leaves its queue alone
+        self._take = (None if self.executor_kind == "events"
+                      else getattr(self._subscription.handle, "take_message", None))
         cfg = self.config
         qos = self._subscription.qos_profile
         log.info(
@@ -166,7 +170,7 @@ class FdiNode(Node):
             f"{cfg.detector}, window {cfg.window}, compensation "
             f"{'on' if cfg.compensation_enabled else 'off'}, mode {self.engine.mode}; "
             f"listening on {self._subscription.topic_name} ({qos.reliability.name.lower()}, "
-            f"{qos.history.name.lower()} {qos.depth})"
+            f"{qos.history.name.lower()} {qos.depth}; executor {self.executor_kind})"
         )
 
     # ------------------------------------------------------------------------------ input

@@ -8,6 +8,8 @@ from __future__ import annotations
 from ..core.config import ParamSpec
 from ..fdi_outputs import STATISTICS_MODES
 
+EXECUTORS: tuple[str, ...] = ("events", "single_threaded")
+
 FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("diagnostics_rate", "double", 10.0,
               "/diagnostics publications per second of stamp time (plus one at once on every "
@@ -24,6 +26,11 @@ FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               "'diagnostics' (with /diagnostics' schedule, as replay writes it by default), "
               "'every_epoch' (for plots; it costs CPU) or 'off'",
               choices=STATISTICS_MODES),
+    ParamSpec("executor", "string", "events",
+              "the rclpy executor that runs the node: 'events' (rclpy.experimental's "
+              "EventsExecutor, in C++: about half the CPU at 1 kHz) or 'single_threaded' "
+              "(rclpy's SingleThreadedExecutor)",
+              choices=EXECUTORS),
     ParamSpec("events_file", "string", "",
               "write the events JSON (the format of replay --events) here on shutdown "
               "('' = do not)", read_only=False),
