@@ -101,12 +101,18 @@ class Observer(Node):
     def _on_faults(self, msg: DiagnosticArray) -> None:
         self.faults.append(self._snapshot(msg))
 
+    def last_snapshot(self, status: str = "fdi_node: array") -> DiagSnapshot | None:
+        """The latest DiagnosticArray holding `status` (fdi_node's stamp-scheduled arrays
+        hold 'fdi_node: array'; its latency status comes in arrays of its own)."""
+        for snap in reversed(self.diagnostics):
+            if status in snap.statuses:
+                return snap
+        return None
+
     def last_array(self, node_name: str = "fdi_node") -> dict[str, str]:
         """Key-values of the latest array summary ({} before the first)."""
-        for snap in reversed(self.diagnostics):
-            if f"{node_name}: array" in snap.statuses:
-                return snap.statuses[f"{node_name}: array"][2]
-        return {}
+        snap = self.last_snapshot(f"{node_name}: array")
+        return {} if snap is None else snap.statuses[f"{node_name}: array"][2]
 
 
 def spin_until(

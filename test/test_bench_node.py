@@ -16,11 +16,16 @@ def test_bench_node_reports_loss_latency_and_cpu(ros_domain_id: int, tmp_path: P
         capture_output=True, text=True, timeout=180,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "latency stamp -> fdi/imu arrival: p50" in proc.stdout
+    assert "latency stamp -> fdi/imu publication (fdi_node's own account): p50" in proc.stdout
     r = json.loads(out.read_text())
     assert r["published"] == 200 and r["sensors"] == 6 and r["compensation"] == "on"
     assert r["taken_by_fdi_node"] + r["lost_to_fdi_node"] == r["published"]
     assert r["fdi_imu_received"] <= r["fdi_imu_published"] <= r["taken_by_fdi_node"]
     lat = r["latency_stamp_to_fdi_imu"]
     assert lat["count"] == r["fdi_imu_received"] and 0 < lat["p50_ms"] <= lat["p99_ms"]
+    own, take = r["latency_stamp_to_publish"], r["latency_take_to_publish"]
+    assert own["count"] == take["count"] == r["fdi_imu_published"]
+    # the node's take of an epoch comes after its stamp, and its publication before the
+    # observer's arrival: percentiles in that order (half a histogram bin of slack)
+    assert 0 < take["p50_ms"] <= own["p50_ms"] <= 1.05 * lat["p50_ms"]
     assert 0 < r["fdi_node_cpu_share"] < 2

@@ -51,6 +51,9 @@ def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: st
                 and observer.last_array().get("samples") == str(n),
                 timeout=30.0, what="the whole run through fdi_node",
             )
+            spin_until(executor, lambda: observer.last_snapshot("fdi_node: latency"), 5.0,
+                       "fdi_node's latency status")
+            latency = observer.last_snapshot("fdi_node: latency")
         finally:
             sim.finish()
             for node in (sim, observer, fdi):
@@ -96,7 +99,9 @@ def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: st
     assert observer.imu_frames == {"imu_array"}
 
     # diagnostics: isolated ERROR, the others OK, the array degraded (WARN)
-    last = observer.diagnostics[-1].statuses
+    snap = observer.last_snapshot()
+    assert snap is not None
+    last = snap.statuses
     for sid in scenario.geometry.sensor_ids:
         level, _, values = last[f"fdi_node: {sid}"]
         assert level == (ERROR if sid in ("gyro_1", "gyro_4") else OK), sid
@@ -110,6 +115,18 @@ def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: st
     active = observer.faults[-1].statuses
     assert {name: lv for name, (lv, _, _) in active.items()} == {
         "simulator: gyro_1": ERROR, "simulator: gyro_4": ERROR}
+
+    # fdi_node's latency status, once a second: every fdi/imu timed from its stamp and from
+    # the node's taking of the input (which comes later than the stamp)
+    assert latency is not None
+    level, message, values = latency.statuses["fdi_node: latency"]
+    assert level == OK and message.startswith("stamp to fdi/imu p99 ")
+    total = fdi.summary()["latency"]
+    stamp, take = total["stamp_to_publish"], total["take_to_publish"]
+    assert stamp["count"] == take["count"] == fdi.sink.rates_published
+    assert int(values["since start: fdi/imu published"]) <= fdi.sink.rates_published
+    assert 0.0 < take["p50_ms"] <= stamp["p50_ms"] and take["p99_ms"] <= stamp["p99_ms"]
+    assert stamp["p50_ms"] < 1000.0 and stamp["ahead"] == 0  # milliseconds, not a clock mixup
 
 
 # ------------------------------------------------------------------------------------------
@@ -279,7 +296,7 @@ def test_readings_are_matched_by_name_not_order(ros_domain_id: int) -> None:
 
 
 def _levels(d: Driver) -> dict[str, int]:
-    snap = d.observer.diagnostics[-1] if d.observer.diagnostics else None
+    snap = d.observer.last_snapshot()
     return {} if snap is None else {sid: snap.statuses[f"fdi_node: {sid}"][0] for sid in IDS}
 
 
@@ -294,7 +311,9 @@ def test_silent_input_goes_stale(ros_domain_id: int) -> None:
                        "every sensor STALE after the timeout")
         finally:
             d.close()
-    level, message, _ = d.observer.diagnostics[-1].statuses["fdi_node: array"]
+    snap = d.observer.last_snapshot()
+    assert snap is not None
+    level, message, _ = snap.statuses["fdi_node: array"]
     assert level == ERROR and "no input for" in message
 
 

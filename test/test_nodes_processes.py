@@ -64,6 +64,8 @@ def test_live_run_is_recorded_and_replays_to_the_same_events(
     assert live["samples"] == n and live["received"] == n and live["rejected"] == {}
     assert live["excluded"] == ["gyro_1", "gyro_4"]
     assert [e["kind"] for e in live["events"]] == ["detected", "isolated"]
+    latency = live["latency"]["stamp_to_publish"]
+    assert latency["count"] == live["published_rates"] > 0.9 * n and latency["ahead"] == 0
 
     # the bag opens with rosbags and with mcap, with every epoch and the publishers' QoS
     counts = rosbags_counts(run.bag)

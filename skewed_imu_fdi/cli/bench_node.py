@@ -1,21 +1,23 @@
 """bench_node: fdi_node fed at 1 kHz over DDS: messages lost, latency, CPU (not a test).
 
     python -m skewed_imu_fdi.cli.bench_node [--duration S] [--rate HZ] [--compensation on|off]
-                                            [--json FILE]
+                                            [--executor events|single_threaded] [--json FILE]
 
 Runs the installed simulator_node (the maneuvering six-gyro scenario of
 config/scenarios/maneuvering_dodecahedron6.yaml, at --rate for --duration s, a bias fault at
 a third of the run) into the installed fdi_node (compensation on by default), and watches
-both from this process: every ``imu_array/rates`` and ``fdi/imu`` message is timed on
-arrival against its ``header.stamp``. Since simulator_node stamps epoch j with
-start + j/rate and publishes it at that wall time, "stamp to fdi/imu arrival" is the
-latency from the sample's time to the reconfigured rate: fdi_node's stamp-to-publish
-latency plus one DDS hop to this observer (an upper bound of it); "stamp to rates arrival"
-is the input's own share, and "rates arrival to fdi/imu arrival" of the same epoch what
-fdi_node adds (its processing and one more hop). CPU: fdi_node's user + system time over
-the publishing interval, as a share of one core (from /proc). Lost: epochs published but
-never taken by fdi_node, and fdi/imu messages fdi_node published but this observer never
-received.
+both from this process.
+
+Stamp-to-publish latency is fdi_node's own account (its events file): every ``fdi/imu`` is
+timed when published against its ``header.stamp``. Since simulator_node stamps epoch j with
+start + j/rate and publishes it at that wall time, that is the latency from the sample's
+time to the reconfigured rate going out, the DDS hop from the simulator included; "take to
+publish" is fdi_node's processing alone. This process also times every ``imu_array/rates``
+and ``fdi/imu`` on arrival against its stamp: "stamp to fdi/imu arrival" adds one DDS hop to
+an observer, "stamp to rates arrival" is the input's own share. CPU: fdi_node's user +
+system time over the publishing interval, as a share of one core (from /proc). Lost: epochs
+published but never taken by fdi_node, and fdi/imu messages fdi_node published but this
+observer never received.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ import numpy as np
 import yaml
 
 from ..core.config import load_parameter_file
+from ..nodes.common import make_executor
+from ..nodes.specs import EXECUTORS
 from .live_demo import Child, LiveError, executable, package_prefix, ros_env
 from .live_demo import _domain as private_domain
 
@@ -66,7 +70,6 @@ class Watcher:
     def __init__(self, expected: int) -> None:
         import rclpy
         from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import Imu, JointState
 
@@ -86,7 +89,9 @@ class Watcher:
         self._node.create_subscription(
             Imu, "fdi/imu", self._on_out,
             QoSProfile(depth=deep, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-        self._executor = SingleThreadedExecutor(context=self._ctx)
+        # the EventsExecutor: the observer takes less of the two cores it shares with the
+        # nodes it measures
+        self._executor = make_executor("events", self._ctx)
         self._executor.add_node(self._node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
@@ -147,11 +152,12 @@ class Watcher:
         self._executor.shutdown()
 
 
-def write_params(path: Path, rate: float, duration: float, compensation: str) -> Path:
+def write_params(path: Path, rate: float, duration: float, compensation: str,
+                 executor: str = "events") -> Path:
     src = package_prefix() / "share" / "skewed_imu_fdi" / "config" / "scenarios" / SCENARIO
     params = load_parameter_file(src)
     params.update(rate_hz=float(rate), duration=float(duration), compensation=compensation,
-                  fault_starts=[round(duration / 3.0, 3)])
+                  fault_starts=[round(duration / 3.0, 3)], executor=executor)
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
     return path
 
@@ -165,11 +171,13 @@ def percentiles(x: np.ndarray) -> dict[str, float]:
             "count": int(x.size)}
 
 
-def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str, Any]:
+def run(duration: float, rate: float, compensation: str, echo: bool,
+        executor: str = "events") -> dict[str, Any]:
     env = ros_env()
     log = print if echo else None
     with tempfile.TemporaryDirectory(prefix="bench_node.") as tmp:
-        params = write_params(Path(tmp) / "params.yaml", rate, duration, compensation)
+        params = write_params(Path(tmp) / "params.yaml", rate, duration, compensation,
+                              executor)
         events = Path(tmp) / "events.json"
         epochs = int(round(rate * duration))
         watcher = Watcher(epochs)
@@ -206,7 +214,9 @@ def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str
     lat, late = watcher.latencies(), watcher.latencies(skip_s=5.0)
     out = {
         "command": " ".join([f"python -m skewed_imu_fdi.cli.{PROG}", "--duration", f"{duration:g}",
-                             "--rate", f"{rate:g}", "--compensation", compensation]),
+                             "--rate", f"{rate:g}", "--compensation", compensation]
+                            + ([] if executor == "events" else ["--executor", executor])),
+        "executor": executor,
         "rate_hz": rate,
         "duration_s": duration,
         "compensation": compensation,
@@ -220,6 +230,8 @@ def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str
         "lost_fdi_imu": (summary["published_rates"] - watcher.out_count
                          if "published_rates" in summary else None),
         "events": [(e["kind"], e["sensors"]) for e in summary["events"]],
+        "latency_stamp_to_publish": summary["latency"]["stamp_to_publish"],
+        "latency_take_to_publish": summary["latency"]["take_to_publish"],
         "latency_stamp_to_fdi_imu": percentiles(lat["out"]),
         "latency_stamp_to_rates": percentiles(lat["rates"]),
         "latency_rates_to_fdi_imu": percentiles(lat["fdi"]),
@@ -234,7 +246,7 @@ def run(duration: float, rate: float, compensation: str, echo: bool) -> dict[str
 
 
 def _lat_text(p: dict[str, float]) -> str:
-    if not p:
+    if not p.get("count"):
         return "none measured"
     return (f"p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, max {p['max_ms']:.3f} ms "
             f"({p['count']} messages)")
@@ -244,14 +256,19 @@ def format_report(r: dict[str, Any]) -> str:
     lines = [
         f"command: {r['command']}",
         f"fdi_node fed at {r['rate_hz']:g} Hz, n = {r['sensors']}, compensation "
-        f"{r['compensation']}, {r['duration_s']:g} s ({r['cpus']} CPUs, load average "
+        f"{r['compensation']}, executor {r['executor']}, {r['duration_s']:g} s "
+        f"({r['cpus']} CPUs, load average "
         f"{r['load_average_1min']:.2f} at the end)",
         f"  epochs published {r['published']}, taken by fdi_node {r['taken_by_fdi_node']}: "
         f"lost {r['lost_to_fdi_node']}; rejected {sum(r['rejected'].values())}",
         f"  fdi/imu published {r['fdi_imu_published']}, received {r['fdi_imu_received']}: "
         f"lost {r['lost_fdi_imu']}",
         "  events: " + ("; ".join(f"{k} {','.join(s)}" for k, s in r["events"]) or "none"),
-        "  latency stamp -> fdi/imu arrival: " + _lat_text(r["latency_stamp_to_fdi_imu"]),
+        "  latency stamp -> fdi/imu publication (fdi_node's own account): "
+        + _lat_text(r["latency_stamp_to_publish"]),
+        "    fdi_node's processing, take -> publication: "
+        + _lat_text(r["latency_take_to_publish"]),
+        "  at this observer, stamp -> fdi/imu arrival: " + _lat_text(r["latency_stamp_to_fdi_imu"]),
         "    after the first 5 s (compensation calibrating): "
         + _lat_text(r["latency_stamp_to_fdi_imu_after_5s"]),
         "    input alone, stamp -> imu_array/rates arrival: "
@@ -271,13 +288,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of input (60)")
     ap.add_argument("--rate", type=float, default=1000.0, help="input rate, Hz (1000)")
     ap.add_argument("--compensation", choices=("on", "off"), default="on")
+    ap.add_argument("--executor", choices=EXECUTORS, default="events",
+                    help="fdi_node's executor parameter (events)")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     ap.add_argument("-v", "--verbose", action="store_true", help="echo the nodes' logs")
     args = ap.parse_args(argv)
     duration = args.duration_arg or args.duration
     try:
         with private_domain():
-            report = run(duration, args.rate, args.compensation, args.verbose)
+            report = run(duration, args.rate, args.compensation, args.verbose, args.executor)
     except (LiveError, OSError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 1

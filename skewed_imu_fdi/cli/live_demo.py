@@ -401,6 +401,11 @@ def format_summary(run: LiveRun, s: Summary) -> str:
                  f"{run.events['samples']} taken by fdi_node ({lost} lost on the way to the bag, "
                  f"{run.published - run.events['samples']} to fdi_node), "
                  f"{sum(s.rejected.values())} rejected")
+    lat = run.events.get("latency", {}).get("stamp_to_publish", {})
+    if lat.get("count"):
+        lines.append(f"fdi/imu latency from the input's stamp: p50 {lat['p50_ms']:.2f} ms, "
+                     f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.1f} ms "
+                     f"({lat['count']} messages)")
     lines.append("events of fdi_node (t from the first epoch; delay after the fault start):")
     for ev in s.events:
         delay = "" if fault_t is None else f"  ({ev['stamp'] - fault_t:+.3f} s)"

@@ -31,14 +31,15 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from ..bagio import JointStateDecoder
+from ..bagio import JointStateDecoder, diagnostic_array
 from ..cli.replay import write_json
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import MODES
 from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC, FdiOutputs
-from ..reporting import event_text
+from ..latency import LatencyMeter
+from ..reporting import OK, event_text
 from ..scenario import SCENARIO_PARAMETERS
 from .common import cdr, imu_cdr, run_node
 from .params import declare, unknown_overrides
@@ -46,6 +47,7 @@ from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
 
 NODE_NAME = "fdi_node"
 _NONE: frozenset[int] = frozenset()
+LATENCY_PERIOD = 1.0  # s of wall time between latency statuses
 DRAIN_MAX = 100  # queued epochs taken per callback beyond its own (timers run in between)
 
 
@@ -73,9 +75,11 @@ def rates_qos(depth: int) -> QoSProfile:
 
 
 class _Publishers:
-    """FdiOutputs' sink: serializes the package's messages and publishes the bytes."""
+    """FdiOutputs' sink: serializes the package's messages and publishes the bytes, and
+    times every fdi/imu from its stamp (`stamp_latency`, when the stamps are wall-clock
+    time) and from when the node took its input (`take_latency`, set in `taken_ns`)."""
 
-    def __init__(self, node: Node, statistics: bool) -> None:
+    def __init__(self, node: Node, statistics: bool, wall_stamps: bool) -> None:
         self.imu = node.create_publisher(
             Imu, IMU_TOPIC, 100,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
@@ -86,6 +90,10 @@ class _Publishers:
                 DiagnosticArray, STATISTICS_TOPIC, 100)
         self.rates_published = 0
         self.diagnostics_published = 0
+        self.wall_stamps = wall_stamps
+        self.taken_ns = 0
+        self.stamp_latency = LatencyMeter()
+        self.take_latency = LatencyMeter()
 
     def _publisher(self, topic: str) -> Any:
         try:
@@ -107,7 +115,11 @@ class _Publishers:
         self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
     ) -> None:
         self.imu.publish(imu_cdr(stamp_ns, frame_id, rate, cov))
+        now = time.time_ns()
         self.rates_published += 1
+        if self.wall_stamps:
+            self.stamp_latency.add_ns(now - stamp_ns)
+        self.take_latency.add_ns(now - self.taken_ns)
 
 
 class FdiNode(Node):
@@ -134,7 +146,12 @@ class FdiNode(Node):
         self.events_file = str(node_values["events_file"])
         self.executor_kind = str(node_values["executor"])  # read by run_node
         statistics = str(node_values["statistics"])
-        self.sink = _Publishers(self, statistics != "off")
+        # stamps compare with the system clock unless the node runs on /clock
+        sim_time = self.has_parameter("use_sim_time") and bool(
+            self.get_parameter("use_sim_time").value)
+        self.sink = _Publishers(self, statistics != "off", wall_stamps=not sim_time)
+        self.latency = {"stamp_to_publish": LatencyMeter(), "take_to_publish": LatencyMeter()}
+        self._last_latency = time.monotonic()
         self.outputs = FdiOutputs(
             self.engine, self.get_name(), self.sink, self.diagnostics_rate, statistics
         )
@@ -206,6 +223,7 @@ class FdiNode(Node):
         return stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.velocity
 
     def _epoch(self, data: bytes) -> None:
+        self.sink.taken_ns = time.time_ns()
         stamp_ns, names, velocities = self._decode(data)
         now = time.monotonic()
         self.received += 1
@@ -263,8 +281,11 @@ class FdiNode(Node):
 
     def _on_tick(self) -> None:
         """Diagnostics from wall time when the input is silent (so STALE shows), at most
-        `diagnostics_rate` a second."""
+        `diagnostics_rate` a second; the latency status every LATENCY_PERIOD."""
         now = time.monotonic()
+        if now - self._last_latency >= LATENCY_PERIOD:
+            self._publish_latency(now - self._last_latency)
+            self._last_latency = now
         if now - self._last_diag < 1.2 / self.diagnostics_rate:
             return
         since = now - (self._last_msg if self._last_msg is not None else self._started)
@@ -276,6 +297,51 @@ class FdiNode(Node):
             self.get_clock().now().nanoseconds, stale=self._stale(now), input_problem=problem
         )
         self._last_diag = now
+
+    def _take_recent(self) -> tuple[LatencyMeter, LatencyMeter]:
+        """The meters of the epochs since the last call (added to the totals)."""
+        sink = self.sink
+        stamp, take = sink.stamp_latency, sink.take_latency
+        sink.stamp_latency, sink.take_latency = LatencyMeter(), LatencyMeter()
+        self.latency["stamp_to_publish"].merge(stamp)
+        self.latency["take_to_publish"].merge(take)
+        return stamp, take
+
+    def _publish_latency(self, period: float) -> None:
+        """One DiagnosticArray on /diagnostics with the status 'NODE: latency': how late the
+        fdi/imu messages of the last period went out, from their stamps and from the
+        node's taking of the input, and the same since the start (a separate message, so
+        the stamp-scheduled diagnostics stay those that replay writes)."""
+        stamp, take = self._take_recent()
+        total = self.latency["stamp_to_publish"]
+
+        def ms(x: float) -> str:
+            return f"{1e3 * x:.3f}"
+
+        values: list[tuple[str, str]] = [("fdi/imu published", str(take.count)),
+                                         ("period (s)", f"{period:.2f}")]
+        for label, meter in (("stamp to publish", stamp), ("take to publish", take)):
+            if meter.count:
+                values += [(f"{label} p50 (ms)", ms(meter.percentile(50.0))),
+                           (f"{label} p99 (ms)", ms(meter.percentile(99.0))),
+                           (f"{label} max (ms)", ms(meter.max_s))]
+        if total.count:
+            values += [("since start: fdi/imu published", str(total.count)),
+                       ("since start: stamp to publish p99 (ms)", ms(total.percentile(99.0))),
+                       ("since start: stamp to publish max (ms)", ms(total.max_s)),
+                       ("stamps ahead of this clock", str(total.ahead))]
+        if not take.count:
+            message = f"no fdi/imu in the last {period:.1f} s"
+        elif stamp.count:
+            message = (f"stamp to fdi/imu p99 {ms(stamp.percentile(99.0))} ms over the last "
+                       f"{period:.1f} s")
+        else:
+            message = (f"take to fdi/imu p99 {ms(take.percentile(99.0))} ms over the last "
+                       f"{period:.1f} s (stamps are /clock time)")
+        name = f"{self.get_name()}: latency"
+        now_ns = self.get_clock().now().nanoseconds
+        self.sink.write(DIAGNOSTICS_TOPIC, now_ns, diagnostic_array(
+            now_ns, [(OK, name, message, self.config.frame_id, values)]))
 
     def _on_change(self, name: str, value: Any) -> None:
         """Run-time changes of the writable parameters (validated before this is called)."""
@@ -296,11 +362,20 @@ class FdiNode(Node):
     def summary(self) -> dict[str, Any]:
         """The events JSON (replay --events' format) plus the messages received and the rates
         published."""
+        self._take_recent()
         return {**self.engine.summary(), "received": self.received,
-                "published_rates": self.sink.rates_published}
+                "published_rates": self.sink.rates_published,
+                "latency": {k: m.summary() for k, m in self.latency.items()}}
 
     def finish(self) -> None:
-        """Write the events file, if one is set (called once, at shutdown)."""
+        """Log the latency since the start; write the events file, if one is set (called
+        once, at shutdown)."""
+        self._take_recent()
+        if self.sink.rates_published:
+            self.get_logger().info(
+                f"{self.sink.rates_published} fdi/imu published; latency from the stamp: "
+                f"{self.latency['stamp_to_publish'].text()}; from taking the input: "
+                f"{self.latency['take_to_publish'].text()}")
         if not self.events_file:
             return
         path = Path(self.events_file)

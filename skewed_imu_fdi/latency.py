@@ -1,0 +1,87 @@
+"""Latency histograms for fdi_node's own account of how late its rates are (pure Python).
+
+fdi_node times every ``fdi/imu`` it publishes twice: from the input's ``header.stamp`` (the
+sample time, when the driver stamps with the same clock; this includes the driver's and the
+transport's delay) and from the moment the node took the message (its own processing). A
+histogram with logarithmic bins keeps the percentiles of millions of epochs in a fixed,
+small memory, at a cost of about a microsecond per epoch.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+LO_S = 1e-6  # first bin edge, s: smaller latencies count in the first bin
+HI_S = 100.0  # last bin edge, s: larger ones count in the last bin
+PER_DECADE = 50  # bins per decade: 4.7 % wide, so a percentile is within 2.4 % of the truth
+
+
+@dataclass
+class LatencyMeter:
+    """Counts of latencies in log-spaced bins, with their count, maximum and the number of
+    negative ones (a stamp ahead of this clock: the two clocks disagree)."""
+
+    counts: list[int] = field(
+        default_factory=lambda: [0] * (round(math.log10(HI_S / LO_S) * PER_DECADE) + 1))
+    count: int = 0
+    max_s: float = 0.0
+    ahead: int = 0
+
+    def add(self, seconds: float) -> None:
+        """Count one latency (s)."""
+        self.count += 1
+        if seconds > self.max_s:
+            self.max_s = seconds
+        if seconds <= LO_S:
+            if seconds < 0.0:
+                self.ahead += 1
+            self.counts[0] += 1
+            return
+        i = int(math.log10(seconds / LO_S) * PER_DECADE) + 1
+        self.counts[min(i, len(self.counts) - 1)] += 1
+
+    def add_ns(self, nanoseconds: int) -> None:
+        self.add(nanoseconds * 1e-9)
+
+    def percentile(self, q: float) -> float:
+        """The q-th percentile (0 < q <= 100), s: the geometric centre of its bin (the bin
+        [0, LO_S] counts as LO_S, the last one, up to infinity, as the largest latency seen),
+        never above the largest latency seen; NaN if empty."""
+        if not self.count:
+            return math.nan
+        rank = q / 100.0 * self.count
+        seen = 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if c and seen >= rank:
+                if i == 0:
+                    return min(LO_S, max(self.max_s, 0.0))
+                if i == len(self.counts) - 1:
+                    return self.max_s
+                centre = LO_S * 10.0 ** ((i - 0.5) / PER_DECADE)
+                return min(centre, self.max_s)
+        return self.max_s
+
+    def merge(self, other: LatencyMeter) -> None:
+        """Add another meter's counts to this one."""
+        self.counts = [a + b for a, b in zip(self.counts, other.counts, strict=True)]
+        self.count += other.count
+        self.max_s = max(self.max_s, other.max_s)
+        self.ahead += other.ahead
+
+    def summary(self) -> dict[str, float | int]:
+        """count, p50_ms, p99_ms, max_ms (and ahead, the negative ones), for JSON."""
+        if not self.count:
+            return {"count": 0}
+        return {"count": self.count, "p50_ms": 1e3 * self.percentile(50.0),
+                "p99_ms": 1e3 * self.percentile(99.0), "max_ms": 1e3 * self.max_s,
+                "ahead": self.ahead}
+
+    def text(self) -> str:
+        """'p50 0.41 ms, p99 0.93 ms, max 2.1 ms (1000 epochs)', or 'none'."""
+        if not self.count:
+            return "none"
+        return (f"p50 {1e3 * self.percentile(50.0):.3g} ms, p99 "
+                f"{1e3 * self.percentile(99.0):.3g} ms, max {1e3 * self.max_s:.3g} ms "
+                f"({self.count} epochs)")

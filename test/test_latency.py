@@ -1,0 +1,65 @@
+"""LatencyMeter: percentiles from log-spaced bins, within half a bin of the exact ones."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skewed_imu_fdi.latency import HI_S, LO_S, PER_DECADE, LatencyMeter
+
+HALF_BIN = 10.0 ** (0.5 / PER_DECADE)  # a percentile is within this factor of the truth
+
+
+def meter_of(x: np.ndarray) -> LatencyMeter:
+    m = LatencyMeter()
+    for v in x:
+        m.add(float(v))
+    return m
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_percentiles_are_within_half_a_bin(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = rng.lognormal(mean=math.log(4e-4), sigma=0.8, size=20000)  # around 0.4 ms
+    m = meter_of(x)
+    assert m.count == x.size and m.max_s == x.max() and m.ahead == 0
+    for q in (1.0, 50.0, 90.0, 99.0, 99.9):
+        exact = np.percentile(x, q, method="inverted_cdf")
+        got = m.percentile(q)
+        assert exact / HALF_BIN <= got <= exact * HALF_BIN, (q, exact, got)
+    assert m.percentile(100.0) <= m.max_s
+
+
+def test_empty_meter() -> None:
+    m = LatencyMeter()
+    assert math.isnan(m.percentile(50.0))
+    assert m.summary() == {"count": 0} and m.text() == "none"
+
+
+def test_out_of_range_and_negative_latencies() -> None:
+    m = meter_of(np.array([-2e-3, 0.0, 1e-9, 5e3]))
+    assert m.ahead == 1 and m.count == 4
+    assert m.counts[0] == 3 and m.counts[-1] == 1  # clipped into the end bins
+    assert m.percentile(50.0) == LO_S  # the first bin, [0, LO_S], counts as LO_S
+    assert m.percentile(100.0) == 5e3  # the last bin, open-ended: the largest value
+    assert meter_of(np.array([-1.0])).percentile(50.0) == 0.0  # never above the maximum
+
+
+def test_merge_equals_one_meter_of_everything() -> None:
+    rng = np.random.default_rng(2)
+    a, b = rng.exponential(1e-3, 500), rng.exponential(5e-3, 700)
+    m = meter_of(a)
+    m.merge(meter_of(b))
+    ref = meter_of(np.concatenate([a, b]))
+    assert m == ref
+
+
+def test_summary_is_in_milliseconds() -> None:
+    m = meter_of(np.full(10, 2e-3))
+    s = m.summary()
+    assert s["count"] == 10 and s["ahead"] == 0
+    assert s["p50_ms"] == pytest.approx(2.0, rel=HALF_BIN - 1) and s["max_ms"] == 2.0
+    assert "p99 2 ms" in m.text() and "(10 epochs)" in m.text()
+    assert LO_S < 2e-3 < HI_S
