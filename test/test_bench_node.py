@@ -25,6 +25,7 @@ def test_bench_node_reports_loss_latency_and_cpu(ros_domain_id: int, tmp_path: P
     assert lat["count"] == r["fdi_imu_received"] and 0 < lat["p50_ms"] <= lat["p99_ms"]
     own, take = r["latency_stamp_to_publish"], r["latency_take_to_publish"]
     assert own["count"] == take["count"] == r["fdi_imu_published"]
+    assert r["latency_stamp_to_take"]["count"] == r["taken_by_fdi_node"]
     # the node's take of an epoch comes after its stamp, and its publication before the
     # observer's arrival: percentiles in that order (half a histogram bin of slack)
     assert 0 < take["p50_ms"] <= own["p50_ms"] <= 1.05 * lat["p50_ms"]

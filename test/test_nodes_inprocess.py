@@ -18,8 +18,8 @@ from sensor_msgs.msg import JointState
 from helpers import geometry_params
 from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.geometry import dodecahedron6
-from skewed_imu_fdi.nodes.common import make_executor
-from skewed_imu_fdi.nodes.fdi_node import FdiNode
+from skewed_imu_fdi.nodes.common import make_executor, settle_garbage
+from skewed_imu_fdi.nodes.fdi_node import FdiNode, warm_up
 from skewed_imu_fdi.nodes.simulator_node import SimulatorNode
 from skewed_imu_fdi.nodes.specs import EXECUTORS
 
@@ -420,3 +420,30 @@ def test_rates_subscription_qos_is_best_effort_unless_overridden(ros_domain_id: 
         fdi.destroy_node()
     assert qos.reliability == ReliabilityPolicy.BEST_EFFORT and qos.depth == 321
     assert overridden.reliability == ReliabilityPolicy.RELIABLE
+
+
+def test_warm_up_runs_a_throwaway_engine_and_leaves_the_node_s_alone(
+    ros_domain_id: int,
+) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=overrides(DOUBLE_FAULT, "fdi_node",
+                                                                 compensation="on"))
+        try:
+            assert fdi.engine.sample == -1 and fdi.engine.events == []
+            assert fdi.sink.rates_published == 0 and fdi.sink.diagnostics_published == 0
+            spare = warm_up(fdi.config, "fdi_node", "diagnostics")
+        finally:
+            fdi.destroy_node()
+    # exact readings, through the filter's update epochs: every epoch accepted, no alarm
+    assert spare is not fdi.engine and spare.filter is not None
+    assert spare.sample == 2 * fdi.config.compensation_period and spare.events == []
+
+
+def test_settle_garbage_freezes_what_start_up_left() -> None:
+    import gc
+
+    try:
+        settle_garbage()
+        assert gc.get_freeze_count() > 0
+    finally:
+        gc.unfreeze()

@@ -26,6 +26,8 @@ def test_soak_reports_memory_loss_and_latency(ros_domain_id: int, tmp_path: Path
     assert len(r["rss_samples"]) >= 3 and r["rss_samples"][-1][1] == r["rss_end_kib"]
     lat = r["latency_stamp_to_fdi_imu"]
     assert lat["count"] == r["fdi_imu_received"] and 0 < lat["p50_ms"] <= lat["p99_ms"]
+    own = r["latency_stamp_to_publish"]
+    assert own["count"] == r["fdi_imu_published"] and 0 < own["p50_ms"] <= own["p99_ms"]
 
 
 def test_soak_rejects_bad_options() -> None:

@@ -65,9 +65,10 @@ def cpu_seconds(pid: int) -> float:
 
 
 class Watcher:
-    """Times the arrival of imu_array/rates and fdi/imu (raw: only the stamp is decoded)."""
+    """Times the arrival of fdi/imu (raw: only the stamp is decoded), and of imu_array/rates
+    too if asked (a second subscriber on the input costs the CPU the nodes share)."""
 
-    def __init__(self, expected: int) -> None:
+    def __init__(self, expected: int, rates: bool = False) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -75,7 +76,7 @@ class Watcher:
 
         n = expected + 16
         # (stamp, arrival) in ns of every message, both from the system clock
-        self.rates = np.zeros((n, 2), dtype=np.int64)
+        self.rates = np.zeros((n if rates else 0, 2), dtype=np.int64)
         self.out = np.zeros((n, 2), dtype=np.int64)
         self.rates_count = 0
         self.out_count = 0
@@ -83,14 +84,15 @@ class Watcher:
         rclpy.init(context=self._ctx)
         self._node = rclpy.create_node("bench_node_watcher", context=self._ctx)
         deep = 100000
-        self._node.create_subscription(
-            JointState, "imu_array/rates", self._on_rates,
-            QoSProfile(depth=deep, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+        if rates:
+            self._node.create_subscription(
+                JointState, "imu_array/rates", self._on_rates,
+                QoSProfile(depth=deep, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
         self._node.create_subscription(
             Imu, "fdi/imu", self._on_out,
             QoSProfile(depth=deep, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-        # the EventsExecutor: the observer takes less of the two cores it shares with the
-        # nodes it measures
+        # the EventsExecutor: the observer takes less of the cores it shares with the nodes
+        # it measures
         self._executor = make_executor("events", self._ctx)
         self._executor.add_node(self._node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
@@ -126,25 +128,16 @@ class Watcher:
         """Stamp to fdi/imu arrival of every message received, s."""
         return self.latencies()["out"]
 
-    @property
-    def rates_lat(self) -> np.ndarray:
-        """Stamp to imu_array/rates arrival of every message received, s."""
-        return self.latencies()["rates"]
-
     def latencies(self, skip_s: float = 0.0) -> dict[str, np.ndarray]:
-        """Seconds: stamp to fdi/imu arrival, stamp to rates arrival, and rates arrival to
-        fdi/imu arrival of the same epoch (fdi_node's share); epochs in the first `skip_s`
-        seconds of stamps left out."""
-        rates = self.rates[: min(self.rates_count, self.rates.shape[0])]
+        """Seconds: stamp to fdi/imu arrival ("out") and, if watched, stamp to rates arrival
+        ("rates"); messages with stamps in the first `skip_s` seconds left out."""
         out = self.out[: min(self.out_count, self.out.shape[0])]
-        if not len(rates) or not len(out):
-            return {"out": np.zeros(0), "rates": np.zeros(0), "fdi": np.zeros(0)}
-        t0 = rates[:, 0].min() + int(skip_s * 1e9)
-        rates, out = rates[rates[:, 0] >= t0], out[out[:, 0] >= t0]
-        _, i, j = np.intersect1d(rates[:, 0], out[:, 0], return_indices=True)
-        return {"out": (out[:, 1] - out[:, 0]) / 1e9,
-                "rates": (rates[:, 1] - rates[:, 0]) / 1e9,
-                "fdi": (out[j, 1] - rates[i, 1]) / 1e9}
+        rates = self.rates[: min(self.rates_count, self.rates.shape[0])]
+        if not len(out):
+            return {"out": np.zeros(0), "rates": np.zeros(0)}
+        t0 = out[:, 0].min() + int(skip_s * 1e9)
+        out, rates = out[out[:, 0] >= t0], rates[rates[:, 0] >= t0]
+        return {"out": (out[:, 1] - out[:, 0]) / 1e9, "rates": (rates[:, 1] - rates[:, 0]) / 1e9}
 
     def close(self) -> None:
         self._ctx.try_shutdown()
@@ -232,9 +225,8 @@ def run(duration: float, rate: float, compensation: str, echo: bool,
         "events": [(e["kind"], e["sensors"]) for e in summary["events"]],
         "latency_stamp_to_publish": summary["latency"]["stamp_to_publish"],
         "latency_take_to_publish": summary["latency"]["take_to_publish"],
+        "latency_stamp_to_take": summary["latency"]["stamp_to_take"],
         "latency_stamp_to_fdi_imu": percentiles(lat["out"]),
-        "latency_stamp_to_rates": percentiles(lat["rates"]),
-        "latency_rates_to_fdi_imu": percentiles(lat["fdi"]),
         "latency_stamp_to_fdi_imu_after_5s": percentiles(late["out"]),
         "simulator_worst_lateness_ms": float(m.group(4)),
         "fdi_node_cpu_share": (cpu1 - cpu0) / wall,
@@ -266,15 +258,12 @@ def format_report(r: dict[str, Any]) -> str:
         "  events: " + ("; ".join(f"{k} {','.join(s)}" for k, s in r["events"]) or "none"),
         "  latency stamp -> fdi/imu publication (fdi_node's own account): "
         + _lat_text(r["latency_stamp_to_publish"]),
+        "    the input's share, stamp -> fdi_node's take: " + _lat_text(r["latency_stamp_to_take"]),
         "    fdi_node's processing, take -> publication: "
         + _lat_text(r["latency_take_to_publish"]),
         "  at this observer, stamp -> fdi/imu arrival: " + _lat_text(r["latency_stamp_to_fdi_imu"]),
         "    after the first 5 s (compensation calibrating): "
         + _lat_text(r["latency_stamp_to_fdi_imu_after_5s"]),
-        "    input alone, stamp -> imu_array/rates arrival: "
-        + _lat_text(r["latency_stamp_to_rates"]),
-        "    fdi_node's share, rates arrival -> fdi/imu arrival: "
-        + _lat_text(r["latency_rates_to_fdi_imu"]),
         f"  CPU: fdi_node {100 * r['fdi_node_cpu_share']:.1f} % of one core "
         f"(simulator_node {100 * r['simulator_node_cpu_share']:.1f} %); simulator at worst "
         f"{r['simulator_worst_lateness_ms']:.1f} ms behind its schedule",

@@ -125,8 +125,8 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
         "lost_fdi_imu": (summary["published_rates"] - watcher.out_count
                          if "published_rates" in summary else None),
         "events": [(e["kind"], e["sensors"]) for e in summary["events"]],
+        "latency_stamp_to_publish": summary["latency"]["stamp_to_publish"],
         "latency_stamp_to_fdi_imu": percentiles(watcher.out_lat),
-        "latency_stamp_to_rates": percentiles(watcher.rates_lat),
         "simulator_worst_lateness_ms": float(m.group(4)),
         "publishing_s": t1 - t0,
         "fdi_node_cpu_share": (cpu1 - cpu0) / (t1 - t0),
@@ -155,9 +155,15 @@ def format_report(r: dict[str, Any]) -> str:
         "  events: " + ("; ".join(" ".join([k, *s[:1], *(f",{x}" for x in s[1:])]).replace(
             " ,", ",") for k, s in r["events"]) or "none"),
     ]
+    own = r["latency_stamp_to_publish"]
+    if own.get("count"):
+        lines.append(f"  latency stamp -> fdi/imu publication (fdi_node's own account): p50 "
+                     f"{own['p50_ms']:.3f} ms, p99 {own['p99_ms']:.3f} ms, max "
+                     f"{own['max_ms']:.3f} ms ({own['count']} messages)")
     if lo:
-        lines.append(f"  latency stamp -> fdi/imu arrival: p50 {lo['p50_ms']:.3f} ms, p99 "
-                     f"{lo['p99_ms']:.3f} ms, max {lo['max_ms']:.3f} ms ({lo['count']} messages)")
+        lines.append(f"  at an observer, stamp -> fdi/imu arrival: p50 {lo['p50_ms']:.3f} ms, "
+                     f"p99 {lo['p99_ms']:.3f} ms, max {lo['max_ms']:.3f} ms "
+                     f"({lo['count']} messages)")
     lines.append(f"  CPU: fdi_node {100 * r['fdi_node_cpu_share']:.1f} % of one core; simulator "
                  f"at worst {r['simulator_worst_lateness_ms']:.1f} ms behind its schedule")
     return "\n".join(lines)

@@ -10,6 +10,7 @@ writes.
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import re
 import signal
@@ -99,6 +100,21 @@ def shut_down_meanwhile(exc: BaseException) -> bool:
     )
 
 
+def settle_garbage() -> None:
+    """Collect, then freeze what start-up left (``gc.freeze``): later collections skip those
+    objects. Without it a full collection over rclpy's, numpy's and scipy's objects stops
+    a node for 40-60 ms, every few seconds at 1 kHz."""
+    gc.collect()
+    gc.freeze()
+
+
+def warm_up_serializers(*messages: Any) -> None:
+    """Serialize one message of each kind now: `rosbags` generates a type's serializer on
+    first use, which takes milliseconds, and that should not happen on a live epoch."""
+    for msg in messages:
+        cdr(msg)
+
+
 def make_executor(kind: str, context: Context | None = None) -> Executor:
     """The executor named by a node's ``executor`` parameter: ``events`` is rclpy's
     EventsExecutor (C++, rclpy >= 7.1.4 on Jazzy), ``single_threaded`` rclpy's
@@ -140,6 +156,7 @@ def run_node(
     status = 0
     try:
         node = factory()
+        settle_garbage()
         executor = make_executor(getattr(node, "executor_kind", "single_threaded"))
         executor.add_node(node)
         # the EventsExecutor's spin_once(None) may not return on shutdown: poll at 10 Hz

@@ -37,11 +37,17 @@ from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import MODES
-from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC, FdiOutputs
+from ..fdi_outputs import (
+    DIAGNOSTICS_TOPIC,
+    IMU_TOPIC,
+    STATISTICS_TOPIC,
+    FdiOutputs,
+    diagnostics_message,
+)
 from ..latency import LatencyMeter
 from ..reporting import OK, event_text
 from ..scenario import SCENARIO_PARAMETERS
-from .common import cdr, imu_cdr, run_node
+from .common import cdr, imu_cdr, run_node, warm_up_serializers
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
 
@@ -94,6 +100,7 @@ class _Publishers:
         self.taken_ns = 0
         self.stamp_latency = LatencyMeter()
         self.take_latency = LatencyMeter()
+        self.input_latency = LatencyMeter()  # stamp to take, every epoch taken
 
     def _publisher(self, topic: str) -> Any:
         try:
@@ -120,6 +127,37 @@ class _Publishers:
         if self.wall_stamps:
             self.stamp_latency.add_ns(now - stamp_ns)
         self.take_latency.add_ns(now - self.taken_ns)
+
+
+class _Nowhere:
+    """A sink that drops everything (for the warm-up)."""
+
+    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        cdr(msg)
+
+    def write_raw(self, topic: str, stamp_ns: int, data: bytes) -> None:
+        pass
+
+    def write_imu(
+        self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
+    ) -> None:
+        imu_cdr(stamp_ns, frame_id, rate, cov)
+
+
+def warm_up(config: FdiConfig, node_name: str, statistics: str) -> FdiEngine:
+    """Run a throwaway engine and its outputs (into nothing) over a few exact epochs, with a
+    filter update and a diagnostics message among them: the first call of many numpy,
+    scipy and LAPACK paths costs milliseconds (20 ms for the first compensated epoch),
+    which a live node pays here instead of on its first epochs. Returns the throwaway
+    engine."""
+    engine = FdiEngine(config)
+    outputs = FdiOutputs(engine, node_name, _Nowhere(), 10.0, statistics)
+    H = config.geometry.H
+    w = np.array([0.01, -0.02, 0.03])
+    for j in range(2 * config.compensation_period + 1):
+        res = engine.step_array(1 + j * 1_000_000, H @ (w * (1.0 + 0.01 * j)))
+        outputs.epoch(res)
+    return engine
 
 
 class FdiNode(Node):
@@ -150,11 +188,15 @@ class FdiNode(Node):
         sim_time = self.has_parameter("use_sim_time") and bool(
             self.get_parameter("use_sim_time").value)
         self.sink = _Publishers(self, statistics != "off", wall_stamps=not sim_time)
-        self.latency = {"stamp_to_publish": LatencyMeter(), "take_to_publish": LatencyMeter()}
+        self.latency = {"stamp_to_publish": LatencyMeter(), "take_to_publish": LatencyMeter(),
+                        "stamp_to_take": LatencyMeter()}
         self._last_latency = time.monotonic()
         self.outputs = FdiOutputs(
             self.engine, self.get_name(), self.sink, self.diagnostics_rate, statistics
         )
+        # the first /diagnostics (at the first event, say) should not wait for rosbags
+        warm_up_serializers(diagnostics_message(self.engine, self.get_name(), 1))
+        warm_up(self.config, self.get_name(), statistics)
         self.received = 0
         self._decoder = JointStateDecoder()
         self._kinds_logged: set[str] = set()
@@ -223,8 +265,11 @@ class FdiNode(Node):
         return stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.velocity
 
     def _epoch(self, data: bytes) -> None:
-        self.sink.taken_ns = time.time_ns()
+        sink = self.sink
+        sink.taken_ns = time.time_ns()
         stamp_ns, names, velocities = self._decode(data)
+        if sink.wall_stamps:
+            sink.input_latency.add_ns(sink.taken_ns - stamp_ns)
         now = time.monotonic()
         self.received += 1
         self._last_msg = now
@@ -298,21 +343,23 @@ class FdiNode(Node):
         )
         self._last_diag = now
 
-    def _take_recent(self) -> tuple[LatencyMeter, LatencyMeter]:
-        """The meters of the epochs since the last call (added to the totals)."""
+    def _take_recent(self) -> tuple[LatencyMeter, LatencyMeter, LatencyMeter]:
+        """The meters of the epochs since the last call (stamp to publish, take to publish,
+        stamp to take), added to the totals."""
         sink = self.sink
-        stamp, take = sink.stamp_latency, sink.take_latency
-        sink.stamp_latency, sink.take_latency = LatencyMeter(), LatencyMeter()
-        self.latency["stamp_to_publish"].merge(stamp)
-        self.latency["take_to_publish"].merge(take)
-        return stamp, take
+        recent = sink.stamp_latency, sink.take_latency, sink.input_latency
+        sink.stamp_latency, sink.take_latency, sink.input_latency = (
+            LatencyMeter(), LatencyMeter(), LatencyMeter())
+        for total, meter in zip(self.latency.values(), recent, strict=True):
+            total.merge(meter)
+        return recent
 
     def _publish_latency(self, period: float) -> None:
         """One DiagnosticArray on /diagnostics with the status 'NODE: latency': how late the
         fdi/imu messages of the last period went out, from their stamps and from the
         node's taking of the input, and the same since the start (a separate message, so
         the stamp-scheduled diagnostics stay those that replay writes)."""
-        stamp, take = self._take_recent()
+        stamp, take, _ = self._take_recent()
         total = self.latency["stamp_to_publish"]
 
         def ms(x: float) -> str:

@@ -38,7 +38,7 @@ from ..cli.simulate import (
 )
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..scenario import SCENARIO_PARAMETERS, Scenario
-from .common import cdr, imu_cdr, params_file_dir, run_node
+from .common import cdr, imu_cdr, params_file_dir, run_node, warm_up_serializers
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETERS
 
@@ -80,6 +80,12 @@ class SimulatorNode(Node):
         self.truth_pub = self.create_publisher(Imu, TRUTH_TOPIC, qos)
         self.faults_pub = self.create_publisher(DiagnosticArray, FAULTS_TOPIC, 10)
 
+        t = self.sim.t[0] if len(self.sim.t) else 0.0
+        warm_up_serializers(
+            joint_state(1, self.scenario.frame_id, list(self.scenario.geometry.sensor_ids),
+                        self.sim.readings[0] if len(self.sim.t) else np.zeros(0)),
+            diagnostic_array(1, fault_statuses(self.scenario, t)))
+        imu_cdr(1, self.scenario.frame_id, np.zeros(3), np.zeros(9))
         self.published = 0
         self.max_late = 0.0
         self.start_ns: int | None = None
