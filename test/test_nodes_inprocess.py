@@ -32,7 +32,8 @@ ISOLATION_BOUND = 0.5  # s after the fault starts
 def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: str) -> None:
     with isolated_context(ros_domain_id) as ctx:
         fdi = FdiNode(context=ctx, parameter_overrides=overrides(DOUBLE_FAULT, "fdi_node",
-                                                                 executor=kind))
+                                                                 executor=kind,
+                                                                 latency_status=True))
         observer = Observer(ctx)
         sim = SimulatorNode(
             context=ctx,

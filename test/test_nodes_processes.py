@@ -22,6 +22,7 @@ from ros_helpers import SCENARIOS, Observer, isolated_context, spin_until
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import Imu, JointState
 
+from skewed_imu_fdi.bagio import read_messages
 from skewed_imu_fdi.cli.live_demo import Child, executable, ros_env, run_live, summarize
 from skewed_imu_fdi.cli.simulate import load_scenario
 from skewed_imu_fdi.nodes.record import offered_qos_yaml, subscription_qos
@@ -102,6 +103,13 @@ def test_live_run_is_recorded_and_replays_to_the_same_events(
     assert wire(out, "/fdi/imu") == wire(run.bag, "/fdi/imu")
     assert wire(out, "/fdi/statistics") == wire(run.bag, "/fdi/statistics")
     assert set(wire(out, "/diagnostics")) <= set(wire(run.bag, "/diagnostics"))
+    # by default (latency_status false) every /diagnostics array is the FDI's own: one
+    # status per sensor and the array's summary
+    names = [sorted(st.name for st in msg.status)
+             for _t, _l, msg in read_messages(run.bag, ["/diagnostics"])]
+    expected = sorted([f"fdi_node: {sid}" for sid in GEOMETRY["sensor_ids"]]
+                      + ["fdi_node: array"])
+    assert names and all(n == expected for n in names)
 
     s = summarize(run)
     assert s.replay_same and s.recorded == n

@@ -183,6 +183,7 @@ class FdiNode(Node):
         self.stale_timeout = float(node_values["stale_timeout"])
         self.events_file = str(node_values["events_file"])
         self.executor_kind = str(node_values["executor"])  # read by run_node
+        self.latency_status = bool(node_values["latency_status"])
         statistics = str(node_values["statistics"])
         # stamps compare with the system clock unless the node runs on /clock
         sim_time = self.has_parameter("use_sim_time") and bool(
@@ -328,7 +329,7 @@ class FdiNode(Node):
         """Diagnostics from wall time when the input is silent (so STALE shows), at most
         `diagnostics_rate` a second; the latency status every LATENCY_PERIOD."""
         now = time.monotonic()
-        if now - self._last_latency >= LATENCY_PERIOD:
+        if self.latency_status and now - self._last_latency >= LATENCY_PERIOD:
             self._publish_latency(now - self._last_latency)
             self._last_latency = now
         if now - self._last_diag < 1.2 / self.diagnostics_rate:
@@ -403,6 +404,9 @@ class FdiNode(Node):
             self.stale_timeout = float(value)
         elif name == "events_file":
             self.events_file = str(value)
+        elif name == "latency_status":
+            self.latency_status = bool(value)
+            self._last_latency = time.monotonic()
         self.get_logger().info(f"parameter {name} set to {value!r}")
 
     # --------------------------------------------------------------------------- shutdown

@@ -31,6 +31,11 @@ FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               "EventsExecutor, in C++: about half the CPU at 1 kHz) or 'single_threaded' "
               "(rclpy's SingleThreadedExecutor)",
               choices=EXECUTORS),
+    ParamSpec("latency_status", "bool", False,
+              "also publish, once a second, a DiagnosticArray on /diagnostics with one status "
+              "'NODE: latency': how late fdi/imu goes out, from the input's stamp and from the "
+              "node's taking of it (off: /diagnostics holds only the FDI's arrays)",
+              read_only=False),
     ParamSpec("events_file", "string", "",
               "write the events JSON (the format of replay --events) here on shutdown "
               "('' = do not)", read_only=False),
