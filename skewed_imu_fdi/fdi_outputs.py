@@ -217,7 +217,8 @@ class FdiOutputs:
     """Turns each :class:`StepResult` into the messages of ``fdi/imu``, ``/diagnostics`` and
     (unless `statistics` is ``"off"``) ``fdi/statistics``.
 
-    Call :meth:`epoch` for every result of the engine, in order: the statistics of an epoch
+    Call :meth:`epoch` for every result of the engine, in order (a step may defer its filter
+    update: this publishes the rate first, then completes it): the statistics of an epoch
     that isolates a sensor belong to the hypotheses before the exclusion, which this object
     remembers from the previous call.
     """
@@ -257,6 +258,9 @@ class FdiOutputs:
         """
         if res.rate is not None and res.rate_covariance is not None:
             self.rate(res.stamp_ns, res.rate, res.rate_covariance)
+        # the rate is out: now the filter update a deferred step left (engine.step_array's
+        # `defer`), before anything below reads the engine
+        self.engine.complete()
         bank, self._bank = self._bank, self.engine.bank
         mode = self.statistics_mode
         if mode == "every_epoch" and res.accepted:

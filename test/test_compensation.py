@@ -218,7 +218,9 @@ def test_calibration_is_reported() -> None:
     assert results[0].calibrating
     first = next(j for j, r in enumerate(results) if not r.calibrating)
     assert all(r.calibrating for r in results[:first])
-    assert engine.calibrated_at == (T0_NS + int(round(sim.t[first] * 1e9)), first)
+    # calibration ends with the filter update of epoch first - 1, whose own tests and
+    # rate came before that update: the epoch after it is the first calibrated one
+    assert engine.calibrated_at == (T0_NS + int(round(sim.t[first - 1] * 1e9)), first - 1)
     summary = engine.summary()
     assert summary["compensation"] and not summary["calibrating"]
     assert summary["calibrated"]["sample"] == engine.calibrated_at[1]
@@ -235,3 +237,30 @@ def test_isolation_statistics_use_chi_square_thresholds_with_compensation() -> N
     cfg = _config("dodecahedron6")
     engine = FdiEngine(cfg)
     assert engine.bank.thresholds[0] == pytest.approx(stats.chi2.isf(0.5e-8, 3))
+
+
+@pytest.mark.parametrize("explicit", [True, False])
+def test_a_deferred_filter_update_gives_the_same_results(explicit: bool) -> None:
+    """step_array(defer=True) leaves the update for complete() (fdi_node publishes the rate
+    first) or for the next step: every result, event and estimate is the same as without."""
+    cfg = _config("dodecahedron6")
+    _, sim, results = _run(cfg, seed=21, duration=4.0,
+                           faults=[Fault("gyro_3", "bias", 2.5, 40 * SIGMA)])
+    engine = FdiEngine(cfg)
+    for t, m, ref in zip(sim.t, sim.readings, results, strict=True):
+        res = engine.step_array(T0_NS + int(round(t * 1e9)), m, defer=True)
+        assert res.events == ref.events and res.calibrating == ref.calibrating
+        if ref.rate is None:
+            assert res.rate is None
+        else:
+            np.testing.assert_array_equal(res.rate, ref.rate)
+            np.testing.assert_array_equal(res.rate_covariance, ref.rate_covariance)
+        if explicit:
+            engine.complete()
+    engine.complete()
+    assert engine.excluded_ids == ["gyro_3"] and engine.calibrated_at is not None
+    ref_engine, _, _ = _run(cfg, seed=21, duration=4.0,
+                            faults=[Fault("gyro_3", "bias", 2.5, 40 * SIGMA)])
+    np.testing.assert_array_equal(engine.filter.x, ref_engine.filter.x)
+    np.testing.assert_array_equal(engine.filter.P, ref_engine.filter.P)
+    assert engine.summary() == ref_engine.summary()

@@ -285,6 +285,8 @@ class FdiEngine:
         self._last_recalibration = 0
         self._rate_cov_terms: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
+        # the filter update of the last epoch, when its step was told to defer it
+        self._pending: tuple[Linearisation, bool, tuple[int, ...], int] | None = None
         self._suspicion: dict[tuple[int, ...], float] = {}
         self._missing_since: dict[int, int] = {}
         self.missing: dict[str, int] = {}
@@ -371,8 +373,15 @@ class FdiEngine:
             return self.reject(stamp_ns, "readings are not numbers", "not_a_number")
         return self.step_array(stamp_ns, m)
 
-    def step_array(self, stamp_ns: int, m: np.ndarray) -> StepResult:
-        """Process one epoch; `m` in configuration order, NaN for a missing reading."""
+    def step_array(self, stamp_ns: int, m: np.ndarray, *, defer: bool = False) -> StepResult:
+        """Process one epoch; `m` in configuration order, NaN for a missing reading.
+
+        The epoch's rate comes from the estimates before its own filter update (the update
+        refines them for the next epochs). With `defer`, the update is left for
+        :meth:`complete` (or the next call), so that a live caller can publish the rate
+        first; the results are the same either way.
+        """
+        self.complete()
         stamp_ns = int(stamp_ns)
         if np.shape(m) != (self.n,):
             return self.reject(stamp_ns, f"{np.size(m)} readings for {self.n} sensors",
@@ -464,6 +473,10 @@ class FdiEngine:
         rate = cov = None
         withhold = self.detected and self.config.withhold_rate_on_detection
         if flt is not None:
+            if self._lin.active != self.active:
+                pass  # a sensor was excluded: no rate until the filter relinearises
+            elif not withhold:
+                rate, cov = self._compensated_rate(ra, fresh=lin is not None)
             if lin is not None:
                 suspicious = (
                     decision.detected
@@ -472,20 +485,38 @@ class FdiEngine:
                     or (T1 is not None and T1[0] > self._suspicion[self.bank.active])
                 )
                 # the filter sees the set as it was tested (an exclusion applies next epoch)
-                flt.update(lin, freeze_errors=suspicious, excluded=tuple(self.excluded))
-                self._next_update = self.sample + self.config.compensation_period
-                self._after_update(stamp_ns)
-            if self._lin.active != self.active:
-                self._lin = None  # a sensor was excluded: relinearise on the next epoch
-            elif not withhold:
-                rate, cov = self._compensated_rate(ra, fresh=lin is not None)
+                self._pending = (lin, suspicious, tuple(self.excluded), stamp_ns)
+            elif self._lin.active != self.active:
+                self._lin = None
         elif self.rate_solver.available and not withhold:
             rate = self.rate_solver.gain @ r[self._active_list]
             cov = self.rate_solver.covariance
-        return StepResult(
+        result = StepResult(
             stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
             self.detected, self.mode, self.calibrating,
         )
+        if not defer:
+            self.complete()
+        return result
+
+    def complete(self) -> None:
+        """Run the filter update that a deferred step left (nothing if there is none): the
+        EKF update, the parity design's recalibration and the end of calibration, then the
+        rate covariance terms of the next epochs from the updated estimates."""
+        pending = self._pending
+        if pending is None:
+            return
+        self._pending = None
+        lin, suspicious, excluded, stamp_ns = pending
+        flt = self.filter
+        assert flt is not None
+        flt.update(lin, freeze_errors=suspicious, excluded=excluded)
+        self._next_update = self.sample + self.config.compensation_period
+        self._after_update(stamp_ns)
+        if self._lin is not None and self._lin.active != self.active:
+            self._lin = None  # a sensor was excluded: relinearise on the next epoch
+        else:
+            self._refresh_rate_covariance()
 
     def _compensated_rate(self, y: np.ndarray, fresh: bool) -> tuple[np.ndarray, np.ndarray]:
         """ω̂ = A⁺ (m − b̂) through the estimated axes of the healthy sensors, with covariance
@@ -497,14 +528,22 @@ class FdiEngine:
         lin = self._lin
         w = lin.A_pinv @ y
         if fresh or self._rate_cov_terms is None:
-            flt = self.filter
-            GPhi = (lin.A_pinv @ flt.error_jacobian_basis(lin.active)).reshape(12, -1)
-            T = (GPhi @ self._error_covariance(lin.active) @ GPhi.T).reshape(4, 3, 4, 3)
-            self._rate_cov_terms = T.transpose(0, 2, 1, 3).reshape(16, 9)
-            self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
+            self._refresh_rate_covariance()
         w1 = np.array([1.0, w[0], w[1], w[2]])
         cov = self._rate_cov_noise + (np.outer(w1, w1).ravel() @ self._rate_cov_terms).reshape(3, 3)
         return w, cov
+
+    def _refresh_rate_covariance(self) -> None:
+        """The quadratic-form terms of the rate covariance from the filter's covariance as
+        it is now: at an update epoch the prior (the rate used the estimates before the
+        update), after it the posterior."""
+        lin = self._lin
+        flt = self.filter
+        assert lin is not None and flt is not None
+        GPhi = (lin.A_pinv @ flt.error_jacobian_basis(lin.active)).reshape(12, -1)
+        T = (GPhi @ self._error_covariance(lin.active) @ GPhi.T).reshape(4, 3, 4, 3)
+        self._rate_cov_terms = T.transpose(0, 2, 1, 3).reshape(16, 9)
+        self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
 
     def _error_covariance(self, active: tuple[int, ...]) -> np.ndarray:
         """Covariance of the (scaled) error states for the rate: what parity can see, as the
@@ -666,6 +705,7 @@ class FdiEngine:
 
     def reject(self, stamp_ns: int, reason: str, kind: str) -> StepResult:
         """Count an epoch that cannot be used (also for problems found before the engine)."""
+        self.complete()
         self.sample += 1
         self.rejected[kind] = self.rejected.get(kind, 0) + 1
         return StepResult(

@@ -279,7 +279,8 @@ class FdiNode(Node):
             res = self.engine.reject(stamp_ns, problem, kind)
         else:
             self._last_seen[np.isfinite(m)] = now
-            res = self.engine.step_array(stamp_ns, m)
+            # the filter update waits until fdi/imu is out (FdiOutputs.epoch completes it)
+            res = self.engine.step_array(stamp_ns, m, defer=True)
         if self.outputs.epoch(res, stale=self._stale(now)):
             self._last_diag = now
         self._report(res)
