@@ -11,13 +11,14 @@ both from this process.
 Stamp-to-publish latency is fdi_node's own account (its events file): every ``fdi/imu`` is
 timed when published against its ``header.stamp``. Since simulator_node stamps epoch j with
 start + j/rate and publishes it at that wall time, that is the latency from the sample's
-time to the reconfigured rate going out, the DDS hop from the simulator included; "take to
-publish" is fdi_node's processing alone. This process also times every ``imu_array/rates``
-and ``fdi/imu`` on arrival against its stamp: "stamp to fdi/imu arrival" adds one DDS hop to
-an observer, "stamp to rates arrival" is the input's own share. CPU: fdi_node's user +
-system time over the publishing interval, as a share of one core (from /proc). Lost: epochs
-published but never taken by fdi_node, and fdi/imu messages fdi_node published but this
-observer never received.
+time to the reconfigured rate going out, the simulator's lateness and the DDS hop included;
+fdi_node splits it into the input's share (stamp to its take of the message) and its own
+processing (take to publication). This process subscribes to ``fdi/imu`` as a user's
+consumer would, counts what it receives and times each arrival against the stamp (one DDS
+hop more), in a thread at a lower priority (nice 10) than the nodes it measures. CPU:
+fdi_node's user + system time over the publishing interval, as a share of one core (from
+/proc). Lost: epochs published but never taken by fdi_node, and fdi/imu messages fdi_node
+published but this observer never received.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ from .live_demo import _domain as private_domain
 PROG = "bench_node"
 SCENARIO = "maneuvering_dodecahedron6.yaml"
 _STAMP = struct.Struct("<iI")
+OBSERVER_NICE = 10  # the observer's niceness: below the nodes it measures
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -68,39 +70,55 @@ class Watcher:
     """Times the arrival of fdi/imu (raw: only the stamp is decoded), and of imu_array/rates
     too if asked (a second subscriber on the input costs the CPU the nodes share)."""
 
-    def __init__(self, expected: int, rates: bool = False) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import Imu, JointState
-
+    def __init__(self, expected: int, rates: bool = False, nice: int = OBSERVER_NICE) -> None:
         n = expected + 16
         # (stamp, arrival) in ns of every message, both from the system clock
         self.rates = np.zeros((n if rates else 0, 2), dtype=np.int64)
         self.out = np.zeros((n, 2), dtype=np.int64)
         self.rates_count = 0
         self.out_count = 0
-        self._ctx = Context()
-        rclpy.init(context=self._ctx)
-        self._node = rclpy.create_node("bench_node_watcher", context=self._ctx)
-        deep = 100000
-        if rates:
-            self._node.create_subscription(
-                JointState, "imu_array/rates", self._on_rates,
-                QoSProfile(depth=deep, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
-        self._node.create_subscription(
-            Imu, "fdi/imu", self._on_out,
-            QoSProfile(depth=deep, reliability=ReliabilityPolicy.RELIABLE), raw=True)
-        # the EventsExecutor: the observer takes less of the cores it shares with the nodes
-        # it measures
-        self._executor = make_executor("events", self._ctx)
-        self._executor.add_node(self._node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._watch_rates = rates
+        self._nice = nice
+        self._ready = threading.Event()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
+        if not self._ready.wait(30.0) or self._error is not None:
+            raise LiveError(f"the observer did not start: {self._error}")
 
-    def _spin(self) -> None:
+    def _run(self) -> None:
+        """In the observer's own thread, at a lower priority (`nice`; Linux gives each
+        thread its own, and the DDS threads rclpy starts from here inherit it), so that it
+        takes the nodes' CPU only when they leave some: set up, then spin."""
+        import rclpy
+        from rclpy.context import Context
         from rclpy.executors import ExternalShutdownException
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import Imu, JointState
 
+        try:
+            if self._nice:
+                os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self._nice)
+            self._ctx = Context()
+            rclpy.init(context=self._ctx)
+            self._node = rclpy.create_node("bench_node_watcher", context=self._ctx)
+            deep = 100000
+            if self._watch_rates:
+                self._node.create_subscription(
+                    JointState, "imu_array/rates", self._on_rates,
+                    QoSProfile(depth=deep, reliability=ReliabilityPolicy.BEST_EFFORT),
+                    raw=True)
+            self._node.create_subscription(
+                Imu, "fdi/imu", self._on_out,
+                QoSProfile(depth=deep, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+            # the EventsExecutor: the observer costs less of the cores it shares
+            self._executor = make_executor("events", self._ctx)
+            self._executor.add_node(self._node)
+        except BaseException as exc:  # reported by __init__
+            self._error = exc
+            self._ready.set()
+            return
+        self._ready.set()
         try:
             while self._ctx.ok():
                 self._executor.spin_once(timeout_sec=0.1)
