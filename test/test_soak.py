@@ -28,6 +28,9 @@ def test_soak_reports_memory_loss_and_latency(ros_domain_id: int, tmp_path: Path
     assert lat["count"] == r["fdi_imu_received"] and 0 < lat["p50_ms"] <= lat["p99_ms"]
     own = r["latency_stamp_to_publish"]
     assert own["count"] == r["fdi_imu_published"] and 0 < own["p50_ms"] <= own["p99_ms"]
+    assert r["latency_stamp_to_take"]["count"] == r["taken_by_fdi_node"]
+    assert 0 < r["latency_take_to_publish"]["p50_ms"] <= own["p50_ms"]
+    assert "the input's share, stamp -> fdi_node's take: p50" in proc.stdout
 
 
 def test_soak_rejects_bad_options() -> None:

@@ -126,6 +126,8 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
                          if "published_rates" in summary else None),
         "events": [(e["kind"], e["sensors"]) for e in summary["events"]],
         "latency_stamp_to_publish": summary["latency"]["stamp_to_publish"],
+        "latency_stamp_to_take": summary["latency"]["stamp_to_take"],
+        "latency_take_to_publish": summary["latency"]["take_to_publish"],
         "latency_stamp_to_fdi_imu": percentiles(watcher.out_lat),
         "simulator_worst_lateness_ms": float(m.group(4)),
         "publishing_s": t1 - t0,
@@ -155,11 +157,16 @@ def format_report(r: dict[str, Any]) -> str:
         "  events: " + ("; ".join(" ".join([k, *s[:1], *(f",{x}" for x in s[1:])]).replace(
             " ,", ",") for k, s in r["events"]) or "none"),
     ]
-    own = r["latency_stamp_to_publish"]
-    if own.get("count"):
-        lines.append(f"  latency stamp -> fdi/imu publication (fdi_node's own account): p50 "
-                     f"{own['p50_ms']:.3f} ms, p99 {own['p99_ms']:.3f} ms, max "
-                     f"{own['max_ms']:.3f} ms ({own['count']} messages)")
+    for key, label in (
+        ("latency_stamp_to_publish", "latency stamp -> fdi/imu publication (fdi_node's own "
+                                     "account)"),
+        ("latency_stamp_to_take", "  the input's share, stamp -> fdi_node's take"),
+        ("latency_take_to_publish", "  fdi_node's processing, take -> publication"),
+    ):
+        p = r[key]
+        if p.get("count"):
+            lines.append(f"  {label}: p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, "
+                         f"max {p['max_ms']:.3f} ms ({p['count']} messages)")
     if lo:
         lines.append(f"  at an observer, stamp -> fdi/imu arrival: p50 {lo['p50_ms']:.3f} ms, "
                      f"p99 {lo['p99_ms']:.3f} ms, max {lo['max_ms']:.3f} ms "
