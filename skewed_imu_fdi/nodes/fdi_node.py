@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -424,7 +425,9 @@ class FdiNode(Node):
         once, at shutdown)."""
         self._take_recent()
         if self.sink.rates_published:
-            self.get_logger().info(
+            # not the node's logger: the context is shut down by now, and that one would
+            # also try /rosout
+            rclpy.logging.get_logger(f"{self.get_name()}.latency").info(
                 f"{self.sink.rates_published} fdi/imu published; latency from the stamp: "
                 f"{self.latency['stamp_to_publish'].text()}; from taking the input: "
                 f"{self.latency['take_to_publish'].text()}")
