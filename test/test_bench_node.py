@@ -29,4 +29,14 @@ def test_bench_node_reports_loss_latency_and_cpu(ros_domain_id: int, tmp_path: P
     # the node's take of an epoch comes after its stamp, and its publication before the
     # observer's arrival: percentiles in that order (half a histogram bin of slack)
     assert 0 < take["p50_ms"] <= own["p50_ms"] <= 1.05 * lat["p50_ms"]
-    assert 0 < r["fdi_node_cpu_share"] < 2
+    assert 0 < r["fdi_node_cpu_share"] < 2 and 0.0 <= r["steal_share"] < 1.0
+    assert "stolen by the hypervisor" in proc.stdout
+
+
+def test_steal_share_from_proc_stat() -> None:
+    from skewed_imu_fdi.cli.bench_node import machine_ticks, steal_share
+
+    total, stolen = machine_ticks()
+    assert total > 0 and 0 <= stolen <= total
+    assert steal_share((total, stolen), (total, stolen)) == 0.0  # no time passed
+    assert steal_share((1000, 10), (1400, 110)) == 0.25

@@ -66,6 +66,19 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS
 
 
+def machine_ticks() -> tuple[int, int]:
+    """(all, stolen) CPU ticks of the machine so far (Linux /proc/stat): the hypervisor's
+    steal is time other guests took from this one's CPUs."""
+    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return sum(fields[:8]), fields[7] if len(fields) > 7 else 0
+
+
+def steal_share(start: tuple[int, int], end: tuple[int, int]) -> float:
+    """Share of the machine's CPU time stolen by the hypervisor between two machine_ticks."""
+    total = end[0] - start[0]
+    return (end[1] - start[1]) / total if total > 0 else 0.0
+
+
 class Watcher:
     """Times the arrival of fdi/imu (raw: only the stamp is decoded), and of imu_array/rates
     too if asked (a second subscriber on the input costs the CPU the nodes share)."""
@@ -206,9 +219,11 @@ def run(duration: float, rate: float, compensation: str, echo: bool,
             sim.wait_for(r"publishing \d+ epochs from", 60.0, (fdi,))
             cpu0, sim_cpu0, t0 = cpu_seconds(fdi.proc.pid), cpu_seconds(sim.proc.pid), \
                 time.monotonic()
+            ticks0 = machine_ticks()
             sim.wait_for(r"published \d+ of", duration + 120.0, (fdi,))
             cpu1, sim_cpu1, t1 = cpu_seconds(fdi.proc.pid), cpu_seconds(sim.proc.pid), \
                 time.monotonic()
+            ticks1 = machine_ticks()
             m = sim.find(r"published (\d+) of (\d+) epochs in ([\d.]+) s \(at worst ([\d.]+) ms")
             assert m is not None
             published = int(m.group(1))
@@ -251,6 +266,7 @@ def run(duration: float, rate: float, compensation: str, echo: bool,
         "simulator_node_cpu_share": (sim_cpu1 - sim_cpu0) / wall,
         "cpus": os.cpu_count(),
         "load_average_1min": os.getloadavg()[0],
+        "steal_share": steal_share(ticks0, ticks1),
     }
     return out
 
@@ -268,7 +284,8 @@ def format_report(r: dict[str, Any]) -> str:
         f"fdi_node fed at {r['rate_hz']:g} Hz, n = {r['sensors']}, compensation "
         f"{r['compensation']}, executor {r['executor']}, {r['duration_s']:g} s "
         f"({r['cpus']} CPUs, load average "
-        f"{r['load_average_1min']:.2f} at the end)",
+        f"{r['load_average_1min']:.2f} at the end, {100 * r['steal_share']:.1f} % of the CPU "
+        "time stolen by the hypervisor)",
         f"  epochs published {r['published']}, taken by fdi_node {r['taken_by_fdi_node']}: "
         f"lost {r['lost_to_fdi_node']}; rejected {sum(r['rejected'].values())}",
         f"  fdi/imu published {r['fdi_imu_published']}, received {r['fdi_imu_received']}: "

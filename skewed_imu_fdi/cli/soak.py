@@ -31,8 +31,10 @@ import numpy as np
 from .bench_node import (
     Watcher,
     cpu_seconds,
+    machine_ticks,
     percentiles,
     private_domain,
+    steal_share,
     wait_until_quiet,
     write_params,
 )
@@ -76,6 +78,7 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
             sim.wait_for(r"publishing \d+ epochs from", 120.0, (fdi,))
             t0 = time.monotonic()
             cpu0 = cpu_seconds(fdi.proc.pid)
+            ticks0 = machine_ticks()
             next_sample = warmup
             while sim.find(r"published \d+ of") is None:
                 if sim.proc.poll() is not None or fdi.proc.poll() is not None:
@@ -87,6 +90,7 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
                 time.sleep(0.2)
             t1 = time.monotonic()
             cpu1 = cpu_seconds(fdi.proc.pid)
+            ticks1 = machine_ticks()
             rss_end = rss_kib(fdi.proc.pid)
             samples.append((t1 - t0, rss_end))
             m = sim.find(r"published (\d+) of (\d+) epochs in ([\d.]+) s \(at worst ([\d.]+) ms")
@@ -133,6 +137,7 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
         "publishing_s": t1 - t0,
         "fdi_node_cpu_share": (cpu1 - cpu0) / (t1 - t0),
         "cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
+        "steal_share": steal_share(ticks0, ticks1),
     }
 
 
@@ -143,7 +148,7 @@ def format_report(r: dict[str, Any]) -> str:
         f"command: {r['command']}",
         f"fdi_node fed at {r['rate_hz']:g} Hz for {r['minutes']:g} min, n = {r['sensors']}, "
         f"compensation on ({r['cpus']} CPUs, load average {r['load_average_1min']:.2f} at the "
-        "end)",
+        f"end, {100 * r['steal_share']:.1f} % of the CPU time stolen by the hypervisor)",
         f"  resident memory (VmRSS): {r['rss_start_kib'] / 1024:.1f} MB after "
         f"{r['warmup_s']:g} s, {r['rss_end_kib'] / 1024:.1f} MB at the end, growth "
         f"{r['rss_growth_mb']:+.2f} MB (target < {r['growth_target_mb']:g} MB: "
