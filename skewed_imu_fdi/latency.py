@@ -79,9 +79,53 @@ class LatencyMeter:
                 "ahead": self.ahead}
 
     def text(self) -> str:
-        """'p50 0.41 ms, p99 0.93 ms, max 2.1 ms (1000 epochs)', or 'none'."""
-        if not self.count:
-            return "none"
-        return (f"p50 {1e3 * self.percentile(50.0):.3g} ms, p99 "
-                f"{1e3 * self.percentile(99.0):.3g} ms, max {1e3 * self.max_s:.3g} ms "
-                f"({self.count} epochs)")
+        """:func:`summary_text` of this meter."""
+        return summary_text(self.summary())
+
+
+def summary_text(summary: dict[str, float | int]) -> str:
+    """'p50 0.41 ms, p99 0.93 ms, max 2.1 ms (1000 messages)' of a summary (count, p50_ms,
+    p99_ms, max_ms: LatencyMeter.summary's, or the benchmarks' own), or 'none measured'."""
+    if not summary.get("count"):
+        return "none measured"
+    return (f"p50 {summary['p50_ms']:.3g} ms, p99 {summary['p99_ms']:.3g} ms, max "
+            f"{summary['max_ms']:.3g} ms ({summary['count']} messages)")
+
+
+LATENCIES = ("stamp_to_publish", "take_to_publish", "stamp_to_take")
+
+
+class LatencyAccount:
+    """fdi_node's three latencies of every epoch, since the last :meth:`roll` and in total:
+    stamp to publication of its rate, take of the input to that publication (processing),
+    and stamp to take (the input's share). Stamps count only if they are wall-clock time."""
+
+    def __init__(self, wall_stamps: bool = True) -> None:
+        self.wall_stamps = wall_stamps
+        self.taken_ns = 0
+        self.recent = {k: LatencyMeter() for k in LATENCIES}
+        self.total = {k: LatencyMeter() for k in LATENCIES}
+
+    def taken(self, stamp_ns: int, now_ns: int) -> None:
+        """An input message was taken at `now_ns` (system clock)."""
+        self.taken_ns = now_ns
+        if self.wall_stamps:
+            self.recent["stamp_to_take"].add_ns(now_ns - stamp_ns)
+
+    def published(self, stamp_ns: int, now_ns: int) -> None:
+        """The rate of the epoch last taken went out at `now_ns`."""
+        if self.wall_stamps:
+            self.recent["stamp_to_publish"].add_ns(now_ns - stamp_ns)
+        self.recent["take_to_publish"].add_ns(now_ns - self.taken_ns)
+
+    def roll(self) -> dict[str, LatencyMeter]:
+        """The meters since the last call (added to the totals); new ones start."""
+        recent, self.recent = self.recent, {k: LatencyMeter() for k in LATENCIES}
+        for k, meter in recent.items():
+            self.total[k].merge(meter)
+        return recent
+
+    def summary(self) -> dict[str, dict[str, float | int]]:
+        """The totals (with the epochs since the last roll), for JSON."""
+        self.roll()
+        return {k: m.summary() for k, m in self.total.items()}

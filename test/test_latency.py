@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from skewed_imu_fdi.latency import HI_S, LO_S, PER_DECADE, LatencyMeter
+from skewed_imu_fdi.latency import (
+    HI_S,
+    LATENCIES,
+    LO_S,
+    PER_DECADE,
+    LatencyAccount,
+    LatencyMeter,
+)
 
 HALF_BIN = 10.0 ** (0.5 / PER_DECADE)  # a percentile is within this factor of the truth
 
@@ -35,7 +42,7 @@ def test_percentiles_are_within_half_a_bin(seed: int) -> None:
 def test_empty_meter() -> None:
     m = LatencyMeter()
     assert math.isnan(m.percentile(50.0))
-    assert m.summary() == {"count": 0} and m.text() == "none"
+    assert m.summary() == {"count": 0} and m.text() == "none measured"
 
 
 def test_out_of_range_and_negative_latencies() -> None:
@@ -61,5 +68,24 @@ def test_summary_is_in_milliseconds() -> None:
     s = m.summary()
     assert s["count"] == 10 and s["ahead"] == 0
     assert s["p50_ms"] == pytest.approx(2.0, rel=HALF_BIN - 1) and s["max_ms"] == 2.0
-    assert "p99 2 ms" in m.text() and "(10 epochs)" in m.text()
+    assert "p99 2 ms" in m.text() and "(10 messages)" in m.text()
     assert LO_S < 2e-3 < HI_S
+
+
+def test_account_splits_the_latency_and_rolls_into_totals() -> None:
+    acc = LatencyAccount()
+    t = 1_000_000_000
+    acc.taken(t, t + 300_000)  # 0.3 ms after the stamp
+    acc.published(t, t + 500_000)  # 0.2 ms later
+    recent = acc.roll()
+    assert recent["stamp_to_take"].max_s == pytest.approx(3e-4)
+    assert recent["take_to_publish"].max_s == pytest.approx(2e-4)
+    assert recent["stamp_to_publish"].max_s == pytest.approx(5e-4)
+    assert acc.roll()["stamp_to_publish"].count == 0  # the next period starts empty
+    total = acc.summary()
+    assert {k: v["count"] for k, v in total.items()} == {k: 1 for k in LATENCIES}
+    sim = LatencyAccount(wall_stamps=False)  # stamps on /clock: only the processing counts
+    sim.taken(t, 5)
+    sim.published(t, 7)
+    assert {k: v["count"] for k, v in sim.summary().items()} == {
+        "stamp_to_publish": 0, "take_to_publish": 1, "stamp_to_take": 0}

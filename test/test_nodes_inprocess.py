@@ -207,16 +207,22 @@ BAD_INPUTS = {
 }
 
 
+def _three_good_epochs(d: Driver) -> list[int]:
+    """Publish three good epochs and wait for fdi_node to take them; their stamps."""
+    good = [T0 + k * DT for k in range(3)]
+    for s in good:
+        d.good(s)
+    d.wait_processed(3)
+    return good
+
+
 @pytest.mark.parametrize("case", sorted(BAD_INPUTS))
 def test_bad_input_is_counted_and_publishes_no_rate(ros_domain_id: int, case: str) -> None:
     stamp_of, names_of, values_of, kind = BAD_INPUTS[case]
     with isolated_context(ros_domain_id) as ctx:
         d = Driver(ctx)
         try:
-            good = [T0 + k * DT for k in range(3)]
-            for s in good:
-                d.good(s)
-            d.wait_processed(3)
+            good = _three_good_epochs(d)
             bad_stamp = stamp_of(good[-1])
             d.publish(bad_stamp, names_of(), values_of(d.readings().tolist()))
             d.wait_processed(4)
@@ -255,10 +261,7 @@ def test_a_silent_sensor_is_counted_and_the_others_give_the_rate(ros_domain_id: 
     with isolated_context(ros_domain_id) as ctx:
         d = Driver(ctx)
         try:
-            good = [T0 + k * DT for k in range(3)]
-            for s in good:
-                d.good(s)
-            d.wait_processed(3)
+            good = _three_good_epochs(d)
             partial = good[-1] + DT
             d.publish(partial, names_of(), values_of(d.readings().tolist()))
             d.wait_processed(4)

@@ -38,6 +38,7 @@ import numpy as np
 import yaml
 
 from ..core.config import load_parameter_file
+from ..latency import summary_text
 from ..nodes.common import make_executor
 from ..nodes.specs import EXECUTORS
 from .live_demo import Child, LiveError, executable, package_prefix, ros_env
@@ -80,17 +81,13 @@ def steal_share(start: tuple[int, int], end: tuple[int, int]) -> float:
 
 
 class Watcher:
-    """Times the arrival of fdi/imu (raw: only the stamp is decoded), and of imu_array/rates
-    too if asked (a second subscriber on the input costs the CPU the nodes share)."""
+    """Times the arrival of fdi/imu (raw: only the stamp is decoded), as a user's consumer of
+    it would receive it."""
 
-    def __init__(self, expected: int, rates: bool = False, nice: int = OBSERVER_NICE) -> None:
-        n = expected + 16
+    def __init__(self, expected: int, nice: int = OBSERVER_NICE) -> None:
         # (stamp, arrival) in ns of every message, both from the system clock
-        self.rates = np.zeros((n if rates else 0, 2), dtype=np.int64)
-        self.out = np.zeros((n, 2), dtype=np.int64)
-        self.rates_count = 0
+        self.out = np.zeros((expected + 16, 2), dtype=np.int64)
         self.out_count = 0
-        self._watch_rates = rates
         self._nice = nice
         self._ready = threading.Event()
         self._error: BaseException | None = None
@@ -107,7 +104,7 @@ class Watcher:
         from rclpy.context import Context
         from rclpy.executors import ExternalShutdownException
         from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import Imu, JointState
+        from sensor_msgs.msg import Imu
 
         try:
             if self._nice:
@@ -115,15 +112,9 @@ class Watcher:
             self._ctx = Context()
             rclpy.init(context=self._ctx)
             self._node = rclpy.create_node("bench_node_watcher", context=self._ctx)
-            deep = 100000
-            if self._watch_rates:
-                self._node.create_subscription(
-                    JointState, "imu_array/rates", self._on_rates,
-                    QoSProfile(depth=deep, reliability=ReliabilityPolicy.BEST_EFFORT),
-                    raw=True)
             self._node.create_subscription(
                 Imu, "fdi/imu", self._on_out,
-                QoSProfile(depth=deep, reliability=ReliabilityPolicy.RELIABLE), raw=True)
+                QoSProfile(depth=100000, reliability=ReliabilityPolicy.RELIABLE), raw=True)
             # the EventsExecutor: the observer costs less of the cores it shares
             self._executor = make_executor("events", self._ctx)
             self._executor.add_node(self._node)
@@ -138,37 +129,21 @@ class Watcher:
         except ExternalShutdownException:
             pass
 
-    @staticmethod
-    def _keep(table: np.ndarray, i: int, data: bytes) -> None:
-        now = time.time_ns()
-        if i < table.shape[0]:
-            sec, nanosec = _STAMP.unpack_from(data, 4)  # header.stamp after the CDR header
-            table[i, 0] = sec * 1_000_000_000 + nanosec
-            table[i, 1] = now
-
-    def _on_rates(self, data: bytes) -> None:
-        self._keep(self.rates, self.rates_count, data)
-        self.rates_count += 1
-
     def _on_out(self, data: bytes) -> None:
-        self._keep(self.out, self.out_count, data)
+        now = time.time_ns()
+        i = self.out_count
+        if i < self.out.shape[0]:
+            sec, nanosec = _STAMP.unpack_from(data, 4)  # header.stamp after the CDR header
+            self.out[i] = sec * 1_000_000_000 + nanosec, now
         self.out_count += 1
 
-    @property
-    def out_lat(self) -> np.ndarray:
-        """Stamp to fdi/imu arrival of every message received, s."""
-        return self.latencies()["out"]
-
-    def latencies(self, skip_s: float = 0.0) -> dict[str, np.ndarray]:
-        """Seconds: stamp to fdi/imu arrival ("out") and, if watched, stamp to rates arrival
-        ("rates"); messages with stamps in the first `skip_s` seconds left out."""
+    def latencies(self, skip_s: float = 0.0) -> np.ndarray:
+        """Stamp to fdi/imu arrival of every message received, s; those with stamps in the
+        first `skip_s` seconds left out."""
         out = self.out[: min(self.out_count, self.out.shape[0])]
-        rates = self.rates[: min(self.rates_count, self.rates.shape[0])]
-        if not len(out):
-            return {"out": np.zeros(0), "rates": np.zeros(0)}
-        t0 = out[:, 0].min() + int(skip_s * 1e9)
-        out, rates = out[out[:, 0] >= t0], rates[rates[:, 0] >= t0]
-        return {"out": (out[:, 1] - out[:, 0]) / 1e9, "rates": (rates[:, 1] - rates[:, 0]) / 1e9}
+        if len(out):
+            out = out[out[:, 0] >= out[:, 0].min() + int(skip_s * 1e9)]
+        return (out[:, 1] - out[:, 0]) / 1e9
 
     def close(self) -> None:
         self._ctx.try_shutdown()
@@ -259,8 +234,8 @@ def run(duration: float, rate: float, compensation: str, echo: bool,
         "latency_stamp_to_publish": summary["latency"]["stamp_to_publish"],
         "latency_take_to_publish": summary["latency"]["take_to_publish"],
         "latency_stamp_to_take": summary["latency"]["stamp_to_take"],
-        "latency_stamp_to_fdi_imu": percentiles(lat["out"]),
-        "latency_stamp_to_fdi_imu_after_5s": percentiles(late["out"]),
+        "latency_stamp_to_fdi_imu": percentiles(lat),
+        "latency_stamp_to_fdi_imu_after_5s": percentiles(late),
         "simulator_worst_lateness_ms": float(m.group(4)),
         "fdi_node_cpu_share": (cpu1 - cpu0) / wall,
         "simulator_node_cpu_share": (sim_cpu1 - sim_cpu0) / wall,
@@ -271,11 +246,17 @@ def run(duration: float, rate: float, compensation: str, echo: bool,
     return out
 
 
-def _lat_text(p: dict[str, float]) -> str:
-    if not p.get("count"):
-        return "none measured"
-    return (f"p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, max {p['max_ms']:.3f} ms "
-            f"({p['count']} messages)")
+LATENCY_LINES = {
+    "latency_stamp_to_publish": "latency stamp -> fdi/imu publication (fdi_node's own account)",
+    "latency_stamp_to_take": "  the input's share, stamp -> fdi_node's take",
+    "latency_take_to_publish": "  fdi_node's processing, take -> publication",
+}
+
+
+def latency_lines(r: dict[str, Any], more: dict[str, str]) -> list[str]:
+    """The report's latency lines: fdi_node's account, then `more` (key: label)."""
+    return [f"  {label}: {summary_text(r[key])}"
+            for key, label in {**LATENCY_LINES, **more}.items()]
 
 
 def format_report(r: dict[str, Any]) -> str:
@@ -291,14 +272,10 @@ def format_report(r: dict[str, Any]) -> str:
         f"  fdi/imu published {r['fdi_imu_published']}, received {r['fdi_imu_received']}: "
         f"lost {r['lost_fdi_imu']}",
         "  events: " + ("; ".join(f"{k} {','.join(s)}" for k, s in r["events"]) or "none"),
-        "  latency stamp -> fdi/imu publication (fdi_node's own account): "
-        + _lat_text(r["latency_stamp_to_publish"]),
-        "    the input's share, stamp -> fdi_node's take: " + _lat_text(r["latency_stamp_to_take"]),
-        "    fdi_node's processing, take -> publication: "
-        + _lat_text(r["latency_take_to_publish"]),
-        "  at this observer, stamp -> fdi/imu arrival: " + _lat_text(r["latency_stamp_to_fdi_imu"]),
-        "    after the first 5 s (compensation calibrating): "
-        + _lat_text(r["latency_stamp_to_fdi_imu_after_5s"]),
+        *latency_lines(r, {
+            "latency_stamp_to_fdi_imu": "at this observer, stamp -> fdi/imu arrival",
+            "latency_stamp_to_fdi_imu_after_5s":
+                "  after the first 5 s (compensation calibrating)"}),
         f"  CPU: fdi_node {100 * r['fdi_node_cpu_share']:.1f} % of one core "
         f"(simulator_node {100 * r['simulator_node_cpu_share']:.1f} %); simulator at worst "
         f"{r['simulator_worst_lateness_ms']:.1f} ms behind its schedule",

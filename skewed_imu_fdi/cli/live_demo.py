@@ -33,6 +33,7 @@ import numpy as np
 from ..bagio import BagError, read_messages, stamp_to_ns
 from ..core.config import ConfigError
 from ..core.reconfiguration import MODES
+from ..latency import summary_text
 from .common import fail
 from .replay import fdi_config_from_file, replay
 from .simulate import load_scenario
@@ -403,9 +404,7 @@ def format_summary(run: LiveRun, s: Summary) -> str:
                  f"{sum(s.rejected.values())} rejected")
     lat = run.events.get("latency", {}).get("stamp_to_publish", {})
     if lat.get("count"):
-        lines.append(f"fdi/imu latency from the input's stamp: p50 {lat['p50_ms']:.2f} ms, "
-                     f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.1f} ms "
-                     f"({lat['count']} messages)")
+        lines.append(f"fdi/imu latency from the input's stamp: {summary_text(lat)}")
     lines.append("events of fdi_node (t from the first epoch; delay after the fault start):")
     for ev in s.events:
         delay = "" if fault_t is None else f"  ({ev['stamp'] - fault_t:+.3f} s)"

@@ -31,6 +31,7 @@ import numpy as np
 from .bench_node import (
     Watcher,
     cpu_seconds,
+    latency_lines,
     machine_ticks,
     percentiles,
     private_domain,
@@ -132,7 +133,7 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
         "latency_stamp_to_publish": summary["latency"]["stamp_to_publish"],
         "latency_stamp_to_take": summary["latency"]["stamp_to_take"],
         "latency_take_to_publish": summary["latency"]["take_to_publish"],
-        "latency_stamp_to_fdi_imu": percentiles(watcher.out_lat),
+        "latency_stamp_to_fdi_imu": percentiles(watcher.latencies()),
         "simulator_worst_lateness_ms": float(m.group(4)),
         "publishing_s": t1 - t0,
         "fdi_node_cpu_share": (cpu1 - cpu0) / (t1 - t0),
@@ -142,7 +143,6 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
 
 
 def format_report(r: dict[str, Any]) -> str:
-    lo = r["latency_stamp_to_fdi_imu"]
     slope = r["rss_slope_mb_per_min"]
     lines = [
         f"command: {r['command']}",
@@ -162,20 +162,8 @@ def format_report(r: dict[str, Any]) -> str:
         "  events: " + ("; ".join(" ".join([k, *s[:1], *(f",{x}" for x in s[1:])]).replace(
             " ,", ",") for k, s in r["events"]) or "none"),
     ]
-    for key, label in (
-        ("latency_stamp_to_publish", "latency stamp -> fdi/imu publication (fdi_node's own "
-                                     "account)"),
-        ("latency_stamp_to_take", "  the input's share, stamp -> fdi_node's take"),
-        ("latency_take_to_publish", "  fdi_node's processing, take -> publication"),
-    ):
-        p = r[key]
-        if p.get("count"):
-            lines.append(f"  {label}: p50 {p['p50_ms']:.3f} ms, p99 {p['p99_ms']:.3f} ms, "
-                         f"max {p['max_ms']:.3f} ms ({p['count']} messages)")
-    if lo:
-        lines.append(f"  at an observer, stamp -> fdi/imu arrival: p50 {lo['p50_ms']:.3f} ms, "
-                     f"p99 {lo['p99_ms']:.3f} ms, max {lo['max_ms']:.3f} ms "
-                     f"({lo['count']} messages)")
+    lines += latency_lines(r, {"latency_stamp_to_fdi_imu":
+                               "at an observer, stamp -> fdi/imu arrival"})
     lines.append(f"  CPU: fdi_node {100 * r['fdi_node_cpu_share']:.1f} % of one core; simulator "
                  f"at worst {r['simulator_worst_lateness_ms']:.1f} ms behind its schedule")
     return "\n".join(lines)

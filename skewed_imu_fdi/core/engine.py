@@ -473,9 +473,9 @@ class FdiEngine:
         rate = cov = None
         withhold = self.detected and self.config.withhold_rate_on_detection
         if flt is not None:
-            if self._lin.active != self.active:
-                pass  # a sensor was excluded: no rate until the filter relinearises
-            elif not withhold:
+            # a sensor excluded this epoch: no rate until the filter relinearises
+            relinearise = self._lin.active != self.active
+            if not relinearise and not withhold:
                 rate, cov = self._compensated_rate(ra, fresh=lin is not None)
             if lin is not None:
                 suspicious = (
@@ -486,7 +486,7 @@ class FdiEngine:
                 )
                 # the filter sees the set as it was tested (an exclusion applies next epoch)
                 self._pending = (lin, suspicious, tuple(self.excluded), stamp_ns)
-            elif self._lin.active != self.active:
+            elif relinearise:
                 self._lin = None
         elif self.rate_solver.available and not withhold:
             rate = self.rate_solver.gain @ r[self._active_list]
@@ -513,7 +513,7 @@ class FdiEngine:
         flt.update(lin, freeze_errors=suspicious, excluded=excluded)
         self._next_update = self.sample + self.config.compensation_period
         self._after_update(stamp_ns)
-        if self._lin is not None and self._lin.active != self.active:
+        if lin.active != self.active:
             self._lin = None  # a sensor was excluded: relinearise on the next epoch
         else:
             self._refresh_rate_covariance()

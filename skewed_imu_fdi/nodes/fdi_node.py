@@ -43,12 +43,11 @@ from ..fdi_outputs import (
     IMU_TOPIC,
     STATISTICS_TOPIC,
     FdiOutputs,
-    diagnostics_message,
 )
-from ..latency import LatencyMeter
+from ..latency import LatencyAccount
 from ..reporting import OK, event_text
 from ..scenario import SCENARIO_PARAMETERS
-from .common import cdr, imu_cdr, run_node, warm_up_serializers
+from .common import cdr, imu_cdr, run_node
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
 
@@ -83,10 +82,9 @@ def rates_qos(depth: int) -> QoSProfile:
 
 class _Publishers:
     """FdiOutputs' sink: serializes the package's messages and publishes the bytes, and
-    times every fdi/imu from its stamp (`stamp_latency`, when the stamps are wall-clock
-    time) and from when the node took its input (`take_latency`, set in `taken_ns`)."""
+    tells `latency` when each fdi/imu went out."""
 
-    def __init__(self, node: Node, statistics: bool, wall_stamps: bool) -> None:
+    def __init__(self, node: Node, statistics: bool, latency: LatencyAccount) -> None:
         self.imu = node.create_publisher(
             Imu, IMU_TOPIC, 100,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
@@ -97,11 +95,7 @@ class _Publishers:
                 DiagnosticArray, STATISTICS_TOPIC, 100)
         self.rates_published = 0
         self.diagnostics_published = 0
-        self.wall_stamps = wall_stamps
-        self.taken_ns = 0
-        self.stamp_latency = LatencyMeter()
-        self.take_latency = LatencyMeter()
-        self.input_latency = LatencyMeter()  # stamp to take, every epoch taken
+        self.latency = latency
 
     def _publisher(self, topic: str) -> Any:
         try:
@@ -123,11 +117,8 @@ class _Publishers:
         self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
     ) -> None:
         self.imu.publish(imu_cdr(stamp_ns, frame_id, rate, cov))
-        now = time.time_ns()
+        self.latency.published(stamp_ns, time.time_ns())
         self.rates_published += 1
-        if self.wall_stamps:
-            self.stamp_latency.add_ns(now - stamp_ns)
-        self.take_latency.add_ns(now - self.taken_ns)
 
 
 class _Nowhere:
@@ -189,15 +180,12 @@ class FdiNode(Node):
         # stamps compare with the system clock unless the node runs on /clock
         sim_time = self.has_parameter("use_sim_time") and bool(
             self.get_parameter("use_sim_time").value)
-        self.sink = _Publishers(self, statistics != "off", wall_stamps=not sim_time)
-        self.latency = {"stamp_to_publish": LatencyMeter(), "take_to_publish": LatencyMeter(),
-                        "stamp_to_take": LatencyMeter()}
+        self.latency = LatencyAccount(wall_stamps=not sim_time)
+        self.sink = _Publishers(self, statistics != "off", self.latency)
         self._last_latency = time.monotonic()
         self.outputs = FdiOutputs(
             self.engine, self.get_name(), self.sink, self.diagnostics_rate, statistics
         )
-        # the first /diagnostics (at the first event, say) should not wait for rosbags
-        warm_up_serializers(diagnostics_message(self.engine, self.get_name(), 1))
         warm_up(self.config, self.get_name(), statistics)
         self.received = 0
         self._decoder = JointStateDecoder()
@@ -267,11 +255,9 @@ class FdiNode(Node):
         return stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.velocity
 
     def _epoch(self, data: bytes) -> None:
-        sink = self.sink
-        sink.taken_ns = time.time_ns()
+        taken_ns = time.time_ns()
         stamp_ns, names, velocities = self._decode(data)
-        if sink.wall_stamps:
-            sink.input_latency.add_ns(sink.taken_ns - stamp_ns)
+        self.latency.taken(stamp_ns, taken_ns)
         now = time.monotonic()
         self.received += 1
         self._last_msg = now
@@ -346,24 +332,14 @@ class FdiNode(Node):
         )
         self._last_diag = now
 
-    def _take_recent(self) -> tuple[LatencyMeter, LatencyMeter, LatencyMeter]:
-        """The meters of the epochs since the last call (stamp to publish, take to publish,
-        stamp to take), added to the totals."""
-        sink = self.sink
-        recent = sink.stamp_latency, sink.take_latency, sink.input_latency
-        sink.stamp_latency, sink.take_latency, sink.input_latency = (
-            LatencyMeter(), LatencyMeter(), LatencyMeter())
-        for total, meter in zip(self.latency.values(), recent, strict=True):
-            total.merge(meter)
-        return recent
-
     def _publish_latency(self, period: float) -> None:
         """One DiagnosticArray on /diagnostics with the status 'NODE: latency': how late the
         fdi/imu messages of the last period went out, from their stamps and from the
         node's taking of the input, and the same since the start (a separate message, so
         the stamp-scheduled diagnostics stay those that replay writes)."""
-        stamp, take, _ = self._take_recent()
-        total = self.latency["stamp_to_publish"]
+        recent = self.latency.roll()
+        stamp, take = recent["stamp_to_publish"], recent["take_to_publish"]
+        total = self.latency.total["stamp_to_publish"]
 
         def ms(x: float) -> str:
             return f"{1e3 * x:.3f}"
@@ -413,24 +389,23 @@ class FdiNode(Node):
 
     # --------------------------------------------------------------------------- shutdown
     def summary(self) -> dict[str, Any]:
-        """The events JSON (replay --events' format) plus the messages received and the rates
-        published."""
-        self._take_recent()
+        """The events JSON (replay --events' format) plus the messages received, the rates
+        published and the latency totals."""
         return {**self.engine.summary(), "received": self.received,
                 "published_rates": self.sink.rates_published,
-                "latency": {k: m.summary() for k, m in self.latency.items()}}
+                "latency": self.latency.summary()}
 
     def finish(self) -> None:
         """Log the latency since the start; write the events file, if one is set (called
         once, at shutdown)."""
-        self._take_recent()
+        self.latency.roll()
         if self.sink.rates_published:
             # not the node's logger: the context is shut down by now, and that one would
             # also try /rosout
             rclpy.logging.get_logger(f"{self.get_name()}.latency").info(
                 f"{self.sink.rates_published} fdi/imu published; latency from the stamp: "
-                f"{self.latency['stamp_to_publish'].text()}; from taking the input: "
-                f"{self.latency['take_to_publish'].text()}")
+                f"{self.latency.total['stamp_to_publish'].text()}; from taking the input: "
+                f"{self.latency.total['take_to_publish'].text()}")
         if not self.events_file:
             return
         path = Path(self.events_file)

@@ -85,7 +85,6 @@ class SimulatorNode(Node):
             joint_state(1, self.scenario.frame_id, list(self.scenario.geometry.sensor_ids),
                         self.sim.readings[0] if len(self.sim.t) else np.zeros(0)),
             diagnostic_array(1, fault_statuses(self.scenario, t)))
-        imu_cdr(1, self.scenario.frame_id, np.zeros(3), np.zeros(9))
         self.published = 0
         self.max_late = 0.0
         self.start_ns: int | None = None
