@@ -285,6 +285,7 @@ class FdiEngine:
         self._last_recalibration = 0
         self._rate_cov_terms: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
+        self._rate_cov_active: tuple[int, ...] = ()
         # the filter update of the last epoch, when its step was told to defer it
         self._pending: tuple[Linearisation, bool, tuple[int, ...], int] | None = None
         self._suspicion: dict[tuple[int, ...], float] = {}
@@ -476,7 +477,7 @@ class FdiEngine:
             # a sensor excluded this epoch: no rate until the filter relinearises
             relinearise = self._lin.active != self.active
             if not relinearise and not withhold:
-                rate, cov = self._compensated_rate(ra, fresh=lin is not None)
+                rate, cov = self._compensated_rate(ra)
             if lin is not None:
                 suspicious = (
                     decision.detected
@@ -518,7 +519,7 @@ class FdiEngine:
         else:
             self._refresh_rate_covariance()
 
-    def _compensated_rate(self, y: np.ndarray, fresh: bool) -> tuple[np.ndarray, np.ndarray]:
+    def _compensated_rate(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ω̂ = A⁺ (m − b̂) through the estimated axes of the healthy sensors, with covariance
         σ² (AᵀA)⁻¹ + G Φ(ω̂) P_θ Φ(ω̂)ᵀ Gᵀ, what the uncertainty of the error estimates adds.
 
@@ -527,16 +528,16 @@ class FdiEngine:
         """
         lin = self._lin
         w = lin.A_pinv @ y
-        if fresh or self._rate_cov_terms is None:
-            self._refresh_rate_covariance()
+        if self._rate_cov_terms is None or self._rate_cov_active != lin.active:
+            self._refresh_rate_covariance()  # the first epoch, or the first after an exclusion
         w1 = np.array([1.0, w[0], w[1], w[2]])
         cov = self._rate_cov_noise + (np.outer(w1, w1).ravel() @ self._rate_cov_terms).reshape(3, 3)
         return w, cov
 
     def _refresh_rate_covariance(self) -> None:
         """The quadratic-form terms of the rate covariance from the filter's covariance as
-        it is now: at an update epoch the prior (the rate used the estimates before the
-        update), after it the posterior."""
+        it is now. Refreshed after each update, they hold until the next update's epoch
+        included: that epoch's rate still uses the estimates the previous update made."""
         lin = self._lin
         flt = self.filter
         assert lin is not None and flt is not None
@@ -544,6 +545,7 @@ class FdiEngine:
         T = (GPhi @ self._error_covariance(lin.active) @ GPhi.T).reshape(4, 3, 4, 3)
         self._rate_cov_terms = T.transpose(0, 2, 1, 3).reshape(16, 9)
         self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
+        self._rate_cov_active = lin.active
 
     def _error_covariance(self, active: tuple[int, ...]) -> np.ndarray:
         """Covariance of the (scaled) error states for the rate: what parity can see, as the
