@@ -8,11 +8,12 @@ from setuptools import find_packages, setup
 PACKAGE_NAME = "skewed_imu_fdi"
 
 
-def config_data_files() -> list[tuple[str, list[str]]]:
-    """Every config/**/*.yaml to share/skewed_imu_fdi/config, keeping sub-folders."""
+def data_files_under(pattern: str) -> list[tuple[str, list[str]]]:
+    """Files matching `pattern` to share/skewed_imu_fdi/, keeping their sub-folders."""
     by_dir: dict[str, list[str]] = {}
-    for path in sorted(glob("config/**/*.yaml", recursive=True)):
-        by_dir.setdefault(os.path.dirname(path), []).append(path)
+    for path in sorted(glob(pattern, recursive=True)):
+        if os.path.isfile(path):
+            by_dir.setdefault(os.path.dirname(path), []).append(path)
     return [(os.path.join("share", PACKAGE_NAME, d), files) for d, files in by_dir.items()]
 
 
@@ -23,7 +24,10 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
-        *config_data_files(),
+        # config/**/*.yaml, and the real IMU recordings that scenario files refer to
+        # (relative paths, ../../bags/real/...: the same from the repository and from share/)
+        *data_files_under("config/**/*.yaml"),
+        *data_files_under("bags/real/**/*"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -83,6 +83,12 @@ def diagnostic_statuses(
         level, msg = WARN, "calibrating: the compensation filter is estimating the sensor errors"
     elif engine.excluded or engine.mode in ("detection_only", "no_redundancy"):
         level, msg = WARN, f"degraded: {MODES[engine.mode]}"
+    elif engine.widened:
+        level, msg = WARN, (
+            f"less sensitive: the motion shows sensor errors not estimated well enough "
+            f"yet (detectable fault x{engine.mdf_widening:.2g})")
+    elif engine.noise.mismatch:
+        level, msg = WARN, engine.noise.warning or "measured noise differs from noise_stddev"
     else:
         level, msg = OK, f"all {healthy} sensors healthy"
     T = engine.last_statistics
@@ -104,9 +110,14 @@ def diagnostic_statuses(
              "not yet" if cal is None else f"{cal[0] / 1e9:.3f} s, sample {cal[1]}"),
             ("compensation uncertainty (x noise of the window mean)",
              _fmt(engine.compensation_uncertainty)),
+            ("detectable fault widened by (compensation error at this motion)",
+             _fmt(engine.mdf_widening)),
         ]
     else:
         values.append(("compensation", "off"))
+    measured = engine.noise.measured
+    values += [("noise_stddev (stated)", _fmt(engine.sigma)),
+               ("noise measured from parity", "not yet" if measured is None else _fmt(measured))]
     if T.size:
         values += [("detection statistic", _fmt(T[0])),
                    ("detection threshold", _fmt(engine.bank.thresholds[0]))]

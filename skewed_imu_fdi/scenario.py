@@ -39,6 +39,12 @@ SCENARIO_PARAMETERS: tuple[ParamSpec, ...] = (
               "bag with a sensor_msgs/Imu topic whose angular velocity is the motion "
               "(relative paths: to the parameter file)"),
     ParamSpec("motion_bag_topic", "string", "", "Imu topic in motion_bag ('' = the only one)"),
+    ParamSpec("motion_start", "double", 0.0,
+              "the array sits still (Earth rate only) for this long, s, before the motion "
+              "begins (a robot still at power-up)", minimum=0.0),
+    ParamSpec("motion_axis_starts", "double[]", [0.0, 0.0, 0.0],
+              "sinusoid: when each axis starts turning, s after motion_start (a robot that "
+              "turns about one axis first)"),
     ParamSpec("true_errors_seed", "integer", -1,
               "seed of the drawn sensor errors (-1 = seed)", minimum=-1),
     ParamSpec("fault_sensors", "string[]", [], "faulty sensor ids"),
@@ -60,6 +66,7 @@ class Scenario:
     misalignment_stddev: float
     scale_factor_stddev: float
     bias_stddev: float
+    bias_random_walk: float
     frame_id: str
     rate_hz: float
     duration: float
@@ -94,6 +101,7 @@ class Scenario:
                 misalignment_stddev=v["misalignment_stddev"],
                 scale_factor_stddev=v["scale_factor_stddev"],
                 bias_stddev=v["bias_stddev"],
+                bias_random_walk=v["bias_random_walk"],
                 frame_id=v["frame_id"],
                 rate_hz=v["rate_hz"],
                 duration=v["duration"],
@@ -124,6 +132,7 @@ class Scenario:
             motion=self.motion,
             faults=self.faults,
             rng=np.random.default_rng([self.seed, 2]),
+            bias_random_walk=self.bias_random_walk,
         )
 
     def stamps_ns(self, t: np.ndarray) -> np.ndarray:
@@ -164,7 +173,7 @@ def _faults(v: Mapping[str, Any], geometry: Geometry) -> tuple[Fault, ...]:
 
 
 def _motion(v: Mapping[str, Any], base_dir: Path | None) -> Motion:
-    for name in ("motion_amplitude", "motion_frequency", "motion_phase"):
+    for name in ("motion_amplitude", "motion_frequency", "motion_phase", "motion_axis_starts"):
         if len(v[name]) != 3:
             raise ConfigError(f"parameter '{name}' needs 3 values (x, y, z), got {len(v[name])}")
     recording = None
@@ -187,4 +196,6 @@ def _motion(v: Mapping[str, Any], base_dir: Path | None) -> Motion:
         frequency=tuple(v["motion_frequency"]),
         phase=tuple(v["motion_phase"]),
         recording=recording,
+        start=v["motion_start"],
+        axis_starts=tuple(v["motion_axis_starts"]),
     )

@@ -27,6 +27,17 @@ def find_shared_dir() -> Path | None:
     return None
 
 
+#: bags recorded by other people's tools, copied into the repository (bags/real/PROVENANCE.md)
+REAL_BAGS = REPO_ROOT / "bags" / "real"
+
+
+@pytest.fixture(scope="session")
+def real_bags() -> Path:
+    """The real bags of bags/real: a clone runs every test without ../shared."""
+    assert (REAL_BAGS / "PROVENANCE.md").is_file(), f"{REAL_BAGS} is missing"
+    return REAL_BAGS
+
+
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
     found = find_shared_dir()

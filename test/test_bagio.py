@@ -239,17 +239,17 @@ def test_custom_qos_string(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def test_talker_bag_has_no_rates_topic(shared_dir: Path) -> None:
-    talker = shared_dir / "real_bags" / "rosbag2_mcap" / "talker"
+def test_talker_bag_has_no_rates_topic(real_bags: Path) -> None:
+    talker = real_bags / "rosbag2_mcap" / "talker"
     with pytest.raises(BagError) as excinfo:
         list(bagio.read_rates(talker))
     text = assert_one_line_bag_error(excinfo)
     assert "/imu_array/rates" in text and "/topic" in text
 
 
-def test_talker_bag_messages_are_read(shared_dir: Path) -> None:
+def test_talker_bag_messages_are_read(real_bags: Path) -> None:
     # Its metadata.yaml (v4) and MCAP channels disagree on QoS; the messages must still come.
-    talker = shared_dir / "real_bags" / "rosbag2_mcap" / "talker"
+    talker = real_bags / "rosbag2_mcap" / "talker"
     for path in (talker, talker / "talker.mcap"):
         data = [m.data for _, _, m in bagio.read_messages(path, "topic")]
         assert data == [f"Hello, world! {k}" for k in range(10)]
@@ -258,9 +258,9 @@ def test_talker_bag_messages_are_read(shared_dir: Path) -> None:
     assert "std_msgs/msg/String" in assert_one_line_bag_error(excinfo)
 
 
-def test_ros1_imu_bag(shared_dir: Path) -> None:
+def test_ros1_imu_bag(real_bags: Path) -> None:
     times, rates = bagio.read_imu_angular_velocity(
-        shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+        real_bags / "ros1_imu" / "sparkfun_razor.bag"
     )
     assert times.dtype == np.float64 and rates.shape == (2144, 3)
     assert times.shape == (2144,)
@@ -269,8 +269,8 @@ def test_ros1_imu_bag(shared_dir: Path) -> None:
     assert 1.0 < np.abs(rates).max() < 100.0
 
 
-def test_service_event_bag_can_be_listed(shared_dir: Path) -> None:
-    path = shared_dir / "real_bags" / "rosbag2_mcap" / "bag_with_topics_and_service_events"
+def test_service_event_bag_can_be_listed(real_bags: Path) -> None:
+    path = real_bags / "rosbag2_mcap" / "bag_with_topics_and_service_events"
     topics = bagio.list_topics(path)
     assert topics["/test_topic1"] == "test_msgs/msg/Strings"
     assert topics["/test_service1/_service_event"] == "test_msgs/srv/BasicTypes_Event"

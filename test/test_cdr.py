@@ -286,8 +286,8 @@ def test_big_endian_rates_in_a_bag_are_read_by_rosbags(tmp_path: Path) -> None:
     assert np.array_equal(np.array([m.velocities for m in got]), values)
 
 
-def test_ros1_bags_never_take_the_fast_path(shared_dir: Path) -> None:
-    with bagio._Bag(shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag") as opened:
+def test_ros1_bags_never_take_the_fast_path(real_bags: Path) -> None:
+    with bagio._Bag(real_bags / "ros1_imu" / "sparkfun_razor.bag") as opened:
         assert opened.ros1 and opened.connections
         assert not any(opened.is_jazzy_cdr(c) for c in opened.connections)
 

@@ -263,11 +263,11 @@ def test_fdi_node_integer_doubles_and_sigterm_writes_events(
 
 
 def test_simulator_node_moves_with_a_real_imu_bag(
-    ros_domain_id: int, tmp_path: Path, shared_dir: Path
+    ros_domain_id: int, tmp_path: Path, real_bags: Path
 ) -> None:
     """motion 'recording': the truth is the real bag's angular velocity, found relative to
     the parameter file, exactly as simulate computes it."""
-    bag = shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+    bag = real_bags / "ros1_imu" / "sparkfun_razor.bag"
     params = write_params(tmp_path / "scenario.yaml", motion="recording", duration=1.0,
                           motion_bag=os.path.relpath(bag, tmp_path))
     expected = load_scenario(params)[0]

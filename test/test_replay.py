@@ -127,9 +127,9 @@ def test_unreadable_bag(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     _fails(capsys, [str(tmp_path / "nope"), "--params-file", str(_params(tmp_path))], "not found")
 
 
-def test_missing_topic_in_a_real_rosbag2_bag(tmp_path: Path, shared_dir: Path,
+def test_missing_topic_in_a_real_rosbag2_bag(tmp_path: Path, real_bags: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
-    talker = shared_dir / "real_bags" / "rosbag2_mcap" / "talker"
+    talker = real_bags / "rosbag2_mcap" / "talker"
     _fails(capsys, [str(talker), "--params-file", str(_params(tmp_path))],
            "topic /imu_array/rates not in bag")
 

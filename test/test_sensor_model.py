@@ -9,7 +9,7 @@ import pytest
 
 from helpers import SIGMA, geometry_params
 from skewed_imu_fdi.core.config import ConfigError
-from skewed_imu_fdi.core.geometry import Geometry
+from skewed_imu_fdi.core.geometry import Geometry, dodecahedron6
 from skewed_imu_fdi.core.sensor_model import (
     Fault,
     Motion,
@@ -80,10 +80,10 @@ def sim_slices(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return t < 1.0, (t >= 1.0) & (t < 3.0), t >= 3.0
 
 
-def test_motion_from_a_real_imu_recording(shared_dir: Path) -> None:
+def test_motion_from_a_real_imu_recording(real_bags: Path) -> None:
     from skewed_imu_fdi.bagio import read_imu_angular_velocity
 
-    bag = shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+    bag = real_bags / "ros1_imu" / "sparkfun_razor.bag"
     t, w = read_imu_angular_velocity(bag)
     assert t.size == 2144 and np.all(np.isfinite(w))
     motion = Motion("recording", recording=(t, w))
@@ -99,8 +99,8 @@ def test_motion_from_a_real_imu_recording(shared_dir: Path) -> None:
     assert np.abs(wr).max() > 5.0  # hand-held motion: several rad/s
 
 
-def test_scenario_file_with_a_recording_motion(tmp_path: Path, shared_dir: Path) -> None:
-    bag = shared_dir / "real_bags" / "ros1_imu" / "sparkfun_razor.bag"
+def test_scenario_file_with_a_recording_motion(tmp_path: Path, real_bags: Path) -> None:
+    bag = real_bags / "ros1_imu" / "sparkfun_razor.bag"
     params = {**geometry_params("cone5"), "noise_stddev": 1e-4, "motion": "recording",
               "motion_bag": str(bag), "duration": 2.0, "rate_hz": 100.0}
     sc, warnings = Scenario.from_parameters(params)
@@ -139,3 +139,68 @@ def test_scenario_is_seeded() -> None:
     np.testing.assert_array_equal(a.run().readings, b.run().readings)
     c, _ = Scenario.from_parameters({**params, "seed": 6})
     assert not np.array_equal(a.run().readings, c.run().readings)
+
+
+def test_real_bags_are_the_unmodified_recordings(real_bags: Path) -> None:
+    """bags/real holds the recordings byte for byte (SHA256SUMS), and the same bytes as the
+    project's shared/real_bags where that folder is beside the repository."""
+    import hashlib
+
+    from conftest import find_shared_dir
+
+    sums = (real_bags / "SHA256SUMS").read_text().split("\n")
+    listed = [line.split(maxsplit=1) for line in sums if line.strip()]
+    assert len(listed) == 6
+    shared = find_shared_dir()
+    for digest, name in listed:
+        data = (real_bags / name).read_bytes()
+        assert hashlib.sha256(data).hexdigest() == digest, name
+        if shared is not None:
+            assert (shared / "real_bags" / name).read_bytes() == data, name
+
+
+def test_the_ardrone_recording_starts_still_then_flies(real_bags: Path) -> None:
+    from skewed_imu_fdi.bagio import read_imu_angular_velocity
+
+    t, w = read_imu_angular_velocity(real_bags / "ros1_imu" / "ardrone_imu.bag")
+    assert t.size == 4308 and np.all(np.isfinite(w))
+    rel = t - t[0]
+    speed = np.linalg.norm(w, axis=1)
+    assert speed[rel < 5.0].max() < 0.05  # still on the ground for the first seconds
+    assert speed.max() > 5.0  # the flip
+
+
+def test_motion_start_keeps_the_array_still_first() -> None:
+    motion = Motion("sinusoid", amplitude=(1.0, 0.5, 0.2), frequency=(0.5, 0.5, 0.5),
+                    phase=(1.0, 1.0, 1.0), start=3.0)
+    moving = Motion("sinusoid", amplitude=(1.0, 0.5, 0.2), frequency=(0.5, 0.5, 0.5),
+                    phase=(1.0, 1.0, 1.0))
+    t = np.arange(0.0, 6.0, 0.01)
+    w = motion.rate(t)
+    still = Motion("static").rate(t)
+    np.testing.assert_array_equal(w[t < 3.0], still[t < 3.0])
+    # after the still start the motion runs from its own time 0
+    np.testing.assert_allclose(w[t >= 3.0], moving.rate(t[t >= 3.0] - 3.0), atol=1e-15)
+
+
+def test_bias_random_walk_grows_with_the_square_root_of_time() -> None:
+    ids, H = dodecahedron6()
+    geom = Geometry.from_parameters(ids, H.ravel())
+    q, rate = 2e-6, 100.0
+    runs = []
+    for seed in range(40):
+        sim = simulate(geom, rate_hz=rate, duration=100.0, noise_stddev=1e-12,
+                       errors=SensorErrors.none(6), motion=Motion("static"),
+                       rng=np.random.default_rng(seed), bias_random_walk=q)
+        runs.append(sim.readings - sim.truth @ geom.H.T)
+    drift = np.array(runs)  # runs × epochs × sensors
+    # variance at t is q² t: after 100 s the spread is q·10, within sampling error
+    spread = drift[:, -1, :].std()
+    assert 0.8 * q * 10 < spread < 1.2 * q * 10
+    assert abs(drift[:, 0, :]).max() < 1e-10  # it starts at the drawn bias (here none)
+    # and without a walk the readings are bit for bit the constant-bias model's
+    a = simulate(geom, rate_hz=rate, duration=1.0, noise_stddev=1e-5, errors=SensorErrors.none(6),
+                 motion=Motion("static"), rng=np.random.default_rng(1))
+    b = simulate(geom, rate_hz=rate, duration=1.0, noise_stddev=1e-5, errors=SensorErrors.none(6),
+                 motion=Motion("static"), rng=np.random.default_rng(1), bias_random_walk=0.0)
+    np.testing.assert_array_equal(a.readings, b.readings)

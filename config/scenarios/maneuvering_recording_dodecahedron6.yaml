@@ -1,7 +1,8 @@
 # The dodecahedron carried by the hand-held motion of a real IMU recording (SparkFun Razor,
-# rates up to about 40 rad/s, see ../shared/real_bags/PROVENANCE.md), looped; errors as in
+# rates up to about 40 rad/s, see bags/real/PROVENANCE.md), looped; errors as in
 # maneuvering_dodecahedron6.yaml; a bias step of 25 sigma on gyro_5 at 20 s. The bag path is
-# relative to this file, so run it from the repository (the shared folder beside it).
+# relative to this file: the recording ships in bags/real/ of the repository and in the
+# installed share/skewed_imu_fdi/bags/real/, so the file runs from either.
 /**:
   ros__parameters:
     sensor_ids: [gyro_1, gyro_2, gyro_3, gyro_4, gyro_5, gyro_6]
@@ -19,7 +20,7 @@
     duration: 25.0
     start_time: 1700000000.0
     motion: recording
-    motion_bag: ../../../shared/real_bags/ros1_imu/sparkfun_razor.bag
+    motion_bag: ../../bags/real/ros1_imu/sparkfun_razor.bag
     seed: 23
     fault_sensors: [gyro_5]
     fault_kinds: [bias]

@@ -4,9 +4,11 @@ An extended Kalman filter on the measurement model (16)
 
     m_i = (1 + s_i)(h_i + μ_i1 u_i1 + μ_i2 u_i2) · ω + b_i + η_i
 
-with state x = [ω, s, μ, b] (17): ω a random walk, the error states constant (18). Its
-estimates give the compensated parity vector p* = V(m − m̂(x̂)) of eq. (19), which tends to
-V η once they converge, so the decision tests keep constant thresholds.
+with state x = [ω, s, μ, b] (17): ω a random walk (18), scale factors and misalignments
+constant, the biases random walks of density `bias_random_walk` (bias instability: constant
+when it is 0, as in the paper). Its estimates give the compensated parity vector
+p* = V(m − m̂(x̂)) of eq. (19), which tends to V η once they converge, so the decision tests
+keep constant thresholds.
 
 Numerics. The state is scaled (errors in units of their prior σ, readings whitened by the
 noise σ) and each epoch's measurement is split by an orthogonal transform into its parity
@@ -50,9 +52,6 @@ class Linearisation:
     Rp: np.ndarray  # W Wᵀ: covariance of the parity part's noise (whitened)
     Sp: np.ndarray  # covariance of the parity innovation (whitened)
     rate: np.ndarray  # least-squares rate through the estimated axes, rad/s
-    #: largest eigenvalue of the parity covariance of the compensation error, in units of σ²
-    #: (0 when converged): the tests widen by it
-    uncertainty: float
 
 
 class _ActiveIndex:
@@ -80,6 +79,10 @@ class _ActiveIndex:
         self.template = np.zeros((na, f.N))
         if f.sd_b > 0:
             self.template[rows, f.i_b.start + act] = f.sd_b / f.sigma
+        # the same places in an n_a × (N−3) error Jacobian (no ω columns), for the basis
+        ne = f.N - 3
+        self.flat_errors = (self.flat // f.N) * ne + (self.flat % f.N) - 3
+        self.bias_part = self.template[:, 3:] * f.sigma  # ∂m/∂b, rad/s per scaled state
 
 
 class CompensationFilter:
@@ -94,6 +97,7 @@ class CompensationFilter:
         scale_factor_stddev: float,
         bias_stddev: float,
         rate_process_noise: float,
+        bias_random_walk: float = 0.0,
         initial_rate_stddev: float = 10.0,
     ) -> None:
         n = H.shape[0]
@@ -104,8 +108,13 @@ class CompensationFilter:
         self.sigma = float(noise_stddev)
         self.q = float(rate_process_noise)
         # state layout: ω(3) | s(n) | μ(2n, row by row) | b(n); groups with a zero prior
-        # are left out (known to be zero)
-        self.sd_s, self.sd_m, self.sd_b = scale_factor_stddev, misalignment_stddev, bias_stddev
+        # are left out (known to be zero). States are in units of their prior σ; a bias with
+        # no initial prior but a random walk is scaled by its walk over one second.
+        self.sd_s, self.sd_m = scale_factor_stddev, misalignment_stddev
+        self.bias_random_walk = float(bias_random_walk)
+        self.sd_b = bias_stddev if bias_stddev > 0 else self.bias_random_walk
+        #: growth of each scaled bias variance per second of stamp time
+        self._q_b = (self.bias_random_walk / self.sd_b) ** 2 if self.sd_b > 0 else 0.0
         sizes = [3, n if self.sd_s > 0 else 0, 2 * n if self.sd_m > 0 else 0,
                  n if self.sd_b > 0 else 0]
         offs = np.cumsum([0] + sizes)
@@ -116,6 +125,9 @@ class CompensationFilter:
         self.x = np.zeros(self.N)
         self.P = np.eye(self.N)
         self.P[:3, :3] *= initial_rate_stddev**2
+        if bias_stddev <= 0 and self.sd_b > 0:
+            self.P[self.i_b, self.i_b] = 0.0  # the biases start known (zero) and then walk
+        self._bias_diag = np.arange(self.i_b.start, self.i_b.stop)
         # which sensor each state belongs to (−1 for ω), to freeze excluded sensors
         owner = np.full(self.N, -1)
         if sizes[1]:
@@ -127,11 +139,12 @@ class CompensationFilter:
         self.owner = owner
         self._eye = np.eye(self.N)
         self._eye3 = np.eye(3)
+        self._stack = np.zeros((3 * n, 3))
         self._index: dict[tuple[int, ...], _ActiveIndex] = {}
         self._frozen: dict[tuple[int, ...], np.ndarray] = {}
         self.last_stamp_ns: int | None = None
-        self.updates = 0
         self._projectors: dict[tuple[int, ...], np.ndarray] = {}
+        self._nullspaces: dict[tuple[int, ...], np.ndarray] = {}
         self._refresh()
 
     # ---------------------------------------------------------------- physical estimates
@@ -146,8 +159,11 @@ class CompensationFilter:
         self._Ht = self.H + self._mu[:, :1] * self._U0 + self._mu[:, 1:] * self._U1
         self._A = self._s1[:, None] * self._Ht
         # ∂m/∂θ per unit rate, rows [s; μ1; μ2]: (Ht·ω) σ_s, (1+s)(u1·ω) σ_μ, (1+s)(u2·ω) σ_μ
-        self._stack = np.vstack([self._Ht * self.sd_s, (self._s1 * self.sd_m)[:, None] * self._U0,
-                                 (self._s1 * self.sd_m)[:, None] * self._U1])
+        st = self._stack
+        np.multiply(self._Ht, self.sd_s, out=st[:n])
+        sm = (self._s1 * self.sd_m)[:, None]
+        np.multiply(sm, self._U0, out=st[n:2 * n])
+        np.multiply(sm, self._U1, out=st[2 * n:])
 
     def observable_projector(self, active: tuple[int, ...]) -> np.ndarray:
         """I − N Nᵀ over the (scaled) error states, N spanning what parity cannot see.
@@ -168,6 +184,11 @@ class CompensationFilter:
         if proj is None:
             proj = self._projectors[active] = self._projector(active)
         return proj
+
+    def unobservable_basis(self, active: tuple[int, ...]) -> np.ndarray:
+        """N ((N−3) × d, orthonormal columns): I − N Nᵀ is `observable_projector(active)`."""
+        self.observable_projector(active)
+        return self._nullspaces[active]
 
     def _projector(self, active: tuple[int, ...]) -> np.ndarray:
         act = list(active)
@@ -190,6 +211,7 @@ class CompensationFilter:
         N_own = vt[rank:].T  # null space among the active sensors' states
         Nm = np.zeros((self.N - 3, N_own.shape[1]))
         Nm[owned] = N_own
+        self._nullspaces[active] = Nm
         return np.eye(self.N - 3) - Nm @ Nm.T
 
     @property
@@ -211,10 +233,13 @@ class CompensationFilter:
 
     # ------------------------------------------------------------------------- filter
     def predict(self, stamp_ns: int) -> None:
-        """ω random walk (18): its covariance grows by q² dt; the error states are constant."""
+        """ω random walk (18): its covariance grows by q² dt; each bias's by q_b² dt (bias
+        instability); scale factors and misalignments are constant."""
         if self.last_stamp_ns is not None:
             dt = max(0.0, (stamp_ns - self.last_stamp_ns) * 1e-9)
             self.P[:3, :3] += self._eye3 * (self.q * self.q * dt)
+            if self._q_b:
+                self.P[self._bias_diag, self._bias_diag] += self._q_b * dt
         self.last_stamp_ns = stamp_ns
 
     def _idx(self, active: tuple[int, ...]) -> _ActiveIndex:
@@ -258,11 +283,9 @@ class CompensationFilter:
         J = self._jacobian(idx, A, w_lin, inv_sig)
         Jp = W @ J  # blind, exactly, to the unobservable directions at the estimate (W A = 0)
         Jpe = Jp[:, 3:]
-        Se = Jpe @ self.P[3:, 3:] @ Jpe.T
         Rp = W @ W.T
-        lam = float(np.linalg.eigvalsh(Se)[-1]) if Se.size else 0.0
         return Linearisation(active, (y - A @ self.x[:3]) * inv_sig, J, A, AtA, AtA_inv, A_pinv,
-                             W, Jp, Rp, Se + Rp, w_lin, max(lam, 0.0))
+                             W, Jp, Rp, Jpe @ self.P[3:, 3:] @ Jpe.T + Rp, w_lin)
 
     def update(self, lin: Linearisation, *, freeze_errors: bool,
                excluded: tuple[int, ...]) -> None:
@@ -278,7 +301,9 @@ class CompensationFilter:
             if any_frozen:
                 K[frozen] = 0.0
             dx = K @ (lin.W @ lin.innovation)
-            P = self._joseph(P, K, lin.Jp, lin.Rp)
+            A = self._eye - K @ lin.Jp
+            P = A @ P @ A.T + K @ lin.Rp @ K.T
+            P = 0.5 * (P + P.T)
         At = lin.A.T
         Jr = At @ lin.J
         nu = At @ lin.innovation
@@ -286,26 +311,36 @@ class CompensationFilter:
             nu = nu - Jr @ dx
         Rr = lin.AtA
         JrP = Jr @ P
-        K = lapack.dposv(JrP @ Jr.T + Rr, JrP)[1].T
         # The range part informs ω only (a Schmidt, consider-state update): what it could
         # say about the errors — a common rotation or scale of all axes, the range part of
         # the biases — is indistinguishable from the body rate itself, and an EKF that
         # linearises at a moving rate would otherwise gain spurious confidence there.
-        K[3:] = 0.0
-        step = K @ nu
-        self.x = self.x + (step if dx is None else dx + step)
-        self.P = self._joseph(P, K, Jr, Rr)
-        self.updates += 0 if freeze_errors else 1
+        # So its gain has rows for ω alone, and I − KJ differs from I in those rows only:
+        # the Joseph form (I − KJ) P (I − KJ)ᵀ + K R Kᵀ needs just them.
+        K3 = lapack.dposv(JrP @ Jr.T + Rr, JrP[:, :3])[1].T
+        x = self.x if dx is None else self.x + dx
+        x[:3] += K3 @ nu
+        self.x = x
+        A3 = -K3 @ Jr
+        A3[:, :3] += self._eye3
+        B = P.copy()
+        B[:3] = A3 @ P
+        P = B.copy()
+        P[:, :3] = B @ A3.T
+        P[:3, :3] += K3 @ Rr @ K3.T
+        self.P = 0.5 * (P + P.T)
         self._refresh()
-
-    def _joseph(self, P: np.ndarray, K: np.ndarray, J: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """P⁺ = (I − KJ) P (I − KJ)ᵀ + K R Kᵀ: symmetric, positive definite for any gain."""
-        A = self._eye - K @ J
-        P = A @ P @ A.T + K @ R @ K.T
-        return 0.5 * (P + P.T)
 
     # ------------------------------------------------------------------- uncertainty
     def error_jacobian_basis(self, active: tuple[int, ...]) -> np.ndarray:
-        """[Φ_b, Φ_x, Φ_y, Φ_z] (4 × n_a × N−3): ∂m/∂θ = Φ_b + Σ_k ω_k Φ_k, linear in ω."""
-        Phi_b = self.error_jacobian(active, np.zeros(3))
-        return np.stack([Phi_b] + [self.error_jacobian(active, e) - Phi_b for e in self._eye3])
+        """[Φ_b, Φ_x, Φ_y, Φ_z] (4 × n_a × N−3): ∂m/∂θ = Φ_b + Σ_k ω_k Φ_k, affine in ω.
+
+        Φ_b holds the bias columns (constant); Φ_k the scale-factor and misalignment columns
+        at a unit rate about body axis k, at the current estimates."""
+        idx = self._idx(active)
+        na, ne = len(idx.list), self.N - 3
+        basis = np.zeros((4, na * ne))
+        basis[0] = idx.bias_part.ravel()
+        if idx.flat.size:
+            basis[1:, idx.flat_errors] = self._stack[idx.stack_rows].T
+        return basis.reshape(4, na, ne)

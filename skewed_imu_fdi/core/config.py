@@ -43,7 +43,10 @@ SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=0.1),
     ParamSpec("scale_factor_stddev", "double", 0.0, "prior 1-sigma scale-factor error",
               minimum=0.0, maximum=0.1),
-    ParamSpec("bias_stddev", "double", 0.0, "prior 1-sigma constant bias, rad/s", minimum=0.0),
+    ParamSpec("bias_stddev", "double", 0.0, "prior 1-sigma initial bias, rad/s", minimum=0.0),
+    ParamSpec("bias_random_walk", "double", 0.0,
+              "bias instability: density of each bias's random walk, rad/s/sqrt(s) "
+              "(0 = constant biases)", minimum=0.0, maximum=1.0),
     ParamSpec("frame_id", "string", "imu_array", "body frame of sensor_axes and of fdi/imu"),
 )
 

@@ -17,11 +17,13 @@ from typing import Any
 
 import numpy as np
 from scipy import stats
+from scipy.linalg import lapack
 
 from .compensation import CompensationFilter, Linearisation
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
 from .decision import Decision, HypothesisBank
 from .geometry import Geometry, GeometryError
+from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, redundancy_mode
 
 HEALTHY, SUSPECT, EXCLUDED = "healthy", "suspect", "excluded"
@@ -29,6 +31,10 @@ DETECTED, ISOLATED, AMBIGUOUS = "detected", "isolated", "ambiguous"
 #: start-up ends when the compensation error adds at most this to the window mean's
 #: variance, in units of its noise variance σ²/k (tests then lose at most ~10 % sensitivity)
 CALIBRATED_UNCERTAINTY = 0.25
+#: the parity design follows the estimates once their moves since it was set could shift the
+#: window mean by this much (units of its noise σ/√k); until then the window test is widened
+#: by that shift, as if it were variance (at most 0.25 of σ²/k: ~12 % of the MDF)
+STALE_DESIGN = 0.5
 
 
 @dataclass(frozen=True)
@@ -40,6 +46,7 @@ class FdiConfig:
     misalignment_stddev: float = 0.0
     scale_factor_stddev: float = 0.0
     bias_stddev: float = 0.0
+    bias_random_walk: float = 0.0
     frame_id: str = "imu_array"
     detector: str = "mvt"
     parity_design: str = "optimal_robust"
@@ -85,7 +92,8 @@ class FdiConfig:
         if self.compensation == "auto":
             return any(
                 v > 0
-                for v in (self.misalignment_stddev, self.scale_factor_stddev, self.bias_stddev)
+                for v in (self.misalignment_stddev, self.scale_factor_stddev, self.bias_stddev,
+                          self.bias_random_walk)
             )
         return self.compensation == "on"
 
@@ -126,26 +134,35 @@ class StepResult:
 
 
 class _Window:
-    """Sliding window of the stacked parity values and of the compensated readings."""
+    """Sliding window of the stacked parity values, of the raw readings they came from
+    (to recompute them with newer estimates) and of the epochs' body rates (the window-mean
+    rate at which the compensation error of the window mean is evaluated)."""
 
     def __init__(self, k: int, n: int, rows: int) -> None:
         self.k = k
         self.r = np.zeros((k, n))
         self.z = np.zeros((k, rows))
         self.z_sum = np.zeros(rows)
+        self.w = np.zeros((k, 3))
+        self.w_sum = np.zeros(3)
         self.count = 0
         self.pos = 0
         self._since_resum = 0
 
-    def push(self, r: np.ndarray, z: np.ndarray) -> None:
+    def push(self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None) -> None:
         pos = self.pos
         if self.count == self.k:
             self.z_sum -= self.z[pos]
+            if w is not None:
+                self.w_sum -= self.w[pos]
         else:
             self.count += 1
         self.z_sum += z
         self.z[pos] = z
         self.r[pos] = r
+        if w is not None:
+            self.w_sum += w
+            self.w[pos] = w
         self.pos = (pos + 1) % self.k
         self._since_resum += 1
         if self._since_resum >= 16 * self.k:  # bound the rounding drift of the running sum
@@ -153,18 +170,25 @@ class _Window:
 
     def _resum(self) -> None:
         self._since_resum = 0
-        self.z_sum = self.z[: self.count].sum(axis=0) if self.count < self.k else self.z.sum(0)
+        used = self._used_slots()
+        self.z_sum = self.z[used].sum(axis=0)
+        self.w_sum = self.w[used].sum(axis=0)
 
     def mean(self) -> np.ndarray:
         return self.z_sum / self.count
 
-    def reproject(self, bank: HypothesisBank) -> None:
-        """Recompute the stacked values for a new active set from the stored readings."""
+    def mean_rate(self) -> np.ndarray:
+        return self.w_sum / self.count
+
+    def reproject(self, bank: HypothesisBank, offset: np.ndarray | None = None) -> None:
+        """Recompute the stacked values from the stored readings less `offset` (the current
+        bias estimates), for a new active set or newer estimates."""
         rows = bank.n_rows
         z = np.zeros((self.k, rows))
         if self.count:
             used = self._used_slots()
-            z[used] = self.r[used][:, list(bank.active)] @ bank.effective.T
+            r = self.r[used] if offset is None else self.r[used] - offset
+            z[used] = r[:, list(bank.active)] @ bank.effective.T
         self.z = z
         self._resum()
 
@@ -188,17 +212,17 @@ class _GlitchGate:
 
     def __init__(self, g: int) -> None:
         self.g = g
-        self.queue: deque[list] = deque()  # [r, z, run id or None]
+        self.queue: deque[list] = deque()  # [r, z, w, run id or None]
         self.runs: dict[int, list] = {}  # run id -> [length, ended, epochs still queued]
         self.current: int | None = None
         self._next = 0
         self.glitches = 0
 
     def push(
-        self, r: np.ndarray, z: np.ndarray, alarm: bool
-    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None, alarm: bool
+    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
         if self.g <= 0:
-            return [(r, z)]
+            return [(r, z, w)]
         run = None
         if alarm:
             if self.current is None:
@@ -210,10 +234,10 @@ class _GlitchGate:
         elif self.current is not None:
             self.runs[self.current][1] = True
             self.current = None
-        self.queue.append([r, z, run])
+        self.queue.append([r, z, w, run])
         out = []
         while len(self.queue) > self.g:
-            r0, z0, run0 = self.queue.popleft()
+            r0, z0, w0, run0 = self.queue.popleft()
             if run0 is not None:
                 length, ended, queued = self.runs[run0]
                 self.runs[run0][2] = queued - 1
@@ -223,13 +247,14 @@ class _GlitchGate:
                     if queued == length:  # count each glitch once, at its first epoch
                         self.glitches += 1
                     continue
-            out.append((r0, z0))
+            out.append((r0, z0, w0))
         return out
 
-    def reproject(self, bank: HypothesisBank) -> None:
+    def reproject(self, bank: HypothesisBank, offset: np.ndarray | None = None) -> None:
         cols = list(bank.active)
         for entry in self.queue:
-            entry[1] = bank.effective @ entry[0][cols]
+            r = entry[0] if offset is None else entry[0] - offset
+            entry[1] = bank.effective @ r[cols]
 
     def clear(self) -> None:
         self.queue.clear()
@@ -274,6 +299,7 @@ class FdiEngine:
                 misalignment_stddev=config.misalignment_stddev,
                 scale_factor_stddev=config.scale_factor_stddev,
                 bias_stddev=config.bias_stddev,
+                bias_random_walk=config.bias_random_walk,
                 rate_process_noise=config.rate_process_noise,
             )
         self.calibrating = self.filter is not None
@@ -283,9 +309,24 @@ class FdiEngine:
         self._lin: Linearisation | None = None
         self._next_update = 0
         self._last_recalibration = 0
-        self._rate_cov_terms: np.ndarray | None = None
+        # the estimates (active axes, biases) the parity design was last set to
+        self._design: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
+        self._rate_scale = 0.0  # a decaying maximum of |ω̂| at the filter's updates
+        self._staleness = 0.0  # `_design_staleness` at the last update
+        self._rate_cov_factor: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
-        self._rate_cov_active: tuple[int, ...] = ()
+        self._w1 = np.ones(4)  # [1, ω], the affine argument of the error terms
+        #: the last exact λ_max solve of the snapshot and of the window test (factor, M, s)
+        self._exact: list[tuple[np.ndarray, np.ndarray, float] | None] = [None, None]
+        self._parity_factor: np.ndarray | None = None
+        self._parity_rows = 0
+        ne = 0 if self.filter is None else self.filter.N - 3
+        self._jitter = 1e-12 * np.eye(ne)
+        self._lower = np.tri(ne)  # the lower triangle, to clear what dpotrf leaves above it
+        self._rate_root: dict[tuple[int, ...], np.ndarray] = {}  # buffers of [Pc L | N]
+        self._error_terms_active: tuple[int, ...] | None = None
+        #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF
+        self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
         self._pending: tuple[Linearisation, bool, tuple[int, ...], int] | None = None
         self._suspicion: dict[tuple[int, ...], float] = {}
@@ -295,6 +336,8 @@ class FdiEngine:
         self._missing_timeout_ns = int(config.missing_timeout * 1e9)
         self.gaps = 0
         self._intermittent: dict[tuple[int, ...], list[int]] = {}
+        #: σ measured from the parity residual, against noise_stddev
+        self.noise = NoiseMonitor(config.noise_stddev)
         self._set_active(tuple(range(n)))
         self._window = _Window(config.window, n, self.bank.n_rows)
         self._gate = _GlitchGate(config.glitch_samples if config.window > 1 else 0)
@@ -343,9 +386,11 @@ class FdiEngine:
             self._states[i] = EXCLUDED
         self.excluded = sorted(set(self.excluded) | set(sensors))
         self.exclusion_log.append((self.sample, tuple(self.sensor_ids[i] for i in sensors), reason))
+        self.noise.episode_isolated()
         self._set_active(tuple(i for i in self.active if i not in sensors))
-        self._window.reproject(self.bank)
-        self._gate.reproject(self.bank)
+        offset = None if self.filter is None else self.filter.biases()
+        self._window.reproject(self.bank, offset)
+        self._gate.reproject(self.bank, offset)
 
     def _emit(self, events: list[Event], stamp_ns: int, kind: str, sensors: Sequence[int]) -> None:
         ev = Event(stamp_ns, self.sample, kind, tuple(self.sensor_ids[i] for i in sorted(sensors)))
@@ -393,7 +438,7 @@ class FdiEngine:
             kind = "duplicate_stamp" if stamp_ns == self.last_stamp_ns else "stamp_backwards"
             return self.reject(stamp_ns, kind.replace("_", " "), kind)
         ma = m[self._active_list]
-        if not np.all(np.isfinite(ma)):
+        if not np.isfinite(ma).all():
             return self._partial_epoch(stamp_ns, m)
         self.sample += 1
         gap = self.last_stamp_ns is not None and \
@@ -412,15 +457,22 @@ class FdiEngine:
         # below three sensors there is no rate to estimate: the filter rests
         flt = self.filter if len(self.active) >= 3 else None
         lin = None
+        w = None
+        unc = unc_w = 0.0
         if flt is not None:
             # biases removed here; the bank's effective matrix removes the axis errors
             r = m - flt.biases()
             if self._lin is None or self.calibrating or self.sample >= self._next_update:
                 flt.predict(stamp_ns)
                 lin = self._lin = flt.linearise(m, self.active)
-            unc = self._lin.uncertainty
+            if self._error_terms_active != self._lin.active:
+                self._refresh_error_terms()  # the first epoch, or the first after an exclusion
+            w = self._lin.A_pinv @ r[active]
+            # the compensation error this epoch's test sees, at this epoch's rate (as exact
+            # as a window's widening needs: compensation_uncertainty is k times it)
+            unc = self._parity_uncertainty(w, self.config.window, 0)
         else:
-            unc, r = 0.0, (m if self.filter is None else m - self.filter.biases())
+            r = m if self.filter is None else m - self.filter.biases()
         ra = r[active]
         T = T1 = None
         windowed = not self.calibrating
@@ -431,12 +483,19 @@ class FdiEngine:
             # the same tests on this epoch alone catch a large fault at its first sample
             T1 = bank.statistics(z, 1, sigma, unc)
             self.last_snapshot_statistics = T1
-            for r0, z0 in self._gate.push(r, z, bool(T1[0] > bank.thresholds[0])):
-                self._window.push(r0, z0)
+            if not self.calibrating:
+                self.noise.push(z[: bank.dof[0]], unc, self.detected)
+            for m0, z0, w0 in self._gate.push(m, z, w, bool(T1[0] > bank.thresholds[0])):
+                self._window.push(m0, z0, w0)
             k = self._window.count
             if k:
                 zbar = self._window.mean()
-                T = bank.statistics(zbar, k, sigma, unc)
+                if w is not None and windowed:
+                    # the window mean's error is the error at the window-mean rate (Φ is
+                    # affine in ω), with the estimates all of its residuals now use
+                    unc_w = self._parity_uncertainty(self._window.mean_rate(), k, 1) + \
+                        self._staleness**2 / k
+                T = bank.statistics(zbar, k, sigma, unc_w)
             else:  # nothing has cleared the glitch gate yet
                 zbar, T = np.zeros_like(z), np.zeros_like(T1)
                 windowed = False
@@ -471,13 +530,14 @@ class FdiEngine:
             self.last_statistics = np.zeros(0)
         self.last_decision = decision
         self.compensation_uncertainty = unc * self.config.window
+        self.window_widening = math.sqrt(1.0 + self._window.count * unc_w)
         rate = cov = None
         withhold = self.detected and self.config.withhold_rate_on_detection
         if flt is not None:
             # a sensor excluded this epoch: no rate until the filter relinearises
             relinearise = self._lin.active != self.active
             if not relinearise and not withhold:
-                rate, cov = self._compensated_rate(ra)
+                rate, cov = self._compensated_rate(w)
             if lin is not None:
                 suspicious = (
                     decision.detected
@@ -503,7 +563,7 @@ class FdiEngine:
     def complete(self) -> None:
         """Run the filter update that a deferred step left (nothing if there is none): the
         EKF update, the parity design's recalibration and the end of calibration, then the
-        rate covariance terms of the next epochs from the updated estimates."""
+        error terms of the next epochs' tests and rates from the updated estimates."""
         pending = self._pending
         if pending is None:
             return
@@ -517,35 +577,84 @@ class FdiEngine:
         if lin.active != self.active:
             self._lin = None  # a sensor was excluded: relinearise on the next epoch
         else:
-            self._refresh_rate_covariance()
+            self._refresh_error_terms()
 
-    def _compensated_rate(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _compensated_rate(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ω̂ = A⁺ (m − b̂) through the estimated axes of the healthy sensors, with covariance
         σ² (AᵀA)⁻¹ + G Φ(ω̂) P_θ Φ(ω̂)ᵀ Gᵀ, what the uncertainty of the error estimates adds.
 
-        Φ is linear in ω, so the second term is a quadratic form in [1, ω̂] whose 4×4 blocks
+        Φ is affine in ω, so the second term is a quadratic form in [1, ω̂] whose 4×4 blocks
         are refreshed at each filter update and evaluated at every epoch's own rate.
         """
-        lin = self._lin
-        w = lin.A_pinv @ y
-        if self._rate_cov_terms is None or self._rate_cov_active != lin.active:
-            self._refresh_rate_covariance()  # the first epoch, or the first after an exclusion
-        w1 = np.array([1.0, w[0], w[1], w[2]])
-        cov = self._rate_cov_noise + (np.outer(w1, w1).ravel() @ self._rate_cov_terms).reshape(3, 3)
-        return w, cov
+        w1 = self._w1
+        w1[1:] = w
+        M = (w1 @ self._rate_cov_factor).reshape(3, -1)
+        return w, self._rate_cov_noise + M @ M.T
 
-    def _refresh_rate_covariance(self) -> None:
-        """The quadratic-form terms of the rate covariance from the filter's covariance as
-        it is now. Refreshed after each update, they hold until the next update's epoch
-        included: that epoch's rate still uses the estimates the previous update made."""
+    def _parity_uncertainty(self, w: np.ndarray, k: int, slot: int) -> float:
+        """λ_max of C(ω) = W Φ(ω) P_θ Φ(ω)ᵀ Wᵀ / σ², the parity covariance of the compensation
+        error at rate ω, in units of σ²: the tests of a k-sample mean widen by it (a mean of
+        residuals taken at rates ω_i has the error Φ(ω̄)δθ, so a window passes its mean rate).
+
+        With P_θ = L Lᵀ and Φ affine in ω, C(ω) = M Mᵀ for M = Σ_a [1, ω]_a W Φ_a L / σ, one
+        small product per epoch; λ_max = s², s the largest singular value of M. Cheaper upper
+        bounds stand in where they are within a few per cent: the trace ‖M‖² while k·trace
+        is below 0.02 (the widening factor then differs from the exact one by under 1 %), and
+        (s₀ + ‖M − M₀‖)² from the last exact solve of the same `slot` under the same factor,
+        while ‖M − M₀‖ ≤ 2 % of s₀ (Weyl: singular values move by at most ‖ΔM‖)."""
+        F = self._parity_factor
+        if F is None:
+            return 0.0
+        w1 = self._w1
+        w1[1:] = w
+        M = w1 @ F
+        tr = float(M @ M)
+        if k * tr <= 0.02:
+            return tr
+        cached = self._exact[slot]
+        if cached is not None and cached[0] is F:
+            d = M - cached[1]
+            dn = math.sqrt(float(d @ d))
+            if dn <= 0.02 * cached[2]:
+                return min((cached[2] + dn) ** 2, tr)
+        Mr = M.reshape(self._parity_rows, -1)
+        lam = max(float(lapack.dsyevd(Mr @ Mr.T, compute_v=0)[0][-1]), 0.0)
+        self._exact[slot] = (F, M, math.sqrt(lam))
+        return lam
+
+    def _refresh_error_terms(self) -> None:
+        """The terms, in [1, ω], of the rate covariance and of the parity covariance of the
+        compensation error, from the filter's covariance as it is now. Refreshed after each
+        update, they hold until the next update's epoch included: that epoch's rate and
+        tests still use the estimates the previous update made."""
         lin = self._lin
         flt = self.filter
         assert lin is not None and flt is not None
-        GPhi = (lin.A_pinv @ flt.error_jacobian_basis(lin.active)).reshape(12, -1)
-        T = (GPhi @ self._error_covariance(lin.active) @ GPhi.T).reshape(4, 3, 4, 3)
-        self._rate_cov_terms = T.transpose(0, 2, 1, 3).reshape(16, 9)
+        basis = flt.error_jacobian_basis(lin.active)  # 4 × n_a × N−3, rad/s per state
+        # square roots, so that each epoch's covariance is one small product: P_θ = L Lᵀ
+        # (the jitter: a bias without an initial prior starts at variance 0), and the rate's
+        # error covariance Pc P_θ Pc + N Nᵀ (`_error_covariance`) = [Pc L, N][Pc L, N]ᵀ
+        L, info = lapack.dpotrf(flt.P[3:, 3:] + self._jitter, lower=1)
+        if info:  # not positive definite to working precision: a symmetric square root
+            vals, vecs = np.linalg.eigh(flt.P[3:, 3:])
+            L = vecs * np.sqrt(np.clip(vals, 0.0, None))
+        else:
+            L *= self._lower
+        Lr = self._rate_root.get(lin.active)
+        if Lr is None:  # [Pc L | N], N fixed per active set
+            Nb = flt.unobservable_basis(lin.active)
+            Lr = self._rate_root[lin.active] = np.hstack([np.zeros((Nb.shape[0],) * 2), Nb])
+        np.matmul(flt.observable_projector(lin.active), L, out=Lr[:, : L.shape[1]])
+        self._rate_cov_factor = ((lin.A_pinv @ basis) @ Lr).reshape(4, -1)
         self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
-        self._rate_cov_active = lin.active
+        r = lin.W.shape[0]
+        self._parity_rows = r
+        if r:
+            WPhiL = (lin.W @ basis) @ L  # 4 × r × N−3
+            self._parity_factor = WPhiL.reshape(4, -1) / self.sigma  # whitened
+        else:
+            self._parity_factor = None
+        self._error_terms_active = lin.active
 
     def _error_covariance(self, active: tuple[int, ...]) -> np.ndarray:
         """Covariance of the (scaled) error states for the rate: what parity can see, as the
@@ -569,11 +678,44 @@ class FdiEngine:
                 self._window.clear()  # residuals of unconverged estimates: start afresh
                 self._gate.clear()
         # the estimates move fast while calibrating: follow them closely then (every other
-        # epoch; a parity design ten epochs stale there raised false alarms)
-        every = 2 if self.calibrating else cfg.window
-        if self.sample - self._last_recalibration >= every:
+        # epoch; a parity design ten epochs stale there raised false alarms); once calibrated,
+        # every window, or as soon as the estimates have moved far enough from the design's
+        # to matter (a motion that uncovers errors not observed before)
+        act = self._active_list
+        A, b = flt.effective_axes()[act], flt.biases()[act]
+        if self.calibrating:
+            due = self.sample - self._last_recalibration >= 2
+        else:
+            w = self._lin.rate
+            self._rate_scale = max(math.sqrt(float(w @ w)), 0.9 * self._rate_scale)
+            self._staleness = self._design_staleness(A, b)
+            due = self.sample - self._last_recalibration >= cfg.window or \
+                self._staleness > STALE_DESIGN
+        if due:
+            self._staleness = 0.0
             self._last_recalibration = self.sample
-            self.bank.set_effective_axes(flt.effective_axes()[self._active_list])
+            self._design = (A, b)
+            self.bank.set_effective_axes(A)
+            if not self.calibrating:
+                # the window's residuals with the estimates its widening describes (the
+                # window mean's error is then Φ(ω̄)(θ − θ̂) for one θ̂)
+                self._window.reproject(self.bank, flt.biases())
+                self._gate.reproject(self.bank, flt.biases())
+
+    def _design_staleness(self, A: np.ndarray, b: np.ndarray) -> float:
+        """A bound on what the estimates' moves since the parity design was last set add to
+        the window mean's residual, in units of its noise σ/√k: √k (‖E ΔA‖ |ω| + ‖E Δb‖) / σ
+        with E the stacked parity rows of that design. Moves that parity cannot see (a
+        common rotation or scale of the axes, biases in their range) do not count."""
+        A0, b0 = self._design
+        if A0.shape != A.shape:
+            return np.inf
+        E = self.bank.effective
+        dA = E @ (A - A0)
+        db = E @ (b - b0)
+        move = math.sqrt(float(np.sum(dA * dA))) * self._rate_scale + \
+            math.sqrt(float(db @ db))
+        return math.sqrt(self.config.window) * move / self.sigma
 
     def _partial_epoch(self, stamp_ns: int, m: np.ndarray) -> StepResult:
         """An epoch with some active sensors silent (missing, NaN or infinite).
@@ -696,6 +838,7 @@ class FdiEngine:
             self._quiet += 1
             self._candidate, self._candidate_count = None, 0
             if self._quiet >= self.clear_epochs:
+                self.noise.episode_cleared()
                 self._reset_episode()
                 self._refresh_states()
 
@@ -714,6 +857,21 @@ class FdiEngine:
             stamp_ns, self.sample, False, reason, self._states_tuple, (), None, None,
             self.detected, self.mode, False,
         )
+
+    @property
+    def widened(self) -> bool:
+        """Calibrated, but the compensation error at this epoch's rate widens the tests by
+        more than CALIBRATED_UNCERTAINTY (a motion has uncovered errors the filter had not
+        observed, or the errors are large against the noise at this rate): the FDI is less
+        sensitive, and the parity design follows the estimates at every filter update."""
+        return not self.calibrating and \
+            self.compensation_uncertainty > CALIBRATED_UNCERTAINTY
+
+    @property
+    def mdf_widening(self) -> float:
+        """How much the compensation error widens the detectable fault now: the larger of
+        the window test's factor and this epoch's (as if a window at this epoch's rate)."""
+        return max(self.window_widening, math.sqrt(1.0 + self.compensation_uncertainty))
 
     # ------------------------------------------------------------------------- reporting
     @property
@@ -757,4 +915,6 @@ class FdiEngine:
             "calibrating": self.calibrating,
             "calibrated": None if self.calibrated_at is None else {
                 "stamp": self.calibrated_at[0] / 1e9, "sample": self.calibrated_at[1]},
+            "noise_stddev": self.sigma,
+            "measured_noise_stddev": self.noise.measured,
         }

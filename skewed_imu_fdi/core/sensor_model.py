@@ -80,7 +80,12 @@ class Fault:
 
 @dataclass
 class Motion:
-    """Body rate over time: static Earth rate, sinusoids on top of it, or a recording."""
+    """Body rate over time: static Earth rate, sinusoids on top of it, or a recording.
+
+    `start` (s) keeps the array still (Earth rate only) before the motion begins, as a robot
+    that sits still at power-up; the motion then runs from its own time 0. `axis_starts`
+    (s of the motion's time) starts each axis's sinusoid on its own, from phase `phase`: a
+    robot that turns about one axis first and about the others later."""
 
     kind: str = "static"
     latitude_deg: float = 45.0
@@ -88,16 +93,26 @@ class Motion:
     frequency: Sequence[float] = (0.0, 0.0, 0.0)
     phase: Sequence[float] = (0.0, 0.0, 0.0)
     recording: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    start: float = 0.0
+    axis_starts: Sequence[float] = (0.0, 0.0, 0.0)
 
     def rate(self, t: np.ndarray) -> np.ndarray:
         lat = np.radians(self.latitude_deg)
         earth = EARTH_RATE * np.array([np.cos(lat), 0.0, -np.sin(lat)])  # NED, body = level
         w = np.tile(earth, (t.size, 1))
+        moving = t >= self.start if self.start > 0 else None
+        if moving is not None:
+            t = np.maximum(t - self.start, 0.0)
         if self.kind == "sinusoid":
             a = np.asarray(self.amplitude, float)
             f = np.asarray(self.frequency, float)
             ph = np.asarray(self.phase, float)
-            w = w + a * np.sin(2 * np.pi * f * t[:, None] + ph)
+            s0 = np.asarray(self.axis_starts, float)
+            if np.any(s0 != 0.0):
+                ta = t[:, None] - s0
+                w = w + np.where(ta >= 0.0, a * np.sin(2 * np.pi * f * ta + ph), 0.0)
+            else:
+                w = w + a * np.sin(2 * np.pi * f * t[:, None] + ph)
         elif self.kind == "recording":
             if self.recording is None:
                 raise ValueError("motion 'recording' needs recorded times and rates")
@@ -108,6 +123,8 @@ class Motion:
             w = w + np.column_stack([np.interp(tt, rt, rw[:, j]) for j in range(3)])
         elif self.kind != "static":
             raise ValueError(f"motion '{self.kind}' unknown: static, sinusoid or recording")
+        if moving is not None:
+            w[~moving] = earth
         return w
 
 
@@ -132,13 +149,19 @@ def simulate(
     motion: Motion,
     faults: Sequence[Fault] = (),
     rng: np.random.Generator,
+    bias_random_walk: float = 0.0,
 ) -> Simulation:
-    """m = (I + H_se)(H + H_me) ω + b + B b_f + η, eq. (16) with the faults of eq. (2)."""
+    """m = (I + H_se)(H + H_me) ω + b(t) + B b_f + η, eq. (16) with the faults of eq. (2);
+    b(t) starts at the drawn biases and walks with density `bias_random_walk` (rad/s/√s)."""
     N = int(round(duration * rate_hz))
     t = np.arange(N) / rate_hz
     w = motion.rate(t)
     Heff = effective_axes(geometry.H, errors)
     m = w @ Heff.T + errors.bias + rng.normal(0.0, noise_stddev, (N, geometry.n))
+    if bias_random_walk > 0 and N > 1:
+        # drawn after the noise, so that a run without drift keeps its readings bit for bit
+        steps = rng.normal(0.0, bias_random_walk * np.sqrt(1.0 / rate_hz), (N - 1, geometry.n))
+        m[1:] += np.cumsum(steps, axis=0)
     faulty = np.zeros((N, geometry.n), dtype=bool)
     for f in faults:
         i = geometry.index(f.sensor)

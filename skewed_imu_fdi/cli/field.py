@@ -1,0 +1,287 @@
+"""Field conditions: what the compensation filter meets on real robots (issue 10).
+
+The paper's conditions (a maneuver from the first epoch, constant sensor errors) are the
+lab's. A robot sits still at power-up and then drives off; it turns about one axis for a
+long time before the others; its motion is a person's hand or a drone's flight; its gyro
+biases wander for hours. Each of these cases is a healthy run that must raise nothing, and
+the same run with a fault that must be isolated, and only it:
+
+* motions (`MOTIONS`): ``still3`` and ``still10`` (still for 3 s or 10 s, then turning at a
+  few tenths of rad/s), ``one_axis`` (about x alone for a minute, then about all three),
+  ``sparkfun`` and ``ardrone`` (the angular velocity of the two real IMU recordings in
+  bags/real/, hand-held up to 40 rad/s, and flown with a flip to 7 rad/s and still stretches
+  between), ``drift30`` (30 minutes of maneuvering with a bias random walk of 2e-6
+  rad/s/√s on every gyro, `bias_random_walk` set to match);
+* sensor errors (`ERROR_LEVELS`): the paper's misalignment (0.018° = 3.14e-4 rad) and ten
+  times it, scale factor 0.001, initial biases of 5 σ, noise σ = 1e-4 rad/s at 200 Hz;
+* faults (`FAULTS`): a bias step of 20 σ (isolated within 1 s) and a ramp of 5 σ per second
+  (within 6 s), on one gyro, 2 s after the last change of motion (``drift30``: after 20
+  minutes of drift; ``ardrone``: during the flip).
+
+Every geometry of the campaign (dodecahedron, cone, random7) runs every motion; the faulty
+gyro rotates with the motion so that the cases cover the sensors. Each healthy run is done
+once; its faulty cases continue from a copy of the engine at the fault start (the readings
+up to it are the healthy run's, bit for bit).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.engine import ISOLATED, FdiConfig, FdiEngine
+from ..core.sensor_model import Fault, Motion, SensorErrors, simulate
+
+RATE_HZ = 200.0
+T0_NS = 1_700_000_000_000_000_000
+NOISE = 1e-4  # rad/s per sample
+BIAS_SIGMAS = 5.0  # initial biases, 1-sigma, in units of the noise
+DRIFT = 2e-6  # rad/s/sqrt(s), the drift30 motion's bias random walk
+ERROR_LEVELS = {"paper": 3.1416e-4, "x10": 3.1416e-3}  # misalignment 1-sigma, rad
+SCALE_FACTOR = 1e-3
+REAL_BAGS = Path(__file__).resolve().parents[2] / "bags" / "real" / "ros1_imu"
+
+
+@dataclass(frozen=True)
+class FieldMotion:
+    """A motion of the field campaign: how long, when it first moves, when the fault comes."""
+
+    name: str
+    description: str
+    duration: float  # s
+    moving_from: float  # s: the end of the still start (0: moving from the first epoch)
+    fault_start: float  # s
+    drift: float = 0.0  # bias random walk of the gyros, rad/s/sqrt(s)
+    sinusoid: tuple[tuple[float, ...], ...] = ()  # amplitude, frequency, phase, axis starts
+    recording: str = ""  # a file in bags/real/ros1_imu
+
+    def motion(self) -> Motion:
+        if self.recording:
+            return Motion("recording", recording=_recording(self.recording))
+        amp, freq, phase, starts = self.sinusoid
+        return Motion("sinusoid", amplitude=amp, frequency=freq, phase=phase,
+                      axis_starts=starts, start=self.moving_from)
+
+
+@cache
+def _recording(name: str) -> tuple[np.ndarray, np.ndarray]:
+    from ..bagio import read_imu_angular_velocity
+
+    return read_imu_angular_velocity(REAL_BAGS / name)
+
+
+MOTIONS: dict[str, FieldMotion] = {m.name: m for m in (
+    FieldMotion("still3", "still 3 s, then (0.3, 0.2, 0.1) rad/s at (0.3, 0.5, 0.7) Hz",
+                15.0, 3.0, 5.0,
+                sinusoid=((0.3, 0.2, 0.1), (0.3, 0.5, 0.7), (0.0, 1.0, 2.0), (0.0, 0.0, 0.0))),
+    FieldMotion("still10", "still 10 s, then (0.5, 0.3, 0.2) rad/s at (0.2, 0.3, 0.4) Hz",
+                25.0, 10.0, 12.0,
+                sinusoid=((0.5, 0.3, 0.2), (0.2, 0.3, 0.4), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))),
+    FieldMotion("one_axis", "0.5 rad/s about x alone for 60 s, then about all three axes",
+                75.0, 0.0, 62.0,
+                sinusoid=((0.5, 0.3, 0.2), (0.3, 0.5, 0.7), (0.0, 0.0, 0.0), (0.0, 60.0, 60.0))),
+    FieldMotion("sparkfun", "the hand-held SparkFun Razor recording (to 40 rad/s)",
+                30.0, 2.0, 4.0, recording="sparkfun_razor.bag"),
+    FieldMotion("ardrone", "the AR.Drone recording: still 6 s, flown, a flip to 7 rad/s",
+                90.0, 6.0, 37.0, recording="ardrone_imu.bag"),
+    FieldMotion("drift30", "30 min at (0.5, 0.3, 0.2) rad/s, bias random walk 2e-6 /√s",
+                1800.0, 0.0, 1200.0, drift=DRIFT,
+                sinusoid=((0.5, 0.3, 0.2), (0.3, 0.5, 0.7), (0.0, 1.0, 2.0), (0.0, 0.0, 0.0))),
+)}
+
+
+@dataclass(frozen=True)
+class FieldFault:
+    name: str
+    kind: str
+    sigmas: float  # size in units of the noise (ramp: per second)
+    bound: float  # s from the fault start by which the faulty gyro must be isolated
+    after: float  # s of run after the fault start
+
+
+FAULTS: dict[str, FieldFault] = {f.name: f for f in (
+    FieldFault("step", "bias", 20.0, 1.0, 3.0),
+    FieldFault("ramp", "ramp", 5.0, 6.0, 8.0),
+)}
+
+
+def field_config(geometry: Any, errors: str, motion: FieldMotion) -> FdiConfig:
+    """The FDI of a field case: the contract's shared parameters only (engine defaults)."""
+    return FdiConfig.from_parameters({
+        "sensor_ids": list(geometry.sensor_ids), "sensor_axes": geometry.flat_axes(),
+        "noise_stddev": NOISE, "misalignment_stddev": ERROR_LEVELS[errors],
+        "scale_factor_stddev": SCALE_FACTOR, "bias_stddev": BIAS_SIGMAS * NOISE,
+        "bias_random_walk": motion.drift})
+
+
+def faulty_sensor(gname: str, mname: str, n: int) -> int:
+    """The gyro the faults of (geometry, motion) go on: rotates over motions and geometries."""
+    from .campaign import GEOMETRIES
+
+    return (list(MOTIONS).index(mname) + 2 * list(GEOMETRIES).index(gname)) % n
+
+
+def _simulate(geometry: Any, errors: SensorErrors, motion: FieldMotion,
+              seed: np.random.SeedSequence, faults: tuple[Fault, ...] = (),
+              duration: float | None = None) -> Any:
+    return simulate(geometry, rate_hz=RATE_HZ, duration=duration or motion.duration,
+                    noise_stddev=NOISE, errors=errors, motion=motion.motion(), faults=faults,
+                    rng=np.random.default_rng(seed), bias_random_walk=motion.drift)
+
+
+def widening_summary(t: np.ndarray, widening: np.ndarray, motion: FieldMotion,
+                     calibrated: float | None) -> dict[str, float | None]:
+    """The window test's MDF factor: while still, in the 5 s after the motion starts, and
+    over the last minute (or the last fifth of a short run)."""
+    def stat(mask: np.ndarray, fn: Any) -> float | None:
+        return float(fn(widening[mask])) if mask.any() else None
+
+    settled = t >= (calibrated if calibrated is not None else np.inf)
+    tail = t >= t[-1] - min(60.0, 0.2 * t[-1])
+    start = (t >= motion.moving_from) & (t < motion.moving_from + 5.0) & settled
+    still = (t < motion.moving_from) & settled
+    return {"still_max": stat(still, np.max), "after_start_max": stat(start, np.max),
+            "after_start_median": stat(start, np.median), "end_median": stat(tail & settled,
+                                                                              np.median)}
+
+
+def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] = tuple(FAULTS),
+                   seed: int = 0) -> list[dict[str, Any]]:
+    """One geometry, error level and motion: the healthy run and its faulty cases."""
+    from .campaign import build_geometry, detection_limit, seed_sequence
+
+    geometry = build_geometry(gname)
+    motion = MOTIONS[mname]
+    err_seed, noise_seed = seed_sequence("field", gname, errors, mname, seed).spawn(2)
+    sensor_errors = SensorErrors.draw(geometry.n, np.random.default_rng(err_seed),
+                                      ERROR_LEVELS[errors], SCALE_FACTOR, BIAS_SIGMAS * NOISE)
+    sim = _simulate(geometry, sensor_errors, motion, noise_seed)
+    stamps = T0_NS + np.round(sim.t * 1e9).astype(np.int64)
+    config = field_config(geometry, errors, motion)
+    engine = FdiEngine(config)
+    j0 = int(np.searchsorted(sim.t, motion.fault_start - 1e-12))
+    widening = np.ones(sim.t.size)
+    snapshot: FdiEngine | None = None
+    for j in range(sim.t.size):
+        if j == j0:
+            snapshot = copy.deepcopy(engine)
+        engine.step_array(int(stamps[j]), sim.readings[j])
+        widening[j] = engine.window_widening
+    cal = None if engine.calibrated_at is None else \
+        (engine.calibrated_at[0] - T0_NS) / 1e9
+    j = faulty_sensor(gname, mname, geometry.n)
+    mdf = float(detection_limit(geometry.H, NOISE, config.window,
+                                config.false_alarm_probability)[j])
+    base = {"geometry": gname, "errors": errors, "motion": mname, "duration": motion.duration,
+            "calibrated": cal}
+    healthy_events = [e.to_json() for e in engine.events]
+    out = [{**base, "case": "healthy", "sensor": None, "events": healthy_events,
+            "alarms": sum(e["kind"] == "detected" for e in healthy_events),
+            "excluded": engine.excluded_ids, "measured_noise": engine.noise.measured,
+            "widening": widening_summary(sim.t, widening, motion, cal), "mdf": mdf,
+            "passed": not healthy_events and not engine.excluded_ids}]
+    assert snapshot is not None
+    prefix = [e for e in snapshot.events]
+    for fname in faults:
+        fault = FAULTS[fname]
+        sid = geometry.sensor_ids[j]
+        start = float(sim.t[j0])
+        end = min(motion.duration, start + fault.after)
+        f = Fault(sid, fault.kind, start, fault.sigmas * NOISE)
+        fsim = _simulate(geometry, sensor_errors, motion, noise_seed, (f,), duration=end)
+        # the same seed: the run up to the fault is the healthy one's, bit for bit
+        assert np.array_equal(fsim.readings[:j0], sim.readings[:j0])
+        eng = copy.deepcopy(snapshot)
+        iso_at = None
+        wrong: list[str] = []
+        for k in range(j0, fsim.t.size):
+            r = eng.step_array(int(stamps[k]), fsim.readings[k])
+            for e in r.events:
+                if e.kind == ISOLATED:
+                    if sid in e.sensors and iso_at is None:
+                        iso_at = (e.stamp_ns - int(stamps[j0])) / 1e9
+                    wrong += [s for s in e.sensors if s != sid]
+        delay = iso_at
+        ok = not prefix and not wrong and delay is not None and delay <= fault.bound
+        out.append({**base, "case": fname, "sensor": sid, "kind": fault.kind,
+                    "magnitude": fault.sigmas * NOISE, "bound": fault.bound,
+                    "isolation_delay": delay, "wrong": wrong,
+                    "events": [e.to_json() for e in eng.events[len(prefix):]],
+                    "false_alarms_before": len(prefix), "passed": bool(ok)})
+    return out
+
+
+def field_tasks(quick: bool = False) -> list[tuple[str, str, str]]:
+    """(geometry, errors, motion) of the field campaign; quick: the x10 errors only, and the
+    30-minute drift on the dodecahedron only."""
+    from .campaign import GEOMETRIES
+
+    out = []
+    for gname in GEOMETRIES:
+        for errors in ERROR_LEVELS:
+            for mname in MOTIONS:
+                if mname == "drift30" and errors != "x10":
+                    continue  # the drift run is long: at the larger errors only
+                if quick and (errors != "x10" or (mname == "drift30"
+                                                  and gname != "dodecahedron6")):
+                    continue
+                out.append((gname, errors, mname))
+    return out
+
+
+def format_field(cases: list[dict[str, Any]]) -> str:
+    """A markdown table: one row per geometry, errors and motion."""
+    lines = ["| geometry | errors | motion | calibrated (s) | healthy: alarms / excluded | "
+             "MDF x: after the start (max) / at the end | step 20 σ: isolated after | "
+             "ramp 5 σ/s: isolated after | pass |", "|" + "---|" * 9]
+    by: dict[tuple[str, str, str], dict[str, dict[str, Any]]] = {}
+    for c in cases:
+        by.setdefault((c["geometry"], c["errors"], c["motion"]), {})[c["case"]] = c
+    for (g, e, m), cs in by.items():
+        h = cs["healthy"]
+        w = h["widening"]
+
+        def fmt(x: float | None, spec: str = ".2f") -> str:
+            return "-" if x is None else format(x, spec)
+
+        def iso(name: str) -> str:
+            c = cs.get(name)
+            if c is None:
+                return "-"
+            d = c["isolation_delay"]
+            who = c["sensor"] + ("" if not c["wrong"] else " + WRONG " + ",".join(c["wrong"]))
+            return f"{who} {fmt(d, '.2f')} s" if d is not None else f"{who} NOT"
+
+        ok = all(c["passed"] for c in cs.values())
+        lines.append(
+            f"| {g} | {e} | {m} | {fmt(h['calibrated'])} | {h['alarms']} / "
+            f"{', '.join(h['excluded']) or 'none'} | {fmt(w['after_start_max'])} / "
+            f"{fmt(w['end_median'])} | {iso('step')} | {iso('ramp')} | "
+            f"{'yes' if ok else 'NO'} |")
+    return "\n".join(lines)
+
+
+def drift_boundary(q: float = DRIFT, sigma: float = NOISE, rate_hz: float = RATE_HZ,
+                   period: int = 10, window: int = 50, share: float = 0.5,
+                   suspicion: float = 1e-3) -> dict[str, float]:
+    """The slowest ramp the FDI isolates rather than tracks as drift (README's arithmetic).
+
+    The filter tracks each bias as a random walk of density q from one parity measurement
+    every `period` epochs (interval Δ); its steady state follows a ramp r with the lag
+    r τ, τ = σ √Δ / q (a scalar random walk observed with noise σ every Δ). The lag is what
+    reaches the window test, with the share (1 − A_jj) of the fault that parity sees; once it
+    passes the suspicion level the filter stops learning and the ramp grows freely."""
+    from scipy import stats
+
+    dt = period / rate_hz
+    tau = sigma * math.sqrt(dt) / q
+    # the window-mean residual at which the window test reaches the suspicion level
+    lag = math.sqrt(stats.chi2.isf(suspicion, 1)) * sigma / math.sqrt(window * share)
+    return {"tau_s": tau, "suspicion_lag": lag, "slowest_ramp": lag / tau,
+            "drift_over_tau": q * math.sqrt(tau)}
