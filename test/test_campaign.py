@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from helpers import SIGMA, T0_NS, config, run_sim
-from skewed_imu_fdi.cli import campaign
+from skewed_imu_fdi.cli import campaign, field
 from skewed_imu_fdi.core.engine import FdiEngine
 
 #: quick rows that fail today, and why (see the reproducers): none at present
@@ -109,12 +109,12 @@ def test_json_schema_and_the_printed_table(quick: dict[str, Any], tmp_path: Path
     rc = campaign.main(["--quick", "--json", str(out), "--no-progress"])
     text = capsys.readouterr().out
     doc = json.loads(out.read_text())
-    assert rc == (0 if doc["summary"]["passed"] == doc["summary"]["cases"]
-                  and doc["summary"]["sequences_passed"] == doc["summary"]["sequences"] else 1)
+    assert rc == (0 if campaign.passed(doc["summary"]) else 1)
     assert doc["command"] == "python -m skewed_imu_fdi.cli.campaign --quick --json " \
         f"{out} --no-progress"
     assert doc["schema"] == campaign.SCHEMA_VERSION and doc["quick"] is True
-    assert set(doc) >= {"settings", "limits", "cases", "rows", "sequences", "summary", "seconds"}
+    assert set(doc) >= {"settings", "limits", "cases", "rows", "sequences", "field", "summary",
+                        "seconds"}
     case_types = {"geometry": str, "condition": str, "kind": str, "sensor": str,
                   "expect": str, "detected": bool, "correct": bool, "missed": bool,
                   "wrong_isolations": int, "false_alarms": int, "isolated": list,
@@ -140,6 +140,49 @@ def test_json_schema_and_the_printed_table(quick: dict[str, Any], tmp_path: Path
     assert "| fault | geometry | errors | cases | detected | correctly isolated |" in text
     assert sum(line.startswith("| ") for line in text.splitlines()) >= len(doc["rows"])
     assert text.rstrip().splitlines()[-1].startswith(("PASS: ", "FAIL: "))
+
+
+FIELD = sorted({(g, e, m) for g, e, m in field.field_tasks(quick=True)})
+
+
+def test_the_quick_field_subset_covers_every_motion_and_geometry() -> None:
+    assert {m for _, _, m in FIELD} == set(field.MOTIONS)
+    assert {g for g, _, _ in FIELD} == set(campaign.GEOMETRIES)
+    assert ("dodecahedron6", "x10", "drift30") in FIELD
+
+
+@pytest.mark.parametrize(("geometry", "errors", "motion"), FIELD)
+def test_field_case_raises_nothing_healthy_and_isolates_only_the_fault(
+        quick: dict[str, Any], geometry: str, errors: str, motion: str) -> None:
+    """A still start, a minute about one axis, recorded hand-held and flown motion, 30
+    minutes of drifting biases: the healthy run raises nothing and excludes nothing; a 20 σ
+    step is isolated within 1 s and a 5 σ/s ramp within 6 s, the faulty gyro and only it."""
+    cases = {c["case"]: c for c in quick["field"]
+             if (c["geometry"], c["errors"], c["motion"]) == (geometry, errors, motion)}
+    assert set(cases) == {"healthy", "step", "ramp"}
+    healthy = cases["healthy"]
+    assert healthy["events"] == [] and healthy["excluded"] == [], healthy["events"][:3]
+    assert healthy["calibrated"] is not None
+    # the noise measured from parity is the simulated one (1e-4 rad/s)
+    assert healthy["measured_noise"] == pytest.approx(field.NOISE, rel=0.1)
+    for name, bound in (("step", 1.0), ("ramp", 6.0)):
+        c = cases[name]
+        assert c["false_alarms_before"] == 0 and c["wrong"] == [], c["events"][:3]
+        assert c["isolation_delay"] is not None and 0.0 <= c["isolation_delay"] <= bound, c
+        isolated = [e["sensors"] for e in c["events"] if e["kind"] == "isolated"]
+        assert isolated == [[c["sensor"]]]
+        assert c["passed"]
+    # the cost is reported: the MDF factor is finite, and it settles by the end of the run
+    w = healthy["widening"]
+    assert w["end_median"] is not None and 1.0 <= w["end_median"] < 1.5
+
+
+def test_field_summary_counts(quick: dict[str, Any]) -> None:
+    s = quick["summary"]
+    assert s["field_cases"] == len(quick["field"]) == 3 * len(FIELD)
+    assert s["field_passed"] == s["field_cases"]
+    assert s["field_false_alarms"] == s["field_healthy_excluded"] == 0
+    assert s["field_wrong_isolations"] == s["field_missed"] == 0
 
 
 def test_limits_follow_design_md() -> None:

@@ -70,6 +70,13 @@ geometries isolate single faults: n >= 5). Rate NEES: mean of
 e' P^-1 e over the epochs after the faulty sensor's exclusion (e = rate - truth, P the
 reported covariance; about 3 when the covariance is right).
 
+Field conditions (cli/field.py): still starts of 3 and 10 s, a minute of turning about one
+axis before the others, the two real IMU recordings' motion, and 30 minutes of drifting
+biases, on every geometry at the paper's and ten times the paper's misalignment: each a
+healthy run that must raise nothing and the same run with a 20 sigma bias step (isolated
+within 1 s) and a 5 sigma/s ramp (within 6 s). --quick keeps the larger errors and the
+30-minute drift on the dodecahedron alone; the full campaign runs FIELD_SEEDS seeds.
+
 Seeds: each case's sensor errors and noise come from ``SeedSequence`` of its parameters
 (geometry, condition, sensor); the sizes and kinds of one sensor share that realisation
 (common random numbers), so the engine runs to the fault start once per sensor and each
@@ -98,6 +105,7 @@ from scipy import stats
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine, StepResult
 from ..core.geometry import Geometry, cone5, dodecahedron6, projection
 from ..core.sensor_model import Fault, Motion, SensorErrors, simulate
+from . import field as field_conditions
 
 PROG = "campaign"
 SEED = 20240606
@@ -118,7 +126,8 @@ SEQUENCE_SPACING = 2.5  # s between the faults of a sequence
 SEQUENCE_MULTIPLE = 3.0
 PARITY_BOUND = 1.0  # s: a bias of 3 x the isolation limit is isolated within this
 MIN_SHARE = 0.05  # a sequence's next parity fault goes on a sensor the rest can isolate
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+FIELD_SEEDS = (0, 1)  # realisations of every field case in the full campaign
 
 
 # ------------------------------------------------------------------------------ settings
@@ -702,9 +711,17 @@ def format_sequences(seqs: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def summary_of(cases: Sequence[dict[str, Any]], seqs: Sequence[dict[str, Any]]
-               ) -> dict[str, Any]:
+def summary_of(cases: Sequence[dict[str, Any]], seqs: Sequence[dict[str, Any]],
+               fields: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
+    healthy = [f for f in fields if f["case"] == "healthy"]
+    faulty = [f for f in fields if f["case"] != "healthy"]
     return {
+        "field_cases": len(fields), "field_passed": sum(f["passed"] for f in fields),
+        "field_false_alarms": sum(f["alarms"] for f in healthy),
+        "field_healthy_excluded": sum(len(f["excluded"]) for f in healthy),
+        "field_wrong_isolations": sum(len(f["wrong"]) for f in faulty),
+        "field_missed": sum(f["isolation_delay"] is None or f["isolation_delay"] > f["bound"]
+                            for f in faulty),
         "cases": len(cases), "passed": sum(c["passed"] for c in cases),
         "wrong_isolations": sum(c["wrong_isolations"] for c in cases),
         "missed_above_mdf": sum(c["missed"] for c in cases),
@@ -714,14 +731,24 @@ def summary_of(cases: Sequence[dict[str, Any]], seqs: Sequence[dict[str, Any]]
     }
 
 
+def passed(s: dict[str, Any]) -> bool:
+    """Every case, sequence and field case of a summary passed."""
+    return s["passed"] == s["cases"] and s["sequences_passed"] == s["sequences"] and \
+        s.get("field_passed", 0) == s.get("field_cases", 0)
+
+
 def format_summary(s: dict[str, Any], seconds: float) -> str:
-    ok = s["passed"] == s["cases"] and s["sequences_passed"] == s["sequences"]
+    ok = passed(s)
     return (f"{'PASS' if ok else 'FAIL'}: {s['passed']}/{s['cases']} cases passed, "
             f"{s['wrong_isolations']} wrong isolations, {s['missed_above_mdf']} missed (at or "
             f"above {MUST_DETECT:g} x the MDF or the isolation limit), "
             f"{s['cases_with_false_alarms']} with false alarms; "
             f"sequences {s['sequences_passed']}/{s['sequences']} passed "
-            f"({s['sequence_wrong_isolations']} wrong isolations); {seconds:.0f} s")
+            f"({s['sequence_wrong_isolations']} wrong isolations); field "
+            f"{s['field_passed']}/{s['field_cases']} passed ({s['field_false_alarms']} false "
+            f"alarms, {s['field_healthy_excluded']} healthy gyros excluded, "
+            f"{s['field_wrong_isolations']} wrong isolations, {s['field_missed']} missed); "
+            f"{seconds:.0f} s")
 
 
 def limits() -> dict[str, Any]:
@@ -756,17 +783,25 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True
                  ) -> dict[str, Any]:
     """Run the plan over `jobs` processes; returns the JSON document."""
     tasks, seq_tasks = plan(quick)
-    # the longest (compensated) tasks first, so that the pool ends evenly
+    field_tasks = [(*ft, seed) for seed in ((0,) if quick else FIELD_SEEDS)
+                   for ft in field_conditions.field_tasks(quick)]
+    # the longest tasks first (the 30-minute drift, then the compensated ones), so that the
+    # pool ends evenly
+    field_tasks.sort(key=lambda ft: ft[2] != "drift30")
     tasks.sort(key=lambda t: (t.condition != "errors", t.geometry, t.sensor))
-    total = sum(len(t.cases) for t in tasks) + len(seq_tasks)
+    total = sum(len(t.cases) for t in tasks) + len(seq_tasks) + len(field_tasks)
     t0 = time.perf_counter()
     cases: list[dict[str, Any]] = []
     seqs: list[dict[str, Any]] = []
+    fields: list[dict[str, Any]] = []
     from tqdm import tqdm
 
     bar = tqdm(total=total, unit="case", desc=PROG, disable=not progress, file=sys.stderr)
     try:
         if jobs <= 1:
+            for ft in field_tasks:
+                fields += _field_task(ft)
+                bar.update(1)
             for t in tasks:
                 cases += run_task(t)
                 bar.update(len(t.cases))
@@ -775,32 +810,52 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True
                 bar.update(1)
         else:
             with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = {pool.submit(run_task, t): len(t.cases) for t in tasks}
-                futures.update({pool.submit(run_sequence, s): 1 for s in seq_tasks})
+                futures = {pool.submit(_field_task, ft): ("field", 1) for ft in field_tasks}
+                futures.update({pool.submit(run_task, t): ("case", len(t.cases))
+                                for t in tasks})
+                futures.update({pool.submit(run_sequence, s): ("seq", 1) for s in seq_tasks})
                 for fut in as_completed(futures):
+                    what, count = futures[fut]
                     res = fut.result()
-                    if isinstance(res, list):
+                    if what == "field":
+                        fields += res
+                    elif what == "case":
                         cases += res
                     else:
                         seqs.append(res)
-                    bar.update(futures[fut])
+                    bar.update(count)
     finally:
         bar.close()
     kind_order = {k: i for i, k in enumerate(KINDS)}
     cases.sort(key=lambda c: (c["condition"], c["geometry"], c["sensor"],
                               kind_order[c["kind"]], c["multiple"] or 0.0))
     seqs.sort(key=lambda s: (s["condition"], s["geometry"], s["order"]))
+    forder = {k: i for i, k in enumerate(field_conditions.MOTIONS)}
+    gorder = {k: i for i, k in enumerate(GEOMETRIES)}
+    fields.sort(key=lambda f: (gorder[f["geometry"]], f["errors"], forder[f["motion"]],
+                               f["seed"], f["case"] != "healthy", f["case"]))
     seconds = time.perf_counter() - t0
     return {
         "schema": SCHEMA_VERSION, "quick": quick, "jobs": jobs, "seconds": seconds,
         "settings": {"rate_hz": RATE_HZ, "after_fault_s": AFTER, "multiples": list(MULTIPLES),
                      "must_detect_multiple": MUST_DETECT, "detection_power": POWER,
                      "seed": SEED,
-                     "conditions": {k: c.describe() for k, c in CONDITIONS.items()}},
+                     "conditions": {k: c.describe() for k, c in CONDITIONS.items()},
+                     "field_motions": {k: m.description
+                                       for k, m in field_conditions.MOTIONS.items()},
+                     "field_errors": field_conditions.ERROR_LEVELS,
+                     "field_noise": field_conditions.NOISE,
+                     "field_seeds": [0] if quick else list(FIELD_SEEDS)},
         "limits": limits(),
-        "cases": cases, "rows": rows_of(cases), "sequences": seqs,
-        "summary": summary_of(cases, seqs),
+        "cases": cases, "rows": rows_of(cases), "sequences": seqs, "field": fields,
+        "summary": summary_of(cases, seqs, fields),
     }
+
+
+def _field_task(ft: tuple[str, str, str, int]) -> list[dict[str, Any]]:
+    gname, errors, mname, seed = ft
+    cases = field_conditions.run_field_task(gname, errors, mname, seed=seed)
+    return [{**c, "seed": seed} for c in cases]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -829,12 +884,14 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(format_sequences(doc["sequences"]))
     print()
+    print("Field conditions (cli/field.py), noise 1e-4 rad/s, 200 Hz:")
+    print(field_conditions.format_field(doc["field"]))
+    print()
     print(format_summary(doc["summary"], doc["seconds"]))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(doc, indent=1) + "\n")
-    s = doc["summary"]
-    return 0 if s["passed"] == s["cases"] and s["sequences_passed"] == s["sequences"] else 1
+    return 0 if passed(doc["summary"]) else 1
 
 
 if __name__ == "__main__":

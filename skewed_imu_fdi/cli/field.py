@@ -57,6 +57,7 @@ class FieldMotion:
     duration: float  # s
     moving_from: float  # s: the end of the still start (0: moving from the first epoch)
     fault_start: float  # s
+    change: float  # s: the last change of motion (a still start's end, new axes turning)
     drift: float = 0.0  # bias random walk of the gyros, rad/s/sqrt(s)
     sinusoid: tuple[tuple[float, ...], ...] = ()  # amplitude, frequency, phase, axis starts
     recording: str = ""  # a file in bags/real/ros1_imu
@@ -78,20 +79,20 @@ def _recording(name: str) -> tuple[np.ndarray, np.ndarray]:
 
 MOTIONS: dict[str, FieldMotion] = {m.name: m for m in (
     FieldMotion("still3", "still 3 s, then (0.3, 0.2, 0.1) rad/s at (0.3, 0.5, 0.7) Hz",
-                15.0, 3.0, 5.0,
+                15.0, 3.0, 5.0, 3.0,
                 sinusoid=((0.3, 0.2, 0.1), (0.3, 0.5, 0.7), (0.0, 1.0, 2.0), (0.0, 0.0, 0.0))),
     FieldMotion("still10", "still 10 s, then (0.5, 0.3, 0.2) rad/s at (0.2, 0.3, 0.4) Hz",
-                25.0, 10.0, 12.0,
+                25.0, 10.0, 12.0, 10.0,
                 sinusoid=((0.5, 0.3, 0.2), (0.2, 0.3, 0.4), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))),
     FieldMotion("one_axis", "0.5 rad/s about x alone for 60 s, then about all three axes",
-                75.0, 0.0, 62.0,
+                75.0, 0.0, 62.0, 60.0,
                 sinusoid=((0.5, 0.3, 0.2), (0.3, 0.5, 0.7), (0.0, 0.0, 0.0), (0.0, 60.0, 60.0))),
     FieldMotion("sparkfun", "the hand-held SparkFun Razor recording (to 40 rad/s)",
-                30.0, 2.0, 4.0, recording="sparkfun_razor.bag"),
+                30.0, 2.0, 4.0, 2.0, recording="sparkfun_razor.bag"),
     FieldMotion("ardrone", "the AR.Drone recording: still 6 s, flown, a flip to 7 rad/s",
-                90.0, 6.0, 37.0, recording="ardrone_imu.bag"),
+                90.0, 6.0, 37.0, 6.0, recording="ardrone_imu.bag"),
     FieldMotion("drift30", "30 min at (0.5, 0.3, 0.2) rad/s, bias random walk 2e-6 /√s",
-                1800.0, 0.0, 1200.0, drift=DRIFT,
+                1800.0, 0.0, 1200.0, 0.0, drift=DRIFT,
                 sinusoid=((0.5, 0.3, 0.2), (0.3, 0.5, 0.7), (0.0, 1.0, 2.0), (0.0, 0.0, 0.0))),
 )}
 
@@ -128,27 +129,30 @@ def faulty_sensor(gname: str, mname: str, n: int) -> int:
 
 
 def _simulate(geometry: Any, errors: SensorErrors, motion: FieldMotion,
-              seed: np.random.SeedSequence, faults: tuple[Fault, ...] = (),
-              duration: float | None = None) -> Any:
-    return simulate(geometry, rate_hz=RATE_HZ, duration=duration or motion.duration,
+              seed: np.random.SeedSequence, faults: tuple[Fault, ...] = ()) -> Any:
+    return simulate(geometry, rate_hz=RATE_HZ, duration=motion.duration,
                     noise_stddev=NOISE, errors=errors, motion=motion.motion(), faults=faults,
                     rng=np.random.default_rng(seed), bias_random_walk=motion.drift)
 
 
 def widening_summary(t: np.ndarray, widening: np.ndarray, motion: FieldMotion,
                      calibrated: float | None) -> dict[str, float | None]:
-    """The window test's MDF factor: while still, in the 5 s after the motion starts, and
-    over the last minute (or the last fifth of a short run)."""
+    """The window test's MDF factor once calibrated: before the last change of motion (a
+    still start), in the 5 s after it (max, median), how long after it the factor stays above
+    1.5, and the median over the last minute (or the last fifth of a short run)."""
     def stat(mask: np.ndarray, fn: Any) -> float | None:
         return float(fn(widening[mask])) if mask.any() else None
 
     settled = t >= (calibrated if calibrated is not None else np.inf)
     tail = t >= t[-1] - min(60.0, 0.2 * t[-1])
-    start = (t >= motion.moving_from) & (t < motion.moving_from + 5.0) & settled
-    still = (t < motion.moving_from) & settled
-    return {"still_max": stat(still, np.max), "after_start_max": stat(start, np.max),
-            "after_start_median": stat(start, np.median), "end_median": stat(tail & settled,
-                                                                              np.median)}
+    after = (t >= motion.change) & settled
+    start = after & (t < motion.change + 5.0)
+    before = (t < motion.change) & settled
+    high = np.flatnonzero(after & (widening > 1.5))
+    return {"before_change_max": stat(before, np.max), "after_change_max": stat(start, np.max),
+            "after_change_median": stat(start, np.median),
+            "above_1_5_for": float(t[high[-1]] - motion.change) if high.size else 0.0,
+            "end_median": stat(tail & settled, np.median)}
 
 
 def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] = tuple(FAULTS),
@@ -194,13 +198,14 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
         start = float(sim.t[j0])
         end = min(motion.duration, start + fault.after)
         f = Fault(sid, fault.kind, start, fault.sigmas * NOISE)
-        fsim = _simulate(geometry, sensor_errors, motion, noise_seed, (f,), duration=end)
-        # the same seed: the run up to the fault is the healthy one's, bit for bit
+        # the whole run, with the same seed: up to the fault it is the healthy one's, bit for
+        # bit (the drift's random walk is drawn over the whole run)
+        fsim = _simulate(geometry, sensor_errors, motion, noise_seed, (f,))
         assert np.array_equal(fsim.readings[:j0], sim.readings[:j0])
         eng = copy.deepcopy(snapshot)
         iso_at = None
         wrong: list[str] = []
-        for k in range(j0, fsim.t.size):
+        for k in range(j0, int(np.searchsorted(fsim.t, end))):
             r = eng.step_array(int(stamps[k]), fsim.readings[k])
             for e in r.events:
                 if e.kind == ISOLATED:
@@ -235,35 +240,38 @@ def field_tasks(quick: bool = False) -> list[tuple[str, str, str]]:
     return out
 
 
+def _fmt(x: float | None, spec: str = ".2f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _isolated(c: dict[str, Any] | None) -> str:
+    if c is None:
+        return "-"
+    d = c["isolation_delay"]
+    who = c["sensor"] + ("" if not c["wrong"] else " + WRONG " + ",".join(c["wrong"]))
+    return f"{who} {_fmt(d)} s" if d is not None else f"{who} NOT"
+
+
 def format_field(cases: list[dict[str, Any]]) -> str:
-    """A markdown table: one row per geometry, errors and motion."""
-    lines = ["| geometry | errors | motion | calibrated (s) | healthy: alarms / excluded | "
-             "MDF x: after the start (max) / at the end | step 20 σ: isolated after | "
-             "ramp 5 σ/s: isolated after | pass |", "|" + "---|" * 9]
-    by: dict[tuple[str, str, str], dict[str, dict[str, Any]]] = {}
+    """A markdown table: one row per geometry, errors, motion and seed."""
+    lines = ["| geometry | errors | motion | seed | calibrated (s) | healthy: alarms / excluded "
+             "| MDF x: before the change / after it (max) / above 1.5 for (s) / at the end "
+             "| step 20 σ: isolated after | ramp 5 σ/s: isolated after | pass |",
+             "|" + "---|" * 10]
+    by: dict[tuple[str, str, str, int], dict[str, dict[str, Any]]] = {}
     for c in cases:
-        by.setdefault((c["geometry"], c["errors"], c["motion"]), {})[c["case"]] = c
-    for (g, e, m), cs in by.items():
+        key = (c["geometry"], c["errors"], c["motion"], c.get("seed", 0))
+        by.setdefault(key, {})[c["case"]] = c
+    for (g, e, m, seed), cs in by.items():
         h = cs["healthy"]
         w = h["widening"]
-
-        def fmt(x: float | None, spec: str = ".2f") -> str:
-            return "-" if x is None else format(x, spec)
-
-        def iso(name: str) -> str:
-            c = cs.get(name)
-            if c is None:
-                return "-"
-            d = c["isolation_delay"]
-            who = c["sensor"] + ("" if not c["wrong"] else " + WRONG " + ",".join(c["wrong"]))
-            return f"{who} {fmt(d, '.2f')} s" if d is not None else f"{who} NOT"
-
         ok = all(c["passed"] for c in cs.values())
         lines.append(
-            f"| {g} | {e} | {m} | {fmt(h['calibrated'])} | {h['alarms']} / "
-            f"{', '.join(h['excluded']) or 'none'} | {fmt(w['after_start_max'])} / "
-            f"{fmt(w['end_median'])} | {iso('step')} | {iso('ramp')} | "
-            f"{'yes' if ok else 'NO'} |")
+            f"| {g} | {e} | {m} | {seed} | {_fmt(h['calibrated'])} | {h['alarms']} / "
+            f"{', '.join(h['excluded']) or 'none'} | {_fmt(w['before_change_max'])} / "
+            f"{_fmt(w['after_change_max'])} / {_fmt(w['above_1_5_for'], '.1f')} / "
+            f"{_fmt(w['end_median'])} | {_isolated(cs.get('step'))} | "
+            f"{_isolated(cs.get('ramp'))} | {'yes' if ok else 'NO'} |")
     return "\n".join(lines)
 
 

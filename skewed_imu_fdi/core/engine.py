@@ -31,6 +31,9 @@ DETECTED, ISOLATED, AMBIGUOUS = "detected", "isolated", "ambiguous"
 #: start-up ends when the compensation error adds at most this to the window mean's
 #: variance, in units of its noise variance σ²/k (tests then lose at most ~10 % sensitivity)
 CALIBRATED_UNCERTAINTY = 0.25
+#: above this compensation_uncertainty (the detectable fault more than doubled) the filter
+#: updates at every epoch again
+RELEARN_UNCERTAINTY = 3.0
 #: the parity design follows the estimates once their moves since it was set could shift the
 #: window mean by this much (units of its noise σ/√k); until then the window test is widened
 #: by that shift, as if it were variance (at most 0.25 of σ²/k: ~12 % of the MDF)
@@ -313,6 +316,7 @@ class FdiEngine:
         self._design: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
         self._rate_scale = 0.0  # a decaying maximum of |ω̂| at the filter's updates
         self._staleness = 0.0  # `_design_staleness` at the last update
+        self._peak: tuple[float, np.ndarray, int] = (0.0, np.zeros(3), 0)  # |ω|², ω, sample
         self._rate_cov_factor: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
         self._w1 = np.ones(4)  # [1, ω], the affine argument of the error terms
@@ -462,7 +466,7 @@ class FdiEngine:
         if flt is not None:
             # biases removed here; the bank's effective matrix removes the axis errors
             r = m - flt.biases()
-            if self._lin is None or self.calibrating or self.sample >= self._next_update:
+            if self._lin is None or self.relearning or self.sample >= self._next_update:
                 flt.predict(stamp_ns)
                 lin = self._lin = flt.linearise(m, self.active)
             if self._error_terms_active != self._lin.active:
@@ -471,6 +475,8 @@ class FdiEngine:
             # the compensation error this epoch's test sees, at this epoch's rate (as exact
             # as a window's widening needs: compensation_uncertainty is k times it)
             unc = self._parity_uncertainty(w, self.config.window, 0)
+            if self.calibrating:
+                self._track_peak_rate(w)
         else:
             r = m if self.filter is None else m - self.filter.biases()
         ra = r[active]
@@ -672,6 +678,7 @@ class FdiEngine:
             if (
                 self._calibration_epochs >= cfg.window
                 and self.compensation_uncertainty <= CALIBRATED_UNCERTAINTY
+                and self._peak_uncertainty() <= CALIBRATED_UNCERTAINTY
             ):
                 self.calibrating = False
                 self.calibrated_at = (stamp_ns, self.sample)
@@ -701,6 +708,18 @@ class FdiEngine:
                 # window mean's error is then Φ(ω̄)(θ − θ̂) for one θ̂)
                 self._window.reproject(self.bank, flt.biases())
                 self._gate.reproject(self.bank, flt.biases())
+
+    def _track_peak_rate(self, w: np.ndarray) -> None:
+        """The fastest rate of the last window of epochs (while calibrating): the filter is
+        calibrated for the motion seen, not just for this epoch's rate."""
+        speed = float(w @ w)
+        if speed >= self._peak[0] or self.sample - self._peak[2] >= self.config.window:
+            self._peak = (speed, w.copy(), self.sample)
+
+    def _peak_uncertainty(self) -> float:
+        """compensation_uncertainty at the fastest rate of the last window."""
+        return self.config.window * self._parity_uncertainty(self._peak[1], self.config.window,
+                                                             0)
 
     def _design_staleness(self, A: np.ndarray, b: np.ndarray) -> float:
         """A bound on what the estimates' moves since the parity design was last set add to
@@ -857,6 +876,13 @@ class FdiEngine:
             stamp_ns, self.sample, False, reason, self._states_tuple, (), None, None,
             self.detected, self.mode, False,
         )
+
+    @property
+    def relearning(self) -> bool:
+        """Calibrating, or the motion has uncovered errors the filter had not observed (the
+        compensation error at this epoch's rate more than doubles the detectable fault): the
+        filter updates at every epoch, as while calibrating, to shorten that blind spell."""
+        return self.calibrating or self.compensation_uncertainty > RELEARN_UNCERTAINTY
 
     @property
     def widened(self) -> bool:
