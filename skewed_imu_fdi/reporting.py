@@ -87,10 +87,12 @@ def diagnostic_statuses(
         level, msg = WARN, (
             f"less sensitive: the motion shows sensor errors not estimated well enough "
             f"yet (detectable fault x{engine.mdf_widening:.2g})")
-    elif engine.noise.mismatch:
-        level, msg = WARN, engine.noise.warning or "measured noise differs from noise_stddev"
     else:
         level, msg = OK, f"all {healthy} sensors healthy"
+    if engine.noise.mismatch:
+        # whatever else is wrong: at the wrong noise every test is off
+        level = max(level, WARN)
+        msg = f"{msg}; {engine.noise.warning}"
     T = engine.last_statistics
     values = [
         ("healthy sensors", str(healthy)),

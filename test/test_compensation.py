@@ -264,3 +264,155 @@ def test_a_deferred_filter_update_gives_the_same_results(explicit: bool) -> None
     np.testing.assert_array_equal(engine.filter.x, ref_engine.filter.x)
     np.testing.assert_array_equal(engine.filter.P, ref_engine.filter.P)
     assert engine.summary() == ref_engine.summary()
+
+
+# --------------------------------------------------------------- honest at every epoch
+def _still_start(name: str, seed: int, still: float = 3.0, duration: float = 10.0,
+                 **kw: object) -> tuple[FdiEngine, list, np.ndarray]:
+    """A robot still at power-up, then turning at a few tenths of rad/s (noise 1e-4 rad/s,
+    ten times the paper's misalignment, biases of 5 σ)."""
+    sigma = 1e-4
+    cfg = FdiConfig.from_parameters({
+        **geometry_params(name), "noise_stddev": sigma, "misalignment_stddev": MIS,
+        "scale_factor_stddev": SF, "bias_stddev": 5 * sigma, **kw})
+    g = cfg.geometry
+    errors = SensorErrors.draw(g.n, np.random.default_rng([seed, 1]), MIS, SF, 5 * sigma)
+    motion = Motion("sinusoid", amplitude=(0.3, 0.2, 0.1), frequency=(0.3, 0.5, 0.7),
+                    phase=(0.0, 1.0, 2.0), start=still)
+    sim = simulate(g, rate_hz=200.0, duration=duration, noise_stddev=sigma, errors=errors,
+                   motion=motion, rng=np.random.default_rng([seed, 2]))
+    engine = FdiEngine(cfg)
+    results = []
+    for t, m in zip(sim.t, sim.readings, strict=True):
+        results.append((engine.step_array(T0_NS + int(round(t * 1e9)), m),
+                        engine.mdf_widening, engine.widened,
+                        diagnostic_statuses(engine, "fdi_node")[-1] if round(t * 200) % 20 == 0
+                        else None))
+    return engine, results, sim.t
+
+
+@pytest.mark.parametrize("name", ["dodecahedron6", "cone5"])
+def test_a_still_start_then_a_turn_raises_nothing_and_says_it_is_less_sensitive(
+        name: str) -> None:
+    """Still at power-up, misalignment and scale factors are unobservable; the filter is
+    calibrated for that motion within about a second. The first turn uncovers them: the
+    tests widen at the turn's rates (no alarm), and the summary diagnostic says the FDI is
+    less sensitive until the filter has learnt them; then the widening settles."""
+    engine, results, t = _still_start(name, seed=3, duration=15.0)
+    assert engine.events == [] and engine.excluded_ids == []
+    assert engine.calibrated_at is not None and (engine.calibrated_at[0] - T0_NS) / 1e9 < 3.0
+    widening = np.array([w for _, w, _, _ in results])
+    widened = np.array([x for _, _, x, _ in results])
+    still = (t > 2.0) & (t < 3.0)
+    turn = (t >= 3.0) & (t < 4.0)
+    assert widening[still].max() < 1.5 and not widened[still].any()
+    assert widening[turn].max() > 1.5 and widened[turn].any()
+    assert np.median(widening[t > 14.0]) < 1.35
+    told = [s for (_, _, x, s) in results if s is not None and x]
+    assert told and all(s.level == WARN and "less sensitive" in s.message for s in told)
+
+
+def test_the_widening_is_the_error_covariance_at_the_epochs_own_rate() -> None:
+    """The snapshot test's widening is λ_max of W Φ(ω) P_θ Φ(ω)ᵀ Wᵀ / σ² at this epoch's
+    rate, and the window test's at the window-mean rate (Φ is affine in ω), computed here
+    from the filter's covariance and Jacobian directly."""
+    engine, _, _ = _still_start("dodecahedron6", seed=1, duration=4.0)
+    flt = engine.filter
+    lin = engine._lin
+    sigma = engine.sigma
+    for w in (np.zeros(3), np.array([0.3, -0.2, 0.1]), np.array([2.0, 1.0, -0.5])):
+        Jw = flt.error_jacobian(lin.active, w)
+        C = lin.W @ Jw @ flt.P[3:, 3:] @ Jw.T @ lin.W.T / sigma**2
+        exact = float(np.linalg.eigvalsh(C)[-1])
+        got = engine._parity_uncertainty(w, 1000, 0)
+        assert got == pytest.approx(exact, rel=0.05) and got >= exact * (1 - 1e-9)
+    wbar = engine._window.mean_rate()
+    np.testing.assert_allclose(wbar, engine._window.w[: engine._window.count].mean(0))
+    Jw = flt.error_jacobian(lin.active, wbar)
+    C = lin.W @ Jw @ flt.P[3:, 3:] @ Jw.T @ lin.W.T / sigma**2
+    k = engine._window.count
+    lam = float(np.linalg.eigvalsh(C)[-1]) + engine._staleness**2 / k
+    assert engine.window_widening == pytest.approx(np.sqrt(1 + k * lam), rel=0.05)
+
+
+def test_bias_random_walk_keeps_the_filter_tracking_drift() -> None:
+    """With bias_random_walk the bias covariance reaches a steady state instead of
+    collapsing, and the estimate follows a drifting bias; with constant biases it keeps
+    shrinking."""
+    q = 2e-6
+    H = np.array(geometry_params("dodecahedron6")["sensor_axes"]).reshape(6, 3)
+    out = {}
+    for walk in (0.0, q):
+        flt = CompensationFilter(H, noise_stddev=1e-4, misalignment_stddev=0.0,
+                                 scale_factor_stddev=0.0, bias_stddev=5e-4,
+                                 bias_random_walk=walk, rate_process_noise=1.0)
+        assert flt.bias_random_walk == walk
+        rng = np.random.default_rng(0)
+        bias = rng.normal(0.0, 5e-4, 6)
+        err = []
+        for j in range(6000):  # 300 s, one update every 0.05 s (compensation_period 10)
+            bias = bias + rng.normal(0.0, q * np.sqrt(0.05), 6)
+            m = H @ np.array([0.3, -0.2, 0.1]) + bias + rng.normal(0.0, 1e-4, 6)
+            flt.predict(T0_NS + j * 50_000_000)
+            flt.update(flt.linearise(m, tuple(range(6))), freeze_errors=False, excluded=())
+            err.append(potter(H) @ (flt.biases() - bias))
+        V = potter(H)
+        Pb = flt.P[flt.i_b, flt.i_b] * flt.sd_b**2
+        sd = np.sqrt(np.diag(V @ Pb @ V.T))  # what parity sees of the bias uncertainty
+        out[walk] = (sd, np.array(err))
+    sd_walk, err_walk = out[q]
+    sd_const, err_const = out[0.0]
+    # steady state of a walk q seen through parity every Δ = 0.05 s: about sqrt(q σ sqrt(Δ))
+    steady = np.sqrt(q * 1e-4 * np.sqrt(0.05))
+    assert np.all((sd_walk > 0.5 * steady) & (sd_walk < 2 * steady)), (sd_walk, steady)
+    assert np.all(sd_const < 0.5 * sd_walk)  # constant biases: the covariance collapses
+    # the estimate error stays at that steady state with the walk, and is larger without it
+    # (the drift of the last minutes is unmodelled)
+    rms_walk = np.sqrt(np.mean(err_walk[-1000:] ** 2))
+    rms_const = np.sqrt(np.mean(err_const[-1000:] ** 2))
+    assert rms_walk < 2 * sd_walk.max() and rms_const > 1.5 * rms_walk
+
+
+def test_bias_random_walk_alone_turns_the_compensation_on() -> None:
+    cfg = FdiConfig.from_parameters({**geometry_params("cone5"), "noise_stddev": 1e-4,
+                                     "bias_random_walk": 2e-6})
+    assert cfg.compensation_enabled
+    engine = FdiEngine(cfg)
+    assert engine.filter is not None and engine.filter.sd_b == 2e-6
+    # no initial prior: the biases start known (zero) and walk from there
+    np.testing.assert_array_equal(np.diag(engine.filter.P)[engine.filter.i_b], 0.0)
+
+
+@pytest.mark.parametrize(("scenario_name", "bound"), [
+    ("still_start_dodecahedron6", 1.0), ("maneuvering_ardrone_dodecahedron6", 1.0),
+    ("maneuvering_recording_dodecahedron6", 0.1)])
+def test_field_scenario_files_isolate_their_fault_and_nothing_else(scenario_name: str,
+                                                                    bound: float) -> None:
+    """The installed scenario files of a still start and of the two real recordings' motion,
+    replayed through the FDI their own parameter file configures (shared parameters only):
+    nothing before the fault, the faulty gyro and only it isolated within the bound."""
+    from skewed_imu_fdi.cli.replay import fdi_config_from_file
+
+    path = REPO / "config" / "scenarios" / f"{scenario_name}.yaml"
+    scenario, _ = load_scenario(path)
+    sim = scenario.run()
+    engine = FdiEngine(fdi_config_from_file(path))
+    stamps = scenario.stamps_ns(sim.t)
+    for j, m in enumerate(sim.readings):
+        engine.step_array(int(stamps[j]), m)
+    fault = scenario.faults[0]
+    start_ns = int(round((scenario.start_time + fault.start) * 1e9))
+    assert all(e.stamp_ns >= start_ns for e in engine.events), engine.events
+    iso = [e for e in engine.events if e.kind == "isolated"]
+    assert [e.sensors for e in iso] == [(fault.sensor,)], engine.events
+    assert (iso[0].stamp_ns - start_ns) / 1e9 <= bound
+
+
+def test_the_drift_scenario_file_sets_a_matching_random_walk() -> None:
+    path = REPO / "config" / "scenarios" / "drift_dodecahedron6.yaml"
+    scenario, warnings = load_scenario(path)
+    assert warnings == [] and scenario.bias_random_walk == 2e-6
+    from skewed_imu_fdi.cli.replay import fdi_config_from_file
+
+    assert fdi_config_from_file(path).bias_random_walk == 2e-6
+    assert scenario.faults[0].kind == "ramp" and scenario.faults[0].start == 1200.0

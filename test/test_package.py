@@ -81,6 +81,13 @@ def test_colcon_build_in_a_workspace(tmp_path: Path) -> None:
     assert configs, "config/ holds no YAML file"
     for rel in configs:
         assert (prefix / "share" / PKG / rel).is_file(), f"{rel} not installed"
+    # every installed scenario file runs from share/, the recordings it names included
+    from skewed_imu_fdi.cli.simulate import load_scenario
+
+    for rel in configs:
+        if rel.parts[:2] == ("config", "scenarios"):
+            scenario, _ = load_scenario(prefix / "share" / PKG / rel)
+            assert scenario.motion.kind != "recording" or scenario.motion.recording is not None
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PKG).is_file()
     assert list(prefix.glob(f"lib/python3*/site-packages/{PKG}/bagio.py"))
     assert (ws / "install" / "setup.bash").is_file()

@@ -1,14 +1,19 @@
 """compensation_report: what the compensation filter (paper section 4) buys, on the scenario
-files of config/scenarios with sensor errors (a benchmark, not a test).
+files of config/scenarios with sensor errors, and what the field conditions cost (a
+benchmark, not a test).
 
     python -m skewed_imu_fdi.cli.compensation_report [--minutes M] [--jobs J] [--json FILE]
+        [--no-field]
 
 For each scenario, with compensation and without: the healthy run (its faults removed, M
 minutes) gives the calibration time, the alarms raised, the healthy gyros wrongly excluded
 and the share of epochs (once calibrated) whose window statistic exceeds its threshold;
-the scenario as
-written (with its fault) gives the detection and isolation delay and what was isolated.
-Prints a markdown table.
+the scenario as written (with its fault) gives the detection and isolation delay and what
+was isolated. Then the field conditions of cli/field.py (still starts, one axis first, the
+real recordings, 30 minutes of drift and its constant-bias twin) at ten times the paper's
+misalignment: alarms, the faults' isolation delays and the cost in sensitivity, the
+window test's MDF factor before and after the motion changes and at the end. Prints
+markdown tables.
 """
 
 from __future__ import annotations
@@ -22,13 +27,20 @@ from pathlib import Path
 from typing import Any
 
 from ..core.engine import FdiEngine
+from . import field
 from .demo import config_dir
 from .replay import fdi_config_from_file
 from .simulate import load_scenario
 
 PROG = "compensation_report"
 SCENARIOS = ("paper_dodecahedron6", "paper_cone5", "maneuvering_dodecahedron6",
-             "maneuvering_cone5", "maneuvering_recording_dodecahedron6")
+             "maneuvering_cone5", "maneuvering_recording_dodecahedron6",
+             "still_start_dodecahedron6", "drift_dodecahedron6",
+             "maneuvering_ardrone_dodecahedron6")
+#: field conditions at ten times the paper's misalignment, with the constant-bias twin of
+#: the drift run: (geometry, errors, motion)
+FIELD_CASES = [(g, "x10", m) for g in ("dodecahedron6", "cone5", "random7")
+               for m in (*field.MOTIONS, *field.REFERENCES)]
 
 
 def run_case(path: str, compensation: str, healthy: bool, minutes: float) -> dict[str, Any]:
@@ -101,16 +113,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, help="also write the rows as JSON here")
     ap.add_argument("--scenarios", default=",".join(SCENARIOS),
                     help="scenario names in config/scenarios, comma separated")
+    ap.add_argument("--no-field", action="store_true", help="leave out the field conditions")
     args = ap.parse_args(argv)
     folder = config_dir() / "scenarios"
     cases = [(str(folder / f"{name}.yaml"), comp, healthy, args.minutes)
              for name in args.scenarios.split(",") for comp in ("auto", "off")
              for healthy in (True, False)]
+    fields = [] if args.no_field else FIELD_CASES
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        field_rows = pool.map(field.run_field_task, *zip(*fields, strict=True)) if fields \
+            else []
         rows = list(pool.map(run_case, *zip(*cases, strict=True)))
+        field_rows = [c for r in field_rows for c in r]
     print(table(rows))
+    if field_rows:
+        print()
+        print(field.format_field(field_rows))
     if args.json:
-        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+        args.json.write_text(json.dumps({"scenarios": rows, "field": field_rows}, indent=2)
+                             + "\n")
     return 0
 
 

@@ -45,7 +45,6 @@ BIAS_SIGMAS = 5.0  # initial biases, 1-sigma, in units of the noise
 DRIFT = 2e-6  # rad/s/sqrt(s), the drift30 motion's bias random walk
 ERROR_LEVELS = {"paper": 3.1416e-4, "x10": 3.1416e-3}  # misalignment 1-sigma, rad
 SCALE_FACTOR = 1e-3
-REAL_BAGS = Path(__file__).resolve().parents[2] / "bags" / "real" / "ros1_imu"
 
 
 @dataclass(frozen=True)
@@ -70,11 +69,18 @@ class FieldMotion:
                       axis_starts=starts, start=self.moving_from)
 
 
+def real_bags_dir() -> Path:
+    """bags/real/ros1_imu beside config/: the clone's, else the installed share/ folder's."""
+    from .demo import config_dir
+
+    return config_dir().parent / "bags" / "real" / "ros1_imu"
+
+
 @cache
 def _recording(name: str) -> tuple[np.ndarray, np.ndarray]:
     from ..bagio import read_imu_angular_velocity
 
-    return read_imu_angular_velocity(REAL_BAGS / name)
+    return read_imu_angular_velocity(real_bags_dir() / name)
 
 
 MOTIONS: dict[str, FieldMotion] = {m.name: m for m in (
@@ -95,6 +101,17 @@ MOTIONS: dict[str, FieldMotion] = {m.name: m for m in (
                 1800.0, 0.0, 1200.0, 0.0, drift=DRIFT,
                 sinusoid=((0.5, 0.3, 0.2), (0.3, 0.5, 0.7), (0.0, 1.0, 2.0), (0.0, 0.0, 0.0))),
 )}
+
+
+#: the constant-error twin of drift30, for the cost of drift (compensation_report only)
+REFERENCES: dict[str, FieldMotion] = {
+    "const30": FieldMotion("const30", "drift30's motion with constant biases", 1800.0, 0.0,
+                           1200.0, 0.0, sinusoid=MOTIONS["drift30"].sinusoid),
+}
+
+
+def field_motion(name: str) -> FieldMotion:
+    return MOTIONS[name] if name in MOTIONS else REFERENCES[name]
 
 
 @dataclass(frozen=True)
@@ -125,7 +142,8 @@ def faulty_sensor(gname: str, mname: str, n: int) -> int:
     """The gyro the faults of (geometry, motion) go on: rotates over motions and geometries."""
     from .campaign import GEOMETRIES
 
-    return (list(MOTIONS).index(mname) + 2 * list(GEOMETRIES).index(gname)) % n
+    names = [*MOTIONS, *REFERENCES]
+    return (names.index(mname) + 2 * list(GEOMETRIES).index(gname)) % n
 
 
 def _simulate(geometry: Any, errors: SensorErrors, motion: FieldMotion,
@@ -161,7 +179,7 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
     from .campaign import build_geometry, detection_limit, seed_sequence
 
     geometry = build_geometry(gname)
-    motion = MOTIONS[mname]
+    motion = field_motion(mname)
     err_seed, noise_seed = seed_sequence("field", gname, errors, mname, seed).spawn(2)
     sensor_errors = SensorErrors.draw(geometry.n, np.random.default_rng(err_seed),
                                       ERROR_LEVELS[errors], SCALE_FACTOR, BIAS_SIGMAS * NOISE)

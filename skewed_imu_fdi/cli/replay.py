@@ -159,6 +159,10 @@ def format_summary(summary: dict[str, Any]) -> str:
     if summary["rejected"]:
         lines.append("rejected epochs: " + ", ".join(f"{k} {v}" for k, v in
                                                      summary["rejected"].items()))
+    measured = summary.get("measured_noise_stddev")
+    if measured is not None:
+        lines.append(f"noise: noise_stddev {summary['noise_stddev']:.3g} rad/s, measured from "
+                     f"parity {measured:.3g} rad/s")
     return "\n".join(lines)
 
 
@@ -191,6 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         fail(PROG, str(exc))
     if not args.quiet:
         print(format_summary(result.summary))
+    if result.summary.get("noise_warning"):
+        print(f"{PROG}: warning: {result.summary['noise_warning']}", file=sys.stderr)
     if result.summary.get("truncated"):
         print(f"{PROG}: warning: {result.summary['warning']}; exit status {EXIT_TRUNCATED}",
               file=sys.stderr)

@@ -943,4 +943,5 @@ class FdiEngine:
                 "stamp": self.calibrated_at[0] / 1e9, "sample": self.calibrated_at[1]},
             "noise_stddev": self.sigma,
             "measured_noise_stddev": self.noise.measured,
+            "noise_warning": self.noise.warning,
         }

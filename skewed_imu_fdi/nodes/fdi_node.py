@@ -190,6 +190,7 @@ class FdiNode(Node):
         self.received = 0
         self._decoder = JointStateDecoder()
         self._kinds_logged: set[str] = set()
+        self._noise_warned = False
         self._mode = self.engine.mode
         now = time.monotonic()
         self._started = now
@@ -278,6 +279,9 @@ class FdiNode(Node):
         log = self.get_logger()
         for ev in res.events:
             log.warning(f"event: {event_text(ev)}")
+        if self.engine.noise.warning and not self._noise_warned:
+            self._noise_warned = True  # once: the summary diagnostic keeps saying it
+            log.warning(self.engine.noise.warning)
         if res.mode != self._mode:
             log.warning(
                 f"redundancy mode: {self._mode} -> {res.mode} ({MODES[res.mode]}); excluded: "
