@@ -74,8 +74,8 @@ Field conditions (cli/field.py): still starts of 3 and 10 s, a minute of turning
 axis before the others, the two real IMU recordings' motion, and 30 minutes of drifting
 biases, on every geometry at the paper's and ten times the paper's misalignment: each a
 healthy run that must raise nothing and the same run with a 20 sigma bias step (isolated
-within 1 s) and a 5 sigma/s ramp (within 6 s). --quick keeps the larger errors and the
-30-minute drift on the dodecahedron alone; the full campaign runs FIELD_SEEDS seeds.
+within 1 s) and a 5 sigma/s ramp (within 6 s). --quick runs the 30-minute drift on the
+dodecahedron alone and one seed; the full campaign runs FIELD_SEEDS seeds.
 
 Seeds: each case's sensor errors and noise come from ``SeedSequence`` of its parameters
 (geometry, condition, sensor); the sizes and kinds of one sensor share that realisation

@@ -241,19 +241,17 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
 
 
 def field_tasks(quick: bool = False) -> list[tuple[str, str, str]]:
-    """(geometry, errors, motion) of the field campaign; quick: the x10 errors only, and the
-    30-minute drift on the dodecahedron only."""
+    """(geometry, errors, motion) of the field campaign; quick: the 30-minute drift on the
+    dodecahedron only."""
     from .campaign import GEOMETRIES
 
     out = []
     for gname in GEOMETRIES:
         for errors in ERROR_LEVELS:
             for mname in MOTIONS:
-                if mname == "drift30" and errors != "x10":
+                if mname == "drift30" and (errors != "x10" or
+                                           (quick and gname != "dodecahedron6")):
                     continue  # the drift run is long: at the larger errors only
-                if quick and (errors != "x10" or (mname == "drift30"
-                                                  and gname != "dodecahedron6")):
-                    continue
                 out.append((gname, errors, mname))
     return out
 
