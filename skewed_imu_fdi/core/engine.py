@@ -204,6 +204,7 @@ class _Window:
         self.count = 0
         self.pos = 0
         self.z_sum[:] = 0.0
+        self.w_sum[:] = 0.0
         self._since_resum = 0
 
 
