@@ -31,6 +31,8 @@ DETECTED, ISOLATED, AMBIGUOUS = "detected", "isolated", "ambiguous"
 #: start-up ends when the compensation error adds at most this to the window mean's
 #: variance, in units of its noise variance σ²/k (tests then lose at most ~10 % sensitivity)
 CALIBRATED_UNCERTAINTY = 0.25
+#: above this factor on the detectable fault the summary diagnostic WARNs "less sensitive"
+WIDENED_MDF = 1.5
 #: above this compensation_uncertainty (the detectable fault more than doubled) the filter
 #: updates at every epoch again
 RELEARN_UNCERTAINTY = 3.0
@@ -321,9 +323,11 @@ class FdiEngine:
         self._rate_cov_factor: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
         self._w1 = np.ones(4)  # [1, ω], the affine argument of the error terms
-        #: the last exact λ_max solve of the snapshot and of the window test (factor, M, s)
-        self._exact: list[tuple[np.ndarray, np.ndarray, float] | None] = [None, None]
+        #: the last widening computed for the snapshot and for the window test: (factor, ω,
+        #: √λ, whether λ was solved or its trace bound)
+        self._exact: list[tuple[np.ndarray, np.ndarray, float, bool] | None] = [None, None]
         self._parity_factor: np.ndarray | None = None
+        self._parity_factor_norm = 0.0  # ‖[F_x; F_y; F_z]‖: how fast M moves with ω
         self._parity_rows = 0
         ne = 0 if self.filter is None else self.filter.N - 3
         self._jitter = 1e-12 * np.eye(ne)
@@ -473,9 +477,15 @@ class FdiEngine:
             if self._error_terms_active != self._lin.active:
                 self._refresh_error_terms()  # the first epoch, or the first after an exclusion
             w = self._lin.A_pinv @ r[active]
-            # the compensation error this epoch's test sees, at this epoch's rate (as exact
-            # as a window's widening needs: compensation_uncertainty is k times it)
-            unc = self._parity_uncertainty(w, self.config.window, 0)
+            # the compensation error this epoch's test sees, at this epoch's rate; at the
+            # filter's epochs as exact as a window's widening needs, for
+            # compensation_uncertainty (k times it), which schedules the filter and the
+            # calibration and is reported
+            if lin is not None:
+                unc = self._parity_uncertainty(w, self.config.window, 0)
+                self.compensation_uncertainty = unc * self.config.window
+            else:
+                unc = self._parity_uncertainty(w, 1, 0)
             if self.calibrating:
                 self._track_peak_rate(w)
         else:
@@ -536,7 +546,6 @@ class FdiEngine:
         else:
             self.last_statistics = np.zeros(0)
         self.last_decision = decision
-        self.compensation_uncertainty = unc * self.config.window
         self.window_widening = math.sqrt(1.0 + self._window.count * unc_w)
         rate = cov = None
         withhold = self.detected and self.config.withhold_rate_on_detection
@@ -590,8 +599,9 @@ class FdiEngine:
         """ω̂ = A⁺ (m − b̂) through the estimated axes of the healthy sensors, with covariance
         σ² (AᵀA)⁻¹ + G Φ(ω̂) P_θ Φ(ω̂)ᵀ Gᵀ, what the uncertainty of the error estimates adds.
 
-        Φ is affine in ω, so the second term is a quadratic form in [1, ω̂] whose 4×4 blocks
-        are refreshed at each filter update and evaluated at every epoch's own rate.
+        Φ is affine in ω, so G Φ(ω̂) times a square root of that covariance is M = Σ_a
+        [1, ω̂]_a F_a, the factors F_a refreshed at each filter update: the second term is
+        M Mᵀ at every epoch's own rate.
         """
         w1 = self._w1
         w1[1:] = w
@@ -607,26 +617,30 @@ class FdiEngine:
         small product per epoch; λ_max = s², s the largest singular value of M. Cheaper upper
         bounds stand in where they are within a few per cent: the trace ‖M‖² while k·trace
         is below 0.02 (the widening factor then differs from the exact one by under 1 %), and
-        (s₀ + ‖M − M₀‖)² from the last exact solve of the same `slot` under the same factor,
-        while ‖M − M₀‖ ≤ 2 % of s₀ (Weyl: singular values move by at most ‖ΔM‖)."""
+        (v₀ + ‖ω − ω₀‖ ‖F_ω‖)² from the last value v₀² of the same `slot` under the same
+        factor while that bound moves v₀ by at most 2 % (singular values and the Frobenius
+        norm move by at most ‖ΔM‖ ≤ ‖Δω‖ ‖F_ω‖, Weyl and Cauchy–Schwarz)."""
         F = self._parity_factor
         if F is None:
             return 0.0
+        cached = self._exact[slot]
+        # a trace stands in for λ only while k·trace is small: for a larger k, solve
+        if cached is not None and cached[0] is F and (cached[3] or k * cached[2] ** 2 <= 0.02):
+            d = w - cached[1]
+            move = math.sqrt(float(d @ d)) * self._parity_factor_norm
+            if move <= 0.02 * cached[2]:
+                return (cached[2] + move) ** 2
         w1 = self._w1
         w1[1:] = w
         M = w1 @ F
         tr = float(M @ M)
-        if k * tr <= 0.02:
-            return tr
-        cached = self._exact[slot]
-        if cached is not None and cached[0] is F:
-            d = M - cached[1]
-            dn = math.sqrt(float(d @ d))
-            if dn <= 0.02 * cached[2]:
-                return min((cached[2] + dn) ** 2, tr)
-        Mr = M.reshape(self._parity_rows, -1)
-        lam = max(float(lapack.dsyevd(Mr @ Mr.T, compute_v=0)[0][-1]), 0.0)
-        self._exact[slot] = (F, M, math.sqrt(lam))
+        exact = k * tr > 0.02
+        if exact:
+            Mr = M.reshape(self._parity_rows, -1)
+            lam = max(float(lapack.dsyevd(Mr @ Mr.T, compute_v=0)[0][-1]), 0.0)
+        else:
+            lam = tr
+        self._exact[slot] = (F, w.copy(), math.sqrt(lam), exact)
         return lam
 
     def _refresh_error_terms(self) -> None:
@@ -658,7 +672,8 @@ class FdiEngine:
         self._parity_rows = r
         if r:
             WPhiL = (lin.W @ basis) @ L  # 4 × r × N−3
-            self._parity_factor = WPhiL.reshape(4, -1) / self.sigma  # whitened
+            F = self._parity_factor = WPhiL.reshape(4, -1) / self.sigma  # whitened
+            self._parity_factor_norm = math.sqrt(float(np.sum(F[1:] * F[1:])))
         else:
             self._parity_factor = None
         self._error_terms_active = lin.active
@@ -725,16 +740,17 @@ class FdiEngine:
     def _design_staleness(self, A: np.ndarray, b: np.ndarray) -> float:
         """A bound on what the estimates' moves since the parity design was last set add to
         the window mean's residual, in units of its noise σ/√k: √k (‖E ΔA‖ |ω| + ‖E Δb‖) / σ
-        with E the stacked parity rows of that design. Moves that parity cannot see (a
-        common rotation or scale of the axes, biases in their range) do not count."""
+        with E the detection rows of that design (orthonormal, spanning the parity space that
+        holds every hypothesis' rows, so it bounds them all to first order). Moves that parity
+        cannot see (a common rotation or scale of the axes, biases in their range) do not
+        count."""
         A0, b0 = self._design
         if A0.shape != A.shape:
             return np.inf
-        E = self.bank.effective
-        dA = E @ (A - A0)
+        E = self.bank.effective[: self.bank.dof[0]]
+        dA = (E @ (A - A0)).ravel()
         db = E @ (b - b0)
-        move = math.sqrt(float(np.sum(dA * dA))) * self._rate_scale + \
-            math.sqrt(float(db @ db))
+        move = math.sqrt(float(dA @ dA)) * self._rate_scale + math.sqrt(float(db @ db))
         return math.sqrt(self.config.window) * move / self.sigma
 
     def _partial_epoch(self, stamp_ns: int, m: np.ndarray) -> StepResult:
@@ -887,12 +903,11 @@ class FdiEngine:
 
     @property
     def widened(self) -> bool:
-        """Calibrated, but the compensation error at this epoch's rate widens the tests by
-        more than CALIBRATED_UNCERTAINTY (a motion has uncovered errors the filter had not
-        observed, or the errors are large against the noise at this rate): the FDI is less
-        sensitive, and the parity design follows the estimates at every filter update."""
-        return not self.calibrating and \
-            self.compensation_uncertainty > CALIBRATED_UNCERTAINTY
+        """Calibrated, but the compensation error at this motion widens the detectable fault
+        by more than WIDENED_MDF (a motion has uncovered errors the filter had not observed,
+        or the errors are large against the noise at these rates): the FDI is less sensitive,
+        and the summary diagnostic says so."""
+        return not self.calibrating and self.mdf_widening > WIDENED_MDF
 
     @property
     def mdf_widening(self) -> float:
