@@ -36,6 +36,10 @@ class Decision:
     isolated: tuple[int, ...] | None
 
 
+#: what the tests say when nothing is detected (shared: a Decision is immutable)
+NO_DECISION = Decision(False, (), None)
+
+
 class HypothesisBank:
     """Parity bases and thresholds of every hypothesis for one active sensor set."""
 
@@ -162,7 +166,7 @@ class HypothesisBank:
         fault explains the data, which is the honest answer 'ambiguous'.
         """
         if not self.can_detect or not rejected[0]:
-            return Decision(False, (), None)
+            return NO_DECISION
         ok = ~rejected
         ok[0] = False
         for size in range(1, int(self.sizes.max(initial=0)) + 1):
@@ -175,7 +179,7 @@ class HypothesisBank:
     def decide_glt(self, rejected: np.ndarray, dfi: np.ndarray) -> Decision:
         """GLT: detect with the full test, isolate argmax DFI (a single-fault rule)."""
         if not self.can_detect or not rejected[0]:
-            return Decision(False, (), None)
+            return NO_DECISION
         if self.n_active < 5:
             # four sensors: DFI would name a sensor, but parity cannot tell them apart
             cons = tuple((a,) for a in self.active)

@@ -21,7 +21,7 @@ from scipy.linalg import lapack
 
 from .compensation import CompensationFilter, Linearisation
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
-from .decision import Decision, HypothesisBank
+from .decision import NO_DECISION, Decision, HypothesisBank
 from .geometry import Geometry, GeometryError
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, redundancy_mode
@@ -278,6 +278,7 @@ class FdiEngine:
         self._index = {s: i for i, s in enumerate(self.sensor_ids)}
         n = self.geometry.n
         self.n = n
+        self._shape = (n,)
         self.sigma = config.noise_stddev
         self.ambiguity_epochs = config.ambiguity_epochs or config.window
         # two tests per hypothesis (window and this epoch): each gets half the probability
@@ -296,7 +297,7 @@ class FdiEngine:
         self.last_statistics: np.ndarray = np.zeros(0)
         self.last_snapshot_statistics: np.ndarray = np.zeros(0)
         self.last_dfi: np.ndarray = np.zeros(0)
-        self.last_decision = Decision(False, (), None)
+        self.last_decision = NO_DECISION
         self.filter: CompensationFilter | None = None
         if config.compensation_enabled:
             self.filter = CompensationFilter(
@@ -371,6 +372,7 @@ class FdiEngine:
             )
             self._rates[active] = LeastSquaresRate(self.geometry.H[list(active)], self.sigma)
         self.bank = self._banks[active]
+        self._dof0 = int(self.bank.dof[0]) if self.bank.dof.size else 0  # detection rows
         self.rate_solver = self._rates[active]
         self.mode = redundancy_mode(len(active))
         if active not in self._suspicion:
@@ -438,7 +440,7 @@ class FdiEngine:
         """
         self.complete()
         stamp_ns = int(stamp_ns)
-        if np.shape(m) != (self.n,):
+        if getattr(m, "shape", None) != self._shape and np.shape(m) != self._shape:
             return self.reject(stamp_ns, f"{np.size(m)} readings for {self.n} sensors",
                                "wrong_length")
         if stamp_ns <= 0:
@@ -493,15 +495,15 @@ class FdiEngine:
         ra = r[active]
         T = T1 = None
         windowed = not self.calibrating
-        decision = Decision(False, (), None)
+        decision = NO_DECISION
         if bank.n_rows:
             z = bank.project(ra)
             sigma = self.sigma
             # the same tests on this epoch alone catch a large fault at its first sample
             T1 = bank.statistics(z, 1, sigma, unc)
             self.last_snapshot_statistics = T1
-            if not self.calibrating:
-                self.noise.push(z[: bank.dof[0]], unc, self.detected)
+            if not self.calibrating and unc <= self.noise.max_uncertainty:
+                self.noise.push(z[: self._dof0], unc, self.detected)
             for m0, z0, w0 in self._gate.push(m, z, w, bool(T1[0] > bank.thresholds[0])):
                 self._window.push(m0, z0, w0)
             k = self._window.count
@@ -539,7 +541,7 @@ class FdiEngine:
             # while compensating, the first window has too little data to judge; after it
             # the tests are widened by the remaining estimate uncertainty
             if excluded_now:
-                decision = Decision(False, (), None)
+                decision = NO_DECISION
             elif flt is None or self._calibration_epochs >= self.config.window:
                 self._manage(decision, stamp_ns, events,
                              window_alarm=windowed and T[0] > bank.thresholds[0])
@@ -615,11 +617,11 @@ class FdiEngine:
 
         With P_θ = L Lᵀ and Φ affine in ω, C(ω) = M Mᵀ for M = Σ_a [1, ω]_a W Φ_a L / σ, one
         small product per epoch; λ_max = s², s the largest singular value of M. Cheaper upper
-        bounds stand in where they are within a few per cent: the trace ‖M‖² while k·trace
-        is below 0.02 (the widening factor then differs from the exact one by under 1 %), and
+        bounds stand in where they are close: the trace ‖M‖² while k·trace is below 0.02
+        (the widening factor then differs from the exact one by under 1 %), and
         (v₀ + ‖ω − ω₀‖ ‖F_ω‖)² from the last value v₀² of the same `slot` under the same
-        factor while that bound moves v₀ by at most 2 % (singular values and the Frobenius
-        norm move by at most ‖ΔM‖ ≤ ‖Δω‖ ‖F_ω‖, Weyl and Cauchy–Schwarz)."""
+        factor while that bound moves v₀ by at most 5 %, λ by at most 10 % (singular values
+        and the Frobenius norm move by at most ‖ΔM‖ ≤ ‖Δω‖ ‖F_ω‖: Weyl, Cauchy–Schwarz)."""
         F = self._parity_factor
         if F is None:
             return 0.0
@@ -628,7 +630,7 @@ class FdiEngine:
         if cached is not None and cached[0] is F and (cached[3] or k * cached[2] ** 2 <= 0.02):
             d = w - cached[1]
             move = math.sqrt(float(d @ d)) * self._parity_factor_norm
-            if move <= 0.02 * cached[2]:
+            if move <= 0.05 * cached[2]:
                 return (cached[2] + move) ** 2
         w1 = self._w1
         w1[1:] = w
