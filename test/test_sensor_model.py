@@ -204,3 +204,29 @@ def test_bias_random_walk_grows_with_the_square_root_of_time() -> None:
     b = simulate(geom, rate_hz=rate, duration=1.0, noise_stddev=1e-5, errors=SensorErrors.none(6),
                  motion=Motion("static"), rng=np.random.default_rng(1), bias_random_walk=0.0)
     np.testing.assert_array_equal(a.readings, b.readings)
+
+
+def test_scenario_parameters_for_a_still_start_and_drift() -> None:
+    """simulate and simulator_node take motion_start, motion_axis_starts and the shared
+    bias_random_walk from a parameter file."""
+    from skewed_imu_fdi.nodes.simulator_node import SimulatorNode  # noqa: F401 (importable)
+    from skewed_imu_fdi.scenario import SCENARIO_PARAMETERS
+
+    names = {s.name for s in SCENARIO_PARAMETERS}
+    assert {"motion_start", "motion_axis_starts"} <= names
+    params = {**geometry_params("dodecahedron6"), "noise_stddev": 1e-9, "motion": "sinusoid",
+              "motion_amplitude": [0.5, 0.3, 0.2], "motion_frequency": [0.3, 0.3, 0.3],
+              "motion_phase": [1.0, 1.0, 1.0], "motion_start": 2.0,
+              "motion_axis_starts": [0.0, 1.0, 1.0], "bias_random_walk": 1e-4,
+              "duration": 5.0, "rate_hz": 100.0}
+    sc, warnings = Scenario.from_parameters(params)
+    assert warnings == [] and sc.bias_random_walk == 1e-4
+    sim = sc.run()
+    t = sim.t
+    assert np.abs(sim.truth[t < 2.0]).max() < 1e-4  # still: the Earth rate only
+    moving = (t >= 2.0) & (t < 3.0)
+    assert np.abs(sim.truth[moving, 0]).max() > 0.3  # x turns from the motion's start
+    assert np.abs(sim.truth[moving, 1:]).max() < 1e-4  # y and z one second later
+    assert np.abs(sim.truth[t > 3.5, 1:]).max() > 0.1
+    drift = sim.readings - sim.truth @ sc.geometry.H.T
+    assert np.abs(drift[-1]).max() > 1e-5  # the biases walked (1e-4 /sqrt(s) over 5 s)
