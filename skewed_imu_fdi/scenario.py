@@ -57,6 +57,10 @@ SCENARIO_PARAMETERS: tuple[ParamSpec, ...] = (
 )
 
 
+#: the longest run generated at once (a scenario is simulated whole, vectorised)
+MAX_EPOCHS = 2e7
+
+
 @dataclass(frozen=True)
 class Scenario:
     """Everything needed to generate one run."""
@@ -92,6 +96,12 @@ class Scenario:
             geometry = Geometry.from_parameters(v["sensor_ids"], v["sensor_axes"])
         except GeometryError as exc:
             raise ConfigError(f"bad geometry: {exc}") from None
+        epochs = v["duration"] * v["rate_hz"]
+        if epochs > MAX_EPOCHS:
+            raise ConfigError(
+                f"duration {v['duration']:g} s at rate_hz {v['rate_hz']:g} is {epochs:.3g} "
+                f"epochs, more than {MAX_EPOCHS:.0e} (about {MAX_EPOCHS * 24 * 8 / 1e9:.0f} GB "
+                "to generate at once): split the run")
         faults = _faults(v, geometry)
         motion = _motion(v, base_dir)
         return (

@@ -447,3 +447,73 @@ def test_replay_a_parameter_file_that_is_not_a_mapping(tmp_path: Path,
 
 def test_bag_error_for_truncated_is_a_bag_error() -> None:
     assert issubclass(BagTruncated, BagError)
+
+
+# ------------------------------------------------- issue 11: outputs and inputs of the tools
+def _one_line_error(capsys: pytest.CaptureFixture[str], main: Any, argv: list[str],
+                    needle: str) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code != 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+
+
+def test_a_parameter_file_that_is_not_utf8(tmp_path: Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    params = tmp_path / "p.yaml"
+    params.write_bytes(PARAMS.read_bytes().replace(b"gyro_1", b"gyro_\xe9", 1))
+    _one_line_error(capsys, replay_cli.main,
+                    [str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file",
+                     str(params)], "not UTF-8")
+
+
+def test_replay_events_not_writable_leaves_no_output_bag(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    out = tmp_path / "out"
+    _one_line_error(capsys, replay_cli.main,
+                    [str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file", str(PARAMS),
+                     "--output", str(out), "--events", str(blocker / "e.json")],
+                    "--events")
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+@pytest.mark.parametrize(("override", "needle"), [
+    ({"duration": 1e12}, "epochs, more than"),
+    ({"fault_sensors": ["gyro_1"], "fault_kinds": ["bias"], "fault_starts": [1.0],
+      "fault_magnitudes": [float("nan")]}, "'fault_magnitudes' must be finite"),
+    ({"motion_amplitude": [1.0, float("inf"), 0.0]}, "'motion_amplitude' must be finite"),
+])
+def test_simulate_refuses_before_writing(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                         override: dict, needle: str) -> None:
+    from skewed_imu_fdi.cli import simulate as simulate_cli
+
+    doc = yaml.safe_load((REPO / "config" / "scenarios" / "paper_cone5.yaml").read_text())
+    doc["/**"]["ros__parameters"].update(override)
+    params = tmp_path / "p.yaml"
+    params.write_text(yaml.safe_dump(doc))
+    _one_line_error(capsys, simulate_cli.main,
+                    ["--params-file", str(params), "--output", str(tmp_path / "bag")], needle)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.yaml"]
+
+
+@pytest.mark.parametrize("tool", ["evaluate", "campaign", "compensation_report"])
+def test_an_unwritable_output_fails_before_any_computation(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], tool: str) -> None:
+    """One line at once, not a traceback after the whole computation (which would take
+    minutes: the test would time out long before)."""
+    import importlib
+    import time
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    module = importlib.import_module(f"skewed_imu_fdi.cli.{tool}")
+    argv = {"evaluate": ["--out", str(blocker / "dir"), "--runs", "1000"],
+            "campaign": ["--json", str(blocker / "c.json"), "--no-progress"],
+            "compensation_report": ["--json", str(blocker / "r.json")]}[tool]
+    t0 = time.perf_counter()
+    _one_line_error(capsys, module.main, argv, "not writable")
+    assert time.perf_counter() - t0 < 5.0

@@ -106,6 +106,7 @@ from ..core.engine import ISOLATED, FdiConfig, FdiEngine, StepResult
 from ..core.geometry import Geometry, cone5, dodecahedron6, projection
 from ..core.sensor_model import Fault, Motion, SensorErrors, simulate
 from . import field as field_conditions
+from .common import ConfigError, check_writable, fail
 
 PROG = "campaign"
 SEED = 20240606
@@ -871,6 +872,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error("--jobs must be at least 1")
+    if args.json:
+        try:  # before the computation: a long run must not end in a traceback
+            check_writable(args.json, "--json")
+        except ConfigError as exc:
+            fail(PROG, str(exc))
     args_given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "-m", f"skewed_imu_fdi.cli.{PROG}", *args_given])
     doc = run_campaign(args.quick, args.jobs, not args.no_progress)

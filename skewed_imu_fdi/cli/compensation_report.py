@@ -28,6 +28,7 @@ from typing import Any
 
 from ..core.engine import FdiEngine
 from . import field
+from .common import ConfigError, check_writable, fail
 from .demo import config_dir
 from .replay import fdi_config_from_file
 from .simulate import load_scenario
@@ -115,6 +116,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="scenario names in config/scenarios, comma separated")
     ap.add_argument("--no-field", action="store_true", help="leave out the field conditions")
     args = ap.parse_args(argv)
+    if args.json:
+        try:  # before the computation
+            check_writable(args.json, "--json")
+        except ConfigError as exc:
+            fail(PROG, str(exc))
     folder = config_dir() / "scenarios"
     cases = [(str(folder / f"{name}.yaml"), comp, healthy, args.minutes)
              for name in args.scenarios.split(",") for comp in ("auto", "off")

@@ -55,9 +55,11 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from ..core.config import ConfigError
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine
 from ..core.geometry import Geometry, cone5, dodecahedron6, projection
 from ..core.sensor_model import Motion, SensorErrors, simulate
+from .common import check_writable, fail
 
 PROG = "evaluate"
 SIGMA = 6.871368e-08  # the paper's noise: variance 1.55e-11 (deg/s)^2, in rad/s
@@ -1003,6 +1005,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--false-alarm must be in (0, 0.5), --detection-probability in [0.5, 1)")
     if args.rate <= 0 or args.seed < 0:
         ap.error("--rate must be positive, --seed non-negative")
+    try:  # before the computation: a long run must not end in a traceback
+        check_writable(args.out, "--out", folder=True)
+    except ConfigError as exc:
+        fail(PROG, str(exc))
     settings = Settings(rate_hz=args.rate, window=args.window, false_alarm=args.false_alarm,
                         detection_probability=args.detection_probability,
                         horizon_windows=args.horizon, runs=args.runs, seed=args.seed)

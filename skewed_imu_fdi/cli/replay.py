@@ -35,7 +35,7 @@ from ..fdi_outputs import (
 )
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
 from ..scenario import SCENARIO_PARAMETERS
-from .common import fail, load_params
+from .common import check_writable, fail, load_params
 
 PROG = "replay"
 EXIT_TRUNCATED = 3  # the input bag ended mid-file: results up to the break, flagged
@@ -187,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
         config = fdi_config_from_file(args.params_file, args.node_name)
         for w in config.warnings:
             print(f"{PROG}: warning: {w}", file=sys.stderr)
+        if args.events:  # before the output bag is written: fail with nothing left behind
+            check_writable(args.events, "--events")
         result = replay(args.input_bag, config, output=args.output, overwrite=args.overwrite,
                         node_name=args.node_name, statistics=args.statistics)
         if args.events:

@@ -162,7 +162,12 @@ def _type_ok(spec: ParamSpec, value: Any) -> Any:
             return [str(v) for v in value]
         if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
             raise ConfigError(f"parameter '{name}' must be a list of numbers")
-        return [float(v) for v in value]
+        out = [float(v) for v in value]
+        bad = [i for i, v in enumerate(out) if not math.isfinite(v)]
+        if bad:
+            raise ConfigError(f"parameter '{name}' must be finite, got {value[bad[0]]!r} at "
+                              f"index {bad[0]}")
+        return out
     raise AssertionError(t)
 
 
@@ -216,9 +221,12 @@ def load_parameter_file(path: str | Path, node_names: Sequence[str] = ()) -> dic
     """Read a ROS 2 parameter file; merge ``/**`` then each of `node_names` (later wins)."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_bytes().decode("utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read parameter file {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"parameter file {p} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
     try:
         doc = yaml.load(text, Loader=_ParamLoader)  # noqa: S506 (a SafeLoader subclass)
     except yaml.YAMLError as exc:
