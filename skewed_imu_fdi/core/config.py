@@ -165,8 +165,8 @@ def _type_ok(spec: ParamSpec, value: Any) -> Any:
         out = [float(v) for v in value]
         bad = [i for i, v in enumerate(out) if not math.isfinite(v)]
         if bad:
-            raise ConfigError(f"parameter '{name}' must be finite, got {value[bad[0]]!r} at "
-                              f"index {bad[0]}")
+            raise ConfigError(f"parameter '{name}' must be finite: {value[bad[0]]!r} at index "
+                              f"{bad[0]} is not finite")
         return out
     raise AssertionError(t)
 
