@@ -127,6 +127,8 @@ def diagnostic_statuses(
         values.append((f"rejected epochs: {kind.replace('_', ' ')}", str(count)))
     for sid, count in sorted(engine.missing.items()):
         values.append((f"epochs without {sid}", str(count)))
+    for sid, count in sorted(engine.nonphysical.items()):
+        values.append((f"non-physical readings from {sid}", str(count)))
     if engine.gaps:
         values.append(("gaps in the stamps (window restarted)", str(engine.gaps)))
     out.append(Status(level, f"{node_name}: array", msg, cfg.frame_id, tuple(values)))

@@ -517,3 +517,41 @@ def test_an_unwritable_output_fails_before_any_computation(
     t0 = time.perf_counter()
     _one_line_error(capsys, module.main, argv, "not writable")
     assert time.perf_counter() - t0 < 5.0
+
+
+@pytest.mark.parametrize("compensation", ["off", "on"])
+@pytest.mark.parametrize("value", [1e300, 1e160, -1e200, 5e3])
+def test_a_non_physical_reading_is_never_a_rate_nor_a_nan_statistic(compensation: str,
+                                                                     value: float) -> None:
+    """One reading of 1e300 (or 1e160) on one gyro: that gyro is silent for the epoch
+    (counted), the rate comes from the others and is right, no statistic is NaN, the filter
+    never sees it; the same reading for longer than missing_timeout isolates the gyro."""
+    kw = {} if compensation == "off" else {"misalignment_stddev": 1e-4, "bias_stddev": 1e-6}
+    cfg = config("dodecahedron6", **kw)
+    sim = run_sim(cfg.geometry, seed=2, duration=3.0)
+    readings = sim.readings.copy()
+    readings[300, 1] = value  # once, at 1.5 s
+    readings[400:, 4] = value  # gyro_5 corrupted from 2 s on
+    engine = FdiEngine(cfg)
+    results = []
+    for j, m in enumerate(readings):
+        results.append(engine.step_array(T0_NS + j * DT, m))
+        assert np.all(np.isfinite(engine.last_snapshot_statistics))
+        assert np.all(np.isfinite(engine.last_statistics))
+    r = results[300]
+    assert r.accepted and "gyro_2" in r.reason and r.rate is not None
+    assert np.abs(r.rate - sim.truth[300]).max() < 1e-5
+    for j, r in enumerate(results):
+        if r.rate is not None:
+            err = r.rate - sim.truth[j]
+            assert err @ np.linalg.solve(r.rate_covariance, err) < 50.0, j
+    assert engine.nonphysical["gyro_2"] == 1
+    assert engine.excluded_ids == ["gyro_5"]
+    assert [e.kind for e in engine.events] == ["isolated"]
+    assert "physical" in engine.exclusion_log[0][2]
+    if engine.filter is not None:
+        assert np.all(np.isfinite(engine.filter.x)) and np.all(np.isfinite(engine.filter.P))
+    from skewed_imu_fdi.reporting import diagnostic_statuses
+
+    status = dict(diagnostic_statuses(engine, "fdi_node")[-1].values)
+    assert status["non-physical readings from gyro_2"] == "1"

@@ -120,6 +120,10 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("intermittent_period", "double", 1.0,
               "the period, s, over which intermittent_hits are counted", minimum=0.0,
               exclusive_minimum=True),
+    ParamSpec("max_rate", "double", 1000.0,
+              "a reading above this (rad/s) is not physical (a corrupted value): that gyro "
+              "counts as silent for the epoch, and is excluded if it stays so for "
+              "missing_timeout", minimum=0.0, exclusive_minimum=True),
     ParamSpec("rates_topic", "string", "imu_array/rates", "input topic (sensor_msgs/JointState)"),
 )
 

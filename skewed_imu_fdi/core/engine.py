@@ -73,6 +73,7 @@ class FdiConfig:
     intermittent_hits: int = 5
     intermittent_period: float = 1.0
     compensation: str = "auto"
+    max_rate: float = 1000.0
     rates_topic: str = "imu_array/rates"
     warnings: tuple[str, ...] = field(default=(), compare=False)
 
@@ -342,6 +343,9 @@ class FdiEngine:
         self._suspicion: dict[tuple[int, ...], float] = {}
         self._missing_since: dict[int, int] = {}
         self.missing: dict[str, int] = {}
+        #: per sensor, epochs whose reading was finite but above max_rate (also in `missing`)
+        self.nonphysical: dict[str, int] = {}
+        self._max_rate = config.max_rate
         self._max_gap_ns = int(config.max_gap * 1e9)
         self._missing_timeout_ns = int(config.missing_timeout * 1e9)
         self.gaps = 0
@@ -449,7 +453,8 @@ class FdiEngine:
             kind = "duplicate_stamp" if stamp_ns == self.last_stamp_ns else "stamp_backwards"
             return self.reject(stamp_ns, kind.replace("_", " "), kind)
         ma = m[self._active_list]
-        if not np.isfinite(ma).all():
+        # one test for both: NaN and ±inf compare False, and so does a non-physical reading
+        if not (np.abs(ma) <= self._max_rate).all():
             return self._partial_epoch(stamp_ns, m)
         self.sample += 1
         gap = self.last_stamp_ns is not None and \
@@ -756,16 +761,22 @@ class FdiEngine:
         return math.sqrt(self.config.window) * move / self.sigma
 
     def _partial_epoch(self, stamp_ns: int, m: np.ndarray) -> StepResult:
-        """An epoch with some active sensors silent (missing, NaN or infinite).
+        """An epoch with some active sensors silent (missing, NaN or infinite) or reading
+        more than `max_rate` (non-physical: a corrupted value, never a rate).
 
         The tests and the compensation filter skip it (their window and estimates need every
         active sensor); the rate comes from the sensors that did report, if three or more
         span the space; a sensor silent for longer than `missing_timeout` (stamp time) is
         excluded as faulty: that needs no parity, so it works down to the last three.
         """
-        silent = [i for i in self.active if not math.isfinite(m[i])]
+        limit = self._max_rate
+        silent = [i for i in self.active if not abs(m[i]) <= limit]
+        for i in silent:
+            if math.isfinite(m[i]):
+                sid = self.sensor_ids[i]
+                self.nonphysical[sid] = self.nonphysical.get(sid, 0) + 1
         if len(silent) == len(self.active):
-            return self.reject(stamp_ns, "no finite reading from any sensor", "no_reading")
+            return self.reject(stamp_ns, "no usable reading from any sensor", "no_reading")
         self.sample += 1
         self.last_stamp_ns = stamp_ns
         events: list[Event] = []
@@ -781,13 +792,13 @@ class FdiEngine:
         if stale:
             secs = (stamp_ns - min(self._missing_since[i] for i in stale)) / 1e9
             self._emit(events, stamp_ns, ISOLATED, stale)
-            self._exclude(stale, f"no finite reading for {secs:.3g} s")
+            self._exclude(stale, f"no finite, physical reading for {secs:.3g} s")
             for i in stale:
                 del self._missing_since[i]
             self._refresh_states()
             self._lin = None
         rate = cov = None
-        reporting = tuple(i for i in self.active if math.isfinite(m[i]))
+        reporting = tuple(i for i in self.active if abs(m[i]) <= limit)
         if len(reporting) >= 3 and not (self.detected and self.config.withhold_rate_on_detection):
             flt = self.filter
             A = self.geometry.H[list(reporting)] if flt is None else \
@@ -804,7 +815,8 @@ class FdiEngine:
                     cov = cov + GPhi @ self._error_covariance(reporting) @ GPhi.T
         who = ", ".join(self.sensor_ids[i] for i in silent if i in self.active) or "-"
         return StepResult(
-            stamp_ns, self.sample, True, f"no finite reading from {who}", self._states_tuple,
+            stamp_ns, self.sample, True, f"no finite, physical reading from {who}",
+            self._states_tuple,
             tuple(events), rate, cov, self.detected, self.mode, self.calibrating,
         )
 
@@ -959,6 +971,7 @@ class FdiEngine:
             "calibrating": self.calibrating,
             "calibrated": None if self.calibrated_at is None else {
                 "stamp": self.calibrated_at[0] / 1e9, "sample": self.calibrated_at[1]},
+            "non_physical": dict(sorted(self.nonphysical.items())),
             "noise_stddev": self.sigma,
             "measured_noise_stddev": self.noise.measured,
             "noise_warning": self.noise.warning,
