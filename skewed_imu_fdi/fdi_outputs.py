@@ -265,10 +265,13 @@ class FdiOutputs:
         mode = self.statistics_mode
         if mode == "every_epoch" and res.accepted:
             self.statistics(res, bank)
-        if self.schedule.due(res.stamp_ns, bool(res.events)):
+        # a rejected epoch's stamp may be anything (negative, far ahead): the diagnostics
+        # that report it carry the stream's time, the last accepted stamp
+        stamp = res.stamp_ns if res.accepted else (self.engine.last_stamp_ns or 0)
+        if self.schedule.due(stamp, bool(res.events)):
             if mode == "diagnostics" and res.accepted:
                 self.statistics(res, bank)
-            self.diagnostics(res.stamp_ns, stale=stale, input_problem=res.reason)
+            self.diagnostics(stamp, stale=stale, input_problem=res.reason)
             return True
         return False
 

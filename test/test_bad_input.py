@@ -90,7 +90,10 @@ def test_engine_stamps_zero_duplicated_backwards_and_hours_ahead() -> None:
         kinds.append(r.reason)
     assert kinds == ["stamp is zero or negative"] * 2 + ["duplicate stamp", "stamp backwards"]
     assert engine.rejected == {"bad_stamp": 2, "duplicate_stamp": 1, "stamp_backwards": 1}
+    # a jump of hours: the first epoch is held out until the next one follows it
     r = engine.step_array(T0_NS + HOURS, m)
+    assert not r.accepted and engine.rejected["stamp_jump"] == 1
+    r = engine.step_array(T0_NS + HOURS + DT, m)
     assert r.accepted and engine.gaps == 1 and r.rate is not None
 
 
@@ -250,8 +253,10 @@ def test_replay_bad_messages_are_counted_and_the_good_ones_kept(tmp_path: Path) 
     bag = _write(tmp_path / "bad", rows, raw)
     rc, got, out = _run(tmp_path, bag)
     assert rc == 0
+    # the first epoch hours ahead is held out until the next one follows it (stamp_jump)
     assert got["rejected"] == {"bad_stamp": 1, "duplicate_names": 1, "duplicate_stamp": 1,
-                               "empty": 1, "unknown_names": 1, "wrong_length": 1}
+                               "empty": 1, "stamp_jump": 1, "unknown_names": 1,
+                               "wrong_length": 1}
     assert got["samples"] == len(rows) == n + 100 + 6
     assert got["events"] == [] and got["excluded"] == []
     assert "truncated" not in got
@@ -271,7 +276,7 @@ def test_replay_bad_messages_are_counted_and_the_good_ones_kept(tmp_path: Path) 
             continue
         assert (got_m.angular_velocity.x, got_m.angular_velocity.y, got_m.angular_velocity.z) \
             == (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z)
-    assert len(rates) == n + 100  # every accepted epoch has its rate, hours later too
+    assert len(rates) == n + 99  # every accepted epoch has its rate, hours later too
 
 
 def test_replay_a_bag_without_the_topic(tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -555,3 +560,77 @@ def test_a_non_physical_reading_is_never_a_rate_nor_a_nan_statistic(compensation
 
     status = dict(diagnostic_statuses(engine, "fdi_node")[-1].values)
     assert status["non-physical readings from gyro_2"] == "1"
+
+
+def _stream(cfg: FdiConfig, seed: int = 3, duration: float = 4.0) -> tuple[Any, np.ndarray]:
+    sim = run_sim(cfg.geometry, [Fault("gyro_3", "bias", 3.0, 20 * SIGMA)], seed=seed,
+                  duration=duration)
+    return sim, T0_NS + np.arange(sim.t.size, dtype=np.int64) * DT
+
+
+def test_one_message_stamped_10_s_ahead_is_an_outlier() -> None:
+    """Issue 11: it was the new time base, and every later epoch was rejected as 'stamp
+    backwards' for 10 s while the diagnostics said all was well. Now it alone is rejected
+    and counted, the rate keeps coming, and the fault after it is isolated."""
+    cfg = config("dodecahedron6")
+    sim, stamps = _stream(cfg)
+    engine = FdiEngine(cfg)
+    results = []
+    for j, m in enumerate(sim.readings):
+        if j == 200:
+            results.append(engine.step_array(int(stamps[j]) + 10 * 10**9, m))
+            continue
+        results.append(engine.step_array(int(stamps[j]), m))
+    assert not results[200].accepted and "ahead of the stream" in results[200].reason
+    assert engine.rejected == {"stamp_jump": 1}
+    assert all(r.accepted for j, r in enumerate(results) if j != 200)
+    assert all(r.rate is not None for r in results[201:590])  # before the fault at 3 s
+    assert engine.excluded_ids == ["gyro_3"] and engine.gaps == 0
+
+
+def test_a_real_gap_costs_one_epoch() -> None:
+    cfg = config("dodecahedron6")
+    engine = FdiEngine(cfg)
+    m = np.zeros(6)
+    for j in range(10):
+        assert engine.step_array(T0_NS + j * DT, m).accepted
+    resumed = T0_NS + 30 * 10**9  # the stream stops for 30 s, then goes on
+    assert not engine.step_array(resumed, m).accepted
+    assert all(engine.step_array(resumed + k * DT, m).accepted for k in range(1, 20))
+    assert engine.gaps == 1 and engine.rejected == {"stamp_jump": 1}
+
+
+def _rates_bag(path: Path, stamps: list[tuple[int, int]], readings: np.ndarray) -> None:
+    """A bag whose header stamps are (sec, nanosec) as given, even negative; log times
+    increase."""
+    with BagWriter(path, overwrite=True) as bag:
+        bag.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
+        for j, (sec, nsec) in enumerate(stamps):
+            msg = bagio._JointState(
+                header=bagio._Header(stamp=bagio._Time(sec=sec, nanosec=nsec),
+                                     frame_id="imu_array"),
+                name=IDS, position=np.zeros(0), velocity=np.asarray(readings[j], float),
+                effort=np.zeros(0))
+            bag.write("imu_array/rates", T0_NS + j * DT, msg)
+
+
+@pytest.mark.parametrize("where", [0, 300])
+def test_replay_a_negative_stamp_is_one_rejected_epoch(tmp_path: Path, where: int) -> None:
+    """Issue 11: replay refused the whole bag (exit 1, 'negative stamp'). Now that epoch is
+    rejected and counted, the rest replayed, the later fault isolated; with --output too."""
+    cfg = config("dodecahedron6")
+    sim, stamps = _stream(cfg)
+    pairs = [divmod(int(s), 10**9) for s in stamps]
+    pairs[where] = (-1, 0)
+    bag = tmp_path / "in"
+    _rates_bag(bag, pairs, sim.readings)
+    params = tmp_path / "p.yaml"
+    params.write_text(PARAMS.read_text())
+    events = tmp_path / "e.json"
+    rc = replay_cli.main([str(bag), "--params-file", str(params), "--output",
+                          str(tmp_path / "out"), "--events", str(events), "-q"])
+    assert rc == 0
+    doc = json.loads(events.read_text())
+    assert doc["rejected"] == {"bad_stamp": 1}
+    assert doc["excluded"] == ["gyro_3"]
+    assert (tmp_path / "out" / "metadata.yaml").is_file()

@@ -204,6 +204,10 @@ BAD_INPUTS = {
     "zero_stamp": (lambda s: 0, _good_names, lambda v: v, "bad_stamp"),
     "duplicated_stamp": (lambda s: s, _good_names, lambda v: v, "duplicate_stamp"),
     "backwards_stamp": (lambda s: s - 3 * DT, _good_names, lambda v: v, "stamp_backwards"),
+    # issue 11: one message 10 s ahead was the new time base (10 s without fdi/imu)
+    "future_stamp": (lambda s: s + 10 * 10**9, _good_names, lambda v: v, "stamp_jump"),
+    # issue 11: a negative stamp crashed fdi_node (its diagnostics were stamped with it)
+    "negative_stamp": (lambda s: -10**9, _good_names, lambda v: v, "bad_stamp"),
 }
 
 
@@ -251,6 +255,8 @@ PARTIAL_INPUTS = {
     "missing_sensor": (lambda: list(IDS[:5]), lambda v: v[:5], IDS[5]),
     "nan_reading": (_good_names, lambda v: [math.nan, *v[1:]], IDS[0]),
     "inf_reading": (_good_names, lambda v: [*v[:3], math.inf, *v[4:]], IDS[3]),
+    # issue 11: non-physical readings gave NaN statistics and rates of 4e299 rad/s
+    "huge_reading": (_good_names, lambda v: [*v[:2], 1e300, *v[3:]], IDS[2]),
 }
 
 
@@ -281,6 +287,25 @@ def test_a_silent_sensor_is_counted_and_the_others_give_the_rate(ros_domain_id: 
     e = w - OMEGA
     assert float(e @ np.linalg.solve(cov, e)) < chi2.ppf(1 - 1e-6, 3)
     assert d.fdi.engine.events == []
+
+
+def test_a_negative_stamp_as_the_first_message_is_counted(ros_domain_id: int) -> None:
+    """Issue 11: fdi_node crashed ('negative stamp') when the very first message had sec = -1
+    (its diagnostics carried that stamp). Now the epoch is rejected, the node goes on."""
+    with isolated_context(ros_domain_id) as ctx:
+        d = Driver(ctx)
+        try:
+            d.publish(-10**9, list(IDS), d.readings().tolist())
+            d.wait_processed(1)
+            good = [T0 + k * DT for k in range(3)]
+            for st in good:
+                d.good(st)
+            spin_until(d.executor, lambda: len(d.observer.rate_stamps) == 3, 10.0,
+                       "three rates after the bad first message")
+        finally:
+            d.close()
+    assert d.fdi.engine.rejected == {"bad_stamp": 1}
+    assert d.observer.rate_stamps == good
 
 
 def test_readings_are_matched_by_name_not_order(ros_domain_id: int) -> None:

@@ -347,6 +347,7 @@ class FdiEngine:
         self.nonphysical: dict[str, int] = {}
         self._max_rate = config.max_rate
         self._max_gap_ns = int(config.max_gap * 1e9)
+        self._jump_candidate: int | None = None  # the stamp of a jump ahead, to be confirmed
         self._missing_timeout_ns = int(config.missing_timeout * 1e9)
         self.gaps = 0
         self._intermittent: dict[tuple[int, ...], list[int]] = {}
@@ -452,6 +453,17 @@ class FdiEngine:
         if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
             kind = "duplicate_stamp" if stamp_ns == self.last_stamp_ns else "stamp_backwards"
             return self.reject(stamp_ns, kind.replace("_", " "), kind)
+        if self.last_stamp_ns is not None and stamp_ns - self.last_stamp_ns > self._max_gap_ns:
+            # A jump ahead by more than max_gap becomes the new time base only when the next
+            # epoch follows it: one message stamped far in the future is an outlier, and must
+            # not make every later epoch 'stamp backwards'.
+            cand = self._jump_candidate
+            if cand is None or not 0 < stamp_ns - cand <= self._max_gap_ns:
+                self._jump_candidate = stamp_ns
+                ahead = (stamp_ns - self.last_stamp_ns) / 1e9
+                return self.reject(stamp_ns, f"stamp {ahead:.6g} s ahead of the stream (kept "
+                                   "out unless the next epoch follows it)", "stamp_jump")
+        self._jump_candidate = None
         ma = m[self._active_list]
         # one test for both: NaN and ±inf compare False, and so does a non-physical reading
         if not (np.abs(ma) <= self._max_rate).all():
