@@ -634,3 +634,45 @@ def test_replay_a_negative_stamp_is_one_rejected_epoch(tmp_path: Path, where: in
     assert doc["rejected"] == {"bad_stamp": 1}
     assert doc["excluded"] == ["gyro_3"]
     assert (tmp_path / "out" / "metadata.yaml").is_file()
+
+
+@pytest.mark.parametrize("case", ["id_never_in_the_bag", "extra_name_everywhere",
+                                  "short_velocity_everywhere"])
+def test_replay_refuses_data_that_cannot_be_the_array(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str],
+                                                      case: str) -> None:
+    """Issue 11: exit 0, every epoch rejected, and the summary claimed 'double_isolation, no
+    fault detected'. Now one line names what does not match, and nothing is written."""
+    cfg = config("dodecahedron6")
+    sim, stamps = _stream(cfg, duration=1.0)
+    doc = yaml.safe_load(PARAMS.read_text())
+    rp = doc["/**"]["ros__parameters"]
+    names, values = list(IDS), sim.readings
+    if case == "id_never_in_the_bag":  # the parameters name a seventh gyro
+        rp["sensor_ids"] = [*IDS, "gyro_7"]
+        rp["sensor_axes"] = [*rp["sensor_axes"], 0.0, 0.0, 1.0]
+        needle = "never in the bag: gyro_7"
+    elif case == "extra_name_everywhere":
+        names = [*IDS, "gyro_x"]
+        values = np.column_stack([values, values[:, 0]])
+        needle = "unknown names: gyro_x"
+    else:
+        values = values[:, :5]
+        needle = "6 names but 5 velocities"
+    bag = tmp_path / "in"
+    with BagWriter(bag, overwrite=True) as w:
+        w.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
+        for j, st in enumerate(stamps):
+            msg = bagio._JointState(
+                header=bagio._Header(stamp=bagio._Time(*divmod(int(st), 10**9)),
+                                     frame_id="imu_array"),
+                name=names, position=np.zeros(0), velocity=np.asarray(values[j], float),
+                effort=np.zeros(0))
+            w.write("imu_array/rates", int(st), msg)
+    params = tmp_path / "p.yaml"
+    params.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    _one_line_error(capsys, replay_cli.main,
+                    [str(bag), "--params-file", str(params), "--output", str(out),
+                     "--events", str(tmp_path / "e.json")], needle)
+    assert not out.exists() and not (tmp_path / "e.json").exists()

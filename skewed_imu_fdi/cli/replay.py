@@ -77,6 +77,37 @@ def load_epochs(
     return epochs
 
 
+def check_epochs_match(epochs: list[tuple[int, list[str], np.ndarray]],
+                       mapper: NameMapper) -> None:
+    """Refuse (ConfigError) a bag that cannot be the configured array, before any output:
+    sensor ids that no message carries, or no message the engine could use at all (an
+    unknown extra name or a short velocity[] in every one). An FDI over such data would
+    claim full redundancy over nothing."""
+    ids = mapper.sensor_ids
+    seen: set[str] = set()
+    usable = 0
+    kinds: dict[str, str] = {}
+    for _, names, values in epochs:
+        seen.update(names)
+        m, problem, kind = mapper.to_array(names, values)
+        if m is None:
+            kinds.setdefault(kind, problem)
+        else:
+            usable += 1
+    never = [s for s in ids if s not in seen]
+    if never:
+        extra = sorted(seen - set(ids))
+        raise ConfigError(
+            f"readings do not match sensor_ids: sensor ids never in the bag: "
+            f"{', '.join(never)} (the bag's names: "
+            f"{', '.join(sorted(seen)) or 'none'}"
+            + (f"; not in sensor_ids: {', '.join(extra)}" if extra else "") + ")")
+    if not usable:
+        why = "; ".join(f"{problem}" for problem in kinds.values())
+        raise ConfigError(f"readings do not match sensor_ids: no message of the bag can be "
+                          f"used ({why})")
+
+
 def replay(
     input_bag: Path,
     config: FdiConfig,
@@ -95,12 +126,7 @@ def replay(
     if not epochs:
         raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
     mapper = NameMapper(config.sensor_ids)
-    first_names = set(epochs[0][1])
-    if not first_names & set(config.sensor_ids):
-        raise ConfigError(
-            f"readings do not match sensor_ids: the bag has {', '.join(sorted(first_names))}, "
-            f"the parameters {', '.join(config.sensor_ids)}"
-        )
+    check_epochs_match(epochs, mapper)
     engine = FdiEngine(config)
     result = ReplayResult(summary={})
     writer = BagWriter(output, overwrite=overwrite) if output is not None else None
