@@ -676,3 +676,34 @@ def test_replay_refuses_data_that_cannot_be_the_array(tmp_path: Path,
                     [str(bag), "--params-file", str(params), "--output", str(out),
                      "--events", str(tmp_path / "e.json")], needle)
     assert not out.exists() and not (tmp_path / "e.json").exists()
+
+
+@pytest.mark.parametrize("compensation", ["off", "on"])
+def test_a_gyro_silent_19_epochs_in_20_and_a_fault_on_another(compensation: str) -> None:
+    """Issue 11: those epochs skipped every test, yet their rate used the faulty gyro: rates
+    1,300 σ off the truth with the normal covariance. Now an epoch with a silent gyro tests
+    the gyros that reported (no rate where they disagree), and the gyro that keeps dropping
+    out is excluded; the faulty one is isolated. No rate is ever far outside its covariance."""
+    kw = {} if compensation == "off" else {"misalignment_stddev": 1e-4, "bias_stddev": 1e-6}
+    cfg = config("dodecahedron6", **kw)
+    # the fault starts while gyro_1 is dropping out, before it is excluded
+    sim = run_sim(cfg.geometry, [Fault("gyro_3", "bias", 0.55, 1000 * SIGMA)], seed=6,
+                  duration=3.0)
+    readings = sim.readings.copy()
+    j = np.arange(readings.shape[0])
+    readings[(j % 20 != 0) & (j >= 100), 0] = np.nan  # gyro_1 there 1 epoch in 20 from 0.5 s
+    engine = FdiEngine(cfg)
+    worst = 0.0
+    for k, m in enumerate(readings):
+        r = engine.step_array(T0_NS + k * DT, m)
+        if r.rate is not None:
+            e = r.rate - sim.truth[k]
+            worst = max(worst, float(e @ np.linalg.solve(r.rate_covariance, e)))
+    assert worst < 40.0  # chi-square(3) beyond 1e-8 is 40.5
+    assert engine.excluded_ids == ["gyro_1", "gyro_3"]
+    log = {sensors: reason for _, sensors, reason in engine.exclusion_log}
+    assert "silent in" in log[("gyro_1",)]
+    iso = [e for e in engine.events if e.kind == "isolated" and e.sensors == ("gyro_3",)]
+    assert iso and (iso[0].stamp_ns - T0_NS) / 1e9 - 0.55 < 1.0
+    # epochs with gyro_1 silent and the fault present: the reporting gyros' own test saw it
+    assert engine.partial_alarms > 0

@@ -348,6 +348,13 @@ class FdiEngine:
         self._max_rate = config.max_rate
         self._max_gap_ns = int(config.max_gap * 1e9)
         self._jump_candidate: int | None = None  # the stamp of a jump ahead, to be confirmed
+        #: per gyro, its recent silent epochs (sample, stamp): one that keeps dropping out
+        self._dropouts: dict[int, deque[tuple[int, int]]] = {}
+        self._dropout_span = max(config.window, 20)
+        #: parity banks of the gyros that reported, for epochs with some of them silent
+        self._partial_banks: dict[tuple[int, ...], HypothesisBank] = {}
+        #: epochs with silent gyros whose reporting gyros' own test rejected: no rate
+        self.partial_alarms = 0
         self._missing_timeout_ns = int(config.missing_timeout * 1e9)
         self.gaps = 0
         self._intermittent: dict[tuple[int, ...], list[int]] = {}
@@ -809,9 +816,22 @@ class FdiEngine:
                 del self._missing_since[i]
             self._refresh_states()
             self._lin = None
+        dropping = self._dropping_out(silent, stamp_ns)
+        if dropping:
+            k = len(self._dropouts[dropping[0]])
+            self._emit(events, stamp_ns, ISOLATED, dropping)
+            self._exclude(dropping, f"silent in {k} of the last {self._dropout_span} epochs")
+            for i in dropping:
+                del self._dropouts[i]
+            self._refresh_states()
+            self._lin = None
         rate = cov = None
         reporting = tuple(i for i in self.active if abs(m[i]) <= limit)
-        if len(reporting) >= 3 and not (self.detected and self.config.withhold_rate_on_detection):
+        disagree = ""
+        if 4 <= len(reporting) < len(self.active):
+            disagree = self._test_reporting(reporting, m)
+        if len(reporting) >= 3 and not disagree and \
+                not (self.detected and self.config.withhold_rate_on_detection):
             flt = self.filter
             A = self.geometry.H[list(reporting)] if flt is None else \
                 flt.effective_axes()[list(reporting)]
@@ -825,12 +845,62 @@ class FdiEngine:
                 if flt is not None:
                     GPhi = A_pinv @ flt.error_jacobian(reporting, rate)
                     cov = cov + GPhi @ self._error_covariance(reporting) @ GPhi.T
-        who = ", ".join(self.sensor_ids[i] for i in silent if i in self.active) or "-"
+        who = ", ".join(self.sensor_ids[i] for i in silent) or "-"
         return StepResult(
-            stamp_ns, self.sample, True, f"no finite, physical reading from {who}",
+            stamp_ns, self.sample, True, f"no finite, physical reading from {who}{disagree}",
             self._states_tuple,
             tuple(events), rate, cov, self.detected, self.mode, self.calibrating,
         )
+
+    def _dropping_out(self, silent: list[int], stamp_ns: int) -> tuple[int, ...]:
+        """Gyros that keep dropping out: silent in more than half of the last
+        `_dropout_span` epochs, for longer than missing_timeout. Each dropout is short, so
+        the timeout never runs out, yet such a gyro is too rarely there to be tested."""
+        out = []
+        span = self._dropout_span
+        for i in silent:
+            if i not in self.active:
+                continue
+            hist = self._dropouts.setdefault(i, deque())
+            hist.append((self.sample, stamp_ns))
+            while hist and hist[0][0] <= self.sample - span:
+                hist.popleft()
+            if len(hist) > span // 2 and stamp_ns - hist[0][1] >= self._missing_timeout_ns:
+                out.append(i)
+        return tuple(sorted(out))
+
+    def _test_reporting(self, reporting: tuple[int, ...], m: np.ndarray) -> str:
+        """The snapshot detection test on the gyros that did report (their own parity
+        space), so that an epoch with a silent gyro does not pass a fault of another one
+        into the rate; '' when they agree, else why no rate is given.
+
+        With compensation its widening is the full active set's at this epoch's rate: the
+        reporting set's parity space lies inside the active set's, so that bounds it."""
+        bank = self._partial_banks.get(reporting)
+        if bank is None:
+            cfg = self.config
+            bank = self._partial_banks[reporting] = HypothesisBank(
+                self.geometry.H, reporting, max_faults=0,
+                false_alarm_probability=cfg.false_alarm_probability * self._alpha_split,
+                isolation_probability=0.0, parity_design=cfg.parity_design,
+                misalignment_stddev=cfg.misalignment_stddev,
+                scale_factor_stddev=cfg.scale_factor_stddev)
+        flt = self.filter if len(self.active) >= 3 else None
+        r = m[list(reporting)]
+        unc = 0.0
+        if flt is not None:
+            A = flt.effective_axes()[list(reporting)]
+            bank.set_effective_axes(A)
+            r = r - flt.biases()[list(reporting)]
+            if self._lin is not None and self._lin.active == self.active:
+                w = np.linalg.lstsq(A, r, rcond=None)[0]
+                unc = self._parity_uncertainty(w, 1, 0)
+        stat = float(bank.statistics(bank.project(r), 1, self.sigma, unc)[0])
+        if stat <= bank.thresholds[0]:
+            return ""
+        self.partial_alarms += 1
+        return (f"; the gyros that reported disagree (test statistic {stat:.4g} > "
+                f"{bank.thresholds[0]:.4g}): no rate")
 
     def _count_intermittent(self, d: Decision, stamp_ns: int, events: list[Event]) -> bool:
         """Epochs whose own test names one hypothesis: a sensor named `intermittent_hits`
