@@ -1,0 +1,106 @@
+"""Fuzz (issue 11): random mutations of valid rate messages through the same path fdi_node
+and replay take (NameMapper, then the engine), seeded.
+
+Mutations, each on about 2 % of the messages: names dropped, duplicated, unknown or
+reordered; velocity[] cut short; one value replaced by NaN, ±inf, a denormal, 1e308, 1e160,
+1e5, its negative or itself plus 1 rad/s; the stamp moved anywhere in int32 seconds
+(negative included); a message delivered twice, or after the next one.
+
+What must hold, at every epoch: no exception; no NaN or infinite test statistic; every
+published rate within its covariance, e'P⁻¹e below 100 (χ²(3) exceeds 100 with probability
+2e-21: a rate that fails it carries a corrupted value); and no gyro excluded, since none of
+them is faulty: every corruption is of one message.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helpers import T0_NS, config, run_sim
+from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.core.inputs import NameMapper
+from skewed_imu_fdi.core.sensor_model import Motion
+
+DT = 5_000_000
+NEES_BOUND = 100.0
+VALUES = (np.nan, np.inf, -np.inf, 5e-324, 1e308, 1e160, 1e5)
+
+
+def _mutate(rng: np.random.Generator, names: list[str], values: np.ndarray,
+            stamp: int) -> tuple[list[str], list[float], int]:
+    names, values = list(names), list(values)
+    kind = int(rng.integers(8))
+    i = int(rng.integers(len(names)))
+    if kind == 0:
+        del names[i], values[i]
+    elif kind == 1:
+        names[i] = names[(i + 1) % len(names)]
+    elif kind == 2:
+        names[i] = "gyro_99"
+    elif kind == 3:
+        order = rng.permutation(len(names))
+        names, values = [names[k] for k in order], [values[k] for k in order]
+    elif kind == 4:
+        values = values[: int(rng.integers(len(values)))]
+    elif kind == 5:
+        values[i] = float(rng.choice(VALUES))
+    elif kind == 6:
+        values[i] = -values[i] if rng.random() < 0.5 else values[i] + 1.0
+    else:
+        stamp = int(rng.integers(-(2**31), 2**31)) * 1_000_000_000 + int(rng.integers(10**9))
+    return names, values, stamp
+
+
+@pytest.mark.parametrize(("compensation", "epochs"), [("off", 100_000), ("on", 20_000)])
+def test_mutated_messages_never_crash_never_give_a_wrong_rate(compensation: str,
+                                                              epochs: int) -> None:
+    kw = {} if compensation == "off" else {"misalignment_stddev": 1e-4,
+                                           "scale_factor_stddev": 1e-4, "bias_stddev": 1e-6}
+    cfg = config("dodecahedron6", **kw)
+    motion = Motion("sinusoid", amplitude=(0.5, 0.3, 0.2), frequency=(0.3, 0.5, 0.7))
+    sim = run_sim(cfg.geometry, seed=11, duration=epochs * DT / 1e9, motion=motion)
+    ids = list(cfg.sensor_ids)
+    rng = np.random.default_rng(20261215)
+    mapper = NameMapper(ids)
+    engine = FdiEngine(cfg)
+    delivered: list[tuple[int, int, list[str], list[float]]] = []
+    held = None
+    for j in range(sim.t.size):
+        names, values, stamp = ids, list(sim.readings[j]), T0_NS + j * DT
+        if rng.random() < 0.02:
+            names, values, stamp = _mutate(rng, names, np.asarray(values), stamp)
+        msg = (j, stamp, names, values)
+        if held is not None:  # a message delivered after the next one
+            delivered += [msg, held]
+            held = None
+            continue
+        r = rng.random()
+        if r < 0.002:
+            held = msg
+        elif r < 0.004:
+            delivered += [msg, msg]  # twice
+        else:
+            delivered.append(msg)
+    worst = 0.0
+    published = 0
+    for j, stamp, names, values in delivered:
+        m, problem, kind = mapper.to_array(names, values)
+        res = engine.reject(stamp, problem, kind) if m is None else engine.step_array(stamp, m)
+        assert np.all(np.isfinite(engine.last_snapshot_statistics)), j
+        assert np.all(np.isfinite(engine.last_statistics)), j
+        if res.rate is not None:
+            e = res.rate - sim.truth[j]
+            nees = float(e @ np.linalg.solve(res.rate_covariance, e))
+            assert np.isfinite(nees) and nees < NEES_BOUND, (j, nees, res.reason)
+            worst = max(worst, nees)
+            published += 1
+    assert engine.excluded_ids == [], engine.exclusion_log
+    # a corrupted value the snapshot test sees is a detected fault until the episode clears
+    # (clear_epochs: one window), and no rate goes out meanwhile: with a corruption in 0.25 %
+    # of the messages (its kind and size at random), about 84 % of the epochs keep a rate
+    assert published > 0.75 * epochs
+    # every kind of bad message was met, and counted rather than raised
+    assert {"bad_stamp", "duplicate_stamp", "stamp_backwards", "duplicate_names",
+            "unknown_names", "wrong_length"} <= set(engine.rejected)
+    assert engine.nonphysical and engine.missing
