@@ -97,8 +97,8 @@ def test_mutated_messages_never_crash_never_give_a_wrong_rate(compensation: str,
             published += 1
     assert engine.excluded_ids == [], engine.exclusion_log
     # a corrupted value the snapshot test sees is a detected fault until the episode clears
-    # (clear_epochs: one window), and no rate goes out meanwhile: with a corruption in 0.25 %
-    # of the messages (its kind and size at random), about 84 % of the epochs keep a rate
+    # (clear_epochs: one window), and no rate goes out meanwhile: with 2 % of the messages
+    # mutated (a quarter of them in a value), about 84 % of the epochs keep a rate
     assert published > 0.75 * epochs
     # every kind of bad message was met, and counted rather than raised
     assert {"bad_stamp", "duplicate_stamp", "stamp_backwards", "duplicate_names",
