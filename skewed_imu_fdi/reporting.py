@@ -13,6 +13,8 @@ from .core.engine import EXCLUDED, SUSPECT, Event, FdiEngine
 from .core.reconfiguration import MODES
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+#: after this many epochs a configured sensor that never reported makes the summary ERROR
+NEVER_REPORTED_EPOCHS = 20
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,11 @@ def diagnostic_statuses(
     healthy = sum(1 for s in engine.states if s != EXCLUDED)
     last = engine.events[-1] if engine.events else None
     withheld = engine.detected and cfg.withhold_rate_on_detection and engine.mode != "no_rate"
-    if engine.mode == "no_rate":
+    never = engine.never_reported if engine.sample >= 0 else []
+    if never and engine.sample + 1 >= NEVER_REPORTED_EPOCHS:
+        level, msg = ERROR, (f"{', '.join(never)} never reported in {engine.sample + 1} "
+                             "epochs: check sensor_ids against the names of the messages")
+    elif engine.mode == "no_rate":
         level, msg = ERROR, f"fewer than 3 healthy sensors ({healthy}): no rate"
     elif input_problem:
         level, msg = ERROR, input_problem

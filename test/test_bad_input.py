@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import yaml
 
-from helpers import SIGMA, T0_NS, config, run_sim
+from helpers import SIGMA, T0_NS, config, geometry_params, run_sim
 from skewed_imu_fdi import bagio
 from skewed_imu_fdi.bagio import BagError, BagTruncated, BagWriter, joint_state
 from skewed_imu_fdi.cli import replay as replay_cli
@@ -707,3 +707,34 @@ def test_a_gyro_silent_19_epochs_in_20_and_a_fault_on_another(compensation: str)
     assert iso and (iso[0].stamp_ns - T0_NS) / 1e9 - 0.55 < 1.0
     # epochs with gyro_1 silent and the fault present: the reporting gyros' own test saw it
     assert engine.partial_alarms > 0
+
+
+def test_live_a_configured_id_that_never_reports_is_an_error() -> None:
+    """Issue 11, live side: a parameter file with a sensor id the driver never sends, or
+    messages that are all rejected (an unknown extra name in every one): the summary status
+    is ERROR and names the ids, instead of claiming full redundancy."""
+    from skewed_imu_fdi.reporting import ERROR, diagnostic_statuses
+
+    params = {**geometry_params("dodecahedron6"), "noise_stddev": SIGMA}
+    params["sensor_ids"] = [*IDS, "gyro_7"]
+    params["sensor_axes"] = [*params["sensor_axes"], 0.0, 0.0, 1.0]
+    cfg = FdiConfig.from_parameters(params)
+    mapper = NameMapper(cfg.sensor_ids)
+    engine = FdiEngine(cfg)
+    sim, stamps = _stream(config("dodecahedron6"), duration=0.5)
+    for j, m in enumerate(sim.readings):
+        arr, problem, kind = mapper.to_array(IDS, m)
+        engine.step_array(int(stamps[j]), arr)
+    status = diagnostic_statuses(engine, "fdi_node")[-1]
+    assert status.level == ERROR and "gyro_7 never reported" in status.message
+    assert engine.excluded_ids == ["gyro_7"]
+    assert "never reported" in engine.exclusion_log[0][2]
+    # every message rejected: every id named
+    engine = FdiEngine(config("dodecahedron6"))
+    mapper = NameMapper(IDS)
+    for j, m in enumerate(sim.readings[:40]):
+        arr, problem, kind = mapper.to_array([*IDS, "gyro_x"], [*m, 0.0])
+        engine.reject(int(stamps[j]), problem, kind)
+    status = diagnostic_statuses(engine, "fdi_node")[-1]
+    assert status.level == ERROR and "gyro_1, gyro_2" in status.message
+    assert "never reported in 40 epochs" in status.message

@@ -351,6 +351,10 @@ class FdiEngine:
         #: per gyro, its recent silent epochs (sample, stamp): one that keeps dropping out
         self._dropouts: dict[int, deque[tuple[int, int]]] = {}
         self._dropout_span = max(config.window, 20)
+        #: which sensors ever gave a usable reading (a configured id that never does is
+        #: most likely a wrong sensor_ids entry, not a fault)
+        self._reported = np.zeros(n, dtype=bool)
+        self._all_reported = False
         #: parity banks of the gyros that reported, for epochs with some of them silent
         self._partial_banks: dict[tuple[int, ...], HypothesisBank] = {}
         #: epochs with silent gyros whose reporting gyros' own test rejected: no rate
@@ -476,6 +480,9 @@ class FdiEngine:
         if not (np.abs(ma) <= self._max_rate).all():
             return self._partial_epoch(stamp_ns, m)
         self.sample += 1
+        if not self._all_reported:
+            self._reported[self._active_list] = True
+            self._all_reported = bool(self._reported.all())
         gap = self.last_stamp_ns is not None and \
             stamp_ns - self.last_stamp_ns > self._max_gap_ns
         self.last_stamp_ns = stamp_ns
@@ -799,6 +806,9 @@ class FdiEngine:
         self.sample += 1
         self.last_stamp_ns = stamp_ns
         events: list[Event] = []
+        if not self._all_reported:
+            self._reported[[i for i in self.active if i not in silent]] = True
+            self._all_reported = bool(self._reported.all())
         for i in silent:
             sid = self.sensor_ids[i]
             self.missing[sid] = self.missing.get(sid, 0) + 1
@@ -811,7 +821,10 @@ class FdiEngine:
         if stale:
             secs = (stamp_ns - min(self._missing_since[i] for i in stale)) / 1e9
             self._emit(events, stamp_ns, ISOLATED, stale)
-            self._exclude(stale, f"no finite, physical reading for {secs:.3g} s")
+            never = all(not self._reported[i] for i in stale)
+            self._exclude(stale, "never reported (check sensor_ids against the names of the "
+                          "messages)" if never else
+                          f"no finite, physical reading for {secs:.3g} s")
             for i in stale:
                 del self._missing_since[i]
             self._refresh_states()
@@ -1015,6 +1028,13 @@ class FdiEngine:
     @property
     def states(self) -> tuple[str, ...]:
         return self._states_tuple
+
+    @property
+    def never_reported(self) -> list[str]:
+        """Configured sensors that have not given one usable reading yet."""
+        if self._all_reported:
+            return []
+        return [sid for sid, ok in zip(self.sensor_ids, self._reported, strict=True) if not ok]
 
     @property
     def excluded_ids(self) -> list[str]:
