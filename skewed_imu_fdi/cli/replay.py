@@ -87,13 +87,23 @@ def check_epochs_match(epochs: list[tuple[int, list[str], np.ndarray]],
     seen: set[str] = set()
     usable = 0
     kinds: dict[str, str] = {}
+    # one look per distinct set of names (a bag has a handful), then a length check
+    plans: dict[tuple[str, ...], int] = {}  # names -> their count if usable, else -1
     for _, names, values in epochs:
-        seen.update(names)
-        m, problem, kind = mapper.to_array(names, values)
-        if m is None:
-            kinds.setdefault(kind, problem)
-        else:
+        key = tuple(names)
+        size = plans.get(key)
+        if size is None:
+            seen.update(key)
+            m, problem, kind = mapper.to_array(key, np.zeros(len(key)))
+            size = plans[key] = len(key) if m is not None else -1
+            if m is None:
+                kinds.setdefault(kind, problem)
+        if size < 0:
+            continue
+        if len(values) == size:
             usable += 1
+        else:
+            kinds.setdefault("wrong_length", f"{size} names but {len(values)} velocities")
     never = [s for s in ids if s not in seen]
     if never:
         extra = sorted(seen - set(ids))
