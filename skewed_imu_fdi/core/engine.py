@@ -1,10 +1,13 @@
 """The FDI engine: one epoch in, one result out. `fdi_node` and `replay` both call exactly
 `FdiEngine.step`, so a bag replayed offline and streamed live give identical results.
 
-Per epoch: compensate the readings (section 4), project them on every hypothesis' parity
-basis, update the sliding window mean (eq. (10)), decide (GLT or MVT, eqs. (8)–(15)),
-manage the redundancy (exclude and latch isolated sensors, recompute the parity design for
-the remaining set) and reconfigure the rate from the healthy sensors.
+Per epoch: gate the input (stamps, non-physical and silent readings), compensate the
+readings (section 4), project them on every hypothesis' parity basis, update the sliding
+window mean (eq. (10)), widen each test by the compensation error at the rates its
+residuals were taken at (this epoch's for the snapshot test, the window-mean rate for the
+window test), decide (GLT or MVT, eqs. (8)–(15)), manage the redundancy (exclude and latch
+isolated sensors, recompute the parity design for the remaining set) and reconfigure the
+rate from the healthy sensors.
 """
 
 from __future__ import annotations
