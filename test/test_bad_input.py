@@ -738,3 +738,47 @@ def test_live_a_configured_id_that_never_reports_is_an_error() -> None:
     status = diagnostic_statuses(engine, "fdi_node")[-1]
     assert status.level == ERROR and "gyro_1, gyro_2" in status.message
     assert "never reported in 40 epochs" in status.message
+
+
+@pytest.mark.parametrize("case", ["future_stamp", "negative_stamp", "huge_reading",
+                                  "dropping_out"])
+def test_live_and_replay_agree_on_hostile_messages(tmp_path: Path, case: str) -> None:
+    """The same messages in arrival order (fdi_node's path: NameMapper, then the engine)
+    and replayed from a bag (sorted by stamp): the same events (stamp, kind, sensors), the
+    same rejections and exclusions. (A message replay moves, the one stamped ahead, shifts
+    the sample numbers after it by one: stamps are what agree.)"""
+    cfg = config("dodecahedron6")
+    sim, stamps = _stream(cfg)
+    pairs = [divmod(int(s), 10**9) for s in stamps]
+    readings = sim.readings.copy()
+    if case == "future_stamp":
+        pairs[200] = divmod(int(stamps[200]) + 10 * 10**9, 10**9)
+    elif case == "negative_stamp":
+        pairs[200] = (-1, 0)
+    elif case == "huge_reading":
+        readings[200, 1] = 1e300
+    else:
+        j = np.arange(readings.shape[0])
+        readings[(j % 20 != 0) & (j >= 100), 0] = np.nan
+    bag = tmp_path / "in"
+    _rates_bag(bag, pairs, readings)
+    params = tmp_path / "p.yaml"
+    params.write_text(PARAMS.read_text())
+    events = tmp_path / "e.json"
+    assert replay_cli.main([str(bag), "--params-file", str(params), "--events", str(events),
+                            "-q"]) == 0
+    replayed = json.loads(events.read_text())
+    live = FdiEngine(replay_cli.fdi_config_from_file(params))
+    mapper = NameMapper(live.sensor_ids)
+    for (sec, nsec), m in zip(pairs, readings, strict=True):
+        arr, problem, kind = mapper.to_array(IDS, m)
+        stamp = sec * 10**9 + nsec
+        if arr is None:
+            live.reject(stamp, problem, kind)
+        else:
+            live.step_array(stamp, arr)
+    got = live.summary()
+    assert [(e["stamp"], e["kind"], e["sensors"]) for e in got["events"]] == \
+        [(e["stamp"], e["kind"], e["sensors"]) for e in replayed["events"]]
+    assert got["excluded"] == replayed["excluded"] and got["rejected"] == replayed["rejected"]
+    assert "gyro_3" in got["excluded"]  # the fault at 3 s, after the hostile message
