@@ -75,7 +75,7 @@ def diagnostic_statuses(
     healthy = sum(1 for s in engine.states if s != EXCLUDED)
     last = engine.events[-1] if engine.events else None
     withheld = engine.detected and cfg.withhold_rate_on_detection and engine.mode != "no_rate"
-    never = engine.never_reported if engine.sample >= 0 else []
+    never = engine.never_reported
     if never and engine.sample + 1 >= NEVER_REPORTED_EPOCHS:
         level, msg = ERROR, (f"{', '.join(never)} never reported in {engine.sample + 1} "
                              "epochs: check sensor_ids against the names of the messages")
@@ -98,7 +98,7 @@ def diagnostic_statuses(
     if engine.noise.mismatch:
         # whatever else is wrong: at the wrong noise every test is off
         level = max(level, WARN)
-        msg = f"{msg}; {engine.noise.warning}"
+        msg = f"{msg}; {engine.noise.text()}"
     T = engine.last_statistics
     values = [
         ("healthy sensors", str(healthy)),

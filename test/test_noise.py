@@ -104,7 +104,7 @@ def test_engine_reports_the_real_noise_when_the_datasheet_is_off() -> None:
     assert float(summary["noise_warning"].split()[2]) == pytest.approx(2 * SIGMA, rel=0.1)
     status = diagnostic_statuses(engine, "fdi_node")[-1]
     values = dict(status.values)
-    assert status.level >= WARN and engine.noise.warning in status.message
+    assert status.level >= WARN and engine.noise.text() in status.message
     assert float(values["noise measured from parity"]) == pytest.approx(2 * SIGMA, rel=0.1)
     assert float(values["noise_stddev (stated)"]) == pytest.approx(SIGMA, rel=1e-5)
 

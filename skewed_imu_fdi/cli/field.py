@@ -209,7 +209,7 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
             "widening": widening_summary(sim.t, widening, motion, cal), "mdf": mdf,
             "passed": not healthy_events and not engine.excluded_ids}]
     assert snapshot is not None
-    prefix = [e for e in snapshot.events]
+    prefix = list(snapshot.events)
     for fname in faults:
         fault = FAULTS[fname]
         sid = geometry.sensor_ids[j]

@@ -102,8 +102,8 @@ def check_epochs_match(epochs: list[tuple[int, list[str], np.ndarray]],
             continue
         if len(values) == size:
             usable += 1
-        else:
-            kinds.setdefault("wrong_length", f"{size} names but {len(values)} velocities")
+        elif "wrong_length" not in kinds:
+            kinds["wrong_length"] = mapper.to_array(key, values)[1]
     never = [s for s in ids if s not in seen]
     if never:
         extra = sorted(seen - set(ids))

@@ -328,9 +328,9 @@ class FdiEngine:
         self._rate_cov_factor: np.ndarray | None = None
         self._rate_cov_noise = np.zeros((3, 3))
         self._w1 = np.ones(4)  # [1, ω], the affine argument of the error terms
-        #: the last widening computed for the snapshot and for the window test: (factor, ω,
-        #: √λ, whether λ was solved or its trace bound)
-        self._exact: list[tuple[np.ndarray, np.ndarray, float, bool] | None] = [None, None]
+        #: the last widening computed for the snapshot test, the window test and the
+        #: calibration's fastest rate: (factor, ω, √λ, whether λ was solved or its trace bound)
+        self._exact: list[tuple[np.ndarray, np.ndarray, float, bool] | None] = [None] * 3
         self._parity_factor: np.ndarray | None = None
         self._parity_factor_norm = 0.0  # ‖[F_x; F_y; F_z]‖: how fast M moves with ω
         self._parity_rows = 0
@@ -771,7 +771,7 @@ class FdiEngine:
     def _peak_uncertainty(self) -> float:
         """compensation_uncertainty at the fastest rate of the last window."""
         return self.config.window * self._parity_uncertainty(self._peak[1], self.config.window,
-                                                             0)
+                                                             2)
 
     def _design_staleness(self, A: np.ndarray, b: np.ndarray) -> float:
         """A bound on what the estimates' moves since the parity design was last set add to

@@ -41,7 +41,7 @@ class NoiseMonitor:
         self._reset_block(0)
         #: the measured σ (rad/s), None until `min_blocks` blocks have counted
         self.measured: float | None = None
-        #: set once, the first time the measured σ differs from the stated one by more than
+        #: `text()` the first time the measured σ differs from the stated one by more than
         #: `tolerance`; then kept (the node or replay prints it once)
         self.warning: str | None = None
 
@@ -96,12 +96,16 @@ class NoiseMonitor:
         self._blocks.extend(values)
         if len(self._blocks) >= self.min_blocks:
             self.measured = float(np.sqrt(np.median(np.asarray(self._blocks))))
-            ratio = self.measured / self.stated
-            if self.warning is None and abs(ratio - 1.0) > self.tolerance:
-                self.warning = (
-                    f"measured noise {self.measured:.3g} rad/s is {ratio:.2f} x noise_stddev "
-                    f"{self.stated:.3g} rad/s: the tests assume noise_stddev (set it to the "
-                    "measured value)")
+            if self.warning is None and self.mismatch:
+                self.warning = self.text()
+
+    def text(self) -> str:
+        """The latest measurement against the stated σ, in words ('' before one)."""
+        if self.measured is None:
+            return ""
+        return (f"measured noise {self.measured:.3g} rad/s is {self.measured / self.stated:.2f} "
+                f"x noise_stddev {self.stated:.3g} rad/s: the tests assume noise_stddev (set it "
+                "to the measured value)")
 
     @property
     def mismatch(self) -> bool:
