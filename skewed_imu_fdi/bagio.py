@@ -748,9 +748,13 @@ class _Bag:
 
 
 def _store_from_definition(conn: Connection) -> Typestore:
-    data = conn.msgdef.data
-    if conn.msgdef.format == MessageDefinitionFormat.MSG:
-        typs = get_types_from_msg(data, conn.msgtype)
+    return _store_from_text(conn.msgtype, conn.msgdef.format, conn.msgdef.data)
+
+
+def _store_from_text(msgtype: str, fmt: MessageDefinitionFormat, data: str) -> Typestore:
+    """A type store with ``msgtype`` from its embedded definition (msg or IDL)."""
+    if fmt == MessageDefinitionFormat.MSG:
+        typs = get_types_from_msg(data, msgtype)
     else:
         sep = "=" * 80 + "\n"
         typs = {}
@@ -761,8 +765,8 @@ def _store_from_definition(conn: Connection) -> Typestore:
             typs.update(get_types_from_idl(data))
     store = get_typestore(Stores.EMPTY)
     store.register(typs)
-    if conn.msgtype not in store.types:
-        raise BagError(f"definition of {conn.msgtype} does not define it")
+    if msgtype not in store.types:
+        raise BagError(f"definition of {msgtype} does not define it")
     return store
 
 
@@ -866,7 +870,8 @@ def _truncated_mcap_storage(path: Path) -> list[Path] | None:
 
 
 class _McapScan:
-    """Sequential read of one MCAP file up to its last complete record."""
+    """Sequential read of one MCAP file up to its last complete record, streamed from disk
+    (one record in memory at a time, a chunk being one record)."""
 
     def __init__(self, path: Path) -> None:
         from mcap.data_stream import ReadDataStream
@@ -875,46 +880,48 @@ class _McapScan:
         self._stream = ReadDataStream
         self._types = Channel, Chunk, Message, Schema
         self.path = path
-        self.buf = path.read_bytes()
-        self.schemas: dict[int, str] = {}
-        self.channels: dict[int, tuple[str, str, int]] = {}  # topic, encoding, schema id
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}  # name, encoding, data
+        self.channels: dict[int, tuple[str, str, int, dict[str, str]]] = {}
+        #: topic, message encoding, schema id, metadata (offered_qos_profiles)
         self.complete = False
+        self.size = 0  # bytes of the file
+        self.good = 0  # bytes up to the end of the last complete top-level record
 
     def _body(self, cls: Any, body: bytes, *args: Any) -> Any:
         from io import BytesIO
 
         return cls.read(self._stream(BytesIO(body)), *args)
 
-    def _walk(self, buf: bytes, pos: int, top: bool) -> Iterator[tuple[int, int, bytes]]:
-        """(channel id, log time, data) of the messages in buf[pos:], up to the break."""
+    def _record(self, op: int, body: bytes, length: int, top: bool
+                ) -> Iterator[tuple[int, int, bytes]]:
+        """The message(s) of one complete record; schemas and channels are remembered."""
         Channel, Chunk, Message, Schema = self._types
-        end = len(buf)
+        if op == _OP_SCHEMA:
+            rec = self._body(Schema, body)
+            self.schemas[rec.id] = (rec.name, rec.encoding, bytes(rec.data))
+        elif op == _OP_CHANNEL:
+            rec = self._body(Channel, body)
+            self.channels[rec.id] = (rec.topic, rec.message_encoding, rec.schema_id,
+                                     dict(rec.metadata))
+        elif op == _OP_MESSAGE:
+            rec = self._body(Message, body, length)
+            yield rec.channel_id, rec.log_time, rec.data
+        elif op == _OP_CHUNK and top:
+            chunk = self._body(Chunk, body)
+            from mcap.stream_reader import get_chunk_data_stream
+
+            stream, size = get_chunk_data_stream(chunk)
+            yield from self._walk(stream.read(size) if size else b"")
+
+    def _walk(self, buf: bytes) -> Iterator[tuple[int, int, bytes]]:
+        """The messages of a chunk's records, up to the break."""
+        pos, end = 0, len(buf)
         while pos + _RECORD.size <= end:
             op, length = _RECORD.unpack_from(buf, pos)
             body_end = pos + _RECORD.size + length
-            body = buf[pos + _RECORD.size : min(body_end, end)]
             if body_end > end:
-                if top and op == _OP_CHUNK:  # a cut chunk: its complete records still count
-                    yield from self._partial_chunk(body)
                 break
-            if op == _OP_SCHEMA:
-                rec = self._body(Schema, body)
-                self.schemas[rec.id] = rec.name
-            elif op == _OP_CHANNEL:
-                rec = self._body(Channel, body)
-                self.channels[rec.id] = (rec.topic, rec.message_encoding, rec.schema_id)
-            elif op == _OP_MESSAGE:
-                rec = self._body(Message, body, length)
-                yield rec.channel_id, rec.log_time, rec.data
-            elif op == _OP_CHUNK and top:
-                chunk = self._body(Chunk, body)
-                from mcap.stream_reader import get_chunk_data_stream
-
-                stream, size = get_chunk_data_stream(chunk)
-                yield from self._walk(stream.read(size) if size else b"", 0, False)
-            elif op == _OP_DATA_END and top:
-                self.complete = True
-                return
+            yield from self._record(op, buf[pos + _RECORD.size : body_end], length, False)
             pos = body_end
 
     def _partial_chunk(self, body: bytes) -> Iterator[tuple[int, int, bytes]]:
@@ -924,12 +931,33 @@ class _McapScan:
         except Exception:  # the cut is inside the chunk's own header
             return
         if chunk.compression == "":
-            yield from self._walk(chunk.data, 0, False)
+            yield from self._walk(chunk.data)
 
     def messages(self) -> Iterator[tuple[int, int, bytes]]:
-        if self.buf[:8] != _MCAP_MAGIC:
-            raise BagError(f"cannot read bag {self.path}: not an MCAP file")
-        yield from self._walk(self.buf, 8, True)
+        """(channel id, log time, data) of every complete message, in file order."""
+        with self.path.open("rb") as f:
+            self.size = f.seek(0, os.SEEK_END)
+            f.seek(0)
+            if f.read(8) != _MCAP_MAGIC:
+                raise BagError(f"cannot read bag {self.path}: not an MCAP file")
+            pos = self.good = 8
+            while True:
+                head = f.read(_RECORD.size)
+                if len(head) < _RECORD.size:
+                    return
+                op, length = _RECORD.unpack(head)
+                if length > self.size - pos - _RECORD.size:  # cut: what is left of it
+                    if op == _OP_CHUNK:  # a cut chunk: its complete records still count
+                        yield from self._partial_chunk(f.read())
+                    return
+                body = f.read(length)
+                pos += _RECORD.size + length
+                if op == _OP_DATA_END:
+                    self.good = pos
+                    self.complete = True
+                    return
+                yield from self._record(op, body, length, True)
+                self.good = pos
 
 
 def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[RatesMsg]:
@@ -943,11 +971,11 @@ def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[Ra
         scan = _McapScan(f)
         try:
             for cid, log_ns, raw in scan.messages():
-                t, encoding, schema_id = scan.channels.get(cid, ("", "", 0))
+                t, encoding, schema_id, _ = scan.channels.get(cid, ("", "", 0, {}))
                 seen_topics.add(t)
                 if _norm_topic(t) != want:
                     continue
-                msgtype = scan.schemas.get(schema_id, "")
+                msgtype = scan.schemas.get(schema_id, ("",))[0]
                 if msgtype != JOINT_STATE_TYPE or encoding != "cdr":
                     raise BagError(f"topic {want} in bag {path} is {msgtype or 'untyped'} "
                                    f"({encoding}), expected {JOINT_STATE_TYPE}")
@@ -964,7 +992,9 @@ def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[Ra
         except (struct.error, UnicodeDecodeError, ValueError) as err:
             raise BagError(f"cannot read bag {path}: {f.name}: {_one_line(err)}") from err
         if not scan.complete:
-            breaks.append(f"{f.name} stops mid-record after {len(scan.buf)} bytes")
+            breaks.append(f"{f.name} stops mid-record after {scan.size} bytes"
+                          if scan.good < scan.size else
+                          f"{f.name} ends without its summary after {scan.size} bytes")
     if not count and not any(_norm_topic(t) == want for t in seen_topics):
         there = ", ".join(sorted(_norm_topic(t) for t in seen_topics if t)) or "none"
         raise BagError(f"topic {want} not in bag {path} (truncated: {'; '.join(breaks)}; "

@@ -7,6 +7,7 @@ import json
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -152,6 +153,126 @@ def test_record_closes_the_bag_on_a_signal(
     [topic] = meta["topics_with_message_count"]
     [offered] = topic["topic_metadata"]["offered_qos_profiles"]
     assert offered["reliability"] == "reliable" and offered["durability"] == "transient_local"
+
+
+RATES_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def epoch(i: int) -> JointState:
+    """Epoch i of a healthy array turning at 0.1 rad/s, stamped 1 ms apart."""
+    msg = JointState()
+    ns = 1_700_000_000 * 10**9 + i * 1_000_000
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
+    msg.header.frame_id = "imu_array"
+    msg.name = list(GEOMETRY["sensor_ids"])
+    axes = np.reshape(GEOMETRY["sensor_axes"], (-1, 3))
+    msg.velocity = (axes @ [0.1, 0.0, 0.0] + 1e-9 * (i % 13)).tolist()
+    return msg
+
+
+def published_prefix(bag: Path) -> int:
+    """How many messages the (complete) bag holds, checked to be epochs 0..k-1 in order."""
+    stamps = [m.header.stamp for _t, _l, m in read_messages(bag, "imu_array/rates")]
+    want = [epoch(i).header.stamp for i in range(len(stamps))]
+    assert [(t.sec, t.nanosec) for t in stamps] == [(t.sec, t.nanosec) for t in want]
+    return len(stamps)
+
+
+def flushed_count(bag: Path) -> int:
+    try:
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+        return int(meta["rosbag2_bagfile_information"]["message_count"])
+    except (OSError, TypeError, KeyError, yaml.YAMLError):
+        return -1
+
+
+def test_record_killed_keeps_what_came_up_to_a_second_before_and_recover_completes_it(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """SIGKILL (as a power loss): the bag is at its path with every message acknowledged a
+    second before; `replay` reads it (exit 3); `record --recover` makes it complete."""
+    bag = tmp_path / "bag"
+    first, second = 500, 300
+    with isolated_context(ros_domain_id) as ctx:
+        node = Node("test_array", context=ctx)
+        pub = node.create_publisher(JointState, "imu_array/rates", RATES_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        rec = Child("record", [str(executable("record")), str(bag), "--topics",
+                               "imu_array/rates"], ros_env(), None)
+        try:
+            rec.wait_for("recording /imu_array/rates ", 30.0)
+            spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0, "record")
+            for i in range(first):
+                pub.publish(epoch(i))
+            assert pub.wait_for_all_acked(Duration(seconds=20.0))
+            acked = time.monotonic()
+            spin_until(executor, lambda: flushed_count(bag) >= first, 10.0, "the flush")
+            on_disk_after = time.monotonic() - acked
+            for i in range(first, first + second):
+                pub.publish(epoch(i))
+            assert pub.wait_for_all_acked(Duration(seconds=20.0))
+            rec.proc.send_signal(signal.SIGKILL)
+            assert rec.proc.wait(20.0) == -signal.SIGKILL
+        finally:
+            if rec.proc.poll() is None:
+                rec.stop()
+            node.destroy_node()
+            executor.shutdown()
+    assert on_disk_after < 1.0, f"acknowledged messages reached the disk after {on_disk_after} s"
+    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"]
+    replay = subprocess.run(
+        [str(executable("replay")), str(bag), "--params-file", str(DOUBLE_FAULT)],
+        env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert replay.returncode == 3, replay.stderr
+    replayed = int(replay.stdout.split()[0])
+    assert first <= replayed <= first + second
+    recover = subprocess.run([str(executable("record")), "--recover", str(bag)],
+                             env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert recover.returncode == 0, recover.stderr
+    assert recover.stderr.startswith(f"record: recovered {replayed} messages")
+    assert published_prefix(bag) == replayed
+    assert mcap_counts(bag) == rosbags_counts(bag) == {"/imu_array/rates": replayed}
+
+
+def test_record_over_a_file_size_limit_stops_in_one_line_and_keeps_the_bag(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """A full disk, as a file-size limit (ulimit -f 200: 200 KiB): one line, exit 1, what was
+    written kept, and `record --recover` completes it."""
+    bag = tmp_path / "bag"
+    cmd = f"ulimit -f 200 && exec {executable('record')} {bag} --topics imu_array/rates"
+    sent = 0
+    with isolated_context(ros_domain_id) as ctx:
+        node = Node("test_array", context=ctx)
+        pub = node.create_publisher(JointState, "imu_array/rates", RATES_QOS)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        rec = Child("record", ["bash", "-c", cmd], ros_env(), None)
+        try:
+            rec.wait_for("recording /imu_array/rates ", 30.0)
+            spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0, "record")
+            while rec.proc.poll() is None and sent < 20_000:  # about 3 MB: far over
+                for _ in range(100):
+                    pub.publish(epoch(sent))
+                    sent += 1
+                # paced by the acknowledgements (over UDP: shared memory fails under ulimit)
+                pub.wait_for_all_acked(Duration(seconds=0.2))
+            assert rec.proc.wait(20.0) == 1, rec.tail()
+        finally:
+            if rec.proc.poll() is None:
+                rec.stop()
+            node.destroy_node()
+            executor.shutdown()
+    last = rec.lines[-1]
+    assert last.startswith(f"record: error: cannot write bag {bag}: File too large; the ")
+    assert last.endswith(f"written before are kept: `record --recover {bag}` completes the bag")
+    kept = int(last.split("; the ")[1].split()[0])
+    assert kept > 0
+    recover = subprocess.run([str(executable("record")), "--recover", str(bag)],
+                             env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert recover.returncode == 0, recover.stderr
+    assert published_prefix(bag) >= kept
 
 
 def _endpoint(reliability: ReliabilityPolicy, durability: DurabilityPolicy) -> object:

@@ -1,19 +1,26 @@
-"""record: record live topics to a rosbag2 MCAP bag (metadata version 9).
+"""record: record live topics to a rosbag2 MCAP bag (metadata version 9), or complete one.
 
     record OUTPUT_BAG [--topics T ...] [--duration S] [--overwrite] [--ros-args ...]
+    record --recover BAG
 
 Subscribes in raw form (the CDR bytes, never deserialized) to each topic once it appears in
 the ROS graph with a publisher, with the message type the graph reports and a QoS that
 matches every publisher (as ``ros2 bag record`` does: reliable only if all publishers are,
 transient-local only if all are), and stores the publishers' offered QoS in metadata.yaml.
-Stops on Ctrl-C, SIGTERM or after --duration seconds, and then closes the bag properly; the
-bag appears at OUTPUT_BAG only once complete. An existing OUTPUT_BAG is left alone unless
---overwrite is given.
+Stops on Ctrl-C, SIGTERM or after --duration seconds, and then closes the bag properly. An
+existing OUTPUT_BAG is left alone unless --overwrite is given.
+
+The bag is at OUTPUT_BAG from the start and on disk every 0.5 s (durable_bag): killed
+(SIGKILL, power loss), it holds what came up to the last flush and `replay` reads it as a
+truncated bag (exit 3); a full disk or a file-size limit stops the recording with one line
+and exit 1, keeping what was written. ``record --recover BAG`` completes such a bag (or any
+MCAP bag cut short) in place, into one that rosbags, mcap and rosbag2 open.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -30,7 +37,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
 
-from ..bagio import TYPESTORE, BagError, BagWriter
+from ..bagio import TYPESTORE, BagError
+from ..durable_bag import FLUSH_PERIOD, DurableBagWriter, recover_bag
 from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .common import message_class, one_line, quiet_sigint, shut_down_meanwhile
 
@@ -81,10 +89,11 @@ def subscription_qos(infos: Sequence[TopicEndpointInfo]) -> QoSProfile:
 
 
 class Recorder(Node):
-    """Raw subscriptions to the wanted topics, written to an open BagWriter."""
+    """Raw subscriptions to the wanted topics, written to an open DurableBagWriter that is
+    flushed to disk every FLUSH_PERIOD seconds."""
 
     def __init__(
-        self, bag: BagWriter, topics: Sequence[str], duration: float | None = None,
+        self, bag: DurableBagWriter, topics: Sequence[str], duration: float | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__("record", **kwargs)
@@ -93,6 +102,7 @@ class Recorder(Node):
         self.counts: dict[str, int] = {}
         self.deadline = None if duration is None else time.monotonic() + duration
         self._discovery = self.create_timer(0.05, self._discover)
+        self._flush = self.create_timer(FLUSH_PERIOD, bag.flush)
         self._discover()
 
     @property
@@ -139,16 +149,29 @@ class Recorder(Node):
 def main(argv: Sequence[str] | None = None) -> int:
     args_in = list(sys.argv if argv is None else [PROG, *argv])
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
-    ap.add_argument("output", type=Path, help="bag folder to create")
+    ap.add_argument("output", type=Path,
+                    help="bag folder to create (with --recover: the bag to complete)")
     ap.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS),
                     help=f"topics to record (default: {' '.join(DEFAULT_TOPICS)})")
     ap.add_argument("--duration", type=float, help="stop after this many seconds")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    ap.add_argument("--recover", action="store_true",
+                    help="complete the bag OUTPUT_BAG that a killed or failed recording left "
+                    "(every complete message kept), then exit")
     args = ap.parse_args(remove_ros_args(args_in)[1:])
+    if args.recover:
+        try:
+            print(f"{PROG}: {recover_bag(args.output).text()}", file=sys.stderr)
+        except BagError as exc:
+            print(f"{PROG}: error: {exc}", file=sys.stderr)
+            return 1
+        return 0
     if args.duration is not None and not args.duration > 0:
         ap.error("--duration must be > 0")
+    # Over a file-size limit (ulimit -f), a write fails with EFBIG instead of killing us.
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
-        writer = BagWriter(args.output, overwrite=args.overwrite)
+        writer = DurableBagWriter(args.output, overwrite=args.overwrite)
     except BagError as exc:
         hint = " (use --overwrite to replace it)" if "exists" in str(exc) else ""
         print(f"{PROG}: error: {exc}{hint}", file=sys.stderr)
@@ -171,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     executor.spin_once(timeout_sec=0.1)
             except BaseException as exc:
                 if not shut_down_meanwhile(exc):
-                    raise  # the bag is then discarded: nothing half-written stays
+                    raise  # the bag is still closed properly, with what came before
             finally:
                 if node is not None:
                     counts = dict(node.counts)
