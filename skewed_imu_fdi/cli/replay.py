@@ -12,13 +12,18 @@ missing topic or bad parameters (no output is written); 2 for bad command-line u
 from __future__ import annotations
 
 import argparse
+import heapq
 import json
 import os
+import pickle
 import sys
 import tempfile
+from collections.abc import Iterable, Iterator
+from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -57,65 +62,128 @@ def fdi_config_from_file(path: str | Path, node_name: str = "fdi_node") -> FdiCo
     return FdiConfig.from_parameters(params, ignore=ignore)
 
 
-def load_epochs(
-    path: Path, topic: str, warnings: list[str] | None = None
-) -> list[tuple[int, list[str], np.ndarray]]:
-    """All epochs of the rates topic, sorted by header stamp (stable for equal stamps).
+Epoch = tuple[int, list[str], np.ndarray]  # stamp (ns), names, velocities
 
-    A bag truncated mid-file raises BagTruncated, unless `warnings` is given: then the
-    epochs before the break are returned and the reason appended to it.
-    """
-    epochs: list[tuple[int, list[str], np.ndarray]] = []
+#: Epochs sorted in memory at a time when a bag's stamps go backwards (about 25 MB of six
+#: gyros); longer bags are sorted in runs of this many, spilled to temporary files.
+SORT_RUN = 65_536
+SORT_BLOCK = 128  # epochs per pickled block of a spilled run: what the merge holds per run
+#: Epochs after which sensor ids that never appeared stop the FDI: the rest of the bag is
+#: then only looked at for them, and the bag refused at its end, or replayed if they came.
+EARLY_CHECK = 1000
+
+
+class _OutOfOrder(Exception):
+    """The stamps of the bag go backwards: it must be replayed sorted."""
+
+
+class _LateNames(Exception):
+    """The sensor ids appeared only after EARLY_CHECK epochs: replay without the early stop."""
+
+
+def read_epochs(path: Path, topic: str, truncation: list[str]) -> Iterator[Epoch]:
+    """The epochs of the rates topic in the bag's order, streamed; a bag truncated mid-file
+    ends at its break, the reason appended to `truncation`."""
     try:
         for m in read_rates(path, topic):
-            epochs.append((m.stamp_ns, m.names, m.velocities))
+            yield m.stamp_ns, m.names, m.velocities
     except BagTruncated as exc:
-        if warnings is None:
-            raise
-        warnings.append(str(exc))
-    epochs.sort(key=lambda e: e[0])
-    return epochs
+        truncation.append(str(exc))
 
 
-def check_epochs_match(epochs: list[tuple[int, list[str], np.ndarray]],
-                       mapper: NameMapper) -> None:
-    """Refuse (ConfigError) a bag that cannot be the configured array, before any output:
-    sensor ids that no message carries, or no message the engine could use at all (an
-    unknown extra name or a short velocity[] in every one). An FDI over such data would
-    claim full redundancy over nothing."""
-    ids = mapper.sensor_ids
-    seen: set[str] = set()
-    usable = 0
-    kinds: dict[str, str] = {}
-    # one look per distinct set of names (a bag has a handful), then a length check
-    plans: dict[tuple[str, ...], int] = {}  # names -> their count if usable, else -1
-    for _, names, values in epochs:
+def already_sorted(epochs: Iterable[Epoch]) -> Iterator[Epoch]:
+    """The epochs as they come, which is their stamp order as long as stamps never go
+    backwards (a stable sort leaves such a stream as it is); _OutOfOrder when one does."""
+    last = -(2**63)
+    for epoch in epochs:
+        if epoch[0] < last:
+            raise _OutOfOrder
+        last = epoch[0]
+        yield epoch
+
+
+def sorted_by_stamp(epochs: Iterable[Epoch], run: int = SORT_RUN,
+                    block: int = SORT_BLOCK) -> Iterator[Epoch]:
+    """The epochs sorted by stamp, stably (equal stamps keep their order), in memory bounded
+    by `run` epochs plus `block` per run: an external merge sort through temporary files."""
+    numbered = ((e[0], i, e[1], e[2]) for i, e in enumerate(epochs))  # (stamp, i) is unique
+    first = sorted(islice(numbered, run))
+    if len(first) < run:
+        for stamp, _, names, values in first:
+            yield stamp, names, values
+        return
+    with tempfile.TemporaryDirectory(prefix="replay-sort-") as tmp, ExitStack() as files:
+        runs = []
+        chunk = first
+        while chunk:
+            f = files.enter_context(open(Path(tmp) / f"run{len(runs)}", "w+b"))  # noqa: SIM115
+            for k in range(0, len(chunk), block):
+                pickle.dump(chunk[k : k + block], f, protocol=pickle.HIGHEST_PROTOCOL)
+            f.seek(0)
+            runs.append(_spilled(f))
+            chunk = sorted(islice(numbered, run))
+        for stamp, _, names, values in heapq.merge(*runs):
+            yield stamp, names, values
+
+
+def _spilled(f: BinaryIO) -> Iterator[tuple[int, int, list[str], np.ndarray]]:
+    while True:
+        try:
+            block = pickle.load(f)
+        except EOFError:
+            return
+        yield from block
+
+
+class EpochCheck:
+    """Whether a bag can be the configured array, one epoch at a time: :meth:`verdict`
+    refuses (ConfigError) sensor ids that no message carries, or a bag of which no message
+    could be used at all (an unknown extra name or a short velocity[] in every one). An FDI
+    over such data would claim full redundancy over nothing."""
+
+    def __init__(self, mapper: NameMapper) -> None:
+        self.mapper = mapper
+        self.missing = set(mapper.sensor_ids)
+        self.seen: set[str] = set()
+        self.usable = 0
+        self.kinds: dict[str, str] = {}
+        # one look per distinct set of names (a bag has a handful), then a length check
+        self._plans: dict[tuple[str, ...], int] = {}  # names -> their count if usable, else -1
+
+    @property
+    def passed(self) -> bool:
+        return self.usable > 0 and not self.missing
+
+    def add(self, names: list[str], values: np.ndarray) -> None:
         key = tuple(names)
-        size = plans.get(key)
+        size = self._plans.get(key)
         if size is None:
-            seen.update(key)
-            m, problem, kind = mapper.to_array(key, np.zeros(len(key)))
-            size = plans[key] = len(key) if m is not None else -1
+            self.seen.update(key)
+            self.missing.difference_update(key)
+            m, problem, kind = self.mapper.to_array(key, np.zeros(len(key)))
+            size = self._plans[key] = len(key) if m is not None else -1
             if m is None:
-                kinds.setdefault(kind, problem)
+                self.kinds.setdefault(kind, problem)
         if size < 0:
-            continue
+            return
         if len(values) == size:
-            usable += 1
-        elif "wrong_length" not in kinds:
-            kinds["wrong_length"] = mapper.to_array(key, values)[1]
-    never = [s for s in ids if s not in seen]
-    if never:
-        extra = sorted(seen - set(ids))
-        raise ConfigError(
-            f"readings do not match sensor_ids: sensor ids never in the bag: "
-            f"{', '.join(never)} (the bag's names: "
-            f"{', '.join(sorted(seen)) or 'none'}"
-            + (f"; not in sensor_ids: {', '.join(extra)}" if extra else "") + ")")
-    if not usable:
-        why = "; ".join(f"{problem}" for problem in kinds.values())
-        raise ConfigError(f"readings do not match sensor_ids: no message of the bag can be "
-                          f"used ({why})")
+            self.usable += 1
+        elif "wrong_length" not in self.kinds:
+            self.kinds["wrong_length"] = self.mapper.to_array(key, values)[1]
+
+    def verdict(self) -> None:
+        never = [s for s in self.mapper.sensor_ids if s in self.missing]
+        if never:
+            extra = sorted(self.seen - set(self.mapper.sensor_ids))
+            raise ConfigError(
+                f"readings do not match sensor_ids: sensor ids never in the bag: "
+                f"{', '.join(never)} (the bag's names: "
+                f"{', '.join(sorted(self.seen)) or 'none'}"
+                + (f"; not in sensor_ids: {', '.join(extra)}" if extra else "") + ")")
+        if not self.usable:
+            why = "; ".join(f"{problem}" for problem in self.kinds.values())
+            raise ConfigError(f"readings do not match sensor_ids: no message of the bag can be "
+                              f"used ({why})")
 
 
 def replay(
@@ -130,46 +198,73 @@ def replay(
     statistics: str = "diagnostics",
 ) -> ReplayResult:
     """Process every epoch of `input_bag` in stamp order; optionally write fdi_node's topics
-    (`statistics`: when ``fdi/statistics`` is written, one of ``STATISTICS_MODES``)."""
-    truncation: list[str] = []
-    epochs = load_epochs(input_bag, config.rates_topic, truncation)
-    if not epochs:
-        raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
+    (`statistics`: when ``fdi/statistics`` is written, one of ``STATISTICS_MODES``).
+
+    The bag is streamed: memory does not grow with its length. A bag whose stamps never go
+    backwards (the usual one) is read once; one whose stamps do is read again and sorted in
+    bounded memory (:func:`sorted_by_stamp`). Nothing is written unless the whole replay
+    succeeds (the output bag appears only once complete).
+    """
+    ordered, early = True, True
+    while True:
+        truncation: list[str] = []
+        epochs = read_epochs(input_bag, config.rates_topic, truncation)
+        try:
+            result = _replay_once(
+                already_sorted(epochs) if ordered else sorted_by_stamp(epochs), input_bag,
+                config, early, output=output, overwrite=overwrite, node_name=node_name,
+                diagnostics_rate=diagnostics_rate, keep_rates=keep_rates,
+                statistics=statistics)
+        except _OutOfOrder:
+            ordered = False
+            continue
+        except _LateNames:
+            early = False
+            continue
+        if truncation:
+            result.summary.update(truncated=True, warning=truncation[0])
+        return result
+
+
+def _replay_once(
+    epochs: Iterator[Epoch], input_bag: Path, config: FdiConfig, early: bool, *,
+    output: Path | None, overwrite: bool, node_name: str, diagnostics_rate: float,
+    keep_rates: bool, statistics: str,
+) -> ReplayResult:
     mapper = NameMapper(config.sensor_ids)
-    check_epochs_match(epochs, mapper)
+    check = EpochCheck(mapper)
     engine = FdiEngine(config)
     result = ReplayResult(summary={})
-    writer = BagWriter(output, overwrite=overwrite) if output is not None else None
-    input_problems = 0
-
-    def run(bag: BagWriter | None) -> None:
-        nonlocal input_problems
+    count = 0
+    with BagWriter(output, overwrite=overwrite) if output is not None else nullcontext() as bag:
         outputs = None
         if bag is not None:
             for topic, msgtype in output_topics(statistics):
                 bag.add_topic(topic, msgtype)
             outputs = FdiOutputs(engine, node_name, bag, diagnostics_rate, statistics)
         for stamp_ns, names, values in epochs:
+            if not check.passed:
+                check.add(names, values)
+                if early and count >= EARLY_CHECK and not check.passed:
+                    for _, names, values in epochs:  # only look for the missing ids
+                        check.add(names, values)
+                        if check.passed:
+                            raise _LateNames
+                    check.verdict()
             m, problem, kind = mapper.to_array(names, values)
             if m is None:
                 res = engine.reject(stamp_ns, problem, kind)
             else:
                 res = engine.step_array(stamp_ns, m)
-            if not res.accepted:
-                input_problems += 1
+            count += 1
             if keep_rates and res.rate is not None:
                 result.rates.append((res.stamp_ns, res.rate))
             if outputs is not None:
                 outputs.epoch(res)
-
-    if writer is not None:
-        with writer as bag:
-            run(bag)
-    else:
-        run(None)
+        if not count:
+            raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
+        check.verdict()  # before the output bag is committed
     result.summary = engine.summary()
-    if truncation:
-        result.summary.update(truncated=True, warning=truncation[0])
     return result
 
 
