@@ -52,7 +52,7 @@ def _mutate(rng: np.random.Generator, names: list[str], values: np.ndarray,
     return names, values, stamp
 
 
-@pytest.mark.parametrize(("compensation", "epochs"), [("off", 100_000), ("on", 20_000)])
+@pytest.mark.parametrize(("compensation", "epochs"), [("off", 250_000), ("on", 50_000)])
 def test_mutated_messages_never_crash_never_give_a_wrong_rate(compensation: str,
                                                               epochs: int) -> None:
     kw = {} if compensation == "off" else {"misalignment_stddev": 1e-4,

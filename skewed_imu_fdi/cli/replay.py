@@ -114,13 +114,14 @@ def sorted_by_stamp(epochs: Iterable[Epoch], run: int = SORT_RUN,
         return
     with tempfile.TemporaryDirectory(prefix="replay-sort-") as tmp, ExitStack() as files:
         runs = []
-        chunk = first
+        chunk, first = first, []
         while chunk:
             f = files.enter_context(open(Path(tmp) / f"run{len(runs)}", "w+b"))  # noqa: SIM115
             for k in range(0, len(chunk), block):
                 pickle.dump(chunk[k : k + block], f, protocol=pickle.HIGHEST_PROTOCOL)
             f.seek(0)
             runs.append(_spilled(f))
+            chunk = []  # one run in memory at a time: freed before the next is read
             chunk = sorted(islice(numbered, run))
         for stamp, _, names, values in heapq.merge(*runs):
             yield stamp, names, values

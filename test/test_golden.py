@@ -1,0 +1,84 @@
+"""Golden outputs (issue 12): what replay writes for every committed bag and every scenario
+file, pinned before the redesign, so that a change meant to keep behaviour shows it kept.
+
+For each case: the events JSON, byte for byte, and per output topic the number of messages
+and the SHA-256 of their log times and CDR bytes in order (`replay --output OUT
+--statistics every_epoch`: fdi/imu, /diagnostics and fdi/statistics at every epoch; for the
+half-hour drift scenario, fdi/statistics with the diagnostics). The scenario files are
+simulated first (seeded, `simulate`'s writer). A change that alters
+behaviour on purpose regenerates them with
+
+    SKEWED_IMU_FDI_UPDATE_GOLDEN=1 python -m pytest test/test_golden.py
+
+and says why in its commit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import pytest
+from rosbags.rosbag2 import Reader
+
+from skewed_imu_fdi.cli import replay as replay_cli
+from skewed_imu_fdi.cli.simulate import load_scenario, write_scenario_bag
+
+REPO = Path(__file__).resolve().parents[1]
+GOLDEN = REPO / "test" / "golden"
+SCENARIOS = REPO / "config" / "scenarios"
+BAGS = sorted(p.name for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())
+CASES = [f"bag/{b}" for b in BAGS] + [f"scenario/{s.stem}" for s in sorted(
+    SCENARIOS.glob("*.yaml"))]
+UPDATE = os.environ.get("SKEWED_IMU_FDI_UPDATE_GOLDEN") == "1"
+#: half an hour at 200 Hz: fdi/statistics with the diagnostics only, to keep the suite short
+LONG = {"scenario/drift_dodecahedron6"}
+
+
+def digest(bag: Path) -> dict[str, dict[str, int | str]]:
+    out: dict[str, hashlib._Hash] = {}
+    counts: dict[str, int] = {}
+    with Reader(bag) as r:
+        for conn, t, raw in r.messages():
+            h = out.setdefault(conn.topic, hashlib.sha256())
+            h.update(int(t).to_bytes(8, "little"))
+            h.update(len(raw).to_bytes(4, "little"))
+            h.update(bytes(raw))
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    return {t: {"messages": counts[t], "sha256": h.hexdigest()} for t, h in sorted(out.items())}
+
+
+def replay_outputs(case: str, tmp_path: Path) -> dict[str, object]:
+    kind, name = case.split("/")
+    params = SCENARIOS / f"{name}.yaml"
+    if kind == "bag":
+        bag = REPO / "bags" / name
+    else:
+        bag = tmp_path / "input"
+        scenario, _ = load_scenario(params)
+        write_scenario_bag(scenario, bag)
+    events, out = tmp_path / "events.json", tmp_path / "out"
+    status = replay_cli.main([str(bag), "--params-file", str(params), "--events", str(events),
+                              "--output", str(out), "--statistics",
+                              "diagnostics" if case in LONG else "every_epoch", "-q"])
+    assert status == 0
+    return {"events": events.read_text(), "output": digest(out)}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_replay_writes_what_it_wrote_before(case: str, tmp_path: Path) -> None:
+    got = replay_outputs(case, tmp_path)
+    path = GOLDEN / f"{case.replace('/', '__')}.json"
+    if UPDATE:
+        GOLDEN.mkdir(exist_ok=True)
+        path.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
+    want = json.loads(path.read_text())
+    assert got["events"] == want["events"], f"{case}: the events JSON changed"
+    assert got["output"] == want["output"], f"{case}: replay's output bag changed"
+
+
+def test_every_golden_file_is_a_case() -> None:
+    names = {p.stem for p in GOLDEN.glob("*.json")}
+    assert names == {c.replace("/", "__") for c in CASES}
