@@ -43,8 +43,15 @@ setup(
             "simulator_node = skewed_imu_fdi.nodes.simulator_node:main",
             "fdi_node = skewed_imu_fdi.nodes.fdi_node:main",
             "record = skewed_imu_fdi.nodes.record:main",
-            "evaluate = skewed_imu_fdi.cli.evaluate:main",
             "plot = skewed_imu_fdi.cli.plot:main",
+            # the harnesses (skewed_imu_fdi.tools)
+            "evaluate = skewed_imu_fdi.tools.evaluate:main",
+            "campaign = skewed_imu_fdi.tools.campaign:main",
+            "compensation_report = skewed_imu_fdi.tools.compensation_report:main",
+            "bench = skewed_imu_fdi.tools.bench:main",
+            "bench_memory = skewed_imu_fdi.tools.bench_memory:main",
+            "bench_node = skewed_imu_fdi.tools.bench_node:main",
+            "soak = skewed_imu_fdi.tools.soak:main",
         ],
     },
 )

@@ -20,7 +20,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
-from skewed_imu_fdi.core.config import load_parameter_file
+from skewed_imu_fdi.io.params import load_parameter_file
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = REPO_ROOT / "config" / "scenarios"

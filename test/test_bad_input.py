@@ -15,13 +15,13 @@ import pytest
 import yaml
 
 from helpers import SIGMA, T0_NS, config, geometry_params, run_sim
-from skewed_imu_fdi import bagio
-from skewed_imu_fdi.bagio import BagError, BagTruncated, BagWriter, joint_state
 from skewed_imu_fdi.cli import replay as replay_cli
 from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.inputs import NameMapper
-from skewed_imu_fdi.core.sensor_model import Fault
+from skewed_imu_fdi.io import bags as bagio
+from skewed_imu_fdi.io.bags import BagError, BagTruncated, BagWriter, joint_state
+from skewed_imu_fdi.sim.sensor_model import Fault
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / "config" / "dodecahedron6.yaml"
@@ -361,7 +361,7 @@ class _Boom(OSError):
 def test_a_failure_mid_replay_leaves_no_output_bag(tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
-    from skewed_imu_fdi import fdi_outputs
+    from skewed_imu_fdi.outputs import fdi_outputs
 
     calls = {"n": 0}
     real_epoch = fdi_outputs.FdiOutputs.epoch
@@ -515,7 +515,7 @@ def test_an_unwritable_output_fails_before_any_computation(
 
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    module = importlib.import_module(f"skewed_imu_fdi.cli.{tool}")
+    module = importlib.import_module(f"skewed_imu_fdi.tools.{tool}")
     argv = {"evaluate": ["--out", str(blocker / "dir"), "--runs", "1000"],
             "campaign": ["--json", str(blocker / "c.json"), "--no-progress"],
             "compensation_report": ["--json", str(blocker / "r.json")]}[tool]
@@ -556,7 +556,7 @@ def test_a_non_physical_reading_is_never_a_rate_nor_a_nan_statistic(compensation
     assert "physical" in engine.exclusion_log[0][2]
     if engine.filter is not None:
         assert np.all(np.isfinite(engine.filter.x)) and np.all(np.isfinite(engine.filter.P))
-    from skewed_imu_fdi.reporting import diagnostic_statuses
+    from skewed_imu_fdi.outputs.reporting import diagnostic_statuses
 
     status = dict(diagnostic_statuses(engine, "fdi_node")[-1].values)
     assert status["non-physical readings from gyro_2"] == "1"
@@ -713,7 +713,7 @@ def test_live_a_configured_id_that_never_reports_is_an_error() -> None:
     """Issue 11, live side: a parameter file with a sensor id the driver never sends, or
     messages that are all rejected (an unknown extra name in every one): the summary status
     is ERROR and names the ids, instead of claiming full redundancy."""
-    from skewed_imu_fdi.reporting import ERROR, diagnostic_statuses
+    from skewed_imu_fdi.outputs.reporting import ERROR, diagnostic_statuses
 
     params = {**geometry_params("dodecahedron6"), "noise_stddev": SIGMA}
     params["sensor_ids"] = [*IDS, "gyro_7"]

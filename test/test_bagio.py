@@ -11,8 +11,8 @@ import yaml
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from skewed_imu_fdi import bagio
-from skewed_imu_fdi.bagio import BagError, BagWriter
+from skewed_imu_fdi.io import bags as bagio
+from skewed_imu_fdi.io.bags import BagError, BagWriter
 
 T0 = 1_700_000_000_123_456_789
 IDS = ["gyro_1", "gyro_2", "gyro_3", "gyro_4", "gyro_5", "gyro_6"]

@@ -13,12 +13,12 @@ REPO = Path(__file__).resolve().parents[1]
 def test_bench_prints_and_writes_its_figures(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "skewed_imu_fdi.cli.bench", "--epochs", "150", "--repeat", "1",
+        [sys.executable, "-m", "skewed_imu_fdi.tools.bench", "--epochs", "150", "--repeat", "1",
          "--sizes", "6,12", "--json", str(out)],
         cwd=REPO, capture_output=True, text=True, timeout=120, check=False,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "command: python -m skewed_imu_fdi.cli.bench --epochs 150" in proc.stdout
+    assert "command: python -m skewed_imu_fdi.tools.bench --epochs 150" in proc.stdout
     assert "machine: " in proc.stdout and "Python " in proc.stdout
     data = json.loads(out.read_text())
     assert data["machine"]["affinity"] is None or len(data["machine"]["affinity"]) == 1
@@ -35,7 +35,7 @@ def test_bench_prints_and_writes_its_figures(tmp_path: Path) -> None:
 
 def test_bench_rejects_bad_options() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "skewed_imu_fdi.cli.bench", "--sizes", "3"],
+        [sys.executable, "-m", "skewed_imu_fdi.tools.bench", "--sizes", "3"],
         cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
     )
     assert proc.returncode == 2 and "sizes at least 4" in proc.stderr
@@ -44,7 +44,7 @@ def test_bench_rejects_bad_options() -> None:
 def test_bench_scale_table_counts_hypotheses_and_parity_rows(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "skewed_imu_fdi.cli.bench", "--epochs", "60", "--repeat", "1",
+        [sys.executable, "-m", "skewed_imu_fdi.tools.bench", "--epochs", "60", "--repeat", "1",
          "--sizes", "6", "--compensation", "off", "--scale", "--scale-epochs", "80",
          "--json", str(out)],
         cwd=REPO, capture_output=True, text=True, timeout=300, check=False,
@@ -71,7 +71,7 @@ def test_bench_scale_table_counts_hypotheses_and_parity_rows(tmp_path: Path) -> 
 
 def test_bench_default_output_has_no_scale_table(tmp_path: Path) -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "skewed_imu_fdi.cli.bench", "--epochs", "60", "--repeat", "1",
+        [sys.executable, "-m", "skewed_imu_fdi.tools.bench", "--epochs", "60", "--repeat", "1",
          "--sizes", "6", "--compensation", "off"],
         cwd=REPO, capture_output=True, text=True, timeout=120, check=False,
     )

@@ -11,7 +11,7 @@ from pathlib import Path
 def test_bench_node_reports_loss_latency_and_cpu(ros_domain_id: int, tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "skewed_imu_fdi.cli.bench_node", "--duration", "1",
+        [sys.executable, "-m", "skewed_imu_fdi.tools.bench_node", "--duration", "1",
          "--rate", "200", "--json", str(out)],
         capture_output=True, text=True, timeout=180,
     )
@@ -34,7 +34,7 @@ def test_bench_node_reports_loss_latency_and_cpu(ros_domain_id: int, tmp_path: P
 
 
 def test_steal_share_from_proc_stat() -> None:
-    from skewed_imu_fdi.cli.bench_node import machine_ticks, steal_share
+    from skewed_imu_fdi.tools.bench_node import machine_ticks, steal_share
 
     total, stolen = machine_ticks()
     assert total > 0 and 0 <= stolen <= total

@@ -1,5 +1,5 @@
 """The fault campaign's quick subset: no wrong isolation, no miss above the limits, every
-sequence down to two gyros right, and the JSON it writes (cli/campaign.py).
+sequence down to two gyros right, and the JSON it writes (tools/campaign.py).
 
 Rows the engine fails today are xfail(strict=True) with the name of the minimal reproducer
 below them (``test_repro_*``): fix the core, and the strict xfail turns into a failure that
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from helpers import SIGMA, T0_NS, config, run_sim
-from skewed_imu_fdi.cli import campaign, field
 from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.tools import campaign, field
 
 #: quick rows that fail today, and why (see the reproducers): none at present
 KNOWN_ROWS: dict[tuple[str, ...], str] = {}
@@ -110,7 +110,7 @@ def test_json_schema_and_the_printed_table(quick: dict[str, Any], tmp_path: Path
     text = capsys.readouterr().out
     doc = json.loads(out.read_text())
     assert rc == (0 if campaign.passed(doc["summary"]) else 1)
-    assert doc["command"] == "python -m skewed_imu_fdi.cli.campaign --quick --json " \
+    assert doc["command"] == "python -m skewed_imu_fdi.tools.campaign --quick --json " \
         f"{out} --no-progress"
     assert doc["schema"] == campaign.SCHEMA_VERSION and doc["quick"] is True
     assert set(doc) >= {"settings", "limits", "cases", "rows", "sequences", "field", "summary",

@@ -12,12 +12,12 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from skewed_imu_fdi import bagio
-from skewed_imu_fdi.bagio import BagError, BagWriter, JointStateDecoder, decode_joint_state
 from skewed_imu_fdi.cli import replay as replay_cli
-from skewed_imu_fdi.cli.bench import scenario, shared_parameters
 from skewed_imu_fdi.cli.simulate import write_scenario_bag
 from skewed_imu_fdi.core.engine import FdiConfig
+from skewed_imu_fdi.io import bags as bagio
+from skewed_imu_fdi.io.bags import BagError, BagWriter, JointStateDecoder, decode_joint_state
+from skewed_imu_fdi.tools.bench import scenario, shared_parameters
 
 REPO = Path(__file__).resolve().parents[1]
 STORE = bagio.TYPESTORE

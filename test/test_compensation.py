@@ -15,8 +15,8 @@ from skewed_imu_fdi.core.compensation import CompensationFilter
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import Geometry
 from skewed_imu_fdi.core.parity import potter
-from skewed_imu_fdi.core.sensor_model import Fault, Motion, SensorErrors, simulate
-from skewed_imu_fdi.reporting import WARN, diagnostic_statuses
+from skewed_imu_fdi.outputs.reporting import WARN, diagnostic_statuses
+from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 SIGMA = 1e-5  # tactical-grade gyros, rad/s per sample
@@ -84,7 +84,7 @@ def test_filter_learns_what_parity_sees() -> None:
     V = potter(cfg.geometry.H)
     e = sim.errors
     true_err = SensorErrors(e.scale_factor, e.misalignment, e.bias)
-    from skewed_imu_fdi.core.sensor_model import effective_axes
+    from skewed_imu_fdi.sim.sensor_model import effective_axes
 
     for w in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 2.0, 0.0]), np.array([0.5, -1.0, 1.0])):
         true = effective_axes(cfg.geometry.H, true_err) @ w + e.bias

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from skewed_imu_fdi.cli.compensation_report import run_case, table
+from skewed_imu_fdi.tools.compensation_report import run_case, table
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -8,7 +8,7 @@ from scipy import stats
 
 from helpers import SIGMA, T0_NS, config, run_sim
 from skewed_imu_fdi.core.engine import FdiEngine
-from skewed_imu_fdi.core.sensor_model import Motion
+from skewed_imu_fdi.sim.sensor_model import Motion
 
 
 @pytest.mark.parametrize("name", ["dodecahedron6", "cone5"])

@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader
 
-from skewed_imu_fdi.bagio import (
+from skewed_imu_fdi.io.bags import (
     JOINT_STATE_TYPE,
     RATES_TOPIC,
     TYPESTORE,
@@ -29,7 +29,7 @@ from skewed_imu_fdi.bagio import (
     read_rates,
     stamp_to_ns,
 )
-from skewed_imu_fdi.durable_bag import DurableBagWriter, recover_bag
+from skewed_imu_fdi.io.durable_bag import DurableBagWriter, recover_bag
 from skewed_imu_fdi.nodes import record
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,7 +49,7 @@ def message(i: int) -> bytes:
 
 WRITER = textwrap.dedent("""
     import os, sys
-    from skewed_imu_fdi.durable_bag import DurableBagWriter
+    from skewed_imu_fdi.io.durable_bag import DurableBagWriter
     from test_durable_bag import message
     path, flush_at, total = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     bag = DurableBagWriter(path).__enter__()

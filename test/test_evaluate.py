@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from skewed_imu_fdi.cli import evaluate as ev
+from skewed_imu_fdi.tools import evaluate as ev
 
 GLT, MVT = "potter+glt", "optimal_robust+mvt"
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -1,4 +1,4 @@
-"""The field conditions of cli/field.py: their definitions and the drift arithmetic (the
+"""The field conditions of tools/field.py: their definitions and the drift arithmetic (the
 cases themselves run in the campaign's quick subset, test_campaign.py)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from skewed_imu_fdi.cli import field
+from skewed_imu_fdi.tools import field
 
 
 def test_the_drift_boundary_arithmetic() -> None:

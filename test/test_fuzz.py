@@ -20,7 +20,7 @@ import pytest
 from helpers import T0_NS, config, run_sim
 from skewed_imu_fdi.core.engine import FdiEngine
 from skewed_imu_fdi.core.inputs import NameMapper
-from skewed_imu_fdi.core.sensor_model import Motion
+from skewed_imu_fdi.sim.sensor_model import Motion
 
 DT = 5_000_000
 NEES_BOUND = 100.0

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skewed_imu_fdi.core.geometry import Geometry, GeometryError, cone5, dodecahedron6, isolability
+from skewed_imu_fdi.core.geometry import Geometry, GeometryError, cone5, dodecahedron6
+from skewed_imu_fdi.core.isolability import isolability
 
 
 def test_dodecahedron_is_symmetric_and_six_pairs_at_63_degrees() -> None:

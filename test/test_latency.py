@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from skewed_imu_fdi.latency import (
+from skewed_imu_fdi.nodes.latency import (
     HI_S,
     LATENCIES,
     LO_S,

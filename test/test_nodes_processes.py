@@ -23,11 +23,11 @@ from ros_helpers import SCENARIOS, Observer, isolated_context, spin_until
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import Imu, JointState
 
-from skewed_imu_fdi.bagio import read_messages
-from skewed_imu_fdi.cli.live_demo import Child, executable, ros_env, run_live, summarize
 from skewed_imu_fdi.cli.simulate import load_scenario
+from skewed_imu_fdi.io.bags import read_messages
 from skewed_imu_fdi.nodes.record import offered_qos_yaml, subscription_qos
 from skewed_imu_fdi.nodes.specs import EXECUTORS
+from skewed_imu_fdi.tools.live_demo import Child, executable, ros_env, run_live, summarize
 
 DOUBLE_FAULT = SCENARIOS / "double_fault_dodecahedron6.yaml"
 GEOMETRY = yaml.safe_load(DOUBLE_FAULT.read_text())["/**"]["ros__parameters"]

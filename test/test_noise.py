@@ -8,7 +8,7 @@ import pytest
 from helpers import SIGMA, T0_NS, config, run_sim
 from skewed_imu_fdi.core.engine import FdiEngine
 from skewed_imu_fdi.core.noise import NoiseMonitor
-from skewed_imu_fdi.reporting import WARN, diagnostic_statuses
+from skewed_imu_fdi.outputs.reporting import WARN, diagnostic_statuses
 
 
 def _feed(mon: NoiseMonitor, p: np.ndarray, episode: np.ndarray | None = None) -> None:

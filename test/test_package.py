@@ -12,7 +12,8 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PKG = "skewed_imu_fdi"
-EXECUTABLES = ("simulate", "replay", "simulator_node", "fdi_node", "record")
+EXECUTABLES = ("simulate", "replay", "simulator_node", "fdi_node", "record", "plot", "evaluate",
+               "campaign", "compensation_report", "bench", "bench_memory", "bench_node", "soak")
 SKIP_PARTS = {".git", ".venv", "build", "install", "log", "__pycache__", ".pytest_cache"}
 
 
@@ -89,7 +90,8 @@ def test_colcon_build_in_a_workspace(tmp_path: Path) -> None:
             scenario, _ = load_scenario(prefix / "share" / PKG / rel)
             assert scenario.motion.kind != "recording" or scenario.motion.recording is not None
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PKG).is_file()
-    assert list(prefix.glob(f"lib/python3*/site-packages/{PKG}/bagio.py"))
+    for module in ("io/bags.py", "core/engine.py", "tools/campaign.py"):
+        assert list(prefix.glob(f"lib/python3*/site-packages/{PKG}/{module}")), module
     assert (ws / "install" / "setup.bash").is_file()
 
     probe = (

@@ -9,17 +9,21 @@ import numpy as np
 import pytest
 
 from helpers import SIGMA, T0_NS, config
-from skewed_imu_fdi.bagio import (
+from skewed_imu_fdi.cli import plot
+from skewed_imu_fdi.cli.replay import fdi_config_from_file, replay
+from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.io.bags import (
     DIAGNOSTIC_ARRAY_TYPE,
     TYPESTORE,
     diagnostic_array,
     list_topics,
     read_messages,
 )
-from skewed_imu_fdi.cli import plot
-from skewed_imu_fdi.cli.replay import fdi_config_from_file, replay
-from skewed_imu_fdi.core.engine import FdiEngine
-from skewed_imu_fdi.fdi_outputs import FdiOutputs, encode_diagnostic_array, statistics_statuses
+from skewed_imu_fdi.outputs.fdi_outputs import (
+    FdiOutputs,
+    encode_diagnostic_array,
+    statistics_statuses,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 NAME = "double_fault_dodecahedron6"

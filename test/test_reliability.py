@@ -9,7 +9,7 @@ from scipy import stats
 
 from helpers import SIGMA, T0_NS, config, events_of, feed, run_sim
 from skewed_imu_fdi.core.engine import FdiEngine
-from skewed_imu_fdi.core.sensor_model import Fault, Motion
+from skewed_imu_fdi.sim.sensor_model import Fault, Motion
 
 FAST = Motion("sinusoid", amplitude=(1.0, 0.8, 0.6), frequency=(0.5, 0.7, 0.3))
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from skewed_imu_fdi.bagio import read_messages, read_rates
 from skewed_imu_fdi.cli import replay as replay_cli
 from skewed_imu_fdi.cli import simulate as simulate_cli
+from skewed_imu_fdi.io.bags import read_messages, read_rates
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = sorted(p.name for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())

@@ -15,11 +15,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from rosbags.rosbag2 import Reader
 
-from skewed_imu_fdi.bagio import JOINT_STATE_TYPE, RATES_TOPIC, BagWriter, joint_state, read_rates
 from skewed_imu_fdi.cli import replay as replay_cli
-from skewed_imu_fdi.cli.bench_memory import write_bag
 from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.io.bags import JOINT_STATE_TYPE, RATES_TOPIC, BagWriter, joint_state, read_rates
+from skewed_imu_fdi.tools.bench_memory import write_bag
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = REPO / "config" / "dodecahedron6.yaml"

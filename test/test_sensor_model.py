@@ -10,15 +10,15 @@ import pytest
 from helpers import SIGMA, geometry_params
 from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.geometry import Geometry, dodecahedron6
-from skewed_imu_fdi.core.sensor_model import (
+from skewed_imu_fdi.core.parity import perpendicular_frames
+from skewed_imu_fdi.sim.scenario import Scenario
+from skewed_imu_fdi.sim.sensor_model import (
     Fault,
     Motion,
     SensorErrors,
     effective_axes,
-    perpendicular_frames,
     simulate,
 )
-from skewed_imu_fdi.scenario import Scenario
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -81,7 +81,7 @@ def sim_slices(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def test_motion_from_a_real_imu_recording(real_bags: Path) -> None:
-    from skewed_imu_fdi.bagio import read_imu_angular_velocity
+    from skewed_imu_fdi.io.bags import read_imu_angular_velocity
 
     bag = real_bags / "ros1_imu" / "sparkfun_razor.bag"
     t, w = read_imu_angular_velocity(bag)
@@ -160,7 +160,7 @@ def test_real_bags_are_the_unmodified_recordings(real_bags: Path) -> None:
 
 
 def test_the_ardrone_recording_starts_still_then_flies(real_bags: Path) -> None:
-    from skewed_imu_fdi.bagio import read_imu_angular_velocity
+    from skewed_imu_fdi.io.bags import read_imu_angular_velocity
 
     t, w = read_imu_angular_velocity(real_bags / "ros1_imu" / "ardrone_imu.bag")
     assert t.size == 4308 and np.all(np.isfinite(w))
@@ -210,7 +210,7 @@ def test_scenario_parameters_for_a_still_start_and_drift() -> None:
     """simulate and simulator_node take motion_start, motion_axis_starts and the shared
     bias_random_walk from a parameter file."""
     from skewed_imu_fdi.nodes.simulator_node import SimulatorNode  # noqa: F401 (importable)
-    from skewed_imu_fdi.scenario import SCENARIO_PARAMETERS
+    from skewed_imu_fdi.sim.scenario import SCENARIO_PARAMETERS
 
     names = {s.name for s in SCENARIO_PARAMETERS}
     assert {"motion_start", "motion_axis_starts"} <= names

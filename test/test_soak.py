@@ -11,7 +11,7 @@ from pathlib import Path
 def test_soak_reports_memory_loss_and_latency(ros_domain_id: int, tmp_path: Path) -> None:
     out = tmp_path / "soak.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "skewed_imu_fdi.cli.soak", "--minutes", "0.1", "--rate", "200",
+        [sys.executable, "-m", "skewed_imu_fdi.tools.soak", "--minutes", "0.1", "--rate", "200",
          "--warmup", "1", "--sample-every", "1", "--json", str(out)],
         capture_output=True, text=True, timeout=240,
     )
@@ -34,6 +34,6 @@ def test_soak_reports_memory_loss_and_latency(ros_domain_id: int, tmp_path: Path
 
 
 def test_soak_rejects_bad_options() -> None:
-    proc = subprocess.run([sys.executable, "-m", "skewed_imu_fdi.cli.soak", "--minutes", "0.1",
+    proc = subprocess.run([sys.executable, "-m", "skewed_imu_fdi.tools.soak", "--minutes", "0.1",
                            "--warmup", "6"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "--warmup must be shorter than the run" in proc.stderr

@@ -7,7 +7,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from ..core.config import ConfigError, load_parameter_file
+from ..core.config import ConfigError
+from ..io.params import load_parameter_file
 
 
 def fail(prog: str, message: str, code: int = 1) -> NoReturn:

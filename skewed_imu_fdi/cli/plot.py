@@ -26,13 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bagio import BagError, list_topics, read_messages, stamp_to_ns
-from ..fdi_outputs import DFI_STATUS, IMU_TOPIC, STATISTICS_TOPIC, TESTS_STATUS
+from ..io.bags import BagError, list_topics, read_messages, stamp_to_ns
+from ..outputs.fdi_outputs import DFI_STATUS, TESTS_STATUS
+from ..topics import FAULTS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC, TRUTH_TOPIC
 from .common import fail
 
 PROG = "plot"
-TRUTH_TOPIC = "sim/truth"
-FAULTS_TOPIC = "sim/faults"
 
 
 @dataclass

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import heapq
-import json
-import os
 import pickle
 import sys
 import tempfile
@@ -27,26 +25,21 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from ..bagio import BagError, BagTruncated, BagWriter, read_rates
 from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
-from ..fdi_outputs import (
-    DIAGNOSTICS_TOPIC,
-    IMU_TOPIC,
-    STATISTICS_MODES,
-    FdiOutputs,
-    output_topics,
-)
+from ..io.bags import BagError, BagTruncated, BagWriter, read_rates
+from ..io.jsonio import write_json
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
-from ..scenario import SCENARIO_PARAMETERS
+from ..outputs.fdi_outputs import STATISTICS_MODES, FdiOutputs, output_topics
+from ..sim.scenario import SCENARIO_PARAMETERS
 from .common import check_writable, fail, load_params
 
 PROG = "replay"
 EXIT_TRUNCATED = 3  # the input bag ended mid-file: results up to the break, flagged
 #: fdi_node's and simulator_node's own parameters: not the engine's, ignored here.
 NODE_PARAMETERS = tuple(dict.fromkeys(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES))
-__all__ = ["DIAGNOSTICS_TOPIC", "IMU_TOPIC", "NODE_PARAMETERS", "ReplayResult", "replay"]
+__all__ = ["NODE_PARAMETERS", "ReplayResult", "replay"]
 
 
 @dataclass
@@ -267,16 +260,6 @@ def _replay_once(
         check.verdict()  # before the output bag is committed
     result.summary = engine.summary()
     return result
-
-
-def write_json(path: Path, summary: dict[str, Any]) -> None:
-    """Write JSON atomically (temporary file, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(summary, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def format_summary(summary: dict[str, Any]) -> str:

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from ..bagio import (
+from ..core.config import ConfigError
+from ..io.bags import (
     DIAGNOSTIC_ARRAY_TYPE,
     IMU_TYPE,
     JOINT_STATE_TYPE,
@@ -27,16 +28,14 @@ from ..bagio import (
     imu,
     joint_state,
 )
-from ..core.config import ConfigError
+from ..io.jsonio import write_json
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
-from ..scenario import Scenario
+from ..sim.fault_reports import fault_report_samples, fault_statuses
+from ..sim.scenario import Scenario
+from ..topics import FAULTS_TOPIC, RATES_TOPIC, TRUTH_TOPIC
 from .common import fail, load_params
-from .replay import write_json
 
 PROG = "simulate"
-RATES_TOPIC = "imu_array/rates"
-TRUTH_TOPIC = "sim/truth"
-FAULTS_TOPIC = "sim/faults"
 
 
 def load_scenario(
@@ -46,38 +45,6 @@ def load_scenario(
     return Scenario.from_parameters(params, base_dir=Path(path).resolve().parent,
                                     ignore=FDI_NODE_PARAMETER_NAMES
                                     + SIMULATOR_NODE_PARAMETER_NAMES)
-
-
-def fault_statuses(scenario: Scenario, t: float) -> list[tuple[int, str, str, str, list]]:
-    """One status per fault: ERROR while active, OK before it starts or after it ends."""
-    out = []
-    for f in scenario.faults:
-        active = t >= f.start and (f.end is None or t < f.end)
-        values = [("type", f.kind), ("start", f"{scenario.start_time + f.start:.9f}"),
-                  ("magnitude", f"{f.magnitude:.9g}"),
-                  ("end", "never" if f.end is None else f"{scenario.start_time + f.end:.9f}")]
-        out.append((2 if active else 0, f"simulator: {f.sensor}",
-                    f"{f.kind} fault {'active' if active else 'inactive'}", f.sensor, values))
-    return out
-
-
-def fault_report_samples(scenario: Scenario, t: np.ndarray) -> list[int]:
-    """The samples at which sim/faults is sent: about once a second and at every fault
-    start (none without faults). Shared by `simulate` and `simulator_node`."""
-    if not scenario.faults:
-        return []
-    fault_times = sorted({f.start for f in scenario.faults})
-    next_fault = 0
-    next_second = 0.0
-    out = []
-    for j, tj in enumerate(t.tolist()):
-        starts_now = next_fault < len(fault_times) and tj >= fault_times[next_fault]
-        if tj >= next_second or starts_now:
-            out.append(j)
-            next_second = np.floor(tj) + 1.0
-            while next_fault < len(fault_times) and tj >= fault_times[next_fault]:
-                next_fault += 1
-    return out
 
 
 def truth_record(scenario: Scenario) -> dict[str, Any]:

@@ -32,8 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from .parity import potter
-from .sensor_model import perpendicular_frames
+from .parity import perpendicular_frames, potter
 
 
 @dataclass

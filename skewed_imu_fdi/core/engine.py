@@ -22,6 +22,7 @@ import numpy as np
 from scipy import stats
 from scipy.linalg import lapack
 
+from ..topics import RATES_TOPIC
 from .compensation import CompensationFilter, Linearisation
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
 from .decision import NO_DECISION, Decision, HypothesisBank
@@ -77,7 +78,7 @@ class FdiConfig:
     intermittent_period: float = 1.0
     compensation: str = "auto"
     max_rate: float = 1000.0
-    rates_topic: str = "imu_array/rates"
+    rates_topic: str = RATES_TOPIC
     warnings: tuple[str, ...] = field(default=(), compare=False)
 
     @classmethod

@@ -40,6 +40,11 @@ def perpendicular_axes(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u1, u2
 
 
+def perpendicular_frames(H: np.ndarray) -> np.ndarray:
+    """n×2×3: the two unit vectors ⟂ h_i along which misalignment is measured."""
+    return np.array([np.vstack(perpendicular_axes(h)) for h in H])
+
+
 def error_covariance(
     H: np.ndarray,
     misalignment_stddev: float,

@@ -26,8 +26,8 @@ from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from .. import bagio
 from ..core.config import ConfigError
+from ..io import bags as bagio
 
 EXIT_CONFIG = 2  # bad parameters (the status argparse uses for bad arguments)
 

@@ -32,22 +32,18 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from ..bagio import JointStateDecoder, diagnostic_array
-from ..cli.replay import write_json
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import MODES
-from ..fdi_outputs import (
-    DIAGNOSTICS_TOPIC,
-    IMU_TOPIC,
-    STATISTICS_TOPIC,
-    FdiOutputs,
-)
-from ..latency import LatencyAccount
-from ..reporting import OK, event_text
-from ..scenario import SCENARIO_PARAMETERS
+from ..io.bags import JointStateDecoder, diagnostic_array
+from ..io.jsonio import write_json
+from ..outputs.fdi_outputs import FdiOutputs
+from ..outputs.reporting import OK, event_text
+from ..sim.scenario import SCENARIO_PARAMETERS
+from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .common import cdr, imu_cdr, run_node
+from .latency import LatencyAccount
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
 

@@ -37,13 +37,20 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
 
-from ..bagio import TYPESTORE, BagError
-from ..durable_bag import FLUSH_PERIOD, DurableBagWriter, recover_bag
-from ..fdi_outputs import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
+from ..io.bags import TYPESTORE, BagError
+from ..io.durable_bag import FLUSH_PERIOD, DurableBagWriter, recover_bag
+from ..topics import (
+    DIAGNOSTICS_TOPIC,
+    FAULTS_TOPIC,
+    IMU_TOPIC,
+    RATES_TOPIC,
+    STATISTICS_TOPIC,
+    TRUTH_TOPIC,
+)
 from .common import message_class, one_line, quiet_sigint, shut_down_meanwhile
 
 PROG = "record"
-DEFAULT_TOPICS = ("imu_array/rates", "sim/truth", "sim/faults", IMU_TOPIC, DIAGNOSTICS_TOPIC,
+DEFAULT_TOPICS = (RATES_TOPIC, TRUTH_TOPIC, FAULTS_TOPIC, IMU_TOPIC, DIAGNOSTICS_TOPIC,
                   STATISTICS_TOPIC)
 DEPTH = 1000
 

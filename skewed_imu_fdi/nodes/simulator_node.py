@@ -28,16 +28,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from ..bagio import diagnostic_array, joint_state
-from ..cli.simulate import (
-    FAULTS_TOPIC,
-    RATES_TOPIC,
-    TRUTH_TOPIC,
-    fault_report_samples,
-    fault_statuses,
-)
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
-from ..scenario import SCENARIO_PARAMETERS, Scenario
+from ..io.bags import diagnostic_array, joint_state
+from ..sim.fault_reports import fault_report_samples, fault_statuses
+from ..sim.scenario import SCENARIO_PARAMETERS, Scenario
+from ..topics import FAULTS_TOPIC, RATES_TOPIC, TRUTH_TOPIC
 from .common import cdr, imu_cdr, params_file_dir, run_node, warm_up_serializers
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETERS

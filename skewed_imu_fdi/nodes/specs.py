@@ -6,7 +6,7 @@ that a parameter file shared with the nodes gives them no 'unknown parameter' wa
 from __future__ import annotations
 
 from ..core.config import ParamSpec
-from ..fdi_outputs import STATISTICS_MODES
+from ..outputs.fdi_outputs import STATISTICS_MODES
 
 EXECUTORS: tuple[str, ...] = ("events", "single_threaded")
 

@@ -1,6 +1,6 @@
 """soak: fdi_node at 1 kHz for minutes: resident memory, messages lost, latency (not a test).
 
-    python -m skewed_imu_fdi.cli.soak [--minutes M] [--rate HZ] [--warmup S] [--json FILE]
+    python -m skewed_imu_fdi.tools.soak [--minutes M] [--rate HZ] [--warmup S] [--json FILE]
 
 bench_node's set-up (imported, not copied): the installed simulator_node publishes the
 maneuvering six-gyro scenario (config/scenarios/maneuvering_dodecahedron6.yaml: sensor
@@ -114,7 +114,7 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
     k = np.array([s[1] for s in samples if s[0] >= warmup], dtype=float)
     slope = float(np.polyfit(t, k, 1)[0]) * 60.0 / 1024.0 if t.size >= 3 else None
     return {
-        "command": " ".join([f"python -m skewed_imu_fdi.cli.{PROG}", "--minutes", f"{minutes:g}",
+        "command": " ".join([f"python -m skewed_imu_fdi.tools.{PROG}", "--minutes", f"{minutes:g}",
                              "--rate", f"{rate:g}", "--warmup", f"{warmup:g}"]),
         "rate_hz": rate, "minutes": minutes, "warmup_s": warmup, "compensation": "on",
         "sensors": len(summary["sensor_ids"]),

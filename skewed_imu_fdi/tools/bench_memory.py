@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..bagio import JOINT_STATE_TYPE, RATES_TOPIC, TYPESTORE, BagWriter, joint_state
+from ..io.bags import JOINT_STATE_TYPE, RATES_TOPIC, TYPESTORE, BagWriter, joint_state
 
 PROG = "bench_memory"
 PARAMS = Path(__file__).resolve().parents[2] / "config" / "dodecahedron6.yaml"

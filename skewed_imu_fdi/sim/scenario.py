@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from .core.config import SHARED_PARAMETERS, ConfigError, ParamSpec, resolve
-from .core.geometry import Geometry, GeometryError
-from .core.sensor_model import FAULT_KINDS, Fault, Motion, SensorErrors, Simulation, simulate
+from ..core.config import SHARED_PARAMETERS, ConfigError, ParamSpec, resolve
+from ..core.geometry import Geometry, GeometryError
+from .sensor_model import FAULT_KINDS, Fault, Motion, SensorErrors, Simulation, simulate
 
 SCENARIO_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("rate_hz", "double", 200.0, "sample rate, Hz", minimum=0.1, maximum=100000.0),
@@ -86,7 +86,7 @@ class Scenario:
         ignore: tuple[str, ...] = (),
     ) -> tuple[Scenario, list[str]]:
         """Validate a scenario's parameters; returns it and the warnings."""
-        from .core.config import FDI_PARAMETERS
+        from ..core.config import FDI_PARAMETERS
 
         fdi_names = tuple(s.name for s in FDI_PARAMETERS)
         v, warnings = resolve(
@@ -190,7 +190,7 @@ def _motion(v: Mapping[str, Any], base_dir: Path | None) -> Motion:
     if v["motion"] == "recording":
         if not v["motion_bag"]:
             raise ConfigError("motion 'recording' needs parameter 'motion_bag'")
-        from .bagio import BagError, read_imu_angular_velocity
+        from ..io.bags import BagError, read_imu_angular_velocity
 
         path = Path(v["motion_bag"]).expanduser()
         if not path.is_absolute() and base_dir is not None:

@@ -30,13 +30,13 @@ from typing import Any
 
 import numpy as np
 
-from ..bagio import BagError, read_messages, stamp_to_ns
+from ..cli.common import fail
+from ..cli.replay import fdi_config_from_file, replay
+from ..cli.simulate import load_scenario
 from ..core.config import ConfigError
 from ..core.reconfiguration import MODES
-from ..latency import summary_text
-from .common import fail
-from .replay import fdi_config_from_file, replay
-from .simulate import load_scenario
+from ..io.bags import BagError, read_messages, stamp_to_ns
+from ..nodes.latency import summary_text
 
 PROG = "live"
 PACKAGE = "skewed_imu_fdi"

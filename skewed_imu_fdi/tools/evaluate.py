@@ -55,11 +55,11 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from ..cli.common import check_writable, fail
 from ..core.config import ConfigError
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine
 from ..core.geometry import Geometry, cone5, dodecahedron6, projection
-from ..core.sensor_model import Motion, SensorErrors, simulate
-from .common import check_writable, fail
+from ..sim.sensor_model import Motion, SensorErrors, simulate
 
 PROG = "evaluate"
 SIGMA = 6.871368e-08  # the paper's noise: variance 1.55e-11 (deg/s)^2, in rad/s

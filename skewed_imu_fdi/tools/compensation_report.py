@@ -2,14 +2,14 @@
 files of config/scenarios with sensor errors, and what the field conditions cost (a
 benchmark, not a test).
 
-    python -m skewed_imu_fdi.cli.compensation_report [--minutes M] [--jobs J] [--json FILE]
+    python -m skewed_imu_fdi.tools.compensation_report [--minutes M] [--jobs J] [--json FILE]
         [--no-field]
 
 For each scenario, with compensation and without: the healthy run (its faults removed, M
 minutes) gives the calibration time, the alarms raised, the healthy gyros wrongly excluded
 and the share of epochs (once calibrated) whose window statistic exceeds its threshold;
 the scenario as written (with its fault) gives the detection and isolation delay and what
-was isolated. Then the field conditions of cli/field.py (still starts, one axis first, the
+was isolated. Then the field conditions of tools/field.py (still starts, one axis first, the
 real recordings, 30 minutes of drift and its constant-bias twin) at ten times the paper's
 misalignment: alarms, the faults' isolation delays and the cost in sensitivity, the
 window test's MDF factor before and after the motion changes and at the end. Prints
@@ -26,12 +26,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from ..cli.common import ConfigError, check_writable, fail
+from ..cli.replay import fdi_config_from_file
+from ..cli.simulate import load_scenario
 from ..core.engine import FdiEngine
 from . import field
-from .common import ConfigError, check_writable, fail
 from .demo import config_dir
-from .replay import fdi_config_from_file
-from .simulate import load_scenario
 
 PROG = "compensation_report"
 SCENARIOS = ("paper_dodecahedron6", "paper_cone5", "maneuvering_dodecahedron6",

@@ -41,11 +41,11 @@ from typing import Any
 
 import numpy as np
 
+from ..cli.replay import replay
+from ..cli.simulate import write_scenario_bag
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.geometry import dodecahedron6
-from ..scenario import Scenario
-from .replay import replay
-from .simulate import write_scenario_bag
+from ..sim.scenario import Scenario
 
 PROG = "bench"
 RATE_HZ = 1000.0
@@ -244,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{PROG}: warning: cannot pin to one core: {exc}", file=sys.stderr)
     info = machine()
     args_given = sys.argv[1:] if argv is None else argv
-    command = shlex.join(["python", "-m", "skewed_imu_fdi.cli.bench", *args_given])
+    command = shlex.join(["python", "-m", "skewed_imu_fdi.tools.bench", *args_given])
     print(f"command: {command}")
     print(f"machine: {info['cpu']}, Python {info['python']}, cores {info['affinity']}")
     rows = []

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .core.engine import EXCLUDED, SUSPECT, Event, FdiEngine
-from .core.reconfiguration import MODES
+from ..core.engine import EXCLUDED, SUSPECT, Event, FdiEngine
+from ..core.reconfiguration import MODES
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 #: after this many epochs a configured sensor that never reported makes the summary ERROR

@@ -26,14 +26,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .bagio import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, diagnostic_array, imu
-from .core.decision import HypothesisBank
-from .core.engine import FdiEngine, StepResult
+from ..core.decision import HypothesisBank
+from ..core.engine import FdiEngine, StepResult
+from ..io.bags import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, diagnostic_array, imu
+from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .reporting import OK, WARN, DiagnosticsSchedule, diagnostic_statuses
 
-IMU_TOPIC = "fdi/imu"
-DIAGNOSTICS_TOPIC = "/diagnostics"
-STATISTICS_TOPIC = "fdi/statistics"
 #: (topic, type) of everything fdi_node and replay may emit
 OUTPUT_TOPICS = (
     (IMU_TOPIC, IMU_TYPE),

@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import Geometry
-from .parity import perpendicular_axes
+from ..core.geometry import Geometry
+from ..core.parity import perpendicular_frames
 
 EARTH_RATE = 7.2921150e-5  # rad/s
 FAULT_KINDS = ("bias", "ramp", "stuck", "noise", "intermittent", "scale")
@@ -42,11 +42,6 @@ class SensorErrors:
     @classmethod
     def none(cls, n: int) -> SensorErrors:
         return cls(np.zeros(n), np.zeros((n, 2)), np.zeros(n))
-
-
-def perpendicular_frames(H: np.ndarray) -> np.ndarray:
-    """n×2×3: the two unit vectors ⟂ h_i along which misalignment is measured."""
-    return np.array([np.vstack(perpendicular_axes(h)) for h in H])
 
 
 def effective_axes(H: np.ndarray, errors: SensorErrors) -> np.ndarray:

@@ -1,6 +1,6 @@
 """bench_node: fdi_node fed at 1 kHz over DDS: messages lost, latency, CPU (not a test).
 
-    python -m skewed_imu_fdi.cli.bench_node [--duration S] [--rate HZ] [--compensation on|off]
+    python -m skewed_imu_fdi.tools.bench_node [--duration S] [--rate HZ] [--compensation on|off]
                                             [--executor events|single_threaded] [--json FILE]
 
 Runs the installed simulator_node (the maneuvering six-gyro scenario of
@@ -37,9 +37,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..core.config import load_parameter_file
-from ..latency import summary_text
+from ..io.params import load_parameter_file
 from ..nodes.common import make_executor
+from ..nodes.latency import summary_text
 from ..nodes.specs import EXECUTORS
 from .live_demo import Child, LiveError, executable, package_prefix, ros_env
 from .live_demo import _domain as private_domain
@@ -214,8 +214,8 @@ def run(duration: float, rate: float, compensation: str, echo: bool,
     wall = t1 - t0
     lat, late = watcher.latencies(), watcher.latencies(skip_s=5.0)
     out = {
-        "command": " ".join([f"python -m skewed_imu_fdi.cli.{PROG}", "--duration", f"{duration:g}",
-                             "--rate", f"{rate:g}", "--compensation", compensation]
+        "command": " ".join([f"python -m skewed_imu_fdi.tools.{PROG}", "--duration",
+                             f"{duration:g}", "--rate", f"{rate:g}", "--compensation", compensation]
                             + ([] if executor == "events" else ["--executor", executor])),
         "executor": executor,
         "rate_hz": rate,

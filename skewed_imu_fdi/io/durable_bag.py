@@ -38,7 +38,7 @@ from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefiniti
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 
-from .bagio import (
+from .bags import (
     TYPESTORE,
     BagError,
     BagWriter,

@@ -36,7 +36,9 @@ from typing import Any
 import numpy as np
 
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine
-from ..core.sensor_model import Fault, Motion, SensorErrors, simulate
+from ..sim.sensor_model import Fault, Motion, SensorErrors, simulate
+from .limits import detection_limit
+from .montecarlo import GEOMETRIES, build_geometry, seed_sequence
 
 RATE_HZ = 200.0
 T0_NS = 1_700_000_000_000_000_000
@@ -78,7 +80,7 @@ def real_bags_dir() -> Path:
 
 @cache
 def _recording(name: str) -> tuple[np.ndarray, np.ndarray]:
-    from ..bagio import read_imu_angular_velocity
+    from ..io.bags import read_imu_angular_velocity
 
     return read_imu_angular_velocity(real_bags_dir() / name)
 
@@ -140,7 +142,6 @@ def field_config(geometry: Any, errors: str, motion: FieldMotion) -> FdiConfig:
 
 def faulty_sensor(gname: str, mname: str, n: int) -> int:
     """The gyro the faults of (geometry, motion) go on: rotates over motions and geometries."""
-    from .campaign import GEOMETRIES
 
     names = [*MOTIONS, *REFERENCES]
     return (names.index(mname) + 2 * list(GEOMETRIES).index(gname)) % n
@@ -176,7 +177,6 @@ def widening_summary(t: np.ndarray, widening: np.ndarray, motion: FieldMotion,
 def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] = tuple(FAULTS),
                    seed: int = 0) -> list[dict[str, Any]]:
     """One geometry, error level and motion: the healthy run and its faulty cases."""
-    from .campaign import build_geometry, detection_limit, seed_sequence
 
     geometry = build_geometry(gname)
     motion = field_motion(mname)
@@ -243,7 +243,6 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
 def field_tasks(quick: bool = False) -> list[tuple[str, str, str]]:
     """(geometry, errors, motion) of the field campaign; quick: the 30-minute drift on the
     dodecahedron only."""
-    from .campaign import GEOMETRIES
 
     out = []
     for gname in GEOMETRIES:

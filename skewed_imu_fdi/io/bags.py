@@ -70,6 +70,8 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from ..topics import RATES_TOPIC
+
 __all__ = [
     "DEFAULT_QOS",
     "IMU_TYPE",
@@ -99,7 +101,6 @@ __all__ = [
 #: The ROS 2 Jazzy message classes and CDR (de)serializers.
 TYPESTORE: Typestore = get_typestore(Stores.ROS2_JAZZY)
 
-RATES_TOPIC = "imu_array/rates"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 IMU_TYPE = "sensor_msgs/msg/Imu"
 DIAGNOSTIC_ARRAY_TYPE = "diagnostic_msgs/msg/DiagnosticArray"

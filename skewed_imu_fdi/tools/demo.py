@@ -1,7 +1,7 @@
 """demo: the main job offline — simulate the default scenario, replay it through the FDI
 with MVT and with GLT, and print what happened against the ground truth.
 
-    python -m skewed_imu_fdi.cli.demo [--scenario FILE.yaml] [--out DIR]
+    python -m skewed_imu_fdi.tools.demo [--scenario FILE.yaml] [--out DIR]
 """
 
 from __future__ import annotations
@@ -12,12 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bagio import BagError, read_messages, stamp_to_ns
+from ..cli.common import fail
+from ..cli.replay import fdi_config_from_file, replay
+from ..cli.simulate import load_scenario, truth_record, write_scenario_bag
 from ..core.config import ConfigError
-from ..core.geometry import isolability
-from .common import fail
-from .replay import fdi_config_from_file, replay, write_json
-from .simulate import load_scenario, truth_record, write_scenario_bag
+from ..core.isolability import isolability
+from ..io.bags import BagError, read_messages, stamp_to_ns
+from ..io.jsonio import write_json
 
 PROG = "demo"
 DEFAULT_SCENARIO = "scenarios/double_fault_dodecahedron6.yaml"

@@ -1,6 +1,6 @@
 """campaign: every fault the field knows, on every sensor, from the MDF to large (issue 6).
 
-    python -m skewed_imu_fdi.cli.campaign [--quick] [--jobs J] [--json FILE] [--no-progress]
+    python -m skewed_imu_fdi.tools.campaign [--quick] [--jobs J] [--json FILE] [--no-progress]
 
 Runs `FdiEngine` (the engine `fdi_node` and `replay` call) over seeded simulations and
 prints a pass table (markdown, one row per fault type x geometry x condition) and a
@@ -70,7 +70,7 @@ geometries isolate single faults: n >= 5). Rate NEES: mean of
 e' P^-1 e over the epochs after the faulty sensor's exclusion (e = rate - truth, P the
 reported covariance; about 3 when the covariance is right).
 
-Field conditions (cli/field.py): still starts of 3 and 10 s, a minute of turning about one
+Field conditions (tools/field.py): still starts of 3 and 10 s, a minute of turning about one
 axis before the others, the two real IMU recordings' motion, and 30 minutes of drifting
 biases, on every geometry at the paper's and ten times the paper's misalignment: each a
 healthy run that must raise nothing and the same run with a 20 sigma bias step (isolated
@@ -92,24 +92,23 @@ import shlex
 import statistics
 import sys
 import time
-import zlib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
+from ..cli.common import ConfigError, check_writable, fail
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine, StepResult
-from ..core.geometry import Geometry, cone5, dodecahedron6, projection
-from ..core.sensor_model import Fault, Motion, SensorErrors, simulate
+from ..core.geometry import Geometry
+from ..sim.sensor_model import Fault, Motion, SensorErrors, simulate
 from . import field as field_conditions
-from .common import ConfigError, check_writable, fail
+from .limits import POWER, detection_limit, isolation_limit, isolation_shares
+from .montecarlo import GEOMETRIES, SEED, build_geometry, seed_sequence
 
 PROG = "campaign"
-SEED = 20240606
 RATE_HZ = 200.0
 T0_NS = 1_700_000_000_000_000_000
 PAPER_NOISE = 6.871368e-08  # rad/s
@@ -120,7 +119,6 @@ GLITCH_MULTIPLES = (10.0, 1000.0)
 #: faults at or above this multiple of their MDF must be detected and isolated
 MUST_DETECT = 1.5
 AFTER = 4.0  # s of run after the fault start
-POWER = 0.9
 DROPOUT_S = 0.05
 LATE_SHARE = 0.02
 SEQUENCE_SPACING = 2.5  # s between the faults of a sequence
@@ -163,19 +161,6 @@ CONDITIONS: dict[str, Condition] = {
 }
 
 
-def random7() -> tuple[list[str], np.ndarray]:
-    """Seven seeded random unit axes (the first draw of SeedSequence([7, 7, 0]))."""
-    rng = np.random.default_rng(np.random.SeedSequence([7, 7, 0]))
-    H = rng.normal(size=(7, 3))
-    H /= np.linalg.norm(H, axis=1, keepdims=True)
-    return [f"gyro_{i + 1}" for i in range(7)], H
-
-
-GEOMETRIES: dict[str, Callable[[], tuple[list[str], np.ndarray]]] = {
-    "dodecahedron6": dodecahedron6, "cone5": cone5, "random7": random7,
-}
-
-
 @dataclass(frozen=True)
 class Kind:
     """A fault type: how its size is given and what the engine must do about it."""
@@ -208,11 +193,6 @@ def applicable(kind: str, condition: str) -> bool:
     return not (kind == "stuck" and condition == "static")
 
 
-def build_geometry(name: str) -> Geometry:
-    ids, H = GEOMETRIES[name]()
-    return Geometry.from_parameters(ids, H.ravel())
-
-
 def engine_config(geometry: Geometry, condition: Condition) -> FdiConfig:
     params: dict[str, Any] = {"sensor_ids": list(geometry.sensor_ids),
                               "sensor_axes": geometry.flat_axes(),
@@ -220,51 +200,6 @@ def engine_config(geometry: Geometry, condition: Condition) -> FdiConfig:
     if condition.errors:
         params.update({k: v for k, v in ERRORS.items() if k != "noise_stddev"})
     return FdiConfig.from_parameters(params)
-
-
-def detection_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
-                    power: float = POWER) -> np.ndarray:
-    """b_min,j = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)) per sensor of H (DESIGN.md),
-    a = false_alarm / 2 (the engine's window and snapshot tests share it)."""
-    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
-    vis = 1.0 - np.diag(projection(H))
-    return z * sigma / np.sqrt(k * vis)
-
-
-def isolation_shares(H: np.ndarray) -> np.ndarray:
-    """s_j = min over i != j of 1 - A^(-i)_jj: the share of a fault on j that reaches the
-    parity space of the hypothesis 'without i' hardest to reject (0: not isolable)."""
-    n = H.shape[0]
-    out = np.zeros(n)
-    for f in range(n):
-        shares = []
-        for i in range(n):
-            if i == f:
-                continue
-            keep = [x for x in range(n) if x != i]
-            if len(keep) <= 3:
-                shares.append(0.0)
-                continue
-            k = keep.index(f)
-            shares.append(max(0.0, 1.0 - float(projection(H[keep])[k, k])))
-        out[f] = min(shares)
-    return out
-
-
-def isolation_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
-                    power: float = POWER) -> np.ndarray:
-    """The same limit for isolation: every test but the faulty sensor's must reject, and the
-    hardest one sees the share s_j of the fault (`isolation_shares`); inf where s_j = 0."""
-    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
-    s = isolation_shares(H)
-    with np.errstate(divide="ignore"):
-        return np.where(s > 0, z * sigma / np.sqrt(k * np.maximum(s, 1e-300)), np.inf)
-
-
-def seed_sequence(*parts: object) -> np.random.SeedSequence:
-    """A SeedSequence from case parameters (stable across runs and machines)."""
-    words = [zlib.crc32(str(p).encode()) for p in parts]
-    return np.random.SeedSequence([SEED, *words])
 
 
 # --------------------------------------------------------------------------------- plan
@@ -878,7 +813,7 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as exc:
             fail(PROG, str(exc))
     args_given = sys.argv[1:] if argv is None else argv
-    command = shlex.join(["python", "-m", f"skewed_imu_fdi.cli.{PROG}", *args_given])
+    command = shlex.join(["python", "-m", f"skewed_imu_fdi.tools.{PROG}", *args_given])
     doc = run_campaign(args.quick, args.jobs, not args.no_progress)
     doc["command"] = command
     print(f"command: {command}")
@@ -890,7 +825,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(format_sequences(doc["sequences"]))
     print()
-    print("Field conditions (cli/field.py), noise 1e-4 rad/s, 200 Hz:")
+    print("Field conditions (tools/field.py), noise 1e-4 rad/s, 200 Hz:")
     print(field_conditions.format_field(doc["field"]))
     print()
     print(format_summary(doc["summary"], doc["seconds"]))

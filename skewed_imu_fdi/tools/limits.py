@@ -1,0 +1,51 @@
+"""The physical limits the harnesses measure the FDI against (DESIGN.md, 'Detection limit'):
+the smallest bias a window of k epochs detects, and isolates, at a false-alarm rate and a
+power."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+from ..core.geometry import projection
+
+POWER = 0.9  # detection probability at the limit
+
+
+def detection_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
+                    power: float = POWER) -> np.ndarray:
+    """b_min,j = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)) per sensor of H (DESIGN.md),
+    a = false_alarm / 2 (the engine's window and snapshot tests share it)."""
+    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
+    vis = 1.0 - np.diag(projection(H))
+    return z * sigma / np.sqrt(k * vis)
+
+
+def isolation_shares(H: np.ndarray) -> np.ndarray:
+    """s_j = min over i != j of 1 - A^(-i)_jj: the share of a fault on j that reaches the
+    parity space of the hypothesis 'without i' hardest to reject (0: not isolable)."""
+    n = H.shape[0]
+    out = np.zeros(n)
+    for f in range(n):
+        shares = []
+        for i in range(n):
+            if i == f:
+                continue
+            keep = [x for x in range(n) if x != i]
+            if len(keep) <= 3:
+                shares.append(0.0)
+                continue
+            k = keep.index(f)
+            shares.append(max(0.0, 1.0 - float(projection(H[keep])[k, k])))
+        out[f] = min(shares)
+    return out
+
+
+def isolation_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
+                    power: float = POWER) -> np.ndarray:
+    """The same limit for isolation: every test but the faulty sensor's must reject, and the
+    hardest one sees the share s_j of the fault (`isolation_shares`); inf where s_j = 0."""
+    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
+    s = isolation_shares(H)
+    with np.errstate(divide="ignore"):
+        return np.where(s > 0, z * sigma / np.sqrt(k * np.maximum(s, 1e-300)), np.inf)
