@@ -101,7 +101,8 @@ def test_stamps_going_back_give_the_same_results_sorted_in_memory_or_spilled(
 
 
 def test_replay_reads_the_bag_as_it_goes(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A bag in stamp order is read once, one epoch ahead of the engine at most."""
+    """A bag in stamp order is read once, READ_AHEAD epochs ahead of the engine at most."""
+    monkeypatch.setattr(replay_cli, "READ_AHEAD", 64)
     reads, steps = [0], [0]
     ahead: list[int] = []
     real_read, real_step = replay_cli.read_rates, FdiEngine.step_array
@@ -121,7 +122,7 @@ def test_replay_reads_the_bag_as_it_goes(monkeypatch: pytest.MonkeyPatch) -> Non
     config = replay_cli.fdi_config_from_file(SINGLE_PARAMS)
     result = replay_cli.replay(SINGLE, config)
     assert reads[0] == steps[0] == result.summary["samples"] == 800
-    assert max(ahead) == 1
+    assert max(ahead) == 64
 
 
 def test_sensor_ids_that_appear_late_are_found_and_ids_that_never_appear_refused(
