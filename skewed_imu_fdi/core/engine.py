@@ -16,7 +16,7 @@ import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from scipy import stats
@@ -143,6 +143,34 @@ class StepResult:
     calibrating: bool
 
 
+class _Compensation(NamedTuple):
+    """What the compensation stage gives the tests and the rate for one epoch."""
+
+    filter: CompensationFilter | None  # None: no filter, or it rests (fewer than 3 sensors)
+    residuals: np.ndarray  # the readings less the estimated biases (n)
+    rate: np.ndarray | None  # the body rate from the active sensors (3)
+    linearisation: Linearisation | None  # a new one at the filter's epochs, else None
+    uncertainty: float  # the compensation error this epoch's test sees (units of σ²)
+
+
+class _Tests(NamedTuple):
+    """The tests of one epoch."""
+
+    decision: Decision
+    window: np.ndarray | None  # the window statistic per hypothesis
+    snapshot: np.ndarray | None  # this epoch's own statistic per hypothesis
+    windowed: bool  # whether the window test counted (not while calibrating)
+
+
+class _PendingUpdate(NamedTuple):
+    """A filter update left for :meth:`FdiEngine.complete`."""
+
+    linearisation: Linearisation
+    suspicious: bool  # the errors are not learnt from this epoch
+    excluded: tuple[int, ...]  # the set as it was tested
+    stamp_ns: int
+
+
 class _Window:
     """Sliding window of the stacked parity values, of the raw readings they came from
     (to recompute them with newer estimates) and of the epochs' body rates (the window-mean
@@ -215,6 +243,25 @@ class _Window:
         self._since_resum = 0
 
 
+@dataclass(slots=True)
+class _Run:
+    """A run of consecutive epochs that alarm the snapshot test."""
+
+    length: int = 0  # epochs in the run so far
+    ended: bool = False  # a quiet epoch has followed it
+    queued: int = 0  # of its epochs, those still held in the gate
+
+
+@dataclass(slots=True)
+class _Held:
+    """An epoch held in the glitch gate: its readings, parity values, rate and run."""
+
+    readings: np.ndarray
+    parity: np.ndarray
+    rate: np.ndarray | None
+    run: int | None  # the run it belongs to, None for a quiet epoch
+
+
 class _GlitchGate:
     """Holds each epoch back `g` epochs before it joins the window: a burst of at most g
     epochs that alarm the snapshot test, and that has ended by then, is a glitch and is left
@@ -223,8 +270,8 @@ class _GlitchGate:
 
     def __init__(self, g: int) -> None:
         self.g = g
-        self.queue: deque[list] = deque()  # [r, z, w, run id or None]
-        self.runs: dict[int, list] = {}  # run id -> [length, ended, epochs still queued]
+        self.queue: deque[_Held] = deque()
+        self.runs: dict[int, _Run] = {}  # run id -> run
         self.current: int | None = None
         self._next = 0
         self.glitches = 0
@@ -232,40 +279,42 @@ class _GlitchGate:
     def push(
         self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None, alarm: bool
     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+        """The epochs that leave the gate for the window, after this one came in."""
         if self.g <= 0:
             return [(r, z, w)]
         run = None
         if alarm:
             if self.current is None:
                 self.current, self._next = self._next, self._next + 1
-                self.runs[self.current] = [0, False, 0]
+                self.runs[self.current] = _Run()
             run = self.current
-            self.runs[run][0] += 1
-            self.runs[run][2] += 1
+            self.runs[run].length += 1
+            self.runs[run].queued += 1
         elif self.current is not None:
-            self.runs[self.current][1] = True
+            self.runs[self.current].ended = True
             self.current = None
-        self.queue.append([r, z, w, run])
+        self.queue.append(_Held(r, z, w, run))
         out = []
         while len(self.queue) > self.g:
-            r0, z0, w0, run0 = self.queue.popleft()
-            if run0 is not None:
-                length, ended, queued = self.runs[run0]
-                self.runs[run0][2] = queued - 1
-                if queued == 1 and ended:
-                    del self.runs[run0]
-                if ended and length <= self.g:
-                    if queued == length:  # count each glitch once, at its first epoch
+            held = self.queue.popleft()
+            if held.run is not None:
+                info = self.runs[held.run]
+                queued = info.queued
+                info.queued = queued - 1
+                if queued == 1 and info.ended:
+                    del self.runs[held.run]
+                if info.ended and info.length <= self.g:
+                    if queued == info.length:  # count each glitch once, at its first epoch
                         self.glitches += 1
                     continue
-            out.append((r0, z0, w0))
+            out.append((held.readings, held.parity, held.rate))
         return out
 
     def reproject(self, bank: HypothesisBank, offset: np.ndarray | None = None) -> None:
         cols = list(bank.active)
-        for entry in self.queue:
-            r = entry[0] if offset is None else entry[0] - offset
-            entry[1] = bank.effective @ r[cols]
+        for held in self.queue:
+            r = held.readings if offset is None else held.readings - offset
+            held.parity = bank.effective @ r[cols]
 
     def clear(self) -> None:
         self.queue.clear()
@@ -343,7 +392,7 @@ class FdiEngine:
         #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF
         self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
-        self._pending: tuple[Linearisation, bool, tuple[int, ...], int] | None = None
+        self._pending: _PendingUpdate | None = None
         self._suspicion: dict[tuple[int, ...], float] = {}
         self._missing_since: dict[int, int] = {}
         self.missing: dict[str, int] = {}
@@ -453,13 +502,32 @@ class FdiEngine:
     def step_array(self, stamp_ns: int, m: np.ndarray, *, defer: bool = False) -> StepResult:
         """Process one epoch; `m` in configuration order, NaN for a missing reading.
 
-        The epoch's rate comes from the estimates before its own filter update (the update
-        refines them for the next epochs). With `defer`, the update is left for
-        :meth:`complete` (or the next call), so that a live caller can publish the rate
-        first; the results are the same either way.
+        The stages: the input gate, the compensation (section 4), the tests and the window
+        (eqs. (8)–(15)) with the redundancy management, and the rate. The epoch's rate comes
+        from the estimates before its own filter update (the update refines them for the next
+        epochs). With `defer`, the update is left for :meth:`complete` (or the next call), so
+        that a live caller can publish the rate first; the results are the same either way.
         """
         self.complete()
         stamp_ns = int(stamp_ns)
+        refused = self._input_gate(stamp_ns, m)
+        if refused is not None:
+            return refused
+        events = self._begin_epoch(stamp_ns)
+        comp = self._compensate(stamp_ns, m)
+        tests = self._test(stamp_ns, m, comp, events)
+        rate, cov = self._rate(stamp_ns, comp, tests)
+        result = StepResult(
+            stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
+            self.detected, self.mode, self.calibrating,
+        )
+        if not defer:
+            self.complete()
+        return result
+
+    def _input_gate(self, stamp_ns: int, m: np.ndarray) -> StepResult | None:
+        """The input gate: the result of an epoch that is refused (a bad shape or stamp, an
+        outlying jump ahead) or has readings missing or non-physical; None to go on."""
         if getattr(m, "shape", None) != self._shape and np.shape(m) != self._shape:
             return self.reject(stamp_ns, f"{np.size(m)} readings for {self.n} sensors",
                                "wrong_length")
@@ -483,6 +551,11 @@ class FdiEngine:
         # one test for both: NaN and ±inf compare False, and so does a non-physical reading
         if not (np.abs(ma) <= self._max_rate).all():
             return self._partial_epoch(stamp_ns, m)
+        return None
+
+    def _begin_epoch(self, stamp_ns: int) -> list[Event]:
+        """Count an accepted epoch with every active sensor reporting; after a long gap the
+        window starts afresh. Returns the epoch's (empty) list of events."""
         self.sample += 1
         if not self._all_reported:
             self._reported[self._active_list] = True
@@ -490,7 +563,6 @@ class FdiEngine:
         gap = self.last_stamp_ns is not None and \
             stamp_ns - self.last_stamp_ns > self._max_gap_ns
         self.last_stamp_ns = stamp_ns
-        events: list[Event] = []
         if self._missing_since:
             self._missing_since.clear()
         if gap:
@@ -498,41 +570,50 @@ class FdiEngine:
             self.gaps += 1
             self._window.clear()
             self._gate.clear()
-        bank = self.bank
-        active = self._active_list
+        return []
+
+    def _compensate(self, stamp_ns: int, m: np.ndarray) -> _Compensation:
+        """The compensation stage (section 4): the residual readings, the body rate and the
+        compensation error this epoch's test sees, with a new linearisation at the filter's
+        epochs."""
         # below three sensors there is no rate to estimate: the filter rests
         flt = self.filter if len(self.active) >= 3 else None
-        lin = None
-        w = None
-        unc = unc_w = 0.0
-        if flt is not None:
-            # biases removed here; the bank's effective matrix removes the axis errors
-            r = m - flt.biases()
-            if self._lin is None or self.relearning or self.sample >= self._next_update:
-                flt.predict(stamp_ns)
-                lin = self._lin = flt.linearise(m, self.active)
-            if self._error_terms_active != self._lin.active:
-                self._refresh_error_terms()  # the first epoch, or the first after an exclusion
-            w = self._lin.A_pinv @ r[active]
-            # the compensation error this epoch's test sees, at this epoch's rate; at the
-            # filter's epochs as exact as a window's widening needs, for
-            # compensation_uncertainty (k times it), which schedules the filter and the
-            # calibration and is reported
-            if lin is not None:
-                unc = self._parity_uncertainty(w, self.config.window, 0)
-                self.compensation_uncertainty = unc * self.config.window
-            else:
-                unc = self._parity_uncertainty(w, 1, 0)
-            if self.calibrating:
-                self._track_peak_rate(w)
-        else:
+        if flt is None:
             r = m if self.filter is None else m - self.filter.biases()
-        ra = r[active]
-        T = T1 = None
+            return _Compensation(None, r, None, None, 0.0)
+        # biases removed here; the bank's effective matrix removes the axis errors
+        r = m - flt.biases()
+        lin = None
+        if self._lin is None or self.relearning or self.sample >= self._next_update:
+            flt.predict(stamp_ns)
+            lin = self._lin = flt.linearise(m, self.active)
+        if self._error_terms_active != self._lin.active:
+            self._refresh_error_terms()  # the first epoch, or the first after an exclusion
+        w = self._lin.A_pinv @ r[self._active_list]
+        # the compensation error this epoch's test sees, at this epoch's rate; at the
+        # filter's epochs as exact as a window's widening needs, for compensation_uncertainty
+        # (k times it), which schedules the filter and the calibration and is reported
+        if lin is not None:
+            unc = self._parity_uncertainty(w, self.config.window, 0)
+            self.compensation_uncertainty = unc * self.config.window
+        else:
+            unc = self._parity_uncertainty(w, 1, 0)
+        if self.calibrating:
+            self._track_peak_rate(w)
+        return _Compensation(flt, r, w, lin, unc)
+
+    def _test(self, stamp_ns: int, m: np.ndarray, comp: _Compensation,
+              events: list[Event]) -> _Tests:
+        """The tests: this epoch's and the window's statistics on every hypothesis, widened
+        by the compensation error, the decision (GLT or MVT) and the redundancy management."""
+        bank = self.bank
         windowed = not self.calibrating
         decision = NO_DECISION
+        T = T1 = None
+        unc, w = comp.uncertainty, comp.rate
+        unc_w = 0.0
         if bank.n_rows:
-            z = bank.project(ra)
+            z = bank.project(comp.residuals[self._active_list])
             sigma = self.sigma
             # the same tests on this epoch alone catch a large fault at its first sample
             T1 = bank.statistics(z, 1, sigma, unc)
@@ -553,65 +634,80 @@ class FdiEngine:
             else:  # nothing has cleared the glitch gate yet
                 zbar, T = np.zeros_like(z), np.zeros_like(T1)
                 windowed = False
-            # While calibrating, the window holds residuals of earlier, worse estimates than
-            # the uncertainty now widening the tests: only this epoch's own test is fair.
-            rejected = bank.thresholds < T if windowed else np.zeros(T.size, dtype=bool)
-            snapshot = self._snapshot or not windowed
-            if snapshot:
-                rejected |= bank.thresholds < T1
-            excluded_now = False
-            if (snapshot and T1[0] > bank.thresholds[0] and self.config.detector == "mvt"
-                    and not (windowed and T[0] > bank.thresholds[0])):
-                # this epoch alone alarms, the window does not: a spike, or one of many
-                excluded_now = self._count_intermittent(
-                    bank.decide_mvt(bank.thresholds < T1), stamp_ns, events)
-            if self.config.detector == "glt":
-                use_window = windowed and (not snapshot or T[0] > bank.thresholds[0])
-                dfi = bank.glt_dfi(zbar, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
-                self.last_dfi = dfi
-                decision = bank.decide_glt(rejected, dfi)
-            else:
-                decision = bank.decide_mvt(rejected)
-            self.last_statistics = T
-            # while compensating, the first window has too little data to judge; after it
-            # the tests are widened by the remaining estimate uncertainty
-            if excluded_now:
-                decision = NO_DECISION
-            elif flt is None or self._calibration_epochs >= self.config.window:
-                self._manage(decision, stamp_ns, events,
-                             window_alarm=windowed and T[0] > bank.thresholds[0])
+            decision = self._decide(stamp_ns, z, zbar, k, T, T1, windowed, comp, events)
         else:
             self.last_statistics = np.zeros(0)
         self.last_decision = decision
         self.window_widening = math.sqrt(1.0 + self._window.count * unc_w)
-        rate = cov = None
+        return _Tests(decision, T, T1, windowed)
+
+    def _decide(self, stamp_ns: int, z: np.ndarray, zbar: np.ndarray, k: int, T: np.ndarray,
+                T1: np.ndarray, windowed: bool, comp: _Compensation,
+                events: list[Event]) -> Decision:
+        """The decision on this epoch's tests (GLT or MVT, eqs. (8)–(15)), then the episode
+        and redundancy management it calls for."""
+        bank = self.bank
+        sigma = self.sigma
+        # While calibrating, the window holds residuals of earlier, worse estimates than
+        # the uncertainty now widening the tests: only this epoch's own test is fair.
+        rejected = bank.thresholds < T if windowed else np.zeros(T.size, dtype=bool)
+        snapshot = self._snapshot or not windowed
+        if snapshot:
+            rejected |= bank.thresholds < T1
+        excluded_now = False
+        if (snapshot and T1[0] > bank.thresholds[0] and self.config.detector == "mvt"
+                and not (windowed and T[0] > bank.thresholds[0])):
+            # this epoch alone alarms, the window does not: a spike, or one of many
+            excluded_now = self._count_intermittent(
+                bank.decide_mvt(bank.thresholds < T1), stamp_ns, events)
+        if self.config.detector == "glt":
+            use_window = windowed and (not snapshot or T[0] > bank.thresholds[0])
+            dfi = bank.glt_dfi(zbar, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
+            self.last_dfi = dfi
+            decision = bank.decide_glt(rejected, dfi)
+        else:
+            decision = bank.decide_mvt(rejected)
+        self.last_statistics = T
+        # while compensating, the first window has too little data to judge; after it
+        # the tests are widened by the remaining estimate uncertainty
+        if excluded_now:
+            return NO_DECISION
+        if comp.filter is None or self._calibration_epochs >= self.config.window:
+            self._manage(decision, stamp_ns, events,
+                         window_alarm=windowed and T[0] > bank.thresholds[0])
+        return decision
+
+    def _rate(self, stamp_ns: int, comp: _Compensation,
+              tests: _Tests) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """The reconfigured rate and its covariance from the healthy sensors (none while a
+        detection withholds it); at the filter's epochs, the update it leaves pending."""
         withhold = self.detected and self.config.withhold_rate_on_detection
-        if flt is not None:
-            # a sensor excluded this epoch: no rate until the filter relinearises
-            relinearise = self._lin.active != self.active
-            if not relinearise and not withhold:
-                rate, cov = self._compensated_rate(w)
-            if lin is not None:
-                suspicious = (
-                    decision.detected
-                    or self.detected
-                    or (windowed and T is not None and T[0] > self._suspicion[self.bank.active])
-                    or (T1 is not None and T1[0] > self._suspicion[self.bank.active])
-                )
-                # the filter sees the set as it was tested (an exclusion applies next epoch)
-                self._pending = (lin, suspicious, tuple(self.excluded), stamp_ns)
-            elif relinearise:
-                self._lin = None
-        elif self.rate_solver.available and not withhold:
-            rate = self.rate_solver.gain @ r[self._active_list]
-            cov = self.rate_solver.covariance
-        result = StepResult(
-            stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
-            self.detected, self.mode, self.calibrating,
-        )
-        if not defer:
-            self.complete()
-        return result
+        flt = comp.filter
+        if flt is None:
+            if self.rate_solver.available and not withhold:
+                return (self.rate_solver.gain @ comp.residuals[self._active_list],
+                        self.rate_solver.covariance)
+            return None, None
+        rate = cov = None
+        # a sensor excluded this epoch: no rate until the filter relinearises
+        relinearise = self._lin.active != self.active
+        if not relinearise and not withhold:
+            rate, cov = self._compensated_rate(comp.rate)
+        if comp.linearisation is not None:
+            T, T1 = tests.window, tests.snapshot
+            suspicion = self._suspicion[self.bank.active]
+            suspicious = (
+                tests.decision.detected
+                or self.detected
+                or (tests.windowed and T is not None and T[0] > suspicion)
+                or (T1 is not None and T1[0] > suspicion)
+            )
+            # the filter sees the set as it was tested (an exclusion applies next epoch)
+            self._pending = _PendingUpdate(comp.linearisation, suspicious,
+                                           tuple(self.excluded), stamp_ns)
+        elif relinearise:
+            self._lin = None
+        return rate, cov
 
     def complete(self) -> None:
         """Run the filter update that a deferred step left (nothing if there is none): the
