@@ -195,3 +195,18 @@ def test_a_cleared_window_forgets_its_rates() -> None:
     win.push(np.zeros(3), np.ones(2), np.array([0.0, 1.0, 0.0]))
     np.testing.assert_array_equal(win.mean_rate(), [0.0, 1.0, 0.0])
     np.testing.assert_array_equal(win.mean(), [1.0, 1.0])
+
+
+def test_fdi_config_has_one_field_per_parameter_with_the_table_default() -> None:
+    """FdiConfig takes its defaults from the parameter tables (one source of truth)."""
+    import dataclasses
+
+    from skewed_imu_fdi.core.config import FDI_PARAMETERS, SHARED_PARAMETERS
+    from skewed_imu_fdi.core.engine import FdiConfig
+
+    table = {s.name: s.default for s in SHARED_PARAMETERS + FDI_PARAMETERS}
+    fields = {f.name: f.default for f in dataclasses.fields(FdiConfig)}
+    assert set(fields) - {"geometry", "warnings"} == set(table) - {"sensor_ids", "sensor_axes"}
+    for name, default in fields.items():
+        if name in table and table[name] is not None:
+            assert default == table[name], name

@@ -22,7 +22,6 @@ import numpy as np
 from scipy import stats
 from scipy.linalg import lapack
 
-from ..topics import RATES_TOPIC
 from .compensation import CompensationFilter, Linearisation
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
 from .decision import NO_DECISION, Decision, HypothesisBank
@@ -46,39 +45,43 @@ RELEARN_UNCERTAINTY = 3.0
 STALE_DESIGN = 0.5
 
 
+#: every default once, from the parameter tables of core/config.py
+_DEFAULTS = {s.name: s.default for s in SHARED_PARAMETERS + FDI_PARAMETERS}
+
+
 @dataclass(frozen=True)
 class FdiConfig:
     """Validated engine settings (CONTRACT.md shared parameters + the FDI's own)."""
 
     geometry: Geometry
     noise_stddev: float
-    misalignment_stddev: float = 0.0
-    scale_factor_stddev: float = 0.0
-    bias_stddev: float = 0.0
-    bias_random_walk: float = 0.0
-    frame_id: str = "imu_array"
-    detector: str = "mvt"
-    parity_design: str = "optimal_robust"
-    window: int = 50
-    false_alarm_probability: float = 1e-8
-    isolation_probability: float = 0.0
-    max_simultaneous_faults: int = 2
-    confirm_epochs: int = 3
-    ambiguity_epochs: int = 0
-    clear_epochs: int = 0
-    withhold_rate_on_detection: bool = True
-    snapshot_test: bool = True
-    rate_process_noise: float = 10.0
-    compensation_period: int = 10
-    suspicion_probability: float = 1e-3
-    glitch_samples: int = 3
-    missing_timeout: float = 0.1
-    max_gap: float = 1.0
-    intermittent_hits: int = 5
-    intermittent_period: float = 1.0
-    compensation: str = "auto"
-    max_rate: float = 1000.0
-    rates_topic: str = RATES_TOPIC
+    misalignment_stddev: float = _DEFAULTS["misalignment_stddev"]
+    scale_factor_stddev: float = _DEFAULTS["scale_factor_stddev"]
+    bias_stddev: float = _DEFAULTS["bias_stddev"]
+    bias_random_walk: float = _DEFAULTS["bias_random_walk"]
+    frame_id: str = _DEFAULTS["frame_id"]
+    detector: str = _DEFAULTS["detector"]
+    parity_design: str = _DEFAULTS["parity_design"]
+    window: int = _DEFAULTS["window"]
+    false_alarm_probability: float = _DEFAULTS["false_alarm_probability"]
+    isolation_probability: float = _DEFAULTS["isolation_probability"]
+    max_simultaneous_faults: int = _DEFAULTS["max_simultaneous_faults"]
+    confirm_epochs: int = _DEFAULTS["confirm_epochs"]
+    ambiguity_epochs: int = _DEFAULTS["ambiguity_epochs"]
+    clear_epochs: int = _DEFAULTS["clear_epochs"]
+    withhold_rate_on_detection: bool = _DEFAULTS["withhold_rate_on_detection"]
+    snapshot_test: bool = _DEFAULTS["snapshot_test"]
+    rate_process_noise: float = _DEFAULTS["rate_process_noise"]
+    compensation_period: int = _DEFAULTS["compensation_period"]
+    suspicion_probability: float = _DEFAULTS["suspicion_probability"]
+    glitch_samples: int = _DEFAULTS["glitch_samples"]
+    missing_timeout: float = _DEFAULTS["missing_timeout"]
+    max_gap: float = _DEFAULTS["max_gap"]
+    intermittent_hits: int = _DEFAULTS["intermittent_hits"]
+    intermittent_period: float = _DEFAULTS["intermittent_period"]
+    compensation: str = _DEFAULTS["compensation"]
+    max_rate: float = _DEFAULTS["max_rate"]
+    rates_topic: str = _DEFAULTS["rates_topic"]
     warnings: tuple[str, ...] = field(default=(), compare=False)
 
     @classmethod
