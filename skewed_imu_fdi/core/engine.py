@@ -12,6 +12,7 @@ rate from the healthy sensors.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from collections.abc import Mapping, Sequence
@@ -144,25 +145,41 @@ class StepResult:
     detected: bool
     mode: str
     calibrating: bool
+    #: the test statistics of an accepted epoch, for the outputs: the window's and this
+    #: epoch's own per hypothesis, GLT's isolation functions, and the hypothesis bank they
+    #: were computed on (None for a rejected epoch)
+    statistics: np.ndarray | None = None
+    snapshot_statistics: np.ndarray | None = None
+    dfi: np.ndarray | None = None
+    bank: HypothesisBank | None = None
 
 
-class _Compensation(NamedTuple):
+class _Compensation:
     """What the compensation stage gives the tests and the rate for one epoch."""
 
-    filter: CompensationFilter | None  # None: no filter, or it rests (fewer than 3 sensors)
-    residuals: np.ndarray  # the readings less the estimated biases (n)
-    rate: np.ndarray | None  # the body rate from the active sensors (3)
-    linearisation: Linearisation | None  # a new one at the filter's epochs, else None
-    uncertainty: float  # the compensation error this epoch's test sees (units of σ²)
+    __slots__ = ("filter", "residuals", "rate", "linearisation", "uncertainty")
+
+    def __init__(self, flt: CompensationFilter | None, residuals: np.ndarray,
+                 rate: np.ndarray | None, linearisation: Linearisation | None,
+                 uncertainty: float) -> None:
+        self.filter = flt  # None: no filter, or it rests (fewer than 3 sensors)
+        self.residuals = residuals  # the readings less the estimated biases (n)
+        self.rate = rate  # the body rate from the active sensors (3)
+        self.linearisation = linearisation  # a new one at the filter's epochs, else None
+        self.uncertainty = uncertainty  # the compensation error this epoch's test sees (σ²)
 
 
-class _Tests(NamedTuple):
+class _Tests:
     """The tests of one epoch."""
 
-    decision: Decision
-    window: np.ndarray | None  # the window statistic per hypothesis
-    snapshot: np.ndarray | None  # this epoch's own statistic per hypothesis
-    windowed: bool  # whether the window test counted (not while calibrating)
+    __slots__ = ("decision", "window", "snapshot", "windowed")
+
+    def __init__(self, decision: Decision, window: np.ndarray | None,
+                 snapshot: np.ndarray | None, windowed: bool) -> None:
+        self.decision = decision
+        self.window = window  # the window statistic per hypothesis
+        self.snapshot = snapshot  # this epoch's own statistic per hypothesis
+        self.windowed = windowed  # whether the window test counted (not while calibrating)
 
 
 class _PendingUpdate(NamedTuple):
@@ -513,20 +530,28 @@ class FdiEngine:
         """
         self.complete()
         stamp_ns = int(stamp_ns)
+        bank = self.bank  # the hypotheses this epoch is tested on
         refused = self._input_gate(stamp_ns, m)
         if refused is not None:
-            return refused
+            return refused if not refused.accepted else self._with_statistics(refused, bank)
         events = self._begin_epoch(stamp_ns)
         comp = self._compensate(stamp_ns, m)
         tests = self._test(stamp_ns, m, comp, events)
         rate, cov = self._rate(stamp_ns, comp, tests)
         result = StepResult(
             stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
-            self.detected, self.mode, self.calibrating,
+            self.detected, self.mode, self.calibrating, self.last_statistics,
+            self.last_snapshot_statistics, self.last_dfi, bank,
         )
         if not defer:
             self.complete()
         return result
+
+    def _with_statistics(self, result: StepResult, bank: HypothesisBank) -> StepResult:
+        """A partial epoch's result with the statistics it was tested with."""
+        return dataclasses.replace(
+            result, statistics=self.last_statistics,
+            snapshot_statistics=self.last_snapshot_statistics, dfi=self.last_dfi, bank=bank)
 
     def _input_gate(self, stamp_ns: int, m: np.ndarray) -> StepResult | None:
         """The input gate: the result of an epoch that is refused (a bad shape or stamp, an

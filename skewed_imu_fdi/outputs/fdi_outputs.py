@@ -106,15 +106,15 @@ class _BankText:
 
 
 def statistics_statuses(
-    engine: FdiEngine, node_name: str, res: StepResult, bank: HypothesisBank | None = None,
-    text: _BankText | None = None,
+    engine: FdiEngine, node_name: str, res: StepResult, text: _BankText | None = None,
 ) -> list[StatusTuple]:
-    """The statuses of ``fdi/statistics`` for one accepted epoch (see
-    :func:`statistics_message` for their meaning)."""
-    bank = engine.bank if bank is None else bank
-    text = _BankText(engine, node_name, bank) if text is None else text
-    T = engine.last_statistics
-    T1 = engine.last_snapshot_statistics
+    """The statuses of ``fdi/statistics`` for one accepted epoch, from its result alone (the
+    engine gives only its fixed configuration; see :func:`statistics_message` for their
+    meaning)."""
+    assert res.bank is not None and res.statistics is not None, "an accepted epoch's result"
+    text = _BankText(engine, node_name, res.bank) if text is None else text
+    T = res.statistics
+    T1 = res.snapshot_statistics
     cfg = engine.config
     events = "; ".join(f"{e.kind} {'+'.join(e.sensors)}".rstrip() for e in res.events)
     statuses: list[StatusTuple] = [(
@@ -139,17 +139,15 @@ def statistics_statuses(
             [("statistic", _g(t)), ("snapshot statistic", _g(t1)),
              ("threshold", text.threshold_text[i]), ("dof", text.dof_text[i])],
         ))
-    dfi = engine.last_dfi
-    if cfg.detector == "glt" and dfi.size == len(text.dfi_keys):
+    dfi = res.dfi
+    if cfg.detector == "glt" and dfi is not None and dfi.size == len(text.dfi_keys):
         statuses.append((OK, f"{node_name}: {DFI_STATUS}",
                          "GLT isolation functions DFI_j (largest: isolated)", cfg.frame_id,
                          [(k, _g(v)) for k, v in zip(text.dfi_keys, dfi.tolist(), strict=True)]))
     return statuses
 
 
-def statistics_message(
-    engine: FdiEngine, node_name: str, res: StepResult, bank: HypothesisBank | None = None
-) -> Any:
+def statistics_message(engine: FdiEngine, node_name: str, res: StepResult) -> Any:
     """``fdi/statistics``: this epoch's test statistics, one status per hypothesis.
 
     Status 0, ``NODE: tests`` (hardware_id = frame): ``sample``, ``detector``, ``window``,
@@ -164,7 +162,7 @@ def statistics_message(
     left, the test cannot reject). With the GLT detector a last status ``NODE: glt dfi`` holds
     DFI_j = k (v_jᵀp̄)²/(σ² v_jᵀv_j) per active sensor id.
     """
-    return diagnostic_array(res.stamp_ns, statistics_statuses(engine, node_name, res, bank))
+    return diagnostic_array(res.stamp_ns, statistics_statuses(engine, node_name, res))
 
 
 _CDR_HEAD = b"\x00\x01\x00\x00"
@@ -239,7 +237,6 @@ class FdiOutputs:
         self.frame_id = engine.config.frame_id
         self.schedule = DiagnosticsSchedule(diagnostics_rate)
         self.statistics_mode = statistics
-        self._bank = engine.bank  # the hypotheses of the next epoch's statistics
         self._bank_text: dict[tuple[int, ...], _BankText] = {}
         self._write_imu = getattr(sink, "write_imu", None)
         self._write_raw = getattr(sink, "write_raw", None) if _FAST_CDR else None
@@ -259,28 +256,28 @@ class FdiOutputs:
         # the rate is out: now the filter update a deferred step left (engine.step_array's
         # `defer`), before anything below reads the engine
         self.engine.complete()
-        bank, self._bank = self._bank, self.engine.bank
         mode = self.statistics_mode
         if mode == "every_epoch" and res.accepted:
-            self.statistics(res, bank)
+            self.statistics(res)
         # a rejected epoch's stamp may be anything (negative, far ahead): the diagnostics
         # that report it carry the stream's time, the last accepted stamp
         stamp = res.stamp_ns if res.accepted else (self.engine.last_stamp_ns or 0)
         if self.schedule.due(stamp, bool(res.events)):
             if mode == "diagnostics" and res.accepted:
-                self.statistics(res, bank)
+                self.statistics(res)
             self.diagnostics(stamp, stale=stale, input_problem=res.reason)
             return True
         return False
 
-    def statistics(self, res: StepResult, bank: HypothesisBank | None = None) -> None:
+    def statistics(self, res: StepResult) -> None:
         """Emit one ``fdi/statistics`` message for an accepted epoch's result: CDR bytes
         through the sink's ``write_raw`` where it has one, else a `rosbags` message."""
-        bank = self.engine.bank if bank is None else bank
+        bank = res.bank
+        assert bank is not None, "an accepted epoch's result"
         text = self._bank_text.get(bank.active)
         if text is None:
             text = self._bank_text[bank.active] = _BankText(self.engine, self.node_name, bank)
-        statuses = statistics_statuses(self.engine, self.node_name, res, bank, text)
+        statuses = statistics_statuses(self.engine, self.node_name, res, text)
         if self._write_raw is not None:
             self._write_raw(STATISTICS_TOPIC, res.stamp_ns,
                             encode_diagnostic_array(res.stamp_ns, statuses))
