@@ -54,7 +54,7 @@ def test_engine_message_problems_are_named_and_counted() -> None:
     assert not engine.step(T0_NS + 10 * DT, {}).accepted
     r = engine.step(T0_NS + 11 * DT, {"gyro_1": 0.0, "gyro_x": 0.0})
     assert not r.accepted and "gyro_x" in r.reason
-    assert engine.rejected["no_reading"] == 1 and engine.rejected["unknown_name"] == 1
+    assert engine.rejected["no_reading"] == 1 and engine.rejected["unknown_names"] == 2  # one name
     # a missing name is a silent sensor: the others give the rate, nothing is excluded
     m, problem, _ = mapper.to_array(IDS[1:], np.zeros(5))
     assert problem == "" and np.isnan(m[0]) and np.all(m[1:] == 0)

@@ -150,7 +150,7 @@ def test_bad_epochs_are_rejected_and_counted_without_touching_the_state() -> Non
     r = engine.step(T0_NS + 20, {"gyro_1": 0.0, "nope": 1.0})
     assert not r.accepted and "nope" in r.reason
     assert engine.rejected == {"duplicate_stamp": 1, "stamp_backwards": 1, "bad_stamp": 1,
-                               "unknown_name": 1}
+                               "unknown_names": 1}
     r = engine.step(T0_NS + 30, {s: 0.0 for s in reversed(cfg.sensor_ids)})
     assert r.accepted and r.rate is not None
     assert engine.summary()["samples"] == 7

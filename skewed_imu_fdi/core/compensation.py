@@ -217,12 +217,6 @@ class CompensationFilter:
     def rate(self) -> np.ndarray:
         return self.x[:3]
 
-    def scale_factors(self) -> np.ndarray:
-        return self._s
-
-    def misalignments(self) -> np.ndarray:
-        return self._mu
-
     def biases(self) -> np.ndarray:
         return self._b
 

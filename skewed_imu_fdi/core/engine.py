@@ -514,7 +514,7 @@ class FdiEngine:
         try:
             m = self.readings_array(readings)
         except KeyError as exc:
-            return self.reject(stamp_ns, f"unknown sensor names: {exc.args[0]}", "unknown_name")
+            return self.reject(stamp_ns, f"unknown names: {exc.args[0]}", "unknown_names")
         except (TypeError, ValueError):
             return self.reject(stamp_ns, "readings are not numbers", "not_a_number")
         return self.step_array(stamp_ns, m)

@@ -31,9 +31,6 @@ from ..io import bags as bagio
 
 EXIT_CONFIG = 2  # bad parameters (the status argparse uses for bad arguments)
 
-# bagio's fast Imu encoder where this version of bagio has it, else rosbags' serializer:
-# the same bytes either way.
-_encode_imu: Callable[..., bytes] | None = getattr(bagio, "encode_imu", None)
 
 
 def cdr(msg: Any) -> bytes:
@@ -44,10 +41,9 @@ def cdr(msg: Any) -> bytes:
 def imu_cdr(
     stamp_ns: int, frame_id: str, rate: np.ndarray, covariance: np.ndarray
 ) -> bytes:
-    """CDR bytes of ``bagio.imu(stamp_ns, frame_id, rate, covariance)``."""
-    if _encode_imu is not None:
-        return _encode_imu(stamp_ns, frame_id, rate, covariance)
-    return cdr(bagio.imu(stamp_ns, frame_id, rate, covariance))
+    """CDR bytes of ``bagio.imu(stamp_ns, frame_id, rate, covariance)`` (bagio's fast
+    encoder: the bytes rosbags' serializer makes)."""
+    return bagio.encode_imu(stamp_ns, frame_id, rate, covariance)
 
 
 def message_class(type_name: str) -> Any:

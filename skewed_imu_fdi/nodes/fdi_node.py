@@ -295,7 +295,7 @@ class FdiNode(Node):
                 log.warning(text, throttle_duration_sec=1.0)
         elif res.reason:  # accepted without some sensors (missing, NaN or inf readings)
             text = f"epoch at {res.stamp_ns * 1e-9:.6f} s: {res.reason}"
-            silent = {f"silent {k}" for k in getattr(self.engine, "missing", {})}
+            silent = {f"silent {k}" for k in self.engine.missing}
             if silent - self._kinds_logged:
                 self._kinds_logged |= silent
                 log.warning(text)
