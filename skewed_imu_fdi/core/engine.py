@@ -372,6 +372,18 @@ class FdiEngine:
         self.last_snapshot_statistics: np.ndarray = np.zeros(0)
         self.last_dfi: np.ndarray = np.zeros(0)
         self.last_decision = NO_DECISION
+        self._init_compensation(config)
+        self._init_input_gate(config)
+        #: σ measured from the parity residual, against noise_stddev
+        self.noise = NoiseMonitor(config.noise_stddev)
+        self._set_active(tuple(range(n)))
+        self._window = _Window(config.window, n, self.bank.n_rows)
+        self._gate = _GlitchGate(config.glitch_samples if config.window > 1 else 0)
+        self._reset_episode()
+        self._states_tuple = tuple(self._states)
+
+    def _init_compensation(self, config: FdiConfig) -> None:
+        """The compensation filter (section 4) and what the tests and rates cache of it."""
         self.filter: CompensationFilter | None = None
         if config.compensation_enabled:
             self.filter = CompensationFilter(
@@ -413,6 +425,11 @@ class FdiEngine:
         self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
         self._pending: _PendingUpdate | None = None
+
+    def _init_input_gate(self, config: FdiConfig) -> None:
+        """What the input gate counts and remembers: silent, non-physical and never-seen
+        gyros, jumps and gaps of the stamps, intermittent alarms."""
+        n = self.n
         self._suspicion: dict[tuple[int, ...], float] = {}
         self._missing_since: dict[int, int] = {}
         self.missing: dict[str, int] = {}
@@ -435,13 +452,6 @@ class FdiEngine:
         self._missing_timeout_ns = int(config.missing_timeout * 1e9)
         self.gaps = 0
         self._intermittent: dict[tuple[int, ...], list[int]] = {}
-        #: σ measured from the parity residual, against noise_stddev
-        self.noise = NoiseMonitor(config.noise_stddev)
-        self._set_active(tuple(range(n)))
-        self._window = _Window(config.window, n, self.bank.n_rows)
-        self._gate = _GlitchGate(config.glitch_samples if config.window > 1 else 0)
-        self._reset_episode()
-        self._states_tuple = tuple(self._states)
 
     # ----------------------------------------------------------------- redundancy management
     def _set_active(self, active: tuple[int, ...]) -> None:

@@ -43,37 +43,52 @@ def diagnostic_statuses(
     input_problem: str = "",
 ) -> list[Status]:
     """Per-sensor statuses and the array summary for the engine's current state."""
-    cfg = engine.config
-    ids = engine.sensor_ids
     stats = engine.sensor_statistics()
-    vis = engine.geometry.fault_visibility
     excl_reason = {s: (sample, reason) for sample, sensors, reason in engine.exclusion_log
                    for s in sensors}
-    out: list[Status] = []
-    for i, sid in enumerate(ids):
-        state = engine.states[i]
-        if i in stale and state != EXCLUDED:
-            level, msg = STALE, "no data"
-        elif state == EXCLUDED:
-            sample, reason = excl_reason.get(sid, (-1, "excluded"))
-            level, msg = ERROR, f"excluded: {reason} at sample {sample}"
-        elif state == SUSPECT:
-            level, msg = WARN, "suspect: a detected fault may be on this sensor"
-        else:
-            level, msg = OK, "healthy"
-        values = [("state", "stale" if level == STALE else state),
-                  ("fault visibility (1 - A_ii)", _fmt(vis[i]))]
-        if engine.missing.get(sid):
-            values.append(("epochs without a finite reading", str(engine.missing[sid])))
-        for key, label in (("leave_out_statistic", "test statistic without this sensor"),
-                           ("leave_out_threshold", "threshold without this sensor"),
-                           ("dfi", "GLT isolation function DFI")):
-            if key in stats[i]:
-                values.append((label, _fmt(stats[i][key])))
-        out.append(Status(level, f"{node_name}: {sid}", msg, sid, tuple(values)))
+    out = [_sensor_status(engine, node_name, i, i in stale, stats[i], excl_reason)
+           for i in range(engine.n)]
+    level, msg = _array_level(engine, input_problem)
+    out.append(Status(level, f"{node_name}: array", msg, engine.config.frame_id,
+                      tuple(_array_values(engine))))
+    return out
 
-    healthy = sum(1 for s in engine.states if s != EXCLUDED)
-    last = engine.events[-1] if engine.events else None
+
+def _sensor_status(engine: FdiEngine, node_name: str, i: int, stale: bool,
+                   stats: dict[str, float],
+                   excl_reason: dict[str, tuple[int, str]]) -> Status:
+    """One gyro's status: its state, its fault visibility and its own test statistics."""
+    sid = engine.sensor_ids[i]
+    state = engine.states[i]
+    if stale and state != EXCLUDED:
+        level, msg = STALE, "no data"
+    elif state == EXCLUDED:
+        sample, reason = excl_reason.get(sid, (-1, "excluded"))
+        level, msg = ERROR, f"excluded: {reason} at sample {sample}"
+    elif state == SUSPECT:
+        level, msg = WARN, "suspect: a detected fault may be on this sensor"
+    else:
+        level, msg = OK, "healthy"
+    values = [("state", "stale" if level == STALE else state),
+              ("fault visibility (1 - A_ii)", _fmt(engine.geometry.fault_visibility[i]))]
+    if engine.missing.get(sid):
+        values.append(("epochs without a finite reading", str(engine.missing[sid])))
+    for key, label in (("leave_out_statistic", "test statistic without this sensor"),
+                       ("leave_out_threshold", "threshold without this sensor"),
+                       ("dfi", "GLT isolation function DFI")):
+        if key in stats:
+            values.append((label, _fmt(stats[key])))
+    return Status(level, f"{node_name}: {sid}", msg, sid, tuple(values))
+
+
+def _healthy(engine: FdiEngine) -> int:
+    return sum(1 for s in engine.states if s != EXCLUDED)
+
+
+def _array_level(engine: FdiEngine, input_problem: str) -> tuple[int, str]:
+    """The array status' level and message: the worst thing there is to say, first."""
+    cfg = engine.config
+    healthy = _healthy(engine)
     withheld = engine.detected and cfg.withhold_rate_on_detection and engine.mode != "no_rate"
     never = engine.never_reported
     if never and engine.sample + 1 >= NEVER_REPORTED_EPOCHS:
@@ -99,9 +114,15 @@ def diagnostic_statuses(
         # whatever else is wrong: at the wrong noise every test is off
         level = max(level, WARN)
         msg = f"{msg}; {engine.noise.text()}"
-    T = engine.last_statistics
+    return level, msg
+
+
+def _array_values(engine: FdiEngine) -> list[tuple[str, str]]:
+    """The array status' key-values: redundancy, compensation, noise, input problems."""
+    cfg = engine.config
+    last = engine.events[-1] if engine.events else None
     values = [
-        ("healthy sensors", str(healthy)),
+        ("healthy sensors", str(_healthy(engine))),
         ("excluded", ", ".join(engine.excluded_ids) or "none"),
         ("redundancy mode", engine.mode),
         ("fault detected", "yes" if engine.detected else "no"),
@@ -126,6 +147,7 @@ def diagnostic_statuses(
     measured = engine.noise.measured
     values += [("noise_stddev (stated)", _fmt(engine.sigma)),
                ("noise measured from parity", "not yet" if measured is None else _fmt(measured))]
+    T = engine.last_statistics
     if T.size:
         values += [("detection statistic", _fmt(T[0])),
                    ("detection threshold", _fmt(engine.bank.thresholds[0]))]
@@ -137,8 +159,7 @@ def diagnostic_statuses(
         values.append((f"non-physical readings from {sid}", str(count)))
     if engine.gaps:
         values.append(("gaps in the stamps (window restarted)", str(engine.gaps)))
-    out.append(Status(level, f"{node_name}: array", msg, cfg.frame_id, tuple(values)))
-    return out
+    return values
 
 
 class DiagnosticsSchedule:
