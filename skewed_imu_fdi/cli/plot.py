@@ -20,9 +20,10 @@ import argparse
 import math
 import sys
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -142,10 +143,19 @@ def _break_gaps(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.insert(t, gaps, np.nan), np.insert(y.astype(float), gaps, np.nan)
 
 
+_OUTSIDE = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
+_TEST_LABELS = {0: "detection test (all sensors)", 1: "leave-one-out tests, eq. (12)",
+                2: "leave-two-out tests, eq. (15)"}
+_AXES = tuple(zip("xyz", ("tab:red", "tab:green", "tab:blue"), strict=True))
+Times = Callable[[Sequence[int] | np.ndarray], np.ndarray]
+
+
 def plot_run(
     run: RunData, out: Path, title: str = "", xlim: tuple[float, float] | None = None
 ) -> Path:
-    """Write the figure (matplotlib, Agg backend) to `out`."""
+    """Write the figure (matplotlib, Agg backend) to `out`: one panel per size of the
+    hypotheses' tests, GLT's DFI, the rate and its error against the truth, where the bag
+    has them; the events and the fault starts marked on every panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -159,7 +169,6 @@ def plot_run(
     def t(ns: Sequence[int] | np.ndarray) -> np.ndarray:
         return (np.asarray(ns, dtype=np.int64) - t0) / 1e9
 
-    faulty_hypothesis = "without " + "+".join(sorted(run.fault_starts)) if run.fault_starts else ""
     by_size: dict[int, list[str]] = defaultdict(list)
     for name in run.hypotheses:
         by_size[hypothesis_size(name)].append(name)
@@ -173,80 +182,107 @@ def plot_run(
     fig, axes = plt.subplots(len(panels), 1, figsize=(11, 2.6 * len(panels)), sharex=True,
                              squeeze=False, layout="constrained")
     axes = axes[:, 0]
-    outside = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0}
-    labels = {0: "detection test (all sensors)", 1: "leave-one-out tests, eq. (12)",
-              2: "leave-two-out tests, eq. (15)"}
     for ax, panel in zip(axes, panels, strict=True):
         if panel.startswith("tests"):
             size = int(panel[5:])
-            names = sorted(by_size[size])
-            thr_t: list[int] = []
-            thr_v: list[float] = []
-            colors = plt.cm.tab20(np.linspace(0.0, 1.0, 20))
-            for c, name in enumerate(names):
-                s = run.hypotheses[name]
-                blind = name == faulty_hypothesis
-                ax.semilogy(t(s.stamps), np.maximum(s.statistic, 1e-3), lw=2.2 if blind else 1,
-                            color="k" if blind else colors[c % 20],
-                            marker="." if len(s.stamps) < 200 else None, ms=3,
-                            label=name + (" (blind to the faults)" if blind else ""))
-                if size == 0:
-                    ax.semilogy(t(s.stamps), np.maximum(s.snapshot, 1e-3), lw=0.6, color="0.6",
-                                label="snapshot (k = 1)")
-                thr_t += s.stamps
-                thr_v += s.threshold
-            order = np.argsort(thr_t, kind="stable")
-            ax.step(t(np.asarray(thr_t)[order]), np.asarray(thr_v)[order], "k--", lw=1,
-                    where="post", label="threshold")
-            ax.set_ylabel("k‖P_S r̄‖²/σ²")
-            ax.set_title(labels.get(size, f"leave-{size}-out tests") + f" ({run.detector})",
-                         fontsize=9)
-            ax.legend(fontsize=6, ncol=max(1, len(names) // 9 + 1), **outside)
+            _tests_panel(ax, run, sorted(by_size[size]), size, t, plt.cm.tab20)
         elif panel == "dfi":
-            for sid in sorted(run.dfi):
-                pts = run.dfi[sid]
-                ax.semilogy(t([p[0] for p in pts]), np.maximum([p[1] for p in pts], 1e-3),
-                            lw=1, label=f"DFI {sid}")
-            ax.set_ylabel("DFI_j")
-            ax.set_title("GLT isolation functions DFI_j = k (v_jᵀp̄)²/(σ² v_jᵀv_j)", fontsize=9)
-            ax.legend(fontsize=6, **outside)
+            _dfi_panel(ax, run, t)
         elif panel == "rate":
-            ts = t([s for s, _ in run.rate])
-            w = np.array([v for _, v in run.rate])
-            for i, (axis, c) in enumerate(zip("xyz", ("tab:red", "tab:green", "tab:blue"),
-                                              strict=True)):
-                ax.plot(ts, w[:, i], ".", ms=1.5, color=c, label=f"fdi/imu ω_{axis}")
-            if run.truth:
-                tt = t([s for s, _ in run.truth])
-                wt = np.array([v for _, v in run.truth])
-                for i in range(3):
-                    ax.plot(tt, wt[:, i], "k-", lw=0.8, label="truth" if i == 0 else None)
-            ax.set_ylabel("rad/s")
-            ax.set_title("reconfigured rate" + (" against the truth (sim/truth)" if run.truth
-                                                else " (no sim/truth in the bag)"), fontsize=9)
-            ax.legend(fontsize=6, markerscale=5, **outside)
-        elif panel == "error":
-            truth = dict(run.truth)
-            keep = [i for i, (s, _) in enumerate(run.rate) if s in truth]
-            ts = t([run.rate[i][0] for i in keep])
-            err = np.array([run.rate[i][1] - truth[run.rate[i][0]] for i in keep]).reshape(-1, 3)
-            sd = np.array([run.rate_stddev[i] for i in keep]).reshape(-1, 3)
-            for i, (axis, c) in enumerate(zip("xyz", ("tab:red", "tab:green", "tab:blue"),
-                                              strict=True)):
-                ax.plot(ts, err[:, i], ".", ms=1.5, color=c, label=f"error ω_{axis}")
-                tg, sg = _break_gaps(ts, 3 * sd[:, i])
-                ax.plot(tg, sg, "-", lw=0.6, color=c, alpha=0.6)
-                ax.plot(tg, -sg, "-", lw=0.6, color=c, alpha=0.6,
-                        label="± 3σ (covariance)" if i == 0 else None)
-            ax.set_ylabel("rad/s")
-            ax.set_title("reconfigured rate minus truth, with its covariance", fontsize=9)
-            ax.legend(fontsize=6, markerscale=5, **outside)
+            _rate_panel(ax, run, t)
+        else:
+            _error_panel(ax, run, t)
         for stamp, _ in run.events:
             ax.axvline((stamp - t0) / 1e9, color="tab:red", lw=0.8, alpha=0.7)
         for stamp in run.fault_starts.values():
             ax.axvline((stamp - t0) / 1e9, color="tab:orange", lw=0.8, ls=":")
         ax.grid(True, which="both", alpha=0.25)
-    top = axes[0]
+    _annotate(axes[0], run, t0)
+    axes[-1].set_xlabel(f"time (s) since {t0 / 1e9:.3f}")
+    if xlim is not None:
+        axes[-1].set_xlim(*xlim)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+    return out
+
+
+def _tests_panel(ax: Any, run: RunData, names: list[str], size: int, t: Times,
+                 colormap: Any) -> None:
+    """The tests of the hypotheses that leave `size` sensors out, with their thresholds;
+    the hypothesis that leaves out the faulty sensors (blind to them) in black."""
+    faulty = "without " + "+".join(sorted(run.fault_starts)) if run.fault_starts else ""
+    thr_t: list[int] = []
+    thr_v: list[float] = []
+    colors = colormap(np.linspace(0.0, 1.0, 20))
+    for c, name in enumerate(names):
+        s = run.hypotheses[name]
+        blind = name == faulty
+        ax.semilogy(t(s.stamps), np.maximum(s.statistic, 1e-3), lw=2.2 if blind else 1,
+                    color="k" if blind else colors[c % 20],
+                    marker="." if len(s.stamps) < 200 else None, ms=3,
+                    label=name + (" (blind to the faults)" if blind else ""))
+        if size == 0:
+            ax.semilogy(t(s.stamps), np.maximum(s.snapshot, 1e-3), lw=0.6, color="0.6",
+                        label="snapshot (k = 1)")
+        thr_t += s.stamps
+        thr_v += s.threshold
+    order = np.argsort(thr_t, kind="stable")
+    ax.step(t(np.asarray(thr_t)[order]), np.asarray(thr_v)[order], "k--", lw=1,
+            where="post", label="threshold")
+    ax.set_ylabel("k‖P_S r̄‖²/σ²")
+    ax.set_title(_TEST_LABELS.get(size, f"leave-{size}-out tests") + f" ({run.detector})",
+                 fontsize=9)
+    ax.legend(fontsize=6, ncol=max(1, len(names) // 9 + 1), **_OUTSIDE)
+
+
+def _dfi_panel(ax: Any, run: RunData, t: Times) -> None:
+    for sid in sorted(run.dfi):
+        pts = run.dfi[sid]
+        ax.semilogy(t([p[0] for p in pts]), np.maximum([p[1] for p in pts], 1e-3),
+                    lw=1, label=f"DFI {sid}")
+    ax.set_ylabel("DFI_j")
+    ax.set_title("GLT isolation functions DFI_j = k (v_jᵀp̄)²/(σ² v_jᵀv_j)", fontsize=9)
+    ax.legend(fontsize=6, **_OUTSIDE)
+
+
+def _rate_panel(ax: Any, run: RunData, t: Times) -> None:
+    ts = t([s for s, _ in run.rate])
+    w = np.array([v for _, v in run.rate])
+    for i, (axis, c) in enumerate(_AXES):
+        ax.plot(ts, w[:, i], ".", ms=1.5, color=c, label=f"fdi/imu ω_{axis}")
+    if run.truth:
+        tt = t([s for s, _ in run.truth])
+        wt = np.array([v for _, v in run.truth])
+        for i in range(3):
+            ax.plot(tt, wt[:, i], "k-", lw=0.8, label="truth" if i == 0 else None)
+    ax.set_ylabel("rad/s")
+    ax.set_title("reconfigured rate" + (" against the truth (sim/truth)" if run.truth
+                                        else " (no sim/truth in the bag)"), fontsize=9)
+    ax.legend(fontsize=6, markerscale=5, **_OUTSIDE)
+
+
+def _error_panel(ax: Any, run: RunData, t: Times) -> None:
+    truth = dict(run.truth)
+    keep = [i for i, (s, _) in enumerate(run.rate) if s in truth]
+    ts = t([run.rate[i][0] for i in keep])
+    err = np.array([run.rate[i][1] - truth[run.rate[i][0]] for i in keep]).reshape(-1, 3)
+    sd = np.array([run.rate_stddev[i] for i in keep]).reshape(-1, 3)
+    for i, (axis, c) in enumerate(_AXES):
+        ax.plot(ts, err[:, i], ".", ms=1.5, color=c, label=f"error ω_{axis}")
+        tg, sg = _break_gaps(ts, 3 * sd[:, i])
+        ax.plot(tg, sg, "-", lw=0.6, color=c, alpha=0.6)
+        ax.plot(tg, -sg, "-", lw=0.6, color=c, alpha=0.6,
+                label="± 3σ (covariance)" if i == 0 else None)
+    ax.set_ylabel("rad/s")
+    ax.set_title("reconfigured rate minus truth, with its covariance", fontsize=9)
+    ax.legend(fontsize=6, markerscale=5, **_OUTSIDE)
+
+
+def _annotate(top: Any, run: RunData, t0: int) -> None:
+    """The events and the fault starts written along the top panel."""
     for stamp, text in run.events:
         top.annotate(text, ((stamp - t0) / 1e9, 1.0), xycoords=("data", "axes fraction"),
                      rotation=90, fontsize=6, va="top", ha="right", color="tab:red")
@@ -258,16 +294,6 @@ def plot_run(
                      ((stamp - t0) / 1e9, 0.0),
                      xycoords=("data", "axes fraction"), rotation=90, fontsize=6, va="bottom",
                      ha="right", color="tab:orange")
-    axes[-1].set_xlabel(f"time (s) since {t0 / 1e9:.3f}")
-    if xlim is not None:
-        axes[-1].set_xlim(*xlim)
-    if title:
-        fig.suptitle(title, fontsize=10)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
-    return out
-
 
 
 def main(argv: list[str] | None = None) -> int:
