@@ -130,3 +130,17 @@ def test_the_checks_above_can_fail() -> None:
     assert "skewed_imu_fdi.io.bags" in GRAPH["skewed_imu_fdi.sim.scenario"][0]  # ... is seen
     assert "skewed_imu_fdi.tools.field" in GRAPH["skewed_imu_fdi.tools.campaign"][0]
     assert "rclpy" in GRAPH["skewed_imu_fdi.nodes.fdi_node"][1]
+
+
+MAX_FUNCTION_LINES = 80
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_function_is_longer_than_80_lines(module: str) -> None:
+    """Long functions hide stages that deserve a name (issue 12)."""
+    tree = ast.parse(MODULES[module].read_text())
+    long = [f"{node.name} ({node.end_lineno - node.lineno + 1} lines, line {node.lineno})"
+            for node in ast.walk(tree)
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef)
+            and node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES]
+    assert not long, f"{module}: {', '.join(long)}"

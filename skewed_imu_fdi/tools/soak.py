@@ -23,6 +23,7 @@ import os
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -77,23 +78,7 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
                                            "-p", "wait_for_sim_topics:=false"], env, log)
             children.append(sim)
             sim.wait_for(r"publishing \d+ epochs from", 120.0, (fdi,))
-            t0 = time.monotonic()
-            cpu0 = cpu_seconds(fdi.proc.pid)
-            ticks0 = machine_ticks()
-            next_sample = warmup
-            while sim.find(r"published \d+ of") is None:
-                if sim.proc.poll() is not None or fdi.proc.poll() is not None:
-                    break
-                now = time.monotonic() - t0
-                if now >= next_sample:
-                    samples.append((now, rss_kib(fdi.proc.pid)))
-                    next_sample += sample_every
-                time.sleep(0.2)
-            t1 = time.monotonic()
-            cpu1 = cpu_seconds(fdi.proc.pid)
-            ticks1 = machine_ticks()
-            rss_end = rss_kib(fdi.proc.pid)
-            samples.append((t1 - t0, rss_end))
+            pub = _watch_publishing(sim, fdi, warmup, sample_every, samples)
             m = sim.find(r"published (\d+) of (\d+) epochs in ([\d.]+) s \(at worst ([\d.]+) ms")
             if m is None:
                 raise LiveError("simulator_node stopped before it finished publishing")
@@ -107,6 +92,50 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
                 if c.proc.poll() is None:
                     c.stop()
             watcher.close()
+    return _report(minutes, rate, warmup, samples, rss_idle, published, summary, watcher,
+                   float(m.group(4)), pub)
+
+
+@dataclass
+class _Publishing:
+    """What was measured while simulator_node published."""
+
+    t0: float
+    t1: float
+    cpu0: float
+    cpu1: float
+    ticks0: Any
+    ticks1: Any
+    rss_end: int
+
+
+def _watch_publishing(sim: Child, fdi: Child, warmup: float, sample_every: float,
+                      samples: list[tuple[float, int]]) -> _Publishing:
+    """Sample fdi_node's resident memory until simulator_node says it has published all."""
+    t0 = time.monotonic()
+    cpu0 = cpu_seconds(fdi.proc.pid)
+    ticks0 = machine_ticks()
+    next_sample = warmup
+    while sim.find(r"published \d+ of") is None:
+        if sim.proc.poll() is not None or fdi.proc.poll() is not None:
+            break
+        now = time.monotonic() - t0
+        if now >= next_sample:
+            samples.append((now, rss_kib(fdi.proc.pid)))
+            next_sample += sample_every
+        time.sleep(0.2)
+    t1 = time.monotonic()
+    pub = _Publishing(t0, t1, cpu0, cpu_seconds(fdi.proc.pid), ticks0, machine_ticks(),
+                      rss_kib(fdi.proc.pid))
+    samples.append((t1 - t0, pub.rss_end))
+    return pub
+
+
+def _report(minutes: float, rate: float, warmup: float, samples: list[tuple[float, int]],
+            rss_idle: int, published: int, summary: dict[str, Any], watcher: Watcher,
+            lateness_ms: float, pub: _Publishing) -> dict[str, Any]:
+    """The soak's figures: memory growth after the warm-up, losses, latency, CPU."""
+    rss_end = pub.rss_end
     after = [kib for t, kib in samples if t >= warmup]
     start = after[0] if after else samples[0][1]
     growth_mb = (rss_end - start) / 1024.0
@@ -134,11 +163,11 @@ def run(minutes: float, rate: float, warmup: float, sample_every: float,
         "latency_stamp_to_take": summary["latency"]["stamp_to_take"],
         "latency_take_to_publish": summary["latency"]["take_to_publish"],
         "latency_stamp_to_fdi_imu": percentiles(watcher.latencies()),
-        "simulator_worst_lateness_ms": float(m.group(4)),
-        "publishing_s": t1 - t0,
-        "fdi_node_cpu_share": (cpu1 - cpu0) / (t1 - t0),
+        "simulator_worst_lateness_ms": lateness_ms,
+        "publishing_s": pub.t1 - pub.t0,
+        "fdi_node_cpu_share": (pub.cpu1 - pub.cpu0) / (pub.t1 - pub.t0),
         "cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
-        "steal_share": steal_share(ticks0, ticks1),
+        "steal_share": steal_share(pub.ticks0, pub.ticks1),
     }
 
 
