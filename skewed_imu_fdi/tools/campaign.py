@@ -467,28 +467,7 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
     cfg = engine_config(geom, cond)
     parity_steps = n - 4  # isolated by parity: n -> 4
     kinds = ["bias"] * parity_steps + ["nan", "missing"]
-    cyclic = [(task.first + i) % n for i in range(n)]
-    active = list(range(n))
-    order: list[int] = []
-    sizes: list[float] = []
-    passed_over: list[str] = []
-    for _ in range(parity_steps):
-        H = geom.H[active]
-        shares = isolation_shares(H)
-        iso = isolation_limit(H, cond.noise, cfg.window, cfg.false_alarm_probability)
-        # the next sensor (cyclically) that the remaining set can isolate at all
-        pick = None
-        for i in cyclic:
-            if i in active and shares[active.index(i)] >= MIN_SHARE:
-                pick = i
-                break
-            if i in active and geom.sensor_ids[i] not in passed_over:
-                passed_over.append(geom.sensor_ids[i])
-        assert pick is not None
-        order.append(pick)
-        sizes.append(float(SEQUENCE_MULTIPLE * iso[active.index(pick)]))
-        active.remove(pick)
-    order += [i for i in cyclic if i in active][:2]
+    order, sizes, passed_over = _sequence_order(geom, cond, cfg, task.first, parity_steps)
     starts = [cond.fault_start + SEQUENCE_SPACING * i for i in range(len(kinds))]
     duration = starts[-1] + SEQUENCE_SPACING
     real = realise(task.geometry, task.condition, f"sequence-{task.first}", duration,
@@ -512,15 +491,80 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
                            {ids[i]: float(readings[k, i]) for i in range(n) if i != i_missing}))
         else:
             stream.append((k, int(real.stamps[k]), readings[k]))
-    engine = copy.deepcopy(real.engine)
-    pairs = _run(engine, stream)
+    pairs = _run(copy.deepcopy(real.engine), stream)
     start_ns = [T0_NS + int(round(s * 1e9)) for s in starts]
     iso = [(r.stamp_ns, e.sensors) for _, r in pairs for e in r.events if e.kind == ISOLATED]
-    pre_iso = [e.sensors for e in real.prefix_events if e.kind == ISOLATED]
-    steps = []
-    expected_sensors = [ids[i] for i in order]
     iso_by_sensor = {s: ns for ns, ss in iso for s in ss}
-    timeout = cfg.missing_timeout
+    steps = _sequence_steps(n, ids, order, kinds, starts, start_ns, iso_by_sensor, pairs,
+                            cfg.missing_timeout)
+    expected_sensors = [ids[i] for i in order]
+    pre_iso = [e.sensors for e in real.prefix_events if e.kind == ISOLATED]
+    wrong = len([s for ss in pre_iso for s in ss]) + len(
+        [s for _, ss in iso for s in ss if s not in expected_sensors])
+    modes: list[str] = []
+    for _, r in pairs:
+        if not modes or modes[-1] != r.mode:
+            modes.append(r.mode)
+    expected_modes = list(dict.fromkeys(_mode_for(m) for m in range(n, 1, -1)))
+    # three gyros, all reporting: from the NaN sensor's exclusion to the last fault
+    three_from = iso_by_sensor.get(ids[i_nan])
+    three = [(j, r) for j, r in pairs if three_from is not None
+             and three_from < r.stamp_ns < start_ns[-1]]
+    nees = _nees(three, sim.truth)
+    three_with_rate = sum(r.rate is not None for _, r in three)
+    # fewer than three healthy or reporting: never a rate
+    rate_below = sum(r.rate is not None for _, r in pairs if r.stamp_ns >= start_ns[-1])
+    passed = (all(s["ok"] for s in steps) and wrong == 0 and modes == expected_modes
+              and bool(three) and three_with_rate == len(three) and rate_below == 0
+              and not real.prefix_events)
+    return {"geometry": task.geometry, "condition": task.condition,
+            "order": expected_sensors, "kinds": kinds, "passed_over": passed_over,
+            "steps": steps, "modes": modes,
+            "expected_modes": expected_modes, "wrong_isolations": wrong,
+            "false_alarms": len(real.prefix_events),
+            "three_gyro_epochs": len(three), "three_gyro_epochs_with_rate": three_with_rate,
+            "three_gyro_nees_mean": float(np.mean(nees)) if nees else None,
+            "three_gyro_nees_max": float(np.max(nees)) if nees else None,
+            "rate_epochs_below_three": rate_below, "passed": bool(passed)}
+
+
+def _sequence_order(geom: Geometry, cond: Condition, cfg: FdiConfig, first: int,
+                    parity_steps: int) -> tuple[list[int], list[float], list[str]]:
+    """Which sensors fail, in order, and the bias sizes of the parity steps: from `first`
+    on, cyclically, the next sensor the remaining set can isolate at all (the ones it cannot
+    are passed over), at SEQUENCE_MULTIPLE times its isolation limit; then two more."""
+    n = geom.n
+    cyclic = [(first + i) % n for i in range(n)]
+    active = list(range(n))
+    order: list[int] = []
+    sizes: list[float] = []
+    passed_over: list[str] = []
+    for _ in range(parity_steps):
+        H = geom.H[active]
+        shares = isolation_shares(H)
+        iso = isolation_limit(H, cond.noise, cfg.window, cfg.false_alarm_probability)
+        pick = None
+        for i in cyclic:
+            if i in active and shares[active.index(i)] >= MIN_SHARE:
+                pick = i
+                break
+            if i in active and geom.sensor_ids[i] not in passed_over:
+                passed_over.append(geom.sensor_ids[i])
+        assert pick is not None
+        order.append(pick)
+        sizes.append(float(SEQUENCE_MULTIPLE * iso[active.index(pick)]))
+        active.remove(pick)
+    order += [i for i in cyclic if i in active][:2]
+    return order, sizes, passed_over
+
+
+def _sequence_steps(n: int, ids: Sequence[str], order: list[int], kinds: list[str],
+                    starts: list[float], start_ns: list[int], iso_by_sensor: dict[str, int],
+                    pairs: Sequence[tuple[int, StepResult]],
+                    timeout: float) -> list[dict[str, Any]]:
+    """Each step of a sequence judged: isolated within its bound (a parity fault within
+    PARITY_BOUND, a silent gyro at missing_timeout), and the redundancy mode after it."""
+    steps = []
     for step, (i, kind) in enumerate(zip(order, kinds, strict=True)):
         sid = ids[i]
         at = iso_by_sensor.get(sid)
@@ -537,35 +581,7 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
         steps.append({"sensor": sid, "kind": kind, "start": starts[step], "delay": delay,
                       "bound": list(bound), "mode_after": mode_after,
                       "expected_mode": expected_mode, "ok": bool(ok)})
-    wrong = len([s for ss in pre_iso for s in ss]) + len(
-        [s for _, ss in iso for s in ss if s not in expected_sensors])
-    modes: list[str] = []
-    for _, r in pairs:
-        if not modes or modes[-1] != r.mode:
-            modes.append(r.mode)
-    expected_modes = list(dict.fromkeys(_mode_for(m) for m in range(n, 1, -1)))
-    # three gyros, all reporting: from the NaN sensor's exclusion to the last fault
-    three_from = iso_by_sensor.get(ids[i_nan])
-    three = [(j, r) for j, r in pairs if three_from is not None
-             and three_from < r.stamp_ns < start_ns[-1]]
-    nees = _nees(three, sim.truth)
-    three_with_rate = sum(r.rate is not None for _, r in three)
-    # fewer than three healthy or reporting: never a rate
-    below = [(j, r) for j, r in pairs if r.stamp_ns >= start_ns[-1]]
-    rate_below = sum(r.rate is not None for _, r in below)
-    nees_mean = float(np.mean(nees)) if nees else None
-    passed = (all(s["ok"] for s in steps) and wrong == 0 and modes == expected_modes
-              and bool(three) and three_with_rate == len(three) and rate_below == 0
-              and not real.prefix_events)
-    return {"geometry": task.geometry, "condition": task.condition,
-            "order": expected_sensors, "kinds": kinds, "passed_over": passed_over,
-            "steps": steps, "modes": modes,
-            "expected_modes": expected_modes, "wrong_isolations": wrong,
-            "false_alarms": len(real.prefix_events),
-            "three_gyro_epochs": len(three), "three_gyro_epochs_with_rate": three_with_rate,
-            "three_gyro_nees_mean": nees_mean,
-            "three_gyro_nees_max": float(np.max(nees)) if nees else None,
-            "rate_epochs_below_three": rate_below, "passed": bool(passed)}
+    return steps
 
 
 def _mode_for(healthy: int) -> str:
