@@ -20,6 +20,7 @@ from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.inputs import NameMapper
 from skewed_imu_fdi.io import bags as bagio
+from skewed_imu_fdi.io import messages
 from skewed_imu_fdi.io.bags import BagError, BagTruncated, BagWriter, joint_state
 from skewed_imu_fdi.sim.sensor_model import Fault
 
@@ -606,8 +607,8 @@ def _rates_bag(path: Path, stamps: list[tuple[int, int]], readings: np.ndarray) 
     with BagWriter(path, overwrite=True) as bag:
         bag.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
         for j, (sec, nsec) in enumerate(stamps):
-            msg = bagio._JointState(
-                header=bagio._Header(stamp=bagio._Time(sec=sec, nanosec=nsec),
+            msg = messages._JointState(
+                header=messages._Header(stamp=messages._Time(sec=sec, nanosec=nsec),
                                      frame_id="imu_array"),
                 name=IDS, position=np.zeros(0), velocity=np.asarray(readings[j], float),
                 effort=np.zeros(0))
@@ -663,8 +664,8 @@ def test_replay_refuses_data_that_cannot_be_the_array(tmp_path: Path,
     with BagWriter(bag, overwrite=True) as w:
         w.add_topic("imu_array/rates", bagio.JOINT_STATE_TYPE)
         for j, st in enumerate(stamps):
-            msg = bagio._JointState(
-                header=bagio._Header(stamp=bagio._Time(*divmod(int(st), 10**9)),
+            msg = messages._JointState(
+                header=messages._Header(stamp=messages._Time(*divmod(int(st), 10**9)),
                                      frame_id="imu_array"),
                 name=names, position=np.zeros(0), velocity=np.asarray(values[j], float),
                 effort=np.zeros(0))

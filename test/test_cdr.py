@@ -16,6 +16,7 @@ from skewed_imu_fdi.cli import replay as replay_cli
 from skewed_imu_fdi.cli.simulate import write_scenario_bag
 from skewed_imu_fdi.core.engine import FdiConfig
 from skewed_imu_fdi.io import bags as bagio
+from skewed_imu_fdi.io import reader
 from skewed_imu_fdi.io.bags import BagError, BagWriter, JointStateDecoder, decode_joint_state
 from skewed_imu_fdi.tools.bench import scenario, shared_parameters
 
@@ -227,7 +228,7 @@ def test_every_message_of_a_bagwriter_bag(tmp_path: Path) -> None:
     a = [(t, d) for topic, _, t, d in msgs if topic == "/a"]
     b = [(t, d) for topic, _, t, d in msgs if topic == "/b"]
     assert len(a) == 300 and a == b
-    with bagio._Bag(bag) as opened:
+    with reader._Bag(bag) as opened:
         assert all(opened.is_jazzy_cdr(c) for c in opened.connections)
 
 
@@ -266,7 +267,7 @@ def test_other_definitions_of_joint_state_go_to_rosbags(tmp_path: Path) -> None:
     _custom_joint_state_bag(tmp_path / "jazzy", jazzy, [
         {"name": ["a", "b", "c"], "position": empty, "velocity": v, "effort": empty} for v in vel])
     for name, fast in (("swapped", False), ("jazzy", True)):
-        with bagio._Bag(tmp_path / name) as opened:
+        with reader._Bag(tmp_path / name) as opened:
             conn = opened.select("imu_array/rates")[0]
             assert opened.is_jazzy_cdr(conn) is fast
     got = list(bagio.read_rates(tmp_path / "jazzy"))
@@ -287,7 +288,7 @@ def test_big_endian_rates_in_a_bag_are_read_by_rosbags(tmp_path: Path) -> None:
 
 
 def test_ros1_bags_never_take_the_fast_path(real_bags: Path) -> None:
-    with bagio._Bag(real_bags / "ros1_imu" / "sparkfun_razor.bag") as opened:
+    with reader._Bag(real_bags / "ros1_imu" / "sparkfun_razor.bag") as opened:
         assert opened.ros1 and opened.connections
         assert not any(opened.is_jazzy_cdr(c) for c in opened.connections)
 

@@ -38,15 +38,10 @@ from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefiniti
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 
-from .bags import (
-    TYPESTORE,
-    BagError,
-    BagWriter,
-    _is_truncated_mcap,
-    _McapScan,
-    _one_line,
-    _store_from_text,
-)
+from ._base import TYPESTORE, BagError, _one_line
+from .reader import _store_from_text
+from .truncated import _is_truncated_mcap, _McapScan
+from .writer import BagWriter
 
 __all__ = ["FLUSH_PERIOD", "DurableBagWriter", "Recovery", "recover_bag"]
 

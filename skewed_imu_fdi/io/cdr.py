@@ -1,0 +1,159 @@
+"""Specialised little-endian CDR codecs of the two hot message types: sensor_msgs/JointState
+(decode) and sensor_msgs/Imu (encode), byte for byte what rosbags makes."""
+
+from __future__ import annotations
+
+import struct
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from ._base import IMU_TYPE, BagError, _one_line
+
+# ---------------------------------------------------------------------------------------------
+# Specialised CDR codecs of sensor_msgs/JointState (decode) and sensor_msgs/Imu (encode)
+# ---------------------------------------------------------------------------------------------
+#
+# CDR (XCDR1, what rosbags and rmw write): a 4-byte encapsulation header (00 01 = little
+# endian, 00 00 = big endian, two option bytes), then the fields, each aligned to its own size
+# relative to the byte after the header. Strings are a uint32 length that counts a trailing
+# NUL, the UTF-8 bytes and the NUL. Sequences are a uint32 count, then (float64 only if the
+# count is non-zero, as rosbags and Fast CDR do) padding to 8, then the elements.
+
+_CDR_LE = b"\x00\x01"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")  # header.stamp.sec, .nanosec
+_IMU_HEAD = struct.Struct("<BBxxiII")  # encapsulation, stamp, len(frame_id) + 1
+_IMU_BODY = struct.Struct("<37d")  # orientation .. linear_acceleration_covariance
+_IMU_BEFORE_RATE = (0.0, 0.0, 0.0, 0.0, -1.0) + (0.0,) * 8  # orientation (0,0,0,0), REP 145
+_IMU_AFTER_COV = (0.0, 0.0, 0.0, -1.0) + (0.0,) * 8  # linear_acceleration, REP 145
+_FAST_CODECS = sys.byteorder == "little"  # rosbags serializes in native order
+
+
+def _joint_state_head(b: bytes) -> tuple[str, tuple[str, ...], int] | None:
+    """frame_id, names and the offset after ``name[]``, or None (see decode_joint_state)."""
+    n = len(b)
+    if n < 16:
+        return None
+    unpack_u32 = _U32.unpack_from
+    (size,) = unpack_u32(b, 12)
+    end = 16 + size
+    if size < 1 or end > n or b[end - 1]:
+        return None
+    try:
+        frame_id = b[16 : end - 1].decode()
+        i = (end + 3) & -4  # offsets from the buffer start: 4-alignment is the same
+        if i + 4 > n:
+            return None
+        (count,) = unpack_u32(b, i)
+        i += 4
+        names = []
+        for _ in range(count):
+            i = (i + 3) & -4
+            if i + 4 > n:
+                return None
+            (size,) = unpack_u32(b, i)
+            end = i + 4 + size
+            if size < 1 or end > n or b[end - 1]:
+                return None
+            names.append(b[i + 4 : end - 1].decode())
+            i = end
+    except UnicodeDecodeError:
+        return None
+    return frame_id, tuple(names), i
+
+
+class JointStateDecoder:
+    """Decode little-endian CDR sensor_msgs/JointState of the Jazzy definition, fast.
+
+    Calling it returns (stamp ns, frame_id, names, velocities), or None for anything else
+    (another encapsulation, a truncated or malformed message, invalid UTF-8): the caller then
+    asks rosbags, which decodes it or says what is wrong. Whatever this accepts, rosbags'
+    ``deserialize_cdr`` accepts with the same values.
+
+    Consecutive messages of one topic usually repeat frame_id and names byte for byte; the
+    decoder keeps the bytes from frame_id's length to the end of ``name[]`` of the last
+    message and parses that part again only when it changes.
+    """
+
+    __slots__ = ("_frame_id", "_names", "_prefix", "_end")
+
+    def __init__(self) -> None:
+        self._prefix = b""
+        self._frame_id = ""
+        self._names: tuple[str, ...] = ()
+        self._end = 0
+
+    def __call__(self, raw: bytes | memoryview) -> tuple[int, str, list[str], np.ndarray] | None:
+        b = raw if isinstance(raw, bytes) else bytes(raw)
+        if b[:2] != _CDR_LE:
+            return None
+        if self._prefix and b.startswith(self._prefix, 12):
+            frame_id, names, i = self._frame_id, self._names, self._end
+        else:
+            head = _joint_state_head(b)
+            if head is None:
+                return None
+            frame_id, names, i = head
+            self._prefix, self._frame_id, self._names, self._end = b[12:i], frame_id, names, i
+        n = len(b)
+        unpack_u32 = _U32.unpack_from
+        velocity_at = velocity_count = 0
+        for field in range(3):  # position, velocity, effort
+            i = (i + 3) & -4
+            if i + 4 > n:
+                return None
+            (count,) = unpack_u32(b, i)
+            i += 4
+            if count:
+                i = ((i + 3) & -8) + 4  # 8-alignment after the header: i - 4 a multiple of 8
+                if i + 8 * count > n:
+                    return None
+                if field == 1:
+                    velocity_at, velocity_count = i, count
+                i += 8 * count
+        if i + 3 < n:  # rosbags' own check: at most 3 bytes of padding may follow
+            return None
+        sec, nanosec = _STAMP.unpack_from(b, 4)
+        velocities = np.frombuffer(b, "<f8", velocity_count, velocity_at).astype(np.float64)
+        return sec * 1_000_000_000 + nanosec, frame_id, list(names), velocities
+
+
+def decode_joint_state(
+    raw: bytes | memoryview,
+) -> tuple[int, str, list[str], np.ndarray] | None:
+    """One message through a fresh :class:`JointStateDecoder` (no state kept)."""
+    return JointStateDecoder()(raw)
+
+
+def encode_imu(
+    stamp_ns: int,
+    frame_id: str,
+    angular_velocity: Sequence[float] | np.ndarray,
+    covariance: Sequence[float] | np.ndarray,
+) -> bytes:
+    """Little-endian CDR of :func:`imu`'s message: the bytes rosbags' ``serialize_cdr`` makes.
+
+    The layout is fixed apart from the frame_id: header, padding to 8, then 37 float64
+    (orientation 4, its covariance 9, angular_velocity 3 and covariance 9, linear_acceleration
+    3 and covariance 9).
+    """
+    w = np.asarray(angular_velocity, dtype=np.float64).reshape(-1)
+    cov = np.asarray(covariance, dtype=np.float64).reshape(-1)
+    if w.size != 3:
+        raise BagError(f"angular_velocity needs 3 values, got {w.size}")
+    if cov.size != 9:
+        raise BagError(f"angular_velocity_covariance needs 9 values (3x3), got {cov.size}")
+    stamp_ns = int(stamp_ns)
+    if stamp_ns < 0:
+        raise BagError(f"negative stamp {stamp_ns} ns")
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    try:
+        text = str(frame_id).encode()
+        head = _IMU_HEAD.pack(0, 1, sec, nanosec, len(text) + 1)
+    except (UnicodeError, struct.error) as err:
+        raise BagError(f"cannot serialize {IMU_TYPE}: {_one_line(err)}") from err
+    pad = b"\x00" * (((len(text) + 13 + 7) & -8) - len(text) - 12)  # NUL, then to 8
+    body = _IMU_BODY.pack(*_IMU_BEFORE_RATE, *w.tolist(), *cov.tolist(), *_IMU_AFTER_COV)
+    return b"".join((head, text, pad, body))

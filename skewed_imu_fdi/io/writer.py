@@ -1,0 +1,193 @@
+"""BagWriter: a rosbag2 bag (metadata version 9, MCAP) that appears only once complete."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from rosbags.interfaces import (
+    Connection,
+)
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
+from rosbags.typesys.store import Typestore
+
+from ._base import DEFAULT_QOS, IMU_TYPE, TYPESTORE, BagError, _norm_topic, _one_line
+from .cdr import _FAST_CODECS, encode_imu
+from .messages import imu
+
+
+class BagWriter:
+    """Write a rosbag2 bag (metadata version 9, MCAP storage) that appears only when complete.
+
+    Use as a context manager::
+
+        with BagWriter(Path('out/run1')) as bag:
+            bag.add_topic('imu_array/rates', 'sensor_msgs/msg/JointState')
+            bag.write('imu_array/rates', stamp_ns, joint_state(stamp_ns, 'imu_array', ids, m))
+
+    Topic names are stored absolute (``/imu_array/rates``), as ``ros2 bag record`` does.
+    """
+
+    typestore: Typestore = TYPESTORE
+
+    def __init__(self, path: Path | str, overwrite: bool = False) -> None:
+        self.path = Path(path).absolute()
+        self.overwrite = overwrite
+        if self.path.name in ("", ".", ".."):
+            raise BagError(f"not a usable bag path: {path}")
+        self._check_target()
+        self._partial: Path | None = None
+        self._writer: Writer | None = None
+        self._connections: dict[str, Connection] = {}
+
+    def _check_target(self) -> None:
+        if (self.path.exists() or self.path.is_symlink()) and not self.overwrite:
+            raise BagError(f"{self.path} exists already; refusing to overwrite it")
+
+    def __enter__(self) -> BagWriter:
+        if self._writer is not None:
+            raise BagError(f"bag {self.path} is already open")
+        self._check_target()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = Path(
+                tempfile.mkdtemp(prefix=f".{self.path.name}.partial-", dir=self.path.parent)
+            )
+            writer = Writer(
+                self._partial / self.path.name, version=9, storage_plugin=StoragePlugin.MCAP
+            )
+            writer.open()
+        except Exception as err:
+            self._discard()
+            raise BagError(f"cannot create bag {self.path}: {_one_line(err)}") from err
+        self._writer = writer
+        self._connections = {}
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> bool:
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return False
+        if exc_type is not None:
+            try:
+                writer.abort()
+            finally:
+                self._discard()
+            return False
+        try:
+            writer.close()
+            self._commit()
+        except BagError:
+            self._discard()
+            raise
+        except Exception as err:
+            self._discard()
+            raise BagError(f"cannot finish bag {self.path}: {_one_line(err)}") from err
+        return False
+
+    def _commit(self) -> None:
+        assert self._partial is not None
+        built = self._partial / self.path.name
+        old: Path | None = None
+        if self.path.exists() or self.path.is_symlink():
+            if not self.overwrite:
+                raise BagError(f"{self.path} appeared while writing; refusing to overwrite it")
+            old = self._partial / ".replaced"
+            os.rename(self.path, old)
+        try:
+            os.rename(built, self.path)
+        except OSError:
+            if old is not None:
+                os.rename(old, self.path)
+            raise
+        self._discard()
+
+    def _discard(self) -> None:
+        partial, self._partial = self._partial, None
+        if partial is not None:
+            shutil.rmtree(partial, ignore_errors=True)
+
+    def _open_writer(self) -> Writer:
+        if self._writer is None:
+            raise BagError(f"bag {self.path} is not open (use BagWriter as a context manager)")
+        return self._writer
+
+    def add_topic(self, name: str, msgtype: str, qos: str | None = None) -> None:
+        """Add a topic of a Jazzy message type.
+
+        ``qos`` is the offered QoS profile list as rosbag2 stores it in ``metadata.yaml``: a YAML
+        list of profiles with numeric (version 8) or named (version 9) enums. By default:
+        reliable, volatile, what ``ros2 bag record`` stores for a default publisher.
+        """
+        writer = self._open_writer()
+        topic = _norm_topic(name)
+        if topic in self._connections:
+            raise BagError(f"topic {topic} added twice")
+        if msgtype not in TYPESTORE.types:
+            raise BagError(f"unknown message type {msgtype!r} (not in the ROS 2 Jazzy type store)")
+        try:
+            profiles = parse_qos(qos) if qos else [DEFAULT_QOS]
+        except Exception as err:
+            raise BagError(f"bad QoS profile for {topic}: {_one_line(err)}") from err
+        self._connections[topic] = writer.add_connection(
+            topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=profiles
+        )
+
+    def _connection(self, topic: str) -> Connection:
+        self._open_writer()
+        try:
+            return self._connections[_norm_topic(topic)]
+        except KeyError:
+            raise BagError(f"topic {_norm_topic(topic)} was not added to {self.path}") from None
+
+    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
+        """Serialize ``msg`` (a rosbags message object) and write it with log time ``stamp_ns``."""
+        conn = self._connection(topic)
+        msgtype = getattr(msg, "__msgtype__", None)
+        if msgtype != conn.msgtype:
+            raise BagError(f"topic {conn.topic} takes {conn.msgtype}, got {msgtype or type(msg)}")
+        try:
+            data = TYPESTORE.serialize_cdr(msg, conn.msgtype)
+        except Exception as err:
+            raise BagError(f"cannot serialize {conn.msgtype}: {_one_line(err)}") from err
+        self._write(conn, stamp_ns, data)
+
+    def write_imu(
+        self,
+        topic: str,
+        stamp_ns: int,
+        frame_id: str,
+        angular_velocity: Sequence[float] | np.ndarray,
+        covariance: Sequence[float] | np.ndarray,
+    ) -> None:
+        """Write ``imu(stamp_ns, frame_id, angular_velocity, covariance)`` at log time
+        ``stamp_ns``, the same bytes as :meth:`write` makes, several times faster."""
+        conn = self._connection(topic)
+        if conn.msgtype != IMU_TYPE:
+            raise BagError(f"topic {conn.topic} takes {conn.msgtype}, got {IMU_TYPE}")
+        if not _FAST_CODECS:
+            self.write(topic, stamp_ns, imu(stamp_ns, frame_id, angular_velocity, covariance))
+            return
+        self._write(conn, stamp_ns, encode_imu(stamp_ns, frame_id, angular_velocity, covariance))
+
+    def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
+        """Write an already CDR-serialized message."""
+        self._write(self._connection(topic), stamp_ns, data)
+
+    def _write(self, conn: Connection, stamp_ns: int, data: bytes | memoryview) -> None:
+        stamp_ns = int(stamp_ns)
+        if stamp_ns < 0:
+            raise BagError(f"negative log time {stamp_ns} ns")
+        self._open_writer().write(conn, stamp_ns, data)
