@@ -268,3 +268,63 @@ def test_overwrite_replaces_an_old_bag_and_a_bag_is_not_overwritten_by_default(
         w.add_topic(RATES_TOPIC, JOINT_STATE_TYPE)
         w.write_raw(RATES_TOPIC, T0, message(0))
     assert raw_topic(bag) == [message(0)]
+
+
+def _small_bag(path: Path, count: int = 20, flush_at: int = 10) -> None:
+    with DurableBagWriter(path) as bag:
+        bag.add_topic(RATES_TOPIC, JOINT_STATE_TYPE)
+        bag.flush()  # a flush before any message: no empty chunk may come of it
+        for i in range(count):
+            bag.write_raw(RATES_TOPIC, T0 + i * 1_000_000, message(i))
+            if i + 1 == flush_at:
+                bag.flush()
+
+
+def test_flushes_never_write_an_empty_chunk(tmp_path: Path) -> None:
+    _small_bag(tmp_path / "bag")
+    [f] = (tmp_path / "bag").glob("*.mcap")
+    with f.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) == 2
+    assert all(0 < c.message_start_time <= c.message_end_time < 2**63 - 1
+               for c in summary.chunk_indexes)
+
+
+def test_recover_leaves_the_other_files_of_the_folder_alone(tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    _small_bag(bag)
+    (bag / "notes.txt").write_text("the robot's log")
+    data = (bag / "bag.mcap").read_bytes()
+    (bag / "bag.mcap").write_bytes(data[:-3])
+    assert recover_bag(bag).recovered
+    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml", "notes.txt"]
+    assert (bag / "notes.txt").read_text() == "the robot's log"
+    assert raw_topic(bag) == [message(i) for i in range(20)]
+
+
+@pytest.mark.parametrize("keep", range(8))
+def test_a_file_cut_inside_its_opening_magic_recovers_to_an_empty_bag(
+    tmp_path: Path, keep: int
+) -> None:
+    bag = tmp_path / "bag"
+    _small_bag(bag)
+    data = (bag / "bag.mcap").read_bytes()
+    (bag / "bag.mcap").write_bytes(data[:keep])
+    result = recover_bag(bag)
+    assert result.recovered and result.messages == {}
+    assert mcap_count(bag) == 0 and raw_topic(bag) == []
+
+
+def test_a_metadata_file_that_disagrees_with_a_complete_bag_is_rebuilt(tmp_path: Path) -> None:
+    """A close that failed after the MCAP file was complete (a full disk while writing
+    metadata.yaml) leaves the metadata of the last flush: recover rebuilds it."""
+    bag = tmp_path / "bag"
+    _small_bag(bag)
+    meta = bag / "metadata.yaml"
+    info = yaml.safe_load(meta.read_text())
+    info["rosbag2_bagfile_information"]["topics_with_message_count"][0]["message_count"] = 10
+    meta.write_text(yaml.safe_dump(info))
+    assert recover_bag(bag).recovered
+    with Reader(bag) as r:
+        assert [c.msgcount for c in r.connections] == [20]
+    assert not recover_bag(bag).recovered  # and now it agrees

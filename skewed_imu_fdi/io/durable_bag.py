@@ -52,11 +52,20 @@ _NO_HASH = "RIHS01_" + "0" * 64
 
 
 def _fsync_dir(path: Path) -> None:
+    """fsync a folder (its entries) or a file, by path."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def _fsync_bag(folder: Path) -> None:
+    """Every file of a bag folder, then the folder itself, on disk."""
+    for f in folder.iterdir():
+        if f.is_file():
+            _fsync_dir(f)
+    _fsync_dir(folder)
 
 
 def _metadata_yaml(writer: Writer) -> str:
@@ -169,7 +178,7 @@ class DurableBagWriter(BagWriter):
         writer = self._open_writer()
         storage = writer.storage
         try:
-            if storage.chunk.bio.tell():
+            if storage.chunk.msgs:  # a chunk without messages would break the MCAP spec
                 storage.close_chunk()
             storage.bio.flush()
             os.fsync(storage.bio.fileno())
@@ -195,6 +204,7 @@ class DurableBagWriter(BagWriter):
             return False
         try:
             writer.close()  # whatever stopped the recording, the bag is finished properly
+            _fsync_bag(self.path)
         except OSError as err:
             self._writer = writer
             failure = self._fail(err)
@@ -271,8 +281,7 @@ def recover_bag(path: Path | str) -> Recovery:
     if not path.exists():
         raise BagError(f"bag not found: {path}")
     files = _storage_files(path)
-    has_meta = path.is_file() or (path / "metadata.yaml").is_file()
-    if has_meta and not any(_is_truncated_mcap(f) for f in files):
+    if not any(_is_truncated_mcap(f) for f in files) and _metadata_agrees(path, files):
         return Recovery(path, recovered=False)
     name = path.stem if path.is_file() else path.name
     try:
@@ -301,7 +310,9 @@ def recover_bag(path: Path | str) -> Recovery:
             if not scan.complete:
                 result.dropped_bytes += scan.size - scan.good
         writer.close()
-        _replace(path, out)
+        _fsync_bag(out)  # the copy is on disk before the original goes
+        _replace(path, out, files)
+        _fsync_dir(path.parent if path.is_file() else path)
     except BagError:
         raise
     except Exception as err:
@@ -333,15 +344,48 @@ def _connection(writer: Writer, conns: dict[tuple[str, str, str], Connection],
     return conns[key]
 
 
-def _replace(path: Path, built: Path) -> None:
-    """Put the recovered bag ``built`` (a folder) where ``path`` is, atomically per rename."""
+def _replace(path: Path, built: Path, files: list[Path]) -> None:
+    """Put the recovered bag ``built`` (a folder) where ``path`` is: its MCAP file and
+    metadata.yaml replace the bag's storage files and metadata, each rename atomic; any other
+    file of the folder is left alone."""
+    mcap_file = built / f"{built.name}.mcap"
     if path.is_file():
-        os.replace(built / f"{built.name}.mcap", path)
+        os.replace(mcap_file, path)
         return
-    old = built.parent / ".truncated"
-    os.rename(path, old)
+    target = path / mcap_file.name
+    os.replace(mcap_file, target)
+    os.replace(built / "metadata.yaml", path / "metadata.yaml")
+    for f in files:  # the storage files merged into the new one
+        if f.resolve() != target.resolve():
+            f.unlink(missing_ok=True)
+
+
+def _metadata_agrees(path: Path, files: list[Path]) -> bool:
+    """Whether a bag of complete MCAP files has a metadata.yaml that says what their
+    summaries say (a bare .mcap file needs none): the files and the messages per topic."""
+    if path.is_file():
+        return True
     try:
-        os.rename(built, path)
-    except OSError:
-        os.rename(old, path)
-        raise
+        info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+        listed = sorted(Path(rel).name for rel in info["relative_file_paths"])
+        said = {t["topic_metadata"]["name"]: int(t["message_count"])
+                for t in info["topics_with_message_count"]}
+    except Exception:  # missing, cut short, not a rosbag2 metadata file
+        return False
+    if listed != sorted(f.name for f in files):
+        return False
+    from mcap.reader import make_reader
+
+    counts: dict[str, int] = {}
+    try:
+        for f in files:
+            with f.open("rb") as fh:
+                summary = make_reader(fh).get_summary()
+            if summary is None or summary.statistics is None:
+                return False
+            for cid, n in summary.statistics.channel_message_counts.items():
+                topic = summary.channels[cid].topic
+                counts[topic] = counts.get(topic, 0) + n
+    except Exception:
+        return False
+    return all(said.get(t, 0) == n for t, n in counts.items())

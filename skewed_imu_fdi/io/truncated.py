@@ -22,11 +22,12 @@ _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x03, 0x04, 0x05
 
 
 def _is_truncated_mcap(path: Path) -> bool:
-    """An MCAP file (opening magic) that lacks its closing magic."""
+    """An MCAP file (opening magic, or a part of it) that lacks its closing magic."""
     try:
         with path.open("rb") as f:
-            if f.read(8) != _MCAP_MAGIC:
-                return False
+            head = f.read(8)
+            if head != _MCAP_MAGIC:
+                return len(head) < 8 and _MCAP_MAGIC.startswith(head)  # cut in the magic
             size = f.seek(0, os.SEEK_END)
             if size < 16:
                 return True
@@ -124,7 +125,10 @@ class _McapScan:
         with self.path.open("rb") as f:
             self.size = f.seek(0, os.SEEK_END)
             f.seek(0)
-            if f.read(8) != _MCAP_MAGIC:
+            head = f.read(8)
+            if head != _MCAP_MAGIC:
+                if len(head) < 8 and _MCAP_MAGIC.startswith(head):
+                    return  # cut inside the opening magic: nothing was recorded
                 raise BagError(f"cannot read bag {self.path}: not an MCAP file")
             pos = self.good = 8
             while True:

@@ -161,7 +161,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS),
                     help=f"topics to record (default: {' '.join(DEFAULT_TOPICS)})")
     ap.add_argument("--duration", type=float, help="stop after this many seconds")
-    ap.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace an existing bag (it is removed when recording starts)")
     ap.add_argument("--recover", action="store_true",
                     help="complete the bag OUTPUT_BAG that a killed or failed recording left "
                     "(every complete message kept), then exit")
