@@ -115,3 +115,14 @@ class RatesMsg(NamedTuple):
     frame_id: str
     names: list[str]
     velocities: np.ndarray  # float64, rad/s, in the order of names
+
+    @classmethod
+    def of(cls, log_time_ns: int, decoded: tuple[int, str, list[str], np.ndarray] | None,
+           message: Any = None) -> RatesMsg:
+        """From the fast decoder's tuple, or else from a rosbags JointState message (what
+        the decoder leaves to rosbags): the same values either way."""
+        if decoded is not None:
+            return cls(decoded[0], int(log_time_ns), decoded[1], decoded[2], decoded[3])
+        return cls(stamp_to_ns(message.header.stamp), int(log_time_ns),
+                   str(message.header.frame_id), [str(x) for x in message.name],
+                   np.array(message.velocity, dtype=np.float64))

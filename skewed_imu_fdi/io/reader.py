@@ -261,17 +261,7 @@ def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]
         decode = JointStateDecoder()
         for conn, log_ns, raw in bag.raw_messages(conns):
             got = decode(raw) if id(conn) in fast else None
-            if got is not None:
-                yield RatesMsg(got[0], int(log_ns), got[1], got[2], got[3])
-                continue
-            msg = bag.decode(conn, raw)
-            yield RatesMsg(
-                stamp_ns=stamp_to_ns(msg.header.stamp),
-                log_time_ns=int(log_ns),
-                frame_id=str(msg.header.frame_id),
-                names=[str(x) for x in msg.name],
-                velocities=np.array(msg.velocity, dtype=np.float64),
-            )
+            yield RatesMsg.of(log_ns, got, None if got is not None else bag.decode(conn, raw))
 
 
 def read_imu_angular_velocity(

@@ -9,12 +9,11 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from ._base import JOINT_STATE_TYPE, TYPESTORE, BagError, BagTruncated, _norm_topic, _one_line
 from .cdr import JointStateDecoder
-from .messages import RatesMsg, stamp_to_ns
+from .messages import RatesMsg
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _RECORD = struct.Struct("<BQ")  # opcode, body length
@@ -170,15 +169,14 @@ def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[Ra
                     raise BagError(f"topic {want} in bag {path} is {msgtype or 'untyped'} "
                                    f"({encoding}), expected {JOINT_STATE_TYPE}")
                 got = decode(raw)
+                msg = None
                 if got is None:
                     try:
                         msg = TYPESTORE.deserialize_cdr(raw, JOINT_STATE_TYPE)
                     except Exception as err:
                         raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
-                    got = (stamp_to_ns(msg.header.stamp), str(msg.header.frame_id),
-                           [str(x) for x in msg.name], np.array(msg.velocity, dtype=np.float64))
                 count += 1
-                yield RatesMsg(got[0], int(log_ns), got[1], got[2], got[3])
+                yield RatesMsg.of(log_ns, got, msg)
         except (struct.error, UnicodeDecodeError, ValueError) as err:
             raise BagError(f"cannot read bag {path}: {f.name}: {_one_line(err)}") from err
         if not scan.complete:
