@@ -16,12 +16,20 @@ maximising DFI_j = (v_jᵀ p̄)² / (v_jᵀ v_j).
 from __future__ import annotations
 
 import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
 
 from .parity import error_covariance, optimal_robust, potter, subset_parity_basis
+
+
+def hypothesis_name(sensor_ids: Sequence[str], hypothesis: Sequence[int]) -> str:
+    """'all' for detection, else 'without ID[+ID]': the sensors the test is blind to."""
+    if not hypothesis:
+        return "all"
+    return "without " + "+".join(sensor_ids[i] for i in hypothesis)
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from scipy.linalg import lapack
 
 from .compensation import CompensationFilter, Linearisation
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
-from .decision import NO_DECISION, Decision, HypothesisBank
+from .decision import NO_DECISION, Decision, HypothesisBank, hypothesis_name
 from .geometry import Geometry, GeometryError
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, redundancy_mode
@@ -1180,10 +1180,7 @@ class FdiEngine:
 
     def hypothesis_names(self) -> list[str]:
         """Names of the current bank's hypotheses: 'all' for detection, else excluded ids."""
-        return [
-            "all" if not h else "without " + "+".join(self.sensor_ids[i] for i in h)
-            for h in self.bank.hypotheses
-        ]
+        return [hypothesis_name(self.sensor_ids, h) for h in self.bank.hypotheses]
 
     def sensor_statistics(self) -> list[dict[str, float]]:
         """Per sensor: its leave-one-out statistic and threshold, and GLT's DFI (if any)."""

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ..core.decision import HypothesisBank
+from ..core.decision import HypothesisBank, hypothesis_name
 from ..core.engine import FdiEngine, StepResult
 from ..io.bags import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, diagnostic_array, imu
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
@@ -77,13 +77,6 @@ def _g(x: float) -> str:
     return f"{x:.9g}"
 
 
-def hypothesis_name(engine: FdiEngine, hypothesis: tuple[int, ...]) -> str:
-    """'all' for detection, else 'without ID[+ID]': the sensors the test is blind to."""
-    if not hypothesis:
-        return "all"
-    return "without " + "+".join(engine.sensor_ids[i] for i in hypothesis)
-
-
 StatusTuple = tuple[int, str, str, str, list[tuple[str, str]]]
 
 
@@ -92,7 +85,7 @@ class _BankText:
 
     def __init__(self, engine: FdiEngine, node_name: str, bank: HypothesisBank) -> None:
         ids = engine.sensor_ids
-        self.names = [f"{node_name}: {hypothesis_name(engine, h)}" for h in bank.hypotheses]
+        self.names = [f"{node_name}: {hypothesis_name(ids, h)}" for h in bank.hypotheses]
         kinds = ["detection" if not h else "leave-one-out" if len(h) == 1
                  else f"leave-{len(h)}-out" for h in bank.hypotheses]
         self.messages = [(f"{k} test accepts", f"{k} test rejects") for k in kinds]
