@@ -183,20 +183,6 @@ def test_opposed_axes_a_fault_is_ambiguous_between_the_pair() -> None:
     assert engine.excluded == []
 
 
-def test_a_cleared_window_forgets_its_rates() -> None:
-    """After the window starts afresh (calibration's end, a gap in the stamps) its mean
-    rate, at which the window test's widening is evaluated, is that of the new epochs."""
-    from skewed_imu_fdi.core.engine import _Window
-
-    win = _Window(4, 3, 2)
-    for _ in range(4):
-        win.push(np.zeros(3), np.ones(2), np.array([5.0, 0.0, 0.0]))
-    win.clear()
-    win.push(np.zeros(3), np.ones(2), np.array([0.0, 1.0, 0.0]))
-    np.testing.assert_array_equal(win.mean_rate(), [0.0, 1.0, 0.0])
-    np.testing.assert_array_equal(win.mean(), [1.0, 1.0])
-
-
 def test_fdi_config_has_one_field_per_parameter_with_the_table_default() -> None:
     """FdiConfig takes its defaults from the parameter tables (one source of truth)."""
     import dataclasses

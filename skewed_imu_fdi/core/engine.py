@@ -26,9 +26,11 @@ from scipy.linalg import lapack
 from .compensation import CompensationFilter, Linearisation
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
 from .decision import NO_DECISION, Decision, HypothesisBank, hypothesis_name
+from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import Geometry, GeometryError
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, redundancy_mode
+from .window import GlitchGate, SlidingWindow
 
 HEALTHY, SUSPECT, EXCLUDED = "healthy", "suspect", "excluded"
 DETECTED, ISOLATED, AMBIGUOUS = "detected", "isolated", "ambiguous"
@@ -191,157 +193,6 @@ class _PendingUpdate(NamedTuple):
     stamp_ns: int
 
 
-class _Window:
-    """Sliding window of the stacked parity values, of the raw readings they came from
-    (to recompute them with newer estimates) and of the epochs' body rates (the window-mean
-    rate at which the compensation error of the window mean is evaluated)."""
-
-    def __init__(self, k: int, n: int, rows: int) -> None:
-        self.k = k
-        self.r = np.zeros((k, n))
-        self.z = np.zeros((k, rows))
-        self.z_sum = np.zeros(rows)
-        self.w = np.zeros((k, 3))
-        self.w_sum = np.zeros(3)
-        self.count = 0
-        self.pos = 0
-        self._since_resum = 0
-
-    def push(self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None) -> None:
-        pos = self.pos
-        if self.count == self.k:
-            self.z_sum -= self.z[pos]
-            if w is not None:
-                self.w_sum -= self.w[pos]
-        else:
-            self.count += 1
-        self.z_sum += z
-        self.z[pos] = z
-        self.r[pos] = r
-        if w is not None:
-            self.w_sum += w
-            self.w[pos] = w
-        self.pos = (pos + 1) % self.k
-        self._since_resum += 1
-        if self._since_resum >= 16 * self.k:  # bound the rounding drift of the running sum
-            self._resum()
-
-    def _resum(self) -> None:
-        self._since_resum = 0
-        used = self._used_slots()
-        self.z_sum = self.z[used].sum(axis=0)
-        self.w_sum = self.w[used].sum(axis=0)
-
-    def mean(self) -> np.ndarray:
-        return self.z_sum / self.count
-
-    def mean_rate(self) -> np.ndarray:
-        return self.w_sum / self.count
-
-    def reproject(self, bank: HypothesisBank, offset: np.ndarray | None = None) -> None:
-        """Recompute the stacked values from the stored readings less `offset` (the current
-        bias estimates), for a new active set or newer estimates."""
-        rows = bank.n_rows
-        z = np.zeros((self.k, rows))
-        if self.count:
-            used = self._used_slots()
-            r = self.r[used] if offset is None else self.r[used] - offset
-            z[used] = r[:, list(bank.active)] @ bank.effective.T
-        self.z = z
-        self._resum()
-
-    def _used_slots(self) -> np.ndarray:
-        if self.count == self.k:
-            return np.arange(self.k)
-        return np.arange(self.count)  # filled from 0 before the first wrap
-
-    def clear(self) -> None:
-        self.count = 0
-        self.pos = 0
-        self.z_sum[:] = 0.0
-        self.w_sum[:] = 0.0
-        self._since_resum = 0
-
-
-@dataclass(slots=True)
-class _Run:
-    """A run of consecutive epochs that alarm the snapshot test."""
-
-    length: int = 0  # epochs in the run so far
-    ended: bool = False  # a quiet epoch has followed it
-    queued: int = 0  # of its epochs, those still held in the gate
-
-
-@dataclass(slots=True)
-class _Held:
-    """An epoch held in the glitch gate: its readings, parity values, rate and run."""
-
-    readings: np.ndarray
-    parity: np.ndarray
-    rate: np.ndarray | None
-    run: int | None  # the run it belongs to, None for a quiet epoch
-
-
-class _GlitchGate:
-    """Holds each epoch back `g` epochs before it joins the window: a burst of at most g
-    epochs that alarm the snapshot test, and that has ended by then, is a glitch and is left
-    out, so it cannot set off the window test for the next k epochs. A fault that lasts
-    longer joins in full. (The snapshot test itself sees every epoch at once.)"""
-
-    def __init__(self, g: int) -> None:
-        self.g = g
-        self.queue: deque[_Held] = deque()
-        self.runs: dict[int, _Run] = {}  # run id -> run
-        self.current: int | None = None
-        self._next = 0
-        self.glitches = 0
-
-    def push(
-        self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None, alarm: bool
-    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
-        """The epochs that leave the gate for the window, after this one came in."""
-        if self.g <= 0:
-            return [(r, z, w)]
-        run = None
-        if alarm:
-            if self.current is None:
-                self.current, self._next = self._next, self._next + 1
-                self.runs[self.current] = _Run()
-            run = self.current
-            self.runs[run].length += 1
-            self.runs[run].queued += 1
-        elif self.current is not None:
-            self.runs[self.current].ended = True
-            self.current = None
-        self.queue.append(_Held(r, z, w, run))
-        out = []
-        while len(self.queue) > self.g:
-            held = self.queue.popleft()
-            if held.run is not None:
-                info = self.runs[held.run]
-                queued = info.queued
-                info.queued = queued - 1
-                if queued == 1 and info.ended:
-                    del self.runs[held.run]
-                if info.ended and info.length <= self.g:
-                    if queued == info.length:  # count each glitch once, at its first epoch
-                        self.glitches += 1
-                    continue
-            out.append((held.readings, held.parity, held.rate))
-        return out
-
-    def reproject(self, bank: HypothesisBank, offset: np.ndarray | None = None) -> None:
-        cols = list(bank.active)
-        for held in self.queue:
-            r = held.readings if offset is None else held.readings - offset
-            held.parity = bank.effective @ r[cols]
-
-    def clear(self) -> None:
-        self.queue.clear()
-        self.runs.clear()
-        self.current = None
-
-
 class FdiEngine:
     """Fault detection, isolation and reconfiguration for one skewed gyro array."""
 
@@ -354,11 +205,15 @@ class FdiEngine:
         self.n = n
         self._shape = (n,)
         self.sigma = config.noise_stddev
-        self.ambiguity_epochs = config.ambiguity_epochs or config.window
         # two tests per hypothesis (window and this epoch): each gets half the probability
         self._snapshot = config.snapshot_test and config.window > 1
         self._alpha_split = 0.5 if self._snapshot else 1.0
-        self.clear_epochs = config.clear_epochs or config.window
+        self.episode = EpisodeManager(
+            confirm_epochs=config.confirm_epochs, glitch_samples=config.glitch_samples,
+            ambiguity_epochs=config.ambiguity_epochs or config.window,
+            clear_epochs=config.clear_epochs or config.window,
+            intermittent_hits=config.intermittent_hits,
+            intermittent_period=config.intermittent_period)
         self._banks: dict[tuple[int, ...], HypothesisBank] = {}
         self._rates: dict[tuple[int, ...], LeastSquaresRate] = {}
         self._states = [HEALTHY] * n
@@ -377,9 +232,8 @@ class FdiEngine:
         #: σ measured from the parity residual, against noise_stddev
         self.noise = NoiseMonitor(config.noise_stddev)
         self._set_active(tuple(range(n)))
-        self._window = _Window(config.window, n, self.bank.n_rows)
-        self._gate = _GlitchGate(config.glitch_samples if config.window > 1 else 0)
-        self._reset_episode()
+        self._window = SlidingWindow(config.window, n, self.bank.n_rows)
+        self._gate = GlitchGate(config.glitch_samples if config.window > 1 else 0)
         self._states_tuple = tuple(self._states)
 
     def _init_compensation(self, config: FdiConfig) -> None:
@@ -451,7 +305,6 @@ class FdiEngine:
         self.partial_alarms = 0
         self._missing_timeout_ns = int(config.missing_timeout * 1e9)
         self.gaps = 0
-        self._intermittent: dict[tuple[int, ...], list[int]] = {}
 
     # ----------------------------------------------------------------- redundancy management
     def _set_active(self, active: tuple[int, ...]) -> None:
@@ -482,14 +335,10 @@ class FdiEngine:
         if self.filter is not None:
             self.bank.set_effective_axes(self.filter.effective_axes()[list(active)])
 
-    def _reset_episode(self) -> None:
-        self.detected = False
-        self._detected_since = -1
-        self._candidate: tuple[int, ...] | None = None
-        self._candidate_count = 0
-        self._ambiguity_reported = False
-        self._quiet = 0
-        self._suspects: frozenset[int] = frozenset()
+    @property
+    def detected(self) -> bool:
+        """A detection is on (its episode has not ended in an isolation or a clear)."""
+        return self.episode.detected
 
     def _exclude(self, sensors: tuple[int, ...], reason: str) -> None:
         for i in sensors:
@@ -1054,81 +903,42 @@ class FdiEngine:
                 f"{bank.thresholds[0]:.4g}): no rate")
 
     def _count_intermittent(self, d: Decision, stamp_ns: int, events: list[Event]) -> bool:
-        """Epochs whose own test names one hypothesis: a sensor named `intermittent_hits`
-        times within `intermittent_period` is isolated even if no window ever fills (spikes);
-        a lone glitch never is."""
-        if d.isolated is None:
-            return False
-        hits = self._intermittent.setdefault(d.isolated, [])
-        hits.append(stamp_ns)
-        horizon = stamp_ns - int(self.config.intermittent_period * 1e9)
-        while hits and hits[0] < horizon:
-            hits.pop(0)
-        if len(hits) >= self.config.intermittent_hits and not self.calibrating:
-            if not self.detected:
-                self.detected = True
-                self._detected_since = self.sample
-                self._emit(events, stamp_ns, DETECTED, ())
-            self._emit(events, stamp_ns, ISOLATED, d.isolated)
-            self._exclude(d.isolated, f"isolated by {self.config.detector} (intermittent)")
-            self._intermittent.clear()
-            self._reset_episode()
-            self._refresh_states()
-            return True
-        return False
+        """An epoch whose own test alone names one hypothesis (`EpisodeManager.
+        intermittent_hit`); whether that isolated a sensor."""
+        return self._act(self.episode.intermittent_hit(d, stamp_ns, self.calibrating),
+                         stamp_ns, events, " (intermittent)")
 
     def _manage(
         self, d: Decision, stamp_ns: int, events: list[Event], window_alarm: bool = True
     ) -> None:
-        """The episode logic: detect, confirm an isolation, report ambiguity, clear."""
-        if d.detected:
-            self._quiet = 0
-            if not self.detected:
-                self.detected = True
-                self._detected_since = self.sample
-                self._emit(events, stamp_ns, DETECTED, ())
-            if d.isolated is not None:
-                if d.isolated == self._candidate:
-                    self._candidate_count += 1
-                else:
-                    self._candidate, self._candidate_count = d.isolated, 1
-                # a burst of up to glitch_samples epochs seen only by the snapshot test is a
-                # glitch: it must outlast the burst, or the window must agree
-                needed = self.config.confirm_epochs if window_alarm else \
-                    max(self.config.confirm_epochs, self.config.glitch_samples + 1)
-                if self._candidate_count >= needed:
-                    sensors = self._candidate
-                    self._emit(events, stamp_ns, ISOLATED, sensors)
-                    self._exclude(sensors, f"isolated by {self.config.detector}")
-                    self._reset_episode()
-                    self._refresh_states()
-                    return
-            else:
-                self._candidate, self._candidate_count = None, 0
-                if (
-                    not self._ambiguity_reported
-                    and self.sample - self._detected_since + 1 >= self.ambiguity_epochs
-                    and len(d.consistent) != 1
-                ):
-                    involved = sorted({i for h in d.consistent for i in h}) or list(self.active)
-                    self._emit(events, stamp_ns, AMBIGUOUS, involved)
-                    self._ambiguity_reported = True
-            suspects = frozenset(i for h in d.consistent for i in h) or frozenset(self.active)
-            if suspects != self._suspects:
-                self._suspects = suspects
-                self._refresh_states()
-        elif self.detected:
-            self._quiet += 1
-            self._candidate, self._candidate_count = None, 0
-            if self._quiet >= self.clear_epochs:
-                self.noise.episode_cleared()
-                self._reset_episode()
-                self._refresh_states()
+        """The episode logic (`EpisodeManager.update`) and what it calls for."""
+        self._act(self.episode.update(d, self.sample, self.active, window_alarm), stamp_ns,
+                  events)
+
+    def _act(self, act: EpisodeAction, stamp_ns: int, events: list[Event],
+             how: str = "") -> bool:
+        """Emit the events of an episode's action and manage the redundancy it calls for;
+        whether it isolated a sensor."""
+        if act is NOTHING:
+            return False
+        if act.detected:
+            self._emit(events, stamp_ns, DETECTED, ())
+        if act.isolated is not None:
+            self._emit(events, stamp_ns, ISOLATED, act.isolated)
+            self._exclude(act.isolated, f"isolated by {self.config.detector}{how}")
+        elif act.ambiguous is not None:
+            self._emit(events, stamp_ns, AMBIGUOUS, act.ambiguous)
+        if act.cleared:
+            self.noise.episode_cleared()
+        if act.suspects_changed:
+            self._refresh_states()
+        return act.isolated is not None
 
     def _refresh_states(self) -> None:
+        suspects = self.episode.suspects
         for i in range(self.n):
             if self._states[i] != EXCLUDED:
-                self._states[i] = SUSPECT if i in self._suspects else HEALTHY
+                self._states[i] = SUSPECT if i in suspects else HEALTHY
         self._states_tuple = tuple(self._states)
 
     def reject(self, stamp_ns: int, reason: str, kind: str) -> StepResult:

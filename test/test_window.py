@@ -1,0 +1,106 @@
+"""The test window (eq. (10)) and the glitch gate in front of it (core/window.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skewed_imu_fdi.core.decision import HypothesisBank
+from skewed_imu_fdi.core.geometry import dodecahedron6
+from skewed_imu_fdi.core.window import GlitchGate, SlidingWindow
+
+
+def _bank() -> HypothesisBank:
+    _, H = dodecahedron6()
+    return HypothesisBank(H, tuple(range(6)), max_faults=1, false_alarm_probability=1e-4,
+                          isolation_probability=1e-4)
+
+
+def test_the_window_mean_is_the_mean_of_the_last_k_epochs() -> None:
+    rng = np.random.default_rng(1)
+    win = SlidingWindow(5, 6, 3)
+    zs, ws = rng.normal(size=(23, 3)), rng.normal(size=(23, 3))
+    for j in range(23):
+        win.push(np.zeros(6), zs[j], ws[j])
+        first = max(0, j - 4)
+        assert win.count == min(j + 1, 5)
+        np.testing.assert_allclose(win.mean(), zs[first: j + 1].mean(axis=0), atol=1e-12)
+        np.testing.assert_allclose(win.mean_rate(), ws[first: j + 1].mean(axis=0), atol=1e-12)
+
+
+def test_the_running_sum_does_not_drift_over_a_long_run() -> None:
+    """The running sum is rebuilt every 16 windows, so rounding cannot pile up."""
+    rng = np.random.default_rng(2)
+    win = SlidingWindow(4, 6, 2)
+    z = rng.normal(scale=1e6, size=(10_000, 2))
+    for zj in z:
+        win.push(np.zeros(6), zj, None)
+    np.testing.assert_allclose(win.mean(), z[-4:].mean(axis=0), rtol=0, atol=1e-6)
+
+
+def test_a_cleared_window_forgets_its_rates() -> None:
+    """After the window starts afresh (calibration's end, a gap in the stamps) its mean
+    rate, at which the window test's widening is evaluated, is that of the new epochs."""
+    win = SlidingWindow(4, 3, 2)
+    for _ in range(4):
+        win.push(np.zeros(3), np.ones(2), np.array([5.0, 0.0, 0.0]))
+    win.clear()
+    win.push(np.zeros(3), np.ones(2), np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_array_equal(win.mean_rate(), [0.0, 1.0, 0.0])
+    np.testing.assert_array_equal(win.mean(), [1.0, 1.0])
+
+
+def test_reproject_recomputes_the_parity_values_from_the_readings_less_the_offset() -> None:
+    rng = np.random.default_rng(3)
+    bank = _bank()
+    win = SlidingWindow(8, 6, bank.n_rows)
+    readings = rng.normal(size=(5, 6))
+    for r in readings:
+        win.push(r, np.full(bank.n_rows, 99.0), None)  # stale values, to be replaced
+    offset = rng.normal(size=6)
+    win.reproject(bank, offset)
+    want = ((readings - offset) @ bank.effective.T).mean(axis=0)
+    np.testing.assert_allclose(win.mean(), want, atol=1e-12)
+
+
+def _through(gate: GlitchGate, alarms: list[bool]) -> list[int]:
+    """Push epochs numbered 0.. with the given snapshot alarms: the numbers that leave."""
+    out = []
+    for j, alarm in enumerate(alarms):
+        for r, _z, _w in gate.push(np.array([float(j)]), np.zeros(1), None, alarm):
+            out.append(int(r[0]))
+    return out
+
+
+def test_a_short_burst_that_ends_is_left_out_of_the_window_and_counted_once() -> None:
+    gate = GlitchGate(3)
+    alarms = [False] * 4 + [True] * 2 + [False] * 6
+    assert _through(gate, alarms) == [0, 1, 2, 3, 6, 7, 8]
+    assert gate.glitches == 1
+
+
+def test_a_burst_longer_than_the_gate_joins_the_window_in_full() -> None:
+    gate = GlitchGate(3)
+    alarms = [False] * 2 + [True] * 4 + [False] * 5
+    assert _through(gate, alarms) == list(range(8))
+    assert gate.glitches == 0
+
+
+def test_a_burst_still_going_when_its_first_epoch_leaves_is_kept() -> None:
+    """The gate cannot know a burst will end: epochs of a run not yet over join in full."""
+    gate = GlitchGate(2)
+    alarms = [True] * 3 + [False] * 3
+    assert _through(gate, alarms) == [0, 1, 2, 3]
+    assert gate.glitches == 0
+
+
+def test_a_gate_of_zero_passes_every_epoch_at_once() -> None:
+    gate = GlitchGate(0)
+    assert _through(gate, [True, False, True]) == [0, 1, 2]
+
+
+def test_a_cleared_gate_holds_nothing() -> None:
+    gate = GlitchGate(3)
+    _through(gate, [False, True, False])
+    gate.clear()
+    assert gate.push(np.zeros(1), np.zeros(1), None, False) == []
+    assert len(gate.queue) == 1 and not gate.runs
