@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -28,6 +27,7 @@ from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
 from .decision import NO_DECISION, Decision, HypothesisBank, hypothesis_name
 from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import Geometry, GeometryError
+from .input_gate import InputGate
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, redundancy_mode
 from .window import GlitchGate, SlidingWindow
@@ -203,7 +203,6 @@ class FdiEngine:
         self._index = {s: i for i, s in enumerate(self.sensor_ids)}
         n = self.geometry.n
         self.n = n
-        self._shape = (n,)
         self.sigma = config.noise_stddev
         # two tests per hypothesis (window and this epoch): each gets half the probability
         self._snapshot = config.snapshot_test and config.window > 1
@@ -221,7 +220,6 @@ class FdiEngine:
         self.exclusion_log: list[tuple[int, tuple[str, ...], str]] = []
         self.events: list[Event] = []
         self.sample = -1
-        self.last_stamp_ns: int | None = None
         self.rejected: dict[str, int] = {}
         self.last_statistics: np.ndarray = np.zeros(0)
         self.last_snapshot_statistics: np.ndarray = np.zeros(0)
@@ -233,7 +231,7 @@ class FdiEngine:
         self.noise = NoiseMonitor(config.noise_stddev)
         self._set_active(tuple(range(n)))
         self._window = SlidingWindow(config.window, n, self.bank.n_rows)
-        self._gate = GlitchGate(config.glitch_samples if config.window > 1 else 0)
+        self._glitch_gate = GlitchGate(config.glitch_samples if config.window > 1 else 0)
         self._states_tuple = tuple(self._states)
 
     def _init_compensation(self, config: FdiConfig) -> None:
@@ -281,30 +279,17 @@ class FdiEngine:
         self._pending: _PendingUpdate | None = None
 
     def _init_input_gate(self, config: FdiConfig) -> None:
-        """What the input gate counts and remembers: silent, non-physical and never-seen
-        gyros, jumps and gaps of the stamps, intermittent alarms."""
-        n = self.n
+        """The input gate, and the parity banks and counts of epochs with silent gyros."""
+        self.gate = InputGate(self.sensor_ids, max_rate=config.max_rate, max_gap=config.max_gap,
+                              missing_timeout=config.missing_timeout,
+                              dropout_span=max(config.window, 20))
+        self.missing = self.gate.missing
+        self.nonphysical = self.gate.nonphysical
         self._suspicion: dict[tuple[int, ...], float] = {}
-        self._missing_since: dict[int, int] = {}
-        self.missing: dict[str, int] = {}
-        #: per sensor, epochs whose reading was finite but above max_rate (also in `missing`)
-        self.nonphysical: dict[str, int] = {}
-        self._max_rate = config.max_rate
-        self._max_gap_ns = int(config.max_gap * 1e9)
-        self._jump_candidate: int | None = None  # the stamp of a jump ahead, to be confirmed
-        #: per gyro, its recent silent epochs (sample, stamp): one that keeps dropping out
-        self._dropouts: dict[int, deque[tuple[int, int]]] = {}
-        self._dropout_span = max(config.window, 20)
-        #: which sensors ever gave a usable reading (a configured id that never does is
-        #: most likely a wrong sensor_ids entry, not a fault)
-        self._reported = np.zeros(n, dtype=bool)
-        self._all_reported = False
         #: parity banks of the gyros that reported, for epochs with some of them silent
         self._partial_banks: dict[tuple[int, ...], HypothesisBank] = {}
         #: epochs with silent gyros whose reporting gyros' own test rejected: no rate
         self.partial_alarms = 0
-        self._missing_timeout_ns = int(config.missing_timeout * 1e9)
-        self.gaps = 0
 
     # ----------------------------------------------------------------- redundancy management
     def _set_active(self, active: tuple[int, ...]) -> None:
@@ -349,7 +334,7 @@ class FdiEngine:
         self._set_active(tuple(i for i in self.active if i not in sensors))
         offset = None if self.filter is None else self.filter.biases()
         self._window.reproject(self.bank, offset)
-        self._gate.reproject(self.bank, offset)
+        self._glitch_gate.reproject(self.bank, offset)
 
     def _emit(self, events: list[Event], stamp_ns: int, kind: str, sensors: Sequence[int]) -> None:
         ev = Event(stamp_ns, self.sample, kind, tuple(self.sensor_ids[i] for i in sorted(sensors)))
@@ -415,28 +400,10 @@ class FdiEngine:
     def _input_gate(self, stamp_ns: int, m: np.ndarray) -> StepResult | None:
         """The input gate: the result of an epoch that is refused (a bad shape or stamp, an
         outlying jump ahead) or has readings missing or non-physical; None to go on."""
-        if getattr(m, "shape", None) != self._shape and np.shape(m) != self._shape:
-            return self.reject(stamp_ns, f"{np.size(m)} readings for {self.n} sensors",
-                               "wrong_length")
-        if stamp_ns <= 0:
-            return self.reject(stamp_ns, "stamp is zero or negative", "bad_stamp")
-        if self.last_stamp_ns is not None and stamp_ns <= self.last_stamp_ns:
-            kind = "duplicate_stamp" if stamp_ns == self.last_stamp_ns else "stamp_backwards"
-            return self.reject(stamp_ns, kind.replace("_", " "), kind)
-        if self.last_stamp_ns is not None and stamp_ns - self.last_stamp_ns > self._max_gap_ns:
-            # A jump ahead by more than max_gap becomes the new time base only when the next
-            # epoch follows it: one message stamped far in the future is an outlier, and must
-            # not make every later epoch 'stamp backwards'.
-            cand = self._jump_candidate
-            if cand is None or not 0 < stamp_ns - cand <= self._max_gap_ns:
-                self._jump_candidate = stamp_ns
-                ahead = (stamp_ns - self.last_stamp_ns) / 1e9
-                return self.reject(stamp_ns, f"stamp {ahead:.6g} s ahead of the stream (kept "
-                                   "out unless the next epoch follows it)", "stamp_jump")
-        self._jump_candidate = None
-        ma = m[self._active_list]
-        # one test for both: NaN and ±inf compare False, and so does a non-physical reading
-        if not (np.abs(ma) <= self._max_rate).all():
+        refused = self.gate.refuse(stamp_ns, m)
+        if refused is not None:
+            return self.reject(stamp_ns, *refused)
+        if not self.gate.usable(m, self._active_list):
             return self._partial_epoch(stamp_ns, m)
         return None
 
@@ -444,19 +411,10 @@ class FdiEngine:
         """Count an accepted epoch with every active sensor reporting; after a long gap the
         window starts afresh. Returns the epoch's (empty) list of events."""
         self.sample += 1
-        if not self._all_reported:
-            self._reported[self._active_list] = True
-            self._all_reported = bool(self._reported.all())
-        gap = self.last_stamp_ns is not None and \
-            stamp_ns - self.last_stamp_ns > self._max_gap_ns
-        self.last_stamp_ns = stamp_ns
-        if self._missing_since:
-            self._missing_since.clear()
-        if gap:
+        if self.gate.accept(stamp_ns, self._active_list):
             # data from before a long gap says nothing about now: the window starts afresh
-            self.gaps += 1
             self._window.clear()
-            self._gate.clear()
+            self._glitch_gate.clear()
         return []
 
     def _compensate(self, stamp_ns: int, m: np.ndarray) -> _Compensation:
@@ -507,7 +465,7 @@ class FdiEngine:
             self.last_snapshot_statistics = T1
             if not self.calibrating and unc <= self.noise.max_uncertainty:
                 self.noise.push(z[: self._dof0], unc, self.detected)
-            for m0, z0, w0 in self._gate.push(m, z, w, bool(T1[0] > bank.thresholds[0])):
+            for m0, z0, w0 in self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0])):
                 self._window.push(m0, z0, w0)
             k = self._window.count
             if k:
@@ -719,7 +677,7 @@ class FdiEngine:
                 self.calibrating = False
                 self.calibrated_at = (stamp_ns, self.sample)
                 self._window.clear()  # residuals of unconverged estimates: start afresh
-                self._gate.clear()
+                self._glitch_gate.clear()
         # the estimates move fast while calibrating: follow them closely then (every other
         # epoch; a parity design ten epochs stale there raised false alarms); once calibrated,
         # every window, or as soon as the estimates have moved far enough from the design's
@@ -743,7 +701,7 @@ class FdiEngine:
                 # the window's residuals with the estimates its widening describes (the
                 # window mean's error is then Φ(ω̄)(θ − θ̂) for one θ̂)
                 self._window.reproject(self.bank, flt.biases())
-                self._gate.reproject(self.bank, flt.biases())
+                self._glitch_gate.reproject(self.bank, flt.biases())
 
     def _track_peak_rate(self, w: np.ndarray) -> None:
         """The fastest rate of the last window of epochs (while calibrating): the filter is
@@ -782,47 +740,26 @@ class FdiEngine:
         span the space; a sensor silent for longer than `missing_timeout` (stamp time) is
         excluded as faulty: that needs no parity, so it works down to the last three.
         """
-        limit = self._max_rate
-        silent = [i for i in self.active if not abs(m[i]) <= limit]
-        for i in silent:
-            if math.isfinite(m[i]):
-                sid = self.sensor_ids[i]
-                self.nonphysical[sid] = self.nonphysical.get(sid, 0) + 1
+        gate = self.gate
+        limit = gate.max_rate
+        silent = gate.silent(m, self.active)
         if len(silent) == len(self.active):
             return self.reject(stamp_ns, "no usable reading from any sensor", "no_reading")
         self.sample += 1
-        self.last_stamp_ns = stamp_ns
         events: list[Event] = []
-        if not self._all_reported:
-            self._reported[[i for i in self.active if i not in silent]] = True
-            self._all_reported = bool(self._reported.all())
-        for i in silent:
-            sid = self.sensor_ids[i]
-            self.missing[sid] = self.missing.get(sid, 0) + 1
-            self._missing_since.setdefault(i, stamp_ns)
-        for i in list(self._missing_since):
-            if i not in silent:
-                del self._missing_since[i]
-        stale = tuple(sorted(i for i, t0 in self._missing_since.items()
-                             if stamp_ns - t0 >= self._missing_timeout_ns))
+        gate.accept_partial(stamp_ns, silent, self.active)
+        stale, secs, never = gate.stale(stamp_ns)
         if stale:
-            secs = (stamp_ns - min(self._missing_since[i] for i in stale)) / 1e9
             self._emit(events, stamp_ns, ISOLATED, stale)
-            never = all(not self._reported[i] for i in stale)
             self._exclude(stale, "never reported (check sensor_ids against the names of the "
                           "messages)" if never else
                           f"no finite, physical reading for {secs:.3g} s")
-            for i in stale:
-                del self._missing_since[i]
             self._refresh_states()
             self._lin = None
-        dropping = self._dropping_out(silent, stamp_ns)
+        dropping, k = gate.dropping_out(silent, self.sample, stamp_ns, self.active)
         if dropping:
-            k = len(self._dropouts[dropping[0]])
             self._emit(events, stamp_ns, ISOLATED, dropping)
-            self._exclude(dropping, f"silent in {k} of the last {self._dropout_span} epochs")
-            for i in dropping:
-                del self._dropouts[i]
+            self._exclude(dropping, f"silent in {k} of the last {gate.dropout_span} epochs")
             self._refresh_states()
             self._lin = None
         rate = cov = None
@@ -851,23 +788,6 @@ class FdiEngine:
             self._states_tuple,
             tuple(events), rate, cov, self.detected, self.mode, self.calibrating,
         )
-
-    def _dropping_out(self, silent: list[int], stamp_ns: int) -> tuple[int, ...]:
-        """Gyros that keep dropping out: silent in more than half of the last
-        `_dropout_span` epochs, for longer than missing_timeout. Each dropout is short, so
-        the timeout never runs out, yet such a gyro is too rarely there to be tested."""
-        out = []
-        span = self._dropout_span
-        for i in silent:
-            if i not in self.active:
-                continue
-            hist = self._dropouts.setdefault(i, deque())
-            hist.append((self.sample, stamp_ns))
-            while hist and hist[0][0] <= self.sample - span:
-                hist.popleft()
-            if len(hist) > span // 2 and stamp_ns - hist[0][1] >= self._missing_timeout_ns:
-                out.append(i)
-        return tuple(sorted(out))
 
     def _test_reporting(self, reporting: tuple[int, ...], m: np.ndarray) -> str:
         """The snapshot detection test on the gyros that did report (their own parity
@@ -980,9 +900,17 @@ class FdiEngine:
     @property
     def never_reported(self) -> list[str]:
         """Configured sensors that have not given one usable reading yet."""
-        if self._all_reported:
-            return []
-        return [sid for sid, ok in zip(self.sensor_ids, self._reported, strict=True) if not ok]
+        return self.gate.never_reported
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        """The stamp of the last accepted epoch (None before the first)."""
+        return self.gate.last_stamp_ns
+
+    @property
+    def gaps(self) -> int:
+        """Accepted epochs that followed a gap longer than max_gap (the window restarted)."""
+        return self.gate.gaps
 
     @property
     def excluded_ids(self) -> list[str]:

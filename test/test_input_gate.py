@@ -1,0 +1,124 @@
+"""The input gate (core/input_gate.py): refused epochs, silent and non-physical readings,
+timeouts, dropouts and gyros that never reported."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from skewed_imu_fdi.core.input_gate import InputGate
+
+IDS = ("a", "b", "c", "d")
+MS = 1_000_000
+
+
+def _gate(**kw: float) -> InputGate:
+    args = dict(max_rate=10.0, max_gap=0.1, missing_timeout=0.05, dropout_span=20)
+    args.update(kw)
+    return InputGate(IDS, **args)
+
+
+def test_wrong_length_and_stamps_not_after_the_last_are_refused() -> None:
+    g = _gate()
+    assert g.refuse(MS, np.zeros(3)) == ("3 readings for 4 sensors", "wrong_length")
+    assert g.refuse(0, np.zeros(4))[1] == "bad_stamp"
+    assert g.refuse(-5, np.zeros(4))[1] == "bad_stamp"
+    assert g.refuse(MS, np.zeros(4)) is None
+    g.accept(MS, [0, 1, 2, 3])
+    assert g.refuse(MS, np.zeros(4)) == ("duplicate stamp", "duplicate_stamp")
+    assert g.refuse(MS - 1, np.zeros(4)) == ("stamp backwards", "stamp_backwards")
+    assert g.last_stamp_ns == MS  # refusals move nothing
+
+
+def test_one_jump_ahead_is_kept_out_until_the_next_epoch_follows_it() -> None:
+    g = _gate()
+    g.accept(MS, [0, 1, 2, 3])
+    far = MS + 10**12
+    reason, kind = g.refuse(far, np.zeros(4))
+    assert kind == "stamp_jump" and "1000 s ahead" in reason
+    # the stream goes on where it was: the outlier did not become the time base
+    assert g.refuse(2 * MS, np.zeros(4)) is None
+    g.accept(2 * MS, [0, 1, 2, 3])
+    # a real jump: the next epoch follows it, and that one is let in (a gap)
+    assert g.refuse(far, np.zeros(4))[1] == "stamp_jump"
+    assert g.refuse(far + MS, np.zeros(4)) is None
+    assert g.accept(far + MS, [0, 1, 2, 3]) and g.gaps == 1
+
+
+def test_nan_inf_and_non_physical_readings_are_not_usable_and_counted_apart() -> None:
+    g = _gate()
+    assert g.usable(np.array([1.0, -9.9, 0.0, 10.0]), [0, 1, 2, 3])
+    m = np.array([np.nan, np.inf, 11.0, 0.0])
+    assert not g.usable(m, [0, 1, 2, 3])
+    assert g.usable(m, [3])  # only the active gyros count
+    assert g.silent(m, [0, 1, 2, 3]) == [0, 1, 2]
+    assert g.nonphysical == {"c": 1}
+    g.accept_partial(MS, [0, 1, 2], [0, 1, 2, 3])
+    assert g.missing == {"a": 1, "b": 1, "c": 1}
+
+
+def test_a_gyro_silent_for_missing_timeout_is_stale_once() -> None:
+    g = _gate()
+    g.accept(MS, [0, 1, 2, 3])
+    for j in range(2, 60):
+        g.accept_partial(j * MS, [1], [0, 1, 2, 3])
+        stale, secs, never = g.stale(j * MS)
+        if stale:
+            break
+    assert stale == (1,) and j == 52 and abs(secs - 0.05) < 1e-12 and not never
+    assert g.stale((j + 1) * MS) == ((), 0.0, False)  # forgotten once named
+
+
+def test_a_reading_resets_the_timeout() -> None:
+    g = _gate()
+    for j in range(1, 200):
+        if j % 40:
+            g.accept_partial(j * MS, [2], [0, 1, 2, 3])
+        else:
+            g.accept(j * MS, [0, 1, 2, 3])
+        assert g.stale(j * MS)[0] == ()
+
+
+def test_a_gyro_that_never_reported_is_named() -> None:
+    g = _gate()
+    assert g.never_reported == list(IDS)
+    for j in range(1, 60):
+        g.accept_partial(j * MS, [3], [0, 1, 2, 3])
+        stale, _secs, never = g.stale(j * MS)
+        if stale:
+            break
+    assert stale == (3,) and never and g.never_reported == ["d"]
+    g.accept((j + 1) * MS, [0, 1, 2, 3])
+    assert g.never_reported == [] and g.all_reported
+
+
+def _drop(g: InputGate, silent_when: object, epochs: int) -> tuple[tuple[int, ...], int, int]:
+    got: tuple[tuple[int, ...], int] = ((), 0)
+    for j in range(1, epochs):
+        silent = [0] if silent_when(j) else []
+        if silent:
+            g.accept_partial(j * MS, silent, [0, 1, 2, 3])
+        else:
+            g.accept(j * MS, [0, 1, 2, 3])
+        got = g.dropping_out(silent, j, j * MS, [0, 1, 2, 3])
+        if got[0]:
+            return (*got, j)
+    return (*got, epochs)
+
+
+def test_a_gyro_that_keeps_dropping_out_is_named_with_its_count() -> None:
+    """Silent two epochs in three: the timeout never runs out, but it is too rarely there.
+    Named at the 11th silent epoch of the last 20 (more than half)."""
+    g = _gate(missing_timeout=0.01)
+    assert _drop(g, lambda j: j % 3, 100) == ((0,), 11, 16)
+
+
+def test_a_gyro_silent_half_of_the_time_is_not_dropping_out() -> None:
+    g = _gate(missing_timeout=0.01)
+    assert _drop(g, lambda j: j % 2, 1000) == ((), 0, 1000)
+
+
+def test_an_excluded_gyro_does_not_count_as_dropping_out() -> None:
+    g = _gate(missing_timeout=0.0, dropout_span=2)
+    assert g.dropping_out([1], 0, MS, [0, 2, 3]) == ((), 0)
+    assert g.dropping_out([1], 1, 2 * MS, [0, 1, 2, 3]) == ((), 0)
+    assert g.dropping_out([1], 2, 3 * MS, [0, 1, 2, 3]) == ((1,), 2)
