@@ -324,7 +324,7 @@ def test_the_widening_is_the_error_covariance_at_the_epochs_own_rate() -> None:
         Jw = flt.error_jacobian(lin.active, w)
         C = lin.W @ Jw @ flt.P[3:, 3:] @ Jw.T @ lin.W.T / sigma**2
         exact = float(np.linalg.eigvalsh(C)[-1])
-        got = engine._parity_uncertainty(w, 1000, 0)
+        got = engine.errors.parity_uncertainty(w, 1000, 0)
         assert got == pytest.approx(exact, rel=0.05) and got >= exact * (1 - 1e-9)
     wbar = engine._window.mean_rate()
     np.testing.assert_allclose(wbar, engine._window.w[: engine._window.count].mean(0))

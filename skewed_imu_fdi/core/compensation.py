@@ -85,7 +85,32 @@ class _ActiveIndex:
 
 
 class CompensationFilter:
-    """EKF estimating body rate, scale factors, misalignments and biases, eqs. (16)–(18)."""
+    """EKF estimating body rate, scale factors, misalignments and biases, eqs. (16)–(18).
+
+    State layout (N = 3 + n_s + 2 n_μ + n_b; a group whose prior σ is 0 is left out, n_s,
+    n_μ, n_b are then 0, else n), every state in units of its prior σ:
+
+        x[0:3]   ω          body rate, rad/s (unscaled; a random walk of density `q`, (18))
+        x[i_s]   s_i        scale-factor errors, one per sensor, / scale_factor_stddev
+        x[i_m]   μ_i1, μ_i2 misalignments about the sensor's frame u_i1, u_i2 (`U`), row by
+                            row, / misalignment_stddev
+        x[i_b]   b_i        biases, / bias_stddev (or / bias_random_walk·1 s if that is 0)
+
+    Attributes:
+        H (n, 3): nominal unit sensor axes h_i.
+        U (n, 2, 3): each sensor's perpendicular frame [u_i1, u_i2] (misalignment axes).
+        x (N,): state estimate; P (N, N): its covariance (scaled states).
+        N: state size; i_s, i_m, i_b: slices of the groups in x.
+        owner (N,): the sensor each state belongs to, −1 for ω (excluded sensors' states
+            are frozen).
+        sigma: sensor noise σ (rad/s); q: the rate's process noise density.
+        last_stamp_ns: the stamp of the last `predict` (None before the first).
+
+    One epoch: `predict(stamp)` (ω's random walk and the biases' over the elapsed stamp
+    time), `linearise(m, active)` (a :class:`Linearisation`, shared with the tests), then
+    `update(lin, ...)`. `effective_axes()` (n, 3) and `biases()` (n,) are the physical
+    estimates the parity design and the rate use.
+    """
 
     def __init__(
         self,

@@ -20,9 +20,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 from scipy import stats
-from scipy.linalg import lapack
 
 from .compensation import CompensationFilter, Linearisation
+from .compensation_error import CompensationError
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
 from .decision import NO_DECISION, Decision, HypothesisBank, hypothesis_name
 from .episode import NOTHING, EpisodeAction, EpisodeManager
@@ -259,20 +259,10 @@ class FdiEngine:
         self._rate_scale = 0.0  # a decaying maximum of |ω̂| at the filter's updates
         self._staleness = 0.0  # `_design_staleness` at the last update
         self._peak: tuple[float, np.ndarray, int] = (0.0, np.zeros(3), 0)  # |ω|², ω, sample
-        self._rate_cov_factor: np.ndarray | None = None
-        self._rate_cov_noise = np.zeros((3, 3))
-        self._w1 = np.ones(4)  # [1, ω], the affine argument of the error terms
-        #: the last widening computed for the snapshot test, the window test and the
-        #: calibration's fastest rate: (factor, ω, √λ, whether λ was solved or its trace bound)
-        self._exact: list[tuple[np.ndarray, np.ndarray, float, bool] | None] = [None] * 3
-        self._parity_factor: np.ndarray | None = None
-        self._parity_factor_norm = 0.0  # ‖[F_x; F_y; F_z]‖: how fast M moves with ω
-        self._parity_rows = 0
-        ne = 0 if self.filter is None else self.filter.N - 3
-        self._jitter = 1e-12 * np.eye(ne)
-        self._lower = np.tri(ne)  # the lower triangle, to clear what dpotrf leaves above it
-        self._rate_root: dict[tuple[int, ...], np.ndarray] = {}  # buffers of [Pc L | N]
-        self._error_terms_active: tuple[int, ...] | None = None
+        #: the error terms of the tests and the rate (slots of parity_uncertainty: this
+        #: epoch's test, the window test, the calibration's fastest rate)
+        self.errors = None if self.filter is None else \
+            CompensationError(self.filter, config.noise_stddev, slots=3)
         #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF
         self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
@@ -432,17 +422,17 @@ class FdiEngine:
         if self._lin is None or self.relearning or self.sample >= self._next_update:
             flt.predict(stamp_ns)
             lin = self._lin = flt.linearise(m, self.active)
-        if self._error_terms_active != self._lin.active:
-            self._refresh_error_terms()  # the first epoch, or the first after an exclusion
+        if self.errors.active != self._lin.active:
+            self.errors.refresh(self._lin)  # the first epoch, or the first after an exclusion
         w = self._lin.A_pinv @ r[self._active_list]
         # the compensation error this epoch's test sees, at this epoch's rate; at the
         # filter's epochs as exact as a window's widening needs, for compensation_uncertainty
         # (k times it), which schedules the filter and the calibration and is reported
         if lin is not None:
-            unc = self._parity_uncertainty(w, self.config.window, 0)
+            unc = self.errors.parity_uncertainty(w, self.config.window, 0)
             self.compensation_uncertainty = unc * self.config.window
         else:
-            unc = self._parity_uncertainty(w, 1, 0)
+            unc = self.errors.parity_uncertainty(w, 1, 0)
         if self.calibrating:
             self._track_peak_rate(w)
         return _Compensation(flt, r, w, lin, unc)
@@ -473,7 +463,7 @@ class FdiEngine:
                 if w is not None and windowed:
                     # the window mean's error is the error at the window-mean rate (Φ is
                     # affine in ω), with the estimates all of its residuals now use
-                    unc_w = self._parity_uncertainty(self._window.mean_rate(), k, 1) + \
+                    unc_w = self.errors.parity_uncertainty(self._window.mean_rate(), k, 1) + \
                         self._staleness**2 / k
                 T = bank.statistics(zbar, k, sigma, unc_w)
             else:  # nothing has cleared the glitch gate yet
@@ -537,7 +527,7 @@ class FdiEngine:
         # a sensor excluded this epoch: no rate until the filter relinearises
         relinearise = self._lin.active != self.active
         if not relinearise and not withhold:
-            rate, cov = self._compensated_rate(comp.rate)
+            rate, cov = comp.rate, self.errors.rate_covariance(comp.rate)
         if comp.linearisation is not None:
             T, T1 = tests.window, tests.snapshot
             suspicion = self._suspicion[self.bank.active]
@@ -571,97 +561,7 @@ class FdiEngine:
         if lin.active != self.active:
             self._lin = None  # a sensor was excluded: relinearise on the next epoch
         else:
-            self._refresh_error_terms()
-
-    def _compensated_rate(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """ω̂ = A⁺ (m − b̂) through the estimated axes of the healthy sensors, with covariance
-        σ² (AᵀA)⁻¹ + G Φ(ω̂) P_θ Φ(ω̂)ᵀ Gᵀ, what the uncertainty of the error estimates adds.
-
-        Φ is affine in ω, so G Φ(ω̂) times a square root of that covariance is M = Σ_a
-        [1, ω̂]_a F_a, the factors F_a refreshed at each filter update: the second term is
-        M Mᵀ at every epoch's own rate.
-        """
-        w1 = self._w1
-        w1[1:] = w
-        M = (w1 @ self._rate_cov_factor).reshape(3, -1)
-        return w, self._rate_cov_noise + M @ M.T
-
-    def _parity_uncertainty(self, w: np.ndarray, k: int, slot: int) -> float:
-        """λ_max of C(ω) = W Φ(ω) P_θ Φ(ω)ᵀ Wᵀ / σ², the parity covariance of the compensation
-        error at rate ω, in units of σ²: the tests of a k-sample mean widen by it (a mean of
-        residuals taken at rates ω_i has the error Φ(ω̄)δθ, so a window passes its mean rate).
-
-        With P_θ = L Lᵀ and Φ affine in ω, C(ω) = M Mᵀ for M = Σ_a [1, ω]_a W Φ_a L / σ, one
-        small product per epoch; λ_max = s², s the largest singular value of M. Cheaper upper
-        bounds stand in where they are close: the trace ‖M‖² while k·trace is below 0.02
-        (the widening factor then differs from the exact one by under 1 %), and
-        (v₀ + ‖ω − ω₀‖ ‖F_ω‖)² from the last value v₀² of the same `slot` under the same
-        factor while that bound moves v₀ by at most 5 %, λ by at most 10 % (singular values
-        and the Frobenius norm move by at most ‖ΔM‖ ≤ ‖Δω‖ ‖F_ω‖: Weyl, Cauchy–Schwarz)."""
-        F = self._parity_factor
-        if F is None:
-            return 0.0
-        cached = self._exact[slot]
-        # a trace stands in for λ only while k·trace is small: for a larger k, solve
-        if cached is not None and cached[0] is F and (cached[3] or k * cached[2] ** 2 <= 0.02):
-            d = w - cached[1]
-            move = math.sqrt(float(d @ d)) * self._parity_factor_norm
-            if move <= 0.05 * cached[2]:
-                return (cached[2] + move) ** 2
-        w1 = self._w1
-        w1[1:] = w
-        M = w1 @ F
-        tr = float(M @ M)
-        exact = k * tr > 0.02
-        if exact:
-            Mr = M.reshape(self._parity_rows, -1)
-            lam = max(float(lapack.dsyevd(Mr @ Mr.T, compute_v=0)[0][-1]), 0.0)
-        else:
-            lam = tr
-        self._exact[slot] = (F, w.copy(), math.sqrt(lam), exact)
-        return lam
-
-    def _refresh_error_terms(self) -> None:
-        """The terms, in [1, ω], of the rate covariance and of the parity covariance of the
-        compensation error, from the filter's covariance as it is now. Refreshed after each
-        update, they hold until the next update's epoch included: that epoch's rate and
-        tests still use the estimates the previous update made."""
-        lin = self._lin
-        flt = self.filter
-        assert lin is not None and flt is not None
-        basis = flt.error_jacobian_basis(lin.active)  # 4 × n_a × N−3, rad/s per state
-        # square roots, so that each epoch's covariance is one small product: P_θ = L Lᵀ
-        # (the jitter: a bias without an initial prior starts at variance 0), and the rate's
-        # error covariance Pc P_θ Pc + N Nᵀ (`_error_covariance`) = [Pc L, N][Pc L, N]ᵀ
-        L, info = lapack.dpotrf(flt.P[3:, 3:] + self._jitter, lower=1)
-        if info:  # not positive definite to working precision: a symmetric square root
-            vals, vecs = np.linalg.eigh(flt.P[3:, 3:])
-            L = vecs * np.sqrt(np.clip(vals, 0.0, None))
-        else:
-            L *= self._lower
-        Lr = self._rate_root.get(lin.active)
-        if Lr is None:  # [Pc L | N], N fixed per active set
-            Nb = flt.unobservable_basis(lin.active)
-            Lr = self._rate_root[lin.active] = np.hstack([np.zeros((Nb.shape[0],) * 2), Nb])
-        np.matmul(flt.observable_projector(lin.active), L, out=Lr[:, : L.shape[1]])
-        self._rate_cov_factor = ((lin.A_pinv @ basis) @ Lr).reshape(4, -1)
-        self._rate_cov_noise = self.sigma**2 * lin.AtA_inv
-        r = lin.W.shape[0]
-        self._parity_rows = r
-        if r:
-            WPhiL = (lin.W @ basis) @ L  # 4 × r × N−3
-            F = self._parity_factor = WPhiL.reshape(4, -1) / self.sigma  # whitened
-            self._parity_factor_norm = math.sqrt(float(np.sum(F[1:] * F[1:])))
-        else:
-            self._parity_factor = None
-        self._error_terms_active = lin.active
-
-    def _error_covariance(self, active: tuple[int, ...]) -> np.ndarray:
-        """Covariance of the (scaled) error states for the rate: what parity can see, as the
-        filter knows it; what it cannot, at the prior (scaled states: the prior is I)."""
-        flt = self.filter
-        Pc = flt.observable_projector(active)
-        return Pc @ flt.P[3:, 3:] @ Pc + (np.eye(Pc.shape[0]) - Pc)
+            self.errors.refresh(self._lin)
 
     def _after_update(self, stamp_ns: int) -> None:
         """Recalibrate the parity design to the estimated axes; end the start-up phase."""
@@ -712,8 +612,8 @@ class FdiEngine:
 
     def _peak_uncertainty(self) -> float:
         """compensation_uncertainty at the fastest rate of the last window."""
-        return self.config.window * self._parity_uncertainty(self._peak[1], self.config.window,
-                                                             2)
+        k = self.config.window
+        return k * self.errors.parity_uncertainty(self._peak[1], k, 2)
 
     def _design_staleness(self, A: np.ndarray, b: np.ndarray) -> float:
         """A bound on what the estimates' moves since the parity design was last set add to
@@ -781,7 +681,7 @@ class FdiEngine:
                 cov = self.sigma**2 * info_inv
                 if flt is not None:
                     GPhi = A_pinv @ flt.error_jacobian(reporting, rate)
-                    cov = cov + GPhi @ self._error_covariance(reporting) @ GPhi.T
+                    cov = cov + GPhi @ self.errors.error_covariance(reporting) @ GPhi.T
         who = ", ".join(self.sensor_ids[i] for i in silent) or "-"
         return StepResult(
             stamp_ns, self.sample, True, f"no finite, physical reading from {who}{disagree}",
@@ -814,7 +714,7 @@ class FdiEngine:
             r = r - flt.biases()[list(reporting)]
             if self._lin is not None and self._lin.active == self.active:
                 w = np.linalg.lstsq(A, r, rcond=None)[0]
-                unc = self._parity_uncertainty(w, 1, 0)
+                unc = self.errors.parity_uncertainty(w, 1, 0)
         stat = float(bank.statistics(bank.project(r), 1, self.sigma, unc)[0])
         if stat <= bank.thresholds[0]:
             return ""
