@@ -365,15 +365,15 @@ def test_a_failure_mid_replay_leaves_no_output_bag(tmp_path: Path,
     from skewed_imu_fdi.outputs import fdi_outputs
 
     calls = {"n": 0}
-    real_epoch = fdi_outputs.FdiOutputs.epoch
+    real_publish = fdi_outputs.FdiOutputs.publish
 
     def failing(self: Any, res: Any) -> Any:
         calls["n"] += 1
         if calls["n"] == 300:
             raise _Boom(28, "No space left on device")
-        return real_epoch(self, res)
+        return real_publish(self, res)
 
-    monkeypatch.setattr(fdi_outputs.FdiOutputs, "epoch", failing)
+    monkeypatch.setattr(fdi_outputs.FdiOutputs, "publish", failing)
     out = tmp_path / "out"
     events = tmp_path / "events.json"
     with pytest.raises(SystemExit) as exc:
@@ -384,7 +384,7 @@ def test_a_failure_mid_replay_leaves_no_output_bag(tmp_path: Path,
     assert len(err.splitlines()) == 1 and "No space left on device" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no bag, no partial, no JSON
     # and a replay that is not interrupted writes its bag where it was asked to
-    monkeypatch.setattr(fdi_outputs.FdiOutputs, "epoch", real_epoch)
+    monkeypatch.setattr(fdi_outputs.FdiOutputs, "publish", real_publish)
     assert replay_cli.main([str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file",
                             str(PARAMS), "--output", str(out), "-q"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
@@ -559,7 +559,7 @@ def test_a_non_physical_reading_is_never_a_rate_nor_a_nan_statistic(compensation
         assert np.all(np.isfinite(engine.filter.x)) and np.all(np.isfinite(engine.filter.P))
     from skewed_imu_fdi.outputs.reporting import diagnostic_statuses
 
-    status = dict(diagnostic_statuses(engine, "fdi_node")[-1].values)
+    status = dict(diagnostic_statuses(engine.status(), engine.config, "fdi_node")[-1].values)
     assert status["non-physical readings from gyro_2"] == "1"
 
 
@@ -726,7 +726,7 @@ def test_live_a_configured_id_that_never_reports_is_an_error() -> None:
     for j, m in enumerate(sim.readings):
         arr, problem, kind = mapper.to_array(IDS, m)
         engine.step_array(int(stamps[j]), arr)
-    status = diagnostic_statuses(engine, "fdi_node")[-1]
+    status = diagnostic_statuses(engine.status(), engine.config, "fdi_node")[-1]
     assert status.level == ERROR and "gyro_7 never reported" in status.message
     assert engine.excluded_ids == ["gyro_7"]
     assert "never reported" in engine.exclusion_log[0][2]
@@ -736,7 +736,7 @@ def test_live_a_configured_id_that_never_reports_is_an_error() -> None:
     for j, m in enumerate(sim.readings[:40]):
         arr, problem, kind = mapper.to_array([*IDS, "gyro_x"], [*m, 0.0])
         engine.reject(int(stamps[j]), problem, kind)
-    status = diagnostic_statuses(engine, "fdi_node")[-1]
+    status = diagnostic_statuses(engine.status(), engine.config, "fdi_node")[-1]
     assert status.level == ERROR and "gyro_1, gyro_2" in status.message
     assert "never reported in 40 epochs" in status.message
 

@@ -228,7 +228,7 @@ def test_calibration_is_reported() -> None:
     # diagnostics say so while it lasts
     fresh = FdiEngine(cfg)
     fresh.step_array(T0_NS, sim.readings[0])
-    array = diagnostic_statuses(fresh, "fdi_node")[-1]
+    array = diagnostic_statuses(fresh.status(), fresh.config, "fdi_node")[-1]
     assert array.level == WARN and "calibrating" in array.message
     assert ("compensation", "calibrating") in array.values
 
@@ -286,8 +286,8 @@ def _still_start(name: str, seed: int, still: float = 3.0, duration: float = 10.
     for t, m in zip(sim.t, sim.readings, strict=True):
         results.append((engine.step_array(T0_NS + int(round(t * 1e9)), m),
                         engine.mdf_widening, engine.widened,
-                        diagnostic_statuses(engine, "fdi_node")[-1] if round(t * 200) % 20 == 0
-                        else None))
+                        diagnostic_statuses(engine.status(), engine.config, "fdi_node")[-1]
+                        if round(t * 200) % 20 == 0 else None))
     return engine, results, sim.t
 
 

@@ -196,3 +196,27 @@ def test_fdi_config_has_one_field_per_parameter_with_the_table_default() -> None
     for name, default in fields.items():
         if name in table and table[name] is not None:
             assert default == table[name], name
+
+
+def test_the_status_is_a_snapshot_the_engine_does_not_change_later() -> None:
+    """The diagnostics are a pure function of `FdiEngine.status()`: what it returned stays as
+    it was while the engine runs on (no shared dicts), and it says what the engine knew."""
+    import dataclasses
+
+    cfg = config("dodecahedron6")
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, [Fault("gyro_3", "bias", 1.0, 20 * SIGMA)], seed=3)
+    stamps = [T0_NS + int(round(t * 1e9)) for t in sim.t]
+    for j in range(100):
+        engine.step_array(stamps[j], sim.readings[j])
+    engine.step_array(T0_NS - 1, sim.readings[0])  # one rejected epoch (stamp backwards)
+    before = engine.status()
+    frozen = dataclasses.astuple(before)
+    assert before.rejected == {"stamp_backwards": 1} and before.excluded_ids == ()
+    assert before.detection is not None and before.detection[0] < before.detection[1]
+    for j in range(100, len(stamps)):
+        engine.step_array(stamps[j], sim.readings[j])
+    after = engine.status()
+    assert dataclasses.astuple(before) == frozen
+    assert after.excluded_ids == ("gyro_3",) and after.last_event.kind == "isolated"
+    assert after.states[2] == EXCLUDED and after.exclusions["gyro_3"][1].startswith("isolated")

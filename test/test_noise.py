@@ -102,7 +102,7 @@ def test_engine_reports_the_real_noise_when_the_datasheet_is_off() -> None:
     summary = engine.summary()
     assert summary["measured_noise_stddev"] == engine.noise.measured
     assert float(summary["noise_warning"].split()[2]) == pytest.approx(2 * SIGMA, rel=0.1)
-    status = diagnostic_statuses(engine, "fdi_node")[-1]
+    status = diagnostic_statuses(engine.status(), engine.config, "fdi_node")[-1]
     values = dict(status.values)
     assert status.level >= WARN and engine.noise.text() in status.message
     assert float(values["noise measured from parity"]) == pytest.approx(2 * SIGMA, rel=0.1)
@@ -120,5 +120,5 @@ def test_engine_noise_estimate_ignores_an_isolated_bias_fault() -> None:
     assert engine.excluded_ids == ["gyro_3"]
     assert engine.noise.measured == pytest.approx(SIGMA, rel=0.08)
     assert engine.noise.warning is None
-    status = diagnostic_statuses(engine, "fdi_node")[-1]
+    status = diagnostic_statuses(engine.status(), engine.config, "fdi_node")[-1]
     assert "measured noise" not in status.message

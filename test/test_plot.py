@@ -95,9 +95,8 @@ def test_isolation_epoch_reports_the_hypotheses_it_was_tested_with(
 
 
 def test_outputs_reject_an_unknown_mode() -> None:
-    engine = FdiEngine(fdi_config_from_file(PARAMS))
     with pytest.raises(ValueError, match="every_epoch"):
-        FdiOutputs(engine, "fdi_node", sink=None, statistics="always")  # type: ignore[arg-type]
+        FdiOutputs(fdi_config_from_file(PARAMS), "fdi_node", sink=None, statistics="always")  # type: ignore[arg-type]
 
 
 def test_plot_a_replayed_bag(replayed: dict[str, Path], tmp_path: Path) -> None:
@@ -139,7 +138,7 @@ def test_fast_statistics_bytes_are_rosbags_bytes(detector: str) -> None:
     rng = np.random.default_rng(3)
     for j in range(60):
         res = engine.step_array(T0_NS + j * 5_000_000 + 7, rng.normal(0.0, SIGMA, 6))
-    statuses = statistics_statuses(engine, "fdi_node", res)
+    statuses = statistics_statuses(engine.config, "fdi_node", res)
     assert len(statuses) == 1 + 22 + (detector == "glt")
     odd = [(3, "é", "", "x" * 7, [("", "ü" * 3), ("ab", "")]), (0, "", "", "", [])]
     for sts in (statuses, odd, []):

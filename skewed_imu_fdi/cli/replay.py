@@ -31,7 +31,7 @@ from ..core.inputs import NameMapper
 from ..io.bags import BagError, BagTruncated, BagWriter, read_rates
 from ..io.jsonio import write_json
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
-from ..outputs.fdi_outputs import STATISTICS_MODES, FdiOutputs, output_topics
+from ..outputs.fdi_outputs import STATISTICS_MODES, FdiOutputs, emit_epoch, output_topics
 from ..sim.scenario import SCENARIO_PARAMETERS
 from .common import check_writable, fail, load_params
 
@@ -245,7 +245,7 @@ def _replay_once(
         if bag is not None:
             for topic, msgtype in output_topics(statistics):
                 bag.add_topic(topic, msgtype)
-            outputs = FdiOutputs(engine, node_name, bag, diagnostics_rate, statistics)
+            outputs = FdiOutputs(config, node_name, bag, diagnostics_rate, statistics)
         for stamp_ns, names, values in epochs:
             if not check.passed:
                 check.add(names, values)
@@ -264,7 +264,7 @@ def _replay_once(
             if keep_rates and res.rate is not None:
                 result.rates.append((res.stamp_ns, res.rate))
             if outputs is not None:
-                outputs.epoch(res)
+                emit_epoch(engine, outputs, res)
         if not count:
             raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
         check.verdict()  # before the output bag is committed

@@ -30,10 +30,19 @@ from .geometry import Geometry, GeometryError
 from .input_gate import InputGate
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, redundancy_mode
+from .results import (
+    AMBIGUOUS,
+    DETECTED,
+    EXCLUDED,
+    HEALTHY,
+    ISOLATED,
+    SUSPECT,
+    EngineStatus,
+    Event,
+    StepResult,
+)
 from .window import GlitchGate, SlidingWindow
 
-HEALTHY, SUSPECT, EXCLUDED = "healthy", "suspect", "excluded"
-DETECTED, ISOLATED, AMBIGUOUS = "detected", "isolated", "ambiguous"
 #: start-up ends when the compensation error adds at most this to the window mean's
 #: variance, in units of its noise variance σ²/k (tests then lose at most ~10 % sensitivity)
 CALIBRATED_UNCERTAINTY = 0.25
@@ -112,48 +121,6 @@ class FdiConfig:
                           self.bias_random_walk)
             )
         return self.compensation == "on"
-
-
-@dataclass(frozen=True)
-class Event:
-    """A detection, isolation or ambiguity, with the sensors it names (ids)."""
-
-    stamp_ns: int
-    sample: int
-    kind: str
-    sensors: tuple[str, ...]
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "stamp": self.stamp_ns / 1e9,
-            "sample": self.sample,
-            "kind": self.kind,
-            "sensors": list(self.sensors),
-        }
-
-
-@dataclass(frozen=True, slots=True)
-class StepResult:
-    """The engine's answer for one epoch."""
-
-    stamp_ns: int
-    sample: int
-    accepted: bool
-    reason: str
-    states: tuple[str, ...]
-    events: tuple[Event, ...]
-    rate: np.ndarray | None
-    rate_covariance: np.ndarray | None
-    detected: bool
-    mode: str
-    calibrating: bool
-    #: the test statistics of an accepted epoch, for the outputs: the window's and this
-    #: epoch's own per hypothesis, GLT's isolation functions, and the hypothesis bank they
-    #: were computed on (None for a rejected epoch)
-    statistics: np.ndarray | None = None
-    snapshot_statistics: np.ndarray | None = None
-    dfi: np.ndarray | None = None
-    bank: HypothesisBank | None = None
 
 
 class _Compensation:
@@ -768,7 +735,7 @@ class FdiEngine:
         self.rejected[kind] = self.rejected.get(kind, 0) + 1
         return StepResult(
             stamp_ns, self.sample, False, reason, self._states_tuple, (), None, None,
-            self.detected, self.mode, False,
+            self.detected, self.mode, False, stream_stamp_ns=self.gate.last_stamp_ns or 0,
         )
 
     @property
@@ -833,6 +800,40 @@ class FdiEngine:
             for j, i in enumerate(self.active):
                 out[i]["dfi"] = float(self.last_dfi[j])
         return out
+
+    def status(self) -> EngineStatus:
+        """A snapshot of the state the diagnostics show (`outputs/reporting.py`)."""
+        T = self.last_statistics
+        last = self.events[-1] if self.events else None
+        noise = self.noise
+        return EngineStatus(
+            sensor_ids=self.sensor_ids,
+            states=self._states_tuple,
+            sensor_statistics=tuple(self.sensor_statistics()),
+            exclusions={s: (sample, reason) for sample, sensors, reason in self.exclusion_log
+                        for s in sensors},
+            excluded_ids=tuple(self.excluded_ids),
+            mode=self.mode,
+            detected=self.detected,
+            withholding=self.detected and self.config.withhold_rate_on_detection,
+            sample=self.sample,
+            last_event=last,
+            never_reported=tuple(self.never_reported),
+            compensation=self.filter is not None,
+            calibrating=self.calibrating,
+            calibrated_at=self.calibrated_at,
+            compensation_uncertainty=self.compensation_uncertainty,
+            mdf_widening=self.mdf_widening,
+            widened=self.widened,
+            noise_stddev=self.sigma,
+            measured_noise_stddev=noise.measured,
+            noise_mismatch=noise.text() if noise.mismatch else "",
+            detection=(float(T[0]), float(self.bank.thresholds[0])) if T.size else None,
+            rejected=dict(self.rejected),
+            missing=dict(self.missing),
+            nonphysical=dict(self.nonphysical),
+            gaps=self.gaps,
+        )
 
     def summary(self) -> dict[str, Any]:
         return {

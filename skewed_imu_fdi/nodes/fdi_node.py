@@ -38,7 +38,7 @@ from ..core.inputs import NameMapper
 from ..core.reconfiguration import MODES
 from ..io.bags import JointStateDecoder, diagnostic_array
 from ..io.jsonio import write_json
-from ..outputs.fdi_outputs import FdiOutputs
+from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
 from ..outputs.reporting import OK, event_text
 from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
@@ -139,12 +139,12 @@ def warm_up(config: FdiConfig, node_name: str, statistics: str) -> FdiEngine:
     which a live node pays here instead of on its first epochs. Returns the throwaway
     engine."""
     engine = FdiEngine(config)
-    outputs = FdiOutputs(engine, node_name, _Nowhere(), 10.0, statistics)
+    outputs = FdiOutputs(config, node_name, _Nowhere(), 10.0, statistics)
     H = config.geometry.H
     w = np.array([0.01, -0.02, 0.03])
     for j in range(2 * config.compensation_period + 1):
         res = engine.step_array(1 + j * 1_000_000, H @ (w * (1.0 + 0.01 * j)))
-        outputs.epoch(res)
+        emit_epoch(engine, outputs, res)
     return engine
 
 
@@ -180,7 +180,7 @@ class FdiNode(Node):
         self.sink = _Publishers(self, statistics != "off", self.latency)
         self._last_latency = time.monotonic()
         self.outputs = FdiOutputs(
-            self.engine, self.get_name(), self.sink, self.diagnostics_rate, statistics
+            self.config, self.get_name(), self.sink, self.diagnostics_rate, statistics
         )
         warm_up(self.config, self.get_name(), statistics)
         self.received = 0
@@ -263,9 +263,9 @@ class FdiNode(Node):
             res = self.engine.reject(stamp_ns, problem, kind)
         else:
             self._last_seen[np.isfinite(m)] = now
-            # the filter update waits until fdi/imu is out (FdiOutputs.epoch completes it)
+            # the filter update waits until fdi/imu is out (emit_epoch completes it)
             res = self.engine.step_array(stamp_ns, m, defer=True)
-        if self.outputs.epoch(res, stale=self._stale(now)):
+        if emit_epoch(self.engine, self.outputs, res, stale=self._stale(now)):
             self._last_diag = now
         self._report(res)
 
@@ -328,7 +328,8 @@ class FdiNode(Node):
             problem = ("no input yet" if self._last_msg is None
                        else f"no input for {since:.1f} s") + f" on {self.config.rates_topic}"
         self.outputs.diagnostics(
-            self.get_clock().now().nanoseconds, stale=self._stale(now), input_problem=problem
+            self.get_clock().now().nanoseconds, self.engine.status(), stale=self._stale(now),
+            input_problem=problem,
         )
         self._last_diag = now
 

@@ -27,7 +27,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..core.decision import HypothesisBank, hypothesis_name
-from ..core.engine import FdiEngine, StepResult
+from ..core.engine import FdiConfig, FdiEngine
+from ..core.results import EngineStatus, StepResult
 from ..io.bags import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, diagnostic_array, imu
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .reporting import OK, WARN, DiagnosticsSchedule, diagnostic_statuses
@@ -61,15 +62,17 @@ class Sink(Protocol):
 
 
 def diagnostics_message(
-    engine: FdiEngine,
+    status: EngineStatus,
+    config: FdiConfig,
     node_name: str,
     stamp_ns: int,
     *,
     stale: frozenset[int] = frozenset(),
     input_problem: str = "",
 ) -> Any:
-    """``diagnostic_msgs/DiagnosticArray`` of the engine's current state."""
-    statuses = diagnostic_statuses(engine, node_name, stale=stale, input_problem=input_problem)
+    """``diagnostic_msgs/DiagnosticArray`` of an engine's status snapshot."""
+    statuses = diagnostic_statuses(status, config, node_name, stale=stale,
+                                   input_problem=input_problem)
     return diagnostic_array(stamp_ns, [tuple(vars(s).values()) for s in statuses])
 
 
@@ -83,8 +86,8 @@ StatusTuple = tuple[int, str, str, str, list[tuple[str, str]]]
 class _BankText:
     """The constant text of one hypothesis bank's statuses (names, kinds, thresholds)."""
 
-    def __init__(self, engine: FdiEngine, node_name: str, bank: HypothesisBank) -> None:
-        ids = engine.sensor_ids
+    def __init__(self, config: FdiConfig, node_name: str, bank: HypothesisBank) -> None:
+        ids = config.sensor_ids
         self.names = [f"{node_name}: {hypothesis_name(ids, h)}" for h in bank.hypotheses]
         kinds = ["detection" if not h else "leave-one-out" if len(h) == 1
                  else f"leave-{len(h)}-out" for h in bank.hypotheses]
@@ -99,16 +102,15 @@ class _BankText:
 
 
 def statistics_statuses(
-    engine: FdiEngine, node_name: str, res: StepResult, text: _BankText | None = None,
+    config: FdiConfig, node_name: str, res: StepResult, text: _BankText | None = None,
 ) -> list[StatusTuple]:
-    """The statuses of ``fdi/statistics`` for one accepted epoch, from its result alone (the
-    engine gives only its fixed configuration; see :func:`statistics_message` for their
-    meaning)."""
+    """The statuses of ``fdi/statistics`` for one accepted epoch, from its result and the
+    engine's configuration (see :func:`statistics_message` for their meaning)."""
     assert res.bank is not None and res.statistics is not None, "an accepted epoch's result"
-    text = _BankText(engine, node_name, res.bank) if text is None else text
+    text = _BankText(config, node_name, res.bank) if text is None else text
     T = res.statistics
     T1 = res.snapshot_statistics
-    cfg = engine.config
+    cfg = config
     events = "; ".join(f"{e.kind} {'+'.join(e.sensors)}".rstrip() for e in res.events)
     statuses: list[StatusTuple] = [(
         WARN if res.detected else OK, f"{node_name}: {TESTS_STATUS}",
@@ -140,7 +142,7 @@ def statistics_statuses(
     return statuses
 
 
-def statistics_message(engine: FdiEngine, node_name: str, res: StepResult) -> Any:
+def statistics_message(config: FdiConfig, node_name: str, res: StepResult) -> Any:
     """``fdi/statistics``: this epoch's test statistics, one status per hypothesis.
 
     Status 0, ``NODE: tests`` (hardware_id = frame): ``sample``, ``detector``, ``window``,
@@ -155,7 +157,7 @@ def statistics_message(engine: FdiEngine, node_name: str, res: StepResult) -> An
     left, the test cannot reject). With the GLT detector a last status ``NODE: glt dfi`` holds
     DFI_j = k (v_jᵀp̄)²/(σ² v_jᵀv_j) per active sensor id.
     """
-    return diagnostic_array(res.stamp_ns, statistics_statuses(engine, node_name, res))
+    return diagnostic_array(res.stamp_ns, statistics_statuses(config, node_name, res))
 
 
 _CDR_HEAD = b"\x00\x01\x00\x00"
@@ -204,17 +206,18 @@ def encode_diagnostic_array(stamp_ns: int, statuses: list[StatusTuple]) -> bytes
 
 class FdiOutputs:
     """Turns each :class:`StepResult` into the messages of ``fdi/imu``, ``/diagnostics`` and
-    (unless `statistics` is ``"off"``) ``fdi/statistics``.
+    (unless `statistics` is ``"off"``) ``fdi/statistics``: a pure function of the results
+    and of the engine's status snapshots (:class:`EngineStatus`), given its configuration.
 
-    Call :meth:`epoch` for every result of the engine, in order (a step may defer its filter
-    update: this publishes the rate first, then completes it): the statistics of an epoch
-    that isolates a sensor belong to the hypotheses before the exclusion, which this object
-    remembers from the previous call.
+    Per epoch, in order: :meth:`publish` (the rate, and the statistics when they go out at
+    every epoch), which says whether the diagnostics are due; then, if so, :meth:`report`
+    with the engine's status (taken after a deferred filter update is complete).
+    :func:`emit_epoch` does the three steps for an engine.
     """
 
     def __init__(
         self,
-        engine: FdiEngine,
+        config: FdiConfig,
         node_name: str,
         sink: Sink,
         diagnostics_rate: float = 10.0,
@@ -224,10 +227,10 @@ class FdiOutputs:
             raise ValueError(
                 f"statistics is '{statistics}', expected one of: {', '.join(STATISTICS_MODES)}"
             )
-        self.engine = engine
+        self.config = config
         self.node_name = node_name
         self.sink = sink
-        self.frame_id = engine.config.frame_id
+        self.frame_id = config.frame_id
         self.schedule = DiagnosticsSchedule(diagnostics_rate)
         self.statistics_mode = statistics
         self._bank_text: dict[tuple[int, ...], _BankText] = {}
@@ -238,29 +241,27 @@ class FdiOutputs:
         """Change the period; the next epoch publishes at once."""
         self.schedule = DiagnosticsSchedule(rate_hz)
 
-    def epoch(self, res: StepResult, *, stale: frozenset[int] = frozenset()) -> bool:
-        """Emit one epoch's outputs; returns whether diagnostics were emitted.
-
-        A rejected epoch's reason is shown in the array status of the diagnostics emitted with
-        it (the per-kind counts of rejected epochs are always there).
-        """
+    def publish(self, res: StepResult) -> int | None:
+        """Emit the epoch's rate (and, at every epoch, its statistics); returns the stamp
+        the diagnostics are due at, or None when they are not."""
         if res.rate is not None and res.rate_covariance is not None:
             self.rate(res.stamp_ns, res.rate, res.rate_covariance)
-        # the rate is out: now the filter update a deferred step left (engine.step_array's
-        # `defer`), before anything below reads the engine
-        self.engine.complete()
-        mode = self.statistics_mode
-        if mode == "every_epoch" and res.accepted:
+        if self.statistics_mode == "every_epoch" and res.accepted:
             self.statistics(res)
         # a rejected epoch's stamp may be anything (negative, far ahead): the diagnostics
         # that report it carry the stream's time, the last accepted stamp
-        stamp = res.stamp_ns if res.accepted else (self.engine.last_stamp_ns or 0)
-        if self.schedule.due(stamp, bool(res.events)):
-            if mode == "diagnostics" and res.accepted:
-                self.statistics(res)
-            self.diagnostics(stamp, stale=stale, input_problem=res.reason)
-            return True
-        return False
+        stamp = res.stamp_ns if res.accepted else res.stream_stamp_ns
+        return stamp if self.schedule.due(stamp, bool(res.events)) else None
+
+    def report(self, res: StepResult, stamp_ns: int, status: EngineStatus, *,
+               stale: frozenset[int] = frozenset()) -> None:
+        """Emit the diagnostics due at `stamp_ns` (and the statistics that go with them).
+
+        A rejected epoch's reason is shown in the array status (the per-kind counts of
+        rejected epochs are always there)."""
+        if self.statistics_mode == "diagnostics" and res.accepted:
+            self.statistics(res)
+        self.diagnostics(stamp_ns, status, stale=stale, input_problem=res.reason)
 
     def statistics(self, res: StepResult) -> None:
         """Emit one ``fdi/statistics`` message for an accepted epoch's result: CDR bytes
@@ -269,8 +270,8 @@ class FdiOutputs:
         assert bank is not None, "an accepted epoch's result"
         text = self._bank_text.get(bank.active)
         if text is None:
-            text = self._bank_text[bank.active] = _BankText(self.engine, self.node_name, bank)
-        statuses = statistics_statuses(self.engine, self.node_name, res, text)
+            text = self._bank_text[bank.active] = _BankText(self.config, self.node_name, bank)
+        statuses = statistics_statuses(self.config, self.node_name, res, text)
         if self._write_raw is not None:
             self._write_raw(STATISTICS_TOPIC, res.stamp_ns,
                             encode_diagnostic_array(res.stamp_ns, statuses))
@@ -287,10 +288,23 @@ class FdiOutputs:
                                                      covariance.ravel()))
 
     def diagnostics(
-        self, stamp_ns: int, *, stale: frozenset[int] = frozenset(), input_problem: str = ""
+        self, stamp_ns: int, status: EngineStatus, *, stale: frozenset[int] = frozenset(),
+        input_problem: str = "",
     ) -> None:
         """Emit diagnostics now (also outside the schedule: fdi_node's wall-clock timer)."""
-        msg = diagnostics_message(
-            self.engine, self.node_name, stamp_ns, stale=stale, input_problem=input_problem
-        )
+        msg = diagnostics_message(status, self.config, self.node_name, stamp_ns, stale=stale,
+                                  input_problem=input_problem)
         self.sink.write(DIAGNOSTICS_TOPIC, stamp_ns, msg)
+
+
+def emit_epoch(engine: FdiEngine, outputs: FdiOutputs, res: StepResult, *,
+               stale: frozenset[int] = frozenset()) -> bool:
+    """One epoch's outputs for `engine`'s result `res`: the rate first, then the filter
+    update a deferred step left (`FdiEngine.step_array`'s `defer`), then the diagnostics if
+    they are due, from the engine's status after it; whether they were emitted."""
+    due = outputs.publish(res)
+    engine.complete()
+    if due is None:
+        return False
+    outputs.report(res, due, engine.status(), stale=stale)
+    return True

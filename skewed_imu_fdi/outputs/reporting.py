@@ -1,5 +1,6 @@
 """What the FDI shows: diagnostic statuses and their schedule, shared by `fdi_node` and
-`replay` so that a live run and a replayed bag publish the same thing (pure Python).
+`replay` so that a live run and a replayed bag publish the same thing: pure functions of an
+engine's status snapshot (:class:`~..core.results.EngineStatus`) and its configuration.
 
 Vocabulary follows ros/diagnostics `diagnostic_updater`: one status per sensor named
 ``NODE: SENSOR_ID`` (hardware_id = the sensor id) and a summary ``NODE: array``.
@@ -9,8 +10,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..core.engine import EXCLUDED, SUSPECT, Event, FdiEngine
+from ..core.engine import FdiConfig
 from ..core.reconfiguration import MODES
+from ..core.results import EXCLUDED, SUSPECT, EngineStatus, Event
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 #: after this many epochs a configured sensor that never reported makes the summary ERROR
@@ -36,43 +38,41 @@ def event_text(ev: Event) -> str:
 
 
 def diagnostic_statuses(
-    engine: FdiEngine,
+    status: EngineStatus,
+    config: FdiConfig,
     node_name: str,
     *,
     stale: frozenset[int] = frozenset(),
     input_problem: str = "",
 ) -> list[Status]:
-    """Per-sensor statuses and the array summary for the engine's current state."""
-    stats = engine.sensor_statistics()
-    excl_reason = {s: (sample, reason) for sample, sensors, reason in engine.exclusion_log
-                   for s in sensors}
-    out = [_sensor_status(engine, node_name, i, i in stale, stats[i], excl_reason)
-           for i in range(engine.n)]
-    level, msg = _array_level(engine, input_problem)
-    out.append(Status(level, f"{node_name}: array", msg, engine.config.frame_id,
-                      tuple(_array_values(engine))))
+    """Per-sensor statuses and the array summary of an engine's status snapshot."""
+    out = [_sensor_status(status, config, node_name, i, i in stale)
+           for i in range(len(status.sensor_ids))]
+    level, msg = _array_level(status, input_problem)
+    out.append(Status(level, f"{node_name}: array", msg, config.frame_id,
+                      tuple(_array_values(status, config))))
     return out
 
 
-def _sensor_status(engine: FdiEngine, node_name: str, i: int, stale: bool,
-                   stats: dict[str, float],
-                   excl_reason: dict[str, tuple[int, str]]) -> Status:
+def _sensor_status(status: EngineStatus, config: FdiConfig, node_name: str, i: int,
+                   stale: bool) -> Status:
     """One gyro's status: its state, its fault visibility and its own test statistics."""
-    sid = engine.sensor_ids[i]
-    state = engine.states[i]
+    sid = status.sensor_ids[i]
+    state = status.states[i]
     if stale and state != EXCLUDED:
         level, msg = STALE, "no data"
     elif state == EXCLUDED:
-        sample, reason = excl_reason.get(sid, (-1, "excluded"))
+        sample, reason = status.exclusions.get(sid, (-1, "excluded"))
         level, msg = ERROR, f"excluded: {reason} at sample {sample}"
     elif state == SUSPECT:
         level, msg = WARN, "suspect: a detected fault may be on this sensor"
     else:
         level, msg = OK, "healthy"
     values = [("state", "stale" if level == STALE else state),
-              ("fault visibility (1 - A_ii)", _fmt(engine.geometry.fault_visibility[i]))]
-    if engine.missing.get(sid):
-        values.append(("epochs without a finite reading", str(engine.missing[sid])))
+              ("fault visibility (1 - A_ii)", _fmt(config.geometry.fault_visibility[i]))]
+    if status.missing.get(sid):
+        values.append(("epochs without a finite reading", str(status.missing[sid])))
+    stats = status.sensor_statistics[i]
     for key, label in (("leave_out_statistic", "test statistic without this sensor"),
                        ("leave_out_threshold", "threshold without this sensor"),
                        ("dfi", "GLT isolation function DFI")):
@@ -81,84 +81,82 @@ def _sensor_status(engine: FdiEngine, node_name: str, i: int, stale: bool,
     return Status(level, f"{node_name}: {sid}", msg, sid, tuple(values))
 
 
-def _healthy(engine: FdiEngine) -> int:
-    return sum(1 for s in engine.states if s != EXCLUDED)
+def _healthy(status: EngineStatus) -> int:
+    return sum(1 for s in status.states if s != EXCLUDED)
 
 
-def _array_level(engine: FdiEngine, input_problem: str) -> tuple[int, str]:
+def _array_level(status: EngineStatus, input_problem: str) -> tuple[int, str]:
     """The array status' level and message: the worst thing there is to say, first."""
-    cfg = engine.config
-    healthy = _healthy(engine)
-    withheld = engine.detected and cfg.withhold_rate_on_detection and engine.mode != "no_rate"
-    never = engine.never_reported
-    if never and engine.sample + 1 >= NEVER_REPORTED_EPOCHS:
-        level, msg = ERROR, (f"{', '.join(never)} never reported in {engine.sample + 1} "
+    healthy = _healthy(status)
+    withheld = status.withholding and status.mode != "no_rate"
+    never = status.never_reported
+    epochs = status.sample + 1
+    if never and epochs >= NEVER_REPORTED_EPOCHS:
+        level, msg = ERROR, (f"{', '.join(never)} never reported in {epochs} "
                              "epochs: check sensor_ids against the names of the messages")
-    elif engine.mode == "no_rate":
+    elif status.mode == "no_rate":
         level, msg = ERROR, f"fewer than 3 healthy sensors ({healthy}): no rate"
     elif input_problem:
         level, msg = ERROR, input_problem
     elif withheld:
         level, msg = ERROR, "fault detected, not yet isolated: rate withheld"
-    elif engine.calibrating:
+    elif status.calibrating:
         level, msg = WARN, "calibrating: the compensation filter is estimating the sensor errors"
-    elif engine.excluded or engine.mode in ("detection_only", "no_redundancy"):
-        level, msg = WARN, f"degraded: {MODES[engine.mode]}"
-    elif engine.widened:
+    elif status.excluded_ids or status.mode in ("detection_only", "no_redundancy"):
+        level, msg = WARN, f"degraded: {MODES[status.mode]}"
+    elif status.widened:
         level, msg = WARN, (
             f"less sensitive: the motion shows sensor errors not estimated well enough "
-            f"yet (detectable fault x{engine.mdf_widening:.2g})")
+            f"yet (detectable fault x{status.mdf_widening:.2g})")
     else:
         level, msg = OK, f"all {healthy} sensors healthy"
-    if engine.noise.mismatch:
+    if status.noise_mismatch:
         # whatever else is wrong: at the wrong noise every test is off
         level = max(level, WARN)
-        msg = f"{msg}; {engine.noise.text()}"
+        msg = f"{msg}; {status.noise_mismatch}"
     return level, msg
 
 
-def _array_values(engine: FdiEngine) -> list[tuple[str, str]]:
+def _array_values(status: EngineStatus, config: FdiConfig) -> list[tuple[str, str]]:
     """The array status' key-values: redundancy, compensation, noise, input problems."""
-    cfg = engine.config
-    last = engine.events[-1] if engine.events else None
+    last = status.last_event
     values = [
-        ("healthy sensors", str(_healthy(engine))),
-        ("excluded", ", ".join(engine.excluded_ids) or "none"),
-        ("redundancy mode", engine.mode),
-        ("fault detected", "yes" if engine.detected else "no"),
+        ("healthy sensors", str(_healthy(status))),
+        ("excluded", ", ".join(status.excluded_ids) or "none"),
+        ("redundancy mode", status.mode),
+        ("fault detected", "yes" if status.detected else "no"),
         ("last event", event_text(last) if last else "none"),
-        ("samples", str(engine.sample + 1)),
-        ("detector", cfg.detector),
-        ("window", str(cfg.window)),
+        ("samples", str(status.sample + 1)),
+        ("detector", config.detector),
+        ("window", str(config.window)),
     ]
-    if engine.filter is not None:
-        cal = engine.calibrated_at
+    if status.compensation:
+        cal = status.calibrated_at
         values += [
-            ("compensation", "calibrating" if engine.calibrating else "on"),
+            ("compensation", "calibrating" if status.calibrating else "on"),
             ("calibrated at",
              "not yet" if cal is None else f"{cal[0] / 1e9:.3f} s, sample {cal[1]}"),
             ("compensation uncertainty (x noise of the window mean)",
-             _fmt(engine.compensation_uncertainty)),
+             _fmt(status.compensation_uncertainty)),
             ("detectable fault widened by (compensation error at this motion)",
-             _fmt(engine.mdf_widening)),
+             _fmt(status.mdf_widening)),
         ]
     else:
         values.append(("compensation", "off"))
-    measured = engine.noise.measured
-    values += [("noise_stddev (stated)", _fmt(engine.sigma)),
+    measured = status.measured_noise_stddev
+    values += [("noise_stddev (stated)", _fmt(status.noise_stddev)),
                ("noise measured from parity", "not yet" if measured is None else _fmt(measured))]
-    T = engine.last_statistics
-    if T.size:
-        values += [("detection statistic", _fmt(T[0])),
-                   ("detection threshold", _fmt(engine.bank.thresholds[0]))]
-    for kind, count in sorted(engine.rejected.items()):
+    if status.detection is not None:
+        values += [("detection statistic", _fmt(status.detection[0])),
+                   ("detection threshold", _fmt(status.detection[1]))]
+    for kind, count in sorted(status.rejected.items()):
         values.append((f"rejected epochs: {kind.replace('_', ' ')}", str(count)))
-    for sid, count in sorted(engine.missing.items()):
+    for sid, count in sorted(status.missing.items()):
         values.append((f"epochs without {sid}", str(count)))
-    for sid, count in sorted(engine.nonphysical.items()):
+    for sid, count in sorted(status.nonphysical.items()):
         values.append((f"non-physical readings from {sid}", str(count)))
-    if engine.gaps:
-        values.append(("gaps in the stamps (window restarted)", str(engine.gaps)))
+    if status.gaps:
+        values.append(("gaps in the stamps (window restarted)", str(status.gaps)))
     return values
 
 
