@@ -1,8 +1,10 @@
 """The physical limits the harnesses measure the FDI against (DESIGN.md, 'Detection limit'):
 the smallest bias a window of k epochs detects, and isolates, at a false-alarm rate and a
-power."""
+power, and Lorden's bound on the delay of its detection."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from scipy import stats
@@ -12,13 +14,21 @@ from ..core.geometry import projection
 POWER = 0.9  # detection probability at the limit
 
 
+def physical_limit(share: np.ndarray, sigma: float, k: int, false_alarm: float,
+                   power: float = POWER) -> np.ndarray:
+    """(z_{a/2} + z_b) sigma / sqrt(k share): the smallest bias a two-sided mean test of k
+    samples that sees the share `share` of it detects with probability `power`, at
+    a = false_alarm / 2 (the engine gives half of its false-alarm probability to the window
+    test, half to the snapshot test)."""
+    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
+    return z * sigma / np.sqrt(k * np.asarray(share))
+
+
 def detection_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
                     power: float = POWER) -> np.ndarray:
-    """b_min,j = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)) per sensor of H (DESIGN.md),
-    a = false_alarm / 2 (the engine's window and snapshot tests share it)."""
-    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
-    vis = 1.0 - np.diag(projection(H))
-    return z * sigma / np.sqrt(k * vis)
+    """b_min,j = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)) per sensor of H (DESIGN.md):
+    the physical limit at the share 1 - A_jj of a fault on j that reaches parity space."""
+    return physical_limit(1.0 - np.diag(projection(H)), sigma, k, false_alarm, power)
 
 
 def isolation_shares(H: np.ndarray) -> np.ndarray:
@@ -45,7 +55,14 @@ def isolation_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
                     power: float = POWER) -> np.ndarray:
     """The same limit for isolation: every test but the faulty sensor's must reject, and the
     hardest one sees the share s_j of the fault (`isolation_shares`); inf where s_j = 0."""
-    z = stats.norm.isf(false_alarm / 4.0) + stats.norm.isf(1.0 - power)
     s = isolation_shares(H)
     with np.errstate(divide="ignore"):
-        return np.where(s > 0, z * sigma / np.sqrt(k * np.maximum(s, 1e-300)), np.inf)
+        return np.where(s > 0, physical_limit(np.maximum(s, 1e-300), sigma, k, false_alarm,
+                                              power), np.inf)
+
+
+def lorden_bound(size: float, share: float, sigma: float, false_alarm: float) -> float:
+    """Lorden's bound on the mean detection delay of a bias `size`, in samples: ln(ARL0)/KL,
+    KL = b^2 share / (2 sigma^2) per sample (share: 1 - A_jj), ARL0 = 1/false_alarm."""
+    kl = size * size * share / (2.0 * sigma**2)
+    return math.log(1.0 / false_alarm) / kl
