@@ -13,6 +13,16 @@ import pytest
 from scipy import stats
 
 from skewed_imu_fdi.tools import evaluate as ev
+from skewed_imu_fdi.tools.evaluate_report import write_outputs
+from skewed_imu_fdi.tools.evaluate_settings import SIGMA
+from skewed_imu_fdi.tools.limits import (
+    detection_limit,
+    isolation_limit,
+    isolation_shares,
+    lorden_bound,
+    physical_limit,
+)
+from skewed_imu_fdi.tools.montecarlo import build_geometry
 
 GLT, MVT = "potter+glt", "optimal_robust+mvt"
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -39,11 +49,28 @@ def test_physical_limit_is_designs_formula() -> None:
     s = ev.Settings()
     # window test at alpha/2 = 5e-9 two-sided, beta = 0.1, k = 50, 1 - A_jj = 1/2
     z = stats.norm.isf(5e-9 / 2) + stats.norm.isf(0.1)
-    expected = z * ev.SIGMA / math.sqrt(50 * 0.5)
-    assert ev.physical_limit(s, np.array([0.5]))[0] == pytest.approx(expected, rel=1e-12)
-    assert expected == pytest.approx(1.4262 * ev.SIGMA, rel=1e-3)
+    expected = z * SIGMA / math.sqrt(50 * 0.5)
+    assert physical_limit(np.array([0.5]), *s.limit_args)[0] == pytest.approx(expected, rel=1e-12)
+    assert expected == pytest.approx(1.4262 * SIGMA, rel=1e-3)
     # Lorden: ln(1e8) / (b^2 (1 - A_jj) / (2 sigma^2)) samples
-    assert ev.lorden_bound(s, 2 * ev.SIGMA, 0.5) == pytest.approx(math.log(1e8) / 1.0)
+    assert lorden_bound(2 * SIGMA, 0.5, SIGMA, s.false_alarm) == pytest.approx(math.log(1e8))
+
+
+@pytest.mark.parametrize("key", ["a", "b"])
+def test_the_limits_in_results_are_the_limits_modules(doc: dict[str, Any], key: str) -> None:
+    """results.json's limits and shares come from tools/limits.py, at evaluate's settings."""
+    r = doc[key]
+    H = build_geometry(r["geometry"]).H
+    args = ev.Settings().limit_args
+    np.testing.assert_allclose(_arr(r["mdf"]["limit"]), detection_limit(H, *args), rtol=1e-5)
+    np.testing.assert_allclose(_arr(r["isolation_mdf"]["limit"]), isolation_limit(H, *args),
+                               rtol=1e-5)
+    np.testing.assert_allclose(_arr(r["isolation_visibility"]), isolation_shares(H), rtol=1e-5)
+    if key == "a":  # the delay is measured on gyro_1 of the dodecahedron
+        d = r["delay"]
+        vis = float(build_geometry(r["geometry"]).fault_visibility[0])
+        lorden = [lorden_bound(s * SIGMA, vis, SIGMA, args[2]) for s in d["sizes_sigma"]]
+        np.testing.assert_allclose(_arr(d["lorden_bound_samples"]), lorden, rtol=1e-5)
 
 
 def test_bisection_and_quantile() -> None:
@@ -181,7 +208,7 @@ def _check_schema(doc: dict[str, Any], keys: list[str]) -> None:
 
 
 def test_results_json_schema_and_files(doc: dict[str, Any], tmp_path: Path) -> None:
-    written = ev.write_outputs(doc, tmp_path)
+    written = write_outputs(doc, tmp_path)
     back = json.loads((tmp_path / "results.json").read_text())
     _check_schema(back, ["a", "b", "d", "e"])
     md = (tmp_path / "results.md").read_text()

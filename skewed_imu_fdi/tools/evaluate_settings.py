@@ -1,0 +1,49 @@
+"""What evaluate's experiments and their report (evaluate_report) both need: the settings the
+paper leaves out, the methods compared, and the experiments' keys."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .montecarlo import PAPER_NOISE
+
+SIGMA = PAPER_NOISE  # the paper's noise: variance 1.55e-11 (deg/s)^2, in rad/s
+DEG = 180.0 / math.pi
+EXPERIMENTS = ("a", "b", "c", "d", "e")
+#: the paper's methods: parity design + decision test
+METHODS: dict[str, dict[str, str]] = {
+    "potter+glt": {"parity_design": "potter", "detector": "glt"},
+    "optimal_robust+mvt": {"parity_design": "optimal_robust", "detector": "mvt"},
+}
+COMP_OFF = ", compensation off"  # the suffix of a method run without compensation
+GLT_NAME, MVT_NAME = METHODS
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The definitions the paper leaves out, and the Monte Carlo's size and seed."""
+
+    rate_hz: float = 200.0
+    window: int = 50
+    false_alarm: float = 1e-8
+    detection_probability: float = 0.9
+    horizon_windows: float = 2.0
+    runs: int = 100
+    seed: int = 0
+    sigma: float = SIGMA
+
+    @property
+    def horizon(self) -> int:
+        """Epochs after the onset in which a detection or isolation counts."""
+        return max(1, int(round(self.horizon_windows * self.window)))
+
+    @property
+    def rate_process_noise(self) -> float:
+        """The random walk g of eq. (18) as a density: σ_g √rate, σ_g = σ per sample."""
+        return self.sigma * math.sqrt(self.rate_hz)
+
+    @property
+    def limit_args(self) -> tuple[float, int, float, float]:
+        """(σ, k, α, 1 − β): the arguments after H of the `limits` functions."""
+        return self.sigma, self.window, self.false_alarm, self.detection_probability
