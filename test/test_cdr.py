@@ -167,6 +167,29 @@ def test_imu_encoder_matches_rosbags_byte_for_byte() -> None:
     assert lengths == set(range(8))
 
 
+def test_diagnostic_array_encoder_matches_rosbags_byte_for_byte() -> None:
+    """fdi/statistics' encoder against rosbags, over every string alignment and status
+    count (none, one, many), every level and empty value lists."""
+    rng = np.random.default_rng(78)
+    pads = set()
+    for _ in range(500):
+        statuses = []
+        for _ in range(int(rng.integers(0, 5))):
+            values = [(rand_text(rng, 9), rand_text(rng, 12))
+                      for _ in range(int(rng.integers(0, 4)))]
+            name = rand_text(rng, 15)
+            pads.add(len(name.encode()) % 4)
+            statuses.append(bagio.Status(int(rng.integers(0, 4)), name, rand_text(rng, 30),
+                                         rand_text(rng, 7), values))
+        stamp = int(rng.integers(0, 2**31 * 10**9))
+        ref = bytes(STORE.serialize_cdr(bagio.diagnostic_array(stamp, statuses),
+                                        bagio.DIAGNOSTIC_ARRAY_TYPE))
+        assert bagio.encode_diagnostic_array(stamp, statuses) == ref
+    assert pads == set(range(4))
+    with pytest.raises(BagError, match="level 4 is not OK, WARN, ERROR or STALE"):
+        bagio.diagnostic_array(0, [bagio.Status(4, "n", "m", "h", [])])
+
+
 def test_imu_encoder_rejects_what_rosbags_cannot_write(tmp_path: Path) -> None:
     with BagWriter(tmp_path / "b") as bag:
         bag.add_topic("fdi/imu", IMU)

@@ -16,14 +16,11 @@ from skewed_imu_fdi.io.bags import (
     DIAGNOSTIC_ARRAY_TYPE,
     TYPESTORE,
     diagnostic_array,
+    encode_diagnostic_array,
     list_topics,
     read_messages,
 )
-from skewed_imu_fdi.outputs.fdi_outputs import (
-    FdiOutputs,
-    encode_diagnostic_array,
-    statistics_statuses,
-)
+from skewed_imu_fdi.outputs.fdi_outputs import FdiOutputs, statistics_statuses
 
 REPO = Path(__file__).resolve().parents[1]
 NAME = "double_fault_dodecahedron6"

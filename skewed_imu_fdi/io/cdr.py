@@ -1,5 +1,6 @@
-"""Specialised little-endian CDR codecs of the two hot message types: sensor_msgs/JointState
-(decode) and sensor_msgs/Imu (encode), byte for byte what rosbags makes."""
+"""Specialised little-endian CDR codecs of the hot message types: sensor_msgs/JointState
+(decode), sensor_msgs/Imu and diagnostic_msgs/DiagnosticArray (encode), byte for byte what
+rosbags makes."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ._base import IMU_TYPE, BagError, _one_line
+from .messages import Status
 
 # ---------------------------------------------------------------------------------------------
 # Specialised CDR codecs of sensor_msgs/JointState (decode) and sensor_msgs/Imu (encode)
@@ -28,7 +30,7 @@ _IMU_HEAD = struct.Struct("<BBxxiII")  # encapsulation, stamp, len(frame_id) + 1
 _IMU_BODY = struct.Struct("<37d")  # orientation .. linear_acceleration_covariance
 _IMU_BEFORE_RATE = (0.0, 0.0, 0.0, 0.0, -1.0) + (0.0,) * 8  # orientation (0,0,0,0), REP 145
 _IMU_AFTER_COV = (0.0, 0.0, 0.0, -1.0) + (0.0,) * 8  # linear_acceleration, REP 145
-_FAST_CODECS = sys.byteorder == "little"  # rosbags serializes in native order
+FAST_CODECS = sys.byteorder == "little"  # rosbags serializes in native order
 
 
 def _joint_state_head(b: bytes) -> tuple[str, tuple[str, ...], int] | None:
@@ -157,3 +159,41 @@ def encode_imu(
     pad = b"\x00" * (((len(text) + 13 + 7) & -8) - len(text) - 12)  # NUL, then to 8
     body = _IMU_BODY.pack(*_IMU_BEFORE_RATE, *w.tolist(), *cov.tolist(), *_IMU_AFTER_COV)
     return b"".join((head, text, pad, body))
+
+
+def encode_diagnostic_array(stamp_ns: int, statuses: Sequence[Status]) -> bytes:
+    """Little-endian CDR of ``diagnostic_array(stamp_ns, statuses)``: the bytes rosbags'
+    ``serialize_cdr`` makes (header with an empty frame_id, then the statuses), several
+    times faster than building the message."""
+    buf = bytearray(_CDR_LE + b"\x00\x00")
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    buf += _STAMP.pack(sec, nanosec)
+    buf += b"\x01\x00\x00\x00\x00"  # frame_id "": length 1, NUL
+    pack = _U32.pack
+
+    def string(text: str) -> None:
+        pad = -(len(buf) - 4) % 4  # offsets count from after the encapsulation header
+        if pad:
+            buf.extend(b"\x00" * pad)
+        raw = text.encode()
+        buf.extend(pack(len(raw) + 1))
+        buf.extend(raw)
+        buf.append(0)
+
+    def count(n: int) -> None:
+        pad = -(len(buf) - 4) % 4
+        if pad:
+            buf.extend(b"\x00" * pad)
+        buf.extend(pack(n))
+
+    count(len(statuses))
+    for level, name, message, hardware_id, values in statuses:
+        buf.append(level)
+        string(name)
+        string(message)
+        string(hardware_id)
+        count(len(values))
+        for key, value in values:
+            string(key)
+            string(value)
+    return bytes(buf)

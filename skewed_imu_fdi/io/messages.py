@@ -80,21 +80,31 @@ def imu(
     )
 
 
-Status = tuple[int, str, str, str, Sequence[tuple[str, str]]]
+#: the levels of diagnostic_msgs/DiagnosticStatus
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+
+class Status(NamedTuple):
+    """One diagnostic_msgs/DiagnosticStatus: the one status type of the package (the
+    diagnostics, fdi/statistics, sim/faults and the latency status are made of it)."""
+
+    level: int  # OK, WARN, ERROR or STALE
+    name: str
+    message: str
+    hardware_id: str
+    values: Sequence[tuple[str, str]]  # (key, value)
 
 
 def diagnostic_array(stamp_ns: int, statuses: Iterable[Status]) -> Any:
-    """diagnostic_msgs/DiagnosticArray from (level, name, message, hardware_id, [(key, value)]).
-
-    ``level`` is the DiagnosticStatus byte (OK 0, WARN 1, ERROR 2, STALE 3); rosbags holds it
-    as a Python int.
+    """diagnostic_msgs/DiagnosticArray from :class:`Status` records (or tuples of the same
+    fields). ``level`` is the DiagnosticStatus byte; rosbags holds it as a Python int.
     """
     out = []
     for level, name, message, hardware_id, values in statuses:
         if isinstance(level, bool) or not isinstance(level, int | np.integer):
             raise BagError(f"diagnostic level must be an int, got {level!r}")
-        if not 0 <= int(level) <= 255:
-            raise BagError(f"diagnostic level {level} does not fit in a byte")
+        if not OK <= int(level) <= STALE:
+            raise BagError(f"diagnostic level {level} is not OK, WARN, ERROR or STALE (0-3)")
         out.append(
             _DiagnosticStatus(
                 level=int(level),

@@ -19,7 +19,7 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys.store import Typestore
 
 from ._base import DEFAULT_QOS, IMU_TYPE, TYPESTORE, BagError, _norm_topic, _one_line
-from .cdr import _FAST_CODECS, encode_imu
+from .cdr import FAST_CODECS, encode_imu
 from .messages import imu
 
 
@@ -177,7 +177,7 @@ class BagWriter:
         conn = self._connection(topic)
         if conn.msgtype != IMU_TYPE:
             raise BagError(f"topic {conn.topic} takes {conn.msgtype}, got {IMU_TYPE}")
-        if not _FAST_CODECS:
+        if not FAST_CODECS:
             self.write(topic, stamp_ns, imu(stamp_ns, frame_id, angular_velocity, covariance))
             return
         self._write(conn, stamp_ns, encode_imu(stamp_ns, frame_id, angular_velocity, covariance))

@@ -39,7 +39,7 @@ from ..core.reconfiguration import MODES
 from ..io.bags import JointStateDecoder, diagnostic_array
 from ..io.jsonio import write_json
 from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
-from ..outputs.reporting import OK, event_text
+from ..outputs.reporting import OK, Status, event_text
 from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .common import cdr, imu_cdr, run_node
@@ -368,7 +368,7 @@ class FdiNode(Node):
         name = f"{self.get_name()}: latency"
         now_ns = self.get_clock().now().nanoseconds
         self.sink.write(DIAGNOSTICS_TOPIC, now_ns, diagnostic_array(
-            now_ns, [(OK, name, message, self.config.frame_id, values)]))
+            now_ns, [Status(OK, name, message, self.config.frame_id, values)]))
 
     def _on_change(self, name: str, value: Any) -> None:
         """Run-time changes of the writable parameters (validated before this is called)."""

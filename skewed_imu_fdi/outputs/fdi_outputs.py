@@ -20,8 +20,6 @@ fdi_node's sink publishes instead of writing.
 
 from __future__ import annotations
 
-import struct
-import sys
 from typing import Any, Protocol
 
 import numpy as np
@@ -29,7 +27,15 @@ import numpy as np
 from ..core.decision import HypothesisBank, hypothesis_name
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.results import EngineStatus, StepResult
-from ..io.bags import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, diagnostic_array, imu
+from ..io.bags import (
+    DIAGNOSTIC_ARRAY_TYPE,
+    FAST_CODECS,
+    IMU_TYPE,
+    Status,
+    diagnostic_array,
+    encode_diagnostic_array,
+    imu,
+)
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .reporting import OK, WARN, DiagnosticsSchedule, diagnostic_statuses
 
@@ -73,14 +79,11 @@ def diagnostics_message(
     """``diagnostic_msgs/DiagnosticArray`` of an engine's status snapshot."""
     statuses = diagnostic_statuses(status, config, node_name, stale=stale,
                                    input_problem=input_problem)
-    return diagnostic_array(stamp_ns, [tuple(vars(s).values()) for s in statuses])
+    return diagnostic_array(stamp_ns, statuses)
 
 
 def _g(x: float) -> str:
     return f"{x:.9g}"
-
-
-StatusTuple = tuple[int, str, str, str, list[tuple[str, str]]]
 
 
 class _BankText:
@@ -103,7 +106,7 @@ class _BankText:
 
 def statistics_statuses(
     config: FdiConfig, node_name: str, res: StepResult, text: _BankText | None = None,
-) -> list[StatusTuple]:
+) -> list[Status]:
     """The statuses of ``fdi/statistics`` for one accepted epoch, from its result and the
     engine's configuration (see :func:`statistics_message` for their meaning)."""
     assert res.bank is not None and res.statistics is not None, "an accepted epoch's result"
@@ -112,7 +115,7 @@ def statistics_statuses(
     T1 = res.snapshot_statistics
     cfg = config
     events = "; ".join(f"{e.kind} {'+'.join(e.sensors)}".rstrip() for e in res.events)
-    statuses: list[StatusTuple] = [(
+    statuses: list[Status] = [Status(
         WARN if res.detected else OK, f"{node_name}: {TESTS_STATUS}",
         text.summary_message + cfg.detector, cfg.frame_id,
         [("sample", str(res.sample)), ("detector", cfg.detector), ("window", str(cfg.window)),
@@ -128,7 +131,7 @@ def statistics_statuses(
         thr = text.thresholds[i]
         t, t1 = t_list[i], t1_list[i]
         rejected = t > thr or t1 > thr  # NaN compares False
-        statuses.append((
+        statuses.append(Status(
             WARN if rejected else OK, text.names[i], text.messages[i][rejected],
             text.hardware_ids[i],
             [("statistic", _g(t)), ("snapshot statistic", _g(t1)),
@@ -136,7 +139,7 @@ def statistics_statuses(
         ))
     dfi = res.dfi
     if cfg.detector == "glt" and dfi is not None and dfi.size == len(text.dfi_keys):
-        statuses.append((OK, f"{node_name}: {DFI_STATUS}",
+        statuses.append(Status(OK, f"{node_name}: {DFI_STATUS}",
                          "GLT isolation functions DFI_j (largest: isolated)", cfg.frame_id,
                          [(k, _g(v)) for k, v in zip(text.dfi_keys, dfi.tolist(), strict=True)]))
     return statuses
@@ -158,50 +161,6 @@ def statistics_message(config: FdiConfig, node_name: str, res: StepResult) -> An
     DFI_j = k (v_jᵀp̄)²/(σ² v_jᵀv_j) per active sensor id.
     """
     return diagnostic_array(res.stamp_ns, statistics_statuses(config, node_name, res))
-
-
-_CDR_HEAD = b"\x00\x01\x00\x00"
-_U32 = struct.Struct("<I")
-_STAMP = struct.Struct("<iI")
-_FAST_CDR = sys.byteorder == "little"  # rosbags serializes in native order
-
-
-def encode_diagnostic_array(stamp_ns: int, statuses: list[StatusTuple]) -> bytes:
-    """Little-endian CDR of ``diagnostic_array(stamp_ns, statuses)``: the bytes rosbags'
-    ``serialize_cdr`` makes (header with an empty frame_id, then the statuses), several
-    times faster than building the message."""
-    buf = bytearray(_CDR_HEAD)
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    buf += _STAMP.pack(sec, nanosec)
-    buf += b"\x01\x00\x00\x00\x00"  # frame_id "": length 1, NUL
-    pack = _U32.pack
-
-    def string(text: str) -> None:
-        pad = -(len(buf) - 4) % 4  # offsets count from after the encapsulation header
-        if pad:
-            buf.extend(b"\x00" * pad)
-        raw = text.encode()
-        buf.extend(pack(len(raw) + 1))
-        buf.extend(raw)
-        buf.append(0)
-
-    def count(n: int) -> None:
-        pad = -(len(buf) - 4) % 4
-        if pad:
-            buf.extend(b"\x00" * pad)
-        buf.extend(pack(n))
-
-    count(len(statuses))
-    for level, name, message, hardware_id, values in statuses:
-        buf.append(level)
-        string(name)
-        string(message)
-        string(hardware_id)
-        count(len(values))
-        for key, value in values:
-            string(key)
-            string(value)
-    return bytes(buf)
 
 
 class FdiOutputs:
@@ -235,7 +194,7 @@ class FdiOutputs:
         self.statistics_mode = statistics
         self._bank_text: dict[tuple[int, ...], _BankText] = {}
         self._write_imu = getattr(sink, "write_imu", None)
-        self._write_raw = getattr(sink, "write_raw", None) if _FAST_CDR else None
+        self._write_raw = getattr(sink, "write_raw", None) if FAST_CODECS else None
 
     def set_diagnostics_rate(self, rate_hz: float) -> None:
         """Change the period; the next epoch publishes at once."""

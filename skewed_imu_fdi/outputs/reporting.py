@@ -8,24 +8,18 @@ Vocabulary follows ros/diagnostics `diagnostic_updater`: one status per sensor n
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from ..core.engine import FdiConfig
 from ..core.reconfiguration import MODES
 from ..core.results import EXCLUDED, SUSPECT, EngineStatus, Event
+from ..io.bags import ERROR, OK, STALE, WARN, Status
 
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
+__all__ = [
+    "ERROR", "OK", "STALE", "WARN", "DiagnosticsSchedule", "Status", "diagnostic_statuses",
+    "event_text",
+]
+
 #: after this many epochs a configured sensor that never reported makes the summary ERROR
 NEVER_REPORTED_EPOCHS = 20
-
-
-@dataclass(frozen=True)
-class Status:
-    level: int
-    name: str
-    message: str
-    hardware_id: str
-    values: tuple[tuple[str, str], ...]
 
 
 def _fmt(x: float) -> str:

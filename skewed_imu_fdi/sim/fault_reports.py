@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..io.messages import ERROR, OK, Status
 from .scenario import Scenario
 
 __all__ = ["fault_report_samples", "fault_statuses"]
 
 
-def fault_statuses(scenario: Scenario, t: float) -> list[tuple[int, str, str, str, list]]:
+def fault_statuses(scenario: Scenario, t: float) -> list[Status]:
     """One status per fault: ERROR while active, OK before it starts or after it ends."""
     out = []
     for f in scenario.faults:
@@ -18,7 +19,7 @@ def fault_statuses(scenario: Scenario, t: float) -> list[tuple[int, str, str, st
         values = [("type", f.kind), ("start", f"{scenario.start_time + f.start:.9f}"),
                   ("magnitude", f"{f.magnitude:.9g}"),
                   ("end", "never" if f.end is None else f"{scenario.start_time + f.end:.9f}")]
-        out.append((2 if active else 0, f"simulator: {f.sensor}",
+        out.append(Status(ERROR if active else OK, f"simulator: {f.sensor}",
                     f"{f.kind} fault {'active' if active else 'inactive'}", f.sensor, values))
     return out
 
