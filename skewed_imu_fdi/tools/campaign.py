@@ -86,32 +86,41 @@ case continues from a copy of it. Cases run in parallel over --jobs processes.
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import shlex
 import statistics
 import sys
 import time
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..cli.common import ConfigError, check_writable, fail
-from ..core.engine import ISOLATED, FdiConfig, FdiEngine, StepResult
+from ..core.engine import ISOLATED, FdiConfig, StepResult
 from ..core.geometry import Geometry
-from ..sim.sensor_model import Fault, Motion, SensorErrors, simulate
+from ..sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
 from . import field as field_conditions
 from .limits import POWER, detection_limit, isolation_limit, isolation_shares
-from .montecarlo import GEOMETRIES, SEED, build_geometry, seed_sequence
+from .montecarlo import (
+    GEOMETRIES,
+    PAPER_NOISE,
+    SEED,
+    T0_NS,
+    Payload,
+    Run,
+    build_geometry,
+    engine_parameters,
+    run_pool,
+    seed_sequence,
+    stamps_of,
+    step_stream,
+)
 
 PROG = "campaign"
 RATE_HZ = 200.0
-T0_NS = 1_700_000_000_000_000_000
-PAPER_NOISE = 6.871368e-08  # rad/s
 ERRORS = {"noise_stddev": 1e-5, "misalignment_stddev": 3.1416e-3, "scale_factor_stddev": 1e-3,
           "bias_stddev": 3e-5}
 MULTIPLES = (1.0, 1.5, 3.0, 10.0, 100.0, 1000.0)
@@ -194,9 +203,7 @@ def applicable(kind: str, condition: str) -> bool:
 
 
 def engine_config(geometry: Geometry, condition: Condition) -> FdiConfig:
-    params: dict[str, Any] = {"sensor_ids": list(geometry.sensor_ids),
-                              "sensor_axes": geometry.flat_axes(),
-                              "noise_stddev": condition.noise}
+    params = engine_parameters(geometry, condition.noise)
     if condition.errors:
         params.update({k: v for k, v in ERRORS.items() if k != "noise_stddev"})
     return FdiConfig.from_parameters(params)
@@ -247,20 +254,6 @@ def plan(quick: bool = False) -> tuple[list[Task], list[SequenceTask]]:
 
 
 # ------------------------------------------------------------------------------ running
-Payload = np.ndarray | dict[str, float]
-
-
-def _run(engine: FdiEngine, stream: Iterable[tuple[int, int, Payload]]
-         ) -> list[tuple[int, StepResult]]:
-    out = []
-    for j, stamp, payload in stream:
-        if isinstance(payload, dict):
-            out.append((j, engine.step(stamp, payload)))
-        else:
-            out.append((j, engine.step_array(stamp, payload)))
-    return out
-
-
 def _nees(pairs: Sequence[tuple[int, StepResult]], truth: np.ndarray) -> list[float]:
     out = []
     for j, r in pairs:
@@ -271,22 +264,19 @@ def _nees(pairs: Sequence[tuple[int, StepResult]], truth: np.ndarray) -> list[fl
     return out
 
 
-@dataclass
-class Realisation:
-    """The healthy run of one task and the engine at the fault start."""
+class Realisation(Run):
+    """The healthy run of one task, and the engine at the fault start (its onset)."""
 
-    geometry: Geometry
-    condition: Condition
-    config: FdiConfig
-    t: np.ndarray
-    stamps: np.ndarray
-    truth: np.ndarray
-    readings: np.ndarray
-    errors: SensorErrors
-    noise_seed: np.random.SeedSequence
-    j0: int
-    engine: FdiEngine
-    prefix_events: list[Any] = field(default_factory=list)
+    def __init__(self, geometry: Geometry, condition: Condition, sim: Simulation,
+                 errors: SensorErrors, noise_seed: np.random.SeedSequence, onset: int) -> None:
+        super().__init__(engine_config(geometry, condition), stamps_of(sim.t), sim.readings,
+                         onset)
+        self.geometry = geometry
+        self.condition = condition
+        self.t = sim.t
+        self.truth = sim.truth
+        self.errors = errors
+        self.noise_seed = noise_seed
 
 
 def realise(gname: str, cname: str, tag: object, duration: float,
@@ -302,14 +292,8 @@ def realise(gname: str, cname: str, tag: object, duration: float,
         errors = SensorErrors.none(geom.n)
     sim = simulate(geom, rate_hz=RATE_HZ, duration=duration, noise_stddev=cond.noise,
                    errors=errors, motion=cond.motion, rng=np.random.default_rng(noise_seed))
-    stamps = T0_NS + np.round(sim.t * 1e9).astype(np.int64)
     j0 = int(np.searchsorted(sim.t, fault_start - 1e-12))
-    cfg = engine_config(geom, cond)
-    engine = FdiEngine(cfg)
-    pre = _run(engine, ((j, int(stamps[j]), sim.readings[j]) for j in range(j0)))
-    events = [e for _, r in pre for e in r.events]
-    return Realisation(geom, cond, cfg, sim.t, stamps, sim.truth, sim.readings, errors,
-                       noise_seed, j0, engine, events)
+    return Realisation(geom, cond, sim, errors, noise_seed, j0)
 
 
 def magnitude(kind: str, multiple: float, j: int, real: Realisation) -> float:
@@ -321,7 +305,7 @@ def magnitude(kind: str, multiple: float, j: int, real: Realisation) -> float:
         return float(multiple * detection_limit(H, sigma, 1, cfg.false_alarm_probability)[j])
     b = float(multiple * detection_limit(H, sigma, cfg.window, cfg.false_alarm_probability)[j])
     if kind == "scale":
-        rms = float(np.sqrt(np.mean((real.truth[real.j0:] @ H[j]) ** 2)))
+        rms = float(np.sqrt(np.mean((real.truth[real.onset:] @ H[j]) ** 2)))
         return b / rms
     return b  # bias rad/s; ramp rad/s per s
 
@@ -332,7 +316,7 @@ def _simulated(real: Realisation, fault: Fault) -> np.ndarray:
                    motion=real.condition.motion, faults=[fault],
                    rng=np.random.default_rng(real.noise_seed))
     # the same seed: the healthy part is the realisation's, bit for bit
-    assert np.array_equal(sim.readings[: real.j0], real.readings[: real.j0])
+    assert np.array_equal(sim.readings[: real.onset], real.readings[: real.onset])
     return sim.readings
 
 
@@ -340,8 +324,8 @@ def fault_stream(kind: str, size: float | None, j: int, real: Realisation,
                  rng: np.random.Generator) -> tuple[list[tuple[int, int, Payload]], int]:
     """The epochs from the fault start as delivered, and how many the engine must reject."""
     sid = real.geometry.sensor_ids[j]
-    start = float(real.t[real.j0])
-    idx = range(real.j0, real.t.size)
+    start = float(real.t[real.onset])
+    idx = range(real.onset, real.t.size)
     readings = real.readings
     if kind in ("bias", "ramp", "stuck", "noise", "scale", "intermittent"):
         readings = _simulated(real, Fault(sid, kind, start, size or 0.0))
@@ -349,13 +333,13 @@ def fault_stream(kind: str, size: float | None, j: int, real: Realisation,
         readings = readings.copy()
         stop = real.t.size
         if kind == "dropout":
-            stop = real.j0 + int(round(DROPOUT_S * RATE_HZ))
+            stop = real.onset + int(round(DROPOUT_S * RATE_HZ))
         elif kind == "glitch":
-            stop = real.j0 + real.config.glitch_samples
+            stop = real.onset + real.config.glitch_samples
         if kind == "glitch":
-            readings[real.j0:stop, j] += size or 0.0
+            readings[real.onset:stop, j] += size or 0.0
         else:
-            readings[real.j0:stop, j] = np.inf if kind == "inf" else np.nan
+            readings[real.onset:stop, j] = np.inf if kind == "inf" else np.nan
     stamps = real.stamps
     if kind == "missing":
         others = [i for i in range(real.geometry.n) if i != j]
@@ -366,14 +350,14 @@ def fault_stream(kind: str, size: float | None, j: int, real: Realisation,
     if kind != "late":
         return [(k, int(stamps[k]), readings[k]) for k in idx], 0
     # late: some messages are delivered 1 to 400 epochs after their turn, one twice
-    keys = np.arange(real.j0, real.t.size, dtype=float)
+    keys = np.arange(real.onset, real.t.size, dtype=float)
     late = rng.random(keys.size) < LATE_SHARE
     delays = rng.choice([1, 2, 5, 20, 400], size=keys.size)
     keys[late] += delays[late] + 0.5
-    order = [real.j0 + int(i) for i in np.argsort(keys, kind="stable")]
-    dup = int(rng.integers(real.j0 + 1, real.t.size - 1))
+    order = [real.onset + int(i) for i in np.argsort(keys, kind="stable")]
+    dup = int(rng.integers(real.onset + 1, real.t.size - 1))
     order.insert(order.index(dup) + 1, dup)
-    expected, newest = 0, int(stamps[real.j0 - 1]) if real.j0 else -1
+    expected, newest = 0, int(stamps[real.onset - 1]) if real.onset else -1
     for k in order:
         if int(stamps[k]) <= newest:
             expected += 1
@@ -386,7 +370,7 @@ def evaluate(kind: Kind, multiple: float | None, j: int, real: Realisation,
              rejected: int, isolation_ratio: float) -> dict[str, Any]:
     """One case's record: detection, isolation, wrong isolations, rate NEES, pass."""
     sid = real.geometry.sensor_ids[j]
-    start_ns = int(real.stamps[real.j0])
+    start_ns = int(real.stamps[real.onset])
     pre_isolated = [s for e in real.prefix_events if e.kind == ISOLATED for s in e.sensors]
     events = [e for _, r in pairs for e in r.events]
     first = events[0] if events else None
@@ -447,9 +431,9 @@ def run_task(task: Task) -> list[dict[str, Any]]:
                                                   kind_name, multiple))
         size = None if multiple is None else magnitude(kind_name, multiple, task.sensor, real)
         stream, expected = fault_stream(kind_name, size, task.sensor, real, rng)
-        engine = copy.deepcopy(real.engine)
+        engine = real.engine()
         before = sum(engine.rejected.values())
-        pairs = _run(engine, stream)
+        pairs = list(step_stream(engine, stream))
         rec = evaluate(kind, multiple, task.sensor, real, pairs, expected,
                        sum(engine.rejected.values()) - before, iso / mdf)
         rec.update(geometry=task.geometry, condition=task.condition, magnitude=size,
@@ -477,7 +461,7 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
     sim = simulate(geom, rate_hz=RATE_HZ, duration=duration, noise_stddev=cond.noise,
                    errors=real.errors, motion=cond.motion, faults=faults,
                    rng=np.random.default_rng(real.noise_seed))
-    assert np.array_equal(sim.readings[: real.j0], real.readings[: real.j0])
+    assert np.array_equal(sim.readings[: real.onset], real.readings[: real.onset])
     readings = sim.readings.copy()
     t = real.t
     i_nan, i_missing = order[parity_steps], order[parity_steps + 1]
@@ -485,13 +469,13 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
     gone = t >= starts[-1] - 1e-12
     ids = geom.sensor_ids
     stream: list[tuple[int, int, Payload]] = []
-    for k in range(real.j0, t.size):
+    for k in range(real.onset, t.size):
         if gone[k]:
             stream.append((k, int(real.stamps[k]),
                            {ids[i]: float(readings[k, i]) for i in range(n) if i != i_missing}))
         else:
             stream.append((k, int(real.stamps[k]), readings[k]))
-    pairs = _run(copy.deepcopy(real.engine), stream)
+    pairs = list(step_stream(real.engine(), stream))
     start_ns = [T0_NS + int(round(s * 1e9)) for s in starts]
     iso = [(r.stamp_ns, e.sensors) for _, r in pairs for e in r.events if e.kind == ISOLATED]
     iso_by_sensor = {s: ns for ns, ss in iso for s in ss}
@@ -741,43 +725,22 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True
     # pool ends evenly
     field_tasks.sort(key=lambda ft: ft[2] != "drift30")
     tasks.sort(key=lambda t: (t.condition != "errors", t.geometry, t.sensor))
-    total = sum(len(t.cases) for t in tasks) + len(seq_tasks) + len(field_tasks)
+    work: list[tuple[str, Any]] = [*(("field", ft) for ft in field_tasks),
+                                   *(("case", t) for t in tasks),
+                                   *(("seq", s) for s in seq_tasks)]
     t0 = time.perf_counter()
+    results = run_pool(_work, work, jobs, desc=PROG, unit="case", progress=progress,
+                       weights=[len(x.cases) if w == "case" else 1 for w, x in work])
     cases: list[dict[str, Any]] = []
     seqs: list[dict[str, Any]] = []
     fields: list[dict[str, Any]] = []
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="case", desc=PROG, disable=not progress, file=sys.stderr)
-    try:
-        if jobs <= 1:
-            for ft in field_tasks:
-                fields += _field_task(ft)
-                bar.update(1)
-            for t in tasks:
-                cases += run_task(t)
-                bar.update(len(t.cases))
-            for s in seq_tasks:
-                seqs.append(run_sequence(s))
-                bar.update(1)
+    for (what, _), res in zip(work, results, strict=True):
+        if what == "field":
+            fields += res
+        elif what == "case":
+            cases += res
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = {pool.submit(_field_task, ft): ("field", 1) for ft in field_tasks}
-                futures.update({pool.submit(run_task, t): ("case", len(t.cases))
-                                for t in tasks})
-                futures.update({pool.submit(run_sequence, s): ("seq", 1) for s in seq_tasks})
-                for fut in as_completed(futures):
-                    what, count = futures[fut]
-                    res = fut.result()
-                    if what == "field":
-                        fields += res
-                    elif what == "case":
-                        cases += res
-                    else:
-                        seqs.append(res)
-                    bar.update(count)
-    finally:
-        bar.close()
+            seqs.append(res)
     kind_order = {k: i for i, k in enumerate(KINDS)}
     cases.sort(key=lambda c: (c["condition"], c["geometry"], c["sensor"],
                               kind_order[c["kind"]], c["multiple"] or 0.0))
@@ -802,6 +765,15 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True
         "cases": cases, "rows": rows_of(cases), "sequences": seqs, "field": fields,
         "summary": summary_of(cases, seqs, fields),
     }
+
+
+def _work(item: tuple[str, Any]) -> Any:
+    """One item of the campaign's work (in a worker process): a field task, a task's cases
+    or a sequence."""
+    what, task = item
+    if what == "field":
+        return _field_task(task)
+    return run_task(task) if what == "case" else run_sequence(task)
 
 
 def _field_task(ft: tuple[str, str, str, int]) -> list[dict[str, Any]]:

@@ -26,7 +26,6 @@ up to it are the healthy run's, bit for bit).
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass
 from functools import cache
@@ -38,10 +37,17 @@ import numpy as np
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine
 from ..sim.sensor_model import Fault, Motion, SensorErrors, simulate
 from .limits import detection_limit
-from .montecarlo import GEOMETRIES, build_geometry, seed_sequence
+from .montecarlo import (
+    GEOMETRIES,
+    T0_NS,
+    EngineSnapshot,
+    build_geometry,
+    engine_parameters,
+    seed_sequence,
+    stamps_of,
+)
 
 RATE_HZ = 200.0
-T0_NS = 1_700_000_000_000_000_000
 NOISE = 1e-4  # rad/s per sample
 BIAS_SIGMAS = 5.0  # initial biases, 1-sigma, in units of the noise
 DRIFT = 2e-6  # rad/s/sqrt(s), the drift30 motion's bias random walk
@@ -134,8 +140,7 @@ FAULTS: dict[str, FieldFault] = {f.name: f for f in (
 def field_config(geometry: Any, errors: str, motion: FieldMotion) -> FdiConfig:
     """The FDI of a field case: the contract's shared parameters only (engine defaults)."""
     return FdiConfig.from_parameters({
-        "sensor_ids": list(geometry.sensor_ids), "sensor_axes": geometry.flat_axes(),
-        "noise_stddev": NOISE, "misalignment_stddev": ERROR_LEVELS[errors],
+        **engine_parameters(geometry, NOISE), "misalignment_stddev": ERROR_LEVELS[errors],
         "scale_factor_stddev": SCALE_FACTOR, "bias_stddev": BIAS_SIGMAS * NOISE,
         "bias_random_walk": motion.drift})
 
@@ -184,15 +189,16 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
     sensor_errors = SensorErrors.draw(geometry.n, np.random.default_rng(err_seed),
                                       ERROR_LEVELS[errors], SCALE_FACTOR, BIAS_SIGMAS * NOISE)
     sim = _simulate(geometry, sensor_errors, motion, noise_seed)
-    stamps = T0_NS + np.round(sim.t * 1e9).astype(np.int64)
+    stamps = stamps_of(sim.t)
     config = field_config(geometry, errors, motion)
     engine = FdiEngine(config)
     j0 = int(np.searchsorted(sim.t, motion.fault_start - 1e-12))
     widening = np.ones(sim.t.size)
-    snapshot: FdiEngine | None = None
+    snapshot: EngineSnapshot | None = None
+    prefix: list[Any] = []  # the events before the fault
     for j in range(sim.t.size):
         if j == j0:
-            snapshot = copy.deepcopy(engine)
+            snapshot, prefix = EngineSnapshot(engine), list(engine.events)
         engine.step_array(int(stamps[j]), sim.readings[j])
         widening[j] = engine.window_widening
     cal = None if engine.calibrated_at is None else \
@@ -209,7 +215,6 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
             "widening": widening_summary(sim.t, widening, motion, cal), "mdf": mdf,
             "passed": not healthy_events and not engine.excluded_ids}]
     assert snapshot is not None
-    prefix = list(snapshot.events)
     for fname in faults:
         fault = FAULTS[fname]
         sid = geometry.sensor_ids[j]
@@ -220,7 +225,7 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
         # bit (the drift's random walk is drawn over the whole run)
         fsim = _simulate(geometry, sensor_errors, motion, noise_seed, (f,))
         assert np.array_equal(fsim.readings[:j0], sim.readings[:j0])
-        eng = copy.deepcopy(snapshot)
+        eng = snapshot.engine()
         iso_at = None
         wrong: list[str] = []
         for k in range(j0, int(np.searchsorted(fsim.t, end))):
