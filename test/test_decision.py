@@ -7,7 +7,9 @@ import pytest
 from scipy import stats
 
 from helpers import SIGMA, T0_NS, config, run_sim
+from skewed_imu_fdi.core.decision import HypothesisBank, decide_epoch
 from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.core.geometry import dodecahedron6
 from skewed_imu_fdi.sim.sensor_model import Motion
 
 
@@ -89,3 +91,71 @@ def test_statistic_is_the_windowed_mean_of_eq_10() -> None:
     rbar = sim.readings[-k - g : -g].mean(axis=0)
     p = engine.bank.V @ rbar
     assert engine.last_statistics[0] == pytest.approx(k * p @ p / SIGMA**2, rel=1e-7)
+
+
+def _bank6() -> HypothesisBank:
+    _, H = dodecahedron6()
+    return HypothesisBank(H, tuple(range(6)), max_faults=1, false_alarm_probability=1e-3,
+                          isolation_probability=1e-3)
+
+
+def _stats(bank: HypothesisBank, fault_on: int | None, scale: float) -> np.ndarray:
+    """Statistics that reject every hypothesis but 'without fault_on' (None: all quiet)."""
+    T = bank.thresholds * scale
+    if fault_on is not None:
+        T = bank.thresholds * 10.0
+        T[bank.hypotheses.index((fault_on,))] = 0.0
+    return T
+
+
+def test_decide_epoch_the_window_isolates_and_the_snapshot_adds_rejections() -> None:
+    bank = _bank6()
+    z = np.zeros(bank.n_rows)
+    quiet = _stats(bank, None, 0.1)
+    ed = decide_epoch(bank, "mvt", window=_stats(bank, 2, 1), snapshot=quiet, z_mean=z, z=z,
+                      k=10, sigma=SIGMA, windowed=True, snapshot_test=True)
+    assert ed.decision.isolated == (2,) and ed.window_alarm and ed.spike is None
+    # the snapshot's rejections count with snapshot_test: 'without 2' rejects there too
+    snap = quiet.copy()
+    snap[bank.hypotheses.index((2,))] = bank.thresholds[0] * 10
+    ed = decide_epoch(bank, "mvt", window=_stats(bank, 2, 1), snapshot=snap, z_mean=z, z=z,
+                      k=10, sigma=SIGMA, windowed=True, snapshot_test=True)
+    assert ed.decision.detected and ed.decision.isolated is None
+    ed = decide_epoch(bank, "mvt", window=_stats(bank, 2, 1), snapshot=snap, z_mean=z, z=z,
+                      k=10, sigma=SIGMA, windowed=True, snapshot_test=False)
+    assert ed.decision.isolated == (2,)
+
+
+def test_decide_epoch_an_epoch_alone_alarming_is_a_spike_for_mvt_only() -> None:
+    bank = _bank6()
+    z = np.zeros(bank.n_rows)
+    quiet = _stats(bank, None, 0.1)
+    ed = decide_epoch(bank, "mvt", window=quiet, snapshot=_stats(bank, 4, 1), z_mean=z, z=z,
+                      k=10, sigma=SIGMA, windowed=True, snapshot_test=True)
+    assert not ed.window_alarm and ed.spike is not None and ed.spike.isolated == (4,)
+    assert ed.decision.isolated == (4,)  # and the decision sees it (confirmed longer)
+    ed = decide_epoch(bank, "glt", window=quiet, snapshot=_stats(bank, 4, 1), z_mean=z, z=z,
+                      k=10, sigma=SIGMA, windowed=True, snapshot_test=True)
+    assert ed.spike is None and ed.dfi is not None and ed.dfi.shape == (6,)
+
+
+def test_decide_epoch_while_calibrating_only_the_snapshot_counts() -> None:
+    bank = _bank6()
+    z = np.zeros(bank.n_rows)
+    quiet = _stats(bank, None, 0.1)
+    ed = decide_epoch(bank, "mvt", window=_stats(bank, 1, 1), snapshot=quiet, z_mean=z, z=z,
+                      k=10, sigma=SIGMA, windowed=False, snapshot_test=False)
+    assert not ed.decision.detected and not ed.window_alarm
+
+
+def test_decide_epoch_glt_takes_its_dfi_from_the_window_when_it_alarms() -> None:
+    bank = _bank6()
+    rng = np.random.default_rng(5)
+    z_mean, z = rng.normal(size=bank.n_rows), rng.normal(size=bank.n_rows)
+    alarm, quiet = _stats(bank, 0, 1), _stats(bank, None, 0.1)
+    ed = decide_epoch(bank, "glt", window=alarm, snapshot=quiet, z_mean=z_mean, z=z, k=10,
+                      sigma=SIGMA, windowed=True, snapshot_test=True)
+    np.testing.assert_array_equal(ed.dfi, bank.glt_dfi(z_mean, 10, SIGMA))
+    ed = decide_epoch(bank, "glt", window=quiet, snapshot=alarm, z_mean=z_mean, z=z, k=10,
+                      sigma=SIGMA, windowed=True, snapshot_test=True)
+    np.testing.assert_array_equal(ed.dfi, bank.glt_dfi(z, 1, SIGMA))

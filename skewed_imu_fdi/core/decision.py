@@ -194,3 +194,47 @@ class HypothesisBank:
             return Decision(True, cons, None)
         j = int(np.argmax(dfi))
         return Decision(True, ((self.active[j],),), (self.active[j],))
+
+
+@dataclass(frozen=True, slots=True)
+class EpochDecision:
+    """The decision of one epoch's two tests, the window's and its own (`decide_epoch`)."""
+
+    decision: Decision
+    #: the window test alarms (an isolation it calls for needs confirm_epochs; one the
+    #: epoch's own test alone calls for must outlast a glitch)
+    window_alarm: bool
+    #: this epoch alone alarms and the window does not (MVT): its own decision, for the
+    #: intermittent count; else None
+    spike: Decision | None = None
+    #: GLT's isolation functions (None for MVT)
+    dfi: np.ndarray | None = None
+
+
+def decide_epoch(bank: HypothesisBank, detector: str, *, window: np.ndarray,
+                 snapshot: np.ndarray, z_mean: np.ndarray, z: np.ndarray, k: int, sigma: float,
+                 windowed: bool, snapshot_test: bool) -> EpochDecision:
+    """The decision (GLT or MVT, eqs. (8)–(15)) on the window test `window` (T of the window
+    mean `z_mean` of k epochs) and this epoch's own `snapshot` (T of `z`), per hypothesis.
+
+    A test rejects when either statistic exceeds its threshold; the snapshot counts with
+    `snapshot_test`, and alone while the window does not (`windowed` False: while
+    calibrating the window holds residuals of earlier, worse estimates than the uncertainty
+    now widening the tests, so only this epoch's own test is fair). GLT's DFI come from the
+    window mean when the window alarms (or is the only test), else from this epoch.
+    """
+    thr = bank.thresholds
+    rejected = thr < window if windowed else np.zeros(window.size, dtype=bool)
+    use_snapshot = snapshot_test or not windowed
+    if use_snapshot:
+        rejected |= thr < snapshot
+    window_alarm = windowed and window[0] > thr[0]
+    spike = None
+    if use_snapshot and snapshot[0] > thr[0] and detector == "mvt" and not window_alarm:
+        # this epoch alone alarms, the window does not: a spike, or one of many
+        spike = bank.decide_mvt(thr < snapshot)
+    if detector == "glt":
+        use_window = windowed and (not use_snapshot or window[0] > thr[0])
+        dfi = bank.glt_dfi(z_mean, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
+        return EpochDecision(bank.decide_glt(rejected, dfi), window_alarm, None, dfi)
+    return EpochDecision(bank.decide_mvt(rejected), window_alarm, spike)

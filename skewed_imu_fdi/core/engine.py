@@ -24,12 +24,12 @@ from scipy import stats
 from .compensation import CompensationFilter, Linearisation
 from .compensation_error import CompensationError
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
-from .decision import NO_DECISION, Decision, HypothesisBank, hypothesis_name
+from .decision import NO_DECISION, Decision, HypothesisBank, decide_epoch, hypothesis_name
 from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import Geometry, GeometryError
 from .input_gate import InputGate
 from .noise import NoiseMonitor
-from .reconfiguration import LeastSquaresRate, redundancy_mode
+from .reconfiguration import LeastSquaresRate, rate_through, redundancy_mode
 from .results import (
     AMBIGUOUS,
     DETECTED,
@@ -446,38 +446,21 @@ class FdiEngine:
     def _decide(self, stamp_ns: int, z: np.ndarray, zbar: np.ndarray, k: int, T: np.ndarray,
                 T1: np.ndarray, windowed: bool, comp: _Compensation,
                 events: list[Event]) -> Decision:
-        """The decision on this epoch's tests (GLT or MVT, eqs. (8)–(15)), then the episode
-        and redundancy management it calls for."""
-        bank = self.bank
-        sigma = self.sigma
-        # While calibrating, the window holds residuals of earlier, worse estimates than
-        # the uncertainty now widening the tests: only this epoch's own test is fair.
-        rejected = bank.thresholds < T if windowed else np.zeros(T.size, dtype=bool)
-        snapshot = self._snapshot or not windowed
-        if snapshot:
-            rejected |= bank.thresholds < T1
-        excluded_now = False
-        if (snapshot and T1[0] > bank.thresholds[0] and self.config.detector == "mvt"
-                and not (windowed and T[0] > bank.thresholds[0])):
-            # this epoch alone alarms, the window does not: a spike, or one of many
-            excluded_now = self._count_intermittent(
-                bank.decide_mvt(bank.thresholds < T1), stamp_ns, events)
-        if self.config.detector == "glt":
-            use_window = windowed and (not snapshot or T[0] > bank.thresholds[0])
-            dfi = bank.glt_dfi(zbar, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
-            self.last_dfi = dfi
-            decision = bank.decide_glt(rejected, dfi)
-        else:
-            decision = bank.decide_mvt(rejected)
+        """The decision on this epoch's tests (`decide_epoch`), then the episode and
+        redundancy management it calls for."""
+        ed = decide_epoch(self.bank, self.config.detector, window=T, snapshot=T1, z_mean=zbar,
+                          z=z, k=k, sigma=self.sigma, windowed=windowed,
+                          snapshot_test=self._snapshot)
+        if ed.dfi is not None:
+            self.last_dfi = ed.dfi
         self.last_statistics = T
+        if ed.spike is not None and self._count_intermittent(ed.spike, stamp_ns, events):
+            return NO_DECISION
         # while compensating, the first window has too little data to judge; after it
         # the tests are widened by the remaining estimate uncertainty
-        if excluded_now:
-            return NO_DECISION
         if comp.filter is None or self._calibration_epochs >= self.config.window:
-            self._manage(decision, stamp_ns, events,
-                         window_alarm=windowed and T[0] > bank.thresholds[0])
-        return decision
+            self._manage(ed.decision, stamp_ns, events, window_alarm=ed.window_alarm)
+        return ed.decision
 
     def _rate(self, stamp_ns: int, comp: _Compensation,
               tests: _Tests) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -640,12 +623,9 @@ class FdiEngine:
             A = self.geometry.H[list(reporting)] if flt is None else \
                 flt.effective_axes()[list(reporting)]
             y = m[list(reporting)] - (0.0 if flt is None else flt.biases()[list(reporting)])
-            info = A.T @ A
-            if np.linalg.cond(info) < 1e8:
-                info_inv = np.linalg.inv(info)
-                A_pinv = info_inv @ A.T
-                rate = A_pinv @ y
-                cov = self.sigma**2 * info_inv
+            solved = rate_through(A, y, self.sigma)
+            if solved is not None:
+                rate, cov, A_pinv = solved
                 if flt is not None:
                     GPhi = A_pinv @ flt.error_jacobian(reporting, rate)
                     cov = cov + GPhi @ self.errors.error_covariance(reporting) @ GPhi.T

@@ -38,3 +38,23 @@ class LeastSquaresRate:
             self.covariance = sigma * sigma * self.info_inv
         else:
             self.info_inv = self.gain = self.covariance = None
+
+
+#: a set of axes whose information matrix is worse conditioned than this gives no rate
+MAX_CONDITION = 1e8
+
+
+def rate_through(A: np.ndarray, y: np.ndarray,
+                 sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """ω̂ = (AᵀA)⁻¹ Aᵀ y through the axes A of the sensors at hand (rows of y), with the
+    noise covariance σ² (AᵀA)⁻¹ and the gain A⁺; None when they do not span the space
+    (condition number of AᵀA above MAX_CONDITION, or not finite)."""
+    info = A.T @ A
+    try:
+        if not np.linalg.cond(info) < MAX_CONDITION:
+            return None
+    except np.linalg.LinAlgError:  # not finite
+        return None
+    info_inv = np.linalg.inv(info)
+    A_pinv = info_inv @ A.T
+    return A_pinv @ y, sigma**2 * info_inv, A_pinv
