@@ -331,7 +331,7 @@ def test_the_widening_is_the_error_covariance_at_the_epochs_own_rate() -> None:
     Jw = flt.error_jacobian(lin.active, wbar)
     C = lin.W @ Jw @ flt.P[3:, 3:] @ Jw.T @ lin.W.T / sigma**2
     k = engine._window.count
-    lam = float(np.linalg.eigvalsh(C)[-1]) + engine._staleness**2 / k
+    lam = float(np.linalg.eigvalsh(C)[-1]) + engine.calibration.staleness**2 / k
     assert engine.window_widening == pytest.approx(np.sqrt(1 + k * lam), rel=0.05)
 
 

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy import stats
 
+from .calibration import Calibration
 from .compensation import CompensationFilter, Linearisation
 from .compensation_error import CompensationError
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
@@ -43,18 +44,11 @@ from .results import (
 )
 from .window import GlitchGate, SlidingWindow
 
-#: start-up ends when the compensation error adds at most this to the window mean's
-#: variance, in units of its noise variance σ²/k (tests then lose at most ~10 % sensitivity)
-CALIBRATED_UNCERTAINTY = 0.25
 #: above this factor on the detectable fault the summary diagnostic WARNs "less sensitive"
 WIDENED_MDF = 1.5
 #: above this compensation_uncertainty (the detectable fault more than doubled) the filter
 #: updates at every epoch again
 RELEARN_UNCERTAINTY = 3.0
-#: the parity design follows the estimates once their moves since it was set could shift the
-#: window mean by this much (units of its noise σ/√k); until then the window test is widened
-#: by that shift, as if it were variance (at most 0.25 of σ²/k: ~12 % of the MDF)
-STALE_DESIGN = 0.5
 
 
 #: every default once, from the parameter tables of core/config.py
@@ -214,18 +208,11 @@ class FdiEngine:
                 bias_random_walk=config.bias_random_walk,
                 rate_process_noise=config.rate_process_noise,
             )
-        self.calibrating = self.filter is not None
-        self.calibrated_at: tuple[int, int] | None = None
-        self._calibration_epochs = 0
+        self.calibration = Calibration(self.filter is not None, config.window,
+                                       config.noise_stddev)
         self.compensation_uncertainty = 0.0
         self._lin: Linearisation | None = None
         self._next_update = 0
-        self._last_recalibration = 0
-        # the estimates (active axes, biases) the parity design was last set to
-        self._design: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
-        self._rate_scale = 0.0  # a decaying maximum of |ω̂| at the filter's updates
-        self._staleness = 0.0  # `_design_staleness` at the last update
-        self._peak: tuple[float, np.ndarray, int] = (0.0, np.zeros(3), 0)  # |ω|², ω, sample
         #: the error terms of the tests and the rate (slots of parity_uncertainty: this
         #: epoch's test, the window test, the calibration's fastest rate)
         self.errors = None if self.filter is None else \
@@ -400,8 +387,8 @@ class FdiEngine:
             self.compensation_uncertainty = unc * self.config.window
         else:
             unc = self.errors.parity_uncertainty(w, 1, 0)
-        if self.calibrating:
-            self._track_peak_rate(w)
+        if self.calibration.calibrating:
+            self.calibration.track_peak(w, self.sample)
         return _Compensation(flt, r, w, lin, unc)
 
     def _test(self, stamp_ns: int, m: np.ndarray, comp: _Compensation,
@@ -431,7 +418,7 @@ class FdiEngine:
                     # the window mean's error is the error at the window-mean rate (Φ is
                     # affine in ω), with the estimates all of its residuals now use
                     unc_w = self.errors.parity_uncertainty(self._window.mean_rate(), k, 1) + \
-                        self._staleness**2 / k
+                        self.calibration.staleness**2 / k
                 T = bank.statistics(zbar, k, sigma, unc_w)
             else:  # nothing has cleared the glitch gate yet
                 zbar, T = np.zeros_like(z), np.zeros_like(T1)
@@ -458,7 +445,7 @@ class FdiEngine:
             return NO_DECISION
         # while compensating, the first window has too little data to judge; after it
         # the tests are widened by the remaining estimate uncertainty
-        if comp.filter is None or self._calibration_epochs >= self.config.window:
+        if comp.filter is None or self.calibration.judging:
             self._manage(ed.decision, stamp_ns, events, window_alarm=ed.window_alarm)
         return ed.decision
 
@@ -507,79 +494,36 @@ class FdiEngine:
         assert flt is not None
         flt.update(lin, freeze_errors=suspicious, excluded=excluded)
         self._next_update = self.sample + self.config.compensation_period
-        self._after_update(stamp_ns)
+        self._after_update(stamp_ns, lin.rate)
         if lin.active != self.active:
             self._lin = None  # a sensor was excluded: relinearise on the next epoch
         else:
             self.errors.refresh(self._lin)
 
-    def _after_update(self, stamp_ns: int) -> None:
-        """Recalibrate the parity design to the estimated axes; end the start-up phase."""
+    def _after_update(self, stamp_ns: int, rate: np.ndarray) -> None:
+        """End the start-up phase and follow the estimates with the parity design when the
+        calibration's schedule says so (`Calibration.after_update`)."""
         flt = self.filter
-        cfg = self.config
-        if self.calibrating:
-            self._calibration_epochs += 1
-            if (
-                self._calibration_epochs >= cfg.window
-                and self.compensation_uncertainty <= CALIBRATED_UNCERTAINTY
-                and self._peak_uncertainty() <= CALIBRATED_UNCERTAINTY
-            ):
-                self.calibrating = False
-                self.calibrated_at = (stamp_ns, self.sample)
-                self._window.clear()  # residuals of unconverged estimates: start afresh
-                self._glitch_gate.clear()
-        # the estimates move fast while calibrating: follow them closely then (every other
-        # epoch; a parity design ten epochs stale there raised false alarms); once calibrated,
-        # every window, or as soon as the estimates have moved far enough from the design's
-        # to matter (a motion that uncovers errors not observed before)
         act = self._active_list
         A, b = flt.effective_axes()[act], flt.biases()[act]
-        if self.calibrating:
-            due = self.sample - self._last_recalibration >= 2
-        else:
-            w = self._lin.rate
-            self._rate_scale = max(math.sqrt(float(w @ w)), 0.9 * self._rate_scale)
-            self._staleness = self._design_staleness(A, b)
-            due = self.sample - self._last_recalibration >= cfg.window or \
-                self._staleness > STALE_DESIGN
+        cal = self.calibration
+        ended, due = cal.after_update(stamp_ns, self.sample, self.compensation_uncertainty,
+                                      self._peak_uncertainty, A, b, rate, self.bank)
+        if ended:
+            self._window.clear()  # residuals of unconverged estimates: start afresh
+            self._glitch_gate.clear()
         if due:
-            self._staleness = 0.0
-            self._last_recalibration = self.sample
-            self._design = (A, b)
             self.bank.set_effective_axes(A)
-            if not self.calibrating:
+            if not cal.calibrating:
                 # the window's residuals with the estimates its widening describes (the
                 # window mean's error is then Φ(ω̄)(θ − θ̂) for one θ̂)
                 self._window.reproject(self.bank, flt.biases())
                 self._glitch_gate.reproject(self.bank, flt.biases())
 
-    def _track_peak_rate(self, w: np.ndarray) -> None:
-        """The fastest rate of the last window of epochs (while calibrating): the filter is
-        calibrated for the motion seen, not just for this epoch's rate."""
-        speed = float(w @ w)
-        if speed >= self._peak[0] or self.sample - self._peak[2] >= self.config.window:
-            self._peak = (speed, w.copy(), self.sample)
-
-    def _peak_uncertainty(self) -> float:
-        """compensation_uncertainty at the fastest rate of the last window."""
+    def _peak_uncertainty(self, w: np.ndarray) -> float:
+        """compensation_uncertainty at the rate w (the fastest of the last window)."""
         k = self.config.window
-        return k * self.errors.parity_uncertainty(self._peak[1], k, 2)
-
-    def _design_staleness(self, A: np.ndarray, b: np.ndarray) -> float:
-        """A bound on what the estimates' moves since the parity design was last set add to
-        the window mean's residual, in units of its noise σ/√k: √k (‖E ΔA‖ |ω| + ‖E Δb‖) / σ
-        with E the detection rows of that design (orthonormal, spanning the parity space that
-        holds every hypothesis' rows, so it bounds them all to first order). Moves that parity
-        cannot see (a common rotation or scale of the axes, biases in their range) do not
-        count."""
-        A0, b0 = self._design
-        if A0.shape != A.shape:
-            return np.inf
-        E = self.bank.effective[: self.bank.dof[0]]
-        dA = (E @ (A - A0)).ravel()
-        db = E @ (b - b0)
-        move = math.sqrt(float(dA @ dA)) * self._rate_scale + math.sqrt(float(db @ db))
-        return math.sqrt(self.config.window) * move / self.sigma
+        return k * self.errors.parity_uncertainty(w, k, 2)
 
     def _partial_epoch(self, stamp_ns: int, m: np.ndarray) -> StepResult:
         """An epoch with some active sensors silent (missing, NaN or infinite) or reading
@@ -717,6 +661,16 @@ class FdiEngine:
             stamp_ns, self.sample, False, reason, self._states_tuple, (), None, None,
             self.detected, self.mode, False, stream_stamp_ns=self.gate.last_stamp_ns or 0,
         )
+
+    @property
+    def calibrating(self) -> bool:
+        """The start-up calibration is on (`Calibration`)."""
+        return self.calibration.calibrating
+
+    @property
+    def calibrated_at(self) -> tuple[int, int] | None:
+        """(stamp ns, sample) of the start-up calibration's end, None before."""
+        return self.calibration.calibrated_at
 
     @property
     def relearning(self) -> bool:
