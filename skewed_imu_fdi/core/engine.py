@@ -1,13 +1,23 @@
 """The FDI engine: one epoch in, one result out. `fdi_node` and `replay` both call exactly
 `FdiEngine.step`, so a bag replayed offline and streamed live give identical results.
 
-Per epoch: gate the input (stamps, non-physical and silent readings), compensate the
-readings (section 4), project them on every hypothesis' parity basis, update the sliding
-window mean (eq. (10)), widen each test by the compensation error at the rates its
-residuals were taken at (this epoch's for the snapshot test, the window-mean rate for the
-window test), decide (GLT or MVT, eqs. (8)–(15)), manage the redundancy (exclude and latch
-isolated sensors, recompute the parity design for the remaining set) and reconfigure the
-rate from the healthy sensors.
+Per epoch, a pipeline of stages, each in its own module:
+
+1. the input gate (`input_gate`): stamps, shapes, non-physical and silent readings;
+2. the compensation (section 4, `compensation`): residual readings and the rate, with the
+   error its uncertainty adds (`compensation_error`) and its schedule (`calibration`);
+3. the tests and the window (`window`, `decision`): every hypothesis' parity statistic of
+   this epoch and of the window mean (eq. (10)), widened by the compensation error at the
+   rates its residuals were taken at (this epoch's for the snapshot test, the window-mean
+   rate for the window test);
+4. the decision (`decision.decide_epoch`: GLT or MVT, eqs. (8)–(15)) and the episode
+   (`episode`): detect, confirm, report ambiguity, clear;
+5. the redundancy management (here): exclude and latch isolated sensors, recompute the
+   parity design for the remaining set;
+6. the rate from the healthy sensors (`reconfiguration`).
+
+The engine holds the stages' state and applies what they decide; `results` holds what it
+answers (:class:`StepResult`, :class:`EngineStatus`).
 """
 
 from __future__ import annotations
