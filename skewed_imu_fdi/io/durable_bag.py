@@ -326,21 +326,18 @@ def recover_bag(path: Path | str) -> Recovery:
 def _connection(writer: Writer, conns: dict[tuple[str, str, str], Connection],
                 scan: _McapScan, cid: int) -> Connection | None:
     """The recovered bag's connection for channel ``cid`` of ``scan`` (None: no schema)."""
-    if cid not in scan.channels:
+    channel, schema = scan.channel(cid)
+    if channel is None or schema is None:
         return None
-    topic, encoding, schema_id, metadata = scan.channels[cid]
-    if schema_id not in scan.schemas:
-        return None
-    msgtype, schema_encoding, data = scan.schemas[schema_id]
-    qos = _qos(metadata)
-    key = (topic, msgtype, repr(qos))
+    qos = _qos(channel.metadata)
+    key = (channel.topic, schema.name, repr(qos))
     if key not in conns:
-        text = data.decode("utf-8", errors="replace")
+        text = schema.data.decode("utf-8", errors="replace")
         conns[key] = writer.add_connection(
-            topic, msgtype, msgdef=text,
-            rihs01=metadata.get("topic_type_hash")
-            or _definition_hash(msgtype, schema_encoding, text),
-            serialization_format=encoding or "cdr", offered_qos_profiles=qos)
+            channel.topic, schema.name, msgdef=text,
+            rihs01=channel.metadata.get("topic_type_hash")
+            or _definition_hash(schema.name, schema.encoding, text),
+            serialization_format=channel.message_encoding or "cdr", offered_qos_profiles=qos)
     return conns[key]
 
 

@@ -1,37 +1,46 @@
 """Bags cut short: an MCAP file without its closing magic, read up to its last complete
-record."""
+record.
+
+The records are walked by the ``mcap`` library's :class:`~mcap.stream_reader.StreamReader`,
+the file's records and each chunk's alike (:func:`_records`). The reader takes a short read
+for the whole (a message cut in its data would come out shorter), so it reads through
+:class:`_Whole`, which stops the walk at the first record that the bytes do not hold.
+"""
 
 from __future__ import annotations
 
 import os
-import struct
 from collections.abc import Iterator, Sequence
+from io import BytesIO
 from pathlib import Path
-from typing import Any
+from typing import IO
 
 import yaml
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, McapRecord, Message, Schema
+from mcap.stream_reader import MAGIC_SIZE, StreamReader, get_chunk_data_stream
 
 from ._base import JOINT_STATE_TYPE, TYPESTORE, BagError, BagTruncated, _norm_topic, _one_line
 from .cdr import JointStateDecoder
 from .messages import RatesMsg
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
-_RECORD = struct.Struct("<BQ")  # opcode, body length
-_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x0F
 
 
 def _is_truncated_mcap(path: Path) -> bool:
     """An MCAP file (opening magic, or a part of it) that lacks its closing magic."""
     try:
         with path.open("rb") as f:
-            head = f.read(8)
+            head = f.read(MAGIC_SIZE)
             if head != _MCAP_MAGIC:
-                return len(head) < 8 and _MCAP_MAGIC.startswith(head)  # cut in the magic
+                return _MCAP_MAGIC.startswith(head)  # cut in the magic
             size = f.seek(0, os.SEEK_END)
-            if size < 16:
+            if size < 2 * MAGIC_SIZE:
                 return True
-            f.seek(size - 8)
-            return f.read(8) != _MCAP_MAGIC
+            f.seek(size - MAGIC_SIZE)
+            return f.read(MAGIC_SIZE) != _MCAP_MAGIC
     except OSError:
         return False
 
@@ -55,98 +64,109 @@ def _truncated_mcap_storage(path: Path) -> list[Path] | None:
     return files if any(_is_truncated_mcap(f) for f in files) else None
 
 
+class _Cut(Exception):
+    """The bytes end inside a record."""
+
+
+class _Whole:
+    """A stream for StreamReader that gives every read in full or raises :class:`_Cut`,
+    counting the bytes it gave: ``offset`` is where the reader is."""
+
+    def __init__(self, stream: IO[bytes], offset: int) -> None:
+        self._stream = stream
+        self.offset = offset
+
+    def read(self, size: int) -> bytes:
+        if size < 0:  # a message record shorter than a message's fields
+            raise ValueError(f"a record's fields overrun it at byte {self.offset}")
+        data = self._stream.read(size)
+        if len(data) < size:
+            raise _Cut
+        self.offset += size
+        return data
+
+
+def _records(stream: IO[bytes], size: int, offset: int = 0
+             ) -> Iterator[tuple[McapRecord, int]]:
+    """(record, offset of its end) of each complete record of ``stream`` (``size`` bytes,
+    read from ``offset`` on, after any magic), in order, up to the first record cut short."""
+    whole = _Whole(stream, offset)
+    reader = StreamReader(whole, skip_magic=True, emit_chunks=True, record_size_limit=size)
+    try:
+        for record in reader.records:
+            yield record, whole.offset
+    except (_Cut, McapError):  # McapError: a length past the end, no magic after a footer
+        return
+
+
 class _McapScan:
     """Sequential read of one MCAP file up to its last complete record, streamed from disk
     (one record in memory at a time, a chunk being one record)."""
 
     def __init__(self, path: Path) -> None:
-        from mcap.data_stream import ReadDataStream
-        from mcap.records import Channel, Chunk, Message, Schema
-
-        self._stream = ReadDataStream
-        self._types = Channel, Chunk, Message, Schema
         self.path = path
-        self.schemas: dict[int, tuple[str, str, bytes]] = {}  # name, encoding, data
-        self.channels: dict[int, tuple[str, str, int, dict[str, str]]] = {}
-        #: topic, message encoding, schema id, metadata (offered_qos_profiles)
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
         self.complete = False
         self.size = 0  # bytes of the file
         self.good = 0  # bytes up to the end of the last complete top-level record
 
-    def _body(self, cls: Any, body: bytes, *args: Any) -> Any:
-        from io import BytesIO
+    def channel(self, cid: int) -> tuple[Channel | None, Schema | None]:
+        """Channel ``cid`` and its schema, as far as the file declared them before."""
+        channel = self.channels.get(cid)
+        return channel, self.schemas.get(channel.schema_id) if channel else None
 
-        return cls.read(self._stream(BytesIO(body)), *args)
+    def _keep(self, record: McapRecord) -> Iterator[tuple[int, int, bytes]]:
+        """The message of a record; schemas and channels are remembered."""
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Message):
+            yield record.channel_id, record.log_time, record.data
 
-    def _record(self, op: int, body: bytes, length: int, top: bool
-                ) -> Iterator[tuple[int, int, bytes]]:
-        """The message(s) of one complete record; schemas and channels are remembered."""
-        Channel, Chunk, Message, Schema = self._types
-        if op == _OP_SCHEMA:
-            rec = self._body(Schema, body)
-            self.schemas[rec.id] = (rec.name, rec.encoding, bytes(rec.data))
-        elif op == _OP_CHANNEL:
-            rec = self._body(Channel, body)
-            self.channels[rec.id] = (rec.topic, rec.message_encoding, rec.schema_id,
-                                     dict(rec.metadata))
-        elif op == _OP_MESSAGE:
-            rec = self._body(Message, body, length)
-            yield rec.channel_id, rec.log_time, rec.data
-        elif op == _OP_CHUNK and top:
-            chunk = self._body(Chunk, body)
-            from mcap.stream_reader import get_chunk_data_stream
+    def _inner(self, data: bytes) -> Iterator[tuple[int, int, bytes]]:
+        """The messages of a chunk's records, up to any break."""
+        for record, _end in _records(BytesIO(data), len(data)):
+            yield from self._keep(record)  # a chunk inside a chunk counts for nothing
 
-            stream, size = get_chunk_data_stream(chunk)
-            yield from self._walk(stream.read(size) if size else b"")
-
-    def _walk(self, buf: bytes) -> Iterator[tuple[int, int, bytes]]:
-        """The messages of a chunk's records, up to the break."""
-        pos, end = 0, len(buf)
-        while pos + _RECORD.size <= end:
-            op, length = _RECORD.unpack_from(buf, pos)
-            body_end = pos + _RECORD.size + length
-            if body_end > end:
-                break
-            yield from self._record(op, buf[pos + _RECORD.size : body_end], length, False)
-            pos = body_end
-
-    def _partial_chunk(self, body: bytes) -> Iterator[tuple[int, int, bytes]]:
-        Chunk = self._types[1]
+    def _cut_chunk(self, rest: bytes) -> Iterator[tuple[int, int, bytes]]:
+        """The complete records of an uncompressed chunk cut short (``rest``: the file from
+        the chunk's opcode on)."""
+        stream = ReadDataStream(BytesIO(rest))  # its short reads give what the file has
         try:
-            chunk = self._body(Chunk, body)
+            if stream.read1() != Opcode.CHUNK:
+                return
+            stream.read8()
+            chunk = Chunk.read(stream)
         except Exception:  # the cut is inside the chunk's own header
             return
         if chunk.compression == "":
-            yield from self._walk(chunk.data)
+            yield from self._inner(chunk.data)
 
     def messages(self) -> Iterator[tuple[int, int, bytes]]:
         """(channel id, log time, data) of every complete message, in file order."""
         with self.path.open("rb") as f:
             self.size = f.seek(0, os.SEEK_END)
             f.seek(0)
-            head = f.read(8)
+            head = f.read(MAGIC_SIZE)
             if head != _MCAP_MAGIC:
-                if len(head) < 8 and _MCAP_MAGIC.startswith(head):
+                if _MCAP_MAGIC.startswith(head):
                     return  # cut inside the opening magic: nothing was recorded
                 raise BagError(f"cannot read bag {self.path}: not an MCAP file")
-            pos = self.good = 8
-            while True:
-                head = f.read(_RECORD.size)
-                if len(head) < _RECORD.size:
-                    return
-                op, length = _RECORD.unpack(head)
-                if length > self.size - pos - _RECORD.size:  # cut: what is left of it
-                    if op == _OP_CHUNK:  # a cut chunk: its complete records still count
-                        yield from self._partial_chunk(f.read())
-                    return
-                body = f.read(length)
-                pos += _RECORD.size + length
-                if op == _OP_DATA_END:
-                    self.good = pos
+            self.good = MAGIC_SIZE
+            for record, end in _records(f, self.size, self.good):
+                if isinstance(record, Chunk):
+                    stream, size = get_chunk_data_stream(record)
+                    yield from self._inner(stream.read(size) if size else b"")
+                else:
+                    yield from self._keep(record)
+                self.good = end
+                if isinstance(record, DataEnd):
                     self.complete = True
                     return
-                yield from self._record(op, body, length, True)
-                self.good = pos
+            f.seek(self.good)  # the record at the break: a chunk's complete records count
+            yield from self._cut_chunk(f.read())
 
 
 def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[RatesMsg]:
@@ -160,11 +180,13 @@ def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[Ra
         scan = _McapScan(f)
         try:
             for cid, log_ns, raw in scan.messages():
-                t, encoding, schema_id, _ = scan.channels.get(cid, ("", "", 0, {}))
+                channel, schema = scan.channel(cid)
+                t = channel.topic if channel else ""
                 seen_topics.add(t)
                 if _norm_topic(t) != want:
                     continue
-                msgtype = scan.schemas.get(schema_id, ("",))[0]
+                msgtype = schema.name if schema else ""
+                encoding = channel.message_encoding if channel else ""
                 if msgtype != JOINT_STATE_TYPE or encoding != "cdr":
                     raise BagError(f"topic {want} in bag {path} is {msgtype or 'untyped'} "
                                    f"({encoding}), expected {JOINT_STATE_TYPE}")
@@ -177,7 +199,7 @@ def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[Ra
                         raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
                 count += 1
                 yield RatesMsg.of(log_ns, got, msg)
-        except (struct.error, UnicodeDecodeError, ValueError) as err:
+        except ValueError as err:  # a record that says more than it holds (UnicodeDecodeError)
             raise BagError(f"cannot read bag {path}: {f.name}: {_one_line(err)}") from err
         if not scan.complete:
             breaks.append(f"{f.name} stops mid-record after {scan.size} bytes"
