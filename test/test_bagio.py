@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import shutil
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from rosbags.highlevel import AnyReader
 
 from skewed_imu_fdi.io import bags as bagio
 from skewed_imu_fdi.io.bags import BagError, BagWriter
+from skewed_imu_fdi.io.durable_bag import recover_bag
 
 T0 = 1_700_000_000_123_456_789
 IDS = ["gyro_1", "gyro_2", "gyro_3", "gyro_4", "gyro_5", "gyro_6"]
@@ -347,6 +349,115 @@ def test_truncated_mcap(sample_bag: tuple[Path, dict], tmp_path: Path, keep: flo
     with pytest.raises(BagError) as excinfo:
         list(bagio.read_rates(cut))
     assert_one_line_bag_error(excinfo)
+
+
+def _rewrite_with_mcap(src: Path, out: Path, **options: object) -> None:
+    """The messages of the MCAP file ``src`` written again by the mcap library's writer (another
+    writer's layout: messages outside chunks, or compressed chunks)."""
+    from mcap.writer import Writer
+
+    with src.open("rb") as f, out.open("wb") as g:
+        writer = Writer(g, **options)  # type: ignore[arg-type]
+        writer.start(profile="ros2", library="test")
+        ids: dict[tuple[str, int], int] = {}
+        for schema, channel, msg in make_reader(f).iter_messages(log_time_order=False):
+            assert schema is not None
+            if ("s", schema.id) not in ids:
+                ids["s", schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                             schema.data)
+            if ("c", channel.id) not in ids:
+                ids["c", channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, ids["s", schema.id],
+                    channel.metadata)
+            writer.add_message(ids["c", channel.id], msg.log_time, msg.data, msg.publish_time)
+        writer.finish()
+
+
+def _rates_per_record(data: bytes) -> list[tuple[int, int]]:
+    """(end offset, rates messages in it) of each top-level record of a complete MCAP file."""
+    from mcap.records import Channel, Chunk, Message
+    from mcap.stream_reader import StreamReader, breakup_chunk
+
+    f = io.BytesIO(data)
+    out, rates = [], set()
+    for record in StreamReader(f, emit_chunks=True).records:
+        inner = breakup_chunk(record) if isinstance(record, Chunk) else [record]
+        rates |= {r.id for r in inner
+                  if isinstance(r, Channel) and r.topic == "/imu_array/rates"}
+        out.append((f.tell(), sum(isinstance(r, Message) and r.channel_id in rates
+                                  for r in inner)))
+    return out
+
+
+@pytest.mark.parametrize("layout", [{"use_chunking": False},
+                                    {"compression": "zstd", "chunk_size": 1500},
+                                    {"compression": "lz4", "chunk_size": 2500}])
+def test_a_truncated_mcap_of_another_writer_keeps_the_messages_of_its_complete_records(
+    tmp_path: Path, layout: dict
+) -> None:
+    """Cut anywhere, a file of messages outside chunks keeps every message before the cut; one
+    of compressed chunks the messages of its complete chunks (a compressed chunk cut short
+    cannot be read), each whole and in order."""
+    from mcap.writer import CompressionType
+
+    src = tmp_path / "sample"
+    sent = write_sample_bag(src, epochs=40)
+    if "compression" in layout:
+        layout = {**layout, "compression": CompressionType[layout["compression"].upper()]}
+    full = tmp_path / "full.mcap"
+    _rewrite_with_mcap(src / "sample.mcap", full, **layout)
+    data = full.read_bytes()
+    records = _rates_per_record(data)
+    assert sum(n for _end, n in records) == 40 and sum(n > 0 for _e, n in records) > 3
+    starts = [8] + [end for end, _n in records[:-1]]
+    cuts = sorted({c for s, (e, _n) in zip(starts, records, strict=True)
+                   for c in (s, s + 1, s + 9, (s + e) // 2, e - 1)})
+    cut = tmp_path / "cut.mcap"
+    for at in cuts:
+        cut.write_bytes(data[:at])
+        want = sum(n for end, n in records if end <= at)
+        got = []
+        with pytest.raises(BagError) as excinfo:
+            got.extend(bagio.read_rates(cut))
+        assert len(got) == want, at
+        if got:
+            np.testing.assert_array_equal(np.stack([m.velocities for m in got]),
+                                          sent["rates"][:want])
+            assert [m.stamp_ns for m in got] == sent["stamps"][:want]
+        if isinstance(excinfo.value, bagio.BagTruncated):
+            assert excinfo.value.messages == want
+        else:  # before the rates topic was declared
+            assert want == 0 and "not in bag" in assert_one_line_bag_error(excinfo), at
+
+
+def test_a_real_zstd_chunk_is_read_whole_or_not_at_all(real_bags: Path, tmp_path: Path) -> None:
+    """The talker bag (bags/real/PROVENANCE.md: MCAP by the mcap Go tool, one zstd chunk),
+    cut inside its chunk and just after it."""
+    [src] = (real_bags / "rosbag2_mcap" / "talker").glob("*.mcap")
+    data = src.read_bytes()
+    with src.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    [chunk] = summary.chunk_indexes
+    assert chunk.compression == "zstd"
+    end = chunk.chunk_start_offset + chunk.chunk_length
+    cut = tmp_path / "talker.mcap"
+    for at, want in ((end - 1, []), (end, [f"Hello, world! {k}" for k in range(10)])):
+        cut.write_bytes(data[:at])
+        with pytest.raises(BagError) as excinfo:
+            list(bagio.read_rates(cut, "topic"))
+        text = assert_one_line_bag_error(excinfo)
+        if want:
+            assert "std_msgs/msg/String" in text  # the topic was read, it is not JointState
+        else:
+            assert "topics before the break: none" in text
+        recovered = tmp_path / f"recovered_{at}.mcap"
+        recovered.write_bytes(data[:at])
+        assert recover_bag(recovered).messages == ({"/topic": 10, "/rosout": 10} if want else {})
+        if want:
+            assert [m.data for _t, _n, m in bagio.read_messages(recovered, "topic")] == want
+        else:
+            assert bagio.list_topics(recovered) == {}
 
 
 def test_imu_topic_choice(sample_bag: tuple[Path, dict], tmp_path: Path) -> None:

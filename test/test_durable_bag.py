@@ -168,6 +168,76 @@ def test_a_cut_anywhere_recovers_a_prefix_of_what_was_written(tmp_path: Path) ->
     assert previous == 2000  # a cut in the summary loses nothing
 
 
+@pytest.mark.parametrize("k", [0, 4, 11])
+def test_a_cut_at_any_byte_of_a_message_keeps_exactly_the_messages_before_it(
+    tmp_path: Path, k: int
+) -> None:
+    """The chunk being written ends inside message k's record (its header, its fields or its
+    data): the k messages before are kept whole, message k is not, whether the chunk's length
+    says more than the whole file (k in the first chunk) or than its rest (k in the second)."""
+    full = tmp_path / "full"
+    with DurableBagWriter(full) as bag:
+        bag.add_topic(RATES_TOPIC, JOINT_STATE_TYPE)
+        for i in range(12):
+            bag.write_raw(RATES_TOPIC, T0 + i * 1_000_000, message(i))
+            if i == 5:
+                bag.flush()
+    data = (full / "full.mcap").read_bytes()
+    sent = [message(i) for i in range(12)]
+    end = data.index(sent[k]) + len(sent[k])
+    start = end - len(sent[k]) - 31  # opcode, length, channel, sequence, log and publish time
+    assert data[start] == 0x05  # a message record
+    cut = tmp_path / "cut.mcap"
+    for at in range(start, end + 1):
+        cut.write_bytes(data[:at])
+        kept = k + (at == end)
+        got = []
+        with pytest.raises(BagError) as info:
+            got.extend(m.stamp_ns for m in read_rates(cut))
+        assert got == [T0 + i * 1_000_000 for i in range(kept)], at
+        assert at == end or "stops mid-record" in str(info.value)
+        if kept:
+            assert isinstance(info.value, BagTruncated) and info.value.messages == kept
+        else:  # no message of the topic came before the break
+            assert "not in bag" in str(info.value)
+    for at in (start, start + 9, end - 1, end):
+        bag = tmp_path / f"bag{at}"
+        bag.mkdir()
+        shutil.copy(full / "metadata.yaml", bag)
+        (bag / "full.mcap").write_bytes(data[:at])
+        kept = k + (at == end)
+        assert recover_bag(bag).messages == ({"/imu_array/rates": kept} if kept else {})
+        assert raw_topic(bag) == sent[:kept]
+
+
+def test_a_message_record_shorter_than_its_fields_is_a_one_line_error(tmp_path: Path) -> None:
+    """Damage, not a cut: a message record in a chunk whose length (0) cannot hold the
+    message's own fields. Reading and recovering the (truncated) bag say so in one line."""
+    full = tmp_path / "full"
+    with DurableBagWriter(full) as bag:
+        bag.add_topic(RATES_TOPIC, JOINT_STATE_TYPE)
+        for i in range(12):
+            bag.write_raw(RATES_TOPIC, T0 + i * 1_000_000, message(i))
+    data = bytearray((full / "full.mcap").read_bytes())
+    start = data.index(message(5)) - 31
+    assert data[start] == 0x05  # a message record
+    data[start + 1 : start + 9] = bytes(8)
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    shutil.copy(full / "metadata.yaml", bag)
+    (bag / "full.mcap").write_bytes(data[:-100])
+    before = (bag / "full.mcap").read_bytes()
+    with pytest.raises(BagError) as info:
+        list(read_rates(bag))
+    assert str(info.value).startswith(f"cannot read bag {bag}: full.mcap: ")
+    assert "\n" not in str(info.value) and not isinstance(info.value, BagTruncated)
+    with pytest.raises(BagError, match="is left as it was") as info:
+        recover_bag(bag)
+    assert "\n" not in str(info.value)
+    assert (bag / "full.mcap").read_bytes() == before
+    assert not list(tmp_path.glob(".*"))
+
+
 def test_over_a_file_size_limit_the_bag_keeps_what_was_written(tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     # each message is about 150 bytes: a flush at 400 fits in 200 kB, 3000 messages do not
