@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from skewed_imu_fdi.core.input_gate import InputGate
+from skewed_imu_fdi.core.input_gate import ACCEPTED, GAP, PARTIAL, InputGate
 
 IDS = ("a", "b", "c", "d")
+ALL = [0, 1, 2, 3]
 MS = 1_000_000
 
 
@@ -19,37 +20,46 @@ def _gate(**kw: float) -> InputGate:
 
 def test_wrong_length_and_stamps_not_after_the_last_are_refused() -> None:
     g = _gate()
-    assert g.refuse(MS, np.zeros(3)) == ("3 readings for 4 sensors", "wrong_length")
-    assert g.refuse(0, np.zeros(4))[1] == "bad_stamp"
-    assert g.refuse(-5, np.zeros(4))[1] == "bad_stamp"
-    assert g.refuse(MS, np.zeros(4)) is None
-    g.accept(MS, [0, 1, 2, 3])
-    assert g.refuse(MS, np.zeros(4)) == ("duplicate stamp", "duplicate_stamp")
-    assert g.refuse(MS - 1, np.zeros(4)) == ("stamp backwards", "stamp_backwards")
+    assert g.admit(MS, np.zeros(3), ALL) == ("3 readings for 4 sensors", "wrong_length")
+    assert g.admit(0, np.zeros(4), ALL)[1] == "bad_stamp"
+    assert g.admit(-5, np.zeros(4), ALL)[1] == "bad_stamp"
+    assert g.admit(MS, np.zeros(4), ALL) == ACCEPTED
+    assert g.admit(MS, np.zeros(4), ALL) == ("duplicate stamp", "duplicate_stamp")
+    assert g.admit(MS - 1, np.zeros(4), ALL) == ("stamp backwards", "stamp_backwards")
     assert g.last_stamp_ns == MS  # refusals move nothing
+
+
+def test_admit_refuses_takes_or_hands_back_a_partial_epoch() -> None:
+    g = _gate()
+    assert g.admit(MS, np.zeros(3), [0, 1, 2, 3])[1] == "wrong_length"
+    assert g.admit(MS, np.zeros(4), [0, 1, 2, 3]) == ACCEPTED and g.last_stamp_ns == MS
+    assert g.admit(MS, np.zeros(4), [0, 1, 2, 3])[1] == "duplicate_stamp"
+    assert g.admit(2 * MS, np.full(4, np.nan), [0, 1, 2, 3]) == PARTIAL
+    assert g.last_stamp_ns == MS  # a partial epoch is the caller's to take
+    # a gap longer than max_gap (0.1 s) whose next epoch follows it: taken, as a gap
+    assert g.admit(MS + 2 * 10**8, np.zeros(4), [0, 1, 2, 3])[1] == "stamp_jump"
+    assert g.admit(MS + 2 * 10**8 + MS, np.zeros(4), [0, 1, 2, 3]) == GAP and g.gaps == 1
 
 
 def test_one_jump_ahead_is_kept_out_until_the_next_epoch_follows_it() -> None:
     g = _gate()
     g.accept(MS, [0, 1, 2, 3])
     far = MS + 10**12
-    reason, kind = g.refuse(far, np.zeros(4))
+    reason, kind = g.admit(far, np.zeros(4), ALL)
     assert kind == "stamp_jump" and "1000 s ahead" in reason
     # the stream goes on where it was: the outlier did not become the time base
-    assert g.refuse(2 * MS, np.zeros(4)) is None
-    g.accept(2 * MS, [0, 1, 2, 3])
+    assert g.admit(2 * MS, np.zeros(4), ALL) == ACCEPTED
     # a real jump: the next epoch follows it, and that one is let in (a gap)
-    assert g.refuse(far, np.zeros(4))[1] == "stamp_jump"
-    assert g.refuse(far + MS, np.zeros(4)) is None
-    assert g.accept(far + MS, [0, 1, 2, 3]) and g.gaps == 1
+    assert g.admit(far, np.zeros(4), ALL)[1] == "stamp_jump"
+    assert g.admit(far + MS, np.zeros(4), ALL) == GAP and g.gaps == 1
 
 
 def test_nan_inf_and_non_physical_readings_are_not_usable_and_counted_apart() -> None:
     g = _gate()
-    assert g.usable(np.array([1.0, -9.9, 0.0, 10.0]), [0, 1, 2, 3])
+    assert g.admit(MS, np.array([1.0, -9.9, 0.0, 10.0]), [0, 1, 2, 3]) == ACCEPTED
     m = np.array([np.nan, np.inf, 11.0, 0.0])
-    assert not g.usable(m, [0, 1, 2, 3])
-    assert g.usable(m, [3])  # only the active gyros count
+    assert g.admit(2 * MS, m, [0, 1, 2, 3]) == PARTIAL
+    assert g.admit(3 * MS, m, [3]) == ACCEPTED  # only the active gyros count
     assert g.silent(m, [0, 1, 2, 3]) == [0, 1, 2]
     assert g.nonphysical == {"c": 1}
     g.accept_partial(MS, [0, 1, 2], [0, 1, 2, 3])

@@ -211,6 +211,10 @@ class EpochDecision:
     dfi: np.ndarray | None = None
 
 
+#: an epoch whose detection test accepts (MVT): nothing detected, no alarm, no spike
+QUIET = EpochDecision(NO_DECISION, False)
+
+
 def decide_epoch(bank: HypothesisBank, detector: str, *, window: np.ndarray,
                  snapshot: np.ndarray, z_mean: np.ndarray, z: np.ndarray, k: int, sigma: float,
                  windowed: bool, snapshot_test: bool) -> EpochDecision:
@@ -224,8 +228,11 @@ def decide_epoch(bank: HypothesisBank, detector: str, *, window: np.ndarray,
     window mean when the window alarms (or is the only test), else from this epoch.
     """
     thr = bank.thresholds
-    rejected = thr < window if windowed else np.zeros(window.size, dtype=bool)
     use_snapshot = snapshot_test or not windowed
+    if detector == "mvt" and not (windowed and window[0] > thr[0]) and \
+            not (use_snapshot and snapshot[0] > thr[0]):
+        return QUIET  # the detection test accepts: nothing else to say (the usual epoch)
+    rejected = thr < window if windowed else np.zeros(window.size, dtype=bool)
     if use_snapshot:
         rejected |= thr < snapshot
     window_alarm = windowed and window[0] > thr[0]

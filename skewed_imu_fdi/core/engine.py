@@ -35,10 +35,17 @@ from .calibration import Calibration
 from .compensation import CompensationFilter, Linearisation
 from .compensation_error import CompensationError
 from .config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError, resolve
-from .decision import NO_DECISION, Decision, HypothesisBank, decide_epoch, hypothesis_name
+from .decision import (
+    NO_DECISION,
+    QUIET,
+    Decision,
+    HypothesisBank,
+    decide_epoch,
+    hypothesis_name,
+)
 from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import Geometry, GeometryError
-from .input_gate import InputGate
+from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, rate_through, redundancy_mode
 from .results import (
@@ -326,22 +333,23 @@ class FdiEngine:
         epochs). With `defer`, the update is left for :meth:`complete` (or the next call), so
         that a live caller can publish the rate first; the results are the same either way.
         """
-        self.complete()
+        if self._pending is not None:
+            self.complete()
         stamp_ns = int(stamp_ns)
         bank = self.bank  # the hypotheses this epoch is tested on
         refused = self._input_gate(stamp_ns, m)
         if refused is not None:
             return refused if not refused.accepted else self._with_statistics(refused, bank)
-        events = self._begin_epoch(stamp_ns)
+        events: list[Event] = []
         comp = self._compensate(stamp_ns, m)
         tests = self._test(stamp_ns, m, comp, events)
         rate, cov = self._rate(stamp_ns, comp, tests)
         result = StepResult(
             stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
-            self.detected, self.mode, self.calibrating, self.last_statistics,
+            self.episode.detected, self.mode, self.calibration.calibrating, self.last_statistics,
             self.last_snapshot_statistics, self.last_dfi, bank,
         )
-        if not defer:
+        if not defer and self._pending is not None:
             self.complete()
         return result
 
@@ -353,23 +361,22 @@ class FdiEngine:
 
     def _input_gate(self, stamp_ns: int, m: np.ndarray) -> StepResult | None:
         """The input gate: the result of an epoch that is refused (a bad shape or stamp, an
-        outlying jump ahead) or has readings missing or non-physical; None to go on."""
-        refused = self.gate.refuse(stamp_ns, m)
-        if refused is not None:
-            return self.reject(stamp_ns, *refused)
-        if not self.gate.usable(m, self._active_list):
-            return self._partial_epoch(stamp_ns, m)
-        return None
-
-    def _begin_epoch(self, stamp_ns: int) -> list[Event]:
-        """Count an accepted epoch with every active sensor reporting; after a long gap the
-        window starts afresh. Returns the epoch's (empty) list of events."""
-        self.sample += 1
-        if self.gate.accept(stamp_ns, self._active_list):
+        outlying jump ahead) or has readings missing or non-physical; None to go on with an
+        epoch every active sensor reported (counted; after a long gap the window starts
+        afresh)."""
+        admitted = self.gate.admit(stamp_ns, m, self._active_list)
+        if admitted == ACCEPTED:
+            self.sample += 1
+            return None
+        if admitted == GAP:
+            self.sample += 1
             # data from before a long gap says nothing about now: the window starts afresh
             self._window.clear()
             self._glitch_gate.clear()
-        return []
+            return None
+        if admitted == PARTIAL:
+            return self._partial_epoch(stamp_ns, m)
+        return self.reject(stamp_ns, *admitted)
 
     def _compensate(self, stamp_ns: int, m: np.ndarray) -> _Compensation:
         """The compensation stage (section 4): the residual readings, the body rate and the
@@ -383,7 +390,7 @@ class FdiEngine:
         # biases removed here; the bank's effective matrix removes the axis errors
         r = m - flt.biases()
         lin = None
-        if self._lin is None or self.relearning or self.sample >= self._next_update:
+        if self._lin is None or self.sample >= self._next_update or self.relearning:
             flt.predict(stamp_ns)
             lin = self._lin = flt.linearise(m, self.active)
         if self.errors.active != self._lin.active:
@@ -406,7 +413,8 @@ class FdiEngine:
         """The tests: this epoch's and the window's statistics on every hypothesis, widened
         by the compensation error, the decision (GLT or MVT) and the redundancy management."""
         bank = self.bank
-        windowed = not self.calibrating
+        calibrating = self.calibration.calibrating
+        windowed = not calibrating
         decision = NO_DECISION
         T = T1 = None
         unc, w = comp.uncertainty, comp.rate
@@ -417,8 +425,8 @@ class FdiEngine:
             # the same tests on this epoch alone catch a large fault at its first sample
             T1 = bank.statistics(z, 1, sigma, unc)
             self.last_snapshot_statistics = T1
-            if not self.calibrating and unc <= self.noise.max_uncertainty:
-                self.noise.push(z[: self._dof0], unc, self.detected)
+            if not calibrating and unc <= self.noise.max_uncertainty:
+                self.noise.push(z[: self._dof0], unc, self.episode.detected)
             for m0, z0, w0 in self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0])):
                 self._window.push(m0, z0, w0)
             k = self._window.count
@@ -451,6 +459,8 @@ class FdiEngine:
         if ed.dfi is not None:
             self.last_dfi = ed.dfi
         self.last_statistics = T
+        if ed is QUIET and not self.episode.detected:
+            return NO_DECISION  # no alarm, no episode: nothing to manage (the usual epoch)
         if ed.spike is not None and self._count_intermittent(ed.spike, stamp_ns, events):
             return NO_DECISION
         # while compensating, the first window has too little data to judge; after it
@@ -463,7 +473,7 @@ class FdiEngine:
               tests: _Tests) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The reconfigured rate and its covariance from the healthy sensors (none while a
         detection withholds it); at the filter's epochs, the update it leaves pending."""
-        withhold = self.detected and self.config.withhold_rate_on_detection
+        withhold = self.episode.detected and self.config.withhold_rate_on_detection
         flt = comp.filter
         if flt is None:
             if self.rate_solver.available and not withhold:
@@ -480,7 +490,7 @@ class FdiEngine:
             suspicion = self._suspicion[self.bank.active]
             suspicious = (
                 tests.decision.detected
-                or self.detected
+                or self.episode.detected
                 or (tests.windowed and T is not None and T[0] > suspicion)
                 or (T1 is not None and T1[0] > suspicion)
             )
@@ -687,7 +697,8 @@ class FdiEngine:
         """Calibrating, or the motion has uncovered errors the filter had not observed (the
         compensation error at this epoch's rate more than doubles the detectable fault): the
         filter updates at every epoch, as while calibrating, to shorten that blind spell."""
-        return self.calibrating or self.compensation_uncertainty > RELEARN_UNCERTAINTY
+        return self.calibration.calibrating or \
+            self.compensation_uncertainty > RELEARN_UNCERTAINTY
 
     @property
     def widened(self) -> bool:

@@ -15,6 +15,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+#: what `InputGate.admit` says of an epoch it does not refuse
+ACCEPTED, GAP, PARTIAL = 0, 1, 2
+
 
 class InputGate:
     """Stamps, silent readings and their counts for an array of `sensor_ids`.
@@ -48,9 +51,12 @@ class InputGate:
         self.reported = np.zeros(self.n, dtype=bool)
         self.all_reported = False
 
-    def refuse(self, stamp_ns: int, m: np.ndarray) -> tuple[str, str] | None:
-        """(reason, kind) of an epoch that cannot be used: a wrong number of readings, a
-        stamp not positive or not after the last, an outlying jump ahead; else None."""
+    def admit(self, stamp_ns: int, m: np.ndarray, active: list[int]) -> tuple[str, str] | int:
+        """One epoch through the gate. (reason, kind) for an epoch that cannot be used: a
+        wrong number of readings, a stamp not positive or not after the last, an outlying
+        jump ahead. PARTIAL when some active gyro is silent or non-physical (the caller then
+        takes it with `accept_partial`). Else the epoch is taken (`accept`): ACCEPTED, or
+        GAP when it follows a gap longer than max_gap."""
         if getattr(m, "shape", None) != self._shape and np.shape(m) != self._shape:
             return f"{np.size(m)} readings for {self.n} sensors", "wrong_length"
         if stamp_ns <= 0:
@@ -69,12 +75,10 @@ class InputGate:
                 return (f"stamp {(stamp_ns - last) / 1e9:.6g} s ahead of the stream (kept out "
                         "unless the next epoch follows it)", "stamp_jump")
         self._jump_candidate = None
-        return None
-
-    def usable(self, m: np.ndarray, active: list[int]) -> bool:
-        """Every active gyro gave a finite, physical reading."""
         # one test for both: NaN and ±inf compare False, and so does a non-physical reading
-        return bool((np.abs(m[active]) <= self.max_rate).all())
+        if not (np.abs(m[active]) <= self.max_rate).all():
+            return PARTIAL
+        return GAP if self.accept(stamp_ns, active) else ACCEPTED
 
     def accept(self, stamp_ns: int, active: list[int]) -> bool:
         """Take an epoch with every active gyro reporting; whether it follows a gap longer
