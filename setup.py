@@ -49,6 +49,7 @@ setup(
             "campaign = skewed_imu_fdi.tools.campaign:main",
             "compensation_report = skewed_imu_fdi.tools.compensation_report:main",
             "bench = skewed_imu_fdi.tools.bench:main",
+            "bench_ab = skewed_imu_fdi.tools.bench_ab:main",
             "bench_memory = skewed_imu_fdi.tools.bench_memory:main",
             "bench_node = skewed_imu_fdi.tools.bench_node:main",
             "soak = skewed_imu_fdi.tools.soak:main",

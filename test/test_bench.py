@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -77,3 +79,26 @@ def test_bench_default_output_has_no_scale_table(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "hypotheses" not in proc.stdout and "replay --output" in proc.stdout
+
+
+def test_bench_ab_times_both_trees_alternately(capsys: pytest.CaptureFixture[str]) -> None:
+    """bench_ab against HEAD itself (a worktree of this checkout): a line per run and tree,
+    then the best and median of each, and the worktree is gone afterwards."""
+    from skewed_imu_fdi.tools import bench_ab
+
+    repo = bench_ab.REPO
+    if subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"],
+                      capture_output=True).returncode:
+        pytest.skip("not a git checkout")
+    before = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True,
+                            text=True, check=True).stdout
+    assert bench_ab.main(["--base", "HEAD", "--runs", "2", "--repeat", "1",
+                          "--epochs", "200"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in out[:4]] == ["run 1 base", "run 1 this",
+                                                        "run 2 base", "run 2 this"]
+    assert out[4].startswith("without compensation: best ") and " %)" in out[4]
+    assert out[5].startswith("with compensation: best ")
+    after = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True,
+                           text=True, check=True).stdout
+    assert after == before
