@@ -78,6 +78,17 @@ def test_a_short_burst_that_ends_is_left_out_of_the_window_and_counted_once() ->
     assert gate.glitches == 1
 
 
+def test_a_glitch_is_reported_whole_at_the_release_of_its_first_epoch() -> None:
+    """`dropped` names the ages of every epoch of the glitch once, when it is found (for a
+    detector that saw them at once and must forget them together)."""
+    gate = GlitchGate(3)
+    seen = []
+    for alarm in [False] * 4 + [True] * 2 + [False] * 6:
+        gate.push(np.zeros(1), np.zeros(1), None, alarm)
+        seen.append(list(gate.dropped))
+    assert seen == [[]] * 7 + [[3, 2]] + [[]] * 4
+
+
 def test_a_burst_longer_than_the_gate_joins_the_window_in_full() -> None:
     gate = GlitchGate(3)
     alarms = [False] * 2 + [True] * 4 + [False] * 5

@@ -51,8 +51,16 @@ SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
 FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("detector", "string", "mvt",
               "decision test: 'mvt' (mean value test, isolation by excluded-sensor hypotheses, "
-              "eqs. 8-15) or 'glt' (generalized likelihood test, max-DFI isolation)",
-              choices=("mvt", "glt")),
+              "eqs. 8-15), 'glt' (generalized likelihood test, max-DFI isolation) or 'glr' "
+              "(sequential: window-limited GLR over the change time and the fault size, "
+              "isolation by the hypotheses at its change time)",
+              choices=("mvt", "glt", "glr")),
+    ParamSpec("glr_window", "integer", 400,
+              "glr: the longest change-time horizon, epochs (a fault too small to be detected "
+              "within it is not detected)", minimum=2, maximum=100000),
+    ParamSpec("glr_arl0", "double", 0.0,
+              "glr: mean epochs between false alarms its threshold is set for (ARL0; 0 = "
+              "1 / false_alarm_probability)", minimum=0.0),
     ParamSpec("parity_design", "string", "optimal_robust",
               "parity basis: 'optimal_robust' (eqs. 6-7) or 'potter'",
               choices=("optimal_robust", "potter")),

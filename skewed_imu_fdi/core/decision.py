@@ -245,3 +245,33 @@ def decide_epoch(bank: HypothesisBank, detector: str, *, window: np.ndarray,
         dfi = bank.glt_dfi(z_mean, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
         return EpochDecision(bank.decide_glt(rejected, dfi), window_alarm, None, dfi)
     return EpochDecision(bank.decide_mvt(rejected), window_alarm, spike)
+
+
+def decide_glr_epoch(bank: HypothesisBank, *, alarm: bool, lasting: bool,
+                     window: np.ndarray | None, snapshot: np.ndarray, windowed: bool,
+                     snapshot_test: bool) -> EpochDecision:
+    """The decision of the GLR detector (`core/glr.py`) and this epoch's own test: `alarm`
+    says whether the GLR statistic exceeds its threshold, `lasting` whether its change time
+    lies further back than a glitch can last; `window` holds every hypothesis' statistic on
+    the mean since that change time, which isolates (MVT's consistent hypotheses, eqs.
+    (12)–(15), at that adaptive window). The snapshot counts as in `decide_epoch`. An alarm
+    that is not lasting is treated as the snapshot's: an isolation it calls for must
+    outlast a glitch, and it is a spike for the intermittent count."""
+    thr = bank.thresholds
+    use_snapshot = snapshot_test or not windowed
+    alarm = windowed and alarm
+    window_alarm = alarm and lasting
+    snapshot_alarm = use_snapshot and snapshot[0] > thr[0]
+    if not alarm and not snapshot_alarm:
+        return QUIET
+    if alarm and window is not None:
+        rejected = thr < window
+        rejected[0] = True
+    else:
+        rejected = np.zeros(snapshot.size, dtype=bool)
+    if use_snapshot:
+        rejected |= thr < snapshot
+    spike = None
+    if not window_alarm and (snapshot_alarm or alarm):
+        spike = bank.decide_mvt(rejected)
+    return EpochDecision(bank.decide_mvt(rejected), window_alarm, spike)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -41,10 +42,12 @@ from .decision import (
     Decision,
     HypothesisBank,
     decide_epoch,
+    decide_glr_epoch,
     hypothesis_name,
 )
 from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import Geometry, GeometryError
+from .glr import GlrDetector, threshold
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, rate_through, redundancy_mode
@@ -84,6 +87,8 @@ class FdiConfig:
     bias_random_walk: float = _DEFAULTS["bias_random_walk"]
     frame_id: str = _DEFAULTS["frame_id"]
     detector: str = _DEFAULTS["detector"]
+    glr_window: int = _DEFAULTS["glr_window"]
+    glr_arl0: float = _DEFAULTS["glr_arl0"]
     parity_design: str = _DEFAULTS["parity_design"]
     window: int = _DEFAULTS["window"]
     false_alarm_probability: float = _DEFAULTS["false_alarm_probability"]
@@ -113,6 +118,10 @@ class FdiConfig:
     ) -> FdiConfig:
         """From a flat parameter mapping (a parameter file's ``ros__parameters``)."""
         values, warnings = resolve(SHARED_PARAMETERS + FDI_PARAMETERS, params, ignore=ignore)
+        if 0.0 < values["glr_arl0"] <= 1.0:
+            raise ConfigError(f"glr_arl0 is {values['glr_arl0']}: a mean run length between "
+                              "false alarms of more than 1 epoch, or 0 (1 / "
+                              "false_alarm_probability)")
         try:
             geometry = Geometry.from_parameters(values.pop("sensor_ids"), values.pop("sensor_axes"))
         except GeometryError as exc:
@@ -210,6 +219,13 @@ class FdiEngine:
         self._set_active(tuple(range(n)))
         self._window = SlidingWindow(config.window, n, self.bank.n_rows)
         self._glitch_gate = GlitchGate(config.glitch_samples if config.window > 1 else 0)
+        #: the sequential detector (detector glr), its running max of λ, its last
+        #: (statistic, threshold, change lag)
+        self._glr = GlrDetector(n, config.glr_window) if config.detector == "glr" else None
+        self._glr_arl0 = config.glr_arl0 or 1.0 / config.false_alarm_probability
+        self._glr_peaks: deque[tuple[int, float]] = deque()
+        self.glr_state: tuple[float, float, int] | None = None
+        self._design_glr()
         self._states_tuple = tuple(self._states)
 
     def _init_compensation(self, config: FdiConfig) -> None:
@@ -231,9 +247,9 @@ class FdiEngine:
         self._lin: Linearisation | None = None
         self._next_update = 0
         #: the error terms of the tests and the rate (slots of parity_uncertainty: this
-        #: epoch's test, the window test, the calibration's fastest rate)
+        #: epoch's test, the window test, the calibration's fastest rate, the GLR's sums)
         self.errors = None if self.filter is None else \
-            CompensationError(self.filter, config.noise_stddev, slots=3)
+            CompensationError(self.filter, config.noise_stddev, slots=4)
         #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF
         self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
@@ -296,6 +312,7 @@ class FdiEngine:
         offset = None if self.filter is None else self.filter.biases()
         self._window.reproject(self.bank, offset)
         self._glitch_gate.reproject(self.bank, offset)
+        self._design_glr()
 
     def _emit(self, events: list[Event], stamp_ns: int, kind: str, sensors: Sequence[int]) -> None:
         ev = Event(stamp_ns, self.sample, kind, tuple(self.sensor_ids[i] for i in sorted(sensors)))
@@ -373,6 +390,8 @@ class FdiEngine:
             # data from before a long gap says nothing about now: the window starts afresh
             self._window.clear()
             self._glitch_gate.clear()
+            if self._glr is not None:
+                self._glr.clear()
             return None
         if admitted == PARTIAL:
             return self._partial_epoch(stamp_ns, m)
@@ -427,35 +446,97 @@ class FdiEngine:
             self.last_snapshot_statistics = T1
             if not calibrating and unc <= self.noise.max_uncertainty:
                 self.noise.push(z[: self._dof0], unc, self.episode.detected)
-            for m0, z0, w0 in self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0])):
-                self._window.push(m0, z0, w0)
-            k = self._window.count
-            if k:
-                zbar = self._window.mean()
-                if w is not None and windowed:
-                    # the window mean's error is the error at the window-mean rate (Φ is
-                    # affine in ω), with the estimates all of its residuals now use
-                    unc_w = self.errors.parity_uncertainty(self._window.mean_rate(), k, 1) + \
-                        self.calibration.staleness**2 / k
-                T = bank.statistics(zbar, k, sigma, unc_w)
-            else:  # nothing has cleared the glitch gate yet
+            released = self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0]))
+            if self._glr is not None:
+                k, zbar, T, unc_w = self._glr_test(m, z, w, windowed)
+            else:
+                for m0, z0, w0 in released:
+                    self._window.push(m0, z0, w0)
+                k = self._window.count
+                if k:
+                    zbar = self._window.mean()
+                    if w is not None and windowed:
+                        # the window mean's error is the error at the window-mean rate (Φ
+                        # is affine in ω), with the estimates all of its residuals now use
+                        unc_w = self.errors.parity_uncertainty(self._window.mean_rate(), k,
+                                                               1) + \
+                            self.calibration.staleness**2 / k
+                    T = bank.statistics(zbar, k, sigma, unc_w)
+            if not k:  # nothing has cleared the glitch gate yet
                 zbar, T = np.zeros_like(z), np.zeros_like(T1)
                 windowed = False
             decision = self._decide(stamp_ns, z, zbar, k, T, T1, windowed, comp, events)
         else:
             self.last_statistics = np.zeros(0)
+            k = 0
         self.last_decision = decision
-        self.window_widening = math.sqrt(1.0 + self._window.count * unc_w)
+        self.window_widening = math.sqrt(1.0 + k * unc_w)
         return _Tests(decision, T, T1, windowed)
+
+    def _glr_test(self, m: np.ndarray, z: np.ndarray, w: np.ndarray | None,
+                  windowed: bool) -> tuple[int, np.ndarray | None, np.ndarray | None, float]:
+        """The GLR stage (`core/glr.py`): this epoch into the detector (a glitch the gate
+        left out excised), its statistic over the change times, and every hypothesis'
+        statistic on the mean since its change time (k epochs). Returns (k, that mean, the
+        statistics, λ); k = 0 while calibrating (the start-up's residuals say nothing)."""
+        glr = self._glr
+        if not windowed:
+            self.glr_state = None
+            return 0, None, None, 0.0
+        glr.push(m, z)
+        for age in self._glitch_gate.dropped:
+            glr.excise(age)
+        lam = self._glr_uncertainty(w)
+        G, k, _ = glr.statistic(self.sigma, lam)
+        self.glr_state = (G, glr.threshold, k)
+        if not k:
+            return 0, None, None, lam
+        zbar = glr.mean(k)
+        return k, zbar, self.bank.statistics(zbar, k, self.sigma, lam), lam
+
+    def _glr_uncertainty(self, w: np.ndarray | None) -> float:
+        """λ for the GLR's sums: the largest compensation error of the last glr_window
+        epochs (λ_max is convex in ω, so it bounds the error at every segment's mean rate),
+        plus the parity design's staleness."""
+        if w is None:
+            return 0.0
+        W = self.config.glr_window
+        lam = self.errors.parity_uncertainty(w, W, 3) + \
+            self.calibration.staleness**2 / self.config.window
+        peaks = self._glr_peaks
+        while peaks and peaks[-1][1] <= lam:
+            peaks.pop()
+        peaks.append((self.sample, lam))
+        while peaks[0][0] <= self.sample - W:
+            peaks.popleft()
+        return peaks[0][1]
+
+    def _design_glr(self) -> None:
+        """The GLR's directions and threshold for the current bank, its sums recomputed."""
+        glr = self._glr
+        if glr is None:
+            return
+        r = self._dof0
+        h = threshold(self._glr_arl0, len(self.active), glr.lags) if r else math.inf
+        offset = None if self.filter is None else self.filter.biases()
+        glr.design(self.bank.effective, r, self._active_list, h, offset)
 
     def _decide(self, stamp_ns: int, z: np.ndarray, zbar: np.ndarray, k: int, T: np.ndarray,
                 T1: np.ndarray, windowed: bool, comp: _Compensation,
                 events: list[Event]) -> Decision:
         """The decision on this epoch's tests (`decide_epoch`), then the episode and
         redundancy management it calls for."""
-        ed = decide_epoch(self.bank, self.config.detector, window=T, snapshot=T1, z_mean=zbar,
-                          z=z, k=k, sigma=self.sigma, windowed=windowed,
-                          snapshot_test=self._snapshot)
+        if self._glr is not None:
+            state = self.glr_state
+            ed = decide_glr_epoch(self.bank, alarm=state is not None and state[0] > state[1],
+                                  lasting=state is not None and
+                                  state[2] > self.config.glitch_samples,
+                                  window=T, snapshot=T1, windowed=windowed,
+                                  snapshot_test=self._snapshot)
+        else:
+            ed = decide_epoch(self.bank, self.config.detector, window=T, snapshot=T1,
+                              z_mean=zbar, z=z, k=k, sigma=self.sigma, windowed=windowed,
+                              snapshot_test=self._snapshot)
         if ed.dfi is not None:
             self.last_dfi = ed.dfi
         self.last_statistics = T
@@ -532,6 +613,8 @@ class FdiEngine:
         if ended:
             self._window.clear()  # residuals of unconverged estimates: start afresh
             self._glitch_gate.clear()
+            if self._glr is not None:
+                self._glr.clear()
         if due:
             self.bank.set_effective_axes(A)
             if not cal.calibrating:
@@ -539,6 +622,8 @@ class FdiEngine:
                 # window mean's error is then Φ(ω̄)(θ − θ̂) for one θ̂)
                 self._window.reproject(self.bank, flt.biases())
                 self._glitch_gate.reproject(self.bank, flt.biases())
+        if (due and not cal.calibrating) or ended:
+            self._design_glr()
 
     def _peak_uncertainty(self, w: np.ndarray) -> float:
         """compensation_uncertainty at the rate w (the fastest of the last window)."""

@@ -121,6 +121,10 @@ class GlitchGate:
         self.current: int | None = None
         self._next = 0
         self.glitches = 0
+        #: the ages (epochs before the latest) of the epochs of a glitch the last push found
+        #: (all of them, at the release of its first epoch), for a detector that saw them
+        #: at once (GLR)
+        self.dropped: list[int] = []
 
     def push(
         self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None, alarm: bool
@@ -141,6 +145,7 @@ class GlitchGate:
             self.current = None
         self.queue.append(_Held(r, z, w, run))
         out = []
+        dropped = self.dropped = [] if self.dropped else self.dropped
         while len(self.queue) > self.g:
             held = self.queue.popleft()
             if held.run is not None:
@@ -152,6 +157,8 @@ class GlitchGate:
                 if info.ended and info.length <= self.g:
                     if queued == info.length:  # count each glitch once, at its first epoch
                         self.glitches += 1
+                        age = len(self.queue)  # of this epoch; the rest of the run follow
+                        dropped.extend(range(age, age - info.length, -1))
                     continue
             out.append((held.readings, held.parity, held.rate))
         return out

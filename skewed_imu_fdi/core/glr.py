@@ -1,0 +1,241 @@
+"""Window-limited generalized likelihood ratio (GLR) detection on the parity vector
+(Willsky & Jones 1976; Lai 1998; Basseville & Nikiforov 1993, chapters 2 and 7; DESIGN.md,
+'Decision tests').
+
+A bias step of unknown size b on sensor j, starting at an unknown epoch τ, moves the
+orthonormal parity vector p = E m (noise σ² I) along e_j, the j-th column of E. With the
+sums s(τ, t] = Σ_{τ<i≤t} p_i over the last k = t − τ epochs, the log-likelihood ratio of
+that fault against no fault, maximised over b, is
+
+    g_j(k) = (u_jᵀ s)² / (2 σ² k (1 + k λ)),   u_j = e_j / ‖e_j‖,
+
+λ the compensation error's parity variance (units of σ²; 0 without compensation: it does
+not average out over the k epochs, hence the k λ). The detector alarms when
+G(t) = max_j max_k g_j(k) exceeds h. Its delay approaches Lorden's bound ln(ARL₀)/KL, KL =
+b² ‖e_j‖² / (2σ²), as ARL₀ grows: the price of not knowing b and τ is the max over k.
+
+k runs over `lag_grid(window)`: every lag up to 64, then steps that double every octave
+(relative spacing at most 1/32, so a change between two grid lags loses at most ~3 % of its
+statistic) — the max costs O(#lags · n) per epoch, vectorised.
+
+The threshold h is set from the stated mean run length between false alarms ARL₀: the
+probability that one hypothesis' statistic exceeds h at a given epoch, q(h), is computed
+by propagating the density of a Gaussian random walk S_k through the lag grid, killed at
+±√(2hk) at each grid lag (`exceedance`, exact up to the grid's discretisation:
+checked against Monte Carlo in the tests); h solves n_h · q(h) = 1/ARL₀, a union bound over
+the n_h hypotheses. Alarms come in clumps (a real alarm stays up for several epochs), so
+the measured mean run length is longer than 1/(n_h q): the stated ARL₀ is a floor.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+from scipy import signal, stats
+
+#: lags up to this are all on the grid; beyond, the step doubles every octave
+DENSE_LAGS = 64
+#: the grid step of the density propagation of S_k (units of σ)
+_DS = 0.02
+
+
+def lag_grid(window: int) -> np.ndarray:
+    """The lags k (1 ≤ k ≤ window) the GLR maximises over, ascending."""
+    lags: list[int] = list(range(1, min(window, DENSE_LAGS) + 1))
+    k, step = DENSE_LAGS, 2
+    while k < window:
+        top = min(2 * k, window)
+        lags.extend(range(k + step, top + 1, step))
+        if lags[-1] != top:
+            lags.append(top)
+        k, step = top, 2 * step
+    return np.array(lags, dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=256)
+def _exceedance(h: float, lags: tuple[int, ...]) -> float:
+    # the density of the walk S_k on a grid of step _DS, killed where S_k² > 2hk at each
+    # grid lag; the mass killed at each lag is summed (not 1 − the survivors: q is tiny)
+    top = math.sqrt(2.0 * h * lags[-1])
+    s = np.arange(-math.ceil(top / _DS), math.ceil(top / _DS) + 1) * _DS
+    k0 = lags[0]
+    f = stats.norm.pdf(s, scale=math.sqrt(k0))
+    b = math.sqrt(2.0 * h * k0)
+    killed = 2.0 * float(stats.norm.sf(b / math.sqrt(k0)))
+    f[np.abs(s) >= b] = 0.0
+    for k in lags[1:]:
+        sd = math.sqrt(k - k0)
+        half = int(math.ceil(8.0 * sd / _DS))
+        kern = stats.norm.pdf(np.arange(-half, half + 1) * _DS, scale=sd) * _DS
+        f = signal.fftconvolve(f, kern, mode="same")
+        b = math.sqrt(2.0 * h * k)
+        out = np.abs(s) >= b
+        killed += float(f[out].sum()) * _DS
+        f[out] = 0.0
+        k0 = k
+    return killed
+
+
+def exceedance(h: float, lags: np.ndarray) -> float:
+    """q(h) = P(max_{k ∈ lags} S_k² / (2k) > h) for S_k = Σ_{i<k} x_i, x_i ~ N(0, 1): the
+    probability that one hypothesis' GLR statistic exceeds h at a given epoch."""
+    return _exceedance(float(h), tuple(int(k) for k in lags))
+
+
+@functools.lru_cache(maxsize=64)
+def _threshold(arl0: float, hypotheses: int, lags: tuple[int, ...]) -> float:
+    lt = -math.log(arl0 * hypotheses)  # log of the per-hypothesis exceedance wanted
+    # log q(h) falls nearly as -h (+ ½ ln h): Newton's first step, then the secant
+    h0 = -lt
+    q0 = math.log(_exceedance(h0, lags))
+    h1 = h0 + (q0 - lt) / (1.0 - 0.5 / h0)
+    q1 = math.log(max(_exceedance(h1, lags), 1e-300))
+    for _ in range(12):
+        if abs(q1 - lt) < 1e-3 or q1 == q0:  # 0.1 % of q: h within 0.001
+            break
+        h0, q0, h1 = h1, q1, h1 - (q1 - lt) * (h1 - h0) / (q1 - q0)
+        q1 = math.log(max(_exceedance(h1, lags), 1e-300))
+    return h1
+
+
+def threshold(arl0: float, hypotheses: int, lags: np.ndarray) -> float:
+    """h with hypotheses · q(h) = 1/arl0: at most one false alarm in arl0 epochs on average
+    from the per-epoch exceedances, summed over the hypotheses."""
+    if arl0 <= 1.0 or hypotheses < 1:
+        raise ValueError(f"arl0 must exceed 1 epoch and hypotheses be >= 1 ({arl0}, "
+                         f"{hypotheses})")
+    return _threshold(float(arl0), int(hypotheses), tuple(int(k) for k in lags))
+
+
+def unit_directions(detection_rows: np.ndarray) -> np.ndarray:
+    """u_j = e_j / ‖e_j‖, the columns of the detection parity rows E (r × n_a) made unit (a
+    sensor parity cannot see keeps a zero direction: it can never alarm)."""
+    norms = np.linalg.norm(detection_rows, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(norms > 1e-12, detection_rows / norms, 0.0)
+
+
+class GlrDetector:
+    """The GLR statistics of one hypothesis bank's parity values over the last `window`
+    epochs (the sums s(τ, t] of every grid lag from circular buffers of cumulative sums).
+
+    Shapes (r detection parity rows, d single-sensor directions, R stacked rows of every
+    hypothesis, n sensors, W = window):
+        directions (r, d)     u_j, the unit parity directions of a fault on each sensor
+        _cum_p (W+1, d)       cumulative sums of uᵀ p, one row per epoch (circular)
+        _cum_z (W+1, R)       cumulative sums of the stacked parity values z (for the means
+                              the isolation tests take at the detection's change time)
+        _readings (W+1, n)    the raw readings (by the row of their sums), to recompute z
+                              with newer estimates or another active set
+    """
+
+    def __init__(self, n: int, window: int) -> None:
+        self.window = window
+        self.lags = lag_grid(window)
+        self._inv_2k = 1.0 / (2.0 * self.lags.astype(float))
+        self.threshold = math.inf
+        self.directions = np.zeros((0, 0))
+        self._cum_p = np.zeros((window + 1, 0))
+        self._cum_z = np.zeros((window + 1, 0))
+        self._readings = np.zeros((window + 1, n))
+        self._kept = np.zeros(window + 1, dtype=bool)  # False: an epoch excised (a glitch)
+        self.count = 0  # epochs held, at most window
+        self._pos = 0  # the row of _cum_* of the latest epoch
+        self._valid = 0  # how many grid lags the epochs held cover
+
+    def design(self, effective: np.ndarray, detection_rows: int, active: list[int],
+               threshold: float, offset: np.ndarray | None = None) -> None:
+        """Set the parity design (`effective`: the bank's stacked rows over the `active`
+        sensors, the first `detection_rows` of them the detection rows) and the threshold,
+        and recompute the held epochs' sums with it from their readings less `offset`."""
+        self.directions = unit_directions(effective[:detection_rows])
+        self.threshold = threshold
+        if self._cum_z.shape[1] != effective.shape[0]:
+            self._cum_z = np.zeros((self.window + 1, effective.shape[0]))
+        if self._cum_p.shape[1] != self.directions.shape[1]:
+            self._cum_p = np.zeros((self.window + 1, self.directions.shape[1]))
+        self.reproject(effective, active, offset)
+
+    def push(self, r: np.ndarray, z: np.ndarray) -> None:
+        """Add an epoch: its readings r (n) and stacked parity values z (R)."""
+        W1 = self.window + 1
+        prev, pos = self._pos, (self._pos + 1) % W1
+        np.add(self._cum_z[prev], z, out=self._cum_z[pos])
+        np.add(self._cum_p[prev], z[: self.directions.shape[0]] @ self.directions,
+               out=self._cum_p[pos])
+        self._readings[pos] = r
+        self._kept[pos] = True
+        self._pos = pos
+        if self.count < self.window:
+            self.count += 1
+            self._valid = int(np.searchsorted(self.lags, self.count, side="right"))
+
+    def statistic(self, sigma: float, uncertainty: float) -> tuple[float, int, int]:
+        """(G, k, j): the largest g_j(k) over the grid lags the epochs held cover and the
+        sensors' directions, its lag and its direction; (0, 0, -1) with no epoch held.
+        `uncertainty` is λ, the compensation error's parity variance in units of σ²."""
+        v = self._valid
+        if not v or not self.directions.size:
+            return 0.0, 0, -1
+        lags = self.lags[:v]
+        W1 = self.window + 1
+        d = self._cum_p[self._pos] - self._cum_p[(self._pos - lags) % W1]
+        g = d * d
+        scale = self._inv_2k[:v] / (sigma * sigma)
+        if uncertainty > 0.0:
+            scale = scale / (1.0 + lags * uncertainty)
+        g *= scale[:, None]
+        flat = int(np.argmax(g))
+        i, j = divmod(flat, g.shape[1])
+        return float(g[i, j]), int(lags[i]), j
+
+    def mean(self, k: int) -> np.ndarray:
+        """The mean of the stacked parity values over the last k epochs (1 ≤ k ≤ count)."""
+        W1 = self.window + 1
+        return (self._cum_z[self._pos] - self._cum_z[(self._pos - k) % W1]) / k
+
+    def excise(self, age: int) -> None:
+        """Take out the epoch `age` epochs before the latest (0: the latest): a glitch the
+        glitch gate left out of the window. The lags that span it then hold one epoch of
+        nothing (a slightly conservative statistic)."""
+        if age >= self.count:
+            return
+        W1 = self.window + 1
+        at = (self._pos - age) % W1
+        before = (at - 1) % W1
+        dz = self._cum_z[at] - self._cum_z[before]
+        dp = self._cum_p[at] - self._cum_p[before]
+        rows = (self._pos - np.arange(age + 1)) % W1  # the epoch and every later one
+        self._cum_z[rows] -= dz
+        self._cum_p[rows] -= dp
+        self._kept[at] = False
+
+    def reproject(self, effective: np.ndarray, active: list[int],
+                  offset: np.ndarray | None = None) -> None:
+        """Recompute every held epoch's sums with the design `effective` from its readings
+        less `offset` (the current bias estimates)."""
+        c = self.count
+        W1 = self.window + 1
+        base = (self._pos - c) % W1
+        self._cum_z[base] = 0.0
+        self._cum_p[base] = 0.0
+        if not c:
+            return
+        rows = (self._pos - np.arange(c - 1, -1, -1)) % W1  # oldest first
+        r = self._readings[rows]
+        if offset is not None:
+            r = r - offset
+        z = r[:, active] @ effective.T
+        z[~self._kept[rows]] = 0.0
+        self._cum_z[rows] = np.cumsum(z, axis=0)
+        self._cum_p[rows] = np.cumsum(z[:, : self.directions.shape[0]] @ self.directions,
+                                      axis=0)
+
+    def clear(self) -> None:
+        """Forget every epoch (a gap in the stamps, the end of the start-up calibration)."""
+        self.count = 0
+        self._valid = 0
+        self._cum_z[self._pos] = 0.0
+        self._cum_p[self._pos] = 0.0

@@ -1,0 +1,127 @@
+"""The GLR detector in the engine (`detector: glr`): detection near Lorden's bound, the
+right gyro isolated, its false alarms no more frequent than stated, glitches and still
+starts with compensation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from helpers import SIGMA, T0_NS, config, run_sim
+from skewed_imu_fdi.core.config import ConfigError
+from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
+from skewed_imu_fdi.sim.sensor_model import Fault
+
+ONSET = 1.0  # s; 200 Hz
+
+
+def _run(name: str, size: float, seed: int, **kw: object) -> tuple[int | None, int | None, tuple]:
+    """(detection delay, isolation delay, isolated sensors) of a bias step of `size` σ on
+    gyro_2, in samples after the onset."""
+    cfg = config(name, detector="glr", **kw)
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, [Fault("gyro_2", "bias", ONSET, size * SIGMA)], seed=seed)
+    onset = int(ONSET * 200)
+    detected = isolated = None
+    who: tuple = ()
+    for j in range(sim.t.size):
+        for ev in engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j]).events:
+            if ev.kind == "detected" and detected is None:
+                detected = j - onset
+            if ev.kind == "isolated" and isolated is None:
+                isolated, who = j - onset, ev.sensors
+    return detected, isolated, who
+
+
+@pytest.mark.parametrize(("name", "visibility"), [("dodecahedron6", 0.5), ("cone5", 0.4)])
+@pytest.mark.parametrize("size", [2.0, 3.0, 6.0])
+def test_glr_detects_within_1_25_of_lordens_bound_and_isolates_the_faulty_gyro(
+        name: str, visibility: float, size: float) -> None:
+    """Mean delay over 10 seeded runs ≤ 1.25 × ln(ARL₀)/KL + 1 (ARL₀ the stated 1e8; the
+    measured one is longer, so the bound there is higher still); every run isolates gyro_2."""
+    runs = [_run(name, size, seed) for seed in range(10)]
+    assert all(d is not None and d >= 0 for d, _, _ in runs)
+    assert all(who == ("gyro_2",) for _, _, who in runs)
+    bound = math.log(1e8) / (size**2 * visibility / 2)
+    mean = float(np.mean([d for d, _, _ in runs]))
+    assert mean <= 1.25 * bound + 1, (mean, bound)
+
+
+def test_glr_false_alarms_are_no_more_frequent_than_stated() -> None:
+    """glr_arl0 = 300 epochs, where Monte Carlo can measure it: 40 healthy seeded runs of up
+    to 6,000 epochs, the mean epochs to the first detection at least 300 (run lengths
+    censored at 6,000 count as 6,000: the true mean is only longer)."""
+    cfg = config("dodecahedron6", detector="glr", glr_arl0=300.0)
+    lengths = []
+    for seed in range(40):
+        engine = FdiEngine(cfg)
+        sim = run_sim(cfg.geometry, seed=100 + seed, duration=30.0)
+        first = sim.t.size
+        for j in range(sim.t.size):
+            if engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j]).events:
+                first = j
+                break
+        lengths.append(first)
+    assert np.mean(lengths) >= 300
+    assert np.median(lengths) < 6000  # it does alarm: the rate is measured, not censored
+
+
+def test_glr_at_the_default_raises_nothing_on_a_healthy_run() -> None:
+    cfg = config("cone5", detector="glr")
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, seed=7, duration=60.0)
+    for j in range(sim.t.size):
+        assert not engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j]).events
+
+
+def test_a_glitch_is_excised_from_the_glr_and_isolates_nothing() -> None:
+    """Two epochs of a 500 σ spike on one gyro: the snapshot test sees them at once (a
+    detection), the glitch gate leaves them out, and the GLR forgets them, so nothing is
+    excluded; a step of the same size that lasts is isolated."""
+    cfg = config("dodecahedron6", detector="glr")
+    g = cfg.geometry
+    for duration, excluded in ((0.01, []), (None, ["gyro_4"])):
+        end = None if duration is None else 1.0 + duration
+        sim = run_sim(g, [Fault("gyro_4", "bias", 1.0, 500 * SIGMA, end=end)], seed=3)
+        engine = FdiEngine(cfg)
+        for j in range(sim.t.size):
+            engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j])
+        assert engine.excluded_ids == excluded
+
+
+def test_glr_arl0_must_be_more_than_one_epoch() -> None:
+    with pytest.raises(ConfigError, match="glr_arl0 is 0.5"):
+        config("dodecahedron6", detector="glr", glr_arl0=0.5)
+    assert config("dodecahedron6", detector="glr", glr_arl0=0).glr_arl0 == 0
+
+
+def test_glr_with_compensation_a_still_start_then_a_turn_raises_nothing() -> None:
+    """The GLR's sums are widened by the largest compensation error of its horizon: a robot
+    still at power-up that then turns (misalignment and scale factors unobservable until
+    the turn) gives no alarm, and a 6 σ step after the turn is isolated."""
+    from skewed_imu_fdi.core.geometry import dodecahedron6
+    from skewed_imu_fdi.sim.sensor_model import Motion, SensorErrors, simulate
+
+    sigma, mis, sf = 1e-4, 3e-3, 1e-3
+    ids, H = dodecahedron6()
+    cfg = FdiConfig.from_parameters({
+        "sensor_ids": ids, "sensor_axes": H.ravel().tolist(), "noise_stddev": sigma,
+        "misalignment_stddev": mis, "scale_factor_stddev": sf, "bias_stddev": 5 * sigma,
+        "detector": "glr"})
+    g = cfg.geometry
+    for fault, want in (([], []), ([Fault("gyro_5", "bias", 8.0, 6 * sigma)], ["gyro_5"])):
+        errors = SensorErrors.draw(g.n, np.random.default_rng([4, 1]), mis, sf, 5 * sigma)
+        motion = Motion("sinusoid", amplitude=(0.3, 0.2, 0.1), frequency=(0.3, 0.5, 0.7),
+                        phase=(0.0, 1.0, 2.0), start=3.0)
+        sim = simulate(g, rate_hz=200.0, duration=10.0, noise_stddev=sigma, errors=errors,
+                       motion=motion, faults=fault, rng=np.random.default_rng([4, 2]))
+        engine = FdiEngine(cfg)
+        kinds = []
+        for t, m in zip(sim.t, sim.readings, strict=True):
+            res = engine.step_array(T0_NS + int(round(t * 1e9)), m)
+            kinds += [(round(t, 3), ev.kind) for ev in res.events]
+        assert engine.excluded_ids == want, kinds
+        if not fault:
+            assert kinds == []
