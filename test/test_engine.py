@@ -220,3 +220,27 @@ def test_the_status_is_a_snapshot_the_engine_does_not_change_later() -> None:
     assert dataclasses.astuple(before) == frozen
     assert after.excluded_ids == ("gyro_3",) and after.last_event.kind == "isolated"
     assert after.states[2] == EXCLUDED and after.exclusions["gyro_3"][1].startswith("isolated")
+
+
+def test_the_diagnostics_of_an_isolating_epoch_name_each_statistic_by_its_own_test() -> None:
+    """At the epoch that excludes a sensor, the per-sensor statistics shown are those the
+    epoch was tested with, on the bank before the exclusion: each sensor's 'without it'
+    statistic and threshold, and the detection threshold of that bank (it was shifted onto
+    the reduced bank's hypotheses before)."""
+    cfg = config("dodecahedron6")
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, [Fault("gyro_3", "bias", 0.5, 20 * SIGMA)], seed=5)
+    for j in range(sim.t.size):
+        res = engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j])
+        if any(ev.kind == "isolated" for ev in res.events):
+            break
+    assert engine.excluded_ids == ["gyro_3"]
+    status = engine.status()
+    bank = res.bank
+    assert len(bank.active) == 6 and len(engine.bank.active) == 5
+    for i, sid in enumerate(cfg.sensor_ids):
+        h_i = bank.hypotheses.index((i,))
+        stats_i = status.sensor_statistics[i]
+        assert stats_i["leave_out_statistic"] == float(res.statistics[h_i]), sid
+        assert stats_i["leave_out_threshold"] == float(bank.thresholds[h_i]), sid
+    assert status.detection == (float(res.statistics[0]), float(bank.thresholds[0]))

@@ -218,12 +218,15 @@ class FdiEngine:
         self.noise = NoiseMonitor(config.noise_stddev)
         self._set_active(tuple(range(n)))
         self._window = SlidingWindow(config.window, n, self.bank.n_rows)
+        #: the bank last_statistics and last_dfi were computed on
+        self._statistics_bank = self.bank
         self._glitch_gate = GlitchGate(config.glitch_samples if config.window > 1 else 0)
         #: the sequential detector (detector glr), its running max of λ, its last
         #: (statistic, threshold, change lag)
         self._glr = GlrDetector(n, config.glr_window) if config.detector == "glr" else None
         self._glr_arl0 = config.glr_arl0 or 1.0 / config.false_alarm_probability
         self._glr_peaks: deque[tuple[int, float]] = deque()
+        self._unc_epochs = config.glr_window if self._glr is not None else 1
         self.glr_state: tuple[float, float, int] | None = None
         self._design_glr()
         self._states_tuple = tuple(self._states)
@@ -247,9 +250,9 @@ class FdiEngine:
         self._lin: Linearisation | None = None
         self._next_update = 0
         #: the error terms of the tests and the rate (slots of parity_uncertainty: this
-        #: epoch's test, the window test, the calibration's fastest rate, the GLR's sums)
+        #: epoch's test, the window test, the calibration's fastest rate)
         self.errors = None if self.filter is None else \
-            CompensationError(self.filter, config.noise_stddev, slots=4)
+            CompensationError(self.filter, config.noise_stddev, slots=3)
         #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF
         self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
@@ -422,7 +425,8 @@ class FdiEngine:
             unc = self.errors.parity_uncertainty(w, self.config.window, 0)
             self.compensation_uncertainty = unc * self.config.window
         else:
-            unc = self.errors.parity_uncertainty(w, 1, 0)
+            # the GLR's sums span up to glr_window epochs: its λ as exact as they need
+            unc = self.errors.parity_uncertainty(w, self._unc_epochs, 0)
         if self.calibration.calibrating:
             self.calibration.track_peak(w, self.sample)
         return _Compensation(flt, r, w, lin, unc)
@@ -444,11 +448,13 @@ class FdiEngine:
             # the same tests on this epoch alone catch a large fault at its first sample
             T1 = bank.statistics(z, 1, sigma, unc)
             self.last_snapshot_statistics = T1
+            self._statistics_bank = bank
             if not calibrating and unc <= self.noise.max_uncertainty:
                 self.noise.push(z[: self._dof0], unc, self.episode.detected)
             released = self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0]))
             if self._glr is not None:
-                k, zbar, T, unc_w = self._glr_test(m, z, w, windowed)
+                k, zbar, T, unc_w = self._glr_test(m, z, unc if w is not None else None,
+                                                   windowed)
             else:
                 for m0, z0, w0 in released:
                     self._window.push(m0, z0, w0)
@@ -473,7 +479,7 @@ class FdiEngine:
         self.window_widening = math.sqrt(1.0 + k * unc_w)
         return _Tests(decision, T, T1, windowed)
 
-    def _glr_test(self, m: np.ndarray, z: np.ndarray, w: np.ndarray | None,
+    def _glr_test(self, m: np.ndarray, z: np.ndarray, unc: float | None,
                   windowed: bool) -> tuple[int, np.ndarray | None, np.ndarray | None, float]:
         """The GLR stage (`core/glr.py`): this epoch into the detector (a glitch the gate
         left out excised), its statistic over the change times, and every hypothesis'
@@ -486,7 +492,7 @@ class FdiEngine:
         glr.push(m, z)
         for age in self._glitch_gate.dropped:
             glr.excise(age)
-        lam = self._glr_uncertainty(w)
+        lam = self._glr_uncertainty(unc)
         G, k, _ = glr.statistic(self.sigma, lam)
         self.glr_state = (G, glr.threshold, k)
         if not k:
@@ -494,15 +500,14 @@ class FdiEngine:
         zbar = glr.mean(k)
         return k, zbar, self.bank.statistics(zbar, k, self.sigma, lam), lam
 
-    def _glr_uncertainty(self, w: np.ndarray | None) -> float:
-        """λ for the GLR's sums: the largest compensation error of the last glr_window
-        epochs (λ_max is convex in ω, so it bounds the error at every segment's mean rate),
-        plus the parity design's staleness."""
-        if w is None:
+    def _glr_uncertainty(self, unc: float | None) -> float:
+        """λ for the GLR's sums: the largest compensation error `unc` of the last
+        glr_window epochs (λ_max is convex in ω, so it bounds the error at every segment's
+        mean rate), plus the parity design's staleness; 0 without compensation (None)."""
+        if unc is None:
             return 0.0
         W = self.config.glr_window
-        lam = self.errors.parity_uncertainty(w, W, 3) + \
-            self.calibration.staleness**2 / self.config.window
+        lam = unc + self.calibration.staleness**2 / self.config.window
         peaks = self._glr_peaks
         while peaks and peaks[-1][1] <= lam:
             peaks.pop()
@@ -831,13 +836,14 @@ class FdiEngine:
         """Per sensor: its leave-one-out statistic and threshold, and GLT's DFI (if any)."""
         out: list[dict[str, float]] = [{} for _ in range(self.n)]
         T = self.last_statistics
-        if T.size:
-            for h_i, h in enumerate(self.bank.hypotheses):
+        bank = self._statistics_bank  # the bank they were computed on (not yet reduced by
+        if T.size:                    # an exclusion they called for)
+            for h_i, h in enumerate(bank.hypotheses):
                 if len(h) == 1:
                     out[h[0]]["leave_out_statistic"] = float(T[h_i])
-                    out[h[0]]["leave_out_threshold"] = float(self.bank.thresholds[h_i])
+                    out[h[0]]["leave_out_threshold"] = float(bank.thresholds[h_i])
         if self.config.detector == "glt" and self.last_dfi.size:
-            for j, i in enumerate(self.active):
+            for j, i in enumerate(bank.active):
                 out[i]["dfi"] = float(self.last_dfi[j])
         return out
 
@@ -868,7 +874,8 @@ class FdiEngine:
             noise_stddev=self.sigma,
             measured_noise_stddev=noise.measured,
             noise_mismatch=noise.text() if noise.mismatch else "",
-            detection=(float(T[0]), float(self.bank.thresholds[0])) if T.size else None,
+            detection=(float(T[0]), float(self._statistics_bank.thresholds[0])) if T.size
+            else None,
             rejected=dict(self.rejected),
             missing=dict(self.missing),
             nonphysical=dict(self.nonphysical),

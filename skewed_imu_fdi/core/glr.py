@@ -135,6 +135,10 @@ class GlrDetector:
         self.window = window
         self.lags = lag_grid(window)
         self._inv_2k = 1.0 / (2.0 * self.lags.astype(float))
+        #: per row of the latest epoch, the rows of the epochs the grid lags go back to
+        W1 = window + 1
+        self._lag_rows = (np.arange(W1)[:, None] - self.lags[None, :]) % W1
+        self._scale: tuple[float, float, np.ndarray] = (math.nan, math.nan, self._inv_2k)
         self.threshold = math.inf
         self.directions = np.zeros((0, 0))
         self._cum_p = np.zeros((window + 1, 0))
@@ -179,17 +183,17 @@ class GlrDetector:
         v = self._valid
         if not v or not self.directions.size:
             return 0.0, 0, -1
-        lags = self.lags[:v]
-        W1 = self.window + 1
-        d = self._cum_p[self._pos] - self._cum_p[(self._pos - lags) % W1]
-        g = d * d
-        scale = self._inv_2k[:v] / (sigma * sigma)
-        if uncertainty > 0.0:
-            scale = scale / (1.0 + lags * uncertainty)
-        g *= scale[:, None]
-        flat = int(np.argmax(g))
+        cum = self._cum_p
+        g = cum[self._pos] - cum[self._lag_rows[self._pos, :v]]
+        np.square(g, out=g)
+        s = self._scale
+        if s[0] != sigma or s[1] != uncertainty:  # λ changes seldom: its running max
+            s = self._scale = (sigma, uncertainty, (self._inv_2k / (sigma * sigma) / (
+                1.0 + self.lags * uncertainty))[:, None])
+        g *= s[2][:v]
+        flat = int(g.argmax())
         i, j = divmod(flat, g.shape[1])
-        return float(g[i, j]), int(lags[i]), j
+        return float(g[i, j]), int(self.lags[i]), j
 
     def mean(self, k: int) -> np.ndarray:
         """The mean of the stacked parity values over the last k epochs (1 ≤ k ≤ count)."""
