@@ -188,6 +188,8 @@ def test_diagnostic_array_encoder_matches_rosbags_byte_for_byte() -> None:
     assert pads == set(range(4))
     with pytest.raises(BagError, match="level 4 is not OK, WARN, ERROR or STALE"):
         bagio.diagnostic_array(0, [bagio.Status(4, "n", "m", "h", [])])
+    with pytest.raises(BagError, match="level 4 is not OK, WARN, ERROR or STALE"):
+        bagio.encode_diagnostic_array(0, [bagio.Status(4, "n", "m", "h", [])])
 
 
 def test_imu_encoder_rejects_what_rosbags_cannot_write(tmp_path: Path) -> None:

@@ -229,15 +229,15 @@ def decide_epoch(bank: HypothesisBank, detector: str, *, window: np.ndarray,
     """
     thr = bank.thresholds
     use_snapshot = snapshot_test or not windowed
-    if detector == "mvt" and not (windowed and window[0] > thr[0]) and \
-            not (use_snapshot and snapshot[0] > thr[0]):
+    window_alarm = windowed and window[0] > thr[0]
+    snapshot_alarm = use_snapshot and snapshot[0] > thr[0]
+    if detector == "mvt" and not window_alarm and not snapshot_alarm:
         return QUIET  # the detection test accepts: nothing else to say (the usual epoch)
     rejected = thr < window if windowed else np.zeros(window.size, dtype=bool)
     if use_snapshot:
         rejected |= thr < snapshot
-    window_alarm = windowed and window[0] > thr[0]
     spike = None
-    if use_snapshot and snapshot[0] > thr[0] and detector == "mvt" and not window_alarm:
+    if snapshot_alarm and detector == "mvt" and not window_alarm:
         # this epoch alone alarms, the window does not: a spike, or one of many
         spike = bank.decide_mvt(thr < snapshot)
     if detector == "glt":

@@ -263,8 +263,6 @@ class FdiEngine:
         self.gate = InputGate(self.sensor_ids, max_rate=config.max_rate, max_gap=config.max_gap,
                               missing_timeout=config.missing_timeout,
                               dropout_span=max(config.window, 20))
-        self.missing = self.gate.missing
-        self.nonphysical = self.gate.nonphysical
         self._suspicion: dict[tuple[int, ...], float] = {}
         #: parity banks of the gyros that reported, for epochs with some of them silent
         self._partial_banks: dict[tuple[int, ...], HypothesisBank] = {}
@@ -357,9 +355,9 @@ class FdiEngine:
             self.complete()
         stamp_ns = int(stamp_ns)
         bank = self.bank  # the hypotheses this epoch is tested on
-        refused = self._input_gate(stamp_ns, m)
-        if refused is not None:
-            return refused if not refused.accepted else self._with_statistics(refused, bank)
+        held = self._input_gate(stamp_ns, m)  # a refused or a partial epoch's result
+        if held is not None:
+            return held if not held.accepted else self._with_statistics(held, bank)
         events: list[Event] = []
         comp = self._compensate(stamp_ns, m)
         tests = self._test(stamp_ns, m, comp, events)
@@ -818,6 +816,16 @@ class FdiEngine:
     def last_stamp_ns(self) -> int | None:
         """The stamp of the last accepted epoch (None before the first)."""
         return self.gate.last_stamp_ns
+
+    @property
+    def missing(self) -> dict[str, int]:
+        """Per sensor id, the epochs without a finite, physical reading."""
+        return self.gate.missing
+
+    @property
+    def nonphysical(self) -> dict[str, int]:
+        """Per sensor id, the epochs whose reading was finite but above max_rate."""
+        return self.gate.nonphysical
 
     @property
     def gaps(self) -> int:

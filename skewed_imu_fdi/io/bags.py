@@ -13,8 +13,8 @@ A bag truncated mid-file (a recorder killed, a copy cut short: an MCAP file with
 closing magic) is not refused: :func:`read_rates` then reads it sequentially up to the last
 complete record, including the complete records of a cut uncompressed chunk, and raises
 :class:`BagTruncated` after the last message it could read, so that the caller keeps what
-came before the break. The record framing (opcode, length) is walked here; the record bodies
-are parsed by the ``mcap`` library's record classes.
+came before the break. The records are walked with the ``mcap`` library's ``StreamReader``
+(`truncated`), which also parses them.
 
 Two things `rosbags` 0.11 does on its own that this module works around:
 
@@ -27,9 +27,10 @@ Two things `rosbags` 0.11 does on its own that this module works around:
   whole bag if one of them does not parse (service event types, for instance). Here only the
   definitions of the topics actually read are parsed, with the Jazzy store as the fallback.
 
-The two hot message types have specialised little-endian CDR codecs here, because rosbags'
+The hot message types have specialised little-endian CDR codecs here, because rosbags'
 generic (de)serializers dominate replay's time: :func:`decode_joint_state` (used by
-:func:`read_rates`) and :func:`encode_imu` (used by :meth:`BagWriter.write_imu`). They
+:func:`read_rates`), :func:`encode_imu` (used by :meth:`BagWriter.write_imu`) and
+:func:`encode_diagnostic_array` (fdi/statistics at every epoch). They
 produce exactly what rosbags produces, byte for byte and value for value, and anything they
 do not handle (big-endian or other encapsulations, a bag whose definition of the type is not
 the Jazzy one, ROS 1 bags, malformed data) goes to rosbags. The bag container stays rosbags':
@@ -37,7 +38,8 @@ its MCAP reader yields a raw message in about 4 us, the ``mcap`` library's in 9 
 (measured on a 20,000-epoch bag).
 
 The work is split by job, and this module is the one to import from: `messages` (builders
-and the rates epochs), `cdr` (the two fast codecs), `writer` (BagWriter), `reader` (every
+and the rates epochs, the one `Status` type), `cdr` (the fast codecs), `writer` (BagWriter),
+`reader` (every
 kind of bag), `truncated` (bags cut short); `_base` holds the type store and the errors.
 """
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ._base import IMU_TYPE, BagError, _one_line
-from .messages import Status
+from .messages import OK, STALE, Status
 
 # ---------------------------------------------------------------------------------------------
 # Specialised CDR codecs of sensor_msgs/JointState (decode) and sensor_msgs/Imu (encode)
@@ -188,6 +188,8 @@ def encode_diagnostic_array(stamp_ns: int, statuses: Sequence[Status]) -> bytes:
 
     count(len(statuses))
     for level, name, message, hardware_id, values in statuses:
+        if not OK <= level <= STALE:
+            raise BagError(f"diagnostic level {level} is not OK, WARN, ERROR or STALE (0-3)")
         buf.append(level)
         string(name)
         string(message)

@@ -11,7 +11,7 @@ a publisher for it is not handed messages it cannot route), with the diagnostics
 their rate plus every event) or at every accepted epoch (``"every_epoch"``, for plots; it
 costs throughput).
 
-A *sink* is what :class:`~.bagio.BagWriter` is: ``write(topic, stamp_ns, message)`` for a
+A *sink* is what :class:`~..io.bags.BagWriter` is: ``write(topic, stamp_ns, message)`` for a
 `rosbags` message and, where it has them, the faster ``write_imu(topic, stamp_ns, frame_id,
 rate, covariance)`` that makes the same bytes without building the message and
 ``write_raw(topic, stamp_ns, cdr_bytes)`` for messages already serialized (fdi/statistics).
