@@ -125,3 +125,32 @@ def test_glr_with_compensation_a_still_start_then_a_turn_raises_nothing() -> Non
         assert engine.excluded_ids == want, kinds
         if not fault:
             assert kinds == []
+
+
+def test_fdi_statistics_and_diagnostics_show_the_glr_statistic() -> None:
+    """fdi/statistics' tests status carries the GLR statistic, threshold and change lag,
+    the hypotheses' statistics are those on the mean since that change (the window of k
+    epochs), and the array diagnostics' detection statistic is the GLR's."""
+    from skewed_imu_fdi.outputs.fdi_outputs import statistics_statuses
+    from skewed_imu_fdi.outputs.reporting import diagnostic_statuses
+
+    cfg = config("dodecahedron6", detector="glr")
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, [Fault("gyro_2", "bias", ONSET, 4 * SIGMA)], seed=2)
+    seen_alarm = False
+    for j in range(sim.t.size):
+        res = engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j])
+        if j < 50:
+            continue
+        G, h, k = res.glr
+        values = dict(statistics_statuses(cfg, "fdi_node", res)[0].values)
+        assert float(values["glr statistic"]) == pytest.approx(G, rel=1e-8)
+        assert float(values["glr threshold"]) == pytest.approx(h, rel=1e-8)
+        assert int(values["glr change lag"]) == k
+        array = dict(diagnostic_statuses(engine.status(), cfg, "fdi_node")[-1].values)
+        assert float(array["detection statistic"]) == pytest.approx(G, rel=1e-5)
+        if h < G and not seen_alarm:
+            seen_alarm = True
+            onset = int(ONSET * 200)
+            assert abs((j - k + 1) - onset) <= 5  # the change lag points at the onset
+    assert seen_alarm

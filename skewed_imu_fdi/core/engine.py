@@ -366,6 +366,7 @@ class FdiEngine:
             stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
             self.episode.detected, self.mode, self.calibration.calibrating, self.last_statistics,
             self.last_snapshot_statistics, self.last_dfi, bank,
+            glr=None if self._glr is None else self.glr_state,
         )
         if not defer and self._pending is not None:
             self.complete()
@@ -855,9 +856,15 @@ class FdiEngine:
                 out[i]["dfi"] = float(self.last_dfi[j])
         return out
 
+    def _detection(self) -> tuple[float, float] | None:
+        """The detector's last statistic and threshold (the GLR's for glr)."""
+        if self._glr is not None:
+            return None if self.glr_state is None else self.glr_state[:2]
+        T = self.last_statistics
+        return (float(T[0]), float(self._statistics_bank.thresholds[0])) if T.size else None
+
     def status(self) -> EngineStatus:
         """A snapshot of the state the diagnostics show (`outputs/reporting.py`)."""
-        T = self.last_statistics
         last = self.events[-1] if self.events else None
         noise = self.noise
         return EngineStatus(
@@ -882,8 +889,7 @@ class FdiEngine:
             noise_stddev=self.sigma,
             measured_noise_stddev=noise.measured,
             noise_mismatch=noise.text() if noise.mismatch else "",
-            detection=(float(T[0]), float(self._statistics_bank.thresholds[0])) if T.size
-            else None,
+            detection=self._detection(),
             rejected=dict(self.rejected),
             missing=dict(self.missing),
             nonphysical=dict(self.nonphysical),

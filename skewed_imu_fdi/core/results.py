@@ -61,6 +61,9 @@ class StepResult:
     #: the stream's time for a rejected epoch (whose own stamp may be anything): the last
     #: accepted stamp, 0 before the first
     stream_stamp_ns: int = 0
+    #: detector glr: (its statistic G, its threshold h, the change lag k its maximum found;
+    #: `statistics` are then every hypothesis' on the mean of those k epochs)
+    glr: tuple[float, float, int] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,7 +92,8 @@ class EngineStatus:
     noise_stddev: float
     measured_noise_stddev: float | None
     noise_mismatch: str  # the noise monitor's text when it finds a mismatch, else ""
-    #: the window's detection statistic and its threshold (None before the first test)
+    #: the detector's statistic and its threshold: the window's χ² (mvt, glt) or the GLR's
+    #: (glr); None before the first test
     detection: tuple[float, float] | None
     rejected: dict[str, int]
     missing: dict[str, int]

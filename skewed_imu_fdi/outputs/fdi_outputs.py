@@ -120,7 +120,10 @@ def statistics_statuses(
         text.summary_message + cfg.detector, cfg.frame_id,
         [("sample", str(res.sample)), ("detector", cfg.detector), ("window", str(cfg.window)),
          ("active sensors", text.active), ("calibrating", "yes" if res.calibrating else "no"),
-         ("fault detected", "yes" if res.detected else "no"), ("events", events)],
+         ("fault detected", "yes" if res.detected else "no"), ("events", events)]
+        + ([] if res.glr is None else [("glr statistic", _g(res.glr[0])),
+                                       ("glr threshold", _g(res.glr[1])),
+                                       ("glr change lag", str(res.glr[2]))]),
     )]
     n = len(text.names)
     if T.size != n:
@@ -150,7 +153,10 @@ def statistics_message(config: FdiConfig, node_name: str, res: StepResult) -> An
 
     Status 0, ``NODE: tests`` (hardware_id = frame): ``sample``, ``detector``, ``window``,
     ``active sensors`` (space separated), ``calibrating``, ``fault detected`` and ``events``
-    (this epoch's, ``KIND SENSOR+SENSOR`` separated by ``; ``). Then per hypothesis S of the
+    (this epoch's, ``KIND SENSOR+SENSOR`` separated by ``; ``); with the GLR detector also
+    ``glr statistic`` (G = max over the sensors and the change lags k of (u_jᵀ s)² /
+    (2σ²k(1 + kλ))), ``glr threshold`` and ``glr change lag`` (the k of that maximum, over
+    which the hypotheses' statistics below are then taken). Then per hypothesis S of the
     bank the statistics were computed with, ``NODE: all`` (detection) or ``NODE: without
     gyro_1`` / ``without gyro_1+gyro_4`` (leave-one-out / leave-two-out, eqs. (12), (15)),
     hardware_id the excluded ids joined by ``+`` (empty for detection), level OK when the test
