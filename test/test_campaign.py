@@ -229,3 +229,28 @@ def test_repro_no_compensated_rate_below_three_sensors() -> None:
     assert engine.mode == "no_rate"
     assert [r.rate for r in results if r.mode == "no_rate"] == [None] * sum(
         r.mode == "no_rate" for r in results)
+
+
+def test_the_quick_campaign_passes_with_the_glr_detector_and_detects_sooner(
+        quick: dict[str, Any]) -> None:
+    """`campaign --quick --detector glr`: every case, sequence and field case passes (no
+    wrong isolation, no miss at or above 1.5 x the limit, no false alarm), and the median
+    detection delay of a bias at 1.5 x the limit is shorter than MVT's on every array."""
+    doc = campaign.run_campaign(quick=True, jobs=2, progress=False, detector="glr")
+    assert doc["settings"]["detector"] == "glr" and quick["settings"]["detector"] == "mvt"
+    s = doc["summary"]
+    assert campaign.passed(s), s
+    assert s["wrong_isolations"] == 0 and s["missed_above_mdf"] == 0
+    assert s["cases_with_false_alarms"] == 0 and s["field_false_alarms"] == 0
+    assert s["sequence_wrong_isolations"] == 0 and s["field_wrong_isolations"] == 0
+
+    def delays(d: dict[str, Any]) -> dict[tuple[str, str], float]:
+        by: dict[tuple[str, str], list[float]] = {}
+        for c in d["cases"]:
+            if c["kind"] == "bias" and c["multiple"] == campaign.MUST_DETECT:
+                by.setdefault((c["geometry"], c["condition"]), []).append(c["detection_delay"])
+        return {k: float(np.median(v)) for k, v in by.items()}
+
+    mvt, glr = delays(quick), delays(doc)
+    assert mvt.keys() == glr.keys() and len(glr) == 9
+    assert all(glr[k] < mvt[k] for k in glr), (glr, mvt)

@@ -202,8 +202,9 @@ def applicable(kind: str, condition: str) -> bool:
     return not (kind == "stuck" and condition == "static")
 
 
-def engine_config(geometry: Geometry, condition: Condition) -> FdiConfig:
-    params = engine_parameters(geometry, condition.noise)
+def engine_config(geometry: Geometry, condition: Condition,
+                  detector: str = "mvt") -> FdiConfig:
+    params = {**engine_parameters(geometry, condition.noise), "detector": detector}
     if condition.errors:
         params.update({k: v for k, v in ERRORS.items() if k != "noise_stddev"})
     return FdiConfig.from_parameters(params)
@@ -218,6 +219,7 @@ class Task:
     condition: str
     sensor: int
     cases: tuple[tuple[str, float | None], ...]
+    detector: str = "mvt"
 
 
 @dataclass(frozen=True)
@@ -225,11 +227,12 @@ class SequenceTask:
     geometry: str
     condition: str
     first: int  # the order starts from this sensor
+    detector: str = "mvt"
 
 
-def plan(quick: bool = False) -> tuple[list[Task], list[SequenceTask]]:
+def plan(quick: bool = False, detector: str = "mvt") -> tuple[list[Task], list[SequenceTask]]:
     """Every case (or the --quick subset: sizes 1.5 x and 1000 x only, glitches of 1000 x,
-    one sequence per geometry and condition)."""
+    one sequence per geometry and condition), for the engine's `detector`."""
     tasks: list[Task] = []
     seqs: list[SequenceTask] = []
     for cname in CONDITIONS:
@@ -247,9 +250,9 @@ def plan(quick: bool = False) -> tuple[list[Task], list[SequenceTask]]:
                     if quick:
                         mults = tuple(m for m in mults if m in (MUST_DETECT, 1000.0))
                     cases += [(kind.name, m) for m in mults]
-                tasks.append(Task(gname, cname, j, tuple(cases)))
+                tasks.append(Task(gname, cname, j, tuple(cases), detector))
             firsts = [0] if quick else list(range(geom.n))
-            seqs += [SequenceTask(gname, cname, f) for f in firsts]
+            seqs += [SequenceTask(gname, cname, f, detector) for f in firsts]
     return tasks, seqs
 
 
@@ -268,9 +271,10 @@ class Realisation(Run):
     """The healthy run of one task, and the engine at the fault start (its onset)."""
 
     def __init__(self, geometry: Geometry, condition: Condition, sim: Simulation,
-                 errors: SensorErrors, noise_seed: np.random.SeedSequence, onset: int) -> None:
-        super().__init__(engine_config(geometry, condition), stamps_of(sim.t), sim.readings,
-                         onset)
+                 errors: SensorErrors, noise_seed: np.random.SeedSequence, onset: int,
+                 detector: str = "mvt") -> None:
+        super().__init__(engine_config(geometry, condition, detector), stamps_of(sim.t),
+                         sim.readings, onset)
         self.geometry = geometry
         self.condition = condition
         self.t = sim.t
@@ -280,7 +284,7 @@ class Realisation(Run):
 
 
 def realise(gname: str, cname: str, tag: object, duration: float,
-            fault_start: float) -> Realisation:
+            fault_start: float, detector: str = "mvt") -> Realisation:
     geom = build_geometry(gname)
     cond = CONDITIONS[cname]
     err_seed, noise_seed = seed_sequence(gname, cname, tag).spawn(2)
@@ -293,7 +297,7 @@ def realise(gname: str, cname: str, tag: object, duration: float,
     sim = simulate(geom, rate_hz=RATE_HZ, duration=duration, noise_stddev=cond.noise,
                    errors=errors, motion=cond.motion, rng=np.random.default_rng(noise_seed))
     j0 = int(np.searchsorted(sim.t, fault_start - 1e-12))
-    return Realisation(geom, cond, sim, errors, noise_seed, j0)
+    return Realisation(geom, cond, sim, errors, noise_seed, j0, detector)
 
 
 def magnitude(kind: str, multiple: float, j: int, real: Realisation) -> float:
@@ -418,7 +422,7 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     """Every case of one task (runs in a worker process)."""
     cond = CONDITIONS[task.condition]
     real = realise(task.geometry, task.condition, task.sensor, cond.fault_start + AFTER,
-                   cond.fault_start)
+                   cond.fault_start, task.detector)
     vis = float(real.geometry.fault_visibility[task.sensor])
     mdf = float(detection_limit(real.geometry.H, cond.noise, real.config.window,
                                 real.config.false_alarm_probability)[task.sensor])
@@ -448,14 +452,14 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
     geom = build_geometry(task.geometry)
     cond = CONDITIONS[task.condition]
     n = geom.n
-    cfg = engine_config(geom, cond)
+    cfg = engine_config(geom, cond, task.detector)
     parity_steps = n - 4  # isolated by parity: n -> 4
     kinds = ["bias"] * parity_steps + ["nan", "missing"]
     order, sizes, passed_over = _sequence_order(geom, cond, cfg, task.first, parity_steps)
     starts = [cond.fault_start + SEQUENCE_SPACING * i for i in range(len(kinds))]
     duration = starts[-1] + SEQUENCE_SPACING
     real = realise(task.geometry, task.condition, f"sequence-{task.first}", duration,
-                   starts[0])
+                   starts[0], task.detector)
     faults = [Fault(geom.sensor_ids[i], "bias", starts[k], sizes[k])
               for k, i in enumerate(order[:parity_steps])]
     sim = simulate(geom, rate_hz=RATE_HZ, duration=duration, noise_stddev=cond.noise,
@@ -715,11 +719,12 @@ def format_limits(lim: dict[str, Any]) -> str:
 
 
 # --------------------------------------------------------------------------------- main
-def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True
-                 ) -> dict[str, Any]:
-    """Run the plan over `jobs` processes; returns the JSON document."""
-    tasks, seq_tasks = plan(quick)
-    field_tasks = [(*ft, seed) for seed in ((0,) if quick else FIELD_SEEDS)
+def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True,
+                 detector: str = "mvt") -> dict[str, Any]:
+    """Run the plan over `jobs` processes with the engine's `detector`; returns the JSON
+    document."""
+    tasks, seq_tasks = plan(quick, detector)
+    field_tasks = [(*ft, seed, detector) for seed in ((0,) if quick else FIELD_SEEDS)
                    for ft in field_conditions.field_tasks(quick)]
     # the longest tasks first (the 30-minute drift, then the compensated ones), so that the
     # pool ends evenly
@@ -754,7 +759,7 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True
         "schema": SCHEMA_VERSION, "quick": quick, "jobs": jobs, "seconds": seconds,
         "settings": {"rate_hz": RATE_HZ, "after_fault_s": AFTER, "multiples": list(MULTIPLES),
                      "must_detect_multiple": MUST_DETECT, "detection_power": POWER,
-                     "seed": SEED,
+                     "seed": SEED, "detector": detector,
                      "conditions": {k: c.describe() for k, c in CONDITIONS.items()},
                      "field_motions": {k: m.description
                                        for k, m in field_conditions.MOTIONS.items()},
@@ -776,9 +781,9 @@ def _work(item: tuple[str, Any]) -> Any:
     return run_task(task) if what == "case" else run_sequence(task)
 
 
-def _field_task(ft: tuple[str, str, str, int]) -> list[dict[str, Any]]:
-    gname, errors, mname, seed = ft
-    cases = field_conditions.run_field_task(gname, errors, mname, seed=seed)
+def _field_task(ft: tuple[str, str, str, int, str]) -> list[dict[str, Any]]:
+    gname, errors, mname, seed, detector = ft
+    cases = field_conditions.run_field_task(gname, errors, mname, seed=seed, detector=detector)
     return [{**c, "seed": seed} for c in cases]
 
 
@@ -790,6 +795,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="a subset: sizes 1.5x and 1000x only, one sequence per geometry "
                     "and condition")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    ap.add_argument("--detector", choices=("mvt", "glt", "glr"), default="mvt",
+                    help="the engine's detector (mvt)")
     ap.add_argument("--json", type=Path, help="also write every case and row as JSON here")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
@@ -802,7 +809,7 @@ def main(argv: list[str] | None = None) -> int:
             fail(PROG, str(exc))
     args_given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "-m", f"skewed_imu_fdi.tools.{PROG}", *args_given])
-    doc = run_campaign(args.quick, args.jobs, not args.no_progress)
+    doc = run_campaign(args.quick, args.jobs, not args.no_progress, args.detector)
     doc["command"] = command
     print(f"command: {command}")
     for name, desc in doc["settings"]["conditions"].items():

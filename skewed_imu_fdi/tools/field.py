@@ -137,10 +137,13 @@ FAULTS: dict[str, FieldFault] = {f.name: f for f in (
 )}
 
 
-def field_config(geometry: Any, errors: str, motion: FieldMotion) -> FdiConfig:
-    """The FDI of a field case: the contract's shared parameters only (engine defaults)."""
+def field_config(geometry: Any, errors: str, motion: FieldMotion,
+                 detector: str = "mvt") -> FdiConfig:
+    """The FDI of a field case: the contract's shared parameters only (engine defaults but
+    the detector)."""
     return FdiConfig.from_parameters({
-        **engine_parameters(geometry, NOISE), "misalignment_stddev": ERROR_LEVELS[errors],
+        **engine_parameters(geometry, NOISE), "detector": detector,
+        "misalignment_stddev": ERROR_LEVELS[errors],
         "scale_factor_stddev": SCALE_FACTOR, "bias_stddev": BIAS_SIGMAS * NOISE,
         "bias_random_walk": motion.drift})
 
@@ -180,7 +183,7 @@ def widening_summary(t: np.ndarray, widening: np.ndarray, motion: FieldMotion,
 
 
 def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] = tuple(FAULTS),
-                   seed: int = 0) -> list[dict[str, Any]]:
+                   seed: int = 0, detector: str = "mvt") -> list[dict[str, Any]]:
     """One geometry, error level and motion: the healthy run and its faulty cases."""
 
     geometry = build_geometry(gname)
@@ -190,7 +193,7 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
                                       ERROR_LEVELS[errors], SCALE_FACTOR, BIAS_SIGMAS * NOISE)
     sim = _simulate(geometry, sensor_errors, motion, noise_seed)
     stamps = stamps_of(sim.t)
-    config = field_config(geometry, errors, motion)
+    config = field_config(geometry, errors, motion, detector)
     engine = FdiEngine(config)
     j0 = int(np.searchsorted(sim.t, motion.fault_start - 1e-12))
     widening = np.ones(sim.t.size)
