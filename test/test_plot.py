@@ -141,3 +141,20 @@ def test_fast_statistics_bytes_are_rosbags_bytes(detector: str) -> None:
     for sts in (statuses, odd, []):
         ref = TYPESTORE.serialize_cdr(diagnostic_array(res.stamp_ns, sts), DIAGNOSTIC_ARRAY_TYPE)
         assert encode_diagnostic_array(res.stamp_ns, sts) == bytes(ref)
+
+
+def test_plot_a_glr_run_shows_the_glr_statistic(tmp_path: Path) -> None:
+    """A bag replayed with detector glr: plot reads the GLR statistic and threshold of
+    every epoch from fdi/statistics and draws them on the detection panel."""
+    import dataclasses
+
+    cfg = dataclasses.replace(fdi_config_from_file(PARAMS), detector="glr")
+    out = tmp_path / "glr"
+    replay(BAG, cfg, output=out, statistics="every_epoch")
+    run = plot.load_run(out, truth_bag=BAG)
+    assert run.detector == "glr" and len(run.glr) == len(run.hypotheses["all"].stamps)
+    G = np.array([g for _, g, _ in run.glr])
+    h = {round(th, 6) for _, _, th in run.glr}
+    assert len(h) >= 1 and G.max() > max(h)  # the faults alarm it
+    png = plot.plot_run(run, tmp_path / "glr.png")
+    assert png.stat().st_size > 10_000

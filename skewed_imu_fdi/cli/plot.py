@@ -57,6 +57,8 @@ class RunData:
     truth: list[tuple[int, np.ndarray]] = field(default_factory=list)
     fault_starts: dict[str, int] = field(default_factory=dict)
     detector: str = ""
+    #: detector glr: (stamp, its statistic G, its threshold h) per epoch
+    glr: list[tuple[int, float, float]] = field(default_factory=list)
 
 
 def _topic(topics: dict[str, str], name: str) -> bool:
@@ -93,6 +95,9 @@ def load_run(bag: Path, truth_bag: Path | None = None) -> RunData:
             values = {kv.key: kv.value for kv in st.values}
             if name == TESTS_STATUS:
                 run.detector = values.get("detector", run.detector)
+                if "glr statistic" in values:
+                    run.glr.append((stamp, _float(values["glr statistic"]),
+                                    _float(values["glr threshold"])))
                 for ev in filter(None, values.get("events", "").split("; ")):
                     run.events.append((stamp, ev))
             elif name == DFI_STATUS:
@@ -227,6 +232,12 @@ def _tests_panel(ax: Any, run: RunData, names: list[str], size: int, t: Times,
         if size == 0:
             ax.semilogy(t(s.stamps), np.maximum(s.snapshot, 1e-3), lw=0.6, color="0.6",
                         label="snapshot (k = 1)")
+            if run.glr:  # in the same χ² units: 2 G, its threshold 2 h
+                g_t = t([p[0] for p in run.glr])
+                ax.semilogy(g_t, np.maximum([2 * p[1] for p in run.glr], 1e-3), lw=1.2,
+                            color="tab:purple", label="GLR 2G (max over change times)")
+                ax.step(g_t, [2 * p[2] for p in run.glr], ":", color="tab:purple", lw=1,
+                        where="post", label="GLR threshold 2h")
         thr_t += s.stamps
         thr_v += s.threshold
     order = np.argsort(thr_t, kind="stable")
