@@ -64,5 +64,12 @@ def isolation_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
 def lorden_bound(size: float, share: float, sigma: float, false_alarm: float) -> float:
     """Lorden's bound on the mean detection delay of a bias `size`, in samples: ln(ARL0)/KL,
     KL = b^2 share / (2 sigma^2) per sample (share: 1 - A_jj), ARL0 = 1/false_alarm."""
+    return lorden_bound_at(size, share, sigma, 1.0 / false_alarm)
+
+
+def lorden_bound_at(size: float, share: float, sigma: float, arl0: float) -> float:
+    """Lorden's bound ln(ARL0)/KL, in samples, at a mean run length to a false alarm `arl0`
+    (epochs; a measured one, say), KL = b^2 share / (2 sigma^2) per sample: no detector
+    whose ARL0 is at least `arl0` detects a bias `size` faster on average, asymptotically."""
     kl = size * size * share / (2.0 * sigma**2)
-    return math.log(1.0 / false_alarm) / kl
+    return math.log(arl0) / kl
