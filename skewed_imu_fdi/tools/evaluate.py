@@ -1,9 +1,9 @@
 """evaluate: the paper's experiments (a)–(e) by Monte Carlo over the FDI engine, against the
-physical limit of a k-sample mean test.
+physical limit of a k-sample mean test, and (f), sequential detection against Lorden's bound.
 
-    evaluate [--experiments a,b,c,d,e] [--runs N] [--seed S] --out DIR
+    evaluate [--experiments a,b,c,d,e,f] [--runs N] [--seed S] --out DIR
              [--rate HZ] [--window K] [--false-alarm P] [--detection-probability P]
-             [--horizon WINDOWS] [--jobs J]
+             [--horizon WINDOWS] [--sequential-false-alarm P] [--arl0-cap F] [--jobs J]
 
 No ROS: every run is the sensor model of eq. (16) (`simulate`) fed to `FdiEngine.step_array`.
 Definitions the paper leaves out, all options:
@@ -34,6 +34,18 @@ two-sided mean test of k samples along sensor j's own parity direction detects w
 probability 1 − β at false-alarm probability α'; here α' = α/2, the engine's window test's
 share. Lorden's bound on the mean detection delay: ln(ARL₀)/KL samples with
 KL = b²(1 − A_jj)/(2σ²), ARL₀ ≥ 1/α.
+
+Experiment (f), sequential detection, runs the detectors mvt, glt and glr (SEQUENTIAL_METHODS)
+on both arrays without sensor errors, with (a)'s motion and delay measurement, at a
+false-alarm probability whose false alarms can be counted (--sequential-false-alarm, default
+1e-4; glr's glr_arl0 left at 0, so its threshold follows it). Its measured ARL₀ is the mean
+run length (epochs up to and including the first `detected` event) of healthy runs from the
+engine's start; a run without one by --arl0-cap / α epochs is censored and counts that length
+(the mean can only be too short), and the 90 % interval is the exponential one,
+2Σx / χ²_{0.95, 0.05}(2n), on the same lengths. Bias steps of 1–8σ on gyro_1 at 1.25 s then
+give the mean delays to the first `detected` event and to the first `isolated` event naming
+gyro_1 (runs without them within 40 windows are counted apart, not in the means), beside
+Lorden's bound ln(ARL₀)/KL at the detector's measured ARL₀.
 """
 
 from __future__ import annotations
@@ -54,12 +66,34 @@ from scipy import stats
 
 from ..cli.common import check_writable, fail
 from ..core.config import ConfigError
-from ..core.engine import ISOLATED, FdiConfig, FdiEngine
+from ..core.engine import DETECTED, ISOLATED, FdiConfig, FdiEngine
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from .evaluate_report import write_outputs
-from .evaluate_settings import COMP_OFF, DEG, EXPERIMENTS, METHODS, Settings
-from .limits import detection_limit, isolation_limit, isolation_shares, lorden_bound
-from .montecarlo import T0_NS, Run, build_geometry, engine_parameters, run_pool, run_seed
+from .evaluate_settings import (
+    COMP_OFF,
+    DEG,
+    EXPERIMENTS,
+    METHODS,
+    SEQUENTIAL_KEYS,
+    SEQUENTIAL_METHODS,
+    Settings,
+)
+from .limits import (
+    detection_limit,
+    isolation_limit,
+    isolation_shares,
+    lorden_bound,
+    lorden_bound_at,
+)
+from .montecarlo import (
+    T0_NS,
+    Run,
+    build_geometry,
+    engine_parameters,
+    run_pool,
+    run_seed,
+    step_stream,
+)
 
 PROG = "evaluate"
 #: the paper's sensor errors (section 5), in SI units
@@ -96,9 +130,12 @@ ISOLATION_SIZES: dict[str, tuple[float, ...]] = {
 #: fault sizes (σ) of the detection-delay curve, gyro_1 of the dodecahedron
 DELAY_SIZES = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 15.0, 20.0)
 DELAY_CAP_WINDOWS = 40  # a run without detection after this many windows is censored
+#: fault sizes (σ) of the sequential experiment (f), on SEQUENTIAL_SENSOR of each array
+SEQUENTIAL_SIZES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+SEQUENTIAL_SENSOR = 0  # gyro_1, as (a)'s delay
 OUTCOMES = ("correct", "wrong", "ambiguous", "incomplete", "undecided", "missed")
 # seed streams
-_MDF, _DELAY, _ISO, _EXAMPLE = 1, 2, 3, 4
+_MDF, _DELAY, _ISO, _EXAMPLE, _ARL0, _SEQUENTIAL = 1, 2, 3, 4, 5, 6
 BISECTION_TOLERANCE = 0.002  # of the physical limit
 BRACKET_LIMIT = 256.0  # give up above this many times the physical limit
 
@@ -209,6 +246,24 @@ class BiasRun(Run):
                 if ev.kind == ISOLATED:
                     return ev.sensors == faulty
         return False
+
+    def delays(self, fault: np.ndarray, faulty: tuple[str, ...], epochs: int
+               ) -> tuple[int | None, int | None, bool]:
+        """(detection delay, isolation delay, wrong): samples of fault seen up to and
+        including the first `detected` event and the first `isolated` event naming exactly
+        `faulty` (None: not within `epochs`), and whether an isolation named other sensors
+        before it."""
+        detected: int | None = None
+        wrong = False
+        for i, _, res in self.with_fault(fault, epochs):
+            for ev in res.events:
+                if ev.kind == DETECTED and detected is None:
+                    detected = i + 1
+                elif ev.kind == ISOLATED:
+                    if ev.sensors == faulty:
+                        return (i + 1 if detected is None else detected), i + 1, wrong
+                    wrong = True
+        return detected, None, wrong
 
     def outcome(self, fault: np.ndarray, faulty: tuple[str, ...], epochs: int
                 ) -> tuple[str, tuple[str, ...]]:
@@ -383,6 +438,61 @@ def example_task(settings: Settings, key: str) -> dict[str, Any]:
     return out
 
 
+def _sequential_config(settings: Settings, geometry_name: str, method: str) -> FdiConfig:
+    """(f)'s engine: the method's parameters at the sequential false-alarm probability."""
+    params = {**SEQUENTIAL_METHODS[method],
+              "false_alarm_probability": settings.sequential_false_alarm}
+    return _config(settings, geometry_name, False, tuple(sorted(params.items())))
+
+
+def arl0_task(settings: Settings, geometry_name: str, run: int
+              ) -> dict[str, tuple[int, bool]]:
+    """One healthy run of (f) through every method (the same readings): (run length,
+    censored) each, the run length the epochs from the engine's start up to and including
+    its first `detected` event, or settings.arl0_cap (censored) if none by then."""
+    cap = settings.arl0_cap
+    item = list(SEQUENTIAL_KEYS).index(geometry_name)
+    readings = _readings(settings, geometry_name, False, cap / settings.rate_hz,
+                         run_seed(settings.seed, "f", _ARL0, item, run))
+    out: dict[str, tuple[int, bool]] = {}
+    for name in SEQUENTIAL_METHODS:
+        engine = FdiEngine(_sequential_config(settings, geometry_name, name))
+        out[name] = (cap, True)
+        stream = ((j, _stamp(settings, j), readings[j]) for j in range(readings.shape[0]))
+        for j, res in step_stream(engine, stream):
+            if any(ev.kind == DETECTED for ev in res.events):
+                out[name] = (j + 1, False)
+                break
+    return out
+
+
+def sequential_task(settings: Settings, geometry_name: str, run: int) -> dict[str, Any]:
+    """One run of (f)'s bias steps on SEQUENTIAL_SENSOR through every method, each size from
+    the engine's state at the onset (`BiasRun.delays`): the detection and isolation delays
+    per size (None: not within the horizon) and whether a healthy sensor was isolated
+    first; a run with a false alarm before the onset has none."""
+    geom = build_geometry(geometry_name)
+    onset = int(math.ceil(CASE_FAULT_START * settings.rate_hz - 1e-9))
+    horizon = DELAY_CAP_WINDOWS * settings.window
+    item = list(SEQUENTIAL_KEYS).index(geometry_name)
+    readings = _readings(settings, geometry_name, False, (onset + horizon) / settings.rate_hz,
+                         run_seed(settings.seed, "f", _SEQUENTIAL, item, run))
+    faulty = (geom.sensor_ids[SEQUENTIAL_SENSOR],)
+    unit = np.zeros(geom.n)
+    unit[SEQUENTIAL_SENSOR] = settings.sigma
+    out: dict[str, Any] = {}
+    for name in SEQUENTIAL_METHODS:
+        r = BiasRun(settings, _sequential_config(settings, geometry_name, name), readings,
+                    onset)
+        if r.false_alarm:
+            out[name] = {"false_alarm": True}
+            continue
+        got = [r.delays(size * unit, faulty, horizon) for size in SEQUENTIAL_SIZES]
+        out[name] = {"false_alarm": False, "detection": [g[0] for g in got],
+                     "isolation": [g[1] for g in got], "wrong": [g[2] for g in got]}
+    return out
+
+
 def _run(settings: Settings, task: tuple[Any, ...]) -> Any:
     kind, *args = task
     if kind == "mdf":
@@ -393,12 +503,18 @@ def _run(settings: Settings, task: tuple[Any, ...]) -> Any:
         return isolation_task(settings, *args)
     if kind == "example":
         return example_task(settings, *args)
+    if kind == "arl0":
+        return arl0_task(settings, *args)
+    if kind == "sequential":
+        return sequential_task(settings, *args)
     raise ValueError(kind)
 
 
 def tasks_for(settings: Settings, experiments: Sequence[str]) -> list[tuple[Any, ...]]:
     """All the work, heaviest first (for an even load over the workers)."""
     tasks: list[tuple[Any, ...]] = []
+    if "f" in experiments:
+        tasks += [("arl0", g, r) for g in SEQUENTIAL_KEYS for r in range(settings.runs)]
     for key in ("c", "a", "b"):
         if key in experiments:
             n = build_geometry(MDF_EXPERIMENTS[key].geometry).n
@@ -409,6 +525,8 @@ def tasks_for(settings: Settings, experiments: Sequence[str]) -> list[tuple[Any,
         if key in experiments:
             tasks += [("isolation", key, r) for r in range(settings.runs)]
             tasks.append(("example", key))
+    if "f" in experiments:
+        tasks += [("sequential", g, r) for g in SEQUENTIAL_KEYS for r in range(settings.runs)]
     return tasks
 
 
@@ -430,6 +548,18 @@ def quantile_interval(sizes: Sequence[float], p: float, level: float = 0.9) -> t
     lo = int(stats.binom.ppf((1 - level) / 2, n, p))
     hi = int(stats.binom.ppf((1 + level) / 2, n, p)) + 1
     return s[max(0, min(n - 1, lo - 1))], s[max(0, min(n - 1, hi - 1))]
+
+
+def exponential_mean_interval(lengths: Sequence[float], level: float = 0.9
+                              ) -> tuple[float, float]:
+    """The exact interval of the mean of n exponential run lengths:
+    (2Σx / χ²_{(1+level)/2}(2n), 2Σx / χ²_{(1−level)/2}(2n))."""
+    n = len(lengths)
+    if not n:
+        return math.nan, math.nan
+    total = 2.0 * float(sum(lengths))
+    return (total / float(stats.chi2.ppf((1 + level) / 2, 2 * n)),
+            total / float(stats.chi2.ppf((1 - level) / 2, 2 * n)))
 
 
 def _num(x: float) -> float | None:
@@ -565,6 +695,83 @@ def aggregate_case(settings: Settings, key: str,
     }
 
 
+def arl0_summary(runs: Sequence[tuple[int, bool]]) -> dict[str, Any]:
+    """The measured ARL₀ of (run length, censored) pairs: the mean run length, a censored
+    run counting its length (the cap: the true mean can only be longer), the exponential
+    90 % interval on the same lengths, and how many were censored."""
+    lengths = [length for length, _ in runs]
+    lo, hi = exponential_mean_interval(lengths)
+    return {"arl0_samples": _num(float(np.mean(lengths))) if lengths else None,
+            "arl0_interval_90": [_num(lo), _num(hi)],
+            "arl0_censored_runs": sum(bool(c) for _, c in runs)}
+
+
+def _sequential_method(settings: Settings, share: float, arl_runs: list[tuple[int, bool]],
+                       rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """One method of (f): its measured ARL₀, and per size the mean delays over the runs
+    that detected (isolated) within the horizon, how many did not, and Lorden's bound at
+    the measured ARL₀."""
+    out = arl0_summary(arl_runs)
+    arl0 = out["arl0_samples"]
+    good = [x for x in rows if not x["false_alarm"]]
+    keys = ("mean_delay_samples", "median_delay_samples", "missed_runs",
+            "mean_isolation_delay_samples", "not_isolated_runs", "wrong_isolation_runs",
+            "lorden_bound_samples", "delay_to_bound")
+    cols: dict[str, list[Any]] = {k: [] for k in keys}
+    for i, size in enumerate(SEQUENTIAL_SIZES):
+        d = [x["detection"][i] for x in good if x["detection"][i] is not None]
+        iso = [x["isolation"][i] for x in good if x["isolation"][i] is not None]
+        mean = float(np.mean(d)) if d else math.nan
+        bound = (lorden_bound_at(size * settings.sigma, share, settings.sigma, arl0)
+                 if arl0 else math.nan)
+        cols["mean_delay_samples"].append(_num(mean))
+        cols["median_delay_samples"].append(_num(float(np.median(d))) if d else None)
+        cols["missed_runs"].append(len(good) - len(d))
+        cols["mean_isolation_delay_samples"].append(_num(float(np.mean(iso))) if iso else None)
+        cols["not_isolated_runs"].append(len(good) - len(iso))
+        cols["wrong_isolation_runs"].append(sum(bool(x["wrong"][i]) for x in good))
+        cols["lorden_bound_samples"].append(_num(bound))
+        cols["delay_to_bound"].append(_num(mean / bound) if bound > 0 else None)
+    return {**out, **cols, "false_alarm_before_onset": len(rows) - len(good)}
+
+
+def aggregate_sequential(settings: Settings, geometry_name: str,
+                         arl_rows: list[dict[str, tuple[int, bool]]],
+                         rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Experiment (f) on one array: the measured ARL₀ of every method and its delays."""
+    geom = build_geometry(geometry_name)
+    share = float(geom.fault_visibility[SEQUENTIAL_SENSOR])
+    methods = {name: {"parameters": dict(params), **_sequential_method(
+        settings, share, [r[name] for r in arl_rows], [r[name] for r in rows])}
+        for name, params in SEQUENTIAL_METHODS.items()}
+    return {
+        "title": f"sequential detection, {geometry_name}, no sensor errors",
+        "geometry": geometry_name,
+        "sensor_ids": list(geom.sensor_ids),
+        "units": "rad/s",
+        "sensor": geom.sensor_ids[SEQUENTIAL_SENSOR],
+        "fault_visibility": _num(share),
+        "false_alarm_probability": settings.sequential_false_alarm,
+        "stated_arl0_samples": _num(1.0 / settings.sequential_false_alarm),
+        "runs": settings.runs,
+        "arl0_cap_samples": settings.arl0_cap,
+        "arl0_definition": "mean epochs from the engine's start up to and including the first "
+                           "detected event of healthy runs; a run censored at the cap counts "
+                           "the cap (an underestimate); interval: exponential, 2 sum / "
+                           "chi2_{0.95, 0.05}(2n) on the same lengths",
+        "fault_start_s": CASE_FAULT_START,
+        "horizon_samples": DELAY_CAP_WINDOWS * settings.window,
+        "delay_definition": "samples of fault seen up to and including the first detected "
+                            "(isolated naming the faulty sensor) event; runs without one "
+                            "within the horizon are counted in missed_runs (not_isolated_"
+                            "runs), not in the means; runs with a false alarm before the "
+                            "onset are left out",
+        "sizes_sigma": list(SEQUENTIAL_SIZES),
+        "sizes": [_num(s * settings.sigma) for s in SEQUENTIAL_SIZES],
+        "methods": methods,
+    }
+
+
 def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
              progress: bool = True) -> dict[str, Any]:
     """Run the experiments; the results.json document."""
@@ -581,6 +788,11 @@ def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
             if key == "a":
                 out[key]["delay"] = aggregate_delay(
                     settings, [by[("delay", r)] for r in range(settings.runs)])
+        elif key == "f":
+            for g, k in SEQUENTIAL_KEYS.items():
+                out[k] = aggregate_sequential(
+                    settings, g, [by[("arl0", g, r)] for r in range(settings.runs)],
+                    [by[("sequential", g, r)] for r in range(settings.runs)])
         else:
             rows_c = [by[("isolation", key, r)] for r in range(settings.runs)]
             out[key] = aggregate_case(settings, key, rows_c, by[("example", key)])
@@ -606,7 +818,7 @@ def settings_json(settings: Settings) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--experiments", default=",".join(EXPERIMENTS),
-                    help="comma-separated subset of a,b,c,d,e (default all)")
+                    help="comma-separated subset of a,b,c,d,e,f (default all)")
     ap.add_argument("--runs", type=int, default=100,
                     help="Monte Carlo runs per sensor and per case (default 100)")
     ap.add_argument("--seed", type=int, default=0, help="seed of every run (default 0)")
@@ -619,6 +831,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="detection probability that defines the MDF (default 0.9)")
     ap.add_argument("--horizon", type=float, default=2.0,
                     help="windows after the onset within which a detection counts (default 2)")
+    ap.add_argument("--sequential-false-alarm", type=float, default=1e-4,
+                    help="(f): every detector's per-epoch false-alarm probability (default "
+                         "1e-4: its false alarms can be counted)")
+    ap.add_argument("--arl0-cap", type=float, default=10.0,
+                    help="(f): a healthy run without a detection after this many times "
+                         "1/sequential-false-alarm epochs is censored (default 10)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="worker processes (default: the number of cores)")
     ap.add_argument("--no-figures", action="store_true", help="write results.json/md only")
@@ -627,7 +845,8 @@ def main(argv: list[str] | None = None) -> int:
     exps = [e.strip() for e in args.experiments.split(",") if e.strip()]
     bad = [e for e in exps if e not in EXPERIMENTS]
     if bad or not exps:
-        ap.error(f"--experiments: unknown {', '.join(bad) or '(none given)'}; use a,b,c,d,e")
+        ap.error(f"--experiments: unknown {', '.join(bad) or '(none given)'}; "
+                 "use a,b,c,d,e,f")
     exps = [e for e in EXPERIMENTS if e in exps]
     if args.runs < 1 or args.jobs < 1 or args.window < 1 or args.horizon <= 0:
         ap.error("--runs, --jobs and --window must be at least 1, --horizon positive")
@@ -635,13 +854,17 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--false-alarm must be in (0, 0.5), --detection-probability in [0.5, 1)")
     if args.rate <= 0 or args.seed < 0:
         ap.error("--rate must be positive, --seed non-negative")
+    if not 0 < args.sequential_false_alarm < 0.5 or args.arl0_cap <= 0:
+        ap.error("--sequential-false-alarm must be in (0, 0.5), --arl0-cap positive")
     try:  # before the computation: a long run must not end in a traceback
         check_writable(args.out, "--out", folder=True)
     except ConfigError as exc:
         fail(PROG, str(exc))
     settings = Settings(rate_hz=args.rate, window=args.window, false_alarm=args.false_alarm,
                         detection_probability=args.detection_probability,
-                        horizon_windows=args.horizon, runs=args.runs, seed=args.seed)
+                        horizon_windows=args.horizon, runs=args.runs, seed=args.seed,
+                        sequential_false_alarm=args.sequential_false_alarm,
+                        arl0_cap_factor=args.arl0_cap)
     t0 = time.perf_counter()
     doc = evaluate(settings, exps, jobs=args.jobs, progress=not args.quiet)
     written = write_outputs(doc, args.out, with_figures=not args.no_figures)

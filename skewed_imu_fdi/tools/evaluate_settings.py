@@ -10,12 +10,21 @@ from .montecarlo import PAPER_NOISE
 
 SIGMA = PAPER_NOISE  # the paper's noise: variance 1.55e-11 (deg/s)^2, in rad/s
 DEG = 180.0 / math.pi
-EXPERIMENTS = ("a", "b", "c", "d", "e")
+EXPERIMENTS = ("a", "b", "c", "d", "e", "f")
 #: the paper's methods: parity design + decision test
 METHODS: dict[str, dict[str, str]] = {
     "potter+glt": {"parity_design": "potter", "detector": "glt"},
     "optimal_robust+mvt": {"parity_design": "optimal_robust", "detector": "mvt"},
 }
+#: experiment (f), sequential detection: the detectors compared, each with its parity design
+#: (glr's glr_arl0 left at 0: its threshold follows the false-alarm probability)
+SEQUENTIAL_METHODS: dict[str, dict[str, str]] = {
+    "mvt": METHODS["optimal_robust+mvt"],
+    "glt": METHODS["potter+glt"],
+    "glr": {"parity_design": "optimal_robust", "detector": "glr"},
+}
+#: experiment (f)'s arrays and their keys in results.json (the dodecahedron's is "f")
+SEQUENTIAL_KEYS: dict[str, str] = {"dodecahedron6": "f", "cone5": "f_cone5"}
 COMP_OFF = ", compensation off"  # the suffix of a method run without compensation
 GLT_NAME, MVT_NAME = METHODS
 
@@ -32,11 +41,21 @@ class Settings:
     runs: int = 100
     seed: int = 0
     sigma: float = SIGMA
+    #: experiment (f): the per-epoch false-alarm probability of every detector (one where
+    #: the mean run length to a false alarm can be measured), and the cap of a healthy run
+    #: in multiples of 1/sequential_false_alarm
+    sequential_false_alarm: float = 1e-4
+    arl0_cap_factor: float = 10.0
 
     @property
     def horizon(self) -> int:
         """Epochs after the onset in which a detection or isolation counts."""
         return max(1, int(round(self.horizon_windows * self.window)))
+
+    @property
+    def arl0_cap(self) -> int:
+        """Epochs after which a healthy run of (f) without a detection is censored."""
+        return max(1, int(round(self.arl0_cap_factor / self.sequential_false_alarm)))
 
     @property
     def rate_process_noise(self) -> float:
