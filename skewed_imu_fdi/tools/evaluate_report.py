@@ -9,7 +9,16 @@ from typing import Any
 
 import numpy as np
 
-from .evaluate_settings import COMP_OFF, DEG, EXPERIMENTS, GLT_NAME, METHODS, MVT_NAME, Settings
+from .evaluate_settings import (
+    COMP_OFF,
+    DEG,
+    EXPERIMENTS,
+    GLT_NAME,
+    METHODS,
+    MVT_NAME,
+    SEQUENTIAL_KEYS,
+    Settings,
+)
 
 
 def _e(x: float | None) -> str:
@@ -46,6 +55,9 @@ def markdown(doc: dict[str, Any]) -> str:
     for key in ("d", "e"):
         if key in doc:
             lines += _isolation_section(key, doc[key])
+    seq = [doc[k] for k in SEQUENTIAL_KEYS.values() if k in doc]
+    if seq:
+        lines += _sequential_section(seq)
     return "\n".join(lines) + "\n"
 
 
@@ -152,6 +164,105 @@ def _isolation_section(key: str, r: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _sequential_section(rs: list[dict[str, Any]]) -> list[str]:
+    """Experiment (f): every detector's measured ARL₀, its delays and Lorden's bound at it,
+    per array, and a reading of them."""
+    r0 = rs[0]
+    lines = [
+        "## (f) Sequential detection: ARL₀ and delay against Lorden's bound", "",
+        f"Every detector at the per-epoch false-alarm probability α = "
+        f"{r0['false_alarm_probability']:g} (mvt, glt: window and snapshot tests α/2 each; "
+        f"glr: its GLR set for ARL₀ = 1/α = {r0['stated_arl0_samples']:.3g} epochs, "
+        "glr_arl0 = 0, beside the same snapshot test at α/2), no sensor errors, (a)'s "
+        f"motion, {r0['runs']} runs. ARL₀: the mean run length of healthy runs from the "
+        "engine's start up to and including its first `detected` event; a run without one "
+        f"by {r0['arl0_cap_samples']} epochs is censored and counts {r0['arl0_cap_samples']} "
+        "(so the mean can only be too short). 90 % interval: the exponential one, "
+        "2Σx / χ²₀.₉₅,₀.₀₅(2n), on the same lengths. Delays: a bias step b = size·σ on "
+        f"{r0['sensor']} at {r0['fault_start_s']:g} s, in samples of fault seen up to and "
+        "including the first `detected` event (isolation: the first `isolated` event naming "
+        f"{r0['sensor']}); a run without one within {r0['horizon_samples']} samples is "
+        "counted apart (missed, not isolated), not in the mean, and a run with a false alarm "
+        "before the onset is left out. Bound: Lorden's ln(ARL₀)/KL, KL = b²(1 − A_jj)/(2σ²), "
+        "at the detector's measured ARL₀; ratio: mean delay / bound.", ""]
+    for r in rs:
+        lines += _sequential_tables(r)
+    lines += ["Reading: " + " ".join(_sequential_reading(r) for r in rs), ""]
+    return lines
+
+
+def _sequential_tables(r: dict[str, Any]) -> list[str]:
+    """(f) on one array: the ARL₀ table, the delay table, the isolation table."""
+    ms = r["methods"]
+    names = list(ms)
+    lines = [f"### (f) {r['geometry']}: {r['sensor']}, 1 − A_jj = {r['fault_visibility']:.3g}",
+             "", "| detector | ARL₀ (samples) | 90 % interval | censored runs | false alarm "
+             "before the onset (runs) |", "|---|---|---|---|---|"]
+    for m in names:
+        x = ms[m]
+        lo, hi = x["arl0_interval_90"]
+        lines.append(f"| {m} | {_e(x['arl0_samples'])} | [{_e(lo)}, {_e(hi)}] | "
+                     f"{x['arl0_censored_runs']} of {r['runs']} | "
+                     f"{x['false_alarm_before_onset']} |")
+    head = ["size (σ)"] + [f"{m}: {c}" for m in names for c in ("delay", "bound", "ratio")]
+    lines += ["", "Mean detection delay (samples), Lorden's bound at the measured ARL₀ and "
+              "their ratio:", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for i, size in enumerate(r["sizes_sigma"]):
+        row = [f"{size:g}"]
+        for m in names:
+            x = ms[m]
+            row += [_e(x["mean_delay_samples"][i]), _e(x["lorden_bound_samples"][i]),
+                    _r(x["delay_to_bound"][i])]
+        lines.append("| " + " | ".join(row) + " |")
+    head = ["size (σ)"] + [f"{m}: isolation delay (not isolated, wrong first)" for m in names]
+    lines += ["", f"Mean isolation delay (samples; runs not isolated within "
+              f"{r['horizon_samples']} samples, runs isolating a healthy sensor first):", "",
+              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for i, size in enumerate(r["sizes_sigma"]):
+        row = [f"{size:g}"] + [
+            f"{_e(ms[m]['mean_isolation_delay_samples'][i])} "
+            f"({ms[m]['not_isolated_runs'][i]}, {ms[m]['wrong_isolation_runs'][i]})"
+            for m in names]
+        lines.append("| " + " | ".join(row) + " |")
+    missed = [f"{m} at {s:g}σ: {n}" for m in names
+              for s, n in zip(r["sizes_sigma"], ms[m]["missed_runs"], strict=True) if n]
+    lines += ["", "Runs without detection within the horizon: " + ("; ".join(missed) or
+                                                                     "none") + ".", ""]
+    return lines
+
+
+def _span(xs: list[float | None]) -> str:
+    v = [x for x in xs if x is not None]
+    return f"{min(v):.2f}–{max(v):.2f}" if v else "—"
+
+
+def _sequential_reading(r: dict[str, Any]) -> str:
+    """One array's part of the reading: the ARL₀s against the stated one, the ratios to
+    the bound, where glr is faster than mvt, what did not isolate."""
+    ms = r["methods"]
+    sizes = r["sizes_sigma"]
+    arl = ", ".join(f"{m} {_e(x['arl0_samples'])}" for m, x in ms.items())
+    ratios = "; ".join(f"{m} {_span(x['delay_to_bound'])}" for m, x in ms.items())
+    glr, mvt = ms.get("glr"), ms.get("mvt")
+    faster = ""
+    if glr is not None and mvt is not None:
+        at = [f"{s:g}" for s, g, v in zip(sizes, glr["mean_delay_samples"],
+                                          mvt["mean_delay_samples"], strict=True)
+              if g is not None and v is not None and g < v]
+        faster = (f" glr detects faster than mvt at {', '.join(at)} σ." if at else
+                  " glr is nowhere faster than mvt.")
+    below = [m for m, x in ms.items() if x["arl0_samples"] is not None
+             and x["arl0_samples"] < r["stated_arl0_samples"]]
+    lost = ", ".join(f"{m} {sum(x['not_isolated_runs'])}" for m, x in ms.items())
+    return (f"On {r['geometry']} the measured ARL₀ is {arl} samples (stated 1/α = "
+            f"{r['stated_arl0_samples']:.3g}"
+            + (f"; below it: {', '.join(below)}" if below else "")
+            + f"); mean delay / bound over the sizes: {ratios}.{faster} Where the bound is "
+            "below one sample the ratio only counts the first sample a detector must see. "
+            f"Runs (over all sizes) without isolating {r['sensor']} within the horizon: "
+            f"{lost}.")
+
+
 def command(doc: dict[str, Any]) -> str:
     """The evaluate command line that makes `doc` (options at their defaults left out)."""
     st = doc["settings"]
@@ -164,7 +275,9 @@ def command(doc: dict[str, Any]) -> str:
     for opt, field in (("--rate", "rate_hz"), ("--window", "window"),
                        ("--false-alarm", "false_alarm"),
                        ("--detection-probability", "detection_probability"),
-                       ("--horizon", "horizon_windows")):
+                       ("--horizon", "horizon_windows"),
+                       ("--sequential-false-alarm", "sequential_false_alarm"),
+                       ("--arl0-cap", "arl0_cap_factor")):
         if st[field] != getattr(default, field):
             args += [opt, f"{st[field]:g}"]
     return " ".join(args + ["--out", "DIR"])
@@ -200,6 +313,9 @@ def figures(doc: dict[str, Any], out: Path) -> list[Path]:
         save(_isolation_probability_figure(plt, doc, cases), "isolation_probability.png")
         for key in cases:
             save(_isolation_curves_figure(plt, key, doc[key]), f"isolation_curves_{key}.png")
+    seq = [doc[k] for k in SEQUENTIAL_KEYS.values() if k in doc]
+    if seq:
+        save(_sequential_figure(plt, doc, seq), "delay_f.png")
     return written
 
 
@@ -249,6 +365,35 @@ def _delay_figure(plt: Any, doc: dict[str, Any], d: dict[str, Any]) -> Any:
                  fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
+    return fig
+
+
+def _sequential_figure(plt: Any, doc: dict[str, Any], rs: list[dict[str, Any]]) -> Any:
+    """(f): every detector's mean detection delay against the size, beside Lorden's bound
+    at its measured ARL₀, one panel per array."""
+    fig, axes = plt.subplots(1, len(rs), figsize=(6 * len(rs), 4), squeeze=False)
+    # mvt and glt detect with the same test: glt's hollow markers show it under mvt's
+    styles = (("o-", "tab:blue", 7), ("s:", "tab:orange", 10), ("^-", "tab:green", 7))
+    for ax, r in zip(axes[0], rs, strict=True):
+        s = np.array(r["sizes_sigma"])
+        for i, (m, x) in enumerate(r["methods"].items()):
+            st, c, ms = styles[i % len(styles)]
+            ax.loglog(s, [np.nan if v is None else v for v in x["mean_delay_samples"]], st,
+                      color=c, ms=ms, mfc="none" if i == 1 else c,
+                      label=f"{m}: mean delay (ARL₀ {_e(x['arl0_samples'])})")
+            ax.loglog(s, [np.nan if v is None else v for v in x["lorden_bound_samples"]],
+                      "--", color=c, lw=1, label=f"{m}: Lorden ln(ARL₀)/KL")
+        ax.axhline(1.0, color="0.5", lw=0.8)
+        ax.set_xticks(s, [f"{v:g}" for v in s])
+        ax.xaxis.set_minor_locator(plt.NullLocator())
+        ax.set_xlabel(f"bias step on {r['sensor']} (σ)")
+        ax.set_ylabel("detection delay (samples)")
+        ax.set_title(f"(f) {r['geometry']}, α = {r['false_alarm_probability']:g} per epoch",
+                     fontsize=10)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"sequential detection: mean delay over {rs[0]['runs']} runs against "
+                 f"Lorden's bound at each detector's measured ARL₀", fontsize=10)
     return fig
 
 
