@@ -20,6 +20,7 @@ from skewed_imu_fdi.tools.limits import (
     isolation_limit,
     isolation_shares,
     lorden_bound,
+    lorden_bound_at,
     physical_limit,
 )
 from skewed_imu_fdi.tools.montecarlo import build_geometry
@@ -39,6 +40,18 @@ def doc() -> dict[str, Any]:
 def doc_c() -> dict[str, Any]:
     """(c), with compensation the slow one: 2 runs per sensor."""
     return ev.evaluate(ev.Settings(runs=2, seed=1), ["c"], jobs=2, progress=False)
+
+
+#: (f) in the tests: the paper's noise at α = 1e-4, 6 runs, healthy runs capped at 0.05/α =
+#: 500 epochs (so nearly every one is censored: the ARL₀ is the cap's, cheaply)
+F_SETTINGS = ev.Settings(runs=6, seed=1, sequential_false_alarm=1e-4, arl0_cap_factor=0.05)
+SEQ_KEYS = ("f", "f_cone5")
+
+
+@pytest.fixture(scope="module")
+def doc_f() -> dict[str, Any]:
+    """(f) at F_SETTINGS, on two processes."""
+    return ev.evaluate(F_SETTINGS, ["f"], jobs=2, progress=False)
 
 
 def _arr(xs: list[float | None]) -> np.ndarray:
@@ -239,3 +252,139 @@ def test_bad_arguments_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
         ev.main(["--experiments", "a,x", "--out", "/tmp/never"])
     assert exc.value.code == 2
     assert "unknown x" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------- (f) sequential detection
+def test_sequential_schema_and_files(doc_f: dict[str, Any], tmp_path: Path) -> None:
+    """"f" is the dodecahedron, "f_cone5" the cone, with the same keys; every per-size list
+    is parallel to sizes_sigma; results.md has the section, delay_f.png is written."""
+    written = write_outputs(doc_f, tmp_path)
+    back = json.loads((tmp_path / "results.json").read_text())
+    assert {"settings", *SEQ_KEYS} == set(back)
+    for key, geometry in zip(SEQ_KEYS, ("dodecahedron6", "cone5"), strict=True):
+        r = back[key]
+        assert r["geometry"] == geometry
+        assert r["sensor_ids"] == list(build_geometry(geometry).sensor_ids)
+        assert r["sizes_sigma"] == [1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0]
+        assert set(r["methods"]) == {"mvt", "glt", "glr"}
+        assert r["methods"]["glr"]["parameters"]["detector"] == "glr"
+        n = len(r["sizes_sigma"])
+        for x in r["methods"].values():
+            assert isinstance(x["arl0_samples"], float) and x["arl0_samples"] > 0
+            lo, hi = x["arl0_interval_90"]
+            assert 0 < lo < x["arl0_samples"] < hi
+            for k in ("mean_delay_samples", "mean_isolation_delay_samples",
+                      "lorden_bound_samples", "delay_to_bound", "missed_runs",
+                      "not_isolated_runs", "wrong_isolation_runs"):
+                assert len(x[k]) == n, k
+            assert all(isinstance(v, float) and v >= 1 for v in x["mean_delay_samples"])
+            assert x["false_alarm_before_onset"] == 0
+    md = (tmp_path / "results.md").read_text()
+    assert "## (f) Sequential detection" in md and "### (f) cone5" in md
+    assert "| glr |" in md and "Reading: " in md
+    assert "--sequential-false-alarm 0.0001" not in md  # the default is left out
+    assert "--arl0-cap 0.05" in md
+    png = tmp_path / "delay_f.png"
+    assert png in written and png.read_bytes()[:8] == PNG
+
+
+@pytest.mark.parametrize("key", SEQ_KEYS)
+def test_sequential_delays_fall_with_size_and_glr_is_faster(doc_f: dict[str, Any],
+                                                           key: str) -> None:
+    """Bigger steps, shorter delays (common random numbers: every size from the same
+    engine state), every run detected within the horizon; glr isolates gyro_1 in every run
+    on both arrays, mvt and glt on the dodecahedron (on the cone mvt's weakest
+    leave-one-out test sees 0.138 of a 1σ fault and GLT's largest DFI can name a healthy
+    gyro: counted, not averaged); mvt and glt detect with the same test (the same delays);
+    glr's delay below mvt's from 3σ on the dodecahedron, strictly at 3σ (the GLR's lag
+    adapts to the fault, mvt's window of 50 does not; at 6 and 8σ both are mostly the
+    snapshot test's first or second sample)."""
+    r = doc_f[key]
+    sizes = np.array(r["sizes_sigma"])
+    ms = r["methods"]
+    none = [0] * len(sizes)
+    for name, x in ms.items():
+        mean = _arr(x["mean_delay_samples"])
+        assert np.all(np.diff(mean) <= 0.5), mean
+        assert mean[0] > 3 * mean[-1]
+        assert x["missed_runs"] == none
+        iso = _arr(x["mean_isolation_delay_samples"])
+        assert np.all(iso[np.isfinite(iso)] >= mean[np.isfinite(iso)])
+        assert all(0 <= n <= r["runs"] for n in x["not_isolated_runs"])
+        assert all(0 <= n <= r["runs"] for n in x["wrong_isolation_runs"])
+        if key == "f" or name == "glr":
+            assert x["not_isolated_runs"] == none, name
+            assert x["wrong_isolation_runs"] == none, name
+    assert ms["glt"]["mean_delay_samples"] == ms["mvt"]["mean_delay_samples"]
+    if key == "f":
+        glr, mvt = _arr(ms["glr"]["mean_delay_samples"]), _arr(ms["mvt"]["mean_delay_samples"])
+        at3 = int(np.flatnonzero(sizes == 3.0)[0])
+        assert glr[at3] < 0.75 * mvt[at3], (glr, mvt)
+        assert np.all(glr[sizes >= 3] <= mvt[sizes >= 3]), (glr, mvt)
+
+
+def test_sequential_bound_is_lordens_at_the_measured_arl0(doc_f: dict[str, Any]) -> None:
+    """The bound is ln(ARL₀)/KL at the ARL₀ measured for that detector; one value by hand:
+    glr on the dodecahedron at 3σ, KL = 9 · 0.5 / 2 = 2.25 per sample."""
+    r = doc_f["f"]
+    x = r["methods"]["glr"]
+    at3 = r["sizes_sigma"].index(3.0)
+    assert x["lorden_bound_samples"][at3] == pytest.approx(
+        math.log(x["arl0_samples"]) / 2.25, rel=1e-5)
+    for key in SEQ_KEYS:
+        r = doc_f[key]
+        share = float(build_geometry(r["geometry"]).fault_visibility[0])
+        for x in r["methods"].values():
+            want = [lorden_bound_at(s * SIGMA, share, SIGMA, x["arl0_samples"])
+                    for s in r["sizes_sigma"]]
+            np.testing.assert_allclose(_arr(x["lorden_bound_samples"]), want, rtol=1e-5)
+            np.testing.assert_allclose(_arr(x["delay_to_bound"]),
+                                       _arr(x["mean_delay_samples"]) / want, rtol=1e-4)
+    # at ARL0 = 1/alpha, the bound is (a)'s
+    assert lorden_bound_at(2 * SIGMA, 0.5, SIGMA, 1e8) == lorden_bound(2 * SIGMA, 0.5, SIGMA,
+                                                                       1e-8)
+
+
+def test_censored_healthy_runs_count_the_cap(doc_f: dict[str, Any]) -> None:
+    """A healthy run without a detection by the cap counts the cap: the ARL₀ in results is
+    the mean of the runs' lengths so counted (arl0_task, rerun here), the censored ones
+    counted; the interval the exponential one on the same lengths."""
+    cap = F_SETTINGS.arl0_cap
+    assert cap == 500
+    for key, geometry in zip(SEQ_KEYS, ("dodecahedron6", "cone5"), strict=True):
+        rows = [ev.arl0_task(F_SETTINGS, geometry, run) for run in range(F_SETTINGS.runs)]
+        for name, x in doc_f[key]["methods"].items():
+            runs = [row[name] for row in rows]
+            assert all((length == cap) == censored for length, censored in runs)
+            assert x["arl0_censored_runs"] == sum(c for _, c in runs) >= 4
+            assert x["arl0_samples"] == pytest.approx(np.mean([n for n, _ in runs]))
+            assert x["arl0_samples"] <= cap
+    # by hand: lengths 100, 200 and a run censored at 300
+    got = ev.arl0_summary([(100, False), (300, True), (200, False)])
+    assert got["arl0_samples"] == 200.0 and got["arl0_censored_runs"] == 1
+    chi = stats.chi2.ppf([0.95, 0.05], 6)  # 12.592, 1.635
+    assert got["arl0_interval_90"] == pytest.approx(list(1200.0 / chi), rel=1e-5)
+    assert got["arl0_interval_90"] == pytest.approx([95.30, 733.8], rel=1e-3)
+
+
+def test_a_real_arl0_is_measured_where_false_alarms_are_frequent() -> None:
+    """At α = 1e-2 the healthy runs do alarm (none censored at 20/α): the measured ARL₀
+    is a mean of real run lengths, its interval about it; mvt and glt alarm together (the
+    same detection test, the same readings)."""
+    s = ev.Settings(runs=6, seed=2, sequential_false_alarm=1e-2, arl0_cap_factor=20.0)
+    rows = [ev.arl0_task(s, "cone5", run) for run in range(s.runs)]
+    for name in ("mvt", "glt", "glr"):
+        got = ev.arl0_summary([row[name] for row in rows])
+        assert got["arl0_censored_runs"] == 0
+        assert 10 < got["arl0_samples"] < s.arl0_cap
+    assert [row["mvt"] for row in rows] == [row["glt"] for row in rows]
+
+
+def test_f_adds_tasks_and_changes_none_of_a_to_e() -> None:
+    """(f)'s tasks are its own (seeded by their own stream): (a)–(e)'s work is the same
+    with or without it."""
+    s = ev.Settings(runs=2)
+    without = ev.tasks_for(s, list("abcde"))
+    with_f = ev.tasks_for(s, list("abcdef"))
+    assert [t for t in with_f if t[0] not in ("arl0", "sequential")] == without
+    assert len(with_f) - len(without) == 2 * 2 * s.runs
