@@ -254,9 +254,11 @@ def decide_glr_epoch(bank: HypothesisBank, *, alarm: bool, lasting: bool,
     says whether the GLR statistic exceeds its threshold, `lasting` whether its change time
     lies further back than a glitch can last; `window` holds every hypothesis' statistic on
     the mean since that change time, which isolates (MVT's consistent hypotheses, eqs.
-    (12)–(15), at that adaptive window). The snapshot counts as in `decide_epoch`. An alarm
-    that is not lasting is treated as the snapshot's: an isolation it calls for must
-    outlast a glitch, and it is a spike for the intermittent count."""
+    (12)–(15), at that adaptive window). The snapshot counts as in `decide_epoch` (the
+    engine passes `snapshot_test` False: it counts only while the GLR does not run, during
+    the start-up calibration). An alarm that is not lasting is treated as the snapshot's: an
+    isolation it calls for must outlast a glitch, and it is a spike for the intermittent
+    count."""
     thr = bank.thresholds
     use_snapshot = snapshot_test or not windowed
     alarm = windowed and alarm

@@ -536,7 +536,9 @@ class FdiEngine:
                                   lasting=state is not None and
                                   state[2] > self.config.glitch_samples,
                                   window=T, snapshot=T1, windowed=windowed,
-                                  snapshot_test=self._snapshot)
+                                  # the GLR's lag 1 is the test of one epoch: once it runs,
+                                  # the whole false-alarm budget (glr_arl0) is its own
+                                  snapshot_test=False)
         else:
             ed = decide_epoch(self.bank, self.config.detector, window=T, snapshot=T1,
                               z_mean=zbar, z=z, k=k, sigma=self.sigma, windowed=windowed,
