@@ -154,3 +154,39 @@ def test_fdi_statistics_and_diagnostics_show_the_glr_statistic() -> None:
             onset = int(ONSET * 200)
             assert abs((j - k + 1) - onset) <= 5  # the change lag points at the onset
     assert seen_alarm
+
+
+def test_glr_with_four_gyros_detects_and_says_ambiguous() -> None:
+    """Four gyros: one parity direction, every sensor's the same; a fault is detected and
+    reported ambiguous, nothing is excluded, and no rate goes out while it lasts."""
+    from skewed_imu_fdi.core.geometry import dodecahedron6
+
+    ids, H = dodecahedron6()
+    for n, kinds in ((4, ["detected", "ambiguous"]),):
+        cfg = FdiConfig.from_parameters({"sensor_ids": ids[:n], "sensor_axes":
+                                         H[:n].ravel().tolist(), "noise_stddev": SIGMA,
+                                         "detector": "glr"})
+        engine = FdiEngine(cfg)
+        sim = run_sim(cfg.geometry, [Fault("gyro_2", "bias", ONSET, 10 * SIGMA)], seed=9)
+        got = []
+        for j in range(sim.t.size):
+            res = engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j])
+            got += [ev.kind for ev in res.events]
+            if n == 4 and res.detected:
+                assert res.rate is None
+        assert got == kinds and engine.excluded_ids == []
+
+
+def test_glr_starts_afresh_after_a_gap_in_the_stamps() -> None:
+    """Data from before a gap longer than max_gap says nothing about now: the GLR's sums
+    are cleared, so a bias that was there before the gap is not compared with after it."""
+    cfg = config("dodecahedron6", detector="glr")
+    engine = FdiEngine(cfg)
+    sim = run_sim(cfg.geometry, seed=4)
+    for j in range(300):
+        engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j])
+    assert engine._glr.count == 300
+    later = T0_NS + 10**10  # 10 s later: a gap (max_gap 1 s); the next epoch confirms it
+    engine.step_array(later, sim.readings[300])
+    engine.step_array(later + 5_000_000, sim.readings[301])
+    assert engine.gaps == 1 and engine._glr.count == 1
