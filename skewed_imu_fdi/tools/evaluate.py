@@ -834,9 +834,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sequential-false-alarm", type=float, default=1e-4,
                     help="(f): every detector's per-epoch false-alarm probability (default "
                          "1e-4: its false alarms can be counted)")
-    ap.add_argument("--arl0-cap", type=float, default=10.0,
+    ap.add_argument("--arl0-cap", type=float, default=20.0,
                     help="(f): a healthy run without a detection after this many times "
-                         "1/sequential-false-alarm epochs is censored (default 10)")
+                         "1/sequential-false-alarm epochs is censored (default 20)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="worker processes (default: the number of cores)")
     ap.add_argument("--no-figures", action="store_true", help="write results.json/md only")

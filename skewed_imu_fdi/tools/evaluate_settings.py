@@ -45,7 +45,7 @@ class Settings:
     #: the mean run length to a false alarm can be measured), and the cap of a healthy run
     #: in multiples of 1/sequential_false_alarm
     sequential_false_alarm: float = 1e-4
-    arl0_cap_factor: float = 10.0
+    arl0_cap_factor: float = 20.0
 
     @property
     def horizon(self) -> int:
