@@ -172,8 +172,8 @@ def _sequential_section(rs: list[dict[str, Any]]) -> list[str]:
         "## (f) Sequential detection: ARL₀ and delay against Lorden's bound", "",
         f"Every detector at the per-epoch false-alarm probability α = "
         f"{r0['false_alarm_probability']:g} (mvt, glt: window and snapshot tests α/2 each; "
-        f"glr: its GLR set for ARL₀ = 1/α = {r0['stated_arl0_samples']:.3g} epochs, "
-        "glr_arl0 = 0, beside the same snapshot test at α/2), no sensor errors, (a)'s "
+        f"glr: glr_arl0 = 0, its GLR set for ARL₀ = 1/α = {r0['stated_arl0_samples']:.3g} "
+        "epochs), no sensor errors, (a)'s "
         f"motion, {r0['runs']} runs. ARL₀: the mean run length of healthy runs from the "
         "engine's start up to and including its first `detected` event; a run without one "
         f"by {r0['arl0_cap_samples']} epochs is censored and counts {r0['arl0_cap_samples']} "
