@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -47,7 +46,7 @@ from .decision import (
 )
 from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import Geometry, GeometryError
-from .glr import GlrDetector, threshold
+from .glr import GlrStage
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
 from .noise import NoiseMonitor
 from .reconfiguration import LeastSquaresRate, rate_through, redundancy_mode
@@ -223,11 +222,9 @@ class FdiEngine:
         self._glitch_gate = GlitchGate(config.glitch_samples if config.window > 1 else 0)
         #: the sequential detector (detector glr), its running max of λ, its last
         #: (statistic, threshold, change lag)
-        self._glr = GlrDetector(n, config.glr_window) if config.detector == "glr" else None
-        self._glr_arl0 = config.glr_arl0 or 1.0 / config.false_alarm_probability
-        self._glr_peaks: deque[tuple[int, float]] = deque()
+        self._glr = None if config.detector != "glr" else GlrStage(
+            n, config.glr_window, config.glr_arl0 or 1.0 / config.false_alarm_probability)
         self._unc_epochs = config.glr_window if self._glr is not None else 1
-        self.glr_state: tuple[float, float, int] | None = None
         self._design_glr()
         self._states_tuple = tuple(self._states)
 
@@ -366,7 +363,7 @@ class FdiEngine:
             stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
             self.episode.detected, self.mode, self.calibration.calibrating, self.last_statistics,
             self.last_snapshot_statistics, self.last_dfi, bank,
-            glr=None if self._glr is None else self.glr_state,
+            glr=None if self._glr is None else self._glr.state,
         )
         if not defer and self._pending is not None:
             self.complete()
@@ -451,9 +448,15 @@ class FdiEngine:
             if not calibrating and unc <= self.noise.max_uncertainty:
                 self.noise.push(z[: self._dof0], unc, self.episode.detected)
             released = self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0]))
-            if self._glr is not None:
-                k, zbar, T, unc_w = self._glr_test(m, z, unc if w is not None else None,
-                                                   windowed)
+            if self._glr is not None and not windowed:
+                self._glr.idle()  # calibrating: the start-up's residuals say nothing
+                k = 0
+            elif self._glr is not None:
+                # the design's staleness adds to the compensation error, as for the window
+                staleness = self.calibration.staleness**2 / self.config.window
+                k, zbar, T, unc_w = self._glr.test(
+                    bank, m, z, sigma, None if w is None else unc + staleness, self.sample,
+                    self._glitch_gate.dropped)
             else:
                 for m0, z0, w0 in released:
                     self._window.push(m0, z0, w0)
@@ -478,52 +481,10 @@ class FdiEngine:
         self.window_widening = math.sqrt(1.0 + k * unc_w)
         return _Tests(decision, T, T1, windowed)
 
-    def _glr_test(self, m: np.ndarray, z: np.ndarray, unc: float | None,
-                  windowed: bool) -> tuple[int, np.ndarray | None, np.ndarray | None, float]:
-        """The GLR stage (`core/glr.py`): this epoch into the detector (a glitch the gate
-        left out excised), its statistic over the change times, and every hypothesis'
-        statistic on the mean since its change time (k epochs). Returns (k, that mean, the
-        statistics, λ); k = 0 while calibrating (the start-up's residuals say nothing)."""
-        glr = self._glr
-        if not windowed:
-            self.glr_state = None
-            return 0, None, None, 0.0
-        glr.push(m, z)
-        for age in self._glitch_gate.dropped:
-            glr.excise(age)
-        lam = self._glr_uncertainty(unc)
-        G, k, _ = glr.statistic(self.sigma, lam)
-        self.glr_state = (G, glr.threshold, k)
-        if not k:
-            return 0, None, None, lam
-        zbar = glr.mean(k)
-        return k, zbar, self.bank.statistics(zbar, k, self.sigma, lam), lam
-
-    def _glr_uncertainty(self, unc: float | None) -> float:
-        """λ for the GLR's sums: the largest compensation error `unc` of the last
-        glr_window epochs (λ_max is convex in ω, so it bounds the error at every segment's
-        mean rate), plus the parity design's staleness; 0 without compensation (None)."""
-        if unc is None:
-            return 0.0
-        W = self.config.glr_window
-        lam = unc + self.calibration.staleness**2 / self.config.window
-        peaks = self._glr_peaks
-        while peaks and peaks[-1][1] <= lam:
-            peaks.pop()
-        peaks.append((self.sample, lam))
-        while peaks[0][0] <= self.sample - W:
-            peaks.popleft()
-        return peaks[0][1]
-
     def _design_glr(self) -> None:
-        """The GLR's directions and threshold for the current bank, its sums recomputed."""
-        glr = self._glr
-        if glr is None:
-            return
-        r = self._dof0
-        h = threshold(self._glr_arl0, len(self.active), glr.lags) if r else math.inf
-        offset = None if self.filter is None else self.filter.biases()
-        glr.design(self.bank.effective, r, self._active_list, h, offset)
+        """The GLR stage on the current bank (its sums recomputed with the estimates)."""
+        if self._glr is not None:
+            self._glr.design(self.bank, None if self.filter is None else self.filter.biases())
 
     def _decide(self, stamp_ns: int, z: np.ndarray, zbar: np.ndarray, k: int, T: np.ndarray,
                 T1: np.ndarray, windowed: bool, comp: _Compensation,
@@ -531,7 +492,7 @@ class FdiEngine:
         """The decision on this epoch's tests (`decide_epoch`), then the episode and
         redundancy management it calls for."""
         if self._glr is not None:
-            state = self.glr_state
+            state = self._glr.state
             ed = decide_glr_epoch(self.bank, alarm=state is not None and state[0] > state[1],
                                   lasting=state is not None and
                                   state[2] > self.config.glitch_samples,
@@ -861,7 +822,7 @@ class FdiEngine:
     def _detection(self) -> tuple[float, float] | None:
         """The detector's last statistic and threshold (the GLR's for glr)."""
         if self._glr is not None:
-            return None if self.glr_state is None else self.glr_state[:2]
+            return None if self._glr.state is None else self._glr.state[:2]
         T = self.last_statistics
         return (float(T[0]), float(self._statistics_bank.thresholds[0])) if T.size else None
 

@@ -31,9 +31,12 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import deque
 
 import numpy as np
 from scipy import signal, stats
+
+from .decision import HypothesisBank
 
 #: lags up to this are all on the grid; beyond, the step doubles every octave
 DENSE_LAGS = 64
@@ -243,3 +246,70 @@ class GlrDetector:
         self._valid = 0
         self._cum_z[self._pos] = 0.0
         self._cum_p[self._pos] = 0.0
+
+
+class GlrStage:
+    """The engine's GLR stage: the detector on the current hypothesis bank, its threshold
+    for the stated ARL₀, and the λ its sums are widened by.
+
+    Attributes:
+        detector: the :class:`GlrDetector`.
+        state: this epoch's (statistic G, threshold h, change lag k), None while the GLR
+            does not run (the start-up calibration).
+    """
+
+    def __init__(self, n: int, window: int, arl0: float) -> None:
+        self.detector = GlrDetector(n, window)
+        self.window = window
+        self.arl0 = arl0
+        self.state: tuple[float, float, int] | None = None
+        self._peaks: deque[tuple[int, float]] = deque()  # running max of λ: (sample, λ)
+
+    def design(self, bank: HypothesisBank, offset: np.ndarray | None) -> None:
+        """The directions and threshold for `bank`, the held sums recomputed from the
+        readings less `offset` (the bias estimates)."""
+        r = int(bank.dof[0]) if bank.dof.size else 0
+        det = self.detector
+        h = threshold(self.arl0, bank.n_active, det.lags) if r else math.inf
+        det.design(bank.effective, r, list(bank.active), h, offset)
+
+    def test(self, bank: HypothesisBank, m: np.ndarray, z: np.ndarray, sigma: float,
+             uncertainty: float | None, sample: int, glitch: list[int]
+             ) -> tuple[int, np.ndarray | None, np.ndarray | None, float]:
+        """This epoch (readings m, stacked parity values z) into the detector, the epochs of
+        a glitch the gate found (`glitch`, their ages) excised, its statistic over the change
+        times, and every hypothesis' statistic on the mean since its change time. Returns
+        (k, that mean, the statistics, λ); `uncertainty` is this epoch's compensation error
+        (None without compensation)."""
+        det = self.detector
+        det.push(m, z)
+        for age in glitch:
+            det.excise(age)
+        lam = self._uncertainty(uncertainty, sample)
+        G, k, _ = det.statistic(sigma, lam)
+        self.state = (G, det.threshold, k)
+        if not k:
+            return 0, None, None, lam
+        zbar = det.mean(k)
+        return k, zbar, bank.statistics(zbar, k, sigma, lam), lam
+
+    def _uncertainty(self, unc: float | None, sample: int) -> float:
+        """λ for the sums: the largest compensation error of the last `window` epochs
+        (λ_max is convex in ω, so it bounds the error at every segment's mean rate)."""
+        if unc is None:
+            return 0.0
+        peaks = self._peaks
+        while peaks and peaks[-1][1] <= unc:
+            peaks.pop()
+        peaks.append((sample, unc))
+        while peaks[0][0] <= sample - self.window:
+            peaks.popleft()
+        return peaks[0][1]
+
+    def idle(self) -> None:
+        """An epoch the GLR does not run (calibrating)."""
+        self.state = None
+
+    def clear(self) -> None:
+        """Forget every epoch (a gap, the end of the start-up calibration)."""
+        self.detector.clear()
