@@ -49,7 +49,8 @@ from .geometry import Geometry, GeometryError
 from .glr import GlrStage
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
 from .noise import NoiseMonitor
-from .reconfiguration import LeastSquaresRate, rate_through, redundancy_mode
+from .partial import ReportingSets
+from .reconfiguration import LeastSquaresRate, redundancy_mode
 from .results import (
     AMBIGUOUS,
     DETECTED,
@@ -261,10 +262,13 @@ class FdiEngine:
                               missing_timeout=config.missing_timeout,
                               dropout_span=max(config.window, 20))
         self._suspicion: dict[tuple[int, ...], float] = {}
-        #: parity banks of the gyros that reported, for epochs with some of them silent
-        self._partial_banks: dict[tuple[int, ...], HypothesisBank] = {}
-        #: epochs with silent gyros whose reporting gyros' own test rejected: no rate
-        self.partial_alarms = 0
+        #: what the gyros that reported allow, for epochs with some of them silent
+        self.partial = ReportingSets(
+            self.geometry.H, config.noise_stddev,
+            false_alarm_probability=config.false_alarm_probability * self._alpha_split,
+            parity_design=config.parity_design,
+            misalignment_stddev=config.misalignment_stddev,
+            scale_factor_stddev=config.scale_factor_stddev)
 
     # ----------------------------------------------------------------- redundancy management
     def _set_active(self, active: tuple[int, ...]) -> None:
@@ -635,16 +639,7 @@ class FdiEngine:
             disagree = self._test_reporting(reporting, m)
         if len(reporting) >= 3 and not disagree and \
                 not (self.detected and self.config.withhold_rate_on_detection):
-            flt = self.filter
-            A = self.geometry.H[list(reporting)] if flt is None else \
-                flt.effective_axes()[list(reporting)]
-            y = m[list(reporting)] - (0.0 if flt is None else flt.biases()[list(reporting)])
-            solved = rate_through(A, y, self.sigma)
-            if solved is not None:
-                rate, cov, A_pinv = solved
-                if flt is not None:
-                    GPhi = A_pinv @ flt.error_jacobian(reporting, rate)
-                    cov = cov + GPhi @ self.errors.error_covariance(reporting) @ GPhi.T
+            rate, cov = self.partial.rate(reporting, m, self.filter, self.errors)
         who = ", ".join(self.sensor_ids[i] for i in silent) or "-"
         return StepResult(
             stamp_ns, self.sample, True, f"no finite, physical reading from {who}{disagree}",
@@ -653,37 +648,21 @@ class FdiEngine:
         )
 
     def _test_reporting(self, reporting: tuple[int, ...], m: np.ndarray) -> str:
-        """The snapshot detection test on the gyros that did report (their own parity
-        space), so that an epoch with a silent gyro does not pass a fault of another one
-        into the rate; '' when they agree, else why no rate is given.
-
-        With compensation its widening is the full active set's at this epoch's rate: the
-        reporting set's parity space lies inside the active set's, so that bounds it."""
-        bank = self._partial_banks.get(reporting)
-        if bank is None:
-            cfg = self.config
-            bank = self._partial_banks[reporting] = HypothesisBank(
-                self.geometry.H, reporting, max_faults=0,
-                false_alarm_probability=cfg.false_alarm_probability * self._alpha_split,
-                isolation_probability=0.0, parity_design=cfg.parity_design,
-                misalignment_stddev=cfg.misalignment_stddev,
-                scale_factor_stddev=cfg.scale_factor_stddev)
+        """The snapshot detection test on the gyros that did report (`ReportingSets.
+        disagree`). With compensation its widening is the full active set's at this epoch's
+        rate: the reporting set's parity space lies inside the active set's, so that bounds
+        it."""
         flt = self.filter if len(self.active) >= 3 else None
         r = m[list(reporting)]
+        if flt is None:
+            return self.partial.disagree(reporting, r, 0.0)
+        A = flt.effective_axes()[list(reporting)]
+        r = r - flt.biases()[list(reporting)]
         unc = 0.0
-        if flt is not None:
-            A = flt.effective_axes()[list(reporting)]
-            bank.set_effective_axes(A)
-            r = r - flt.biases()[list(reporting)]
-            if self._lin is not None and self._lin.active == self.active:
-                w = np.linalg.lstsq(A, r, rcond=None)[0]
-                unc = self.errors.parity_uncertainty(w, 1, 0)
-        stat = float(bank.statistics(bank.project(r), 1, self.sigma, unc)[0])
-        if stat <= bank.thresholds[0]:
-            return ""
-        self.partial_alarms += 1
-        return (f"; the gyros that reported disagree (test statistic {stat:.4g} > "
-                f"{bank.thresholds[0]:.4g}): no rate")
+        if self._lin is not None and self._lin.active == self.active:
+            w = np.linalg.lstsq(A, r, rcond=None)[0]
+            unc = self.errors.parity_uncertainty(w, 1, 0)
+        return self.partial.disagree(reporting, r, unc, A)
 
     def _count_intermittent(self, d: Decision, stamp_ns: int, events: list[Event]) -> bool:
         """An epoch whose own test alone names one hypothesis (`EpisodeManager.
@@ -790,6 +769,11 @@ class FdiEngine:
     def nonphysical(self) -> dict[str, int]:
         """Per sensor id, the epochs whose reading was finite but above max_rate."""
         return self.gate.nonphysical
+
+    @property
+    def partial_alarms(self) -> int:
+        """Epochs with silent gyros whose reporting gyros' own test rejected: no rate."""
+        return self.partial.alarms
 
     @property
     def gaps(self) -> int:
