@@ -190,3 +190,32 @@ def test_glr_starts_afresh_after_a_gap_in_the_stamps() -> None:
     engine.step_array(later, sim.readings[300])
     engine.step_array(later + 5_000_000, sim.readings[301])
     assert engine.gaps == 1 and engine._glr.detector.count == 1
+
+
+@pytest.mark.parametrize(("faults", "scale"), [
+    ((("gyro_1", 20.0),), 1.0), ((("gyro_1", 20.0),), 0.25),  # the paper's (d) and smaller
+    ((("gyro_1", 40.0), ("gyro_4", 32.0)), 1.0),  # the paper's (e): two faults at once
+    # not at a quarter of (e)'s sizes: there MVT and GLR alike name a wrong single gyro
+    # first in 4 of 10 runs (the pair's parity then lies close to a third gyro's column)
+])
+def test_glr_isolates_the_papers_d_and_e_right_or_says_ambiguous(
+        faults: tuple[tuple[str, float], ...], scale: float) -> None:
+    """Experiments (d) and (e) of the paper with glr, 10 seeded runs each: the first
+    isolation names exactly the faulty gyros, or the fault is reported ambiguous; a
+    healthy gyro is never excluded."""
+    faulty = tuple(sorted(s for s, _ in faults))
+    for seed in range(10):
+        cfg = config("dodecahedron6", detector="glr")
+        engine = FdiEngine(cfg)
+        sim = run_sim(cfg.geometry, [Fault(s, "bias", ONSET, scale * size * SIGMA)
+                                     for s, size in faults], seed=40 + seed)
+        first = None
+        for j in range(sim.t.size):
+            res = engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j])
+            for ev in res.events:
+                if ev.kind in ("isolated", "ambiguous") and first is None:
+                    first = (ev.kind, ev.sensors)
+        assert first is not None, seed
+        if first[0] == "isolated":
+            assert first[1] == faulty, (seed, first)
+        assert set(engine.excluded_ids) <= set(faulty), (seed, engine.excluded_ids)
