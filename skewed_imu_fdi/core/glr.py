@@ -112,6 +112,14 @@ def threshold(arl0: float, hypotheses: int, lags: np.ndarray) -> float:
     return _threshold(float(arl0), int(hypotheses), tuple(int(k) for k in lags))
 
 
+@functools.lru_cache(maxsize=8)
+def _lag_rows(window: int) -> np.ndarray:
+    W1 = window + 1
+    rows = (np.arange(W1)[:, None] - lag_grid(window)[None, :]) % W1
+    rows.setflags(write=False)
+    return rows
+
+
 def unit_directions(detection_rows: np.ndarray) -> np.ndarray:
     """u_j = e_j / ‖e_j‖, the columns of the detection parity rows E (r × n_a) made unit (a
     sensor parity cannot see keeps a zero direction: it can never alarm)."""
@@ -138,9 +146,6 @@ class GlrDetector:
         self.window = window
         self.lags = lag_grid(window)
         self._inv_2k = 1.0 / (2.0 * self.lags.astype(float))
-        #: per row of the latest epoch, the rows of the epochs the grid lags go back to
-        W1 = window + 1
-        self._lag_rows = (np.arange(W1)[:, None] - self.lags[None, :]) % W1
         self._scale: tuple[float, float, np.ndarray] = (math.nan, math.nan, self._inv_2k)
         self.threshold = math.inf
         self.directions = np.zeros((0, 0))
@@ -187,7 +192,9 @@ class GlrDetector:
         if not v or not self.directions.size:
             return 0.0, 0, -1
         cum = self._cum_p
-        g = cum[self._pos] - cum[self._lag_rows[self._pos, :v]]
+        # the rows the grid lags go back to, from a table shared by every detector of this
+        # window (not an attribute: a pickled engine snapshot stays small)
+        g = cum[self._pos] - cum[_lag_rows(self.window)[self._pos, :v]]
         np.square(g, out=g)
         s = self._scale
         if s[0] != sigma or s[1] != uncertainty:  # λ changes seldom: its running max
