@@ -29,7 +29,7 @@ from skewed_imu_fdi.io.bags import (
     read_rates,
     stamp_to_ns,
 )
-from skewed_imu_fdi.io.durable_bag import DurableBagWriter, recover_bag
+from skewed_imu_fdi.io.durable_bag import METADATA_TMP, DurableBagWriter, recover_bag
 from skewed_imu_fdi.nodes import record
 
 REPO = Path(__file__).resolve().parents[1]
@@ -369,6 +369,21 @@ def test_recover_leaves_the_other_files_of_the_folder_alone(tmp_path: Path) -> N
     assert recover_bag(bag).recovered
     assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml", "notes.txt"]
     assert (bag / "notes.txt").read_text() == "the robot's log"
+    assert raw_topic(bag) == [message(i) for i in range(20)]
+
+
+def test_a_kill_inside_a_flush_leaves_its_temporary_metadata_and_recover_removes_it(
+    tmp_path: Path,
+) -> None:
+    """SIGKILL between writing metadata.yaml's temporary file and its rename (seen in CI):
+    the bag still reads, and recovery leaves the folder as a bag folder."""
+    bag = tmp_path / "bag"
+    _small_bag(bag)
+    data = (bag / "bag.mcap").read_bytes()
+    (bag / "bag.mcap").write_bytes(data[:-3])
+    (bag / METADATA_TMP).write_text("rosbag2_bagfile_information:\n  version: 9\n")  # half
+    assert recover_bag(bag).recovered
+    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"]
     assert raw_topic(bag) == [message(i) for i in range(20)]
 
 

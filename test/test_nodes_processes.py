@@ -25,6 +25,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from skewed_imu_fdi.cli.simulate import load_scenario
 from skewed_imu_fdi.io.bags import read_messages
+from skewed_imu_fdi.io.durable_bag import METADATA_TMP
 from skewed_imu_fdi.nodes.record import offered_qos_yaml, subscription_qos
 from skewed_imu_fdi.nodes.specs import EXECUTORS
 from skewed_imu_fdi.tools.live_demo import Child, executable, ros_env, run_live, summarize
@@ -220,7 +221,9 @@ def test_record_killed_keeps_what_came_up_to_a_second_before_and_recover_complet
             node.destroy_node()
             executor.shutdown()
     assert on_disk_after < 1.0, f"acknowledged messages reached the disk after {on_disk_after} s"
-    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"]
+    # the kill may land inside a flush, between metadata.yaml's temporary file and its rename
+    left = {p.name for p in bag.iterdir()}
+    assert {"bag.mcap", "metadata.yaml"} <= left <= {"bag.mcap", "metadata.yaml", METADATA_TMP}
     replay = subprocess.run(
         [str(executable("replay")), str(bag), "--params-file", str(DOUBLE_FAULT)],
         env=ros_env(), capture_output=True, text=True, timeout=120)
@@ -233,6 +236,7 @@ def test_record_killed_keeps_what_came_up_to_a_second_before_and_recover_complet
     assert recover.stderr.startswith(f"record: recovered {replayed} messages")
     assert published_prefix(bag) == replayed
     assert mcap_counts(bag) == rosbags_counts(bag) == {"/imu_array/rates": replayed}
+    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"]
 
 
 def test_record_over_a_file_size_limit_stops_in_one_line_and_keeps_the_bag(

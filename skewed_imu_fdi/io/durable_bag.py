@@ -68,6 +68,10 @@ def _fsync_bag(folder: Path) -> None:
     _fsync_dir(folder)
 
 
+#: metadata.yaml is written here, then renamed over it; a kill between the two leaves it behind
+METADATA_TMP = ".metadata.yaml.tmp"
+
+
 def _metadata_yaml(writer: Writer) -> str:
     """metadata.yaml of an open rosbags Writer (uncompressed MCAP), as its close() writes it,
     with the counts so far."""
@@ -183,7 +187,7 @@ class DurableBagWriter(BagWriter):
             storage.bio.flush()
             os.fsync(storage.bio.fileno())
             meta = self.path / "metadata.yaml"
-            tmp = meta.with_name(".metadata.yaml.tmp")
+            tmp = meta.with_name(METADATA_TMP)
             with tmp.open("w", encoding="utf-8") as f:
                 f.write(_metadata_yaml(writer))
                 f.flush()
@@ -343,8 +347,8 @@ def _connection(writer: Writer, conns: dict[tuple[str, str, str], Connection],
 
 def _replace(path: Path, built: Path, files: list[Path]) -> None:
     """Put the recovered bag ``built`` (a folder) where ``path`` is: its MCAP file and
-    metadata.yaml replace the bag's storage files and metadata, each rename atomic; any other
-    file of the folder is left alone."""
+    metadata.yaml replace the bag's storage files and metadata, each rename atomic, and the
+    metadata of an interrupted flush goes; any other file of the folder is left alone."""
     mcap_file = built / f"{built.name}.mcap"
     if path.is_file():
         os.replace(mcap_file, path)
@@ -352,6 +356,7 @@ def _replace(path: Path, built: Path, files: list[Path]) -> None:
     target = path / mcap_file.name
     os.replace(mcap_file, target)
     os.replace(built / "metadata.yaml", path / "metadata.yaml")
+    (path / METADATA_TMP).unlink(missing_ok=True)  # a flush the kill interrupted
     for f in files:  # the storage files merged into the new one
         if f.resolve() != target.resolve():
             f.unlink(missing_ok=True)
