@@ -21,6 +21,7 @@ import os
 from pathlib import Path
 
 import pytest
+import yaml
 from rosbags.rosbag2 import Reader
 
 from skewed_imu_fdi.cli import replay as replay_cli
@@ -32,6 +33,8 @@ SCENARIOS = REPO / "config" / "scenarios"
 BAGS = sorted(p.name for p in (REPO / "bags").iterdir() if (p / "metadata.yaml").is_file())
 CASES = [f"bag/{b}" for b in BAGS] + [f"scenario/{s.stem}" for s in sorted(
     SCENARIOS.glob("*.yaml"))]
+#: the same cases with `detector: glr` (issue 13), pinned before its speed-up
+GLR_CASES = [f"glr/{c.replace('/', '__')}" for c in CASES]
 UPDATE = os.environ.get("SKEWED_IMU_FDI_UPDATE_GOLDEN") == "1"
 #: half an hour at 200 Hz: fdi/statistics with the diagnostics only, to keep the suite short
 LONG = {"scenario/drift_dodecahedron6"}
@@ -50,7 +53,20 @@ def digest(bag: Path) -> dict[str, dict[str, int | str]]:
     return {t: {"messages": counts[t], "sha256": h.hexdigest()} for t, h in sorted(out.items())}
 
 
+def with_detector(params: Path, detector: str, tmp_path: Path) -> Path:
+    """A copy of the parameter file `params` with `detector` set in every section."""
+    doc = yaml.safe_load(params.read_text())
+    for section in doc.values():
+        section.setdefault("ros__parameters", {})["detector"] = detector
+    out = tmp_path / f"{params.stem}.{detector}.yaml"
+    out.write_text(yaml.safe_dump(doc))
+    return out
+
+
 def replay_outputs(case: str, tmp_path: Path) -> dict[str, object]:
+    detector = None
+    if case.startswith("glr/"):
+        detector, case = "glr", case[4:].replace("__", "/")
     kind, name = case.split("/")
     params = SCENARIOS / f"{name}.yaml"
     if kind == "bag":
@@ -59,6 +75,8 @@ def replay_outputs(case: str, tmp_path: Path) -> dict[str, object]:
         bag = tmp_path / "input"
         scenario, _ = load_scenario(params)
         write_scenario_bag(scenario, bag)
+    if detector is not None:
+        params = with_detector(params, detector, tmp_path)
     events, out = tmp_path / "events.json", tmp_path / "out"
     status = replay_cli.main([str(bag), "--params-file", str(params), "--events", str(events),
                               "--output", str(out), "--statistics",
@@ -67,7 +85,7 @@ def replay_outputs(case: str, tmp_path: Path) -> dict[str, object]:
     return {"events": events.read_text(), "output": digest(out)}
 
 
-@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("case", CASES + GLR_CASES)
 def test_replay_writes_what_it_wrote_before(case: str, tmp_path: Path) -> None:
     got = replay_outputs(case, tmp_path)
     path = GOLDEN / f"{case.replace('/', '__')}.json"
@@ -81,4 +99,4 @@ def test_replay_writes_what_it_wrote_before(case: str, tmp_path: Path) -> None:
 
 def test_every_golden_file_is_a_case() -> None:
     names = {p.stem for p in GOLDEN.glob("*.json")}
-    assert names == {c.replace("/", "__") for c in CASES}
+    assert names == {c.replace("/", "__") for c in CASES + GLR_CASES}
