@@ -103,13 +103,14 @@ def _threshold(arl0: float, hypotheses: int, lags: tuple[int, ...]) -> float:
     return h1
 
 
-def threshold(arl0: float, hypotheses: int, lags: np.ndarray) -> float:
+def threshold(arl0: float, hypotheses: int, lags: np.ndarray | tuple[int, ...]) -> float:
     """h with hypotheses · q(h) = 1/arl0: at most one false alarm in arl0 epochs on average
     from the per-epoch exceedances, summed over the hypotheses."""
     if arl0 <= 1.0 or hypotheses < 1:
         raise ValueError(f"arl0 must exceed 1 epoch and hypotheses be >= 1 ({arl0}, "
                          f"{hypotheses})")
-    return _threshold(float(arl0), int(hypotheses), tuple(int(k) for k in lags))
+    key = lags if isinstance(lags, tuple) else tuple(int(k) for k in lags)
+    return _threshold(float(arl0), int(hypotheses), key)
 
 
 @functools.lru_cache(maxsize=8)
@@ -135,7 +136,9 @@ class GlrDetector:
     Shapes (r detection parity rows, d single-sensor directions, R stacked rows of every
     hypothesis, n sensors, W = window):
         directions (r, d)     u_j, the unit parity directions of a fault on each sensor
-        _cum_p (W+1, d)       cumulative sums of uᵀ p, one row per epoch (circular)
+        _cum_p (d, W+1)       cumulative sums of uᵀ p, one column per epoch (circular;
+                              direction-major, so the statistic's operations run along
+                              the lags, which is where numpy is fast)
         _cum_z (W+1, R)       cumulative sums of the stacked parity values z (for the means
                               the isolation tests take at the detection's change time)
         _readings (W+1, n)    the raw readings (by the row of their sums), to recompute z
@@ -145,17 +148,19 @@ class GlrDetector:
     def __init__(self, n: int, window: int) -> None:
         self.window = window
         self.lags = lag_grid(window)
+        self.lag_key = tuple(int(k) for k in self.lags)  # the threshold's cache key
         self._inv_2k = 1.0 / (2.0 * self.lags.astype(float))
         self._scale: tuple[float, float, np.ndarray] = (math.nan, math.nan, self._inv_2k)
         self.threshold = math.inf
         self.directions = np.zeros((0, 0))
-        self._cum_p = np.zeros((window + 1, 0))
+        self._cum_p = np.zeros((0, window + 1))
         self._cum_z = np.zeros((window + 1, 0))
         self._readings = np.zeros((window + 1, n))
         self._kept = np.zeros(window + 1, dtype=bool)  # False: an epoch excised (a glitch)
         self.count = 0  # epochs held, at most window
         self._pos = 0  # the row of _cum_* of the latest epoch
         self._valid = 0  # how many grid lags the epochs held cover
+        self._g = np.zeros((0, self.lags.size))  # the statistic's work space, per grid lag
 
     def design(self, effective: np.ndarray, detection_rows: int, active: list[int],
                threshold: float, offset: np.ndarray | None = None) -> None:
@@ -166,20 +171,21 @@ class GlrDetector:
         self.threshold = threshold
         if self._cum_z.shape[1] != effective.shape[0]:
             self._cum_z = np.zeros((self.window + 1, effective.shape[0]))
-        if self._cum_p.shape[1] != self.directions.shape[1]:
-            self._cum_p = np.zeros((self.window + 1, self.directions.shape[1]))
+        d = self.directions.shape[1]
+        if self._cum_p.shape[0] != d:
+            self._cum_p = np.zeros((d, self.window + 1))
+            self._g = np.zeros((d, self.lags.size))
         self.reproject(effective, active, offset)
 
     def push(self, r: np.ndarray, z: np.ndarray) -> None:
         """Add an epoch: its readings r (n) and stacked parity values z (R)."""
-        W1 = self.window + 1
-        prev, pos = self._pos, (self._pos + 1) % W1
-        np.add(self._cum_z[prev], z, out=self._cum_z[pos])
-        np.add(self._cum_p[prev], z[: self.directions.shape[0]] @ self.directions,
-               out=self._cum_p[pos])
+        prev = self._pos
+        pos = self._pos = prev + 1 if prev < self.window else 0
+        cz, cp = self._cum_z, self._cum_p
+        np.add(cz[prev], z, out=cz[pos])
+        np.add(cp[:, prev], z[: self.directions.shape[0]] @ self.directions, out=cp[:, pos])
         self._readings[pos] = r
         self._kept[pos] = True
-        self._pos = pos
         if self.count < self.window:
             self.count += 1
             self._valid = int(np.searchsorted(self.lags, self.count, side="right"))
@@ -191,19 +197,21 @@ class GlrDetector:
         v = self._valid
         if not v or not self.directions.size:
             return 0.0, 0, -1
-        cum = self._cum_p
-        # the rows the grid lags go back to, from a table shared by every detector of this
-        # window (not an attribute: a pickled engine snapshot stays small)
-        g = cum[self._pos] - cum[_lag_rows(self.window)[self._pos, :v]]
+        cum, pos = self._cum_p, self._pos
+        g = self._g[:, :v] if v < self.lags.size else self._g
+        # the columns the grid lags go back to, from a table shared by every detector of
+        # this window (not an attribute: a pickled engine snapshot stays small); into the
+        # work space, so that the epoch allocates nothing
+        np.take(cum, _lag_rows(self.window)[pos, :v], axis=1, out=g)
+        np.subtract(cum[:, pos:pos + 1], g, out=g)
         np.square(g, out=g)
         s = self._scale
         if s[0] != sigma or s[1] != uncertainty:  # λ changes seldom: its running max
-            s = self._scale = (sigma, uncertainty, (self._inv_2k / (sigma * sigma) / (
-                1.0 + self.lags * uncertainty))[:, None])
-        g *= s[2][:v]
-        flat = int(g.argmax())
-        i, j = divmod(flat, g.shape[1])
-        return float(g[i, j]), int(self.lags[i]), j
+            s = self._scale = (sigma, uncertainty, self._inv_2k / (sigma * sigma) / (
+                1.0 + self.lags * uncertainty))
+        np.multiply(g, s[2][:v], out=g)
+        j, i = divmod(int(g.argmax()), v)
+        return float(g[j, i]), int(self.lags[i]), j
 
     def mean(self, k: int) -> np.ndarray:
         """The mean of the stacked parity values over the last k epochs (1 ≤ k ≤ count)."""
@@ -220,10 +228,10 @@ class GlrDetector:
         at = (self._pos - age) % W1
         before = (at - 1) % W1
         dz = self._cum_z[at] - self._cum_z[before]
-        dp = self._cum_p[at] - self._cum_p[before]
+        dp = self._cum_p[:, at] - self._cum_p[:, before]
         rows = (self._pos - np.arange(age + 1)) % W1  # the epoch and every later one
         self._cum_z[rows] -= dz
-        self._cum_p[rows] -= dp
+        self._cum_p[:, rows] -= dp[:, None]
         self._kept[at] = False
 
     def reproject(self, effective: np.ndarray, active: list[int],
@@ -234,7 +242,7 @@ class GlrDetector:
         W1 = self.window + 1
         base = (self._pos - c) % W1
         self._cum_z[base] = 0.0
-        self._cum_p[base] = 0.0
+        self._cum_p[:, base] = 0.0
         if not c:
             return
         rows = (self._pos - np.arange(c - 1, -1, -1)) % W1  # oldest first
@@ -244,15 +252,15 @@ class GlrDetector:
         z = r[:, active] @ effective.T
         z[~self._kept[rows]] = 0.0
         self._cum_z[rows] = np.cumsum(z, axis=0)
-        self._cum_p[rows] = np.cumsum(z[:, : self.directions.shape[0]] @ self.directions,
-                                      axis=0)
+        self._cum_p[:, rows] = np.cumsum(z[:, : self.directions.shape[0]] @ self.directions,
+                                         axis=0).T
 
     def clear(self) -> None:
         """Forget every epoch (a gap in the stamps, the end of the start-up calibration)."""
         self.count = 0
         self._valid = 0
         self._cum_z[self._pos] = 0.0
-        self._cum_p[self._pos] = 0.0
+        self._cum_p[:, self._pos] = 0.0
 
 
 class GlrStage:
@@ -277,7 +285,7 @@ class GlrStage:
         readings less `offset` (the bias estimates)."""
         r = int(bank.dof[0]) if bank.dof.size else 0
         det = self.detector
-        h = threshold(self.arl0, bank.n_active, det.lags) if r else math.inf
+        h = threshold(self.arl0, bank.n_active, det.lag_key) if r else math.inf
         det.design(bank.effective, r, list(bank.active), h, offset)
 
     def test(self, bank: HypothesisBank, m: np.ndarray, z: np.ndarray, sigma: float,
