@@ -16,7 +16,7 @@ def test_bench_prints_and_writes_its_figures(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     proc = subprocess.run(
         [sys.executable, "-m", "skewed_imu_fdi.tools.bench", "--epochs", "150", "--repeat", "1",
-         "--sizes", "6,12", "--json", str(out)],
+         "--sizes", "6,12", "--detectors", "mvt,glr", "--json", str(out)],
         cwd=REPO, capture_output=True, text=True, timeout=120, check=False,
     )
     assert proc.returncode == 0, proc.stderr
@@ -25,14 +25,14 @@ def test_bench_prints_and_writes_its_figures(tmp_path: Path) -> None:
     data = json.loads(out.read_text())
     assert data["machine"]["affinity"] is None or len(data["machine"]["affinity"]) == 1
     rows = data["results"]
-    assert [(r["n"], r["compensation"]) for r in rows] == [(6, False), (12, False), (6, True),
-                                                           (12, True)]
+    assert [(r["n"], r["compensation"], r["detector"]) for r in rows] == [
+        (n, comp, det) for comp in (False, True) for n in (6, 12) for det in ("mvt", "glr")]
     for row in rows:
         assert row["epochs"] == 150
         assert set(row["epochs_per_s"]) == {"engine", "replay", "replay_output"}
         assert all(v > 0 for v in row["epochs_per_s"].values())
         comp = "on" if row["compensation"] else "off"
-        assert f"{row['n']:>3} {comp:>12} {150:>7}" in proc.stdout
+        assert f"{row['n']:>3} {comp:>12} {row['detector']:>8} {150:>7}" in proc.stdout
 
 
 def test_bench_rejects_bad_options() -> None:
@@ -41,6 +41,11 @@ def test_bench_rejects_bad_options() -> None:
         cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
     )
     assert proc.returncode == 2 and "sizes at least 4" in proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "skewed_imu_fdi.tools.bench", "--detectors", "mvt,cusum"],
+        cwd=REPO, capture_output=True, text=True, timeout=60, check=False,
+    )
+    assert proc.returncode == 2 and "--detectors: a list of mvt, glt and glr" in proc.stderr
 
 
 def test_bench_scale_table_counts_hypotheses_and_parity_rows(tmp_path: Path) -> None:

@@ -1,6 +1,7 @@
 """bench: replay throughput in epochs per second, for n = 6 and n = 12, on one core.
 
-    bench [--epochs N] [--repeat R] [--sizes 6,12] [--compensation off,on] [--json FILE]
+    bench [--epochs N] [--repeat R] [--sizes 6,12] [--compensation off,on]
+          [--detectors mvt[,glt,glr]] [--json FILE]
           [--scale [--scale-sizes 4,6,8,12,16] [--scale-epochs N]]
 
 For each array size a seeded healthy scenario (n = 6: the dodecahedron; n = 12: random unit
@@ -13,7 +14,9 @@ section 4 filter runs). Then, best of R:
 * replay: `replay()` end to end without an output bag (bag reading, name mapping, engine);
 * replay --output: the same, also writing `/diagnostics` and `fdi/imu` to a new bag.
 
-With --scale, a second table follows: the engine alone (`FdiEngine.step_array`, readings in
+Each figure is for every `--detectors` entry (the `detector` parameter; default mvt), so
+that glr's cost is measured beside mvt's in the same run. With --scale, a second table
+follows: the engine alone (`FdiEngine.step_array`, readings in
 memory, the same seeded scenarios) for n = 4, 6, 8, 12 and 16 (n = 6 the dodecahedron, the
 others random unit axes), without and with compensation, beside the number of isolation
 hypotheses (``len(engine.bank.hypotheses)``: detection, every single and every pair
@@ -106,16 +109,19 @@ def best_of(repeat: int, fn: Callable[[], object]) -> float:
 
 
 def measure(n: int, epochs: int, repeat: int, work: Path,
-            compensation: bool = False) -> dict[str, Any]:
-    """Epochs per second of the three stages for one array size."""
+            compensation: bool = False, detector: str = "mvt") -> dict[str, Any]:
+    """Epochs per second of the three stages for one array size and detector."""
     scen = scenario(n, epochs, compensation)
     tag = f"n{n}{'-comp' if compensation else ''}"
     bag = work / tag
-    count = write_scenario_bag(scen, bag)
+    if not bag.exists():
+        write_scenario_bag(scen, bag)
     sim = scen.run()
     readings = sim.readings
     stamps = scen.stamps_ns(sim.t).tolist()
-    config = FdiConfig.from_parameters(shared_parameters(n, compensation))
+    count = len(stamps)
+    config = FdiConfig.from_parameters({**shared_parameters(n, compensation),
+                                        "detector": detector})
     assert config.compensation_enabled == compensation
 
     def engine_only() -> None:
@@ -129,8 +135,8 @@ def measure(n: int, epochs: int, repeat: int, work: Path,
         "replay": best_of(repeat, lambda: replay(bag, config)),
         "replay_output": best_of(repeat, lambda: replay(bag, config, output=out, overwrite=True)),
     }
-    return {"n": n, "compensation": compensation, "epochs": count, "seconds": seconds,
-            "epochs_per_s": {k: count / v for k, v in seconds.items()}}
+    return {"n": n, "compensation": compensation, "detector": detector, "epochs": count,
+            "seconds": seconds, "epochs_per_s": {k: count / v for k, v in seconds.items()}}
 
 
 def measure_engine(n: int, epochs: int, repeat: int, compensation: bool) -> dict[str, Any]:
@@ -191,13 +197,14 @@ def machine() -> dict[str, Any]:
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
-    head = (f"{'n':>3} {'compensation':>12} {'epochs':>7} {'engine':>12} {'replay':>12} "
-            f"{'replay --output':>16}")
+    head = (f"{'n':>3} {'compensation':>12} {'detector':>8} {'epochs':>7} {'engine':>12} "
+            f"{'replay':>12} {'replay --output':>16}")
     lines = [head, "-" * len(head)]
     for r in rows:
         e = r["epochs_per_s"]
         comp = "on" if r.get("compensation") else "off"
-        lines.append(f"{r['n']:>3} {comp:>12} {r['epochs']:>7} {e['engine']:>12,.0f} "
+        lines.append(f"{r['n']:>3} {comp:>12} {r.get('detector', 'mvt'):>8} {r['epochs']:>7} "
+                     f"{e['engine']:>12,.0f} "
                      f"{e['replay']:>12,.0f} {e['replay_output']:>16,.0f}")
     lines.append("(epochs per second, best of the repeats, one core)")
     return "\n".join(lines)
@@ -210,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", default="6,12", help="array sizes, comma separated (6,12)")
     ap.add_argument("--compensation", default="off,on",
                     help="without and/or with sensor errors and the compensation filter (off,on)")
+    ap.add_argument("--detectors", default="mvt",
+                    help="detectors to measure, comma separated: mvt, glt, glr (mvt)")
     ap.add_argument("--json", type=Path, help="also write the figures as JSON here")
     ap.add_argument("--scale", action="store_true",
                     help="also the scale table: the engine alone for --scale-sizes, "
@@ -226,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
     modes = [m.strip() for m in args.compensation.split(",") if m.strip()]
     if not modes or any(m not in ("off", "on") for m in modes):
         ap.error(f"--compensation: a list of off and on, got {args.compensation!r}")
+    detectors = [d.strip() for d in args.detectors.split(",") if d.strip()]
+    if not detectors or any(d not in ("mvt", "glt", "glr") for d in detectors):
+        ap.error(f"--detectors: a list of mvt, glt and glr, got {args.detectors!r}")
     if args.epochs < 1 or args.repeat < 1 or not sizes or min(sizes) < 4:
         ap.error("--epochs and --repeat must be at least 1, sizes at least 4")
     try:
@@ -251,7 +263,9 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="skewed_imu_fdi-bench-") as tmp:
         for mode in modes:
             for n in sizes:
-                rows.append(measure(n, args.epochs, args.repeat, Path(tmp), mode == "on"))
+                for det in detectors:
+                    rows.append(measure(n, args.epochs, args.repeat, Path(tmp), mode == "on",
+                                        det))
     print(format_table(rows))
     scale: list[dict[str, Any]] = []
     if args.scale:
