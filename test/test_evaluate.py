@@ -25,7 +25,7 @@ from skewed_imu_fdi.tools.limits import (
 )
 from skewed_imu_fdi.tools.montecarlo import build_geometry
 
-GLT, MVT = "potter+glt", "optimal_robust+mvt"
+GLT, MVT, GLR = "potter+glt", "optimal_robust+mvt", "optimal_robust+glr"
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -154,14 +154,16 @@ def test_with_errors_compensation_keeps_mdf_and_without_it_false_alarms(
 
 
 def test_single_fault_both_isolate(doc: dict[str, Any]) -> None:
-    """(d): both methods isolate gyro_1; GLT's DFI_1 is the largest."""
+    """(d): every method isolates gyro_1; GLT's DFI_1 is the largest; glr in every run."""
     r = doc["d"]
     assert r["faulty"] == ["gyro_1"]
-    assert r["isolated"] == {GLT: ["gyro_1"], MVT: ["gyro_1"]}
+    assert r["isolated"] == {GLT: ["gyro_1"], MVT: ["gyro_1"], GLR: ["gyro_1"]}
     dfi = r["glt_dfi"]
     assert len(dfi) == 6 and int(np.argmax(dfi)) == 0
     for m in (GLT, MVT):
         assert r["outcome_rates"][m]["correct"] >= 0.9
+    assert r["outcome_rates"][GLR]["correct"] == 1.0
+    assert r["first_isolated_counts"][GLR] == {"gyro_1": r["runs"]}
 
 
 def test_double_fault_glt_wrong_mvt_right(doc: dict[str, Any]) -> None:
@@ -177,6 +179,10 @@ def test_double_fault_glt_wrong_mvt_right(doc: dict[str, Any]) -> None:
     assert set(r["first_isolated_counts"][GLT]) <= {"gyro_2", "gyro_6"}
     assert r["outcome_rates"][MVT]["correct"] >= 0.9
     assert r["first_isolated_counts"][MVT] == {"gyro_1+gyro_4": r["runs"]}
+    # glr: the pair in every run (issue 13), never a healthy gyro
+    assert r["isolated"][GLR] == ["gyro_1", "gyro_4"]
+    assert r["outcome_rates"][GLR]["correct"] == 1.0
+    assert r["first_isolated_counts"][GLR] == {"gyro_1+gyro_4": r["runs"]}
     # the curve: the test blind to both faults stays under its threshold, the others cross
     cv = r["curves"]
     stat = dict(zip(cv["hypotheses"], cv["statistics"], strict=True))
@@ -215,7 +221,7 @@ def _check_schema(doc: dict[str, Any], keys: list[str]) -> None:
                 assert all(v is None or (isinstance(v, float) and v > 0) for v in vals)
         else:
             assert set(r["faulty"]) <= set(ids)
-            assert set(r["isolated"]) == {GLT, MVT}
+            assert set(r["isolated"]) == {GLT, MVT, GLR}
             for got in r["isolated"].values():
                 assert isinstance(got, list) and set(got) <= set(ids)
 

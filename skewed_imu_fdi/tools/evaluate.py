@@ -3,7 +3,8 @@ physical limit of a k-sample mean test, and (f), sequential detection against Lo
 
     evaluate [--experiments a,b,c,d,e,f] [--runs N] [--seed S] --out DIR
              [--rate HZ] [--window K] [--false-alarm P] [--detection-probability P]
-             [--horizon WINDOWS] [--sequential-false-alarm P] [--arl0-cap F] [--jobs J]
+             [--horizon WINDOWS] [--sequential-false-alarm P] [--arl0-cap F]
+             [--jobs J | --scheduler ADDRESS]
 
 No ROS: every run is the sensor model of eq. (16) (`simulate`) fed to `FdiEngine.step_array`.
 Definitions the paper leaves out, all options:
@@ -73,6 +74,7 @@ from .evaluate_settings import (
     COMP_OFF,
     DEG,
     EXPERIMENTS,
+    ISOLATION_METHODS,
     METHODS,
     SEQUENTIAL_KEYS,
     SEQUENTIAL_METHODS,
@@ -88,11 +90,14 @@ from .limits import (
 from .montecarlo import (
     T0_NS,
     Run,
+    SchedulerError,
     build_geometry,
+    connect,
     engine_parameters,
     run_pool,
     run_seed,
     step_stream,
+    workers,
 )
 
 PROG = "evaluate"
@@ -377,7 +382,7 @@ def isolation_task(settings: Settings, key: str, run: int
                          run_seed(settings.seed, key, _ISO, 0, run))
     faulty = CASES[key][0]
     out: dict[str, list[tuple[str, tuple[str, ...]]]] = {}
-    for name, params in METHODS.items():
+    for name, params in ISOLATION_METHODS.items():
         cfg = _config(settings, CASE_GEOMETRY, False, tuple(sorted(params.items())))
         r = BiasRun(settings, cfg, readings, onset)
         out[name] = [r.outcome(_case_fault(key, s, settings), faulty, settings.horizon)
@@ -397,7 +402,7 @@ def example_task(settings: Settings, key: str) -> dict[str, Any]:
     faulty = CASES[key][0]
     fault = _case_fault(key, CASES[key][1][0], settings)
     out: dict[str, Any] = {"isolated": {}, "isolated_at": {}, "excluded": {}}
-    for name, params in METHODS.items():
+    for name, params in ISOLATION_METHODS.items():
         cfg = _config(settings, CASE_GEOMETRY, False, tuple(sorted(params.items())))
         r = BiasRun(settings, cfg, readings, onset)
         engine = r.engine()
@@ -659,7 +664,7 @@ def aggregate_case(settings: Settings, key: str,
     at = sizes.index(rel[0])
     rates: dict[str, dict[str, float]] = {}
     firsts: dict[str, dict[str, int]] = {}
-    for name in METHODS:
+    for name in ISOLATION_METHODS:
         curve[name] = {o: [sum(r[name][i][0] == o for r in rows) / len(rows)
                            for i in range(len(sizes))] for o in OUTCOMES}
         rates[name] = {o: curve[name][o][at] for o in OUTCOMES}
@@ -773,11 +778,13 @@ def aggregate_sequential(settings: Settings, geometry_name: str,
 
 
 def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
-             progress: bool = True) -> dict[str, Any]:
-    """Run the experiments; the results.json document."""
+             progress: bool = True, scheduler: Any = None) -> dict[str, Any]:
+    """Run the experiments on `jobs` processes, or on the Dask cluster of `scheduler` (an
+    address or a ``distributed.Client``: `run_pool`); the results.json document, the same
+    either way."""
     tasks = tasks_for(settings, experiments)
     results = run_pool(functools.partial(_run, settings), tasks, jobs, desc=PROG, unit="run",
-                       progress=progress, smoothing=0.05)
+                       progress=progress, smoothing=0.05, scheduler=scheduler)
     by: dict[tuple[Any, ...], Any] = {tuple(t): r for t, r in zip(tasks, results, strict=True)}
     out: dict[str, Any] = {"settings": settings_json(settings)}
     for key in experiments:
@@ -839,6 +846,10 @@ def main(argv: list[str] | None = None) -> int:
                          "1/sequential-false-alarm epochs is censored (default 20)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="worker processes (default: the number of cores)")
+    ap.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on the Dask distributed cluster of this scheduler (for example "
+                    "tcp://10.0.0.5:8786) instead of --jobs local processes; the results are "
+                    "the same")
     ap.add_argument("--no-figures", action="store_true", help="write results.json/md only")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar or summary")
     args = ap.parse_args(argv)
@@ -865,12 +876,26 @@ def main(argv: list[str] | None = None) -> int:
                         horizon_windows=args.horizon, runs=args.runs, seed=args.seed,
                         sequential_false_alarm=args.sequential_false_alarm,
                         arl0_cap_factor=args.arl0_cap)
+    client, where = None, f"{args.jobs} process(es)"
+    if args.scheduler is not None:
+        try:
+            client = connect(args.scheduler)
+        except SchedulerError as exc:
+            fail(PROG, str(exc))
+        where = f"the Dask cluster at {args.scheduler} ({workers(client)} workers)"
     t0 = time.perf_counter()
-    doc = evaluate(settings, exps, jobs=args.jobs, progress=not args.quiet)
+    try:
+        doc = evaluate(settings, exps, jobs=args.jobs, progress=not args.quiet,
+                       scheduler=client)
+    except SchedulerError as exc:
+        fail(PROG, str(exc))
+    finally:
+        if client is not None:
+            client.close()
     written = write_outputs(doc, args.out, with_figures=not args.no_figures)
     if not args.quiet:
         print(f"{PROG}: {len(exps)} experiment(s) in {time.perf_counter() - t0:.0f} s on "
-              f"{args.jobs} process(es); wrote {', '.join(str(p) for p in written)}")
+              f"{where}; wrote {', '.join(str(p) for p in written)}")
     return 0
 
 

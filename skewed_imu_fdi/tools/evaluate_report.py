@@ -14,7 +14,7 @@ from .evaluate_settings import (
     DEG,
     EXPERIMENTS,
     GLT_NAME,
-    METHODS,
+    ISOLATION_METHODS,
     MVT_NAME,
     SEQUENTIAL_KEYS,
     Settings,
@@ -142,7 +142,7 @@ def _isolation_section(key: str, r: dict[str, Any]) -> list[str]:
               f"over {r['runs']} runs at the end of the horizon:", "",
               "| method | isolated (run 0) | after samples | correct | wrong | ambiguous | "
               "other | first isolation over the runs |", "|---|---|---|---|---|---|---|---|"]
-    for m in METHODS:
+    for m in ISOLATION_METHODS:
         o = r["outcome_rates"][m]
         other = o["incomplete"] + o["undecided"] + o["missed"]
         lines.append(
@@ -404,7 +404,7 @@ def _isolation_probability_figure(plt: Any, doc: dict[str, Any], cases: list[str
         r = doc[key]
         c = r["isolation_curve"]
         s = np.array(c["sizes_sigma"])
-        for m, ls in zip(METHODS, ("--", "-"), strict=True):
+        for m, ls in zip(ISOLATION_METHODS, ("--", "-", ":"), strict=True):
             for o, col in (("correct", "tab:green"), ("wrong", "tab:red"),
                            ("ambiguous", "tab:purple")):
                 ax.semilogx(s, c[m][o], ls, color=col, marker=".", label=f"{m}: {o}")
@@ -413,7 +413,7 @@ def _isolation_probability_figure(plt: Any, doc: dict[str, Any], cases: list[str
             if len(r["faulty"]) > 1 else ""))
         ax.set_ylabel("probability within the horizon")
         ax.set_title(f"({key}) isolation of {' and '.join(r['faulty'])} (dashed: "
-                     f"{GLT_NAME}, solid: {MVT_NAME})", fontsize=9)
+                     f"{GLT_NAME}, solid: {MVT_NAME}, dotted: glr)", fontsize=9)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)

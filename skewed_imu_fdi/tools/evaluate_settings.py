@@ -23,6 +23,10 @@ SEQUENTIAL_METHODS: dict[str, dict[str, str]] = {
     "glt": METHODS["potter+glt"],
     "glr": {"parity_design": "optimal_robust", "detector": "glr"},
 }
+#: experiments (d) and (e), isolation: the paper's methods and the sequential detector glr
+#: (its change-time mean isolates, as MVT's window does)
+ISOLATION_METHODS: dict[str, dict[str, str]] = {
+    **METHODS, "optimal_robust+glr": SEQUENTIAL_METHODS["glr"]}
 #: experiment (f)'s arrays and their keys in results.json (the dodecahedron's is "f")
 SEQUENTIAL_KEYS: dict[str, str] = {"dodecahedron6": "f", "cone5": "f_cone5"}
 COMP_OFF = ", compensation off"  # the suffix of a method run without compensation
