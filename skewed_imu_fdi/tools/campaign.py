@@ -1,6 +1,7 @@
 """campaign: every fault the field knows, on every sensor, from the MDF to large (issue 6).
 
-    python -m skewed_imu_fdi.tools.campaign [--quick] [--jobs J] [--json FILE] [--no-progress]
+    python -m skewed_imu_fdi.tools.campaign [--quick] [--jobs J | --scheduler ADDRESS]
+        [--detector mvt|glt|glr] [--json FILE] [--no-progress]
 
 Runs `FdiEngine` (the engine `fdi_node` and `replay` call) over seeded simulations and
 prints a pass table (markdown, one row per fault type x geometry x condition) and a
@@ -111,7 +112,9 @@ from .montecarlo import (
     T0_NS,
     Payload,
     Run,
+    SchedulerError,
     build_geometry,
+    connect,
     engine_parameters,
     run_pool,
     seed_sequence,
@@ -720,9 +723,10 @@ def format_limits(lim: dict[str, Any]) -> str:
 
 # --------------------------------------------------------------------------------- main
 def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True,
-                 detector: str = "mvt") -> dict[str, Any]:
-    """Run the plan over `jobs` processes with the engine's `detector`; returns the JSON
-    document."""
+                 detector: str = "mvt", scheduler: Any = None) -> dict[str, Any]:
+    """Run the plan over `jobs` processes, or on the Dask cluster of `scheduler` (an address
+    or a ``distributed.Client``), with the engine's `detector`; returns the JSON document
+    (its cases the same either way)."""
     tasks, seq_tasks = plan(quick, detector)
     field_tasks = [(*ft, seed, detector) for seed in ((0,) if quick else FIELD_SEEDS)
                    for ft in field_conditions.field_tasks(quick)]
@@ -735,7 +739,8 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True,
                                    *(("seq", s) for s in seq_tasks)]
     t0 = time.perf_counter()
     results = run_pool(_work, work, jobs, desc=PROG, unit="case", progress=progress,
-                       weights=[len(x.cases) if w == "case" else 1 for w, x in work])
+                       weights=[len(x.cases) if w == "case" else 1 for w, x in work],
+                       scheduler=scheduler)
     cases: list[dict[str, Any]] = []
     seqs: list[dict[str, Any]] = []
     fields: list[dict[str, Any]] = []
@@ -757,6 +762,8 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True,
     seconds = time.perf_counter() - t0
     return {
         "schema": SCHEMA_VERSION, "quick": quick, "jobs": jobs, "seconds": seconds,
+        "scheduler": None if scheduler is None else str(getattr(
+            scheduler, "scheduler_address", None) or scheduler),
         "settings": {"rate_hz": RATE_HZ, "after_fault_s": AFTER, "multiples": list(MULTIPLES),
                      "must_detect_multiple": MUST_DETECT, "detection_power": POWER,
                      "seed": SEED, "detector": detector,
@@ -795,6 +802,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="a subset: sizes 1.5x and 1000x only, one sequence per geometry "
                     "and condition")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    ap.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on the Dask distributed cluster of this scheduler (for example "
+                    "tcp://10.0.0.5:8786) instead of --jobs local processes")
     ap.add_argument("--detector", choices=("mvt", "glt", "glr"), default="mvt",
                     help="the engine's detector (mvt)")
     ap.add_argument("--json", type=Path, help="also write every case and row as JSON here")
@@ -809,7 +819,20 @@ def main(argv: list[str] | None = None) -> int:
             fail(PROG, str(exc))
     args_given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "-m", f"skewed_imu_fdi.tools.{PROG}", *args_given])
-    doc = run_campaign(args.quick, args.jobs, not args.no_progress, args.detector)
+    client = None
+    if args.scheduler is not None:
+        try:
+            client = connect(args.scheduler)
+        except SchedulerError as exc:
+            fail(PROG, str(exc))
+    try:
+        doc = run_campaign(args.quick, args.jobs, not args.no_progress, args.detector,
+                           scheduler=client)
+    except SchedulerError as exc:
+        fail(PROG, str(exc))
+    finally:
+        if client is not None:
+            client.close()
     doc["command"] = command
     print(f"command: {command}")
     for name, desc in doc["settings"]["conditions"].items():

@@ -1,11 +1,13 @@
 """What the Monte Carlo harnesses (evaluate, campaign, field) share: the arrays they run on,
 their seeds, the engine's parameters and stamps, runs that reuse one engine's state up to a
-fault for every fault tried, and the process pool with its progress bar."""
+fault for every fault tried, and the pool with its progress bar: local processes, or the
+workers of a Dask distributed cluster (`run_pool`'s `scheduler`)."""
 
 from __future__ import annotations
 
 import functools
 import pickle
+import re
 import sys
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -122,11 +124,18 @@ class Run:
 
 
 # --------------------------------------------------------------------------- the pool
+class SchedulerError(RuntimeError):
+    """The Dask scheduler cannot be reached, or its workers cannot run the package."""
+
+
 def run_pool(fn: Callable[[T], R], items: Sequence[T], jobs: int, *, desc: str, unit: str,
              progress: bool = True, weights: Sequence[int] | None = None,
-             smoothing: float = 0.3) -> list[R]:
-    """fn of every item on `jobs` processes (in this one for 1), results in item order. The
-    progress bar (stderr) counts an item's weight (default 1) when it is done."""
+             smoothing: float = 0.3, scheduler: Any = None) -> list[R]:
+    """fn of every item on `jobs` processes (in this one for 1), or on the workers of the
+    Dask distributed cluster whose scheduler is `scheduler` (an address such as
+    ``tcp://10.0.0.5:8786``, or a ``distributed.Client``); results in item order either
+    way, so a seeded item gives the same result wherever it runs. The progress bar (stderr)
+    counts an item's weight (default 1) when it is done."""
     from tqdm import tqdm
 
     w = [1] * len(items) if weights is None else list(weights)
@@ -134,7 +143,11 @@ def run_pool(fn: Callable[[T], R], items: Sequence[T], jobs: int, *, desc: str, 
                smoothing=smoothing)
     out: list[Any] = [None] * len(items)
     try:
-        if jobs <= 1:
+        if scheduler is not None:
+            for i, result in _on_cluster(fn, items, scheduler):
+                out[i] = result
+                bar.update(w[i])
+        elif jobs <= 1:
             for i, item in enumerate(items):
                 out[i] = fn(item)
                 bar.update(w[i])
@@ -148,3 +161,88 @@ def run_pool(fn: Callable[[T], R], items: Sequence[T], jobs: int, *, desc: str, 
     finally:
         bar.close()
     return out
+
+
+#: how long connecting to a Dask scheduler may take
+CONNECT_TIMEOUT_S = 15.0
+
+
+#: a scheduler's address: [protocol://]host:port
+_ADDRESS = re.compile(r"^(?:[a-z][a-z0-9+]*://)?(?:\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):\d{1,5}$")
+
+
+def connect(scheduler: str) -> Any:
+    """A ``distributed.Client`` of the scheduler at `scheduler`, or SchedulerError."""
+    if not _ADDRESS.match(scheduler):
+        raise SchedulerError(f"--scheduler {scheduler!r} is not an address like "
+                             f"tcp://HOST:PORT (dask scheduler prints it as it starts)")
+    try:
+        from distributed import Client
+    except ImportError as err:  # pragma: no cover - distributed is in requirements.txt
+        raise SchedulerError(f"--scheduler needs the 'distributed' package: {err}") from err
+    try:
+        return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as err:
+        detail = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {detail}") \
+            from err
+
+
+def workers(client: Any) -> int:
+    """How many workers the cluster of `client` has now."""
+    return len(client.scheduler_info().get("workers", {}))
+
+
+def _check_workers(client: Any, fn: Callable[..., Any]) -> None:
+    """SchedulerError unless every worker can import the module `fn` comes from (a task
+    that cannot be unpickled on a worker would otherwise never finish)."""
+    module = getattr(getattr(fn, "func", fn), "__module__", None)
+    if not module or module == "__main__":
+        return
+
+    def importable(name: str) -> bool:  # sent by value: the workers need nothing of ours
+        import importlib.util
+
+        try:
+            return importlib.util.find_spec(name) is not None
+        except ImportError:
+            return False
+
+    try:
+        client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+    except (TimeoutError, OSError) as err:
+        raise SchedulerError(f"no Dask worker joined the scheduler within "
+                             f"{CONNECT_TIMEOUT_S:g} s (start one with `dask worker "
+                             f"ADDRESS`)") from err
+    found = client.run(importable, module)
+    missing = sorted(w for w, ok in found.items() if not ok)
+    if missing:
+        raise SchedulerError(
+            f"a Dask worker cannot import {module!r} ({len(missing)} of {len(found)} "
+            f"workers, {missing[0]} first): install skewed_imu_fdi and its requirements "
+            f"where the workers run")
+
+
+def _on_cluster(fn: Callable[[T], R], items: Sequence[T], scheduler: Any
+                ) -> Iterator[tuple[int, R]]:
+    """(index, fn(item)) for every item as the cluster's workers finish them."""
+    from distributed import Client
+    from distributed import as_completed as completed
+
+    own = not isinstance(scheduler, Client)
+    client = connect(scheduler) if own else scheduler
+    try:
+        _check_workers(client, fn)
+        futures = client.map(fn, list(items), pure=False)  # every item its own task
+        index = {f.key: i for i, f in enumerate(futures)}
+        for fut in completed(futures, loop=client.loop):
+            try:
+                result = fut.result()
+            except ModuleNotFoundError as err:  # a worker without the package
+                raise SchedulerError(
+                    f"a Dask worker cannot import {err.name!r}: install skewed_imu_fdi and "
+                    f"its requirements where the workers run") from err
+            yield index[fut.key], result
+    finally:
+        if own:
+            client.close()
