@@ -12,7 +12,10 @@ section 4 filter runs). Then, best of R:
 
 * engine: `FdiEngine.step_array` over the readings already in memory;
 * replay: `replay()` end to end without an output bag (bag reading, name mapping, engine);
-* replay --output: the same, also writing `/diagnostics` and `fdi/imu` to a new bag.
+* replay --output: the same, also writing `/diagnostics` and `fdi/imu` to a new bag;
+* rosbags: the `rosbags` library alone reading the same bag and deserializing every message
+  of the rates topic (its rosbag2 `Reader` and the Jazzy type store's `deserialize_cdr`),
+  the rate replay is measured against (issue 14).
 
 Each figure is for every `--detectors` entry (the `detector` parameter; default mvt), so
 that glr's cost is measured beside mvt's in the same run. With --scale, a second table
@@ -43,12 +46,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rosbags.rosbag2 import Reader
 
 from ..cli.replay import replay
 from ..cli.simulate import write_scenario_bag
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.geometry import dodecahedron6
+from ..io.bags import TYPESTORE
 from ..sim.scenario import Scenario
+from ..topics import RATES_TOPIC
 
 PROG = "bench"
 RATE_HZ = 1000.0
@@ -108,6 +114,18 @@ def best_of(repeat: int, fn: Callable[[], object]) -> float:
     return best
 
 
+def rosbags_deserialize(bag: Path) -> int:
+    """Read every message of the rates topic of `bag` (what replay reads) and deserialize it
+    with rosbags alone; the count."""
+    count = 0
+    with Reader(bag) as reader:
+        rates = [c for c in reader.connections if c.topic == RATES_TOPIC]
+        for conn, _t, raw in reader.messages(connections=rates):
+            TYPESTORE.deserialize_cdr(raw, conn.msgtype)
+            count += 1
+    return count
+
+
 def measure(n: int, epochs: int, repeat: int, work: Path,
             compensation: bool = False, detector: str = "mvt") -> dict[str, Any]:
     """Epochs per second of the three stages for one array size and detector."""
@@ -134,6 +152,7 @@ def measure(n: int, epochs: int, repeat: int, work: Path,
         "engine": best_of(repeat, engine_only),
         "replay": best_of(repeat, lambda: replay(bag, config)),
         "replay_output": best_of(repeat, lambda: replay(bag, config, output=out, overwrite=True)),
+        "rosbags": best_of(repeat, lambda: rosbags_deserialize(bag)),
     }
     return {"n": n, "compensation": compensation, "detector": detector, "epochs": count,
             "seconds": seconds, "epochs_per_s": {k: count / v for k, v in seconds.items()}}
@@ -198,15 +217,17 @@ def machine() -> dict[str, Any]:
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     head = (f"{'n':>3} {'compensation':>12} {'detector':>8} {'epochs':>7} {'engine':>12} "
-            f"{'replay':>12} {'replay --output':>16}")
+            f"{'replay':>12} {'replay --output':>16} {'rosbags':>10}")
     lines = [head, "-" * len(head)]
     for r in rows:
         e = r["epochs_per_s"]
         comp = "on" if r.get("compensation") else "off"
         lines.append(f"{r['n']:>3} {comp:>12} {r.get('detector', 'mvt'):>8} {r['epochs']:>7} "
                      f"{e['engine']:>12,.0f} "
-                     f"{e['replay']:>12,.0f} {e['replay_output']:>16,.0f}")
-    lines.append("(epochs per second, best of the repeats, one core)")
+                     f"{e['replay']:>12,.0f} {e['replay_output']:>16,.0f} "
+                     f"{e['rosbags']:>10,.0f}")
+    lines.append("(epochs per second, best of the repeats, one core; rosbags: its reader and "
+                 "deserializer alone on the same bag, messages per second)")
     return "\n".join(lines)
 
 
