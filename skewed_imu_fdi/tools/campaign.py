@@ -112,11 +112,10 @@ from .montecarlo import (
     T0_NS,
     Payload,
     Run,
-    SchedulerError,
     build_geometry,
-    connect,
     engine_parameters,
     run_pool,
+    scheduler_client,
     seed_sequence,
     stamps_of,
     step_stream,
@@ -819,20 +818,9 @@ def main(argv: list[str] | None = None) -> int:
             fail(PROG, str(exc))
     args_given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "-m", f"skewed_imu_fdi.tools.{PROG}", *args_given])
-    client = None
-    if args.scheduler is not None:
-        try:
-            client = connect(args.scheduler)
-        except SchedulerError as exc:
-            fail(PROG, str(exc))
-    try:
+    with scheduler_client(PROG, args.scheduler) as client:
         doc = run_campaign(args.quick, args.jobs, not args.no_progress, args.detector,
                            scheduler=client)
-    except SchedulerError as exc:
-        fail(PROG, str(exc))
-    finally:
-        if client is not None:
-            client.close()
     doc["command"] = command
     print(f"command: {command}")
     for name, desc in doc["settings"]["conditions"].items():

@@ -90,12 +90,11 @@ from .limits import (
 from .montecarlo import (
     T0_NS,
     Run,
-    SchedulerError,
     build_geometry,
-    connect,
     engine_parameters,
     run_pool,
     run_seed,
+    scheduler_client,
     step_stream,
     workers,
 )
@@ -876,22 +875,12 @@ def main(argv: list[str] | None = None) -> int:
                         horizon_windows=args.horizon, runs=args.runs, seed=args.seed,
                         sequential_false_alarm=args.sequential_false_alarm,
                         arl0_cap_factor=args.arl0_cap)
-    client, where = None, f"{args.jobs} process(es)"
-    if args.scheduler is not None:
-        try:
-            client = connect(args.scheduler)
-        except SchedulerError as exc:
-            fail(PROG, str(exc))
-        where = f"the Dask cluster at {args.scheduler} ({workers(client)} workers)"
     t0 = time.perf_counter()
-    try:
+    with scheduler_client(PROG, args.scheduler) as client:
+        where = (f"{args.jobs} process(es)" if client is None else
+                 f"the Dask cluster at {args.scheduler} ({workers(client)} workers)")
         doc = evaluate(settings, exps, jobs=args.jobs, progress=not args.quiet,
                        scheduler=client)
-    except SchedulerError as exc:
-        fail(PROG, str(exc))
-    finally:
-        if client is not None:
-            client.close()
     written = write_outputs(doc, args.out, with_figures=not args.no_figures)
     if not args.quiet:
         print(f"{PROG}: {len(exps)} experiment(s) in {time.perf_counter() - t0:.0f} s on "

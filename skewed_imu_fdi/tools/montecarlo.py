@@ -5,6 +5,7 @@ workers of a Dask distributed cluster (`run_pool`'s `scheduler`)."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import pickle
 import re
@@ -16,6 +17,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from ..cli.common import fail
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.geometry import Geometry, cone5, dodecahedron6
 
@@ -186,6 +188,26 @@ def connect(scheduler: str) -> Any:
         detail = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {detail}") \
             from err
+
+
+@contextlib.contextmanager
+def scheduler_client(prog: str, address: str | None) -> Iterator[Any]:
+    """For a harness's main: the Client of the scheduler at `address` (None: no cluster, the
+    local pool), closed at the end; a SchedulerError, connecting or while the work runs,
+    ends the program in one line."""
+    if address is None:
+        yield None
+        return
+    try:
+        client = connect(address)
+    except SchedulerError as exc:
+        fail(prog, str(exc))
+    try:
+        yield client
+    except SchedulerError as exc:
+        fail(prog, str(exc))
+    finally:
+        client.close()
 
 
 def workers(client: Any) -> int:
