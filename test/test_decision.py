@@ -93,6 +93,33 @@ def test_statistic_is_the_windowed_mean_of_eq_10() -> None:
     assert engine.last_statistics[0] == pytest.approx(k * p @ p / SIGMA**2, rel=1e-7)
 
 
+@pytest.mark.parametrize("n", [4, 5, 16])
+def test_segment_sums_of_a_large_bank_are_the_indicator_products(
+    n: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Both ways of summing each hypothesis' squared parity values agree to rounding: the
+    indicator product (small banks) and np.add.reduceat (over SEGMENT_SUMS_ROWS rows),
+    with hypotheses of no parity relation left (4 and 5 gyros) at 0 either way."""
+    import skewed_imu_fdi.core.decision as decision
+
+    rng = np.random.default_rng([11, n])
+    H = rng.normal(size=(n, 3))
+    H /= np.linalg.norm(H, axis=1, keepdims=True)
+    monkeypatch.setattr(decision, "SEGMENT_SUMS_ROWS", 0)  # every bank takes segment sums
+    kw = {"max_faults": 2, "false_alarm_probability": 1e-3, "isolation_probability": 1e-3}
+    bank = HypothesisBank(H, tuple(range(n)), **kw)
+    assert bank._segment_sums and (n == 16 or not bank.dof.all())
+    for _ in range(50):
+        z = rng.normal(size=bank.n_rows)
+        k, lam = int(rng.integers(1, 400)), float(rng.uniform(0, 1e-2))
+        want = bank._segments @ (z * z) * (k / (SIGMA * SIGMA * (1.0 + k * lam)))
+        got = bank.statistics(z, k, SIGMA, lam)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=0.0)
+        assert np.all(got[bank.dof == 0] == 0.0)
+    monkeypatch.undo()
+    assert HypothesisBank(H, tuple(range(n)), **kw)._segment_sums == (n == 16)
+
+
 def _bank6() -> HypothesisBank:
     _, H = dodecahedron6()
     return HypothesisBank(H, tuple(range(6)), max_faults=1, false_alarm_probability=1e-3,

@@ -44,6 +44,10 @@ class Decision:
     isolated: tuple[int, ...] | None
 
 
+#: above this many stacked parity rows, the hypotheses' sums of squares are segment sums
+#: (`HypothesisBank.statistics`), not a product with the indicator matrix
+SEGMENT_SUMS_ROWS = 256
+
 #: what the tests say when nothing is detected (shared: a Decision is immutable)
 NO_DECISION = Decision(False, (), None)
 
@@ -92,10 +96,15 @@ class HypothesisBank:
         self.dof = np.array([b.shape[0] for b in blocks], dtype=int)
         self.stacked = np.vstack(blocks) if any(b.size for b in blocks) else np.zeros((0, na))
         starts = np.concatenate([[0], np.cumsum(self.dof)[:-1]])
-        # reduceat needs valid, non-empty segments: compute via a segment-id matrix instead
+        # the sum of squares per hypothesis: an indicator matrix for a small bank (one BLAS
+        # call), np.add.reduceat over the non-empty segments for a large one (the matrix
+        # is hypotheses × rows, mostly zeros: 137 × 1525 for 16 gyros, 8 times slower)
         self._segments = np.zeros((len(hyps), self.stacked.shape[0]))
         for i, (s, d) in enumerate(zip(starts, self.dof, strict=True)):
             self._segments[i, s : s + d] = 1.0
+        self._segment_sums = self.stacked.shape[0] > SEGMENT_SUMS_ROWS
+        self._nonempty = self.dof > 0
+        self._nonempty_starts = starts[self._nonempty].astype(np.intp)
         alpha_iso = isolation_probability or false_alarm_probability
         thr = np.full(len(hyps), np.inf)
         for i, d in enumerate(self.dof):
@@ -151,7 +160,11 @@ class HypothesisBank:
         most σ²(1/k + uncertainty) in every parity direction, so T_S stays below χ².
         """
         scale = k / (sigma * sigma * (1.0 + k * uncertainty))
-        return self._segments @ (z_mean * z_mean) * scale
+        if not self._segment_sums:
+            return self._segments @ (z_mean * z_mean) * scale
+        out = np.zeros(self.dof.size)
+        out[self._nonempty] = np.add.reduceat(z_mean * z_mean, self._nonempty_starts)
+        return out * scale
 
     def parity_mean(self, z_mean: np.ndarray) -> np.ndarray:
         """p̄ of the detection matrix (the first block)."""
