@@ -127,8 +127,10 @@ def rosbags_deserialize(bag: Path) -> int:
 
 
 def measure(n: int, epochs: int, repeat: int, work: Path,
-            compensation: bool = False, detector: str = "mvt") -> dict[str, Any]:
-    """Epochs per second of the three stages for one array size and detector."""
+            compensation: bool = False, detector: str = "mvt",
+            rosbags_seconds: float | None = None) -> dict[str, Any]:
+    """Epochs per second of the three stages for one array size and detector, and of rosbags
+    on the same bag (`rosbags_seconds`: already measured for it, with another detector)."""
     scen = scenario(n, epochs, compensation)
     tag = f"n{n}{'-comp' if compensation else ''}"
     bag = work / tag
@@ -152,7 +154,8 @@ def measure(n: int, epochs: int, repeat: int, work: Path,
         "engine": best_of(repeat, engine_only),
         "replay": best_of(repeat, lambda: replay(bag, config)),
         "replay_output": best_of(repeat, lambda: replay(bag, config, output=out, overwrite=True)),
-        "rosbags": best_of(repeat, lambda: rosbags_deserialize(bag)),
+        "rosbags": best_of(repeat, lambda: rosbags_deserialize(bag))
+        if rosbags_seconds is None else rosbags_seconds,
     }
     return {"n": n, "compensation": compensation, "detector": detector, "epochs": count,
             "seconds": seconds, "epochs_per_s": {k: count / v for k, v in seconds.items()}}
@@ -284,9 +287,11 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="skewed_imu_fdi-bench-") as tmp:
         for mode in modes:
             for n in sizes:
+                same_bag: float | None = None  # rosbags' time does not depend on the detector
                 for det in detectors:
                     rows.append(measure(n, args.epochs, args.repeat, Path(tmp), mode == "on",
-                                        det))
+                                        det, same_bag))
+                    same_bag = rows[-1]["seconds"]["rosbags"]
     print(format_table(rows))
     scale: list[dict[str, Any]] = []
     if args.scale:
