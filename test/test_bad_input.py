@@ -393,15 +393,15 @@ def test_a_failure_mid_replay_leaves_no_output_bag(tmp_path: Path,
 def test_a_crash_mid_replay_leaves_no_output_bag(tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
     calls = {"n": 0}
-    real = FdiEngine.step_array
+    real = FdiEngine.step_block
 
-    def crashing(self: FdiEngine, stamp_ns: int, m: np.ndarray) -> Any:
-        calls["n"] += 1
-        if calls["n"] == 100:
+    def crashing(self: FdiEngine, *args: Any, **kwargs: Any) -> Any:
+        calls["n"] += 1  # replay with outputs: a block per period of the diagnostics
+        if calls["n"] == 3:
             raise RuntimeError("injected")
-        return real(self, stamp_ns, m)
+        return real(self, *args, **kwargs)
 
-    monkeypatch.setattr(FdiEngine, "step_array", crashing)
+    monkeypatch.setattr(FdiEngine, "step_block", crashing)
     config = replay_cli.fdi_config_from_file(PARAMS)
     with pytest.raises(RuntimeError, match="injected"):
         replay_cli.replay(REPO / "bags" / "healthy_dodecahedron6", config,

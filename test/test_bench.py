@@ -29,7 +29,8 @@ def test_bench_prints_and_writes_its_figures(tmp_path: Path) -> None:
         (n, comp, det) for comp in (False, True) for n in (6, 12) for det in ("mvt", "glr")]
     for row in rows:
         assert row["epochs"] == 150
-        assert set(row["epochs_per_s"]) == {"engine", "replay", "replay_output", "rosbags"}
+        assert set(row["epochs_per_s"]) == {"engine", "engine_blocks", "replay_per_epoch",
+                                            "replay", "replay_output", "rosbags"}
         assert all(v > 0 for v in row["epochs_per_s"].values())
         comp = "on" if row["compensation"] else "off"
         assert f"{row['n']:>3} {comp:>12} {row['detector']:>8} {150:>7}" in proc.stdout

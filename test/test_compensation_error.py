@@ -86,3 +86,47 @@ def test_three_sensors_have_no_parity_and_no_widening() -> None:
     assert err.parity_factor is None
     assert err.parity_uncertainty(np.ones(3), 100, 0) == 0.0
     assert np.all(np.linalg.eigvalsh(err.rate_covariance(np.ones(3))) > 0)
+
+
+@pytest.mark.parametrize("k", [1, 50, 10**6])
+def test_parity_uncertainty_many_is_the_sequence_of_calls(k: int) -> None:
+    """In bulk, λ of each rate as the calls one after the other give it (to rounding), the
+    cache left as those calls leave it, and as the first `rows` of them leave it."""
+    active = tuple(range(6))
+    flt = _filter(active)
+    lin = flt.linearise(np.zeros(6), active)
+    seq, bulk = CompensationError(flt, SIGMA), CompensationError(flt, SIGMA)
+    seq.refresh(lin)
+    bulk.refresh(lin)
+    rng = np.random.default_rng(11)
+    # a slow turn (the cache holds) with jumps (it does not)
+    W = np.cumsum(rng.normal(scale=1e-3, size=(400, 3)), axis=0)
+    W[150:] += 0.5
+    W[300:] -= 1.0
+    want = [seq.parity_uncertainty(w, k, 0) for w in W]
+    before = bulk.cache(0)
+    got, calls = bulk.parity_uncertainty_many(W, k, 0)
+    assert np.allclose(got, want, rtol=1e-12, atol=0.0)
+    assert 1 <= len(calls) < len(W)  # solved where the cache does not hold, only there
+    assert bulk.cache(0)[2] == pytest.approx(seq.cache(0)[2], rel=1e-12)
+    # as if only the first 200 had been asked for
+    part = CompensationError(flt, SIGMA)
+    part.refresh(lin)
+    for w in W[:200]:
+        part.parity_uncertainty(w, k, 0)
+    bulk.restore_cache(0, before, calls, 200)
+    assert np.array_equal(bulk.cache(0)[1], part.cache(0)[1])
+    assert bulk.parity_uncertainty(W[200], k, 0) == pytest.approx(
+        part.parity_uncertainty(W[200], k, 0), rel=1e-12)
+
+
+def test_rate_covariance_many_is_each_rate_covariance() -> None:
+    active = tuple(range(6))
+    flt = _filter(active)
+    err = CompensationError(flt, SIGMA)
+    err.refresh(flt.linearise(np.zeros(6), active))
+    W = np.random.default_rng(2).normal(size=(20, 3))
+    got = err.rate_covariance_many(W)
+    for w, c in zip(W, got, strict=True):
+        want = err.rate_covariance(w)
+        assert np.max(np.abs(c - want)) <= 1e-12 * np.max(np.abs(want))

@@ -186,3 +186,24 @@ def test_decide_epoch_glt_takes_its_dfi_from_the_window_when_it_alarms() -> None
     ed = decide_epoch(bank, "glt", window=quiet, snapshot=alarm, z_mean=z_mean, z=z, k=10,
                       sigma=SIGMA, windowed=True, snapshot_test=True)
     np.testing.assert_array_equal(ed.dfi, bank.glt_dfi(z, 1, SIGMA))
+
+
+@pytest.mark.parametrize("n", [6, 16])
+def test_statistics_many_is_statistics_per_row(n: int) -> None:
+    """Both ways of summing (the indicator product, segment sums for a large bank)."""
+    rng = np.random.default_rng(n)
+    if n == 6:
+        _, H = dodecahedron6()
+    else:
+        H = rng.normal(size=(n, 3))
+        H /= np.linalg.norm(H, axis=1, keepdims=True)
+    bank = HypothesisBank(H, tuple(range(n)), max_faults=2, false_alarm_probability=1e-6,
+                          isolation_probability=1e-6)
+    Z = rng.normal(size=(7, bank.n_rows))
+    k, unc = np.arange(1, 8), np.linspace(0.0, 0.3, 7)
+    got = bank.statistics_many(Z, k, SIGMA, unc)
+    det = bank.detection_statistics_many(Z[:, : int(bank.dof[0])], k, SIGMA, unc)
+    for i in range(7):
+        want = bank.statistics(Z[i], int(k[i]), SIGMA, float(unc[i]))
+        assert np.allclose(got[i], want, rtol=1e-12, atol=0.0)
+        assert det[i] == pytest.approx(want[0], rel=1e-12)

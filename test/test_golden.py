@@ -3,8 +3,10 @@ file, pinned before the redesign, so that a change meant to keep behaviour shows
 
 For each case: the events JSON, byte for byte, and per output topic the number of messages
 and the SHA-256 of their log times and CDR bytes in order (`replay --output OUT
---statistics every_epoch`: fdi/imu, /diagnostics and fdi/statistics at every epoch; for the
-half-hour drift scenario, fdi/statistics with the diagnostics). The scenario files are
+--statistics every_epoch --per-epoch`, the engine epoch by epoch as in fdi_node: fdi/imu,
+/diagnostics and fdi/statistics at every epoch; for the half-hour drift scenario,
+fdi/statistics with the diagnostics); then replay in blocks, its default, against that
+(test_block.py's tolerance). The scenario files are
 simulated first (seeded, `simulate`'s writer). A change that alters
 behaviour on purpose regenerates them with
 
@@ -23,6 +25,7 @@ from pathlib import Path
 import pytest
 import yaml
 from rosbags.rosbag2 import Reader
+from test_block import assert_same_outputs, assert_same_summary
 
 from skewed_imu_fdi.cli import replay as replay_cli
 from skewed_imu_fdi.cli.simulate import load_scenario, write_scenario_bag
@@ -63,7 +66,8 @@ def with_detector(params: Path, detector: str, tmp_path: Path) -> Path:
     return out
 
 
-def replay_outputs(case: str, tmp_path: Path) -> dict[str, object]:
+def replay_outputs(case: str, tmp_path: Path, per_epoch: bool = True) -> dict[str, object]:
+    tmp_path.mkdir(parents=True, exist_ok=True)
     detector = None
     if case.startswith("glr/"):
         detector, case = "glr", case[4:].replace("__", "/")
@@ -80,21 +84,29 @@ def replay_outputs(case: str, tmp_path: Path) -> dict[str, object]:
     events, out = tmp_path / "events.json", tmp_path / "out"
     status = replay_cli.main([str(bag), "--params-file", str(params), "--events", str(events),
                               "--output", str(out), "--statistics",
-                              "diagnostics" if case in LONG else "every_epoch", "-q"])
+                              "diagnostics" if case in LONG else "every_epoch", "-q"]
+                             + (["--per-epoch"] if per_epoch else []))
     assert status == 0
-    return {"events": events.read_text(), "output": digest(out)}
+    return {"events": events.read_text(), "output": digest(out), "bag": out}
 
 
 @pytest.mark.parametrize("case", CASES + GLR_CASES)
 def test_replay_writes_what_it_wrote_before(case: str, tmp_path: Path) -> None:
-    got = replay_outputs(case, tmp_path)
+    got = replay_outputs(case, tmp_path / "epoch")
     path = GOLDEN / f"{case.replace('/', '__')}.json"
     if UPDATE:
         GOLDEN.mkdir(exist_ok=True)
-        path.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
+        pinned = {k: v for k, v in got.items() if k != "bag"}
+        path.write_text(json.dumps(pinned, indent=1, sort_keys=True) + "\n")
     want = json.loads(path.read_text())
     assert got["events"] == want["events"], f"{case}: the events JSON changed"
     assert got["output"] == want["output"], f"{case}: replay's output bag changed"
+    if case in GLR_CASES:
+        return  # glr is processed epoch by epoch in blocks too (`FdiEngine._bulk_ready`)
+    # replay in blocks (the default) gives the same to rounding (test_block.py)
+    block = replay_outputs(case, tmp_path / "block", per_epoch=False)
+    assert_same_summary(json.loads(block["events"]), json.loads(got["events"]), case)
+    assert_same_outputs(block["bag"], got["bag"], case)
 
 
 def test_every_golden_file_is_a_case() -> None:

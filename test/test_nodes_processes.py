@@ -83,12 +83,14 @@ def test_live_run_is_recorded_and_replays_to_the_same_events(
     assert qos["/imu_array/rates"][0]["reliability"] == "reliable"
     assert qos["/fdi/imu"][0]["durability"] == "volatile"
 
-    # replay (the installed executable) of the recorded bag: the live run's events
+    # replay (the installed executable) of the recorded bag, epoch by epoch as the node
+    # processes it (replay's blocks give the same to rounding: test_golden, test_block):
+    # the live run's events
     events = tmp_path / "replay.json"
     out = tmp_path / "replayed"
     proc = subprocess.run(
         [str(executable("replay")), str(run.bag), "--params-file", str(DOUBLE_FAULT),
-         "--events", str(events), "--output", str(out), "-q"],
+         "--events", str(events), "--output", str(out), "--per-epoch", "-q"],
         env=ros_env(), capture_output=True, text=True, timeout=120,
     )
     assert proc.returncode == 0, proc.stderr

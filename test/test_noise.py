@@ -122,3 +122,16 @@ def test_engine_noise_estimate_ignores_an_isolated_bias_fault() -> None:
     assert engine.noise.warning is None
     status = diagnostic_statuses(engine.status(), engine.config, "fdi_node")[-1]
     assert "measured noise" not in status.message
+
+
+def test_push_many_is_pushes_one_by_one() -> None:
+    rng = np.random.default_rng(8)
+    P = rng.normal(scale=SIGMA, size=(1234, 3))
+    seq, bulk = NoiseMonitor(SIGMA), NoiseMonitor(SIGMA)
+    for p in P:
+        seq.push(p, 0.0, False)
+    bulk.push_many(P[:100], False)
+    bulk.push_many(P[100:], False)
+    assert seq.measured is not None and bulk.measured == pytest.approx(seq.measured,
+                                                                       rel=1e-12)
+    assert bulk._count == seq._count

@@ -105,7 +105,7 @@ def test_replay_reads_the_bag_as_it_goes(monkeypatch: pytest.MonkeyPatch) -> Non
     monkeypatch.setattr(replay_cli, "READ_AHEAD", 64)
     reads, steps = [0], [0]
     ahead: list[int] = []
-    real_read, real_step = replay_cli.read_rates, FdiEngine.step_array
+    real_read, real_step = replay_cli.read_rates, FdiEngine.step_block
 
     def counting_read(*args: object, **kwargs: object):  # type: ignore[no-untyped-def]
         for m in real_read(*args, **kwargs):
@@ -113,12 +113,13 @@ def test_replay_reads_the_bag_as_it_goes(monkeypatch: pytest.MonkeyPatch) -> Non
             ahead.append(reads[0] - steps[0])
             yield m
 
-    def counting_step(self: FdiEngine, *args: object):  # type: ignore[no-untyped-def]
-        steps[0] += 1
-        return real_step(self, *args)
+    def counting_step(self: FdiEngine, *args: object, **kwargs: object):  # type: ignore[no-untyped-def]
+        block = real_step(self, *args, **kwargs)
+        steps[0] += len(block)
+        return block
 
     monkeypatch.setattr(replay_cli, "read_rates", counting_read)
-    monkeypatch.setattr(FdiEngine, "step_array", counting_step)
+    monkeypatch.setattr(FdiEngine, "step_block", counting_step)
     config = replay_cli.fdi_config_from_file(SINGLE_PARAMS)
     result = replay_cli.replay(SINGLE, config)
     assert reads[0] == steps[0] == result.summary["samples"] == 800

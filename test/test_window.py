@@ -115,3 +115,51 @@ def test_a_cleared_gate_holds_nothing() -> None:
     gate.clear()
     assert gate.push(np.zeros(1), np.zeros(1), None, False) == []
     assert len(gate.queue) == 1 and not gate.runs
+
+
+def test_sums_after_and_push_many_are_pushes_one_by_one() -> None:
+    """From an empty, a part-filled and a wrapped window, for fewer and more pushes than
+    it holds: the running sums after each push, and the window after all of them."""
+    rng = np.random.default_rng(5)
+    for held, q in ((0, 3), (2, 4), (4, 12), (9, 2), (13, 30)):
+        seq, bulk = SlidingWindow(5, 6, 4), SlidingWindow(5, 6, 4)
+        for _ in range(held):
+            r, z, w = rng.normal(size=6), rng.normal(size=4), rng.normal(size=3)
+            seq.push(r, z, w)
+            bulk.push(r, z, w)
+        R, Z, W = rng.normal(size=(q, 6)), rng.normal(size=(q, 4)), rng.normal(size=(q, 3))
+        Sz, Sw, counts = bulk.sums_after(Z, W)
+        Sz2, _, _ = bulk.sums_after(Z, W, columns=2)
+        want_z, want_w, want_k = [seq.z_sum.copy()], [seq.w_sum.copy()], [seq.count]
+        for u in range(q):
+            seq.push(R[u], Z[u], W[u])
+            want_z.append(seq.z_sum.copy())
+            want_w.append(seq.w_sum.copy())
+            want_k.append(seq.count)
+        assert np.allclose(Sz, want_z, atol=1e-12) and np.allclose(Sw, want_w, atol=1e-12)
+        assert np.allclose(Sz2, np.array(want_z)[:, :2], atol=1e-12)
+        assert counts.tolist() == want_k
+        bulk.push_many(R, Z, W)
+        assert (bulk.count, bulk.pos) == (seq.count, seq.pos)
+        assert np.allclose(bulk.mean(), seq.mean(), atol=1e-12)
+        assert np.allclose(bulk.mean_rate(), seq.mean_rate(), atol=1e-12)
+        assert np.array_equal(bulk.r, seq.r) and np.array_equal(bulk.z, seq.z)
+
+
+def test_push_quiet_leaves_the_gate_as_pushes_one_by_one() -> None:
+    rng = np.random.default_rng(6)
+    for held, q in ((0, 2), (3, 1), (3, 5)):
+        seq, bulk = GlitchGate(3), GlitchGate(3)
+        for _ in range(held):
+            r, z = rng.normal(size=6), rng.normal(size=4)
+            seq.push(r, z, None, False)
+            bulk.push(r, z, None, False)
+        assert bulk.quiet
+        R, Z = rng.normal(size=(q, 6)), rng.normal(size=(q, 4))
+        released = sum(len(seq.push(R[u], Z[u], None, False)) for u in range(q))
+        bulk.push_quiet(R, Z, None, released)
+        assert bulk.quiet and not bulk.dropped
+        assert [h.parity.tolist() for h in bulk.queue] == [h.parity.tolist() for h in seq.queue]
+    gate = GlitchGate(3)
+    gate.push(np.zeros(6), np.zeros(4), None, True)  # an alarm held
+    assert not gate.quiet

@@ -1,7 +1,7 @@
 """replay: run a bag through the same FDI engine as fdi_node (CONTRACT.md, 'replay').
 
     replay INPUT_BAG --params-file PARAMS.yaml [--output OUT_BAG] [--events EVENTS.json]
-           [--statistics off|diagnostics|every_epoch]
+           [--statistics off|diagnostics|every_epoch] [--per-epoch]
 
 Exit status: 0 on success; 3 when INPUT_BAG is truncated mid-file: every epoch before the
 break is processed and the outputs are written, flagged ("truncated": true and a "warning"
@@ -12,6 +12,7 @@ missing topic or bad parameters (no output is written); 2 for bad command-line u
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import heapq
 import pickle
 import sys
@@ -19,7 +20,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import ExitStack, nullcontext
 from dataclasses import dataclass, field
-from itertools import islice
+from itertools import chain, islice
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -28,6 +29,7 @@ import numpy as np
 from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
+from ..core.results import StepResult
 from ..io.bags import BagError, BagTruncated, BagWriter, read_rates
 from ..io.jsonio import write_json
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
@@ -98,11 +100,11 @@ def already_sorted(epochs: Iterable[Epoch]) -> Iterator[Epoch]:
         yield epoch
 
 
-def read_ahead(epochs: Iterable[Epoch], block: int) -> Iterator[Epoch]:
+def read_ahead(epochs: Iterable[Epoch], block: int) -> Iterator[list[Epoch]]:
     """The epochs, fetched `block` at a time."""
     epochs = iter(epochs)
     while batch := list(islice(epochs, block)):
-        yield from batch
+        yield batch
 
 
 def sorted_by_stamp(epochs: Iterable[Epoch], run: int = SORT_RUN,
@@ -200,6 +202,7 @@ def replay(
     diagnostics_rate: float = 10.0,
     keep_rates: bool = False,
     statistics: str = "diagnostics",
+    per_epoch: bool = False,
 ) -> ReplayResult:
     """Process every epoch of `input_bag` in stamp order; optionally write fdi_node's topics
     (`statistics`: when ``fdi/statistics`` is written, one of ``STATISTICS_MODES``).
@@ -218,7 +221,7 @@ def replay(
             result = _replay_once(
                 read_ahead(source, READ_AHEAD), input_bag, config, early, output=output,
                 overwrite=overwrite, node_name=node_name, diagnostics_rate=diagnostics_rate,
-                keep_rates=keep_rates, statistics=statistics)
+                keep_rates=keep_rates, statistics=statistics, per_epoch=per_epoch)
         except _OutOfOrder:
             ordered = False
             continue
@@ -231,9 +234,9 @@ def replay(
 
 
 def _replay_once(
-    epochs: Iterator[Epoch], input_bag: Path, config: FdiConfig, early: bool, *,
+    batches: Iterator[list[Epoch]], input_bag: Path, config: FdiConfig, early: bool, *,
     output: Path | None, overwrite: bool, node_name: str, diagnostics_rate: float,
-    keep_rates: bool, statistics: str,
+    keep_rates: bool, statistics: str, per_epoch: bool,
 ) -> ReplayResult:
     mapper = NameMapper(config.sensor_ids)
     check = EpochCheck(mapper)
@@ -246,30 +249,97 @@ def _replay_once(
             for topic, msgtype in output_topics(statistics):
                 bag.add_topic(topic, msgtype)
             outputs = FdiOutputs(config, node_name, bag, diagnostics_rate, statistics)
-        for stamp_ns, names, values in epochs:
-            if not check.passed:
-                check.add(names, values)
-                if early and count >= EARLY_CHECK and not check.passed:
-                    for _, names, values in epochs:  # only look for the missing ids
-                        check.add(names, values)
-                        if check.passed:
-                            raise _LateNames
-                    check.verdict()
-            m, problem, kind = mapper.to_array(names, values)
-            if m is None:
-                res = engine.reject(stamp_ns, problem, kind)
-            else:
-                res = engine.step_array(stamp_ns, m)
-            count += 1
-            if keep_rates and res.rate is not None:
-                result.rates.append((res.stamp_ns, res.rate))
-            if outputs is not None:
-                emit_epoch(engine, outputs, res)
+        run = _Processing(engine, outputs, result if keep_rates else None, per_epoch)
+        for batch in batches:
+            for at, (stamp_ns, names, values) in enumerate(batch):
+                if not check.passed:
+                    check.add(names, values)
+                    if early and count >= EARLY_CHECK and not check.passed:
+                        # only look for the missing ids in the rest of the bag
+                        for _, names, values in chain(batch[at + 1 :], *batches):
+                            check.add(names, values)
+                            if check.passed:
+                                raise _LateNames
+                        check.verdict()
+                m, problem, kind = mapper.to_array(names, values)
+                if m is None:
+                    run.flush()
+                    run.emit(engine.reject(stamp_ns, problem, kind))
+                else:
+                    run.add(stamp_ns, m)
+                count += 1
+            run.flush()
         if not count:
             raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
         check.verdict()  # before the output bag is committed
     result.summary = engine.summary()
     return result
+
+
+def _has_events(res: StepResult) -> bool:
+    return bool(res.events)
+
+
+class _Processing:
+    """The engine over the epochs replay reads: in blocks (`FdiEngine.step_block`: the
+    quiet stretches at once, equal to epoch-by-epoch processing to rounding), or with
+    `per_epoch` through `FdiEngine.step_array` one epoch at a time, bit for bit what
+    fdi_node computes. With outputs, a block ends where the diagnostics fall due (their
+    stamp schedule) or an event happens, so that they report the engine's state of that
+    epoch."""
+
+    def __init__(self, engine: FdiEngine, outputs: FdiOutputs | None,
+                 rates: ReplayResult | None, per_epoch: bool) -> None:
+        self.engine = engine
+        self.outputs = outputs
+        self.rates = rates
+        self.per_epoch = per_epoch
+        self.stamps: list[int] = []
+        self.rows: list[np.ndarray] = []
+        #: the outputs want every epoch's statistics (fdi/statistics at every epoch)
+        self.statistics = outputs is not None and outputs.statistics_mode == "every_epoch"
+
+    def add(self, stamp_ns: int, m: np.ndarray) -> None:
+        if self.per_epoch:
+            self.emit(self.engine.step_array(stamp_ns, m))
+            return
+        self.stamps.append(stamp_ns)
+        self.rows.append(m)
+
+    def emit(self, res: StepResult) -> None:
+        if self.rates is not None and res.rate is not None:
+            self.rates.rates.append((res.stamp_ns, res.rate))
+        if self.outputs is not None:
+            emit_epoch(self.engine, self.outputs, res)
+
+    def flush(self) -> None:
+        """Process the epochs added since the last flush."""
+        if not self.stamps:
+            return
+        S = np.array(self.stamps, dtype=np.int64)
+        M = np.array(self.rows)
+        self.stamps, self.rows = [], []
+        engine = self.engine
+        if self.outputs is None:
+            block = engine.step_block(S, M, statistics=False)
+            if self.rates is not None:
+                self.rates.rates.extend(block.rates())
+            return
+        schedule = self.outputs.schedule
+        i = 0
+        while i < S.shape[0]:
+            j = schedule.next_due(S, i)
+            block = engine.step_block(S[i : j + 1], M[i : j + 1], statistics=self.statistics,
+                                      until=_has_events)
+            results = list(block.results())
+            last = results[-1]
+            if last.accepted and last.statistics is None:  # for the diagnostics
+                results[-1] = dataclasses.replace(
+                    last, statistics=engine.last_statistics,
+                    snapshot_statistics=engine.last_snapshot_statistics)
+            for res in results:
+                self.emit(res)
+            i += len(results)
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -306,6 +376,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="when to write the test statistics on fdi/statistics: with the "
                     "diagnostics (10 Hz and every event, the default), at every epoch (for "
                     "`plot`; slower) or never")
+    ap.add_argument("--per-epoch", action="store_true",
+                    help="process the epochs one at a time, as fdi_node does (outputs bit for "
+                    "bit the node's; slower): by default quiet stretches are processed in "
+                    "blocks, which equals that to rounding")
     ap.add_argument("-q", "--quiet", action="store_true", help="print no summary")
     args = ap.parse_args(argv)
     try:
@@ -315,7 +389,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.events:  # before the output bag is written: fail with nothing left behind
             check_writable(args.events, "--events")
         result = replay(args.input_bag, config, output=args.output, overwrite=args.overwrite,
-                        node_name=args.node_name, statistics=args.statistics)
+                        node_name=args.node_name, statistics=args.statistics,
+                        per_epoch=args.per_epoch)
         if args.events:
             write_json(args.events, result.summary)
     except (BagError, ConfigError, OSError) as exc:

@@ -127,6 +127,63 @@ class CompensationError:
         self._cached[slot] = (F, w.copy(), math.sqrt(lam), exact)
         return lam
 
+    def parity_uncertainty_many(self, W: np.ndarray, k: np.ndarray | int, slot: int
+                                ) -> tuple[np.ndarray, list[tuple[int, tuple | None]]]:
+        """`parity_uncertainty` of each row of W (B × 3) in turn, as that sequence of calls
+        gives it (to rounding), with the cached bound tested for all rows at once and a call
+        only where it does not hold. Returns the values and, per call, (row, the slot's
+        cache after it), for :meth:`restore_cache`."""
+        B = W.shape[0]
+        out = np.zeros(B)
+        calls: list[tuple[int, tuple | None]] = []
+        F = self.parity_factor
+        if F is None:
+            return out, calls
+        ks = np.broadcast_to(np.asarray(k), (B,))
+        e = 0
+        while e < B:
+            cached = self._cached[slot]
+            if cached is not None and cached[0] is F:
+                v0 = cached[2]
+                d = W[e:] - cached[1]
+                move = np.sqrt(np.einsum("ij,ij->i", d, d)) * self._parity_factor_norm
+                hit = move <= CACHE_MOVE * v0
+                if not cached[3]:
+                    hit &= ks[e:] * v0 * v0 <= TRACE_BOUND
+                miss = np.flatnonzero(~hit)
+                stop = e + (int(miss[0]) if miss.size else B - e)
+                out[e:stop] = (v0 + move[: stop - e]) ** 2
+                e = stop
+                if e == B:
+                    break
+            out[e] = self.parity_uncertainty(W[e], int(ks[e]), slot)
+            calls.append((e, self._cached[slot]))
+            e += 1
+        return out, calls
+
+    def cache(self, slot: int) -> tuple | None:
+        """The slot's cached λ (for :meth:`restore_cache`)."""
+        return self._cached[slot]
+
+    def restore_cache(self, slot: int, before: tuple | None,
+                      calls: list[tuple[int, tuple | None]], rows: int) -> None:
+        """The slot's cache as if only the first `rows` rows of a `parity_uncertainty_many`
+        had been asked for (`before`: the cache before it)."""
+        entry = before
+        for row, after in calls:
+            if row >= rows:
+                break
+            entry = after
+        self._cached[slot] = entry
+
+    def rate_covariance_many(self, W: np.ndarray) -> np.ndarray:
+        """`rate_covariance` of each row of W (B × 3): B × 3 × 3."""
+        W1 = np.empty((W.shape[0], 4))
+        W1[:, 0] = 1.0
+        W1[:, 1:] = W
+        M = (W1 @ self.rate_factor).reshape(W.shape[0], 3, -1)
+        return self.rate_noise + M @ np.transpose(M, (0, 2, 1))
+
     def error_covariance(self, active: tuple[int, ...]) -> np.ndarray:
         """Covariance of the (scaled) error states for the rate of `active`: what parity can
         see, as the filter knows it; what it cannot, at the prior (scaled states: the prior

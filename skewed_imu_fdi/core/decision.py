@@ -166,6 +166,29 @@ class HypothesisBank:
         out[self._nonempty] = np.add.reduceat(z_mean * z_mean, self._nonempty_starts)
         return out * scale
 
+    def statistics_many(self, z_means: np.ndarray, k: np.ndarray | int, sigma: float,
+                        uncertainty: np.ndarray | float = 0.0) -> np.ndarray:
+        """`statistics` for each row of `z_means` (B × rows) at once, with per-row k and
+        uncertainty (B × hypotheses; equal to the row-by-row values to rounding)."""
+        k = np.asarray(k, dtype=float)
+        scale = k / (sigma * sigma * (1.0 + k * uncertainty))
+        sq = z_means * z_means
+        if not self._segment_sums:
+            out = sq @ self._segments.T
+        else:
+            out = np.zeros((z_means.shape[0], self.dof.size))
+            out[:, self._nonempty] = np.add.reduceat(sq, self._nonempty_starts, axis=1)
+        return out * np.reshape(scale, (-1, 1))
+
+    def detection_statistics_many(self, z_means: np.ndarray, k: np.ndarray | int,
+                                  sigma: float, uncertainty: np.ndarray | float = 0.0
+                                  ) -> np.ndarray:
+        """The detection test's statistic (hypothesis 0) for each row of `z_means` (B ×
+        its rows: the first dof[0] stacked rows), as `statistics_many` gives it (B,)."""
+        k = np.asarray(k, dtype=float)
+        return np.einsum("ij,ij->i", z_means, z_means) * (
+            k / (sigma * sigma * (1.0 + k * uncertainty)))
+
     def parity_mean(self, z_mean: np.ndarray) -> np.ndarray:
         """p̄ of the detection matrix (the first block)."""
         return z_mean[: self.dof[0]]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
@@ -58,8 +58,10 @@ from .results import (
     HEALTHY,
     ISOLATED,
     SUSPECT,
+    BlockResult,
     EngineStatus,
     Event,
+    QuietRun,
     StepResult,
 )
 from .window import GlitchGate, SlidingWindow
@@ -69,6 +71,11 @@ WIDENED_MDF = 1.5
 #: above this compensation_uncertainty (the detectable fault more than doubled) the filter
 #: updates at every epoch again
 RELEARN_UNCERTAINTY = 3.0
+#: the most epochs `FdiEngine.step_block` processes at once, and the most parity values
+#: (epochs × stacked rows) it holds at once: its work arrays stay in the cache
+BULK_RUN = 2048
+BULK_MIN = 64
+BULK_VALUES = 65_536
 
 
 #: every default once, from the parameter tables of core/config.py
@@ -171,6 +178,25 @@ class _Tests:
         self.windowed = windowed  # whether the window test counted (not while calibrating)
 
 
+class _Stretch:
+    """A stretch of admitted epochs `FdiEngine.step_block` tries to process at once: its
+    stamps S and readings Mb, stacked parity values Z, rates W and their λ (unc), each
+    epoch's own statistics T1; what the glitch gate held before it and releases to the
+    window (Xz, Xw: the epochs in the order they join it, `released` of them after each
+    epoch), the window's k, λ and statistics T per epoch; the λ caches before and the
+    calls that changed them (for `CompensationError.restore_cache`); b epochs left."""
+
+    __slots__ = ("S", "Mb", "Z", "held", "W", "unc", "T1", "b", "released", "Xz", "Xw", "k",
+                 "unc_w", "T", "cache0", "cache1")
+
+    def __init__(self, S: np.ndarray, Mb: np.ndarray, Z: np.ndarray, held: list) -> None:
+        self.S, self.Mb, self.Z, self.held = S, Mb, Z, held
+        self.W: np.ndarray | None = None
+        self.unc: np.ndarray | None = None
+        self.Xw: np.ndarray | None = None
+        self.cache1: tuple[Any, list] | None = None
+
+
 class _PendingUpdate(NamedTuple):
     """A filter update left for :meth:`FdiEngine.complete`."""
 
@@ -228,6 +254,7 @@ class FdiEngine:
         self._unc_epochs = config.glr_window if self._glr is not None else 1
         self._design_glr()
         self._states_tuple = tuple(self._states)
+        self._bulk_next = BULK_RUN  # the length of step_block's next quiet run to try
 
     def _init_compensation(self, config: FdiConfig) -> None:
         """The compensation filter (section 4) and what the tests and rates cache of it."""
@@ -372,6 +399,214 @@ class FdiEngine:
         if not defer and self._pending is not None:
             self.complete()
         return result
+
+    def step_block(self, stamps: np.ndarray | Sequence[int], readings: np.ndarray,
+                   *, statistics: bool = True,
+                   until: Callable[[StepResult], bool] | None = None,
+                   max_run: int = BULK_RUN) -> BlockResult:
+        """Process a block of epochs (`readings` B × n in configuration order, NaN for a
+        missing reading; `stamps` in ns) for offline use: what `step_array` epoch by epoch
+        gives, with the quiet stretches between the compensation filter's updates computed
+        at once (`_quiet_run`: projections, window sums and statistics of a stretch are a
+        few matrix operations); every other epoch goes through `step_array` itself. The
+        results equal epoch-by-epoch processing to rounding (README, 'Block
+        processing'). Without `statistics`, the quiet runs carry no statistics per epoch
+        (None: the caller does not want them; the engine's last ones are kept), which
+        saves most of their cost for large arrays. With `until`, it stops after the first
+        epoch that goes through `step_array` and whose result `until` holds for (the block
+        result then covers fewer epochs than given), so that the caller can see the
+        engine's state of that epoch (in a quiet run, the states, the decision and the
+        excluded sensors do not change)."""
+        stamps = np.asarray(stamps, dtype=np.int64).reshape(-1)
+        M = np.asarray(readings, dtype=float)
+        pieces: list[QuietRun | StepResult] = []
+        B = stamps.shape[0]
+        if M.shape != (B, self.n):
+            raise ValueError(f"readings of shape {M.shape} for {B} stamps of {self.n} sensors")
+        i = 0
+        while i < B:
+            run, stepped = self._quiet_run(stamps, M, i, min(B, i + max_run), statistics)
+            if run is not None:
+                pieces.append(run)
+                i += len(run)
+            if stepped and i < B:
+                res = self.step_array(int(stamps[i]), M[i])
+                pieces.append(res)
+                i += 1
+                if until is not None and until(res):
+                    break
+        return BlockResult(pieces)
+
+    def step_quiet(self, stamps: np.ndarray, readings: np.ndarray, *,
+                   statistics: bool = True) -> QuietRun | None:
+        """The quiet run `step_block` would start these epochs with (None: the first one
+        must go through `step_array`), processed; the engine is then in the state of the
+        run's last epoch (`stamps` int64 and `readings` B × n as for `step_block`)."""
+        return self._quiet_run(stamps, readings, 0, stamps.shape[0], statistics)[0]
+
+    def _bulk_ready(self) -> int:
+        """How many epochs from now on may be processed in bulk (0: the next one goes
+        through `step_array`): quiet (no detection, MVT, no alarm held in the glitch gate),
+        calibrated, the window started, the input stream settled, and until the filter's
+        next update."""
+        if self._pending is not None:
+            self.complete()
+        if self.config.detector != "mvt" or self.episode.detected or not self.bank.n_rows \
+                or not self._window.count or not self._glitch_gate.quiet:
+            return 0
+        gate = self.gate
+        if gate.last_stamp_ns is None or gate._jump_candidate is not None:
+            return 0
+        if self.filter is None:
+            return max(16, min(BULK_RUN, BULK_VALUES // self.bank.n_rows))
+        if len(self.active) < 3 or self.relearning or self._lin is None or \
+                self._lin.active != self.active or self.errors.active != self._lin.active:
+            return 0
+        return max(0, self._next_update - self.sample - 1)
+
+    def _quiet_run(self, stamps: np.ndarray, M: np.ndarray, start: int, stop: int,
+                   full: bool) -> tuple[QuietRun | None, bool]:
+        """The longest run of epochs from `start` (before `stop`) that `step_array` would
+        pass as quiet, processed at once; and whether the epoch after it must go through
+        `step_array` (it is not quiet, or the run could not start). With `full`, every
+        hypothesis' statistics at every epoch; else the detection test's alone, and every
+        hypothesis' at the run's last epoch (the engine's state).
+
+        Three steps: this epoch's tests (`_quiet_snapshot`), the window's (`_quiet_window`),
+        each cutting the run at its first alarm; then the state the run leaves
+        (`_quiet_commit`)."""
+        asked = min(stop - start, self._bulk_ready(), self._bulk_next)
+        if asked <= 0:
+            return None, True
+        S, Mb = stamps[start : start + asked], M[start : start + asked]
+        b = self._admitted(S, Mb)
+        st = self._quiet_snapshot(S[:b], Mb[:b], full) if b else None
+        if st is not None:
+            b = self._quiet_window(st, full)
+        # a run cut short: the next one is tried at twice its length (not all of BULK_RUN,
+        # most of which would be computed in vain if alarms come often)
+        self._bulk_next = min(BULK_RUN, 2 * self._bulk_next) if b == asked else \
+            max(BULK_MIN, 2 * b)
+        if st is not None and self.filter is not None:  # the λ caches as the run left them
+            self.errors.restore_cache(0, st.cache0[0], st.cache0[1], b)
+            if st.cache1 is not None:
+                self.errors.restore_cache(1, st.cache1[0], st.cache1[1], b)
+        if not b or st is None:
+            return None, True
+        # cut short of `stop`, the next epoch is not quiet (or the filter updates at it)
+        return self._quiet_commit(st, b, full), start + b < stop
+
+    def _quiet_snapshot(self, S: np.ndarray, Mb: np.ndarray, full: bool) -> _Stretch | None:
+        """Each epoch's own tests (as `_compensate` and `_test` do them) over a stretch of
+        admitted epochs, cut before the first that alarms (the glitch gate would hold it);
+        None if that is the first."""
+        act, bank, flt, errors = self._active_list, self.bank, self.filter, self.errors
+        R = Mb[:, act] if flt is None else Mb[:, act] - flt.biases()[act]
+        st = _Stretch(S, Mb, R @ bank.effective.T, list(self._glitch_gate.queue))
+        if flt is not None:
+            st.W = R @ self._lin.A_pinv.T
+            st.cache0 = (errors.cache(0), [])
+            st.unc, st.cache0[1][:] = errors.parity_uncertainty_many(st.W, self._unc_epochs, 0)
+        unc = 0.0 if st.unc is None else st.unc
+        st.T1 = bank.statistics_many(st.Z, 1, self.sigma, unc) if full else \
+            bank.detection_statistics_many(st.Z[:, : self._dof0], 1, self.sigma, unc)
+        alarm = (st.T1[:, 0] if full else st.T1) > bank.thresholds[0]
+        b = int(np.argmax(alarm)) if alarm.any() else S.shape[0]
+        if b and st.W is not None and any(h.rate is None for h in st.held):
+            b = 0  # the gate holds an epoch of before the filter ran
+        st.b = b
+        if not b and st.W is not None:
+            errors.restore_cache(0, st.cache0[0], st.cache0[1], 0)
+        return st if b else None
+
+    def _quiet_window(self, st: _Stretch, full: bool) -> int:
+        """The window's tests after each epoch of the stretch (what the glitch gate releases
+        to it, `SlidingWindow.sums_after`); how many epochs pass before the first that
+        alarms."""
+        b, held, gg = st.b, st.held, self._glitch_gate
+        st.released = np.maximum(0, len(held) + np.arange(1, b + 1) - gg.g)
+        n_rel = int(st.released[-1])
+        new = slice(0, max(0, n_rel - len(held)))
+        st.Xz = np.concatenate([
+            np.array([h.parity for h in held[:n_rel]]).reshape(-1, st.Z.shape[1]), st.Z[new]])
+        if st.W is not None:
+            st.Xw = np.concatenate([np.array([h.rate for h in held[:n_rel]]).reshape(-1, 3),
+                                    st.W[new]])
+        Sz, Sw, counts = self._window.sums_after(st.Xz, st.Xw, None if full else self._dof0)
+        k = st.k = counts[st.released]
+        zbar = Sz[st.released] / k[:, None]
+        st.unc_w = np.zeros(b)
+        if st.W is not None:
+            errors = self.errors
+            st.cache1 = (errors.cache(1), [])
+            unc_w, st.cache1[1][:] = errors.parity_uncertainty_many(Sw[st.released] / k[:, None],
+                                                                    k, 1)
+            st.unc_w = unc_w + self.calibration.staleness**2 / k
+        bank = self.bank
+        st.T = bank.statistics_many(zbar, k, self.sigma, st.unc_w) if full else \
+            bank.detection_statistics_many(zbar, k, self.sigma, st.unc_w)
+        alarm = (st.T[:, 0] if full else st.T) > bank.thresholds[0]
+        return int(np.argmax(alarm)) if alarm.any() else b
+
+    def _quiet_commit(self, st: _Stretch, b: int, full: bool) -> QuietRun:
+        """The state the first b epochs of the stretch leave, as `step_array` of each would:
+        the input gate, the noise monitor, the glitch gate and the window, the last
+        statistics; their result."""
+        bank, held, window, sigma = self.bank, st.held, self._window, self.sigma
+        self._admit_many(st.S[b - 1])
+        first = self.sample + 1
+        self.sample += b
+        rows = st.Z[:b, : self._dof0]
+        self.noise.push_many(rows if st.unc is None else
+                             rows[st.unc[:b] <= self.noise.max_uncertainty], False)
+        n_rel = int(st.released[b - 1])
+        n_new = max(0, n_rel - len(held))
+        Xr = np.concatenate([np.array([h.readings for h in held[:n_rel]]).reshape(-1, self.n),
+                             st.Mb[:n_new]])
+        window.push_many(Xr, st.Xz[:n_rel], None if st.Xw is None else st.Xw[:n_rel])
+        W = None if st.W is None else st.W[:b]
+        self._glitch_gate.push_quiet(st.Mb[:b], st.Z[:b], W, n_rel)
+        if full:
+            self.last_snapshot_statistics, self.last_statistics = st.T1[b - 1], st.T[b - 1]
+        else:
+            self.last_snapshot_statistics = bank.statistics(
+                st.Z[b - 1], 1, sigma, 0.0 if st.unc is None else st.unc[b - 1])
+            self.last_statistics = bank.statistics(window.mean(), window.count, sigma,
+                                                   st.unc_w[b - 1])
+        self._statistics_bank = bank
+        self.last_decision = NO_DECISION
+        self.window_widening = math.sqrt(1.0 + st.k[b - 1] * st.unc_w[b - 1])
+        if W is None:
+            solver = self.rate_solver
+            rates = st.Mb[:b, self._active_list] @ solver.gain.T if solver.available else None
+            covs = solver.covariance if solver.available else None
+        else:
+            rates, covs = W, self.errors.rate_covariance_many(W)
+        return QuietRun(first, st.S[:b], rates, covs, st.T[:b] if full else None,
+                        st.T1[:b] if full else None, self._states_tuple, self.mode, bank,
+                        self.last_dfi)
+
+    def _admitted(self, S: np.ndarray, Mb: np.ndarray) -> int:
+        """How many of these epochs in a row the input gate passes as they are: stamps after
+        the last by at most max_gap, every active reading finite and physical."""
+        gate = self.gate
+        prev = np.empty(S.shape[0], dtype=np.int64)
+        prev[0] = gate.last_stamp_ns
+        prev[1:] = S[:-1]
+        dt = S - prev
+        ok = (dt > 0) & (dt <= gate.max_gap_ns) & \
+            (np.abs(Mb[:, self._active_list]) <= gate.max_rate).all(axis=1)
+        return S.shape[0] if ok.all() else int(np.argmin(ok))
+
+    def _admit_many(self, last_stamp_ns: int) -> None:
+        """The input gate after epochs `_admitted` passed, the last stamped `last_stamp_ns`:
+        what `InputGate.accept` of each leaves."""
+        gate = self.gate
+        gate.last_stamp_ns = int(last_stamp_ns)
+        if not gate.all_reported:
+            gate.reported[self._active_list] = True
+            gate.all_reported = bool(gate.reported.all())
+        gate._missing_since.clear()
 
     def _with_statistics(self, result: StepResult, bank: HypothesisBank) -> StepResult:
         """A partial epoch's result with the statistics it was tested with."""

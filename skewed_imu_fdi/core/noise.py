@@ -66,6 +66,22 @@ class NoiseMonitor:
         if self._count == self.block:
             self._close_block(in_episode)
 
+    def push_many(self, P: np.ndarray, in_episode: bool) -> None:
+        """`push` of each row of P (B × r) in turn, every one of them with an uncertainty
+        within max_uncertainty (the caller has left out the others)."""
+        if not P.size:
+            return
+        if P.shape[1] != self._rows:
+            self._reset_block(P.shape[1])
+        at, B = 0, P.shape[0]
+        while at < B:
+            take = min(self.block - self._count, B - at)
+            self._buf[self._count : self._count + take] = P[at : at + take]
+            self._count += take
+            at += take
+            if self._count == self.block:
+                self._close_block(in_episode)
+
     def _close_block(self, in_episode: bool) -> None:
         B = self._count
         tau = np.arange(B) - (B - 1) / 2.0

@@ -5,6 +5,7 @@ vocabulary is defined here once."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -99,3 +100,71 @@ class EngineStatus:
     missing: dict[str, int]
     nonphysical: dict[str, int]
     gaps: int
+
+
+@dataclass(frozen=True, slots=True)
+class QuietRun:
+    """Consecutive accepted epochs that `FdiEngine.step_block` processed at once: nothing
+    alarmed, so the states, the mode and the bank stay as they were (per epoch: the stamps,
+    the rates and their covariances, the window's and each epoch's own statistics)."""
+
+    first_sample: int
+    stamps: np.ndarray  # (B,) int64
+    rates: np.ndarray | None  # (B, 3), None while the rate is not available
+    rate_covariances: np.ndarray | None  # (B, 3, 3), or (3, 3) the same for every epoch
+    #: (B, hypotheses), or None when the caller did not ask for them (the StepResults then
+    #: carry none)
+    statistics: np.ndarray | None
+    snapshot_statistics: np.ndarray | None
+    states: tuple[str, ...]
+    mode: str
+    bank: HypothesisBank
+    dfi: np.ndarray  # the engine's last DFI (GLT's; empty for MVT), the same at every epoch
+
+    def __len__(self) -> int:
+        return int(self.stamps.shape[0])
+
+    def results(self) -> Iterator[StepResult]:
+        """The StepResult of each epoch, as `FdiEngine.step_array` gives it."""
+        cov = self.rate_covariances
+        shared = cov is not None and cov.ndim == 2
+        rates, stats, snap = self.rates, self.statistics, self.snapshot_statistics
+        for e, stamp in enumerate(self.stamps.tolist()):
+            yield StepResult(
+                stamp, self.first_sample + e, True, "", self.states, (),
+                None if rates is None else rates[e],
+                None if cov is None else (cov if shared else cov[e]),
+                False, self.mode, False, None if stats is None else stats[e],
+                None if snap is None else snap[e], self.dfi, self.bank)
+
+
+@dataclass
+class BlockResult:
+    """What `FdiEngine.step_block` answers for a block of epochs: runs of quiet epochs
+    (:class:`QuietRun`) and the StepResult of every other epoch, in order."""
+
+    pieces: list[QuietRun | StepResult]
+
+    def __len__(self) -> int:
+        return sum(len(p) if isinstance(p, QuietRun) else 1 for p in self.pieces)
+
+    def results(self) -> Iterator[StepResult]:
+        """Every epoch's StepResult, in order."""
+        for p in self.pieces:
+            if isinstance(p, QuietRun):
+                yield from p.results()
+            else:
+                yield p
+
+    @property
+    def events(self) -> list[Event]:
+        return [e for p in self.pieces if not isinstance(p, QuietRun) for e in p.events]
+
+    def rates(self) -> Iterator[tuple[int, np.ndarray]]:
+        """(stamp ns, rate) of every epoch with a rate."""
+        for p in self.pieces:
+            if isinstance(p, QuietRun):
+                if p.rates is not None:
+                    yield from zip(p.stamps.tolist(), p.rates, strict=True)
+            elif p.rate is not None:
+                yield p.stamp_ns, p.rate

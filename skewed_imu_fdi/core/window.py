@@ -52,6 +52,72 @@ class SlidingWindow:
         if self._since_resum >= 16 * self.k:  # bound the rounding drift of the running sum
             self._resum()
 
+    def _chronological(self) -> np.ndarray:
+        """The slots of the epochs held, oldest first."""
+        if self.count == self.k:
+            return (self.pos + np.arange(self.k)) % self.k
+        return np.arange(self.count)
+
+    def sums_after(self, z: np.ndarray, w: np.ndarray | None, columns: int | None = None
+                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """What `push` of the rows of z (q × rows; w, q × 3, the rates or None) one after the
+        other would leave, without pushing them: the running sums of the first `columns`
+        rows (all: None) after 0, 1, ..., q pushes ((q+1) × columns, and (q+1) × 3 of the
+        rates, or None) and the counts ((q+1),). Equal to the pushes' own to rounding
+        (cumulative sums of what each push adds and drops)."""
+        q = z.shape[0]
+        c, k = self.count, self.k
+        held = self._chronological()
+        counts = np.minimum(k, c + np.arange(q + 1))
+        # push u drops the item k places before it in time, [held; pushed][c + u − k], once
+        # the window is full (from push u0 on)
+        u0 = min(q, max(0, k - c))
+        cols = slice(0, columns)
+
+        def sums(held_rows: np.ndarray, new: np.ndarray, total: np.ndarray) -> np.ndarray:
+            out = np.empty((q + 1, new.shape[1]))
+            out[0] = total
+            inc = out[1:]
+            inc[...] = new
+            if u0 < q:
+                timeline = np.concatenate([held_rows, new[: q - k]]) if q > k else held_rows
+                inc[u0:] -= timeline[c + u0 - k : c + q - k]
+            np.cumsum(inc, axis=0, out=inc)
+            inc += total
+            return out
+
+        Sz = sums(self.z[held, cols], z[:, cols], self.z_sum[cols])
+        Sw = None if w is None else sums(self.w[held], w, self.w_sum)
+        return Sz, Sw, counts
+
+    def push_many(self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None) -> None:
+        """`push` of the rows of r, z (and w) one after the other, at once (the running sums
+        equal the pushes' own to rounding)."""
+        q = z.shape[0]
+        if not q:
+            return
+        k, c = self.k, self.count
+        # what leaves the window: the oldest held, then the oldest of these
+        gone = max(0, c + q - k)
+        held = self._chronological()
+        old_held, old_new = held[: min(gone, c)], max(0, gone - c)
+        self.z_sum = self.z_sum + (z.sum(axis=0) - self.z[old_held].sum(axis=0)
+                                   - z[:old_new].sum(axis=0))
+        if w is not None:
+            self.w_sum = self.w_sum + (w.sum(axis=0) - self.w[old_held].sum(axis=0)
+                                       - w[:old_new].sum(axis=0))
+        last = slice(max(0, q - k), q)  # what is left of them in the window
+        slots = (self.pos + np.arange(q)[last]) % k
+        self.z[slots] = z[last]
+        self.r[slots] = r[last]
+        if w is not None:
+            self.w[slots] = w[last]
+        self.count = min(k, c + q)
+        self.pos = (self.pos + q) % k
+        self._since_resum += q
+        if self._since_resum >= 16 * self.k:
+            self._resum()
+
     def _resum(self) -> None:
         self._since_resum = 0
         used = self._used_slots()
@@ -162,6 +228,26 @@ class GlitchGate:
                     continue
             out.append((held.readings, held.parity, held.rate))
         return out
+
+    @property
+    def quiet(self) -> bool:
+        """No epoch of an alarm run is held: the held epochs all leave for the window."""
+        return self.current is None and not self.runs
+
+    def push_quiet(self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None, count: int
+                   ) -> None:
+        """Hold the rows of r, z (and w) of epochs that do not alarm, after `count` held
+        epochs have left for the window (the caller pushed those): what `push` of each of
+        them would leave in the gate (`quiet` before and after)."""
+        queue = self.queue
+        held = len(queue)
+        for _ in range(min(count, held)):
+            queue.popleft()
+        # of the new epochs, those that left too
+        for e in range(min(max(0, count - held), r.shape[0]), r.shape[0]):
+            queue.append(_Held(r[e].copy(), z[e].copy(), None if w is None else w[e].copy(),
+                               None))
+        self.dropped = []
 
     def reproject(self, bank: HypothesisBank, offset: np.ndarray | None = None) -> None:
         cols = list(bank.active)

@@ -8,6 +8,8 @@ Vocabulary follows ros/diagnostics `diagnostic_updater`: one status per sensor n
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..core.engine import FdiConfig
 from ..core.reconfiguration import MODES
 from ..core.results import EXCLUDED, SUSPECT, EngineStatus, Event
@@ -160,6 +162,16 @@ class DiagnosticsSchedule:
     def __init__(self, rate_hz: float) -> None:
         self.period_ns = int(round(1e9 / rate_hz)) if rate_hz > 0 else 0
         self._last: int | None = None
+
+    def next_due(self, stamps: np.ndarray, start: int) -> int:
+        """The index of the first of `stamps` from `start` on that `due` would find due
+        without an event (the last index if none)."""
+        if self._last is None:
+            return start
+        if not self.period_ns:
+            return stamps.shape[0] - 1
+        late = stamps[start:] - self._last >= self.period_ns
+        return start + int(np.argmax(late)) if late.any() else stamps.shape[0] - 1
 
     def due(self, stamp_ns: int, has_events: bool) -> bool:
         if (

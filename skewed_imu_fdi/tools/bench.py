@@ -10,9 +10,14 @@ errors (compensation off), or with tactical-grade gyros, misalignment 3.1e-3 rad
 factor 0.001 and biases of 3 sigma under rates of up to 2 rad/s (compensation on: the
 section 4 filter runs). Then, best of R:
 
-* engine: `FdiEngine.step_array` over the readings already in memory;
-* replay: `replay()` end to end without an output bag (bag reading, name mapping, engine);
-* replay --output: the same, also writing `/diagnostics` and `fdi/imu` to a new bag;
+* engine: `FdiEngine.step_array` over the readings already in memory, epoch by epoch (as
+  fdi_node runs it);
+* in blocks: `FdiEngine.step_block` over the same, BLOCK epochs per call, without per-epoch
+  statistics (as replay without an output bag runs it);
+* replay --per-epoch: `replay()` end to end without an output bag (bag reading, name
+  mapping, the engine epoch by epoch);
+* replay: the same in blocks (replay's default);
+* replay --output: in blocks, also writing `/diagnostics` and `fdi/imu` to a new bag;
 * rosbags: the `rosbags` library alone reading the same bag and deserializing every message
   of the rates topic (its rosbag2 `Reader` and the Jazzy type store's `deserialize_cdr`),
   the rate replay is measured against (issue 14).
@@ -60,6 +65,7 @@ PROG = "bench"
 RATE_HZ = 1000.0
 NOISE = 6.871368e-08  # the paper's noise, rad/s
 SEED = 7
+BLOCK = 4096  # epochs per FdiEngine.step_block call of the engine-in-blocks figure
 
 
 def geometry(n: int, seed: int = SEED) -> tuple[list[str], np.ndarray]:
@@ -149,9 +155,19 @@ def measure(n: int, epochs: int, repeat: int, work: Path,
         for k, stamp in enumerate(stamps):
             engine.step_array(stamp, readings[k])
 
+    stamp_array = np.array(stamps, dtype=np.int64)
+
+    def engine_blocks() -> None:
+        engine = FdiEngine(config)
+        for i in range(0, count, BLOCK):
+            engine.step_block(stamp_array[i : i + BLOCK], readings[i : i + BLOCK],
+                              statistics=False)
+
     out = work / f"{tag}-out"
     seconds = {
         "engine": best_of(repeat, engine_only),
+        "engine_blocks": best_of(repeat, engine_blocks),
+        "replay_per_epoch": best_of(repeat, lambda: replay(bag, config, per_epoch=True)),
         "replay": best_of(repeat, lambda: replay(bag, config)),
         "replay_output": best_of(repeat, lambda: replay(bag, config, output=out, overwrite=True)),
         "rosbags": best_of(repeat, lambda: rosbags_deserialize(bag))
@@ -219,18 +235,21 @@ def machine() -> dict[str, Any]:
 
 
 def format_table(rows: list[dict[str, Any]]) -> str:
-    head = (f"{'n':>3} {'compensation':>12} {'detector':>8} {'epochs':>7} {'engine':>12} "
-            f"{'replay':>12} {'replay --output':>16} {'rosbags':>10}")
+    head = (f"{'n':>3} {'compensation':>12} {'detector':>8} {'epochs':>7} {'engine':>10} "
+            f"{'in blocks':>10} {'replay --per-epoch':>18} {'replay':>10} "
+            f"{'replay --output':>15} {'rosbags':>10}")
     lines = [head, "-" * len(head)]
     for r in rows:
         e = r["epochs_per_s"]
         comp = "on" if r.get("compensation") else "off"
         lines.append(f"{r['n']:>3} {comp:>12} {r.get('detector', 'mvt'):>8} {r['epochs']:>7} "
-                     f"{e['engine']:>12,.0f} "
-                     f"{e['replay']:>12,.0f} {e['replay_output']:>16,.0f} "
-                     f"{e['rosbags']:>10,.0f}")
-    lines.append("(epochs per second, best of the repeats, one core; rosbags: its reader and "
-                 "deserializer alone on the same bag, messages per second)")
+                     f"{e['engine']:>10,.0f} {e['engine_blocks']:>10,.0f} "
+                     f"{e['replay_per_epoch']:>18,.0f} {e['replay']:>10,.0f} "
+                     f"{e['replay_output']:>15,.0f} {e['rosbags']:>10,.0f}")
+    lines.append("(epochs per second, best of the repeats, one core; engine: step_array epoch "
+                 "by epoch (fdi_node's way), in blocks: step_block; replay in blocks unless "
+                 "--per-epoch; rosbags: its reader and deserializer alone on the same bag, "
+                 "messages per second)")
     return "\n".join(lines)
 
 

@@ -13,6 +13,7 @@ import sys
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from itertools import islice
 from typing import Any, TypeVar
 
 import numpy as np
@@ -75,14 +76,62 @@ def stamps_of(t: np.ndarray) -> np.ndarray:
     return T0_NS + np.round(t * 1e9).astype(np.int64)
 
 
+#: epochs of a stream taken at a time into `FdiEngine.step_block`
+STREAM_BLOCK = 1024
+
+
 def step_stream(engine: FdiEngine, stream: Iterable[tuple[int, int, Payload]]
                 ) -> Iterator[tuple[int, StepResult]]:
-    """(epoch, result) for each (epoch, stamp, payload) of `stream` through `engine`."""
-    for j, stamp, payload in stream:
-        if isinstance(payload, dict):
-            yield j, engine.step(stamp, payload)
-        else:
-            yield j, engine.step_array(stamp, payload)
+    """(epoch, result) for each (epoch, stamp, payload) of `stream` through `engine`: the
+    quiet runs at once (`FdiEngine.step_quiet`, without per-epoch statistics: equal to
+    epoch-by-epoch processing to rounding), every other epoch by `step_array`. Each result
+    comes with the engine in the state that epoch left it in, or, within a quiet run, at
+    the run's end, where the states, the decision and the excluded sensors are the same;
+    a stream read up to some epoch and dropped has been processed STREAM_BLOCK epochs
+    beyond it at most."""
+    it = iter(stream)
+    while chunk := list(islice(it, STREAM_BLOCK)):
+        rows: list[np.ndarray | None] = []
+        for _, _, payload in chunk:
+            if isinstance(payload, dict):
+                try:
+                    payload = engine.readings_array(payload)
+                except (KeyError, TypeError, ValueError):  # step() says what is wrong
+                    payload = None
+            elif np.shape(payload) != (engine.n,):
+                payload = None  # step_array says what is wrong
+            rows.append(payload)
+        yield from _in_blocks(engine, chunk, rows)
+
+
+def _in_blocks(engine: FdiEngine, chunk: list[tuple[int, int, Payload]],
+               rows: list[np.ndarray | None]) -> Iterator[tuple[int, StepResult]]:
+    """The epochs of `chunk` (their readings `rows`; None: `step` or `step_array` judges
+    the payload) through the engine, quiet runs at once."""
+    i, n = 0, len(chunk)
+    while i < n:
+        if rows[i] is None:
+            j, stamp, payload = chunk[i]
+            yield j, (engine.step(stamp, payload) if isinstance(payload, dict) else
+                      engine.step_array(stamp, payload))
+            i += 1
+            continue
+        end = i
+        while end < n and rows[end] is not None:
+            end += 1
+        stamps = np.array([c[1] for c in chunk[i:end]], dtype=np.int64)
+        M = np.array(rows[i:end])
+        at = 0
+        while at < end - i:
+            run = engine.step_quiet(stamps[at:], M[at:], statistics=False)
+            if run is not None:
+                for res in run.results():
+                    yield chunk[i + at][0], res
+                    at += 1
+            if at < end - i:
+                yield chunk[i + at][0], engine.step_array(int(stamps[at]), M[at])
+                at += 1
+        i = end
 
 
 class EngineSnapshot:
