@@ -43,7 +43,7 @@ def close(a: float, b: float, rtol: float, atol: float = 0.0) -> bool:
     return (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=rtol, abs_tol=atol)
 
 
-def same_value(a: str, b: str, key: str) -> bool:
+def same_value(a: str, b: str, key: str, status: str = "") -> bool:
     """Two diagnostic values: equal text, or numbers within the tolerance of their kind."""
     if a == b:
         return True
@@ -51,7 +51,7 @@ def same_value(a: str, b: str, key: str) -> bool:
         x, y = float(a), float(b)
     except ValueError:
         return False
-    if "statistic" in key or key in ("glr threshold", "dfi"):
+    if "statistic" in key or key == "glr threshold" or status.endswith(": glt dfi"):
         return close(x, y, 0.0, STAT_TOLERANCE)
     return close(x, y, VALUE_RTOL, 1e-300)
 
@@ -74,7 +74,7 @@ def assert_same_diagnostics(a: object, b: object, where: str) -> None:
             f"{where}: {x.name}"
         assert [v.key for v in x.values] == [v.key for v in y.values], f"{where}: {x.name}"
         for u, v in zip(x.values, y.values, strict=True):
-            assert same_value(u.value, v.value, u.key), f"{where}: {x.name} {u.key}: " \
+            assert same_value(u.value, v.value, u.key, x.name), f"{where}: {x.name} {u.key}: " \
                 f"{u.value} != {v.value}"
 
 
@@ -143,6 +143,8 @@ def assert_same_results(got: list[StepResult], want: list[StepResult]) -> None:
             if b is not None:
                 assert a.shape == b.shape and np.allclose(a, b, rtol=0.0,
                                                           atol=STAT_TOLERANCE), where
+        assert (x.dfi is None) == (y.dfi is None) and (y.dfi is None or np.allclose(
+            x.dfi, y.dfi, rtol=0.0, atol=STAT_TOLERANCE)), where
         assert (x.bank is None) == (y.bank is None) and \
             (y.bank is None or x.bank.active == y.bank.active), where
 
@@ -170,22 +172,25 @@ def assert_same_engines(a: FdiEngine, b: FdiEngine) -> None:
     assert np.allclose(a.last_statistics, b.last_statistics, rtol=0.0, atol=STAT_TOLERANCE)
 
 
-def stream(n: int, epochs: int, compensation: bool, seed: int = 7
+def stream(n: int, epochs: int, compensation: bool, **params: object
            ) -> tuple[FdiConfig, np.ndarray, np.ndarray]:
     scen = bench.scenario(n, epochs, compensation)
     sim = scen.run()
-    config = FdiConfig.from_parameters(bench.shared_parameters(n, compensation))
+    config = FdiConfig.from_parameters({**bench.shared_parameters(n, compensation), **params})
     return config, np.asarray(scen.stamps_ns(sim.t), dtype=np.int64), sim.readings.copy()
 
 
-@pytest.mark.parametrize(("n", "compensation"), [(6, False), (6, True), (5, False),
-                                                 (12, False), (8, True)])
+@pytest.mark.parametrize(("n", "compensation", "params"), [
+    (6, False, {}), (6, True, {}), (5, False, {}), (12, False, {}), (8, True, {}),
+    (6, False, {"detector": "glt"}), (6, True, {"detector": "glt", "snapshot_test": False}),
+    (6, True, {"detector": "glr"}), (6, False, {"glitch_samples": 0}),
+])
 def test_step_block_equals_step_array_through_faults_and_bad_input(
-        n: int, compensation: bool) -> None:
+        n: int, compensation: bool, params: dict) -> None:
     """A healthy start, a one-epoch glitch, a short burst, missing and non-physical readings,
     a duplicate and a backwards stamp, a gap, then a lasting bias fault (isolated), all in
     one stream cut into blocks that do not line up with any of it."""
-    config, stamps, m = stream(n, 9000, compensation)
+    config, stamps, m = stream(n, 9000, compensation, **params)
     sigma = config.noise_stddev
     m[3001, 2] += 400 * sigma  # a glitch
     m[3500:3503, 1] += 300 * sigma  # a burst the glitch gate holds out
@@ -199,8 +204,9 @@ def test_step_block_equals_step_array_through_faults_and_bad_input(
     assert_same_results(got, want)
     assert_same_engines(eng, ref)
     assert [e.kind for e in ref.events][-2:] == ["detected", "isolated"]
-    assert ref.excluded == [1] and ref.rejected
-    assert bulk > 0.5 * len(stamps)  # the quiet stretches did go in bulk
+    assert 1 in ref.excluded and ref.rejected  # (no glitch gate: the glitch isolates too)
+    if config.detector != "glr":  # glr goes epoch by epoch
+        assert bulk > 0.5 * len(stamps)  # the quiet stretches did go in bulk
 
 
 def test_step_block_without_statistics_keeps_the_engine_state() -> None:

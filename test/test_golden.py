@@ -69,8 +69,8 @@ def with_detector(params: Path, detector: str, tmp_path: Path) -> Path:
 def replay_outputs(case: str, tmp_path: Path, per_epoch: bool = True) -> dict[str, object]:
     tmp_path.mkdir(parents=True, exist_ok=True)
     detector = None
-    if case.startswith("glr/"):
-        detector, case = "glr", case[4:].replace("__", "/")
+    if case.startswith(("glr/", "glt/")):
+        detector, case = case[:3], case[4:].replace("__", "/")
     kind, name = case.split("/")
     params = SCENARIOS / f"{name}.yaml"
     if kind == "bag":
@@ -112,3 +112,14 @@ def test_replay_writes_what_it_wrote_before(case: str, tmp_path: Path) -> None:
 def test_every_golden_file_is_a_case() -> None:
     names = {p.stem for p in GOLDEN.glob("*.json")}
     assert names == {c.replace("/", "__") for c in CASES + GLR_CASES}
+
+
+@pytest.mark.parametrize("case", ["glt/bag__single_fault_cone5",
+                                  "glt/scenario__maneuvering_dodecahedron6"])
+def test_block_replay_with_glt_gives_what_per_epoch_replay_gives(case: str,
+                                                                 tmp_path: Path) -> None:
+    """GLT's quiet stretches go in blocks too (its DFI at every epoch on fdi/statistics)."""
+    got = replay_outputs(case, tmp_path / "epoch")
+    block = replay_outputs(case, tmp_path / "block", per_epoch=False)
+    assert_same_summary(json.loads(block["events"]), json.loads(got["events"]), case)
+    assert_same_outputs(block["bag"], got["bag"], case)

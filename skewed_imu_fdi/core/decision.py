@@ -201,6 +201,17 @@ class HypothesisBank:
             dfi = np.where(self._glt_colnorm2 > 0, proj**2 / self._glt_colnorm2, 0.0)
         return dfi * (k / (sigma * sigma))
 
+    def glt_dfi_many(self, z_means: np.ndarray, k: np.ndarray, sigma: float) -> np.ndarray:
+        """`glt_dfi` of each row of `z_means` (B × at least dof[0] rows; k per row): B × n_a,
+        equal to the row-by-row values to rounding."""
+        P = z_means[:, : self.dof[0]]
+        if not P.size:
+            return np.zeros((z_means.shape[0], self.n_active))
+        proj = (P @ self._VVt_inv.T) @ self.V
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dfi = np.where(self._glt_colnorm2 > 0, proj**2 / self._glt_colnorm2, 0.0)
+        return dfi * (np.asarray(k, dtype=float) / (sigma * sigma))[:, None]
+
     def decide_mvt(self, rejected: np.ndarray) -> Decision:
         """Detection by the full test; isolation by the smallest consistent hypotheses.
 

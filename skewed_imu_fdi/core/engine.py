@@ -187,7 +187,7 @@ class _Stretch:
     calls that changed them (for `CompensationError.restore_cache`); b epochs left."""
 
     __slots__ = ("S", "Mb", "Z", "held", "W", "unc", "T1", "b", "released", "Xz", "Xw", "k",
-                 "unc_w", "T", "cache0", "cache1")
+                 "zbar", "unc_w", "T", "cache0", "cache1")
 
     def __init__(self, S: np.ndarray, Mb: np.ndarray, Z: np.ndarray, held: list) -> None:
         self.S, self.Mb, self.Z, self.held = S, Mb, Z, held
@@ -446,12 +446,13 @@ class FdiEngine:
 
     def _bulk_ready(self) -> int:
         """How many epochs from now on may be processed in bulk (0: the next one goes
-        through `step_array`): quiet (no detection, MVT, no alarm held in the glitch gate),
+        through `step_array`): quiet (no detection, MVT or GLT, no alarm held in the glitch
+        gate),
         calibrated, the window started, the input stream settled, and until the filter's
         next update."""
         if self._pending is not None:
             self.complete()
-        if self.config.detector != "mvt" or self.episode.detected or not self.bank.n_rows \
+        if self.config.detector == "glr" or self.episode.detected or not self.bank.n_rows \
                 or not self._window.count or not self._glitch_gate.quiet:
             return 0
         gate = self.gate
@@ -534,7 +535,7 @@ class FdiEngine:
                                     st.W[new]])
         Sz, Sw, counts = self._window.sums_after(st.Xz, st.Xw, None if full else self._dof0)
         k = st.k = counts[st.released]
-        zbar = Sz[st.released] / k[:, None]
+        zbar = st.zbar = Sz[st.released] / k[:, None]
         st.unc_w = np.zeros(b)
         if st.W is not None:
             errors = self.errors
@@ -573,6 +574,11 @@ class FdiEngine:
                 st.Z[b - 1], 1, sigma, 0.0 if st.unc is None else st.unc[b - 1])
             self.last_statistics = bank.statistics(window.mean(), window.count, sigma,
                                                    st.unc_w[b - 1])
+        dfi: np.ndarray | None = self.last_dfi
+        if self.config.detector == "glt":  # its isolation functions, at every epoch
+            dfi = self._quiet_dfi(st, b, full)
+            self.last_dfi = dfi if dfi.ndim == 1 else dfi[-1]
+            dfi = dfi if full else None
         self._statistics_bank = bank
         self.last_decision = NO_DECISION
         self.window_widening = math.sqrt(1.0 + st.k[b - 1] * st.unc_w[b - 1])
@@ -583,8 +589,20 @@ class FdiEngine:
         else:
             rates, covs = W, self.errors.rate_covariance_many(W)
         return QuietRun(first, st.S[:b], rates, covs, st.T[:b] if full else None,
-                        st.T1[:b] if full else None, self._states_tuple, self.mode, bank,
-                        self.last_dfi)
+                        st.T1[:b] if full else None, self._states_tuple, self.mode, bank, dfi)
+
+    def _quiet_dfi(self, st: _Stretch, b: int, full: bool) -> np.ndarray:
+        """GLT's DFI of the first b epochs of a quiet stretch as `decide_epoch` takes them:
+        from each epoch's own parity values with the snapshot test, else from the window
+        mean; per epoch (b × n_a) with `full`, else the last epoch's."""
+        bank = self.bank
+        if self._snapshot:
+            z, k = st.Z[:b], np.ones(b)
+        else:
+            z, k = st.zbar[:b], st.k[:b]
+        if full:
+            return bank.glt_dfi_many(z, k, self.sigma)
+        return bank.glt_dfi(z[b - 1], int(k[b - 1]), self.sigma)
 
     def _admitted(self, S: np.ndarray, Mb: np.ndarray) -> int:
         """How many of these epochs in a row the input gate passes as they are: stamps after

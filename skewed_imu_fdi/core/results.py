@@ -119,7 +119,9 @@ class QuietRun:
     states: tuple[str, ...]
     mode: str
     bank: HypothesisBank
-    dfi: np.ndarray  # the engine's last DFI (GLT's; empty for MVT), the same at every epoch
+    #: GLT's isolation functions: per epoch (B × sensors), or one row (empty, MVT) that
+    #: every epoch carries, or None (GLT without statistics)
+    dfi: np.ndarray | None
 
     def __len__(self) -> int:
         return int(self.stamps.shape[0])
@@ -129,13 +131,15 @@ class QuietRun:
         cov = self.rate_covariances
         shared = cov is not None and cov.ndim == 2
         rates, stats, snap = self.rates, self.statistics, self.snapshot_statistics
+        dfi = self.dfi
+        per_epoch = dfi is not None and dfi.ndim == 2
         for e, stamp in enumerate(self.stamps.tolist()):
             yield StepResult(
                 stamp, self.first_sample + e, True, "", self.states, (),
                 None if rates is None else rates[e],
                 None if cov is None else (cov if shared else cov[e]),
                 False, self.mode, False, None if stats is None else stats[e],
-                None if snap is None else snap[e], self.dfi, self.bank)
+                None if snap is None else snap[e], dfi[e] if per_epoch else dfi, self.bank)
 
 
 @dataclass
