@@ -131,9 +131,13 @@ def assert_same_results(got: list[StepResult], want: list[StepResult]) -> None:
     for x, y in zip(got, want, strict=True):
         where = f"sample {y.sample}"
         assert (x.stamp_ns, x.sample, x.accepted, x.reason, x.states, x.events, x.detected,
-                x.mode, x.calibrating, x.glr) == \
+                x.mode, x.calibrating) == \
             (y.stamp_ns, y.sample, y.accepted, y.reason, y.states, y.events, y.detected,
-             y.mode, y.calibrating, y.glr), where
+             y.mode, y.calibrating), where
+        assert (x.glr is None) == (y.glr is None), where
+        if y.glr is not None:  # (G, h, k): G to the statistics' tolerance
+            assert x.glr[1:] == y.glr[1:] and close(x.glr[0], y.glr[0], 0.0,
+                                                    STAT_TOLERANCE), where
         assert (x.rate is None) == (y.rate is None), where
         if y.rate is not None:
             assert near(x.rate, y.rate) and near(x.rate_covariance, y.rate_covariance), where
@@ -183,7 +187,8 @@ def stream(n: int, epochs: int, compensation: bool, **params: object
 @pytest.mark.parametrize(("n", "compensation", "params"), [
     (6, False, {}), (6, True, {}), (5, False, {}), (12, False, {}), (8, True, {}),
     (6, False, {"detector": "glt"}), (6, True, {"detector": "glt", "snapshot_test": False}),
-    (6, True, {"detector": "glr"}), (6, False, {"glitch_samples": 0}),
+    (6, True, {"detector": "glr"}), (5, False, {"detector": "glr", "glr_window": 100}),
+    (6, False, {"glitch_samples": 0}),
 ])
 def test_step_block_equals_step_array_through_faults_and_bad_input(
         n: int, compensation: bool, params: dict) -> None:
@@ -205,8 +210,7 @@ def test_step_block_equals_step_array_through_faults_and_bad_input(
     assert_same_engines(eng, ref)
     assert [e.kind for e in ref.events][-2:] == ["detected", "isolated"]
     assert 1 in ref.excluded and ref.rejected  # (no glitch gate: the glitch isolates too)
-    if config.detector != "glr":  # glr goes epoch by epoch
-        assert bulk > 0.5 * len(stamps)  # the quiet stretches did go in bulk
+    assert bulk > 0.5 * len(stamps)  # the quiet stretches did go in bulk
 
 
 def test_step_block_without_statistics_keeps_the_engine_state() -> None:

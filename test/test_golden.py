@@ -101,8 +101,8 @@ def test_replay_writes_what_it_wrote_before(case: str, tmp_path: Path) -> None:
     want = json.loads(path.read_text())
     assert got["events"] == want["events"], f"{case}: the events JSON changed"
     assert got["output"] == want["output"], f"{case}: replay's output bag changed"
-    if case in GLR_CASES:
-        return  # glr is processed epoch by epoch in blocks too (`FdiEngine._bulk_ready`)
+    if case.replace("glr/", "").replace("__", "/") in LONG and case in GLR_CASES:
+        return  # (the half hour is compared with mvt; glr's quiet runs: test_block.py)
     # replay in blocks (the default) gives the same to rounding (test_block.py)
     block = replay_outputs(case, tmp_path / "block", per_epoch=False)
     assert_same_summary(json.loads(block["events"]), json.loads(got["events"]), case)

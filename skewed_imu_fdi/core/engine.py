@@ -184,10 +184,12 @@ class _Stretch:
     epoch's own statistics T1; what the glitch gate held before it and releases to the
     window (Xz, Xw: the epochs in the order they join it, `released` of them after each
     epoch), the window's k, λ and statistics T per epoch; the λ caches before and the
-    calls that changed them (for `CompensationError.restore_cache`); b epochs left."""
+    calls that changed them (for `CompensationError.restore_cache`); b epochs left. With
+    the GLR, Xw and Xz are its cumulative sums, k its lags and glr its statistic per
+    epoch."""
 
     __slots__ = ("S", "Mb", "Z", "held", "W", "unc", "T1", "b", "released", "Xz", "Xw", "k",
-                 "zbar", "unc_w", "T", "cache0", "cache1")
+                 "zbar", "unc_w", "T", "cache0", "cache1", "glr")
 
     def __init__(self, S: np.ndarray, Mb: np.ndarray, Z: np.ndarray, held: list) -> None:
         self.S, self.Mb, self.Z, self.held = S, Mb, Z, held
@@ -452,18 +454,26 @@ class FdiEngine:
         next update."""
         if self._pending is not None:
             self.complete()
-        if self.config.detector == "glr" or self.episode.detected or not self.bank.n_rows \
-                or not self._window.count or not self._glitch_gate.quiet:
+        glr = self._glr
+        held = self._window.count if glr is None else \
+            glr.detector.count if glr.detector.directions.size else 0
+        if self.episode.detected or not self.bank.n_rows or not held or \
+                not self._glitch_gate.quiet:
             return 0
         gate = self.gate
         if gate.last_stamp_ns is None or gate._jump_candidate is not None:
             return 0
+        if glr is not None:  # its statistic holds every direction × grid lag per epoch
+            cap = max(BULK_MIN, 4 * BULK_VALUES // glr.detector.directions.shape[1]
+                      // glr.detector.lags.size)
+        else:
+            cap = max(BULK_MIN, min(BULK_RUN, BULK_VALUES // self.bank.n_rows))
         if self.filter is None:
-            return max(16, min(BULK_RUN, BULK_VALUES // self.bank.n_rows))
+            return cap
         if len(self.active) < 3 or self.relearning or self._lin is None or \
                 self._lin.active != self.active or self.errors.active != self._lin.active:
             return 0
-        return max(0, self._next_update - self.sample - 1)
+        return min(cap, max(0, self._next_update - self.sample - 1))
 
     def _quiet_run(self, stamps: np.ndarray, M: np.ndarray, start: int, stop: int,
                    full: bool) -> tuple[QuietRun | None, bool]:
@@ -483,7 +493,7 @@ class FdiEngine:
         b = self._admitted(S, Mb)
         st = self._quiet_snapshot(S[:b], Mb[:b], full) if b else None
         if st is not None:
-            b = self._quiet_window(st, full)
+            b = self._quiet_window(st, full) if self._glr is None else self._quiet_glr(st, full)
         # a run cut short: the next one is tried at twice its length (not all of BULK_RUN,
         # most of which would be computed in vain if alarms come often)
         self._bulk_next = min(BULK_RUN, 2 * self._bulk_next) if b == asked else \
@@ -549,6 +559,26 @@ class FdiEngine:
         alarm = (st.T[:, 0] if full else st.T) > bank.thresholds[0]
         return int(np.argmax(alarm)) if alarm.any() else b
 
+    def _quiet_glr(self, st: _Stretch, full: bool) -> int:
+        """The GLR after each epoch of the stretch (`GlrDetector.statistics_after`, λ the
+        running max of the compensation error); how many epochs pass before the first whose
+        statistic exceeds the threshold (the GLR's quiet epoch: `decide_glr_epoch`)."""
+        b, glr = st.b, self._glr
+        det = glr.detector
+        st.released = np.maximum(0, len(st.held) + np.arange(1, b + 1) - self._glitch_gate.g)
+        samples = self.sample + 1 + np.arange(b)
+        if st.W is not None:
+            staleness = self.calibration.staleness**2 / self.config.window
+            st.unc_w = glr.uncertainty_many(st.unc[:b] + staleness, samples)
+        else:
+            st.unc_w = np.zeros(b)
+        stat, k, st.Xw, st.Xz = det.statistics_after(st.Z[:b], st.unc_w, self.sigma)
+        st.glr, st.k = stat, k
+        if full:
+            st.T = self.bank.statistics_many(det.mean_after(st.Xz, k), k, self.sigma, st.unc_w)
+        alarm = stat > det.threshold
+        return int(np.argmax(alarm)) if alarm.any() else b
+
     def _quiet_commit(self, st: _Stretch, b: int, full: bool) -> QuietRun:
         """The state the first b epochs of the stretch leave, as `step_array` of each would:
         the input gate, the noise monitor, the glitch gate and the window, the last
@@ -561,10 +591,16 @@ class FdiEngine:
         self.noise.push_many(rows if st.unc is None else
                              rows[st.unc[:b] <= self.noise.max_uncertainty], False)
         n_rel = int(st.released[b - 1])
-        n_new = max(0, n_rel - len(held))
-        Xr = np.concatenate([np.array([h.readings for h in held[:n_rel]]).reshape(-1, self.n),
-                             st.Mb[:n_new]])
-        window.push_many(Xr, st.Xz[:n_rel], None if st.Xw is None else st.Xw[:n_rel])
+        glr = None
+        if self._glr is None:
+            n_new = max(0, n_rel - len(held))
+            Xr = np.concatenate([
+                np.array([h.readings for h in held[:n_rel]]).reshape(-1, self.n),
+                st.Mb[:n_new]])
+            window.push_many(Xr, st.Xz[:n_rel],
+                             None if st.Xw is None else st.Xw[:n_rel])
+        else:  # the GLR's sums (its glitch gate releases epochs to no window)
+            glr = self._quiet_glr_commit(st, b)
         W = None if st.W is None else st.W[:b]
         self._glitch_gate.push_quiet(st.Mb[:b], st.Z[:b], W, n_rel)
         if full:
@@ -572,8 +608,13 @@ class FdiEngine:
         else:
             self.last_snapshot_statistics = bank.statistics(
                 st.Z[b - 1], 1, sigma, 0.0 if st.unc is None else st.unc[b - 1])
-            self.last_statistics = bank.statistics(window.mean(), window.count, sigma,
-                                                   st.unc_w[b - 1])
+            if self._glr is None:
+                self.last_statistics = bank.statistics(window.mean(), window.count, sigma,
+                                                       st.unc_w[b - 1])
+            else:
+                k = int(st.k[b - 1])
+                self.last_statistics = bank.statistics(self._glr.detector.mean(k), k, sigma,
+                                                       float(st.unc_w[b - 1]))
         dfi: np.ndarray | None = self.last_dfi
         if self.config.detector == "glt":  # its isolation functions, at every epoch
             dfi = self._quiet_dfi(st, b, full)
@@ -589,7 +630,22 @@ class FdiEngine:
         else:
             rates, covs = W, self.errors.rate_covariance_many(W)
         return QuietRun(first, st.S[:b], rates, covs, st.T[:b] if full else None,
-                        st.T1[:b] if full else None, self._states_tuple, self.mode, bank, dfi)
+                        st.T1[:b] if full else None, self._states_tuple, self.mode, bank, dfi,
+                        glr)
+
+    def _quiet_glr_commit(self, st: _Stretch, b: int
+                          ) -> tuple[np.ndarray, float, np.ndarray]:
+        """The GLR stage after the first b epochs of the stretch: its sums, λ's running max,
+        its state; per epoch (G, h, k)."""
+        glr = self._glr
+        det = glr.detector
+        det.push_many(st.Mb[:b], st.Xw, st.Xz)
+        if st.W is not None:
+            staleness = self.calibration.staleness**2 / self.config.window
+            glr.uncertainty_many(st.unc[:b] + staleness, self.sample - b + 1 + np.arange(b),
+                                 commit=True)
+        glr.state = (float(st.glr[b - 1]), det.threshold, int(st.k[b - 1]))
+        return st.glr[:b], det.threshold, st.k[:b]
 
     def _quiet_dfi(self, st: _Stretch, b: int, full: bool) -> np.ndarray:
         """GLT's DFI of the first b epochs of a quiet stretch as `decide_epoch` takes them:

@@ -213,6 +213,55 @@ class GlrDetector:
         j, i = divmod(int(g.argmax()), v)
         return float(g[j, i]), int(self.lags[i]), j
 
+    def statistics_after(self, z: np.ndarray, lam: np.ndarray, sigma: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """What `push` of each row of z (B × R, the readings aside) and then `statistic`
+        would give, without pushing: per row G and its lag k (B each), and the cumulative
+        sums of uᵀp (d × (count + 1 + B)) and of z ((count + 1 + B) × R), the held ones
+        oldest first, for `push_many` and the means (`mean_after`). Equal to the pushes'
+        own to rounding; `lam` is each row's λ."""
+        B, c = z.shape[0], self.count
+        W1 = self.window + 1
+        held = (self._pos - np.arange(c, -1, -1)) % W1  # the base, then each epoch held
+        r = self.directions.shape[0]
+        cp = np.cumsum(np.concatenate([self._cum_p[:, held], (z[:, :r] @ self.directions).T],
+                                      axis=1)[:, c:], axis=1)
+        cp = np.concatenate([self._cum_p[:, held[:-1]], cp], axis=1)
+        cz = np.cumsum(np.concatenate([self._cum_z[held[-1:]], z]), axis=0)
+        cz = np.concatenate([self._cum_z[held[:-1]], cz])
+        now = c + 1 + np.arange(B)  # each row's column
+        counts = np.minimum(self.window, now)
+        valid = self.lags[None, :] <= counts[:, None]  # B × v
+        past = np.where(valid, now[:, None] - self.lags[None, :], 0)
+        g = cp[:, now][:, :, None] - cp[:, past]  # d × B × v
+        np.square(g, out=g)
+        g *= self._inv_2k[None, :] / (sigma * sigma) / (1.0 + self.lags[None, :] * lam[:, None])
+        g[:, ~valid] = 0.0
+        g = np.transpose(g, (1, 0, 2)).reshape(B, -1)  # per row, direction-major as statistic
+        best = g.argmax(axis=1)
+        G = g[np.arange(B), best]
+        return G, self.lags[best % self.lags.size], cp, cz
+
+    def mean_after(self, cz: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """`mean(k)` after each of the pushes `statistics_after` gave `cz` for (B × R)."""
+        now = self.count + 1 + np.arange(k.size)
+        return (cz[now] - cz[now - k]) / k[:, None]
+
+    def push_many(self, r: np.ndarray, cp: np.ndarray, cz: np.ndarray) -> None:
+        """Push the first len(r) epochs `statistics_after` computed the sums cp, cz of (their
+        readings r)."""
+        B, c, W1 = r.shape[0], self.count, self.window + 1
+        keep = np.arange(max(0, B - W1), B)  # what the circular buffers hold of them
+        rows = (self._pos + 1 + keep) % W1
+        self._cum_p[:, rows] = cp[:, c + 1 + keep]
+        self._cum_z[rows] = cz[c + 1 + keep]
+        self._readings[rows] = r[keep]
+        self._kept[rows] = True
+        self._pos = int((self._pos + B) % W1)
+        if self.count < self.window:
+            self.count = min(self.window, c + B)
+            self._valid = int(np.searchsorted(self.lags, self.count, side="right"))
+
     def mean(self, k: int) -> np.ndarray:
         """The mean of the stacked parity values over the last k epochs (1 ≤ k ≤ count)."""
         W1 = self.window + 1
@@ -320,6 +369,20 @@ class GlrStage:
         while peaks[0][0] <= sample - self.window:
             peaks.popleft()
         return peaks[0][1]
+
+    def uncertainty_many(self, unc: np.ndarray, samples: np.ndarray, *,
+                         commit: bool = False) -> np.ndarray:
+        """`_uncertainty` of each of these epochs in turn (λ per epoch); the running max is
+        left as it was unless `commit`."""
+        peaks = self._peaks
+        if not commit:
+            self._peaks = deque(peaks)
+        try:
+            return np.array([self._uncertainty(float(u), int(s))
+                             for u, s in zip(unc, samples, strict=True)])
+        finally:
+            if not commit:
+                self._peaks = peaks
 
     def idle(self) -> None:
         """An epoch the GLR does not run (calibrating)."""

@@ -122,6 +122,8 @@ class QuietRun:
     #: GLT's isolation functions: per epoch (B × sensors), or one row (empty, MVT) that
     #: every epoch carries, or None (GLT without statistics)
     dfi: np.ndarray | None
+    #: detector glr: per epoch its statistic G (B), its threshold, its change lag k (B)
+    glr: tuple[np.ndarray, float, np.ndarray] | None = None
 
     def __len__(self) -> int:
         return int(self.stamps.shape[0])
@@ -133,13 +135,18 @@ class QuietRun:
         rates, stats, snap = self.rates, self.statistics, self.snapshot_statistics
         dfi = self.dfi
         per_epoch = dfi is not None and dfi.ndim == 2
+        if self.glr is not None:
+            h = self.glr[1]
+            glr = [(g, h, k) for g, k in zip(self.glr[0].tolist(), self.glr[2].tolist(),
+                                              strict=True)]
         for e, stamp in enumerate(self.stamps.tolist()):
             yield StepResult(
                 stamp, self.first_sample + e, True, "", self.states, (),
                 None if rates is None else rates[e],
                 None if cov is None else (cov if shared else cov[e]),
                 False, self.mode, False, None if stats is None else stats[e],
-                None if snap is None else snap[e], dfi[e] if per_epoch else dfi, self.bank)
+                None if snap is None else snap[e], dfi[e] if per_epoch else dfi, self.bank,
+                glr=None if self.glr is None else glr[e])
 
 
 @dataclass
