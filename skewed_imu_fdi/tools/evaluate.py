@@ -95,7 +95,7 @@ from .montecarlo import (
     run_pool,
     run_seed,
     scheduler_client,
-    step_stream,
+    stepped_epochs,
     workers,
 )
 
@@ -229,11 +229,12 @@ class BiasRun(Run):
     def with_fault(self, fault: np.ndarray, epochs: int
                    ) -> Iterable[tuple[int, FdiEngine, Any]]:
         """(epochs since onset, engine, result) with the bias steps `fault` (rad/s per sensor)
-        added from the onset on, for at most `epochs` epochs."""
+        added from the onset on, for at most `epochs` epochs: every epoch the engine
+        processes one by one (`Run.stepped`; the quiet ones, processed at once, raise no
+        event and change no state or decision, which is all the callers watch)."""
         stop = min(self.onset + epochs, self.readings.shape[0])
-        stream = ((j, int(self.stamps[j]), self.readings[j] + fault)
-                  for j in range(self.onset, stop))
-        for j, engine, res in self.steps(stream):
+        readings = self.readings[self.onset : stop] + fault
+        for j, engine, res in self.stepped(readings, self.onset):
             yield j - self.onset, engine, res
 
     def detected_within(self, fault: np.ndarray, epochs: int) -> int | None:
@@ -459,11 +460,11 @@ def arl0_task(settings: Settings, geometry_name: str, run: int
     readings = _readings(settings, geometry_name, False, cap / settings.rate_hz,
                          run_seed(settings.seed, "f", _ARL0, item, run))
     out: dict[str, tuple[int, bool]] = {}
+    stamps = np.array([_stamp(settings, j) for j in range(readings.shape[0])], dtype=np.int64)
     for name in SEQUENTIAL_METHODS:
         engine = FdiEngine(_sequential_config(settings, geometry_name, name))
         out[name] = (cap, True)
-        stream = ((j, _stamp(settings, j), readings[j]) for j in range(readings.shape[0]))
-        for j, res in step_stream(engine, stream):
+        for j, res in stepped_epochs(engine, stamps, readings):
             if any(ev.kind == DETECTED for ev in res.events):
                 out[name] = (j + 1, False)
                 break

@@ -104,6 +104,23 @@ def step_stream(engine: FdiEngine, stream: Iterable[tuple[int, int, Payload]]
         yield from _in_blocks(engine, chunk, rows)
 
 
+def stepped_epochs(engine: FdiEngine, stamps: np.ndarray, readings: np.ndarray,
+                   first: int = 0) -> Iterator[tuple[int, StepResult]]:
+    """(epoch, result) of the epochs of these arrays (stamps int64, readings B × n) that
+    `step_array` processes, each with the engine in the state it left; the others are
+    processed at once in quiet runs (`FdiEngine.step_quiet`), which raise no event and
+    change neither the states, nor the decision, nor the excluded sensors, so whatever
+    watches those sees all there is. Epochs count from `first`."""
+    at, n = 0, stamps.shape[0]
+    while at < n:
+        run = engine.step_quiet(stamps[at:], readings[at:], statistics=False)
+        if run is not None:
+            at += len(run)
+        if at < n:
+            yield first + at, engine.step_array(int(stamps[at]), readings[at])
+            at += 1
+
+
 def _in_blocks(engine: FdiEngine, chunk: list[tuple[int, int, Payload]],
                rows: list[np.ndarray | None]) -> Iterator[tuple[int, StepResult]]:
     """The epochs of `chunk` (their readings `rows`; None: `step` or `step_array` judges
@@ -155,9 +172,9 @@ class Run:
         self.readings = readings
         self.onset = onset
         engine = FdiEngine(config)
-        healthy = ((j, int(stamps[j]), readings[j]) for j in range(onset))
         #: the events the engine raised before the fault (false alarms)
-        self.prefix_events = [e for _, r in step_stream(engine, healthy) for e in r.events]
+        self.prefix_events = [e for _, r in stepped_epochs(engine, stamps[:onset],
+                                                            readings[:onset]) for e in r.events]
         #: the compensation filter was still starting up at the onset
         self.calibrating = engine.calibrating
         self._snapshot = EngineSnapshot(engine)
@@ -165,6 +182,16 @@ class Run:
     def engine(self) -> FdiEngine:
         """A fresh copy of the engine at the onset."""
         return self._snapshot.engine()
+
+    def stepped(self, readings: np.ndarray, first: int
+                ) -> Iterator[tuple[int, FdiEngine, StepResult]]:
+        """(epoch, engine, result) of the epochs of `readings` (from epoch `first` on, in
+        configuration order) that a fresh copy of the engine processes one by one
+        (`stepped_epochs`: the others are quiet)."""
+        engine = self.engine()
+        stamps = self.stamps[first : first + readings.shape[0]]
+        for j, res in stepped_epochs(engine, stamps, readings, first):
+            yield j, engine, res
 
     def steps(self, stream: Iterable[tuple[int, int, Payload]]
               ) -> Iterator[tuple[int, FdiEngine, StepResult]]:
