@@ -398,3 +398,15 @@ def test_f_adds_tasks_and_changes_none_of_a_to_e() -> None:
     with_f = ev.tasks_for(s, list("abcdef"))
     assert [t for t in with_f if t[0] not in ("arl0", "sequential")] == without
     assert len(with_f) - len(without) == 2 * 2 * s.runs
+
+
+@pytest.mark.parametrize("rate", [200.0, 1000.0, 333.0, 7.0])
+def test_the_stamps_in_bulk_are_the_stamps_one_by_one(rate: float) -> None:
+    from types import SimpleNamespace
+
+    from skewed_imu_fdi.tools.evaluate import _stamp, _stamps
+
+    settings = SimpleNamespace(rate_hz=rate)
+    got = _stamps(settings, 20_000)
+    assert got.dtype == np.int64
+    assert got.tolist() == [_stamp(settings, j) for j in range(20_000)]

@@ -214,14 +214,18 @@ def _stamp(settings: Settings, j: int) -> int:
     return T0_NS + int(round(j * 1e9 / settings.rate_hz))
 
 
+def _stamps(settings: Settings, count: int) -> np.ndarray:
+    """`_stamp` of epochs 0 .. count − 1 (np.round and round both round half to even)."""
+    return T0_NS + np.round(np.arange(count) * 1e9 / settings.rate_hz).astype(np.int64)
+
+
 class BiasRun(Run):
     """A `Run` of one noise realisation to which bias steps are added from the onset on,
     every size tried from the same engine state at the onset."""
 
     def __init__(self, settings: Settings, config: FdiConfig, readings: np.ndarray,
                  onset: int) -> None:
-        stamps = np.array([_stamp(settings, j) for j in range(readings.shape[0])],
-                          dtype=np.int64)
+        stamps = _stamps(settings, readings.shape[0])
         super().__init__(config, stamps, readings, onset)
         #: the engine raised an alarm before the fault
         self.false_alarm = bool(self.prefix_events)
@@ -460,7 +464,7 @@ def arl0_task(settings: Settings, geometry_name: str, run: int
     readings = _readings(settings, geometry_name, False, cap / settings.rate_hz,
                          run_seed(settings.seed, "f", _ARL0, item, run))
     out: dict[str, tuple[int, bool]] = {}
-    stamps = np.array([_stamp(settings, j) for j in range(readings.shape[0])], dtype=np.int64)
+    stamps = _stamps(settings, readings.shape[0])
     for name in SEQUENTIAL_METHODS:
         engine = FdiEngine(_sequential_config(settings, geometry_name, name))
         out[name] = (cap, True)
