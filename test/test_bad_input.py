@@ -366,14 +366,24 @@ def test_a_failure_mid_replay_leaves_no_output_bag(tmp_path: Path,
 
     calls = {"n": 0}
     real_publish = fdi_outputs.FdiOutputs.publish
+    real_quiet = fdi_outputs.FdiOutputs.publish_quiet
+
+    def count(epochs: int) -> None:  # the disk fills up at the 300th epoch
+        if calls["n"] < 300 <= calls["n"] + epochs:
+            calls["n"] = 300
+            raise _Boom(28, "No space left on device")
+        calls["n"] += epochs
 
     def failing(self: Any, res: Any) -> Any:
-        calls["n"] += 1
-        if calls["n"] == 300:
-            raise _Boom(28, "No space left on device")
+        count(1)
         return real_publish(self, res)
 
+    def failing_quiet(self: Any, run: Any) -> Any:  # the quiet runs of replay's blocks
+        count(len(run))
+        return real_quiet(self, run)
+
     monkeypatch.setattr(fdi_outputs.FdiOutputs, "publish", failing)
+    monkeypatch.setattr(fdi_outputs.FdiOutputs, "publish_quiet", failing_quiet)
     out = tmp_path / "out"
     events = tmp_path / "events.json"
     with pytest.raises(SystemExit) as exc:
@@ -385,6 +395,7 @@ def test_a_failure_mid_replay_leaves_no_output_bag(tmp_path: Path,
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no bag, no partial, no JSON
     # and a replay that is not interrupted writes its bag where it was asked to
     monkeypatch.setattr(fdi_outputs.FdiOutputs, "publish", real_publish)
+    monkeypatch.setattr(fdi_outputs.FdiOutputs, "publish_quiet", real_quiet)
     assert replay_cli.main([str(REPO / "bags" / "healthy_dodecahedron6"), "--params-file",
                             str(PARAMS), "--output", str(out), "-q"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]

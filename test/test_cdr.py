@@ -348,3 +348,19 @@ def test_replay_output_is_what_rosbags_writes(tmp_path: Path, name: str,
     for _, _, msg in bagio.read_messages(tmp_path / "fast", "fdi/imu"):
         assert msg.header.frame_id == config.frame_id
         assert msg.orientation_covariance[0] == -1.0
+
+
+@pytest.mark.parametrize("frame_id", ["", "imu", "base_link_x", "ü", "a" * 8])
+def test_encode_imu_many_makes_encode_imus_bytes(frame_id: str) -> None:
+    from skewed_imu_fdi.io.cdr import encode_imu, encode_imu_many
+
+    rng = np.random.default_rng(len(frame_id))
+    stamps = rng.integers(0, 2**31 * 10**9, size=40)
+    W, C = rng.normal(size=(40, 3)), rng.normal(size=(40, 3, 3))
+    want = [encode_imu(int(s), frame_id, w, c.ravel())
+            for s, w, c in zip(stamps, W, C, strict=True)]
+    assert [bytes(b) for b in encode_imu_many(stamps, frame_id, W, C)] == want
+    shared = [encode_imu(int(s), frame_id, w, C[0].ravel()) for s, w in zip(stamps, W, strict=True)]
+    assert [bytes(b) for b in encode_imu_many(stamps, frame_id, W, C[0])] == shared
+    with pytest.raises(BagError, match="int32"):
+        encode_imu_many(np.array([2**31 * 10**9]), frame_id, W[:1], C[:1])

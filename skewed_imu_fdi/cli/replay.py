@@ -29,7 +29,7 @@ import numpy as np
 from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
-from ..core.results import StepResult
+from ..core.results import QuietRun, StepResult
 from ..io.bags import BagError, BagTruncated, BagWriter, read_rates
 from ..io.jsonio import write_json
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
@@ -325,21 +325,28 @@ class _Processing:
             if self.rates is not None:
                 self.rates.rates.extend(block.rates())
             return
-        schedule = self.outputs.schedule
+        outputs = self.outputs
         i = 0
         while i < S.shape[0]:
-            j = schedule.next_due(S, i)
+            j = outputs.schedule.next_due(S, i)
             block = engine.step_block(S[i : j + 1], M[i : j + 1], statistics=self.statistics,
                                       until=_has_events)
-            results = list(block.results())
-            last = results[-1]
-            if last.accepted and last.statistics is None:  # for the diagnostics
-                results[-1] = dataclasses.replace(
-                    last, statistics=engine.last_statistics,
-                    snapshot_statistics=engine.last_snapshot_statistics)
-            for res in results:
-                self.emit(res)
-            i += len(results)
+            for piece in block.pieces:
+                if not isinstance(piece, QuietRun):
+                    self.emit(piece)
+                    continue
+                if self.rates is not None:
+                    self.rates.rates.extend(zip(piece.stamps.tolist(), piece.rates,
+                                                strict=True) if piece.rates is not None else ())
+                due = outputs.publish_quiet(piece)
+                if due is not None:  # at the block's last epoch: the engine's state is its
+                    last = list(piece.results())[-1]
+                    if last.statistics is None:
+                        last = dataclasses.replace(
+                            last, statistics=engine.last_statistics,
+                            snapshot_statistics=engine.last_snapshot_statistics)
+                    outputs.report(last, due, engine.status())
+            i += len(block)
 
 
 def format_summary(summary: dict[str, Any]) -> str:

@@ -129,6 +129,43 @@ def decode_joint_state(
     return JointStateDecoder()(raw)
 
 
+def encode_imu_many(stamps_ns: np.ndarray, frame_id: str, angular_velocities: np.ndarray,
+                    covariances: np.ndarray) -> list[memoryview]:
+    """:func:`encode_imu` of many messages at once (stamps B, rates B × 3, covariances
+    B × 9 or B × 3 × 3, or one 3 × 3 for all): the same bytes, one buffer for all of them,
+    a view of it per message."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    B = stamps.size
+    w = np.asarray(angular_velocities, dtype=np.float64).reshape(B, 3)
+    cov = np.broadcast_to(np.asarray(covariances, dtype=np.float64).reshape(-1, 9), (B, 9))
+    if B and int(stamps.min()) < 0:
+        raise BagError(f"negative stamp {int(stamps.min())} ns")
+    try:
+        text = str(frame_id).encode()
+    except UnicodeError as err:
+        raise BagError(f"cannot serialize {IMU_TYPE}: {_one_line(err)}") from err
+    body_at = 4 + ((len(text) + 20) & -8)  # where encode_imu's body starts
+    size = body_at + _IMU_BODY.size
+    buf = np.zeros((B, size), dtype=np.uint8)
+    buf[:, 1] = 1  # little-endian CDR
+    sec, nanosec = np.divmod(stamps, 1_000_000_000)
+    if B and int(sec.max()) > 2**31 - 1:  # header.stamp.sec is an int32
+        raise BagError(f"cannot serialize {IMU_TYPE}: stamp {int(stamps.max())} ns is past "
+                       "what int32 seconds hold")
+    buf[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(B, 4)
+    buf[:, 8:12] = nanosec.astype("<u4").view(np.uint8).reshape(B, 4)
+    buf[:, 12:16] = np.frombuffer(np.uint32(len(text) + 1).astype("<u4").tobytes(), np.uint8)
+    buf[:, 16 : 16 + len(text)] = np.frombuffer(text, dtype=np.uint8)
+    body = np.empty((B, 37), dtype="<f8")
+    body[:, :13] = _IMU_BEFORE_RATE
+    body[:, 13:16] = w
+    body[:, 16:25] = cov
+    body[:, 25:] = _IMU_AFTER_COV
+    buf[:, body_at:] = body.view(np.uint8).reshape(B, -1)
+    flat = memoryview(buf.reshape(-1).data)
+    return [flat[i * size : (i + 1) * size] for i in range(B)]
+
+
 def encode_imu(
     stamp_ns: int,
     frame_id: str,

@@ -19,7 +19,7 @@ from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys.store import Typestore
 
 from ._base import DEFAULT_QOS, IMU_TYPE, TYPESTORE, BagError, _norm_topic, _one_line
-from .cdr import FAST_CODECS, encode_imu
+from .cdr import FAST_CODECS, encode_imu, encode_imu_many
 from .messages import imu
 
 
@@ -181,6 +181,27 @@ class BagWriter:
             self.write(topic, stamp_ns, imu(stamp_ns, frame_id, angular_velocity, covariance))
             return
         self._write(conn, stamp_ns, encode_imu(stamp_ns, frame_id, angular_velocity, covariance))
+
+    def write_imu_many(self, topic: str, stamps_ns: np.ndarray, frame_id: str,
+                       angular_velocities: np.ndarray, covariances: np.ndarray) -> None:
+        """:meth:`write_imu` of many messages (stamps B, rates B × 3, covariances B × 3 × 3
+        or one 3 × 3 for all), encoded at once (`encode_imu_many`)."""
+        conn = self._connection(topic)
+        if conn.msgtype != IMU_TYPE:
+            raise BagError(f"topic {conn.topic} takes {conn.msgtype}, got {IMU_TYPE}")
+        if not FAST_CODECS:
+            cov = np.broadcast_to(np.asarray(covariances).reshape(-1, 9),
+                                  (len(stamps_ns), 9))
+            for stamp, w, c in zip(stamps_ns, angular_velocities, cov, strict=True):
+                self.write_imu(topic, int(stamp), frame_id, w, c)
+            return
+        writer = self._open_writer()
+        for stamp, data in zip(np.asarray(stamps_ns).tolist(),
+                               encode_imu_many(stamps_ns, frame_id, angular_velocities,
+                                               covariances), strict=True):
+            if stamp < 0:
+                raise BagError(f"negative log time {stamp} ns")
+            writer.write(conn, stamp, data)
 
     def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
         """Write an already CDR-serialized message."""

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..core.decision import HypothesisBank, hypothesis_name
 from ..core.engine import FdiConfig, FdiEngine
-from ..core.results import EngineStatus, StepResult
+from ..core.results import EngineStatus, QuietRun, StepResult
 from ..io.bags import (
     DIAGNOSTIC_ARRAY_TYPE,
     FAST_CODECS,
@@ -217,6 +217,27 @@ class FdiOutputs:
         # that report it carry the stream's time, the last accepted stamp
         stamp = res.stamp_ns if res.accepted else res.stream_stamp_ns
         return stamp if self.schedule.due(stamp, bool(res.events)) else None
+
+    def publish_quiet(self, run: QuietRun) -> int | None:
+        """:meth:`publish` of every epoch of a quiet run (`FdiEngine.step_block`): the rates
+        encoded at once where the sink can (its ``write_imu_many``), the statistics of every
+        epoch if they go out at every epoch; the stamp the diagnostics are due at (the run's
+        last epoch, as the caller's blocks end where they fall due), or None."""
+        if run.rates is not None and run.rate_covariances is not None:
+            many = getattr(self.sink, "write_imu_many", None)
+            if many is not None:
+                many(IMU_TOPIC, run.stamps, self.frame_id, run.rates, run.rate_covariances)
+            else:
+                for res in run.results():
+                    self.rate(res.stamp_ns, res.rate, res.rate_covariance)
+        if self.statistics_mode == "every_epoch":
+            for res in run.results():
+                self.statistics(res)
+        due = None
+        for stamp in run.stamps.tolist():
+            if self.schedule.due(stamp, False):
+                due = stamp
+        return due
 
     def report(self, res: StepResult, stamp_ns: int, status: EngineStatus, *,
                stale: frozenset[int] = frozenset()) -> None:
