@@ -51,6 +51,7 @@ setup(
             "bench = skewed_imu_fdi.tools.bench:main",
             "bench_ab = skewed_imu_fdi.tools.bench_ab:main",
             "bench_memory = skewed_imu_fdi.tools.bench_memory:main",
+            "bench_replay = skewed_imu_fdi.tools.bench_replay:main",
             "bench_node = skewed_imu_fdi.tools.bench_node:main",
             "soak = skewed_imu_fdi.tools.soak:main",
         ],

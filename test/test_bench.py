@@ -108,3 +108,21 @@ def test_bench_ab_times_both_trees_alternately(capsys: pytest.CaptureFixture[str
     after = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True,
                            text=True, check=True).stdout
     assert after == before
+
+
+def test_bench_replay_prints_and_writes_its_figures(tmp_path: Path) -> None:
+    out = tmp_path / "bench_replay.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "skewed_imu_fdi.tools.bench_replay", "--duration", "2",
+         "--repeat", "1", "--json", str(out)],
+        cwd=REPO, capture_output=True, text=True, timeout=300, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "command: python -m skewed_imu_fdi.tools.bench_replay --duration 2" in proc.stdout
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["compensation"] for r in rows] == ["off", "on"]
+    for row in rows:
+        assert row["epochs"] == 400
+        assert set(row["epochs_per_s"]) == {"replay", "replay_per_epoch", "rosbags"}
+        assert all(v > 0 for v in row["epochs_per_s"].values())
+        assert f"compensation {row['compensation']}: 400 epochs" in proc.stdout
