@@ -31,6 +31,7 @@ from ._base import (
     _one_line,
 )
 from .cdr import JointStateDecoder
+from .mcap_fast import fast_messages
 from .messages import RatesMsg, stamp_to_ns
 from .truncated import _recover_rates, _truncated_mcap_storage
 
@@ -139,7 +140,7 @@ class _Bag:
         by_reader: dict[int, list[Connection]] = {}
         for c in conns:
             by_reader.setdefault(self._reader_of[id(c)], []).append(c)
-        gens = [self.readers[i].messages(connections=cs) for i, cs in sorted(by_reader.items())]
+        gens = [fast_messages(self.readers[i], cs) for i, cs in sorted(by_reader.items())]
         merged = heapq.merge(*gens, key=lambda x: x[1]) if len(gens) > 1 else gens[0]
         try:
             yield from merged
