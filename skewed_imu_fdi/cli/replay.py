@@ -261,13 +261,18 @@ def _replay_once(
                             if check.passed:
                                 raise _LateNames
                         check.verdict()
+                count += 1
+                cols = mapper.columns(names)
+                if cols is not None and type(values) is np.ndarray and \
+                        values.dtype == np.float64 and values.shape == cols.shape:
+                    run.add(stamp_ns, values, cols)  # the decoder's array, as to_array takes it
+                    continue
                 m, problem, kind = mapper.to_array(names, values)
                 if m is None:
                     run.flush()
                     run.emit(engine.reject(stamp_ns, problem, kind))
                 else:
-                    run.add(stamp_ns, m)
-                count += 1
+                    run.add(stamp_ns, m, None)
             run.flush()
         if not count:
             raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
@@ -296,15 +301,25 @@ class _Processing:
         self.per_epoch = per_epoch
         self.stamps: list[int] = []
         self.rows: list[np.ndarray] = []
+        self._columns: np.ndarray | None = None  # where the rows go (None: whole rows)
         #: the outputs want every epoch's statistics (fdi/statistics at every epoch)
         self.statistics = outputs is not None and outputs.statistics_mode == "every_epoch"
 
-    def add(self, stamp_ns: int, m: np.ndarray) -> None:
+    def add(self, stamp_ns: int, values: np.ndarray, columns: np.ndarray | None) -> None:
+        """An epoch's readings: `values` at the configuration's `columns` (None: all of
+        them, in its order, NaN where missing)."""
         if self.per_epoch:
-            self.emit(self.engine.step_array(stamp_ns, m))
+            if columns is not None:
+                m = np.full(self.engine.n, np.nan)
+                m[columns] = values
+                values = m
+            self.emit(self.engine.step_array(stamp_ns, values))
             return
+        if columns is not self._columns:
+            self.flush()
+            self._columns = columns
         self.stamps.append(stamp_ns)
-        self.rows.append(m)
+        self.rows.append(values)
 
     def emit(self, res: StepResult) -> None:
         if self.rates is not None and res.rate is not None:
@@ -317,7 +332,11 @@ class _Processing:
         if not self.stamps:
             return
         S = np.array(self.stamps, dtype=np.int64)
-        M = np.array(self.rows)
+        if self._columns is None:
+            M = np.array(self.rows)
+        else:  # the names of a run of messages, mapped once
+            M = np.full((S.shape[0], self.engine.n), np.nan)
+            M[:, self._columns] = np.array(self.rows)
         self.stamps, self.rows = [], []
         engine = self.engine
         if self.outputs is None:

@@ -29,6 +29,17 @@ class NameMapper:
             return None, f"unknown names: {', '.join(unknown)}", "unknown_names"
         return np.array([self._index[s] for s in names], dtype=int), "", ""
 
+    def columns(self, names: Sequence[str]) -> np.ndarray | None:
+        """The configuration index of each of `names` (what `to_array` puts where), or None
+        for names it refuses."""
+        key = tuple(names)
+        plan = self._cache.get(key)
+        if plan is None:
+            plan = self._plan(key)
+            if len(self._cache) < 64:
+                self._cache[key] = plan
+        return plan[0]
+
     def to_array(
         self, names: Sequence[str], values: Sequence[float] | np.ndarray
     ) -> tuple[np.ndarray | None, str, str]:
