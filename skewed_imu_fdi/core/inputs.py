@@ -32,13 +32,16 @@ class NameMapper:
     def columns(self, names: Sequence[str]) -> np.ndarray | None:
         """The configuration index of each of `names` (what `to_array` puts where), or None
         for names it refuses."""
+        return self._cached_plan(names)[0]
+
+    def _cached_plan(self, names: Sequence[str]) -> tuple[np.ndarray | None, str, str]:
         key = tuple(names)
         plan = self._cache.get(key)
         if plan is None:
             plan = self._plan(key)
             if len(self._cache) < 64:
                 self._cache[key] = plan
-        return plan[0]
+        return plan
 
     def to_array(
         self, names: Sequence[str], values: Sequence[float] | np.ndarray
@@ -48,13 +51,7 @@ class NameMapper:
         The array is None when the message cannot be used at all; `problem` is a readable
         reason and `kind` a short counter name.
         """
-        key = tuple(names)
-        plan = self._cache.get(key)
-        if plan is None:
-            plan = self._plan(key)
-            if len(self._cache) < 64:
-                self._cache[key] = plan
-        perm, problem, kind = plan
+        perm, problem, kind = self._cached_plan(names)
         if perm is None:
             return None, problem, kind
         try:
