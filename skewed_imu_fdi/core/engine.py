@@ -516,8 +516,9 @@ class FdiEngine:
         st = _Stretch(S, Mb, R @ bank.effective.T, list(self._glitch_gate.queue))
         if flt is not None:
             st.W = R @ self._lin.A_pinv.T
-            st.cache0 = (errors.cache(0), [])
-            st.unc, st.cache0[1][:] = errors.parity_uncertainty_many(st.W, self._unc_epochs, 0)
+            before = errors.cache(0)
+            st.unc, calls = errors.parity_uncertainty_many(st.W, self._unc_epochs, 0)
+            st.cache0 = (before, calls)
         unc = 0.0 if st.unc is None else st.unc
         st.T1 = bank.statistics_many(st.Z, 1, self.sigma, unc) if full else \
             bank.detection_statistics_many(st.Z[:, : self._dof0], 1, self.sigma, unc)
@@ -549,9 +550,9 @@ class FdiEngine:
         st.unc_w = np.zeros(b)
         if st.W is not None:
             errors = self.errors
-            st.cache1 = (errors.cache(1), [])
-            unc_w, st.cache1[1][:] = errors.parity_uncertainty_many(Sw[st.released] / k[:, None],
-                                                                    k, 1)
+            before = errors.cache(1)
+            unc_w, calls = errors.parity_uncertainty_many(Sw[st.released] / k[:, None], k, 1)
+            st.cache1 = (before, calls)
             st.unc_w = unc_w + self.calibration.staleness**2 / k
         bank = self.bank
         st.T = bank.statistics_many(zbar, k, self.sigma, st.unc_w) if full else \
