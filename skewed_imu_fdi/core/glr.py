@@ -224,11 +224,11 @@ class GlrDetector:
         W1 = self.window + 1
         held = (self._pos - np.arange(c, -1, -1)) % W1  # the base, then each epoch held
         r = self.directions.shape[0]
-        cp = np.cumsum(np.concatenate([self._cum_p[:, held], (z[:, :r] @ self.directions).T],
-                                      axis=1)[:, c:], axis=1)
-        cp = np.concatenate([self._cum_p[:, held[:-1]], cp], axis=1)
-        cz = np.cumsum(np.concatenate([self._cum_z[held[-1:]], z]), axis=0)
-        cz = np.concatenate([self._cum_z[held[:-1]], cz])
+        # the held sums, then each new one the latest plus the epoch (push's own additions)
+        cp = np.concatenate([self._cum_p[:, held], (z[:, :r] @ self.directions).T], axis=1)
+        np.cumsum(cp[:, c:], axis=1, out=cp[:, c:])
+        cz = np.concatenate([self._cum_z[held], z])
+        np.cumsum(cz[c:], axis=0, out=cz[c:])
         now = c + 1 + np.arange(B)  # each row's column
         counts = np.minimum(self.window, now)
         valid = self.lags[None, :] <= counts[:, None]  # B × v
