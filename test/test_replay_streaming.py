@@ -101,29 +101,34 @@ def test_stamps_going_back_give_the_same_results_sorted_in_memory_or_spilled(
 
 
 def test_replay_reads_the_bag_as_it_goes(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A bag in stamp order is read once, READ_AHEAD epochs ahead of the engine at most."""
+    """A bag in stamp order is read once, a block (a chunk of the bag) at a time, and handed
+    to the engine READ_AHEAD epochs at a time at most, each block before the next is read."""
     monkeypatch.setattr(replay_cli, "READ_AHEAD", 64)
     reads, steps = [0], [0]
     ahead: list[int] = []
-    real_read, real_step = replay_cli.read_rates, FdiEngine.step_block
+    sizes: list[int] = []
+    real_read, real_step = replay_cli.read_rates_blocks, FdiEngine.step_block
 
     def counting_read(*args: object, **kwargs: object):  # type: ignore[no-untyped-def]
-        for m in real_read(*args, **kwargs):
-            reads[0] += 1
-            ahead.append(reads[0] - steps[0])
-            yield m
+        for b in real_read(*args, **kwargs):
+            for a in range(0, len(b.stamps_ns), 100):  # as if the bag's chunks held 100
+                reads[0] += len(b.stamps_ns[a : a + 100])
+                yield type(b)(*(x[a : a + 100] if isinstance(x, np.ndarray) else x
+                                for x in b))
 
-    def counting_step(self: FdiEngine, *args: object, **kwargs: object):  # type: ignore[no-untyped-def]
-        block = real_step(self, *args, **kwargs)
+    def counting_step(self: FdiEngine, stamps, *args: object, **kwargs: object):  # type: ignore[no-untyped-def]
+        ahead.append(reads[0] - steps[0])
+        sizes.append(len(stamps))
+        block = real_step(self, stamps, *args, **kwargs)
         steps[0] += len(block)
         return block
 
-    monkeypatch.setattr(replay_cli, "read_rates", counting_read)
+    monkeypatch.setattr(replay_cli, "read_rates_blocks", counting_read)
     monkeypatch.setattr(FdiEngine, "step_block", counting_step)
     config = replay_cli.fdi_config_from_file(SINGLE_PARAMS)
     result = replay_cli.replay(SINGLE, config)
     assert reads[0] == steps[0] == result.summary["samples"] == 800
-    assert max(ahead) == 64
+    assert max(ahead) == 100 and max(sizes) == 64
 
 
 def test_sensor_ids_that_appear_late_are_found_and_ids_that_never_appear_refused(

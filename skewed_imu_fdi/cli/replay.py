@@ -30,7 +30,7 @@ from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
 from ..core.results import QuietRun, StepResult
-from ..io.bags import BagError, BagTruncated, BagWriter, read_rates
+from ..io.bags import BagError, BagTruncated, BagWriter, read_rates_blocks
 from ..io.jsonio import write_json
 from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
 from ..outputs.fdi_outputs import STATISTICS_MODES, FdiOutputs, emit_epoch, output_topics
@@ -58,6 +58,8 @@ def fdi_config_from_file(path: str | Path, node_name: str = "fdi_node") -> FdiCo
 
 
 Epoch = tuple[int, list[str], np.ndarray]  # stamp (ns), names, velocities
+#: consecutive epochs with the same names: stamps (ns), names, velocities (epochs × values)
+Block = tuple[np.ndarray, list[str], np.ndarray]
 
 #: Epochs sorted in memory at a time when a bag's stamps go backwards (about 25 MB of six
 #: gyros); longer bags are sorted in runs of this many, spilled to temporary files.
@@ -66,8 +68,8 @@ SORT_BLOCK = 128  # epochs per pickled block of a spilled run: what the merge ho
 #: Epochs after which sensor ids that never appeared stop the FDI: the rest of the bag is
 #: then only looked at for them, and the bag refused at its end, or replayed if they came.
 EARLY_CHECK = 1000
-#: Epochs read ahead of the engine at a time: reading and processing in bursts rather than
-#: one epoch each is about 15 % faster with --output (measured), for about 2 MB.
+#: Epochs handed to the engine at a time at most (the bag is read a chunk at a time, and
+#: epochs in stamp order are sorted into blocks of this many): about 2 MB.
 READ_AHEAD = 4096
 
 
@@ -79,32 +81,51 @@ class _LateNames(Exception):
     """The sensor ids appeared only after EARLY_CHECK epochs: replay without the early stop."""
 
 
-def read_epochs(path: Path, topic: str, truncation: list[str]) -> Iterator[Epoch]:
-    """The epochs of the rates topic in the bag's order, streamed; a bag truncated mid-file
-    ends at its break, the reason appended to `truncation`."""
+def read_blocks(path: Path, topic: str, truncation: list[str]) -> Iterator[Block]:
+    """The epochs of the rates topic in the bag's order, streamed in blocks; a bag truncated
+    mid-file ends at its break, the reason appended to `truncation`."""
     try:
-        for m in read_rates(path, topic):
-            yield m.stamp_ns, m.names, m.velocities
+        for b in read_rates_blocks(path, topic):
+            yield b.stamps_ns, b.names, b.velocities
     except BagTruncated as exc:
         truncation.append(str(exc))
 
 
-def already_sorted(epochs: Iterable[Epoch]) -> Iterator[Epoch]:
-    """The epochs as they come, which is their stamp order as long as stamps never go
+def already_sorted(blocks: Iterable[Block]) -> Iterator[Block]:
+    """The blocks as they come, which is their stamp order as long as stamps never go
     backwards (a stable sort leaves such a stream as it is); _OutOfOrder when one does."""
     last = -(2**63)
-    for epoch in epochs:
-        if epoch[0] < last:
+    for block in blocks:
+        s = block[0]
+        if s[0] < last or (s[1:] < s[:-1]).any():
             raise _OutOfOrder
-        last = epoch[0]
-        yield epoch
+        last = int(s[-1])
+        yield block
 
 
-def read_ahead(epochs: Iterable[Epoch], block: int) -> Iterator[list[Epoch]]:
-    """The epochs, fetched `block` at a time."""
-    epochs = iter(epochs)
-    while batch := list(islice(epochs, block)):
-        yield batch
+def epochs_of(blocks: Iterable[Block]) -> Iterator[Epoch]:
+    """The blocks' epochs one by one."""
+    for stamps, names, values in blocks:
+        for stamp, row in zip(stamps.tolist(), values, strict=True):
+            yield stamp, names, row
+
+
+def blocks_of(epochs: Iterable[Epoch], block: int) -> Iterator[Block]:
+    """Runs of up to `block` consecutive epochs with the same names and number of values."""
+    run: list[Epoch] = []
+    for epoch in epochs:
+        if run and (len(run) == block or epoch[1] != run[0][1] or
+                    epoch[2].shape != run[0][2].shape):
+            yield _block(run)
+            run = []
+        run.append(epoch)
+    if run:
+        yield _block(run)
+
+
+def _block(run: list[Epoch]) -> Block:
+    return (np.array([e[0] for e in run], dtype=np.int64), run[0][1],
+            np.array([e[2] for e in run], dtype=np.float64).reshape(len(run), -1))
 
 
 def sorted_by_stamp(epochs: Iterable[Epoch], run: int = SORT_RUN,
@@ -215,11 +236,12 @@ def replay(
     ordered, early = True, True
     while True:
         truncation: list[str] = []
-        epochs = read_epochs(input_bag, config.rates_topic, truncation)
+        blocks = read_blocks(input_bag, config.rates_topic, truncation)
         try:
-            source = already_sorted(epochs) if ordered else sorted_by_stamp(epochs)
+            source = already_sorted(blocks) if ordered else \
+                blocks_of(sorted_by_stamp(epochs_of(blocks)), READ_AHEAD)
             result = _replay_once(
-                read_ahead(source, READ_AHEAD), input_bag, config, early, output=output,
+                source, input_bag, config, early, output=output,
                 overwrite=overwrite, node_name=node_name, diagnostics_rate=diagnostics_rate,
                 keep_rates=keep_rates, statistics=statistics, per_epoch=per_epoch)
         except _OutOfOrder:
@@ -234,7 +256,7 @@ def replay(
 
 
 def _replay_once(
-    batches: Iterator[list[Epoch]], input_bag: Path, config: FdiConfig, early: bool, *,
+    blocks: Iterator[Block], input_bag: Path, config: FdiConfig, early: bool, *,
     output: Path | None, overwrite: bool, node_name: str, diagnostics_rate: float,
     keep_rates: bool, statistics: str, per_epoch: bool,
 ) -> ReplayResult:
@@ -250,24 +272,33 @@ def _replay_once(
                 bag.add_topic(topic, msgtype)
             outputs = FdiOutputs(config, node_name, bag, diagnostics_rate, statistics)
         run = _Processing(engine, outputs, result if keep_rates else None, per_epoch)
-        for batch in batches:
-            for at, (stamp_ns, names, values) in enumerate(batch):
+        for stamps, names, values in blocks:
+            cols = mapper.columns(names) if check.passed else None
+            if cols is not None and values.dtype == np.float64 and \
+                    values.shape[1:] == cols.shape:  # the whole block, its names mapped once
+                count += stamps.shape[0]
+                for a in range(0, stamps.shape[0], READ_AHEAD):
+                    run.add_many(stamps[a : a + READ_AHEAD], values[a : a + READ_AHEAD], cols)
+                run.flush()
+                continue
+            for at, (stamp_ns, row) in enumerate(zip(stamps.tolist(), values, strict=True)):
                 if not check.passed:
-                    check.add(names, values)
+                    check.add(names, row)
                     if early and count >= EARLY_CHECK and not check.passed:
                         # only look for the missing ids in the rest of the bag
-                        for _, names, values in chain(batch[at + 1 :], *batches):
-                            check.add(names, values)
+                        rest = chain(((names, v) for v in values[at + 1 :]),
+                                     ((n, v) for _, n, vs in blocks for v in vs))
+                        for later, v in rest:
+                            check.add(later, v)
                             if check.passed:
                                 raise _LateNames
                         check.verdict()
                 count += 1
                 cols = mapper.columns(names)
-                if cols is not None and type(values) is np.ndarray and \
-                        values.dtype == np.float64 and values.shape == cols.shape:
-                    run.add(stamp_ns, values, cols)  # the decoder's array, as to_array takes it
+                if cols is not None and row.shape == cols.shape:
+                    run.add(stamp_ns, row, cols)  # the decoder's array, as to_array takes it
                     continue
-                m, problem, kind = mapper.to_array(names, values)
+                m, problem, kind = mapper.to_array(names, row)
                 if m is None:
                     run.flush()
                     run.emit(engine.reject(stamp_ns, problem, kind))
@@ -299,8 +330,9 @@ class _Processing:
         self.outputs = outputs
         self.rates = rates
         self.per_epoch = per_epoch
-        self.stamps: list[int] = []
+        self.stamps: list[np.ndarray] = []  # blocks of epochs added since the last flush
         self.rows: list[np.ndarray] = []
+        self.pending = 0  # epochs in them
         self._columns: np.ndarray | None = None  # where the rows go (None: whole rows)
         #: the outputs want every epoch's statistics (fdi/statistics at every epoch)
         self.statistics = outputs is not None and outputs.statistics_mode == "every_epoch"
@@ -315,11 +347,23 @@ class _Processing:
                 values = m
             self.emit(self.engine.step_array(stamp_ns, values))
             return
+        self.add_many(np.array([stamp_ns], dtype=np.int64), values[None, :], columns)
+
+    def add_many(self, stamps_ns: np.ndarray, values: np.ndarray,
+                 columns: np.ndarray | None) -> None:
+        """Epochs' readings (epochs × values) at the same `columns`."""
+        if self.per_epoch:
+            for stamp_ns, row in zip(stamps_ns.tolist(), values, strict=True):
+                self.add(stamp_ns, row, columns)
+            return
         if columns is not self._columns:
             self.flush()
             self._columns = columns
-        self.stamps.append(stamp_ns)
+        self.stamps.append(stamps_ns)
         self.rows.append(values)
+        self.pending += stamps_ns.shape[0]
+        if self.pending >= READ_AHEAD:
+            self.flush()
 
     def emit(self, res: StepResult) -> None:
         if self.rates is not None and res.rate is not None:
@@ -331,13 +375,14 @@ class _Processing:
         """Process the epochs added since the last flush."""
         if not self.stamps:
             return
-        S = np.array(self.stamps, dtype=np.int64)
+        S = self.stamps[0] if len(self.stamps) == 1 else np.concatenate(self.stamps)
+        rows = self.rows[0] if len(self.rows) == 1 else np.concatenate(self.rows)
         if self._columns is None:
-            M = np.array(self.rows)
+            M = rows
         else:  # the names of a run of messages, mapped once
             M = np.full((S.shape[0], self.engine.n), np.nan)
-            M[:, self._columns] = np.array(self.rows)
-        self.stamps, self.rows = [], []
+            M[:, self._columns] = rows
+        self.stamps, self.rows, self.pending = [], [], 0
         engine = self.engine
         if self.outputs is None:
             block = engine.step_block(S, M, statistics=False)

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from .parity import error_covariance, optimal_robust, potter, subset_parity_basis
 
@@ -110,7 +110,7 @@ class HypothesisBank:
         for i, d in enumerate(self.dof):
             if d > 0:
                 a = false_alarm_probability if i == 0 else alpha_iso
-                thr[i] = stats.chi2.isf(a, int(d))
+                thr[i] = special.chdtri(int(d), a)
         self.thresholds = thr
         # GLT isolation: columns v_j of the detection matrix
         self._glt_colnorm2 = np.sum(V * V, axis=0) if V.size else np.zeros(na)

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from .calibration import Calibration
 from .compensation import CompensationFilter, Linearisation
@@ -323,7 +323,7 @@ class FdiEngine:
         if active not in self._suspicion:
             dof = int(self.bank.dof[0]) if self.bank.dof.size else 0
             self._suspicion[active] = (
-                float(stats.chi2.isf(self.config.suspicion_probability, dof)) if dof else np.inf
+                float(special.chdtri(dof, self.config.suspicion_probability)) if dof else np.inf
             )
         if self.filter is not None:
             self.bank.set_effective_axes(self.filter.effective_axes()[list(active)])

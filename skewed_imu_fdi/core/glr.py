@@ -34,7 +34,6 @@ import math
 from collections import deque
 
 import numpy as np
-from scipy import signal, stats
 
 from .decision import HypothesisBank
 
@@ -61,6 +60,7 @@ def lag_grid(window: int) -> np.ndarray:
 def _exceedance(h: float, lags: tuple[int, ...]) -> float:
     # the density of the walk S_k on a grid of step _DS, killed where S_k² > 2hk at each
     # grid lag; the mass killed at each lag is summed (not 1 − the survivors: q is tiny)
+    from scipy import signal, stats  # here: half of replay's start-up otherwise, for glr only
     top = math.sqrt(2.0 * h * lags[-1])
     s = np.arange(-math.ceil(top / _DS), math.ceil(top / _DS) + 1) * _DS
     k0 = lags[0]

@@ -80,6 +80,7 @@ from .reader import (
     read_imu_angular_velocity,
     read_messages,
     read_rates,
+    read_rates_blocks,
 )
 from .writer import BagWriter
 
@@ -113,6 +114,7 @@ __all__ = [
     "read_imu_angular_velocity",
     "read_messages",
     "read_rates",
+    "read_rates_blocks",
     "stamp_to_ns",
     "time_msg",
 ]

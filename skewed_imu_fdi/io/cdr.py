@@ -7,6 +7,7 @@ from __future__ import annotations
 import struct
 import sys
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -66,6 +67,72 @@ def _joint_state_head(b: bytes) -> tuple[str, tuple[str, ...], int] | None:
     return frame_id, tuple(names), i
 
 
+def _sequences(b: bytes, i: int) -> list[tuple[int, int]] | None:
+    """(offset, count) of JointState's position[], velocity[] and effort[] when ``name[]``
+    ends at `i`, or None if they do not fit `b` exactly (see decode_joint_state)."""
+    n = len(b)
+    unpack_u32 = _U32.unpack_from
+    fields = []
+    for _ in range(3):  # position, velocity, effort
+        i = (i + 3) & -4
+        if i + 4 > n:
+            return None
+        (count,) = unpack_u32(b, i)
+        i += 4
+        if count:
+            i = ((i + 3) & -8) + 4  # 8-alignment after the header: i - 4 a multiple of 8
+            if i + 8 * count > n:
+                return None
+        fields.append((i, count))
+        i += 8 * count
+    if i + 3 < n:  # rosbags' own check: at most 3 bytes of padding may follow
+        return None
+    return fields
+
+
+class JointStateLayout(NamedTuple):
+    """Where the values sit in messages that repeat one JointState's every other byte:
+    same size, encapsulation, frame_id, names and sequence counts (and padding)."""
+
+    template: np.ndarray  # uint8: the message the layout was taken from
+    fixed: np.ndarray  # bool per byte: the bytes all messages of the layout share
+    frame_id: str
+    names: list[str]
+    velocity_at: int
+    velocity_count: int
+
+    @classmethod
+    def of(cls, raw: bytes) -> JointStateLayout | None:
+        """The layout of one message, or None where the decoder would refuse it."""
+        if raw[:2] != _CDR_LE:
+            return None
+        head = _joint_state_head(raw)
+        fields = None if head is None else _sequences(raw, head[2])
+        if head is None or fields is None:
+            return None
+        fixed = np.ones(len(raw), dtype=bool)
+        fixed[4:12] = False  # header.stamp
+        for at, count in fields:
+            fixed[at : at + 8 * count] = False
+        return cls(np.frombuffer(raw, dtype=np.uint8), fixed, head[0], list(head[1]),
+                   *fields[1])
+
+    def matches(self, rows: np.ndarray) -> np.ndarray:
+        """Which rows (messages of the template's size, B × size uint8) have this layout."""
+        return (rows[:, self.fixed] == self.template[self.fixed]).all(axis=1)
+
+    def decode(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stamps (ns, int64) and velocities (B × count) of rows of this layout: the values
+        :class:`JointStateDecoder` gives one message at a time."""
+        stamp = np.ascontiguousarray(rows[:, 4:12])
+        sec = stamp[:, :4].copy().view("<i4").reshape(-1).astype(np.int64)
+        nanosec = stamp[:, 4:].copy().view("<u4").reshape(-1).astype(np.int64)
+        at, k = self.velocity_at, self.velocity_count
+        velocities = np.ascontiguousarray(rows[:, at : at + 8 * k]).view("<f8") if k else \
+            np.empty((rows.shape[0], 0))
+        return sec * 1_000_000_000 + nanosec, velocities.astype(np.float64)
+
+
 class JointStateDecoder:
     """Decode little-endian CDR sensor_msgs/JointState of the Jazzy definition, fast.
 
@@ -99,24 +166,10 @@ class JointStateDecoder:
                 return None
             frame_id, names, i = head
             self._prefix, self._frame_id, self._names, self._end = b[12:i], frame_id, names, i
-        n = len(b)
-        unpack_u32 = _U32.unpack_from
-        velocity_at = velocity_count = 0
-        for field in range(3):  # position, velocity, effort
-            i = (i + 3) & -4
-            if i + 4 > n:
-                return None
-            (count,) = unpack_u32(b, i)
-            i += 4
-            if count:
-                i = ((i + 3) & -8) + 4  # 8-alignment after the header: i - 4 a multiple of 8
-                if i + 8 * count > n:
-                    return None
-                if field == 1:
-                    velocity_at, velocity_count = i, count
-                i += 8 * count
-        if i + 3 < n:  # rosbags' own check: at most 3 bytes of padding may follow
+        fields = _sequences(b, i)
+        if fields is None:
             return None
+        velocity_at, velocity_count = fields[1]
         sec, nanosec = _STAMP.unpack_from(b, 4)
         velocities = np.frombuffer(b, "<f8", velocity_count, velocity_at).astype(np.float64)
         return sec * 1_000_000_000 + nanosec, frame_id, list(names), velocities

@@ -136,3 +136,20 @@ class RatesMsg(NamedTuple):
         return cls(stamp_to_ns(message.header.stamp), int(log_time_ns),
                    str(message.header.frame_id), [str(x) for x in message.name],
                    np.array(message.velocity, dtype=np.float64))
+
+
+class RatesBlock(NamedTuple):
+    """Consecutive epochs of ``imu_array/rates`` with the same frame_id and names."""
+
+    stamps_ns: np.ndarray  # int64, header.stamp
+    log_times_ns: np.ndarray  # int64
+    frame_id: str
+    names: list[str]
+    velocities: np.ndarray  # float64, epochs × len(names) (or rows of other lengths)
+
+    @classmethod
+    def of(cls, m: RatesMsg) -> RatesBlock:
+        """One message as a block."""
+        return cls(np.array([m.stamp_ns], dtype=np.int64),
+                   np.array([m.log_time_ns], dtype=np.int64), m.frame_id, m.names,
+                   m.velocities.reshape(1, -1))

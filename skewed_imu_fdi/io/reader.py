@@ -30,9 +30,9 @@ from ._base import (
     _norm_topic,
     _one_line,
 )
-from .cdr import JointStateDecoder
-from .mcap_fast import fast_messages
-from .messages import RatesMsg, stamp_to_ns
+from .cdr import JointStateDecoder, JointStateLayout
+from .mcap_fast import ChunkMessages, fast_chunks, fast_messages, packed
+from .messages import RatesBlock, RatesMsg, stamp_to_ns
 from .truncated import _recover_rates, _truncated_mcap_storage
 
 
@@ -144,6 +144,26 @@ class _Bag:
         merged = heapq.merge(*gens, key=lambda x: x[1]) if len(gens) > 1 else gens[0]
         try:
             yield from merged
+        except Exception as err:
+            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
+
+    def raw_chunks(self, conns: Sequence[Connection]) -> Iterator[ChunkMessages]:
+        """:meth:`raw_messages`, a chunk (or a few thousand messages) at a time."""
+        if not conns:
+            return
+        for c in conns:
+            self._decoder(c)
+        by_reader: dict[int, list[Connection]] = {}
+        for c in conns:
+            by_reader.setdefault(self._reader_of[id(c)], []).append(c)
+        try:
+            if len(by_reader) == 1:
+                (i, cs), = by_reader.items()
+                yield from fast_chunks(self.readers[i], cs)
+            else:  # the files' messages merged one by one
+                yield from packed(self.raw_messages(conns))
+        except BagError:
+            raise
         except Exception as err:
             raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
 
@@ -263,6 +283,76 @@ def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]
         for conn, log_ns, raw in bag.raw_messages(conns):
             got = decode(raw) if id(conn) in fast else None
             yield RatesMsg.of(log_ns, got, None if got is not None else bag.decode(conn, raw))
+
+
+#: layouts looked for in one chunk before its other messages are decoded one by one
+LAYOUTS = 4
+
+
+def read_rates_blocks(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesBlock]:
+    """:func:`read_rates` in blocks: runs of consecutive epochs with the same frame_id and
+    names, the same values in the same order. Where the messages of a chunk repeat one
+    message's layout byte for byte (`JointStateLayout`, the usual bag), they are decoded
+    together; the others one by one, as read_rates decodes them."""
+    files = _truncated_mcap_storage(Path(path))
+    if files is not None:
+        yield from _blocks_of(_recover_rates(Path(path), files, topic))
+        return
+    with _Bag(path) as bag:
+        conns = bag.select(topic, JOINT_STATE_TYPE)
+        decode = JointStateDecoder()
+        for chunk in bag.raw_chunks(conns):
+            fast = np.array([bag.is_jazzy_cdr(c) for c in chunk.conns])[chunk.which]
+            group, layouts = _layouts(chunk, fast)
+            cuts = np.flatnonzero((group[1:] != group[:-1]) | (group[1:] < 0)) + 1
+            for a, b in zip([0, *cuts.tolist()], [*cuts.tolist(), len(chunk)], strict=True):
+                g = int(group[a])
+                if g < 0:  # one message, as read_rates reads it
+                    conn, raw = chunk.conns[int(chunk.which[a])], chunk.raw(a)
+                    got = decode(raw) if fast[a] else None
+                    m = RatesMsg.of(int(chunk.log_times[a]), got,
+                                    None if got is not None else bag.decode(conn, raw))
+                    yield RatesBlock.of(m)
+                    continue
+                layout = layouts[g]
+                rows = _rows(chunk, a, b, layout.template.shape[0])
+                stamps, velocities = layout.decode(rows)
+                yield RatesBlock(stamps, chunk.log_times[a:b].copy(), layout.frame_id,
+                                 layout.names, velocities)
+
+
+def _rows(chunk: ChunkMessages, a: int, b: int, size: int) -> np.ndarray:
+    """Messages a..b-1 of the chunk (all `size` bytes long) as rows of bytes."""
+    return chunk.data[chunk.starts[a:b, None] + np.arange(size)]
+
+
+def _layouts(chunk: ChunkMessages, fast: np.ndarray
+             ) -> tuple[np.ndarray, list[JointStateLayout]]:
+    """For each message of the chunk, the index of the layout it has among those found
+    (up to LAYOUTS, each taken from the first message left), or -1 (decode it alone)."""
+    group = np.full(len(chunk), -1, dtype=np.int64)
+    layouts: list[JointStateLayout] = []
+    left = np.flatnonzero(fast)
+    while left.size and len(layouts) < LAYOUTS:
+        first = int(left[0])
+        layout = JointStateLayout.of(chunk.raw(first))
+        if layout is None:
+            left = left[1:]
+            continue
+        size = layout.template.shape[0]
+        same = left[chunk.sizes[left] == size]
+        rows = chunk.data[chunk.starts[same, None] + np.arange(size)]
+        mine = same[layout.matches(rows)]
+        group[mine] = len(layouts)
+        layouts.append(layout)
+        left = left[group[left] < 0]
+    return group, layouts
+
+
+def _blocks_of(messages: Iterable[RatesMsg]) -> Iterator[RatesBlock]:
+    """Messages one block each (a bag cut short is read one message at a time)."""
+    for m in messages:
+        yield RatesBlock.of(m)
 
 
 def read_imu_angular_velocity(
