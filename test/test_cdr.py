@@ -351,16 +351,66 @@ def test_replay_output_is_what_rosbags_writes(tmp_path: Path, name: str,
 
 
 @pytest.mark.parametrize("frame_id", ["", "imu", "base_link_x", "ü", "a" * 8])
-def test_encode_imu_many_makes_encode_imus_bytes(frame_id: str) -> None:
-    from skewed_imu_fdi.io.cdr import encode_imu, encode_imu_many
+def test_encode_imu_rows_makes_encode_imus_bytes(frame_id: str) -> None:
+    from skewed_imu_fdi.io.cdr import encode_imu, encode_imu_rows
 
     rng = np.random.default_rng(len(frame_id))
     stamps = rng.integers(0, 2**31 * 10**9, size=40)
     W, C = rng.normal(size=(40, 3)), rng.normal(size=(40, 3, 3))
     want = [encode_imu(int(s), frame_id, w, c.ravel())
             for s, w, c in zip(stamps, W, C, strict=True)]
-    assert [bytes(b) for b in encode_imu_many(stamps, frame_id, W, C)] == want
+    assert [bytes(b) for b in encode_imu_rows(stamps, frame_id, W, C)] == want
     shared = [encode_imu(int(s), frame_id, w, C[0].ravel()) for s, w in zip(stamps, W, strict=True)]
-    assert [bytes(b) for b in encode_imu_many(stamps, frame_id, W, C[0])] == shared
+    assert [bytes(b) for b in encode_imu_rows(stamps, frame_id, W, C[0])] == shared
     with pytest.raises(BagError, match="int32"):
-        encode_imu_many(np.array([2**31 * 10**9]), frame_id, W[:1], C[:1])
+        encode_imu_rows(np.array([2**31 * 10**9]), frame_id, W[:1], C[:1])
+
+
+def test_diagnostic_texts_remembered_across_messages_encode_the_same(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The encoder keeps the CDR of texts it has seen: the same texts at other alignments,
+    in later messages, and with the memory full (nothing more kept) encode as rosbags does."""
+    from skewed_imu_fdi.io import cdr
+
+    rng = np.random.default_rng(5)
+    texts = [rand_text(rng, 6) for _ in range(12)]
+    for kept in (cdr._STRINGS_KEPT, 0):
+        monkeypatch.setattr(cdr, "_STRINGS_KEPT", kept)
+        for _ in range(200):
+            pick = [texts[int(i)] for i in rng.integers(0, len(texts), size=9)]
+            statuses = [bagio.Status(int(rng.integers(0, 4)), pick[0], pick[1], pick[2],
+                                     [(pick[3], pick[4]), (pick[5], pick[6])]),
+                        bagio.Status(0, pick[7], "", pick[8], [])]
+            ref = bytes(STORE.serialize_cdr(bagio.diagnostic_array(7, statuses),
+                                            bagio.DIAGNOSTIC_ARRAY_TYPE))
+            assert bagio.encode_diagnostic_array(7, statuses) == ref
+
+
+@pytest.mark.parametrize("frame_id", ["imu_array", "ü"])
+def test_write_imu_many_writes_the_bag_write_imu_writes(tmp_path: Path, frame_id: str) -> None:
+    """Runs of IMU messages written as one run of MCAP records: the same file, byte for byte,
+    over several chunks (rosbags closes one past 1 MiB), between messages of other topics."""
+    rng = np.random.default_rng(len(frame_id))
+    B = 9000  # about 3 MB of fdi/imu
+    stamps = np.cumsum(rng.integers(1, 5_000_000, size=B)).astype(np.int64)
+    W, C = rng.normal(size=(B, 3)), rng.normal(size=(B, 3, 3))
+    cuts = [0, 1, 2, 700, 701, 4100, 4101, 8000, B]
+    bags = {}
+    for way in ("one by one", "in runs"):
+        bags[way] = tmp_path / way.replace(" ", "_") / "bag"  # the same name: the same file
+        with BagWriter(bags[way]) as bag:
+            bag.add_topic("fdi/imu", IMU)
+            bag.add_topic("/diagnostics", bagio.DIAGNOSTIC_ARRAY_TYPE)
+            for a, b in zip(cuts, cuts[1:], strict=False):
+                if way == "in runs":
+                    bag.write_imu_many("fdi/imu", stamps[a:b], frame_id, W[a:b], C[a:b])
+                else:
+                    for k in range(a, b):
+                        bag.write_imu("fdi/imu", int(stamps[k]), frame_id, W[k], C[k].ravel())
+                bag.write_raw("/diagnostics", int(stamps[b - 1]),
+                              bagio.encode_diagnostic_array(int(stamps[b - 1]), []))
+    for name in ("metadata.yaml", "bag.mcap"):
+        assert (bags["in runs"] / name).read_bytes() == (bags["one by one"] / name).read_bytes()
+    with Reader(bags["in runs"]) as r:
+        assert len(r.storage.storages[0].chunks) >= 3
+        assert sum(1 for _ in r.messages()) == B + len(cuts) - 1

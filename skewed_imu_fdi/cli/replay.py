@@ -404,7 +404,7 @@ class _Processing:
                                                 strict=True) if piece.rates is not None else ())
                 due = outputs.publish_quiet(piece)
                 if due is not None:  # at the block's last epoch: the engine's state is its
-                    last = list(piece.results())[-1]
+                    last = piece.result(len(piece) - 1)
                     if last.statistics is None:
                         last = dataclasses.replace(
                             last, statistics=engine.last_statistics,

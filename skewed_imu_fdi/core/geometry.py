@@ -8,6 +8,7 @@ that reaches parity space, and which fault sets the parity space can tell apart.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -96,15 +97,21 @@ class Geometry:
     def n(self) -> int:
         return len(self.sensor_ids)
 
-    @property
+    @functools.cached_property
     def projection(self) -> np.ndarray:
-        """A = H (HᵀH)⁻¹ Hᵀ, the projection onto the range of H (paper, before eq. (14))."""
-        return projection(self.H)
+        """A = H (HᵀH)⁻¹ Hᵀ, the projection onto the range of H (paper, before eq. (14));
+        computed once (read-only)."""
+        A = projection(self.H)
+        A.setflags(write=False)
+        return A
 
-    @property
+    @functools.cached_property
     def fault_visibility(self) -> np.ndarray:
-        """1 − A_ii per sensor: the share of a sensor's fault that reaches parity space."""
-        return 1.0 - np.diag(self.projection)
+        """1 − A_ii per sensor: the share of a sensor's fault that reaches parity space
+        (read-only)."""
+        vis = 1.0 - np.diag(self.projection)
+        vis.setflags(write=False)
+        return vis
 
     def index(self, sensor_id: str) -> int:
         return self.sensor_ids.index(sensor_id)

@@ -130,23 +130,22 @@ class QuietRun:
 
     def results(self) -> Iterator[StepResult]:
         """The StepResult of each epoch, as `FdiEngine.step_array` gives it."""
-        cov = self.rate_covariances
-        shared = cov is not None and cov.ndim == 2
-        rates, stats, snap = self.rates, self.statistics, self.snapshot_statistics
-        dfi = self.dfi
-        per_epoch = dfi is not None and dfi.ndim == 2
-        if self.glr is not None:
-            h = self.glr[1]
-            glr = [(g, h, k) for g, k in zip(self.glr[0].tolist(), self.glr[2].tolist(),
-                                              strict=True)]
-        for e, stamp in enumerate(self.stamps.tolist()):
-            yield StepResult(
-                stamp, self.first_sample + e, True, "", self.states, (),
-                None if rates is None else rates[e],
-                None if cov is None else (cov if shared else cov[e]),
-                False, self.mode, False, None if stats is None else stats[e],
-                None if snap is None else snap[e], dfi[e] if per_epoch else dfi, self.bank,
-                glr=None if self.glr is None else glr[e])
+        for e in range(len(self)):
+            yield self.result(e)
+
+    def result(self, e: int) -> StepResult:
+        """The StepResult of epoch e of the run (0 ≤ e < len)."""
+        cov, rates, stats, snap, dfi = (self.rate_covariances, self.rates, self.statistics,
+                                        self.snapshot_statistics, self.dfi)
+        glr = None if self.glr is None else \
+            (float(self.glr[0][e]), self.glr[1], int(self.glr[2][e]))
+        return StepResult(
+            int(self.stamps[e]), self.first_sample + e, True, "", self.states, (),
+            None if rates is None else rates[e],
+            None if cov is None else (cov if cov.ndim == 2 else cov[e]),
+            False, self.mode, False, None if stats is None else stats[e],
+            None if snap is None else snap[e],
+            dfi[e] if dfi is not None and dfi.ndim == 2 else dfi, self.bank, glr=glr)
 
 
 @dataclass

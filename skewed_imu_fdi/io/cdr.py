@@ -182,11 +182,11 @@ def decode_joint_state(
     return JointStateDecoder()(raw)
 
 
-def encode_imu_many(stamps_ns: np.ndarray, frame_id: str, angular_velocities: np.ndarray,
-                    covariances: np.ndarray) -> list[memoryview]:
+def encode_imu_rows(stamps_ns: np.ndarray, frame_id: str, angular_velocities: np.ndarray,
+                    covariances: np.ndarray) -> np.ndarray:
     """:func:`encode_imu` of many messages at once (stamps B, rates B × 3, covariances
-    B × 9 or B × 3 × 3, or one 3 × 3 for all): the same bytes, one buffer for all of them,
-    a view of it per message."""
+    B × 9 or B × 3 × 3, or one 3 × 3 for all): the same bytes, message i in row i of one
+    B × size uint8 array."""
     stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
     B = stamps.size
     w = np.asarray(angular_velocities, dtype=np.float64).reshape(B, 3)
@@ -215,8 +215,7 @@ def encode_imu_many(stamps_ns: np.ndarray, frame_id: str, angular_velocities: np
     body[:, 16:25] = cov
     body[:, 25:] = _IMU_AFTER_COV
     buf[:, body_at:] = body.view(np.uint8).reshape(B, -1)
-    flat = memoryview(buf.reshape(-1).data)
-    return [flat[i * size : (i + 1) * size] for i in range(B)]
+    return buf
 
 
 def encode_imu(
@@ -251,6 +250,12 @@ def encode_imu(
     return b"".join((head, text, pad, body))
 
 
+#: CDR strings (length, UTF-8, NUL) of the diagnostics' texts seen, at most _STRINGS_KEPT
+_STRINGS: dict[str, bytes] = {}
+_STRINGS_KEPT = 1 << 16
+_PADS = (b"", b"\x00", b"\x00\x00", b"\x00\x00\x00")
+
+
 def encode_diagnostic_array(stamp_ns: int, statuses: Sequence[Status]) -> bytes:
     """Little-endian CDR of ``diagnostic_array(stamp_ns, statuses)``: the bytes rosbags'
     ``serialize_cdr`` makes (header with an empty frame_id, then the statuses), several
@@ -260,15 +265,17 @@ def encode_diagnostic_array(stamp_ns: int, statuses: Sequence[Status]) -> bytes:
     buf += _STAMP.pack(sec, nanosec)
     buf += b"\x01\x00\x00\x00\x00"  # frame_id "": length 1, NUL
     pack = _U32.pack
+    known = _STRINGS if len(_STRINGS) < _STRINGS_KEPT else {}
 
     def string(text: str) -> None:
         pad = -(len(buf) - 4) % 4  # offsets count from after the encapsulation header
         if pad:
-            buf.extend(b"\x00" * pad)
-        raw = text.encode()
-        buf.extend(pack(len(raw) + 1))
-        buf.extend(raw)
-        buf.append(0)
+            buf.extend(_PADS[pad])
+        enc = known.get(text)
+        if enc is None:  # the names, keys and most values repeat from message to message
+            raw = text.encode()
+            enc = known[text] = pack(len(raw) + 1) + raw + b"\x00"
+        buf.extend(enc)
 
     def count(n: int) -> None:
         pad = -(len(buf) - 4) % 4

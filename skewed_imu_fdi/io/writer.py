@@ -15,11 +15,13 @@ from rosbags.interfaces import (
     Connection,
 )
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import storage_mcap as sm
+from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys.store import Typestore
 
 from ._base import DEFAULT_QOS, IMU_TYPE, TYPESTORE, BagError, _norm_topic, _one_line
-from .cdr import FAST_CODECS, encode_imu, encode_imu_many
+from .cdr import FAST_CODECS, encode_imu, encode_imu_rows
 from .messages import imu
 
 
@@ -185,7 +187,8 @@ class BagWriter:
     def write_imu_many(self, topic: str, stamps_ns: np.ndarray, frame_id: str,
                        angular_velocities: np.ndarray, covariances: np.ndarray) -> None:
         """:meth:`write_imu` of many messages (stamps B, rates B × 3, covariances B × 3 × 3
-        or one 3 × 3 for all), encoded at once (`encode_imu_many`)."""
+        or one 3 × 3 for all), encoded at once (`encode_imu_rows`) and written as one run of MCAP
+        records: the same bag, byte for byte."""
         conn = self._connection(topic)
         if conn.msgtype != IMU_TYPE:
             raise BagError(f"topic {conn.topic} takes {conn.msgtype}, got {IMU_TYPE}")
@@ -196,12 +199,13 @@ class BagWriter:
                 self.write_imu(topic, int(stamp), frame_id, w, c)
             return
         writer = self._open_writer()
-        for stamp, data in zip(np.asarray(stamps_ns).tolist(),
-                               encode_imu_many(stamps_ns, frame_id, angular_velocities,
-                                               covariances), strict=True):
-            if stamp < 0:
-                raise BagError(f"negative log time {stamp} ns")
-            writer.write(conn, stamp, data)
+        rows = encode_imu_rows(stamps_ns, frame_id, angular_velocities, covariances)
+        stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        if stamps.size and int(stamps.min()) < 0:
+            raise BagError(f"negative log time {int(stamps.min())} ns")
+        if not _write_records(writer, conn, stamps, rows):
+            for stamp, data in zip(stamps.tolist(), rows, strict=True):
+                writer.write(conn, stamp, data.tobytes())
 
     def write_raw(self, topic: str, stamp_ns: int, data: bytes | memoryview) -> None:
         """Write an already CDR-serialized message."""
@@ -212,3 +216,51 @@ class BagWriter:
         if stamp_ns < 0:
             raise BagError(f"negative log time {stamp_ns} ns")
         self._open_writer().write(conn, stamp_ns, data)
+
+
+#: rosbags' MCAP writer closes a chunk after the message that takes it past this many bytes
+_CHUNK_BYTES = 2**20
+
+
+def _write_records(writer: Writer, conn: Connection, stamps: np.ndarray, rows: np.ndarray
+                   ) -> bool:
+    """``writer.write(conn, stamp, row)`` of every row (messages of one size), its MCAP
+    message records built at once: the same bytes, chunks and index as those calls make
+    (rosbags' McapWriter.write, reproduced on its own state). False, writing nothing, where
+    the storage is not that writer (the caller then writes one message at a time)."""
+    storage = writer.storage
+    if type(storage) is not sm.McapWriter or writer.compression_mode == CompressionMode.MESSAGE \
+            or conn not in writer.connections:
+        return False
+    B, size = rows.shape
+    if not B:
+        return True
+    R = 31 + size  # opcode, length, channel id, sequence, log and publish time, data
+    rec = np.zeros((B, R), dtype=np.uint8)
+    rec[:, 0] = 0x05
+    rec[:, 1:9] = np.frombuffer((22 + size).to_bytes(8, "little"), dtype=np.uint8)
+    rec[:, 9:11] = np.frombuffer(conn.id.to_bytes(2, "little"), dtype=np.uint8)
+    times = stamps.astype("<u8").view(np.uint8).reshape(B, 8)
+    rec[:, 15:23] = times
+    rec[:, 23:31] = times
+    rec[:, 31:] = rows
+    stamp_list = stamps.tolist()
+    i = 0
+    while i < B:
+        chunk = storage.chunk
+        t0 = chunk.bio.tell()
+        k = min(B - i, (_CHUNK_BYTES - t0) // R + 1)  # up to the one that closes the chunk
+        part = stamp_list[i : i + k]
+        lo, hi = min(part), max(part)
+        storage.message_start_time = min(lo, storage.message_start_time)
+        storage.message_end_time = max(hi, storage.message_end_time)
+        storage.channel_stats[conn.id] += k
+        chunk.message_start_time = min(lo, chunk.message_start_time)
+        chunk.message_end_time = max(hi, chunk.message_end_time)
+        chunk.msgs[conn.id].extend(zip(part, range(t0, t0 + k * R, R), strict=True))
+        chunk.bio.write(rec[i : i + k].data)
+        if chunk.bio.tell() > _CHUNK_BYTES:
+            storage.close_chunk()
+        i += k
+    writer.counts[conn.id] += B
+    return True

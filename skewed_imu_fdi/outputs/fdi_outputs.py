@@ -278,6 +278,12 @@ class FdiOutputs:
         input_problem: str = "",
     ) -> None:
         """Emit diagnostics now (also outside the schedule: fdi_node's wall-clock timer)."""
+        if self._write_raw is not None:  # CDR bytes at once, as for fdi/statistics
+            statuses = diagnostic_statuses(status, self.config, self.node_name, stale=stale,
+                                           input_problem=input_problem)
+            self._write_raw(DIAGNOSTICS_TOPIC, stamp_ns,
+                            encode_diagnostic_array(stamp_ns, statuses))
+            return
         msg = diagnostics_message(status, self.config, self.node_name, stamp_ns, stale=stale,
                                   input_problem=input_problem)
         self.sink.write(DIAGNOSTICS_TOPIC, stamp_ns, msg)
