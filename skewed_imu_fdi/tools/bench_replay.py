@@ -11,6 +11,7 @@ For each, best of R alternating runs, process start included:
 
 * replay: ``python -m skewed_imu_fdi.cli.replay BAG --params-file PARAMS -q`` (in blocks);
 * replay --per-epoch: the same, one epoch at a time as fdi_node;
+* replay --output: in blocks, writing fdi/imu, /diagnostics and fdi/statistics (10 Hz);
 * rosbags: a process that opens the bag with rosbags' rosbag2 Reader and deserializes every
   message of the rates topic with the Jazzy type store (what replay reads).
 
@@ -89,6 +90,9 @@ def measure(bag: Path, params: Path, epochs: int, repeat: int) -> dict[str, Any]
                    str(params), "-q"],
         "replay_per_epoch": [py, "-m", "skewed_imu_fdi.cli.replay", str(bag),
                              "--params-file", str(params), "-q", "--per-epoch"],
+        "replay_output": [py, "-m", "skewed_imu_fdi.cli.replay", str(bag), "--params-file",
+                          str(params), "-q", "--output", str(bag.parent / f"{bag.name}-out"),
+                          "--overwrite"],
         "rosbags": [py, "-c", ROSBAGS, str(bag), "/imu_array/rates"],
     }
     best = {k: float("inf") for k in cmds}
@@ -126,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             e = row["epochs_per_s"]
             print(f"compensation {mode}: {epochs:,} epochs; replay {e['replay']:,.0f}/s, "
-                  f"replay --per-epoch {e['replay_per_epoch']:,.0f}/s, rosbags "
+                  f"replay --per-epoch {e['replay_per_epoch']:,.0f}/s, replay --output "
+                  f"{e['replay_output']:,.0f}/s, rosbags "
                   f"{e['rosbags']:,.0f} messages/s; replay / rosbags = "
                   f"{e['replay'] / e['rosbags']:.2f}", flush=True)
     if args.json:
