@@ -129,17 +129,22 @@ class _Bag:
                 )
         return conns
 
+    def _by_reader(self, conns: Sequence[Connection]) -> dict[int, list[Connection]]:
+        """The connections by the reader (file) that holds them, their decoders checked."""
+        for c in conns:
+            self._decoder(c)
+        by_reader: dict[int, list[Connection]] = {}
+        for c in conns:
+            by_reader.setdefault(self._reader_of[id(c)], []).append(c)
+        return by_reader
+
     def raw_messages(
         self, conns: Sequence[Connection]
     ) -> Iterator[tuple[Connection, int, bytes | memoryview]]:
         """Undecoded messages of ``conns`` in log time order."""
         if not conns:
             return
-        for c in conns:
-            self._decoder(c)
-        by_reader: dict[int, list[Connection]] = {}
-        for c in conns:
-            by_reader.setdefault(self._reader_of[id(c)], []).append(c)
+        by_reader = self._by_reader(conns)
         gens = [fast_messages(self.readers[i], cs) for i, cs in sorted(by_reader.items())]
         merged = heapq.merge(*gens, key=lambda x: x[1]) if len(gens) > 1 else gens[0]
         try:
@@ -151,11 +156,7 @@ class _Bag:
         """:meth:`raw_messages`, a chunk (or a few thousand messages) at a time."""
         if not conns:
             return
-        for c in conns:
-            self._decoder(c)
-        by_reader: dict[int, list[Connection]] = {}
-        for c in conns:
-            by_reader.setdefault(self._reader_of[id(c)], []).append(c)
+        by_reader = self._by_reader(conns)
         try:
             if len(by_reader) == 1:
                 (i, cs), = by_reader.items()
