@@ -257,3 +257,40 @@ def test_replay_of_mixed_layouts_in_blocks_equals_epoch_by_epoch(tmp_path: Path)
     assert summary["samples"] == 6000 and summary["rejected"]
     assert_same_summary(outs[False, "summary"], summary, "mixed")
     assert_same_outputs(outs[False], outs[True], "mixed")
+
+
+def _split_bag(path: Path, parts: list[list[int]]) -> None:
+    """One rosbag2 folder of several MCAP files, file i holding the epochs stamped parts[i]
+    (rosbag2's split bags)."""
+    import yaml
+
+    path.mkdir()
+    files, names = [], []
+    for i, stamps in enumerate(parts):
+        part = path.parent / f"part{i}"
+        with BagWriter(part) as bag:
+            bag.add_topic("imu_array/rates", JS)
+            for s in stamps:
+                bag.write("imu_array/rates", s, bagio.joint_state(s, "f", IDS, np.full(6, s)))
+        name = f"{path.name}_{i}.mcap"
+        (part / f"part{i}.mcap").rename(path / name)
+        meta = yaml.safe_load((part / "metadata.yaml").read_text())
+        names.append(name)
+        files.append({**meta["rosbag2_bagfile_information"]["files"][0], "path": name})
+    info = meta["rosbag2_bagfile_information"]
+    info["relative_file_paths"], info["files"] = names, files
+    info["message_count"] = sum(len(p) for p in parts)
+    info["topics_with_message_count"][0]["message_count"] = info["message_count"]
+    (path / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}))
+
+
+@pytest.mark.parametrize("layout", ["consecutive", "interleaved"])
+def test_a_bag_split_into_files(tmp_path: Path, layout: str) -> None:
+    stamps = list(range(1_000, 31_000, 10))
+    parts = [stamps[:1500], stamps[1500:]] if layout == "consecutive" else \
+        [stamps[::2], stamps[1::2]]
+    bag = tmp_path / "split"
+    _split_bag(bag, parts)
+    want = flat_messages(bag)
+    assert [m[0] for m in want] == stamps  # merged in log time order, as rosbag2 reads it
+    assert flat_blocks(bag) == want
