@@ -148,6 +148,26 @@ def test_a_run_tries_every_fault_from_the_same_onset() -> None:
     assert isolated(10.0) == [("gyro_4",)]
 
 
+def test_a_prefix_with_a_false_alarm_may_stop_at_it() -> None:
+    """`stop_at_event`: the prefix ends at the first epoch that raised an event (a run its
+    caller drops); without it, every event up to the onset."""
+    sim = _sim("dodecahedron6", 6)
+    stamps = stamps_of(sim.t)
+    readings = sim.readings.copy()
+    readings[50:, 2] += 50 * NOISE  # a fault long before the onset: a detection, then more
+    whole = Run(_config("dodecahedron6"), stamps, readings, onset=300)
+    first = Run(_config("dodecahedron6"), stamps, readings, onset=300, stop_at_event=True)
+    assert len(whole.prefix_events) > len(first.prefix_events) >= 1
+    assert first.prefix_events == [e for e in whole.prefix_events
+                                   if e.sample == first.prefix_events[0].sample]
+    assert first.calibrating is whole.calibrating is False
+    clean = Run(_config("dodecahedron6"), stamps, sim.readings, onset=300, stop_at_event=True)
+    assert clean.prefix_events == []
+    assert [_digest(r) for _, _, r in clean.stepped(sim.readings[300:320], 300)] == \
+        [_digest(r) for _, _, r in Run(_config("dodecahedron6"), stamps, sim.readings,
+                                       onset=300).stepped(sim.readings[300:320], 300)]
+
+
 # --------------------------------------------------------------------------- the pool
 def _slow_square(x: int) -> int:
     time.sleep(0.02 * (4 - x))  # the first items finish last

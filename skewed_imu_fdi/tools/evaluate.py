@@ -224,9 +224,12 @@ class BiasRun(Run):
     every size tried from the same engine state at the onset."""
 
     def __init__(self, settings: Settings, config: FdiConfig, readings: np.ndarray,
-                 onset: int) -> None:
+                 onset: int, *, dropped_if_false_alarm: bool = False) -> None:
         stamps = _stamps(settings, readings.shape[0])
-        super().__init__(config, stamps, readings, onset)
+        # a run its caller drops on a false alarm need not go on to the onset after one:
+        # without the filter, nothing else it reports (`calibrating`) depends on the rest
+        super().__init__(config, stamps, readings, onset, stop_at_event=dropped_if_false_alarm
+                         and not config.compensation_enabled)
         #: the engine raised an alarm before the fault
         self.false_alarm = bool(self.prefix_events)
 
@@ -336,7 +339,8 @@ def mdf_task(settings: Settings, key: str, sensor: int, run: int) -> dict[str, A
     unit[sensor] = 1.0
     out: dict[str, Any] = {}
     for name, params in exp.variants:
-        r = BiasRun(settings, _config(settings, exp.geometry, exp.errors, params), readings, onset)
+        r = BiasRun(settings, _config(settings, exp.geometry, exp.errors, params), readings, onset,
+                    dropped_if_false_alarm=True)
         if r.false_alarm:
             out[name] = {"false_alarm": True, "calibrating": r.calibrating,
                          "detection": None, "isolation": None}
@@ -492,7 +496,7 @@ def sequential_task(settings: Settings, geometry_name: str, run: int) -> dict[st
     out: dict[str, Any] = {}
     for name in SEQUENTIAL_METHODS:
         r = BiasRun(settings, _sequential_config(settings, geometry_name, name), readings,
-                    onset)
+                    onset, dropped_if_false_alarm=True)
         if r.false_alarm:
             out[name] = {"false_alarm": True}
             continue

@@ -166,15 +166,20 @@ class Run:
     every fault tried continues from a snapshot of it (common random numbers)."""
 
     def __init__(self, config: FdiConfig, stamps: np.ndarray, readings: np.ndarray,
-                 onset: int) -> None:
+                 onset: int, *, stop_at_event: bool = False) -> None:
         self.config = config
         self.stamps = stamps
         self.readings = readings
         self.onset = onset
         engine = FdiEngine(config)
-        #: the events the engine raised before the fault (false alarms)
-        self.prefix_events = [e for _, r in stepped_epochs(engine, stamps[:onset],
-                                                            readings[:onset]) for e in r.events]
+        #: the events the engine raised before the fault (false alarms); with
+        #: `stop_at_event`, those of the first epoch that raised any, the engine left there
+        #: (for a caller that drops such a run)
+        self.prefix_events = []
+        for _, r in stepped_epochs(engine, stamps[:onset], readings[:onset]):
+            self.prefix_events.extend(r.events)
+            if stop_at_event and self.prefix_events:
+                break
         #: the compensation filter was still starting up at the onset
         self.calibrating = engine.calibrating
         self._snapshot = EngineSnapshot(engine)
