@@ -93,6 +93,9 @@ def assert_same_outputs(block: Path, per_epoch: Path, case: str) -> None:
     """Every output message of replay in blocks against replay epoch by epoch."""
     got, want = raw_messages(block), raw_messages(per_epoch)
     assert sorted(got) == sorted(want), case
+    with Reader(block) as a, Reader(per_epoch) as b:  # the bags' time ranges and counts
+        assert (a.start_time, a.end_time, a.duration, a.message_count) == \
+            (b.start_time, b.end_time, b.duration, b.message_count), f"{case}: metadata"
     for topic in want:
         g, w = got[topic], want[topic]
         assert [t for t, _, _ in g] == [t for t, _, _ in w], f"{case}: {topic} log times"

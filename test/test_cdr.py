@@ -414,3 +414,58 @@ def test_write_imu_many_writes_the_bag_write_imu_writes(tmp_path: Path, frame_id
     with Reader(bags["in runs"]) as r:
         assert len(r.storage.storages[0].chunks) >= 3
         assert sum(1 for _ in r.messages()) == B + len(cuts) - 1
+
+
+def test_write_imu_many_alone_keeps_the_bags_time_range(tmp_path: Path) -> None:
+    """A bag of fdi/imu only (the first and last messages written in runs): the same
+    metadata.yaml (starting time, duration) and file as written one message at a time."""
+    stamps = np.arange(5_000, 9_001, 1_000, dtype=np.int64)
+    W, C = np.ones((5, 3)), np.eye(3)
+    for way in ("one", "many"):
+        with BagWriter(tmp_path / way / "bag") as bag:
+            bag.add_topic("fdi/imu", IMU)
+            if way == "many":
+                bag.write_imu_many("fdi/imu", stamps[:2], "f", W[:2], C)
+                bag.write_imu_many("fdi/imu", stamps[2:2], "f", W[:0], C)  # none: nothing
+                bag.write_imu_many("fdi/imu", stamps[2:], "f", W[2:], C)
+            else:
+                for k in range(5):
+                    bag.write_imu("fdi/imu", int(stamps[k]), "f", W[k], C.ravel())
+    for name in ("metadata.yaml", "bag.mcap"):
+        assert (tmp_path / "many" / "bag" / name).read_bytes() == \
+            (tmp_path / "one" / "bag" / name).read_bytes()
+    meta = (tmp_path / "many" / "bag" / "metadata.yaml").read_text()
+    assert "nanoseconds: 4000" in meta and "nanoseconds_since_epoch: 5000" in meta
+
+
+def test_write_imu_many_refuses_shapes_in_one_line(tmp_path: Path) -> None:
+    with BagWriter(tmp_path / "bag") as bag:
+        bag.add_topic("fdi/imu", IMU)
+        for rates, cov in ((np.ones((4, 2)), np.eye(3)), (np.ones((4, 3)), np.eye(2))):
+            with pytest.raises(BagError, match="cannot serialize sensor_msgs/msg/Imu") as exc:
+                bag.write_imu_many("fdi/imu", np.arange(1, 5), "f", rates, cov)
+            assert "\n" not in str(exc.value)
+        with pytest.raises(BagError, match="negative log time"):
+            bag.write_imu_many("fdi/imu", np.array([3, -1]), "f", np.ones((2, 3)), np.eye(3))
+
+
+def test_write_imu_many_after_a_chunk_went_past_its_size(tmp_path: Path) -> None:
+    """Topics added late can take the pending chunk past 1 MiB before a message closes it:
+    the next message then closes it, in runs as one at a time."""
+    for way in ("one", "many"):
+        with BagWriter(tmp_path / way / "bag") as bag:
+            bag.add_topic("/pad", "std_msgs/msg/String")
+            chunk = bag._open_writer().storage.chunk
+            room = 2**20 - chunk.bio.tell() - 31 - 10  # a String that leaves 10 bytes
+            bag.write_raw("/pad", 1, b"\x00\x01\x00\x00" + (room - 7).to_bytes(4, "little")
+                          + b"x" * (room - 8) + b"\x00")
+            bag.add_topic("fdi/imu", IMU)  # its schema and channel records: past 1 MiB
+            assert bag._open_writer().storage.chunk.bio.tell() > 2**20
+            stamps = np.arange(2000, 2010, dtype=np.int64)
+            if way == "many":
+                bag.write_imu_many("fdi/imu", stamps, "f", np.ones((10, 3)), np.eye(3))
+            else:
+                for s in stamps.tolist():
+                    bag.write_imu("fdi/imu", s, "f", np.ones(3), np.eye(3).ravel())
+    assert (tmp_path / "many" / "bag" / "bag.mcap").read_bytes() == \
+        (tmp_path / "one" / "bag" / "bag.mcap").read_bytes()

@@ -294,3 +294,44 @@ def test_a_bag_split_into_files(tmp_path: Path, layout: str) -> None:
     want = flat_messages(bag)
     assert [m[0] for m in want] == stamps  # merged in log time order, as rosbag2 reads it
     assert flat_blocks(bag) == want
+
+
+@pytest.mark.parametrize("indexed", [True, False])
+def test_log_times_past_2_63(tmp_path: Path, indexed: bool) -> None:
+    """MCAP log times are uint64: those at or past 2**63 are read, not dropped or refused."""
+    from handmade_mcap import build, joint_state
+
+    big = 2**63
+    path = build(tmp_path / "late.mcap", [[(big - 2 + k, joint_state(1000 + k))
+                                           for k in range(5)]], indexed=indexed)
+    want = flat_messages(path)
+    assert [m[1] for m in want] == [big - 2 + k for k in range(5)]
+    assert flat_blocks(path) == want
+    theirs, ours = flat_chunks(path)
+    assert ours == theirs and len(ours) == 5
+
+
+def test_a_chunk_listed_twice_in_the_summary(tmp_path: Path) -> None:
+    """rosbags merges the two entries of one chunk message by message: so must the chunks."""
+    from handmade_mcap import build, joint_state
+
+    path = build(tmp_path / "twice.mcap", [[(5000, joint_state(s)) for s in (1, 3, 9, 2)]],
+                 chunk_order=[0, 0])
+    want = flat_messages(path)
+    assert [m[0] for m in want] == [1, 1, 3, 3, 9, 2, 9, 2]
+    assert flat_blocks(path) == want
+
+
+def test_large_chunks_are_gathered_in_parts(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """A chunk of more messages than GATHER is matched and decoded GATHER at a time (the
+    gather's index stays small): the same epochs."""
+    from skewed_imu_fdi.io import reader
+
+    bag = tmp_path / "mixed"
+    _mixed_bag(bag, np.random.default_rng(4))
+    want = flat_messages(bag)
+    monkeypatch.setattr(reader, "GATHER", 7)
+    blocks = list(bagio.read_rates_blocks(bag))
+    assert max(len(b.stamps_ns) for b in blocks) == 7
+    assert flat_blocks(bag) == want

@@ -189,8 +189,14 @@ def encode_imu_rows(stamps_ns: np.ndarray, frame_id: str, angular_velocities: np
     B × size uint8 array."""
     stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
     B = stamps.size
-    w = np.asarray(angular_velocities, dtype=np.float64).reshape(B, 3)
-    cov = np.broadcast_to(np.asarray(covariances, dtype=np.float64).reshape(-1, 9), (B, 9))
+    try:
+        w = np.asarray(angular_velocities, dtype=np.float64).reshape(B, 3)
+        cov = np.broadcast_to(np.asarray(covariances, dtype=np.float64).reshape(-1, 9),
+                              (B, 9))
+    except ValueError as err:
+        raise BagError(f"cannot serialize {IMU_TYPE}: {B} stamps, rates of shape "
+                       f"{np.shape(angular_velocities)}, covariances of shape "
+                       f"{np.shape(covariances)}") from err
     if B and int(stamps.min()) < 0:
         raise BagError(f"negative stamp {int(stamps.min())} ns")
     try:

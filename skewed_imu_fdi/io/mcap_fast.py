@@ -139,7 +139,7 @@ class ChunkMessages:
     data: np.ndarray  # uint8
     conns: list[Connection]
     which: np.ndarray  # int64 index into conns
-    log_times: np.ndarray  # int64
+    log_times: np.ndarray  # uint64 (MCAP's log times)
     starts: np.ndarray  # int64
     sizes: np.ndarray  # int64
 
@@ -166,7 +166,7 @@ def pack(messages: Sequence[tuple[Connection, int, bytes | memoryview]]) -> Chun
     starts = np.zeros(len(messages), dtype=np.int64)
     np.cumsum(sizes[:-1], out=starts[1:])
     data = np.frombuffer(b"".join(bytes(m[2]) for m in messages), dtype=np.uint8)
-    log_times = np.fromiter((m[1] for m in messages), dtype=np.int64, count=len(messages))
+    log_times = np.fromiter((m[1] for m in messages), dtype=np.uint64, count=len(messages))
     return ChunkMessages(data, conns, which, log_times, starts, sizes)
 
 
@@ -236,11 +236,11 @@ def _indexed(raw: bytes, index: bytes, chunk: sm.ChunkInfo, channel_map: dict[in
             pos += 9 + size
         if pos != stop:
             return None
-    log_time = heads["log_time"].astype(np.int64)
-    start, stop = chunk.message_start_time, chunk.message_end_time + 1
+    log_time = heads["log_time"]  # uint64: log times at or past 2**63 are times too
+    earliest, latest = chunk.message_start_time, chunk.message_end_time
     channel = heads["channel"].astype(np.int64)
     ids = np.array(sorted(channel_map), dtype=np.int64)
-    keep = np.isin(channel, ids) & (log_time >= start) & (log_time < stop)
+    keep = np.isin(channel, ids) & (log_time >= earliest) & (log_time <= latest)
     log_time, off, length, channel = log_time[keep], off[keep], length[keep], channel[keep]
     order = np.argsort(log_time, kind="stable")  # rosbags: a stable sort by log time
     conns = [channel_map[int(c)] for c in ids]
@@ -279,7 +279,7 @@ def _storage_chunks(storage: sm.McapReader, conns: Sequence[Connection]
     for a, b in zip(chunks, chunks[1:], strict=False):
         # heapq.merge breaks ties by chunk offset: in file order, end ≤ start suffices
         if a.message_end_time > b.message_start_time or \
-                a.chunk_start_offset > b.chunk_start_offset:
+                a.chunk_start_offset >= b.chunk_start_offset:  # (or a chunk listed twice)
             return None
     if any(x.message_start_time > x.message_end_time for x in chunks):
         return None

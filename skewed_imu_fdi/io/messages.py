@@ -142,7 +142,7 @@ class RatesBlock(NamedTuple):
     """Consecutive epochs of ``imu_array/rates`` with the same frame_id and names."""
 
     stamps_ns: np.ndarray  # int64, header.stamp
-    log_times_ns: np.ndarray  # int64
+    log_times_ns: np.ndarray  # uint64
     frame_id: str
     names: list[str]
     velocities: np.ndarray  # float64, epochs × len(names) (or rows of other lengths)
@@ -151,5 +151,5 @@ class RatesBlock(NamedTuple):
     def of(cls, m: RatesMsg) -> RatesBlock:
         """One message as a block."""
         return cls(np.array([m.stamp_ns], dtype=np.int64),
-                   np.array([m.log_time_ns], dtype=np.int64), m.frame_id, m.names,
+                   np.array([m.log_time_ns], dtype=np.uint64), m.frame_id, m.names,
                    m.velocities.reshape(1, -1))

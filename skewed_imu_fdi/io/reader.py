@@ -288,6 +288,9 @@ def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]
 
 #: layouts looked for in one chunk before its other messages are decoded one by one
 LAYOUTS = 4
+#: messages gathered into rows of bytes at a time: a chunk of many is taken in parts, so
+#: that the gather's index (8 bytes per byte of message) stays small
+GATHER = 4096
 
 
 def read_rates_blocks(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesBlock]:
@@ -316,15 +319,17 @@ def read_rates_blocks(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[Ra
                     yield RatesBlock.of(m)
                     continue
                 layout = layouts[g]
-                rows = _rows(chunk, a, b, layout.template.shape[0])
-                stamps, velocities = layout.decode(rows)
-                yield RatesBlock(stamps, chunk.log_times[a:b].copy(), layout.frame_id,
-                                 layout.names, velocities)
+                for lo in range(a, b, GATHER):
+                    hi = min(b, lo + GATHER)
+                    rows = _rows(chunk, np.arange(lo, hi), layout.template.shape[0])
+                    stamps, velocities = layout.decode(rows)
+                    yield RatesBlock(stamps, chunk.log_times[lo:hi].copy(), layout.frame_id,
+                                     layout.names, velocities)
 
 
-def _rows(chunk: ChunkMessages, a: int, b: int, size: int) -> np.ndarray:
-    """Messages a..b-1 of the chunk (all `size` bytes long) as rows of bytes."""
-    return chunk.data[chunk.starts[a:b, None] + np.arange(size)]
+def _rows(chunk: ChunkMessages, idx: np.ndarray, size: int) -> np.ndarray:
+    """Messages idx of the chunk (at most GATHER, all `size` bytes long) as rows of bytes."""
+    return chunk.data[chunk.starts[idx, None] + np.arange(size)]
 
 
 def _layouts(chunk: ChunkMessages, fast: np.ndarray
@@ -342,9 +347,9 @@ def _layouts(chunk: ChunkMessages, fast: np.ndarray
             continue
         size = layout.template.shape[0]
         same = left[chunk.sizes[left] == size]
-        rows = chunk.data[chunk.starts[same, None] + np.arange(size)]
-        mine = same[layout.matches(rows)]
-        group[mine] = len(layouts)
+        for lo in range(0, same.size, GATHER):  # (the byte offsets: 8 bytes per byte)
+            part = same[lo : lo + GATHER]
+            group[part[layout.matches(_rows(chunk, part, size))]] = len(layouts)
         layouts.append(layout)
         left = left[group[left] < 0]
     return group, layouts

@@ -199,10 +199,12 @@ class BagWriter:
                 self.write_imu(topic, int(stamp), frame_id, w, c)
             return
         writer = self._open_writer()
-        rows = encode_imu_rows(stamps_ns, frame_id, angular_velocities, covariances)
         stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
-        if stamps.size and int(stamps.min()) < 0:
+        if not stamps.size:
+            return
+        if int(stamps.min()) < 0:
             raise BagError(f"negative log time {int(stamps.min())} ns")
+        rows = encode_imu_rows(stamps, frame_id, angular_velocities, covariances)
         if not _write_records(writer, conn, stamps, rows):
             for stamp, data in zip(stamps.tolist(), rows, strict=True):
                 writer.write(conn, stamp, data.tobytes())
@@ -249,7 +251,8 @@ def _write_records(writer: Writer, conn: Connection, stamps: np.ndarray, rows: n
     while i < B:
         chunk = storage.chunk
         t0 = chunk.bio.tell()
-        k = min(B - i, (_CHUNK_BYTES - t0) // R + 1)  # up to the one that closes the chunk
+        # up to the one that closes the chunk (the first, if the chunk is past it already)
+        k = min(B - i, max(1, (_CHUNK_BYTES - t0) // R + 1))
         part = stamp_list[i : i + k]
         lo, hi = min(part), max(part)
         storage.message_start_time = min(lo, storage.message_start_time)
@@ -263,4 +266,7 @@ def _write_records(writer: Writer, conn: Connection, stamps: np.ndarray, rows: n
             storage.close_chunk()
         i += k
     writer.counts[conn.id] += B
+    lo, hi = min(stamp_list), max(stamp_list)  # Writer.write's own, for metadata.yaml
+    writer.min_timestamp = min(lo, writer.min_timestamp)
+    writer.max_timestamp = max(hi, writer.max_timestamp)
     return True
