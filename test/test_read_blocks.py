@@ -223,7 +223,14 @@ def test_chunks_that_overlap_in_time_are_merged_one_message_at_a_time(tmp_path: 
     assert flat_blocks(bag) == flat_messages(bag)
 
 
-def test_a_truncated_bag_in_blocks(tmp_path: Path) -> None:
+@pytest.mark.parametrize("pack", [4096, 100])
+def test_a_truncated_bag_in_blocks(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                   pack: int) -> None:
+    """A bag cut short: its messages before the break packed `PACK` at a time, every one
+    of them out before BagTruncated."""
+    from skewed_imu_fdi.io import reader
+
+    monkeypatch.setattr(reader, "PACK", pack)
     bag = tmp_path / "mixed"
     _mixed_bag(bag, np.random.default_rng(2))
     data = next(bag.glob("*.mcap")).read_bytes()
@@ -237,7 +244,7 @@ def test_a_truncated_bag_in_blocks(tmp_path: Path) -> None:
     with pytest.raises(bagio.BagTruncated):
         for m in bagio.read_rates(cut):
             want.append((m.stamp_ns, m.velocities.tobytes()))
-    assert got == want and len(want) > 1000
+    assert got == want and len(want) > 1000 and len(want) % 100
 
 
 def test_replay_of_mixed_layouts_in_blocks_equals_epoch_by_epoch(tmp_path: Path) -> None:

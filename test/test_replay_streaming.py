@@ -102,7 +102,8 @@ def test_stamps_going_back_give_the_same_results_sorted_in_memory_or_spilled(
 
 def test_replay_reads_the_bag_as_it_goes(monkeypatch: pytest.MonkeyPatch) -> None:
     """A bag in stamp order is read once, a block (a chunk of the bag) at a time, and handed
-    to the engine READ_AHEAD epochs at a time at most, each block before the next is read."""
+    to the engine READ_AHEAD epochs at a time at most: read ahead of the engine by a block
+    and what is left of the previous one at most."""
     monkeypatch.setattr(replay_cli, "READ_AHEAD", 64)
     reads, steps = [0], [0]
     ahead: list[int] = []
@@ -128,7 +129,7 @@ def test_replay_reads_the_bag_as_it_goes(monkeypatch: pytest.MonkeyPatch) -> Non
     config = replay_cli.fdi_config_from_file(SINGLE_PARAMS)
     result = replay_cli.replay(SINGLE, config)
     assert reads[0] == steps[0] == result.summary["samples"] == 800
-    assert max(ahead) == 100 and max(sizes) == 64
+    assert max(ahead) <= 100 + 64 and max(sizes) == 64
 
 
 def test_sensor_ids_that_appear_late_are_found_and_ids_that_never_appear_refused(

@@ -279,7 +279,6 @@ def _replay_once(
                 count += stamps.shape[0]
                 for a in range(0, stamps.shape[0], READ_AHEAD):
                     run.add_many(stamps[a : a + READ_AHEAD], values[a : a + READ_AHEAD], cols)
-                run.flush()
                 continue
             for at, (stamp_ns, row) in enumerate(zip(stamps.tolist(), values, strict=True)):
                 if not check.passed:
@@ -304,7 +303,7 @@ def _replay_once(
                     run.emit(engine.reject(stamp_ns, problem, kind))
                 else:
                     run.add(stamp_ns, m, None)
-            run.flush()
+        run.flush()
         if not count:
             raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
         check.verdict()  # before the output bag is committed
@@ -356,8 +355,8 @@ class _Processing:
             for stamp_ns, row in zip(stamps_ns.tolist(), values, strict=True):
                 self.add(stamp_ns, row, columns)
             return
-        if columns is not self._columns:
-            self.flush()
+        if columns is not self._columns or self.pending + stamps_ns.shape[0] > READ_AHEAD:
+            self.flush()  # (blocks of a few epochs, a bag's odd messages, gather up to it)
             self._columns = columns
         self.stamps.append(stamps_ns)
         self.rows.append(values)

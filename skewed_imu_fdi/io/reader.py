@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
@@ -31,9 +31,9 @@ from ._base import (
     _one_line,
 )
 from .cdr import JointStateDecoder, JointStateLayout
-from .mcap_fast import ChunkMessages, fast_chunks, fast_messages, packed
+from .mcap_fast import PACK, ChunkMessages, fast_chunks, fast_messages, pack, packed
 from .messages import RatesBlock, RatesMsg, stamp_to_ns
-from .truncated import _recover_rates, _truncated_mcap_storage
+from .truncated import _recover_rates, _recover_raw, _truncated_mcap_storage, decode_rates
 
 
 class _Bag:
@@ -300,31 +300,69 @@ def read_rates_blocks(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[Ra
     together; the others one by one, as read_rates decodes them."""
     files = _truncated_mcap_storage(Path(path))
     if files is not None:
-        yield from _blocks_of(_recover_rates(Path(path), files, topic))
+        yield from _recovered_blocks(Path(path), files, topic)
         return
     with _Bag(path) as bag:
         conns = bag.select(topic, JOINT_STATE_TYPE)
         decode = JointStateDecoder()
+
+        def one(chunk: ChunkMessages, fast: np.ndarray, a: int) -> RatesMsg:
+            conn, raw = chunk.conns[int(chunk.which[a])], chunk.raw(a)
+            got = decode(raw) if fast[a] else None
+            return RatesMsg.of(int(chunk.log_times[a]), got,
+                               None if got is not None else bag.decode(conn, raw))
+
         for chunk in bag.raw_chunks(conns):
             fast = np.array([bag.is_jazzy_cdr(c) for c in chunk.conns])[chunk.which]
-            group, layouts = _layouts(chunk, fast)
-            cuts = np.flatnonzero((group[1:] != group[:-1]) | (group[1:] < 0)) + 1
-            for a, b in zip([0, *cuts.tolist()], [*cuts.tolist(), len(chunk)], strict=True):
-                g = int(group[a])
-                if g < 0:  # one message, as read_rates reads it
-                    conn, raw = chunk.conns[int(chunk.which[a])], chunk.raw(a)
-                    got = decode(raw) if fast[a] else None
-                    m = RatesMsg.of(int(chunk.log_times[a]), got,
-                                    None if got is not None else bag.decode(conn, raw))
-                    yield RatesBlock.of(m)
-                    continue
-                layout = layouts[g]
-                for lo in range(a, b, GATHER):
-                    hi = min(b, lo + GATHER)
-                    rows = _rows(chunk, np.arange(lo, hi), layout.template.shape[0])
-                    stamps, velocities = layout.decode(rows)
-                    yield RatesBlock(stamps, chunk.log_times[lo:hi].copy(), layout.frame_id,
-                                     layout.names, velocities)
+            yield from _chunk_blocks(chunk, fast, one)
+
+
+def _recovered_blocks(path: Path, files: list[Path], topic: str) -> Iterator[RatesBlock]:
+    """read_rates_blocks of a bag with a truncated MCAP file: its messages before the break
+    packed PACK at a time, every one of them out before BagTruncated (or another error)."""
+    decode = JointStateDecoder()
+
+    def one(chunk: ChunkMessages, fast: np.ndarray, a: int) -> RatesMsg:
+        return decode_rates(path, decode, int(chunk.log_times[a]), chunk.raw(a))
+
+    batch: list[tuple[Any, int, bytes]] = []
+    try:
+        for log_ns, raw in _recover_raw(path, files, topic):
+            batch.append((_RECOVERED, log_ns, raw))
+            if len(batch) == PACK:
+                yield from _chunk_blocks(pack(batch), np.ones(PACK, dtype=bool), one)
+                batch = []
+    except BagError:
+        if batch:
+            yield from _chunk_blocks(pack(batch), np.ones(len(batch), dtype=bool), one)
+        raise
+    if batch:  # (not reached while _recover_raw ends in BagTruncated, as it does)
+        yield from _chunk_blocks(pack(batch), np.ones(len(batch), dtype=bool), one)
+
+
+#: the connection of a truncated bag's recovered messages (one topic, Jazzy CDR)
+_RECOVERED = object()
+
+
+def _chunk_blocks(chunk: ChunkMessages, fast: np.ndarray,
+                  one: Callable[[ChunkMessages, np.ndarray, int], RatesMsg]
+                  ) -> Iterator[RatesBlock]:
+    """The chunk's epochs in blocks: runs of one layout decoded together (`fast`: which
+    messages are Jazzy CDR), any other message alone by `one`, as read_rates reads it."""
+    group, layouts = _layouts(chunk, fast)
+    cuts = np.flatnonzero((group[1:] != group[:-1]) | (group[1:] < 0)) + 1
+    for a, b in zip([0, *cuts.tolist()], [*cuts.tolist(), len(chunk)], strict=True):
+        g = int(group[a])
+        if g < 0:
+            yield RatesBlock.of(one(chunk, fast, a))
+            continue
+        layout = layouts[g]
+        for lo in range(a, b, GATHER):
+            hi = min(b, lo + GATHER)
+            rows = _rows(chunk, np.arange(lo, hi), layout.template.shape[0])
+            stamps, velocities = layout.decode(rows)
+            yield RatesBlock(stamps, chunk.log_times[lo:hi].copy(), layout.frame_id,
+                             layout.names, velocities)
 
 
 def _rows(chunk: ChunkMessages, idx: np.ndarray, size: int) -> np.ndarray:
@@ -353,12 +391,6 @@ def _layouts(chunk: ChunkMessages, fast: np.ndarray
         layouts.append(layout)
         left = left[group[left] < 0]
     return group, layouts
-
-
-def _blocks_of(messages: Iterable[RatesMsg]) -> Iterator[RatesBlock]:
-    """Messages one block each (a bag cut short is read one message at a time)."""
-    for m in messages:
-        yield RatesBlock.of(m)
 
 
 def read_imu_angular_velocity(

@@ -171,8 +171,27 @@ class _McapScan:
 
 def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[RatesMsg]:
     """read_rates for a bag with a truncated MCAP file: every message before the break."""
-    want = _norm_topic(topic)
     decode = JointStateDecoder()
+    for log_ns, raw in _recover_raw(path, files, topic):
+        yield decode_rates(path, decode, log_ns, raw)
+
+
+def decode_rates(path: Path, decode: JointStateDecoder, log_ns: int, raw: bytes) -> RatesMsg:
+    """One JointState of a truncated bag's rates topic: the fast decoder's, else rosbags'."""
+    got = decode(raw)
+    msg = None
+    if got is None:
+        try:
+            msg = TYPESTORE.deserialize_cdr(raw, JOINT_STATE_TYPE)
+        except Exception as err:
+            raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
+    return RatesMsg.of(log_ns, got, msg)
+
+
+def _recover_raw(path: Path, files: Sequence[Path], topic: str) -> Iterator[tuple[int, bytes]]:
+    """(log time, CDR) of every message of `topic` before the break of a bag with a truncated
+    MCAP file, then BagTruncated."""
+    want = _norm_topic(topic)
     count = 0
     breaks = []
     seen_topics: set[str] = set()
@@ -190,15 +209,8 @@ def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[Ra
                 if msgtype != JOINT_STATE_TYPE or encoding != "cdr":
                     raise BagError(f"topic {want} in bag {path} is {msgtype or 'untyped'} "
                                    f"({encoding}), expected {JOINT_STATE_TYPE}")
-                got = decode(raw)
-                msg = None
-                if got is None:
-                    try:
-                        msg = TYPESTORE.deserialize_cdr(raw, JOINT_STATE_TYPE)
-                    except Exception as err:
-                        raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
                 count += 1
-                yield RatesMsg.of(log_ns, got, msg)
+                yield log_ns, raw
         except ValueError as err:  # a record that says more than it holds (UnicodeDecodeError)
             raise BagError(f"cannot read bag {path}: {f.name}: {_one_line(err)}") from err
         if not scan.complete:
