@@ -123,6 +123,7 @@ def test_bench_replay_prints_and_writes_its_figures(tmp_path: Path) -> None:
     assert [r["compensation"] for r in rows] == ["off", "on"]
     for row in rows:
         assert row["epochs"] == 400
-        assert set(row["epochs_per_s"]) == {"replay", "replay_per_epoch", "rosbags"}
+        assert set(row["epochs_per_s"]) == {"replay", "replay_per_epoch", "replay_output",
+                                            "rosbags"}
         assert all(v > 0 for v in row["epochs_per_s"].values())
         assert f"compensation {row['compensation']}: 400 epochs" in proc.stdout
