@@ -43,6 +43,7 @@ setup(
             "simulator_node = skewed_imu_fdi.nodes.simulator_node:main",
             "fdi_node = skewed_imu_fdi.nodes.fdi_node:main",
             "record = skewed_imu_fdi.nodes.record:main",
+            "imu_array_adapter = skewed_imu_fdi.nodes.imu_array_adapter:main",
             "plot = skewed_imu_fdi.cli.plot:main",
             # the harnesses (skewed_imu_fdi.tools)
             "evaluate = skewed_imu_fdi.tools.evaluate:main",

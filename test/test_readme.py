@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -24,6 +25,8 @@ def test_every_parameter_is_in_the_readme_with_its_default(spec) -> None:
         assert float(shown) == spec.default, (spec.name, shown)
     elif spec.type == "bool":
         assert shown == str(spec.default).lower(), (spec.name, shown)
+    elif isinstance(spec.default, list):
+        assert json.loads(shown) == spec.default, (spec.name, shown)
     else:
         assert shown == spec.default, (spec.name, shown)
 

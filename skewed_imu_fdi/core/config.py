@@ -46,6 +46,10 @@ SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
               "bias instability: density of each bias's random walk, rad/s/sqrt(s) "
               "(0 = constant biases)", minimum=0.0, maximum=1.0),
     ParamSpec("frame_id", "string", "imu_array", "body frame of sensor_axes and of fdi/imu"),
+    ParamSpec("sensor_groups", "string[]", [],
+              "which sensors fail together (the axes of one IMU), one group name per sensor: "
+              "a group is one fault hypothesis, and isolating it excludes all its sensors "
+              "(default: each sensor its own group)"),
 )
 
 FDI_PARAMETERS: tuple[ParamSpec, ...] = (

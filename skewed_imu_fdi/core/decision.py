@@ -66,6 +66,7 @@ class HypothesisBank:
         parity_design: str = "optimal_robust",
         misalignment_stddev: float = 0.0,
         scale_factor_stddev: float = 0.0,
+        groups: Sequence[int] | None = None,
     ) -> None:
         self.active = tuple(active)
         na = len(self.active)
@@ -87,6 +88,26 @@ class HypothesisBank:
             if na - size < 3:
                 break
             hyps += list(itertools.combinations(range(na), size))
+        # sensor_groups: a group of sensors that fail together is one more hypothesis (and
+        # pairs of groups); `events` counts the groups a hypothesis touches, the failures it
+        # takes (without groups, its size)
+        g = list(range(na)) if groups is None else [int(groups[a]) for a in self.active]
+        members: dict[int, tuple[int, ...]] = {}
+        for i, gi in enumerate(g):
+            members[gi] = (*members.get(gi, ()), i)
+        known = set(hyps)
+        for count in range(1, max_faults + 1):
+            for combo in itertools.combinations(sorted(members), count):
+                h = tuple(sorted(i for gi in combo for i in members[gi]))
+                if len(h) > count and na - len(h) >= 3 and h not in known:
+                    hyps.append(h)
+                    known.add(h)
+        #: per hypothesis, how many groups (failures) it takes
+        self.events = np.array([len({g[i] for i in h}) for h in hyps], dtype=int)
+        self.grouped = groups is not None and len(members) < na
+        # per active sensor (geometry index), its group's active sensors
+        self._group_members = {self.active[i]: tuple(self.active[j] for j in members[gi])
+                               for i, gi in enumerate(g)}
         blocks = [V] + [subset_parity_basis(Ha, h) for h in hyps[1:]]
         #: hypotheses as tuples of geometry indices
         self.hypotheses: tuple[tuple[int, ...], ...] = tuple(
@@ -117,6 +138,10 @@ class HypothesisBank:
         self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
         self.n_rows = self.stacked.shape[0]
         self.can_detect = self.dof[0] > 0
+        #: a group whose exclusion leaves no parity relation: it explains every alarm, so
+        #: no sensor outside it can be isolated (two IMUs detect, never isolate)
+        self._untestable_groups = bool(self.grouped and np.any(
+            (self.events == 1) & (self.sizes > 1) & (self.dof == 0)))
         self._row_hypothesis = np.repeat(np.arange(len(hyps)), self.dof)
         self._masks = np.ones((len(hyps), na))
         for i, h in enumerate(hyps):
@@ -224,19 +249,45 @@ class HypothesisBank:
             return NO_DECISION
         ok = ~rejected
         ok[0] = False
-        for size in range(1, int(self.sizes.max(initial=0)) + 1):
-            idx = np.flatnonzero(ok & (self.sizes == size))
+        for size in range(1, int(self.events.max(initial=0)) + 1):
+            idx = np.flatnonzero(ok & (self.events == size))
             if idx.size:
                 cons = tuple(self.hypotheses[i] for i in idx)
-                return Decision(True, cons, cons[0] if len(cons) == 1 else None)
+                return Decision(True, cons, self._least(cons))
         return Decision(True, (), None)
+
+    def _least(self, cons: tuple[tuple[int, ...], ...]) -> tuple[int, ...] | None:
+        """The hypothesis the others of `cons` (as many failures each) all contain, or None
+        (ambiguous). Without groups hypotheses of one size never contain each other: it is
+        the only one. With groups, an axis of an IMU is consistent when its IMU is: the axis
+        is excluded, keeping the others; a hypothesis of another IMU makes it ambiguous."""
+        if len(cons) == 1:
+            return cons[0]
+        if not self.grouped:
+            return None
+        least = min(cons, key=len)
+        s = set(least)
+        if not all(s <= set(h) for h in cons):
+            return None
+        # two or more axes of one IMU failing: the IMU is failing (it fails as a unit more
+        # often than its axes do), so all of it goes, when that is consistent too
+        whole = set()
+        for a in least:
+            group = self._group_members[a]
+            whole |= set(group) if len(s & set(group)) > 1 else {a}
+        if whole != s:
+            grown = tuple(sorted(whole))
+            if grown in cons:
+                return grown
+        return least
 
     def decide_glt(self, rejected: np.ndarray, dfi: np.ndarray) -> Decision:
         """GLT: detect with the full test, isolate argmax DFI (a single-fault rule)."""
         if not self.can_detect or not rejected[0]:
             return NO_DECISION
-        if self.n_active < 5:
-            # four sensors: DFI would name a sensor, but parity cannot tell them apart
+        if self.n_active < 5 or self._untestable_groups:
+            # four sensors: DFI would name a sensor, but parity cannot tell them apart (nor
+            # a sensor from a group whose exclusion leaves no parity: two IMUs)
             cons = tuple((a,) for a in self.active)
             return Decision(True, cons, None)
         j = int(np.argmax(dfi))

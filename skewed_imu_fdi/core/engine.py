@@ -117,6 +117,8 @@ class FdiConfig:
     compensation: str = _DEFAULTS["compensation"]
     max_rate: float = _DEFAULTS["max_rate"]
     rates_topic: str = _DEFAULTS["rates_topic"]
+    #: the group of each sensor (configuration order); () = each sensor its own
+    sensor_groups: tuple[str, ...] = ()
     warnings: tuple[str, ...] = field(default=(), compare=False)
 
     @classmethod
@@ -133,7 +135,17 @@ class FdiConfig:
             geometry = Geometry.from_parameters(values.pop("sensor_ids"), values.pop("sensor_axes"))
         except GeometryError as exc:
             raise ConfigError(f"bad geometry: {exc}") from None
+        values["sensor_groups"] = _groups(values["sensor_groups"], geometry)
         return cls(geometry=geometry, warnings=tuple(warnings) + geometry.warnings, **values)
+
+    @property
+    def group_index(self) -> tuple[int, ...] | None:
+        """Each sensor's group as a number (the order groups first appear); None when every
+        sensor is its own group."""
+        if not self.sensor_groups or len(set(self.sensor_groups)) == len(self.sensor_groups):
+            return None
+        first: dict[str, int] = {}
+        return tuple(first.setdefault(g, len(first)) for g in self.sensor_groups)
 
     @property
     def sensor_ids(self) -> tuple[str, ...]:
@@ -148,6 +160,20 @@ class FdiConfig:
                           self.bias_random_walk)
             )
         return self.compensation == "on"
+
+
+def _groups(groups: Sequence[str], geometry: Geometry) -> tuple[str, ...]:
+    """`sensor_groups` checked against the geometry: one non-empty name per sensor."""
+    if not groups:
+        return ()
+    n = len(geometry.sensor_ids)
+    if len(groups) != n:
+        raise ConfigError(f"sensor_groups has {len(groups)} names for {n} sensors (one group "
+                          "name per sensor of sensor_ids, in its order)")
+    empty = [geometry.sensor_ids[i] for i, g in enumerate(groups) if not g.strip()]
+    if empty:
+        raise ConfigError(f"sensor_groups: an empty group name for {empty[0]}")
+    return tuple(groups)
 
 
 class _Compensation:
@@ -300,6 +326,16 @@ class FdiEngine:
             scale_factor_stddev=config.scale_factor_stddev)
 
     # ----------------------------------------------------------------- redundancy management
+    def _group_sizes(self, active: tuple[int, ...]) -> list[int] | None:
+        """How many active sensors each group still has (None: no groups)."""
+        groups = self.config.group_index
+        if groups is None:
+            return None
+        sizes: dict[int, int] = {}
+        for a in active:
+            sizes[groups[a]] = sizes.get(groups[a], 0) + 1
+        return list(sizes.values())
+
     def _set_active(self, active: tuple[int, ...]) -> None:
         self.active = active
         self._active_list = list(active)
@@ -314,12 +350,13 @@ class FdiEngine:
                 parity_design=cfg.parity_design,
                 misalignment_stddev=cfg.misalignment_stddev,
                 scale_factor_stddev=cfg.scale_factor_stddev,
+                groups=cfg.group_index,
             )
             self._rates[active] = LeastSquaresRate(self.geometry.H[list(active)], self.sigma)
         self.bank = self._banks[active]
         self._dof0 = int(self.bank.dof[0]) if self.bank.dof.size else 0  # detection rows
         self.rate_solver = self._rates[active]
-        self.mode = redundancy_mode(len(active))
+        self.mode = redundancy_mode(len(active), self._group_sizes(active))
         if active not in self._suspicion:
             dof = int(self.bank.dof[0]) if self.bank.dof.size else 0
             self._suspicion[active] = (
@@ -332,6 +369,18 @@ class FdiEngine:
     def detected(self) -> bool:
         """A detection is on (its episode has not ended in an isolation or a clear)."""
         return self.episode.detected
+
+    def _with_failed_groups(self, sensors: tuple[int, ...]) -> tuple[int, ...]:
+        """`sensors` and the rest of every group among them that already lost a sensor: a
+        second axis of an IMU failing is the IMU failing (its axes' errors grow apart, as
+        when it sticks under motion, so they are isolated one at a time)."""
+        groups = self.config.group_index
+        if groups is None or not self.excluded:
+            return sensors
+        failed = {groups[i] for i in self.excluded}
+        out = set(sensors) | {a for a in self.active if groups[a] in failed
+                              and any(groups[i] == groups[a] for i in sensors)}
+        return tuple(sorted(out))
 
     def _exclude(self, sensors: tuple[int, ...], reason: str) -> None:
         for i in sensors:
@@ -996,8 +1045,11 @@ class FdiEngine:
         if act.detected:
             self._emit(events, stamp_ns, DETECTED, ())
         if act.isolated is not None:
-            self._emit(events, stamp_ns, ISOLATED, act.isolated)
-            self._exclude(act.isolated, f"isolated by {self.config.detector}{how}")
+            isolated = self._with_failed_groups(act.isolated)
+            if isolated != act.isolated:
+                how += " (its group had already lost a sensor)"
+            self._emit(events, stamp_ns, ISOLATED, isolated)
+            self._exclude(isolated, f"isolated by {self.config.detector}{how}")
         elif act.ambiguous is not None:
             self._emit(events, stamp_ns, AMBIGUOUS, act.ambiguous)
         if act.cleared:
@@ -1151,6 +1203,7 @@ class FdiEngine:
             missing=dict(self.missing),
             nonphysical=dict(self.nonphysical),
             gaps=self.gaps,
+            grouped=self.config.group_index is not None,
         )
 
     def summary(self) -> dict[str, Any]:

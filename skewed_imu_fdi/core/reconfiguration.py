@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-#: redundancy modes by number of healthy sensors (DESIGN.md, 'Reconfiguration')
+#: redundancy modes by number of healthy sensors (DESIGN.md, 'Reconfiguration'); with
+#: sensor_groups, by the groups the healthy sensors form (k IMUs of 3 axes: 4 or more isolate
+#: two, 3 one, 2 detect)
 MODES = {
     "double_isolation": "6 or more healthy: detects and isolates one or two faults",
     "single_isolation": "5 healthy: detects and isolates one fault",
@@ -12,18 +16,38 @@ MODES = {
     "no_redundancy": "3 healthy: rate available, faults cannot be detected",
     "no_rate": "fewer than 3 healthy: no rate",
 }
+#: the same with sensor_groups (the axes of an IMU fail together)
+GROUPED_MODES = {
+    "double_isolation": "any two groups out leave a parity relation: detects and isolates "
+                        "the faults of one or two groups",
+    "single_isolation": "any one group out leaves a parity relation: detects and isolates "
+                        "the fault of one group",
+    "detection_only": "a group out leaves no parity relation: detects a fault, cannot tell "
+                      "which group",
+    "no_redundancy": MODES["no_redundancy"],
+    "no_rate": MODES["no_rate"],
+}
 
 
-def redundancy_mode(healthy: int) -> str:
-    if healthy >= 6:
-        return "double_isolation"
-    if healthy == 5:
-        return "single_isolation"
-    if healthy == 4:
-        return "detection_only"
+def mode_text(mode: str, grouped: bool = False) -> str:
+    """What a redundancy mode means, in the terms of the array (sensors or groups)."""
+    return (GROUPED_MODES if grouped else MODES)[mode]
+
+
+def redundancy_mode(healthy: int, group_sizes: Sequence[int] | None = None) -> str:
+    """The mode of `healthy` sensors; with `group_sizes` (healthy sensors per group), a
+    fault of any one group (two groups) must leave 4 sensors, a parity relation, to be
+    isolated. Each sensor its own group gives the counts' table."""
+    if healthy < 3:
+        return "no_rate"
     if healthy == 3:
         return "no_redundancy"
-    return "no_rate"
+    sizes = sorted(group_sizes or [1] * healthy, reverse=True)
+    if len(sizes) >= 3 and healthy - sizes[0] - sizes[1] >= 4:
+        return "double_isolation"
+    if len(sizes) >= 2 and healthy - sizes[0] >= 4:
+        return "single_isolation"
+    return "detection_only"
 
 
 class LeastSquaresRate:

@@ -100,6 +100,8 @@ class EngineStatus:
     missing: dict[str, int]
     nonphysical: dict[str, int]
     gaps: int
+    #: the array has sensor_groups (the modes are stated for groups)
+    grouped: bool = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -13,7 +13,7 @@ from ..core.geometry import Geometry
 from ..core.parity import perpendicular_frames
 
 EARTH_RATE = 7.2921150e-5  # rad/s
-FAULT_KINDS = ("bias", "ramp", "stuck", "noise", "intermittent", "scale")
+FAULT_KINDS = ("bias", "ramp", "stuck", "noise", "intermittent", "scale", "dead")
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,8 @@ class Fault:
     kind: bias (step of `magnitude` rad/s), ramp (drift of `magnitude` rad/s per s), stuck
     (output frozen at its last healthy value), noise (extra white noise of std `magnitude`),
     intermittent (spikes of `magnitude` rad/s with probability `duty` per sample),
-    scale (extra scale-factor error `magnitude`, dimensionless).
+    scale (extra scale-factor error `magnitude`, dimensionless), dead (reads 0: a gyro, or an
+    IMU, that lost power but still sends messages).
     """
 
     sensor: str
@@ -178,4 +179,6 @@ def simulate(
             m[np.flatnonzero(on)[spikes], i] += f.magnitude
         elif f.kind == "scale":
             m[on, i] += f.magnitude * (w[on] @ Heff[i])
+        elif f.kind == "dead":
+            m[on, i] = 0.0
     return Simulation(t, m, w, faulty, errors)

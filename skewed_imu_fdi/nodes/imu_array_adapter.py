@@ -1,0 +1,244 @@
+"""imu_array_adapter: k ordinary 3-axis IMUs (sensor_msgs/Imu) made one array on
+imu_array/rates, for fdi_node.
+
+    ros2 run skewed_imu_fdi imu_array_adapter --ros-args --params-file IMUS.yaml
+    ros2 run skewed_imu_fdi imu_array_adapter --write-params FDI.yaml --ros-args \\
+        --params-file IMUS.yaml
+
+Parameters: `imu_topics` (string[k]), `imu_names` (string[k]: the channels are NAME/x,
+NAME/y, NAME/z), `imu_orientations` (double[4k]: each IMU frame's orientation in the body
+frame, quaternion x, y, z, w), the epoch rate and the pairing tolerances (`IMU_ARRAY_PARAMETERS`;
+the pairing rule is :mod:`..core.imu_array`'s). The IMUs are subscribed with sensor-data QoS
+(best effort); the array goes out on imu_array/rates (reliable, which best-effort and reliable
+subscribers both match) stamped with its epochs, and once a second `/diagnostics` holds one
+status per IMU: its rate, the samples it dropped and the epochs it was missing from.
+
+`--write-params FILE` writes the FDI's parameter file for this array (sensor_ids,
+sensor_axes, sensor_groups, frame_id and, when given here, noise_stddev) and exits, so that
+sensor_axes never has to be computed by hand.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+from sensor_msgs.msg import Imu, JointState
+
+from ..core.config import ConfigError, ParamSpec
+from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
+from ..io.bags import joint_state
+from ..io.messages import stamp_to_ns as stamp_of
+from ..topics import RATES_TOPIC
+from .common import cdr, run_node, warm_up_serializers
+from .params import declare, unknown_overrides
+
+NODE_NAME = "imu_array_adapter"
+PROG = NODE_NAME
+
+IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("imu_topics", "string[]", None, "the k sensor_msgs/Imu topics, one per IMU"),
+    ParamSpec("imu_names", "string[]", None,
+              "the k IMUs' names: their channels are NAME/x, NAME/y, NAME/z (the FDI's "
+              "sensor_ids) and form the fault group NAME"),
+    ParamSpec("imu_orientations", "double[]", None,
+              "each IMU frame's orientation in the body frame, quaternion x, y, z, w (4k "
+              "values; 0, 0, 0, 1: the IMU's axes are the body's)"),
+    ParamSpec("rate_hz", "double", 200.0,
+              "epochs per second on imu_array/rates (t_j = j / rate_hz): at or below the "
+              "slowest IMU's rate, so that no IMU is stretched between samples",
+              minimum=0.0, maximum=100000.0, exclusive_minimum=True),
+    ParamSpec("max_sample_gap", "double", 0.02,
+              "longest time between two samples of one IMU that is interpolated across, s; "
+              "an epoch inside a longer gap reads NaN for that IMU (about 2.5 sample periods "
+              "of the slowest IMU: one dropped sample is bridged, two are not)",
+              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    ParamSpec("max_latency", "double", 0.05,
+              "longest wait for a late IMU, s of stamp time: an epoch goes out at the latest "
+              "when another IMU's stamps are this far past it, the late IMU reading NaN",
+              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    ParamSpec("max_jump", "double", 1.0,
+              "a sample stamped more than this ahead of its IMU's last one, s, is held out "
+              "until the IMU's next sample follows it (one message stamped far ahead)",
+              minimum=0.0, maximum=3600.0, exclusive_minimum=True),
+    ParamSpec("start_wait", "double", 1.0,
+              "the epochs begin once every IMU has sent a sample, or this long (s of stamp "
+              "time) after the first sample, the silent IMUs then reading NaN",
+              minimum=0.0, maximum=3600.0),
+    ParamSpec("frame_id", "string", "imu_array",
+              "the body frame: header.frame_id of imu_array/rates and of the FDI's axes"),
+    ParamSpec("noise_stddev", "double", 0.0,
+              "the gyros' white-noise standard deviation of one sample, rad/s, written into "
+              "--write-params' file (0 = not known here: the file asks for it)", minimum=0.0),
+    ParamSpec("qos_depth", "integer", 100,
+              "history depth of the IMU subscriptions and of the imu_array/rates publisher",
+              minimum=1, maximum=100000),
+)
+
+
+def fdi_parameter_file(geometry: ImuArrayGeometry, frame_id: str, noise_stddev: float,
+                       topics: Sequence[str]) -> str:
+    """The text of the FDI's parameter file for this array (`/**`, so fdi_node, replay and
+    simulate all read it)."""
+    params: dict[str, Any] = {**geometry.parameters(), "frame_id": frame_id}
+    if noise_stddev > 0.0:
+        params["noise_stddev"] = float(noise_stddev)
+    head = [
+        "# The FDI's parameters for an array of "
+        f"{len(geometry.imu_names)} IMUs, written by imu_array_adapter --write-params.",
+        "# " + ", ".join(f"{n} on {t}" for n, t in zip(geometry.imu_names, topics, strict=True)),
+        "# sensor_axes: the columns of each IMU's rotation into the body frame (frame_id);",
+        "# sensor_groups: an IMU's three axes fail together.",
+    ]
+    if noise_stddev <= 0.0:
+        head.append("# Set noise_stddev (rad/s, the white noise of one gyro sample) before use:")
+        params["noise_stddev"] = None
+    body = yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False,
+                          default_flow_style=None, width=100)
+    if noise_stddev <= 0.0:
+        body = body.replace("noise_stddev: null", "noise_stddev: null  # REQUIRED: set it")
+    return "\n".join(head) + "\n" + body
+
+
+class ImuArrayAdapter(Node):
+    """Subscribes to the IMUs, interpolates them to common epochs, publishes the array."""
+
+    def __init__(self, node_name: str = NODE_NAME, *, write_params: Path | None = None,
+                 **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        values = declare(self, IMU_ARRAY_PARAMETERS)
+        missing = [s.name for s in IMU_ARRAY_PARAMETERS[:3] if s.name not in values]
+        if missing:
+            raise ConfigError(f"missing parameter(s): {', '.join(missing)} (see "
+                              f"{PROG} --help)")
+        own = {s.name: values.get(s.name, s.default) for s in IMU_ARRAY_PARAMETERS}
+        log = self.get_logger()
+        for name in unknown_overrides(self, ["use_sim_time"]):
+            log.warning(f"unknown parameter '{name}' ignored")
+        topics = [str(t) for t in own["imu_topics"]]
+        self.geometry = ImuArrayGeometry.from_parameters(own["imu_names"],
+                                                         own["imu_orientations"])
+        if len(topics) != len(self.geometry.imu_names):
+            raise ConfigError(f"imu_topics has {len(topics)} topics for "
+                              f"{len(self.geometry.imu_names)} imu_names")
+        if len(set(topics)) != len(topics):
+            raise ConfigError("imu_topics: the same topic twice")
+        self.frame_id = str(own["frame_id"])
+        self.topics = topics
+        self.written: Path | None = None
+        if write_params is not None:
+            text = fdi_parameter_file(self.geometry, self.frame_id, float(own["noise_stddev"]),
+                                      topics)
+            write_params.write_text(text, encoding="utf-8")
+            self.written = write_params
+            log.info(f"wrote {write_params} ({len(self.geometry.sensor_ids)} sensors)")
+            return
+        self.sync = EpochSynchronizer(
+            len(topics), float(own["rate_hz"]), max_sample_gap=float(own["max_sample_gap"]),
+            max_latency=float(own["max_latency"]), max_jump=float(own["max_jump"]),
+            start_wait=float(own["start_wait"]))
+        depth = int(own["qos_depth"])
+        sensor_qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=depth,
+            reliability=qos_profile_sensor_data.reliability,
+            durability=qos_profile_sensor_data.durability)
+        self.ids = list(self.geometry.sensor_ids)
+        self.rates_pub = self.create_publisher(JointState, RATES_TOPIC, QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=depth,
+            reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.published = 0
+        self._reported = [(0, 0, 0, 0)] * len(topics)  # per IMU at the last report
+        warm_up_serializers(joint_state(1, self.frame_id, self.ids, [0.0] * len(self.ids)))
+        self._subscriptions_ = [
+            self.create_subscription(Imu, topic, self._callback(i), sensor_qos)
+            for i, topic in enumerate(topics)]
+        self._timer = self.create_timer(1.0, self._report)
+        log.info(f"{len(topics)} IMUs ({', '.join(self.geometry.imu_names)}) to "
+                 f"{len(self.ids)} channels on {RATES_TOPIC} at {own['rate_hz']:g} Hz")
+
+    def _callback(self, i: int):  # noqa: ANN202 (an rclpy callback)
+        def on_imu(msg: Imu) -> None:
+            w = msg.angular_velocity
+            for stamp, readings in self.sync.add(i, stamp_of(msg.header.stamp),
+                                                 (w.x, w.y, w.z)):
+                self.rates_pub.publish(cdr(joint_state(stamp, self.frame_id, self.ids,
+                                                       readings)))
+                self.published += 1
+        return on_imu
+
+    def statuses(self) -> list[DiagnosticStatus]:
+        """One status per IMU since the last report: OK, WARN when it dropped samples or was
+        missing from epochs, STALE when it sent nothing."""
+        out = []
+        for i, (name, topic, imu) in enumerate(zip(self.geometry.imu_names, self.topics,
+                                                   self.sync.imus, strict=True)):
+            now = (imu.received, imu.dropped_backwards, imu.dropped_jumps, imu.epochs_missing)
+            d = [a - b for a, b in zip(now, self._reported[i], strict=True)]
+            self._reported[i] = now
+            if d[0] == 0:
+                level, text = DiagnosticStatus.STALE, "no samples in the last second"
+            elif d[1] or d[2] or d[3]:
+                level, text = DiagnosticStatus.WARN, (
+                    f"{d[1] + d[2]} samples dropped, missing from {d[3]} epochs")
+            else:
+                level, text = DiagnosticStatus.OK, "interpolated into every epoch"
+            out.append(DiagnosticStatus(
+                level=level, name=f"{self.get_fully_qualified_name()}: {name}",
+                message=text, hardware_id=name, values=[
+                    KeyValue(key="topic", value=topic),
+                    KeyValue(key="samples_per_s", value=str(d[0])),
+                    KeyValue(key="dropped_not_after_last", value=str(d[1])),
+                    KeyValue(key="dropped_jumps_ahead", value=str(d[2])),
+                    KeyValue(key="epochs_missing", value=str(d[3])),
+                    KeyValue(key="samples", value=str(now[0])),
+                ]))
+        return out
+
+    def _report(self) -> None:
+        msg = DiagnosticArray(status=self.statuses())
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(msg)
+
+
+def usage() -> str:
+    """--help: the parameters."""
+    lines = [__doc__.strip(), "", "parameters:"]
+    for s in IMU_ARRAY_PARAMETERS:
+        default = "required" if s.default is None else f"default {s.default!r}"
+        lines.append(f"  {s.name} ({s.type}, {default}): {s.description}")
+    return "\n".join(lines)
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv if args is None else args)
+    user = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if "-h" in user[1:] or "--help" in user[1:]:
+        print(usage())
+        return 0
+    write: Path | None = None
+    if "--write-params" in user:
+        i = argv.index("--write-params")
+        if i + 1 >= len(argv) or argv[i + 1].startswith("-"):
+            print(f"{PROG}: error: --write-params needs a FILE", file=sys.stderr)
+            return 2
+        write = Path(argv[i + 1])
+        del argv[i : i + 2]
+    return run_node(PROG, lambda: ImuArrayAdapter(write_params=write), argv,
+                    until=(lambda node: node.written is not None) if write else None)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
