@@ -195,7 +195,9 @@ def test_fdi_config_has_one_field_per_parameter_with_the_table_default() -> None
     assert set(fields) - {"geometry", "warnings"} == set(table) - {"sensor_ids", "sensor_axes"}
     for name, default in fields.items():
         if name in table and table[name] is not None:
-            assert default == table[name], name
+            want = table[name]
+            # a list default is a tuple in the frozen config (sensor_groups: [] -> ())
+            assert default == (tuple(want) if isinstance(want, list) else want), name
 
 
 def test_the_status_is_a_snapshot_the_engine_does_not_change_later() -> None:

@@ -110,8 +110,11 @@ def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: st
     assert level == WARN
     assert values["redundancy mode"] == "detection_only"
     assert values["excluded"] == "gyro_1, gyro_4"
-    # published at once on the isolation event, stamped with its epoch
-    assert any(snap.stamp_ns == isolated[0].stamp_ns for snap in observer.diagnostics)
+    # published at once on the isolation event, stamped from the node's clock (as
+    # diagnostic_updater stamps): just after the epoch's own stamp, from the same clock
+    first = next(snap for snap in observer.diagnostics
+                 if snap.statuses.get("fdi_node: gyro_1", (OK,))[0] == ERROR)
+    assert isolated[0].stamp_ns <= first.stamp_ns < isolated[0].stamp_ns + 0.5e9
     # sim/faults names the injected faults, ERROR once active
     active = observer.faults[-1].statuses
     assert {name: lv for name, (lv, _, _) in active.items()} == {

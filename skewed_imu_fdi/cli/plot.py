@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.config import first_paragraph
 from ..io.bags import BagError, list_topics, read_messages, stamp_to_ns
 from ..outputs.fdi_outputs import DFI_STATUS, TESTS_STATUS
 from ..topics import FAULTS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC, TRUTH_TOPIC
@@ -308,7 +309,7 @@ def _annotate(top: Any, run: RunData, t0: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("bag", type=Path, help="bag with fdi/statistics (replay --output, record)")
     ap.add_argument("--out", type=Path, help="PNG to write (default: BAG_NAME.png beside it)")
     ap.add_argument("--truth", type=Path,

@@ -26,7 +26,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from ..core.config import ConfigError
+from ..core.config import ConfigError, first_paragraph
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.inputs import NameMapper
 from ..core.results import QuietRun, StepResult
@@ -433,7 +433,7 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
-        prog=PROG, description=__doc__.splitlines()[0],
+        prog=PROG, description=first_paragraph(__doc__),
         epilog="exit status: " + " ".join(__doc__.split("Exit status:", 1)[1].split()))
     ap.add_argument("input_bag", type=Path, help="rosbag2 folder or .mcap file")
     ap.add_argument("--params-file", required=True, type=Path, help="ROS 2 parameter file")

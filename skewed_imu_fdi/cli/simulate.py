@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..core.config import ConfigError
+from ..core.config import ConfigError, first_paragraph
 from ..io.bags import (
     DIAGNOSTIC_ARRAY_TYPE,
     IMU_TYPE,
@@ -90,7 +90,7 @@ def write_scenario_bag(scenario: Scenario, output: Path, *, overwrite: bool = Fa
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--params-file", required=True, type=Path, help="scenario parameter file")
     ap.add_argument("--output", required=True, type=Path, help="bag folder to create")
     ap.add_argument("--truth", type=Path, help="also write the ground truth as JSON here")

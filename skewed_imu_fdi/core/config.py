@@ -12,6 +12,13 @@ from typing import Any
 from ..topics import RATES_TOPIC
 
 
+def first_paragraph(doc: str | None) -> str:
+    """A module docstring's first paragraph on one line (a command's --help description:
+    its first line alone would stop mid-sentence)."""
+    head = (doc or "").strip().split("\n\n", 1)[0]
+    return " ".join(head.split())
+
+
 class ConfigError(ValueError):
     """A parameter file or value that cannot be used; the message names the parameter."""
 

@@ -26,11 +26,33 @@ from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from ..core.config import ConfigError
+from ..core.config import ConfigError, ParamSpec
 from ..io import bags as bagio
 
 EXIT_CONFIG = 2  # bad parameters (the status argparse uses for bad arguments)
 
+
+
+def wants_help(args: Sequence[str] | None) -> bool:
+    """Whether the command line asks for help (-h or --help before any --ros-args)."""
+    argv = list(sys.argv if args is None else args)[1:]
+    user = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    return "-h" in user or "--help" in user
+
+
+def usage(doc: str, tables: Sequence[tuple[str, Sequence[ParamSpec]]]) -> str:
+    """A node's --help: its docstring, then each table of parameters (name, type, default
+    or 'required', description), whole."""
+    lines = [doc.strip()]
+    for title, specs in tables:
+        lines += ["", f"{title}:"]
+        for spec in specs:
+            default = "required" if spec.default is None else f"default {spec.default!r}"
+            extra = f"; one of {', '.join(spec.choices)}" if spec.choices else ""
+            lines.append(f"  {spec.name} ({spec.type}, {default}{extra})")
+            lines.append(f"      {spec.description}")
+    lines += ["", "Parameters come from --ros-args --params-file FILE (or -p NAME:=VALUE)."]
+    return "\n".join(lines)
 
 
 def cdr(msg: Any) -> bytes:

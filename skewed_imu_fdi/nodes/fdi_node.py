@@ -6,7 +6,9 @@ Subscribes to ``imu_array/rates`` (sensor_msgs/JointState), runs every epoch thr
 same :class:`FdiEngine` as ``replay`` and publishes ``fdi/imu`` (sensor_msgs/Imu, the
 reconfigured rate), ``/diagnostics`` and ``fdi/statistics`` (the tests' statistics; parameter
 ``statistics``) through the same :class:`FdiOutputs`, so a bag streamed to this node and the
-same bag replayed give the same events and messages.
+same bag replayed give the same events and messages (``/diagnostics`` aside, which the node
+stamps from its clock, as diagnostic_updater does, and names with its fully qualified name
+in a namespace).
 """
 
 from __future__ import annotations
@@ -35,14 +37,14 @@ from sensor_msgs.msg import Imu, JointState
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.inputs import NameMapper
-from ..core.reconfiguration import MODES
+from ..core.reconfiguration import mode_text
 from ..io.bags import JointStateDecoder, diagnostic_array
 from ..io.jsonio import write_json
 from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
 from ..outputs.reporting import OK, Status, event_text
 from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
-from .common import cdr, imu_cdr, run_node
+from .common import cdr, imu_cdr, run_node, usage, wants_help
 from .latency import LatencyAccount
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
@@ -151,6 +153,21 @@ def warm_up(config: FdiConfig, node_name: str, statistics: str) -> FdiEngine:
 class FdiNode(Node):
     """The FDI engine behind a JointState subscription, an Imu and a diagnostics publisher."""
 
+    @property
+    def status_prefix(self) -> str:
+        """What the diagnostic statuses' names start with: the node's name, or in a
+        namespace its fully qualified name (diagnostic_updater's use_fqn), so that two
+        robots' statuses stay two items in diagnostic_aggregator and rqt_robot_monitor."""
+        ns = self.get_namespace()
+        return self.get_name() if ns in ("", "/") else self.get_fully_qualified_name()
+
+    @property
+    def hardware_prefix(self) -> str:
+        """What the hardware ids start with: '' in the root namespace (the contract's
+        sensor ids), else the namespace and a '/' ('robot1/gyro_1')."""
+        ns = self.get_namespace().strip("/")
+        return f"{ns}/" if ns else ""
+
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         values = declare(
@@ -180,9 +197,10 @@ class FdiNode(Node):
         self.sink = _Publishers(self, statistics != "off", self.latency)
         self._last_latency = time.monotonic()
         self.outputs = FdiOutputs(
-            self.config, self.get_name(), self.sink, self.diagnostics_rate, statistics
-        )
-        warm_up(self.config, self.get_name(), statistics)
+            self.config, self.status_prefix, self.sink, self.diagnostics_rate, statistics,
+            hardware_prefix=self.hardware_prefix,
+            clock=lambda: self.get_clock().now().nanoseconds)
+        warm_up(self.config, self.status_prefix, statistics)
         self.received = 0
         self._decoder = JointStateDecoder()
         self._kinds_logged: set[str] = set()
@@ -254,7 +272,12 @@ class FdiNode(Node):
     def _epoch(self, data: bytes) -> None:
         taken_ns = time.time_ns()
         stamp_ns, names, velocities = self._decode(data)
-        self.latency.taken(stamp_ns, taken_ns)
+        far = self.latency.taken(stamp_ns, taken_ns)
+        if far is not None:
+            self.get_logger().info(
+                f"input stamped {far:+.6g} s from this node's clock (a bag republished with "
+                "its old stamps, or another machine's clock): latency is timed from the "
+                "taking of each message only, the node's own processing")
         now = time.monotonic()
         self.received += 1
         self._last_msg = now
@@ -279,8 +302,10 @@ class FdiNode(Node):
             self._noise_warned = True  # once: the summary diagnostic keeps saying it
             log.warning(self.engine.noise.warning)
         if res.mode != self._mode:
+            grouped = self.config.group_index is not None
             log.warning(
-                f"redundancy mode: {self._mode} -> {res.mode} ({MODES[res.mode]}); excluded: "
+                f"redundancy mode: {self._mode} -> {res.mode} "
+                f"({mode_text(res.mode, grouped)}); excluded: "
                 f"{', '.join(self.engine.excluded_ids) or 'none'}"
             )
             self._mode = res.mode
@@ -328,10 +353,16 @@ class FdiNode(Node):
             problem = ("no input yet" if self._last_msg is None
                        else f"no input for {since:.1f} s") + f" on {self.config.rates_topic}"
         self.outputs.diagnostics(
-            self.get_clock().now().nanoseconds, self.engine.status(), stale=self._stale(now),
+            self._diagnostics_stamp(), self.engine.status(), stale=self._stale(now),
             input_problem=problem,
         )
         self._last_diag = now
+
+    def _diagnostics_stamp(self) -> int:
+        """The node's clock, as diagnostic_updater stamps; under use_sim_time before the
+        first /clock (which reads 0) the last input's stamp, else the system clock."""
+        return (self.get_clock().now().nanoseconds or self.engine.gate.last_stamp_ns
+                or time.time_ns())
 
     def _publish_latency(self, period: float) -> None:
         """One DiagnosticArray on /diagnostics with the status 'NODE: latency': how late the
@@ -364,9 +395,9 @@ class FdiNode(Node):
                        f"{period:.1f} s")
         else:
             message = (f"take to fdi/imu p99 {ms(take.percentile(99.0))} ms over the last "
-                       f"{period:.1f} s (stamps are /clock time)")
-        name = f"{self.get_name()}: latency"
-        now_ns = self.get_clock().now().nanoseconds
+                       f"{period:.1f} s (the stamps are not this clock's time)")
+        name = f"{self.status_prefix}: latency"
+        now_ns = self._diagnostics_stamp()
         self.sink.write(DIAGNOSTICS_TOPIC, now_ns, diagnostic_array(
             now_ns, [Status(OK, name, message, self.config.frame_id, values)]))
 
@@ -418,6 +449,11 @@ class FdiNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    if wants_help(args):
+        print(usage(__doc__, [("shared parameters (the contract's)", SHARED_PARAMETERS),
+                              ("the FDI's parameters", FDI_PARAMETERS),
+                              ("fdi_node's own", FDI_NODE_PARAMETERS)]))
+        return 0
     return run_node(NODE_NAME, FdiNode, args)
 
 

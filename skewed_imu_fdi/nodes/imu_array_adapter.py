@@ -42,7 +42,7 @@ from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
 from ..io.bags import joint_state
 from ..io.messages import stamp_to_ns as stamp_of
 from ..topics import RATES_TOPIC
-from .common import cdr, run_node, warm_up_serializers
+from .common import cdr, run_node, usage, wants_help, warm_up_serializers
 from .params import declare, unknown_overrides
 
 NODE_NAME = "imu_array_adapter"
@@ -213,20 +213,11 @@ class ImuArrayAdapter(Node):
         self.diagnostics_pub.publish(msg)
 
 
-def usage() -> str:
-    """--help: the parameters."""
-    lines = [__doc__.strip(), "", "parameters:"]
-    for s in IMU_ARRAY_PARAMETERS:
-        default = "required" if s.default is None else f"default {s.default!r}"
-        lines.append(f"  {s.name} ({s.type}, {default}): {s.description}")
-    return "\n".join(lines)
-
-
 def main(args: Sequence[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     user = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
-    if "-h" in user[1:] or "--help" in user[1:]:
-        print(usage())
+    if wants_help(argv):
+        print(usage(__doc__, [("parameters", IMU_ARRAY_PARAMETERS)]))
         return 0
     write: Path | None = None
     if "--write-params" in user:

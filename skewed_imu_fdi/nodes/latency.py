@@ -93,6 +93,10 @@ def summary_text(summary: dict[str, float | int]) -> str:
 
 
 LATENCIES = ("stamp_to_publish", "take_to_publish", "stamp_to_take")
+#: input stamped further than this from the node's clock (either way) is not sample time of
+#: this clock (a bag republished with its old stamps, another machine's clock): its
+#: latency from the stamp means nothing
+FAR_S = 10.0
 
 
 class LatencyAccount:
@@ -106,11 +110,23 @@ class LatencyAccount:
         self.recent = {k: LatencyMeter() for k in LATENCIES}
         self.total = {k: LatencyMeter() for k in LATENCIES}
 
-    def taken(self, stamp_ns: int, now_ns: int) -> None:
-        """An input message was taken at `now_ns` (system clock)."""
+    def taken(self, stamp_ns: int, now_ns: int) -> float | None:
+        """An input message was taken at `now_ns` (system clock). Returns how far its stamp
+        is from that clock (s) when it is the first stamp found FAR_S or more away: from
+        then on only the processing is timed (the stamp latencies measured so far are
+        dropped)."""
         self.taken_ns = now_ns
-        if self.wall_stamps:
-            self.recent["stamp_to_take"].add_ns(now_ns - stamp_ns)
+        if not self.wall_stamps:
+            return None
+        off = (now_ns - stamp_ns) * 1e-9
+        if abs(off) >= FAR_S:
+            self.wall_stamps = False
+            for meters in (self.recent, self.total):
+                for k in ("stamp_to_take", "stamp_to_publish"):
+                    meters[k] = LatencyMeter()
+            return off
+        self.recent["stamp_to_take"].add_ns(now_ns - stamp_ns)
+        return None
 
     def published(self, stamp_ns: int, now_ns: int) -> None:
         """The rate of the epoch last taken went out at `now_ns`."""

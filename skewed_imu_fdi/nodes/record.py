@@ -37,6 +37,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
 
+from ..core.config import first_paragraph
 from ..io.bags import TYPESTORE, BagError
 from ..io.durable_bag import FLUSH_PERIOD, DurableBagWriter, recover_bag
 from ..topics import (
@@ -155,7 +156,7 @@ class Recorder(Node):
 
 def main(argv: Sequence[str] | None = None) -> int:
     args_in = list(sys.argv if argv is None else [PROG, *argv])
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("output", type=Path,
                     help="bag folder to create (with --recover: the bag to complete)")
     ap.add_argument("--topics", nargs="+", default=list(DEFAULT_TOPICS),

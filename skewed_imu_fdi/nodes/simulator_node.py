@@ -33,7 +33,15 @@ from ..io.bags import diagnostic_array, joint_state
 from ..sim.fault_reports import fault_report_samples, fault_statuses
 from ..sim.scenario import SCENARIO_PARAMETERS, Scenario
 from ..topics import FAULTS_TOPIC, RATES_TOPIC, TRUTH_TOPIC
-from .common import cdr, imu_cdr, params_file_dir, run_node, warm_up_serializers
+from .common import (
+    cdr,
+    imu_cdr,
+    params_file_dir,
+    run_node,
+    usage,
+    wants_help,
+    warm_up_serializers,
+)
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETERS
 
@@ -199,6 +207,11 @@ class SimulatorNode(Node):
 
 
 def main(args: Sequence[str] | None = None) -> int:
+    if wants_help(args):
+        print(usage(__doc__, [("shared parameters (the contract's)", SHARED_PARAMETERS),
+                              ("the scenario's", SCENARIO_PARAMETERS),
+                              ("simulator_node's own", SIMULATOR_NODE_PARAMETERS)]))
+        return 0
     params_dir = params_file_dir(args)
     return run_node(
         NODE_NAME,

@@ -20,6 +20,7 @@ fdi_node's sink publishes instead of writing.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -75,10 +76,12 @@ def diagnostics_message(
     *,
     stale: frozenset[int] = frozenset(),
     input_problem: str = "",
+    hardware_prefix: str = "",
 ) -> Any:
     """``diagnostic_msgs/DiagnosticArray`` of an engine's status snapshot."""
     statuses = diagnostic_statuses(status, config, node_name, stale=stale,
-                                   input_problem=input_problem)
+                                   input_problem=input_problem,
+                                   hardware_prefix=hardware_prefix)
     return diagnostic_array(stamp_ns, statuses)
 
 
@@ -89,13 +92,16 @@ def _g(x: float) -> str:
 class _BankText:
     """The constant text of one hypothesis bank's statuses (names, kinds, thresholds)."""
 
-    def __init__(self, config: FdiConfig, node_name: str, bank: HypothesisBank) -> None:
+    def __init__(self, config: FdiConfig, node_name: str, bank: HypothesisBank,
+                 hardware_prefix: str = "") -> None:
         ids = config.sensor_ids
+        self.frame = hardware_prefix + config.frame_id
         self.names = [f"{node_name}: {hypothesis_name(ids, h)}" for h in bank.hypotheses]
         kinds = ["detection" if not h else "leave-one-out" if len(h) == 1
                  else f"leave-{len(h)}-out" for h in bank.hypotheses]
         self.messages = [(f"{k} test accepts", f"{k} test rejects") for k in kinds]
-        self.hardware_ids = ["+".join(ids[j] for j in h) for h in bank.hypotheses]
+        self.hardware_ids = ["+".join(hardware_prefix + ids[j] for j in h)
+                             for h in bank.hypotheses]
         self.thresholds = [float(x) for x in bank.thresholds]
         self.threshold_text = [_g(x) for x in self.thresholds]
         self.dof_text = [str(int(d)) for d in bank.dof]
@@ -106,18 +112,20 @@ class _BankText:
 
 def statistics_statuses(
     config: FdiConfig, node_name: str, res: StepResult, text: _BankText | None = None,
+    hardware_prefix: str = "",
 ) -> list[Status]:
     """The statuses of ``fdi/statistics`` for one accepted epoch, from its result and the
     engine's configuration (see :func:`statistics_message` for their meaning)."""
     assert res.bank is not None and res.statistics is not None, "an accepted epoch's result"
-    text = _BankText(config, node_name, res.bank) if text is None else text
+    if text is None:
+        text = _BankText(config, node_name, res.bank, hardware_prefix)
     T = res.statistics
     T1 = res.snapshot_statistics
     cfg = config
     events = "; ".join(f"{e.kind} {'+'.join(e.sensors)}".rstrip() for e in res.events)
     statuses: list[Status] = [Status(
         WARN if res.detected else OK, f"{node_name}: {TESTS_STATUS}",
-        text.summary_message + cfg.detector, cfg.frame_id,
+        text.summary_message + cfg.detector, text.frame,
         [("sample", str(res.sample)), ("detector", cfg.detector), ("window", str(cfg.window)),
          ("active sensors", text.active), ("calibrating", "yes" if res.calibrating else "no"),
          ("fault detected", "yes" if res.detected else "no"), ("events", events)]
@@ -143,7 +151,7 @@ def statistics_statuses(
     dfi = res.dfi
     if cfg.detector == "glt" and dfi is not None and dfi.size == len(text.dfi_keys):
         statuses.append(Status(OK, f"{node_name}: {DFI_STATUS}",
-                         "GLT isolation functions DFI_j (largest: isolated)", cfg.frame_id,
+                         "GLT isolation functions DFI_j (largest: isolated)", text.frame,
                          [(k, _g(v)) for k, v in zip(text.dfi_keys, dfi.tolist(), strict=True)]))
     return statuses
 
@@ -187,6 +195,9 @@ class FdiOutputs:
         sink: Sink,
         diagnostics_rate: float = 10.0,
         statistics: str = "off",
+        *,
+        hardware_prefix: str = "",
+        clock: Callable[[], int] | None = None,
     ) -> None:
         if statistics not in STATISTICS_MODES:
             raise ValueError(
@@ -194,6 +205,10 @@ class FdiOutputs:
             )
         self.config = config
         self.node_name = node_name
+        #: before every hardware_id (a node's namespace)
+        self.hardware_prefix = hardware_prefix
+        #: what stamps /diagnostics (a node's clock, ns; None or 0: the data's stamp)
+        self.clock = clock
         self.sink = sink
         self.frame_id = config.frame_id
         self.schedule = DiagnosticsSchedule(diagnostics_rate)
@@ -256,7 +271,8 @@ class FdiOutputs:
         assert bank is not None, "an accepted epoch's result"
         text = self._bank_text.get(bank.active)
         if text is None:
-            text = self._bank_text[bank.active] = _BankText(self.config, self.node_name, bank)
+            text = self._bank_text[bank.active] = _BankText(self.config, self.node_name, bank,
+                                                            self.hardware_prefix)
         statuses = statistics_statuses(self.config, self.node_name, res, text)
         if self._write_raw is not None:
             self._write_raw(STATISTICS_TOPIC, res.stamp_ns,
@@ -277,15 +293,21 @@ class FdiOutputs:
         self, stamp_ns: int, status: EngineStatus, *, stale: frozenset[int] = frozenset(),
         input_problem: str = "",
     ) -> None:
-        """Emit diagnostics now (also outside the schedule: fdi_node's wall-clock timer)."""
+        """Emit diagnostics now (also outside the schedule: fdi_node's wall-clock timer),
+        stamped with the clock when there is one (as diagnostic_updater stamps them; its
+        0, a simulated clock before its first message, falls back to `stamp_ns`)."""
+        if self.clock is not None:
+            stamp_ns = self.clock() or stamp_ns
+        prefix = self.hardware_prefix
         if self._write_raw is not None:  # CDR bytes at once, as for fdi/statistics
             statuses = diagnostic_statuses(status, self.config, self.node_name, stale=stale,
-                                           input_problem=input_problem)
+                                           input_problem=input_problem,
+                                           hardware_prefix=prefix)
             self._write_raw(DIAGNOSTICS_TOPIC, stamp_ns,
                             encode_diagnostic_array(stamp_ns, statuses))
             return
         msg = diagnostics_message(status, self.config, self.node_name, stamp_ns, stale=stale,
-                                  input_problem=input_problem)
+                                  input_problem=input_problem, hardware_prefix=prefix)
         self.sink.write(DIAGNOSTICS_TOPIC, stamp_ns, msg)
 
 

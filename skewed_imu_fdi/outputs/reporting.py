@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.engine import FdiConfig
-from ..core.reconfiguration import MODES
+from ..core.reconfiguration import mode_text
 from ..core.results import EXCLUDED, SUSPECT, EngineStatus, Event
 from ..io.bags import ERROR, OK, STALE, WARN, Status
 
@@ -40,18 +40,21 @@ def diagnostic_statuses(
     *,
     stale: frozenset[int] = frozenset(),
     input_problem: str = "",
+    hardware_prefix: str = "",
 ) -> list[Status]:
-    """Per-sensor statuses and the array summary of an engine's status snapshot."""
-    out = [_sensor_status(status, config, node_name, i, i in stale)
+    """Per-sensor statuses and the array summary of an engine's status snapshot; each
+    hardware_id starts with `hardware_prefix` (a node's namespace: two robots' gyro_1 are
+    two pieces of hardware)."""
+    out = [_sensor_status(status, config, node_name, i, i in stale, hardware_prefix)
            for i in range(len(status.sensor_ids))]
     level, msg = _array_level(status, input_problem)
-    out.append(Status(level, f"{node_name}: array", msg, config.frame_id,
+    out.append(Status(level, f"{node_name}: array", msg, hardware_prefix + config.frame_id,
                       tuple(_array_values(status, config))))
     return out
 
 
 def _sensor_status(status: EngineStatus, config: FdiConfig, node_name: str, i: int,
-                   stale: bool) -> Status:
+                   stale: bool, hardware_prefix: str = "") -> Status:
     """One gyro's status: its state, its fault visibility and its own test statistics."""
     sid = status.sensor_ids[i]
     state = status.states[i]
@@ -74,7 +77,7 @@ def _sensor_status(status: EngineStatus, config: FdiConfig, node_name: str, i: i
                        ("dfi", "GLT isolation function DFI")):
         if key in stats:
             values.append((label, _fmt(stats[key])))
-    return Status(level, f"{node_name}: {sid}", msg, sid, tuple(values))
+    return Status(level, f"{node_name}: {sid}", msg, hardware_prefix + sid, tuple(values))
 
 
 def _healthy(status: EngineStatus) -> int:
@@ -99,7 +102,7 @@ def _array_level(status: EngineStatus, input_problem: str) -> tuple[int, str]:
     elif status.calibrating:
         level, msg = WARN, "calibrating: the compensation filter is estimating the sensor errors"
     elif status.excluded_ids or status.mode in ("detection_only", "no_redundancy"):
-        level, msg = WARN, f"degraded: {MODES[status.mode]}"
+        level, msg = WARN, f"degraded: {mode_text(status.mode, status.grouped)}"
     elif status.widened:
         level, msg = WARN, (
             f"less sensitive: the motion shows sensor errors not estimated well enough "

@@ -55,6 +55,7 @@ from rosbags.rosbag2 import Reader
 
 from ..cli.replay import replay
 from ..cli.simulate import write_scenario_bag
+from ..core.config import first_paragraph
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.geometry import dodecahedron6
 from ..io.bags import TYPESTORE
@@ -254,7 +255,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--epochs", type=int, default=20000, help="epochs per scenario (20000)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per figure, best kept (3)")
     ap.add_argument("--sizes", default="6,12", help="array sizes, comma separated (6,12)")

@@ -20,6 +20,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ..core.config import first_paragraph
+
 REPO = Path(__file__).resolve().parents[2]
 
 #: timed in a child process with PYTHONPATH set to the tree; older trees had bench in cli/
@@ -63,7 +65,7 @@ def time_tree(tree: Path, epochs: int, repeat: int) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="bench_ab", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="bench_ab", description=first_paragraph(__doc__))
     ap.add_argument("--base", required=True, help="the commit to compare with (any git rev)")
     ap.add_argument("--runs", type=int, default=4, help="alternating runs per tree (4)")
     ap.add_argument("--repeat", type=int, default=7, help="passes per run, best kept (7)")

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..core.config import first_paragraph
 from ..io.bags import JOINT_STATE_TYPE, RATES_TOPIC, TYPESTORE, BagWriter, joint_state
 
 PROG = "bench_memory"
@@ -90,7 +91,7 @@ def measure(bag: Path) -> tuple[float, float, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--epochs", type=int, nargs="+", default=[100_000, 10_000_000],
                     help="lengths of the bags whose stamps are in order")
     ap.add_argument("--unsorted-epochs", type=int, nargs="*", default=[100_000, 1_000_000],

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from ..core.config import first_paragraph
 from ..io.params import load_parameter_file
 from ..nodes.common import make_executor
 from ..nodes.latency import summary_text
@@ -284,7 +285,7 @@ def format_report(r: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("duration_arg", nargs="?", type=float, help="same as --duration")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of input (60)")
     ap.add_argument("--rate", type=float, default=1000.0, help="input rate, Hz (1000)")

@@ -33,6 +33,7 @@ from typing import Any
 import yaml
 
 from ..cli.simulate import load_scenario, write_scenario_bag
+from ..core.config import first_paragraph
 from .bench import machine
 
 PROG = "bench_replay"
@@ -107,7 +108,7 @@ def measure(bag: Path, params: Path, epochs: int, repeat: int) -> dict[str, Any]
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--repeat", type=int, default=3, help="alternating runs, best kept (3)")
     ap.add_argument("--duration", type=float, default=1800.0, help="seconds of bag (1800)")
     ap.add_argument("--rate", type=float, default=200.0, help="epochs per second (200)")

@@ -100,6 +100,7 @@ from typing import Any
 import numpy as np
 
 from ..cli.common import ConfigError, check_writable, fail
+from ..core.config import first_paragraph
 from ..core.engine import ISOLATED, FdiConfig, StepResult
 from ..core.geometry import Geometry
 from ..sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
@@ -794,7 +795,7 @@ def _field_task(ft: tuple[str, str, str, int, str]) -> list[dict[str, Any]]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n".join(__doc__.splitlines()[2:]))
     ap.add_argument("--quick", action="store_true",

@@ -29,6 +29,7 @@ from typing import Any
 from ..cli.common import ConfigError, check_writable, fail
 from ..cli.replay import fdi_config_from_file
 from ..cli.simulate import load_scenario
+from ..core.config import first_paragraph
 from ..core.engine import FdiEngine
 from . import field
 from .demo import config_dir
@@ -108,7 +109,7 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--minutes", type=float, default=10.0, help="healthy run length (10)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
     ap.add_argument("--json", type=Path, help="also write the rows as JSON here")

@@ -15,7 +15,7 @@ import numpy as np
 from ..cli.common import fail
 from ..cli.replay import fdi_config_from_file, replay
 from ..cli.simulate import load_scenario, truth_record, write_scenario_bag
-from ..core.config import ConfigError
+from ..core.config import ConfigError, first_paragraph
 from ..core.isolability import isolability
 from ..io.bags import BagError, read_messages, stamp_to_ns
 from ..io.jsonio import write_json
@@ -60,7 +60,7 @@ def rate_error(output: Path, truth: dict[int, np.ndarray]) -> tuple[int, float, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--scenario", type=Path, default=None,
                     help=f"scenario parameter file (default config/{DEFAULT_SCENARIO})")
     ap.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")

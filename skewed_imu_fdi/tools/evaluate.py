@@ -66,7 +66,7 @@ import numpy as np
 from scipy import stats
 
 from ..cli.common import check_writable, fail
-from ..core.config import ConfigError
+from ..core.config import ConfigError, first_paragraph
 from ..core.engine import DETECTED, ISOLATED, FdiConfig, FdiEngine
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from .evaluate_report import write_outputs
@@ -831,7 +831,7 @@ def settings_json(settings: Settings) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--experiments", default=",".join(EXPERIMENTS),
                     help="comma-separated subset of a,b,c,d,e,f (default all)")
     ap.add_argument("--runs", type=int, default=100,

@@ -33,7 +33,7 @@ import numpy as np
 from ..cli.common import fail
 from ..cli.replay import fdi_config_from_file, replay
 from ..cli.simulate import load_scenario
-from ..core.config import ConfigError
+from ..core.config import ConfigError, first_paragraph
 from ..core.reconfiguration import MODES
 from ..io.bags import BagError, read_messages, stamp_to_ns
 from ..nodes.latency import summary_text
@@ -457,7 +457,7 @@ def _domain() -> Iterator[None]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--params-file", type=Path,
                     help=f"scenario parameter file (default: the installed {DEFAULT_SCENARIO})")
     ap.add_argument("--output", type=Path, default=Path("out/live"),

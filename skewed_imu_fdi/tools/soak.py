@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.config import first_paragraph
 from .bench_node import (
     Watcher,
     cpu_seconds,
@@ -199,7 +200,7 @@ def format_report(r: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--minutes", type=float, default=10.0, help="minutes of input (10)")
     ap.add_argument("--rate", type=float, default=1000.0, help="input rate, Hz (1000)")
     ap.add_argument("--warmup", type=float, default=10.0,
