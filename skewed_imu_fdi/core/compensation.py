@@ -169,6 +169,19 @@ class CompensationFilter:
         self.last_stamp_ns: int | None = None
         self._projectors: dict[tuple[int, ...], np.ndarray] = {}
         self._nullspaces: dict[tuple[int, ...], np.ndarray] = {}
+        self._P0 = np.diag(self.P).copy()  # the priors, for `restart_sensor`
+        self._refresh()
+
+    def restart_sensor(self, i: int) -> None:
+        """Forget what was learnt of sensor i's errors (a repaired or replaced gyro): its
+        states back to zero at their prior variance, uncorrelated with the others."""
+        own = np.flatnonzero(self.owner == i)
+        if not own.size:
+            return
+        self.x[own] = 0.0
+        self.P[own, :] = 0.0
+        self.P[:, own] = 0.0
+        self.P[own, own] = self._P0[own]
         self._refresh()
 
     # ---------------------------------------------------------------- physical estimates

@@ -370,6 +370,55 @@ class FdiEngine:
         """A detection is on (its episode has not ended in an isolation or a clear)."""
         return self.episode.detected
 
+    # ------------------------------------------------------------------ maintenance
+    def _indices(self, sensor_ids: Sequence[str]) -> set[int]:
+        unknown = [s for s in sensor_ids if s not in self.sensor_ids]
+        if unknown:
+            raise KeyError(f"unknown sensor id(s): {', '.join(map(str, unknown))} (the ids are "
+                           f"{', '.join(self.sensor_ids)})")
+        return {self.sensor_ids.index(s) for s in sensor_ids}
+
+    def exclude_by_hand(self, sensor_ids: Sequence[str]) -> list[str]:
+        """Exclude these sensors now (maintenance), as an isolation would; the ids that
+        were active and are now excluded. KeyError for an unknown id."""
+        idx = tuple(sorted(self._indices(sensor_ids) & set(self.active)))
+        if not idx:
+            return []
+        self.complete()
+        self._exclude(idx, "excluded by hand")
+        self._refresh_states()
+        return [self.sensor_ids[i] for i in idx]
+
+    def readmit(self, sensor_ids: Sequence[str]) -> list[str]:
+        """Take excluded sensors back (a repaired or replaced gyro): active and healthy
+        again, the compensation filter's states of each restarted at their priors, the
+        windows started afresh (they hold readings the readmitted sensors took while
+        excluded). The ids readmitted. KeyError for an unknown id."""
+        idx = sorted(self._indices(sensor_ids) & set(self.excluded))
+        if not idx:
+            return []
+        self.complete()
+        self.excluded = [i for i in self.excluded if i not in idx]
+        for i in idx:
+            self._states[i] = HEALTHY
+            if self.filter is not None:
+                self.filter.restart_sensor(i)
+        ids = tuple(self.sensor_ids[i] for i in idx)
+        self.exclusion_log.append((self.sample, ids, "readmitted by hand"))
+        self._set_active(tuple(sorted(set(self.active) | set(idx))))
+        self._lin = None  # relinearise with the readmitted sensors
+        offset = None if self.filter is None else self.filter.biases()
+        self._window.clear()
+        self._glitch_gate.clear()
+        self._window.reproject(self.bank, offset)  # sized for the new bank
+        self._glitch_gate.reproject(self.bank, offset)
+        self._design_glr()
+        if self._glr is not None:
+            self._glr.clear()
+        self.gate._missing_since.clear()
+        self._refresh_states()
+        return list(ids)
+
     def _with_failed_groups(self, sensors: tuple[int, ...]) -> tuple[int, ...]:
         """`sensors` and the rest of every group among them that already lost a sensor: a
         second axis of an IMU failing is the IMU failing (its axes' errors grow apart, as

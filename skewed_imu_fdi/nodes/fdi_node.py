@@ -21,9 +21,11 @@ from typing import Any
 import numpy as np
 import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -34,12 +36,13 @@ from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
-from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
+from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import mode_text
 from ..io.bags import JointStateDecoder, diagnostic_array
 from ..io.jsonio import write_json
+from ..outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
 from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
 from ..outputs.reporting import OK, Status, event_text
 from ..sim.scenario import SCENARIO_PARAMETERS
@@ -76,6 +79,20 @@ def rates_qos(depth: int) -> QoSProfile:
         reliability=ReliabilityPolicy.BEST_EFFORT,
         durability=DurabilityPolicy.VOLATILE,
     )
+
+
+EXCLUDED = "excluded_sensors"
+
+
+def _excluded_value(p: Parameter) -> list[str] | str:
+    """excluded_sensors' ids, or why the value is not a list of ids (str)."""
+    if p.type_ == Parameter.Type.NOT_SET:
+        return []
+    if p.type_ == Parameter.Type.STRING_ARRAY:
+        return [str(x) for x in p.value]
+    if p.type_.name.endswith("_ARRAY") and len(p.value) == 0:
+        return []  # [] typed as a byte or bool array by its writer
+    return f"must be a list of sensor ids, got {p.value!r} ({p.type_.name.lower()})"
 
 
 class _Publishers:
@@ -170,10 +187,10 @@ class FdiNode(Node):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        values = declare(
-            self, SHARED_PARAMETERS + FDI_PARAMETERS + FDI_NODE_PARAMETERS, self._on_change
-        )
-        node_values = {s.name: values.pop(s.name, s.default) for s in FDI_NODE_PARAMETERS}
+        own = tuple(s for s in FDI_NODE_PARAMETERS if s.name != EXCLUDED)
+        values = declare(self, SHARED_PARAMETERS + FDI_PARAMETERS + own, self._on_change)
+        node_values = {s.name: values.pop(s.name, s.default) for s in own}
+        node_values[EXCLUDED] = self._declare_excluded()
         self.config = FdiConfig.from_parameters(values)  # ConfigError: caught by main
         log = self.get_logger()
         for w in self.config.warnings:
@@ -184,6 +201,15 @@ class FdiNode(Node):
 
         self.engine = FdiEngine(self.config)
         self.mapper = NameMapper(self.config.sensor_ids)
+        by_hand = node_values[EXCLUDED]
+        unknown = sorted(set(by_hand) - set(self.config.sensor_ids))
+        if unknown:
+            raise ConfigError(f"excluded_sensors: unknown sensor id(s) {', '.join(unknown)}")
+        self.engine.exclude_by_hand(by_hand)
+        self._syncing = False  # the node itself is setting excluded_sensors
+        self._shown_excluded = list(self.engine.excluded_ids)
+        self.add_on_set_parameters_callback(self._check_excluded)
+        self.add_post_set_parameters_callback(self._excluded_changed)
         self.diagnostics_rate = float(node_values["diagnostics_rate"])
         self.stale_timeout = float(node_values["stale_timeout"])
         self.events_file = str(node_values["events_file"])
@@ -195,6 +221,12 @@ class FdiNode(Node):
             self.get_parameter("use_sim_time").value)
         self.latency = LatencyAccount(wall_stamps=not sim_time)
         self.sink = _Publishers(self, statistics != "off", self.latency)
+        # latched: a program that starts later reads the state at once
+        self._fault_state_pub = self.create_publisher(
+            DiagnosticArray, FAULT_STATE_TOPIC, QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._fault_state_key: tuple | None = None
         self._last_latency = time.monotonic()
         self.outputs = FdiOutputs(
             self.config, self.status_prefix, self.sink, self.diagnostics_rate, statistics,
@@ -227,6 +259,7 @@ class FdiNode(Node):
         # itself (and cheaply), so the node leaves its queue alone
         self._take = (None if self.executor_kind == "events"
                       else getattr(self._subscription.handle, "take_message", None))
+        self._publish_fault_state(frozenset())
         cfg = self.config
         qos = self._subscription.qos_profile
         log.info(
@@ -288,9 +321,94 @@ class FdiNode(Node):
             self._last_seen[np.isfinite(m)] = now
             # the filter update waits until fdi/imu is out (emit_epoch completes it)
             res = self.engine.step_array(stamp_ns, m, defer=True)
-        if emit_epoch(self.engine, self.outputs, res, stale=self._stale(now)):
+        stale = self._stale(now)
+        if emit_epoch(self.engine, self.outputs, res, stale=stale):
             self._last_diag = now
         self._report(res)
+        self._publish_fault_state(stale)
+
+    # ------------------------------------------------------------------ the fault state
+    def _publish_fault_state(self, stale: frozenset[int]) -> None:
+        """fdi/fault_state when anything in it changed (states, stale sensors, the mode,
+        the last event); and excluded_sensors kept equal to the engine's exclusions."""
+        engine = self.engine
+        key = (engine.states, stale, engine.mode, len(engine.events), engine.detected,
+               tuple(engine.excluded_ids), engine.calibrating)
+        if key == self._fault_state_key:
+            return
+        self._fault_state_key = key
+        if engine.excluded_ids != self._shown_excluded:
+            self._shown_excluded = list(engine.excluded_ids)
+            self._syncing = True
+            try:
+                self.set_parameters([Parameter("excluded_sensors", Parameter.Type.STRING_ARRAY,
+                                               self._shown_excluded)])
+            finally:
+                self._syncing = False
+        statuses = fault_state_statuses(engine.status(), self.config, stale,
+                                        self.hardware_prefix)
+        self._fault_state_pub.publish(cdr(diagnostic_array(self._diagnostics_stamp(),
+                                                           statuses)))
+
+    def _declare_excluded(self) -> list[str]:
+        """Declare excluded_sensors (string[]) with dynamic typing: an empty list comes typed
+        as a byte or bool array from parameter files and `ros2 param set NODE
+        excluded_sensors "[]"` (rclpy#912, rclcpp#1955), and must mean 'none'. Returns its
+        value at start-up."""
+        spec = next(s for s in FDI_NODE_PARAMETERS if s.name == EXCLUDED)
+        d = ParameterDescriptor(name=EXCLUDED, type=ParameterType.PARAMETER_STRING_ARRAY,
+                                description=spec.description, dynamic_typing=True,
+                                additional_constraints="sensor ids of sensor_ids; [] = none")
+        p = self.declare_parameter(EXCLUDED, None, d)
+        if p.type_ == Parameter.Type.NOT_SET:  # shown as what it is: no id
+            self.set_parameters([Parameter(EXCLUDED, Parameter.Type.STRING_ARRAY, [])])
+        ids = _excluded_value(p)
+        if isinstance(ids, str):
+            raise ConfigError(f"excluded_sensors: {ids}")
+        return ids
+
+    def _check_excluded(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse an excluded_sensors value that is not a list of the array's ids."""
+        for p in params:
+            if p.name != EXCLUDED:
+                continue
+            ids = _excluded_value(p)
+            if isinstance(ids, str):
+                return SetParametersResult(successful=False, reason=ids)
+            unknown = sorted(set(ids) - set(self.config.sensor_ids))
+            if unknown:
+                return SetParametersResult(successful=False, reason=(
+                    f"unknown sensor id(s) {', '.join(unknown)}; the ids are "
+                    f"{', '.join(self.config.sensor_ids)}"))
+        return SetParametersResult(successful=True)
+
+    def _excluded_changed(self, params: list[Parameter]) -> None:
+        for p in params:
+            if p.name == EXCLUDED and not self._syncing:
+                ids = _excluded_value(p)
+                assert not isinstance(ids, str)  # _check_excluded refused it otherwise
+                self._set_excluded(ids)
+
+    def _set_excluded(self, wanted: list[str]) -> None:
+        """excluded_sensors set from outside: exclude the new ids by hand, readmit the ids
+        taken out."""
+        engine = self.engine
+        now = set(engine.excluded_ids)
+        out = engine.exclude_by_hand([s for s in wanted if s not in now])
+        back = engine.readmit([s for s in now if s not in wanted])
+        log = self.get_logger()
+        if out:
+            log.warning(f"excluded by hand: {', '.join(out)}; mode {engine.mode}")
+        if back:
+            self._last_seen[[self.config.sensor_ids.index(s) for s in back]] = \
+                time.monotonic()
+            log.warning(f"readmitted: {', '.join(back)} (compensation states restarted); "
+                        f"mode {engine.mode}")
+        self._mode = engine.mode
+        self._shown_excluded = list(engine.excluded_ids)
+        self.outputs.diagnostics(self._diagnostics_stamp(), engine.status(),
+                                 stale=self._stale(time.monotonic()))
+        self._publish_fault_state(self._stale(time.monotonic()))
 
     def _report(self, res: StepResult) -> None:
         """One log line per event and per change of redundancy mode; for rejected epochs and
@@ -352,10 +470,12 @@ class FdiNode(Node):
         if since > self.stale_timeout:
             problem = ("no input yet" if self._last_msg is None
                        else f"no input for {since:.1f} s") + f" on {self.config.rates_topic}"
+        stale = self._stale(now)
         self.outputs.diagnostics(
-            self._diagnostics_stamp(), self.engine.status(), stale=self._stale(now),
+            self._diagnostics_stamp(), self.engine.status(), stale=stale,
             input_problem=problem,
         )
+        self._publish_fault_state(stale)
         self._last_diag = now
 
     def _diagnostics_stamp(self) -> int:

@@ -36,6 +36,11 @@ FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               "'NODE: latency': how late fdi/imu goes out, from the input's stamp and from the "
               "node's taking of it (off: /diagnostics holds only the FDI's arrays)",
               read_only=False),
+    ParamSpec("excluded_sensors", "string[]", [],
+              "the sensors excluded now: the node keeps it up to date as the FDI excludes; "
+              "set it to exclude a sensor by hand (maintenance), or take an id out of it to "
+              "readmit that sensor (repaired or replaced: its compensation states restart)",
+              read_only=False),
     ParamSpec("events_file", "string", "",
               "write the events JSON (the format of replay --events) here on shutdown "
               "('' = do not)", read_only=False),

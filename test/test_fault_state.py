@@ -1,0 +1,145 @@
+"""The fault state a program reads, and controls, live: fdi/fault_state (latched) over real
+DDS, a gyro excluded by hand and readmitted through fdi_node's parameter service."""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from ros_helpers import isolated_context, spin_until
+from sensor_msgs.msg import JointState
+
+from helpers import SIGMA, geometry_params, run_sim
+from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
+from skewed_imu_fdi.core.geometry import Geometry, dodecahedron6
+from skewed_imu_fdi.nodes.fdi_node import FdiNode
+from skewed_imu_fdi.outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
+from skewed_imu_fdi.sim.sensor_model import Fault
+
+T0 = 1_700_000_000
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def state(msg: DiagnosticArray) -> dict[str, tuple[int, dict[str, str]]]:
+    return {st.name: (st.level if isinstance(st.level, int) else ord(st.level),
+                      {kv.key: kv.value for kv in st.values}) for st in msg.status}
+
+
+def test_the_statuses_hold_values_not_prose() -> None:
+    config = FdiConfig.from_parameters({**geometry_params("dodecahedron6"),
+                                        "noise_stddev": SIGMA})
+    engine = FdiEngine(config)
+    sim = run_sim(Geometry.from_parameters(*dodecahedron6()),
+                  [Fault("gyro_4", "bias", 0.5, 40 * SIGMA)], seed=3, duration=1.5)
+    for j in range(sim.t.size):
+        engine.step_array(T0 * 10**9 + j * 5_000_000, sim.readings[j])
+    got = {s.name: s for s in fault_state_statuses(engine.status(), config)}
+    assert got["gyro_4"].level == 2 and dict(got["gyro_4"].values) == {
+        "state": "excluded", "group": "gyro_4", "excluded_by": "isolated"}
+    assert dict(got["gyro_1"].values)["state"] == "healthy" and got["gyro_1"].level == 0
+    array = dict(got["array"].values)
+    assert array["redundancy_mode"] == "single_isolation" and array["healthy"] == "5"
+    assert array["excluded"] == "gyro_4" and array["last_event_kind"] == "isolated"
+    assert array["last_event_sensors"] == "gyro_4" and int(array["last_event_stamp_ns"]) > 0
+
+
+def test_groups_have_a_state_of_their_own() -> None:
+    from skewed_imu_fdi.core.imu_array import ImuArrayGeometry
+
+    g = ImuArrayGeometry.from_parameters(["a", "b", "c"], [0, 0, 0, 1] + [
+        0.3535533905932738, 0.3535533905932738, 0.1464466094067262, 0.8535533905932737,
+        -0.2705980500730985, 0.6532814824381882, 0.2705980500730985, 0.6532814824381883])
+    config = FdiConfig.from_parameters({**g.parameters(), "noise_stddev": 1e-3})
+    engine = FdiEngine(config)
+    engine.exclude_by_hand(["b/y"])
+    got = {s.name: s for s in fault_state_statuses(engine.status(), config)}
+    assert dict(got["group:b"].values) == {"state": "degraded", "healthy": "2",
+                                           "sensors": "b/x b/y b/z"}
+    assert got["group:b"].level == 2 and dict(got["group:a"].values)["state"] == "healthy"
+    assert dict(got["b/y"].values)["excluded_by"] == "by_hand"
+
+
+class Feeder(Node):
+    def __init__(self, context) -> None:  # noqa: ANN001
+        super().__init__("feeder", context=context)
+        self.pub = self.create_publisher(JointState, "imu_array/rates", QoSProfile(
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        ids, H = dodecahedron6()
+        self.ids = ids
+        self.sim = run_sim(Geometry.from_parameters(ids, H.ravel()), seed=8, duration=3.0)
+        self.j = 0
+
+    def publish(self, count: int) -> None:
+        for _ in range(count):
+            j = self.j
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = T0 + j // 200, (j % 200) * 5_000_000
+            msg.name = list(self.ids)
+            msg.velocity = [float(v) for v in self.sim.readings[j]]
+            self.pub.publish(msg)
+            self.j += 1
+
+
+def test_exclude_by_hand_and_readmit_live(ros_domain_id: int) -> None:
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {**geometry_params("dodecahedron6"),
+                                               "noise_stddev": SIGMA,
+                                               "excluded_sensors": ["gyro_6"]}.items()])
+        feeder = Feeder(ctx)
+        operator = Node("operator", context=ctx)
+        states: list[DiagnosticArray] = []
+        client = AsyncParameterClient(operator, "fdi_node")
+        executor = SingleThreadedExecutor(context=ctx)
+        for node in (fdi, feeder, operator):
+            executor.add_node(node)
+
+        def set_excluded(ids: list[str]):  # noqa: ANN202
+            future = client.set_parameters([Parameter("excluded_sensors", value=ids)])
+            spin_until(executor, future.done, 10.0, "the parameter service")
+            return future.result().results[0]
+
+        try:
+            spin_until(executor, lambda: feeder.pub.get_subscription_count() > 0
+                       and client.services_are_ready(), 10.0, "fdi_node and its services")
+            feeder.publish(200)
+            spin_until(executor, lambda: fdi.engine.sample + 1 == 200, 10.0, "200 epochs")
+            # a program that starts now reads the state at once (latched)
+            operator.create_subscription(DiagnosticArray, FAULT_STATE_TOPIC, states.append,
+                                         LATCHED)
+            spin_until(executor, lambda: states, 10.0, "the latched fault state")
+            first = state(states[-1])
+            assert first["gyro_6"][1]["excluded_by"] == "by_hand"
+            assert first["array"][1]["redundancy_mode"] == "single_isolation"
+
+            bad = set_excluded(["gyro_6", "gyro_9"])
+            assert not bad.successful and "gyro_9" in bad.reason
+            assert fdi.engine.excluded_ids == ["gyro_6"]
+
+            assert set_excluded(["gyro_2"]).successful  # gyro_6 back, gyro_2 out
+            spin_until(executor, lambda: state(states[-1])["gyro_2"][0] == 2, 10.0,
+                       "gyro_2 excluded in the fault state")
+            assert fdi.engine.excluded_ids == ["gyro_2"]
+            assert state(states[-1])["gyro_6"][1]["state"] == "healthy"
+            feeder.publish(200)
+            spin_until(executor, lambda: fdi.engine.sample + 1 == 400, 10.0, "400 epochs")
+            assert set_excluded([]).successful  # all back
+            feeder.publish(200)
+            spin_until(executor, lambda: fdi.engine.sample + 1 == 600, 10.0, "600 epochs")
+            spin_until(executor, lambda: state(states[-1])["array"][1]["healthy"] == "6",
+                       10.0, "six healthy in the fault state")
+            get = client.get_parameters(["excluded_sensors"])
+            spin_until(executor, get.done, 10.0, "get_parameters")
+            assert list(get.result().values[0].string_array_value) == []
+        finally:
+            for node in (fdi, feeder, operator):
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+    assert not fdi.engine.events  # healthy data: no event, through every change
+    assert np.all([s == "healthy" for s in fdi.engine.states])
