@@ -42,6 +42,7 @@ setup(
             "replay = skewed_imu_fdi.cli.replay:main",
             "simulator_node = skewed_imu_fdi.nodes.simulator_node:main",
             "fdi_node = skewed_imu_fdi.nodes.fdi_node:main",
+            "fdi_lifecycle_node = skewed_imu_fdi.nodes.fdi_node:lifecycle_main",
             "record = skewed_imu_fdi.nodes.record:main",
             "imu_array_adapter = skewed_imu_fdi.nodes.imu_array_adapter:main",
             "plot = skewed_imu_fdi.cli.plot:main",

@@ -213,7 +213,8 @@ def test_stamps_that_do_not_increase_are_dropped() -> None:
     assert s.add(0, 1 * S, [1.0] * 3) == []
     assert s.add(0, S // 2, [1.0] * 3) == []
     assert s.add(0, 0, [1.0] * 3) == []
-    assert s.imus[0].dropped_backwards == 3
+    assert s.add(0, S + 5_000_000, [1.0] * 3) == []  # the clock goes on: strays dropped
+    assert s.imus[0].dropped_backwards == 3 and s.imus[0].newest == S + 5_000_000
 
 
 def test_a_jump_that_the_next_sample_confirms_becomes_the_time_base() -> None:
@@ -244,3 +245,62 @@ def test_an_imu_that_never_starts_is_left_out_after_start_wait() -> None:
     readings = np.array([r for _, r in out])
     assert out[0][0] <= streams[0][0][0] + 6_000_000  # from the start, once it has waited
     assert np.isnan(readings[:, 3:6]).all() and not np.isnan(readings[:, [0, 1, 2, 6, 7, 8]]).any()
+
+
+def test_a_stamp_that_is_not_an_integer_is_refused() -> None:
+    s = sync(k=2)
+    for bad in (math.nan, 1.5e9, "1"):
+        with pytest.raises(TypeError):
+            s.add(0, bad, [0.0] * 3)
+
+
+@pytest.mark.parametrize("ahead", [0.1, 0.5])
+def test_one_message_stamped_within_a_second_ahead_changes_nothing(ahead: float) -> None:
+    streams = three_imus(jitter=0.0)
+    arrivals = merge(streams)
+    clean = run(sync(), arrivals)
+    at = [n for n, (i, _, _) in enumerate(arrivals) if i == 2][200]
+    stray = (2, arrivals[at][1] + round(ahead * S), np.array([9.0, 9.0, 9.0]))
+    out = run(sync(), arrivals[:at] + [stray] + arrivals[at:])
+    assert [t for t, _ in out] == [t for t, _ in clean]
+    assert all(np.array_equal(a, b) for (_, a), (_, b) in zip(out, clean, strict=True))
+
+
+def test_an_imu_whose_clock_steps_back_is_followed_and_the_others_go_on() -> None:
+    # two messages stamped an hour ahead (confirmed: a new time base), then the right time
+    # again (confirmed too): the IMU comes back after two samples, nothing piles up
+    streams = three_imus(duration=3.0, jitter=0.0)
+    arrivals = merge(streams)
+    at = [n for n, (i, _, _) in enumerate(arrivals) if i == 2][300]
+    far = [(2, arrivals[at][1] + 3600 * S + k * 2_500_000, np.zeros(3)) for k in range(2)]
+    s = sync()
+    out = run(s, arrivals[:at] + far + arrivals[at:])
+    stamps = np.array([t for t, _ in out])
+    assert np.all(np.diff(stamps) == 5_000_000) and len(out) >= 3.0 * 200 - 5
+    readings = np.array([r for _, r in out])
+    missing = np.isnan(readings[:, 6:]).all(axis=1)
+    assert missing.sum() <= 3  # a few epochs while its clock is an hour off
+    assert not np.isnan(readings[:, :6]).any()
+    assert max(len(imu.stamps) for imu in s.imus) < 10
+
+
+def test_with_three_imus_one_clock_ahead_cannot_make_the_others_late() -> None:
+    streams = three_imus(jitter=0.0)
+    stepped = [(st + round(0.3 * S) if st >= streams[2][0][0] + S else st, v)
+               for st, v in streams[2]]
+    # arrival order is true time: the stepped IMU's messages come when they are taken
+    items = [(st, i, st, v) for i, stream in enumerate(streams[:2]) for st, v in stream]
+    items += [(true, 2, st, v) for (true, _), (st, v) in zip(streams[2], stepped, strict=True)]
+    items.sort(key=lambda x: (x[0], x[1]))
+    out = run(sync(), [(i, st, v) for _, i, st, v in items])
+    readings = np.array([r for _, r in out])
+    assert not np.isnan(readings[:, :6]).any()  # the two on time never read NaN
+
+
+def test_an_imu_that_never_sends_does_not_delay_the_others() -> None:
+    streams = three_imus(jitter=0.0)
+    s = sync(start_wait=0.5)
+    lags = []
+    for i, st, v in merge([streams[0], [], streams[2]]):
+        lags += [st - t for t, _ in s.add(i, st, v)]
+    assert max(lags[-50:]) < 0.006 * S

@@ -177,3 +177,33 @@ def test_bad_parameters_end_in_one_line(ros_domain_id: int, tmp_path: Path, chan
     assert proc.returncode == 2, proc.stderr
     errors = [ln for ln in proc.stderr.splitlines() if "error" in ln]
     assert errors and message in errors[0], proc.stderr
+
+
+def run_adapter(args: list[str], params: dict, tmp_path: Path) -> subprocess.CompletedProcess:
+    own = tmp_path / "imus.yaml"
+    own.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
+    return subprocess.run([str(executable("imu_array_adapter")), *args, "--ros-args",
+                           "--params-file", str(own)], env=ros_env(), capture_output=True,
+                          text=True, timeout=60)
+
+
+def test_one_topic_spelled_two_ways_is_refused(ros_domain_id: int, tmp_path: Path) -> None:
+    # one IMU read twice would outvote a healthy one
+    proc = run_adapter([], {**ADAPTER, "imu_topics": ["imu/a", "/imu/a", "imu/c"]}, tmp_path)
+    assert proc.returncode == 2 and "/imu/a given twice" in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("target", ["missing_dir/fdi.yaml", "."])
+def test_write_params_that_cannot_be_written_ends_in_one_line(
+        ros_domain_id: int, tmp_path: Path, target: str) -> None:
+    proc = run_adapter(["--write-params", str(tmp_path / target)], ADAPTER, tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and "cannot write" in proc.stderr
+
+
+def test_write_params_with_an_equals_sign(ros_domain_id: int, tmp_path: Path) -> None:
+    out = tmp_path / "fdi.yaml"
+    proc = run_adapter([f"--write-params={out}"], ADAPTER, tmp_path)
+    assert proc.returncode == 0 and out.is_file(), proc.stderr
+    proc = run_adapter(["--frobnicate"], ADAPTER, tmp_path)
+    assert proc.returncode == 2 and "unrecognized arguments: --frobnicate" in proc.stderr

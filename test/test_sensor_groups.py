@@ -221,3 +221,48 @@ def test_the_other_detectors_respect_groups(detector: str) -> None:
     _, results, _, _ = run(imus(2), whole_imu("left", "bias", 20 * SIGMA), seed=16,
                            detector=detector)
     assert not isolations(results)
+
+
+@pytest.mark.parametrize("step", [0.2, 2.0])
+def test_an_imu_whose_clock_steps_ahead_is_the_one_excluded(step: float) -> None:
+    """Its host's clock is stepped (NTP, PTP) or its driver restarts on another time base:
+    its readings are then taken at other times than their stamps say, and parity shows it;
+    the two IMUs on time stay in."""
+    g = imus(3)
+    rng = np.random.default_rng(0)
+
+    def omega(t: np.ndarray) -> np.ndarray:
+        return np.stack([0.5 * np.sin(2.5 * t), 0.3 * np.sin(1.9 * t),
+                         0.2 * np.sin(1.3 * t)], -1)
+
+    arrivals = []
+    for i, rate in enumerate((200.0, 250.0, 400.0)):
+        ts = 100.0 + 0.001 * i + np.arange(0, 3.0, 1 / rate)
+        w = omega(ts) @ g.H[3 * i: 3 * i + 3].T + rng.normal(scale=SIGMA, size=(ts.size, 3))
+        stamps = ts + (step if i == 2 else 0.0) * (ts >= 101.5)  # 'right' steps at 1.5 s
+        arrivals += [(true, int(round(s * 1e9)), i, v)
+                     for true, s, v in zip(ts, stamps, w, strict=True)]
+    arrivals.sort(key=lambda a: a[0])  # they arrive in true time
+    sync = EpochSynchronizer(3, 200.0, max_sample_gap=0.02, max_latency=0.05)
+    engine = FdiEngine(config(g))
+    for _, stamp, i, v in arrivals:
+        for t, readings in sync.add(i, stamp, v):
+            engine.step_array(t, readings)
+    assert engine.excluded_ids == ["right/x", "right/y", "right/z"]
+
+
+@pytest.mark.parametrize(("sizes", "mode"), [
+    ([3, 3, 3], "single_isolation"), ([3, 2, 3], "detection_only"),  # an axis already out
+    ([3, 3, 1], "detection_only"),  # two IMUs and a single gyro: the gyro cannot tell them
+    ([3, 3, 3, 3], "double_isolation"), ([3, 3, 3, 1], "single_isolation"),
+    ([3, 3], "detection_only"), ([1] * 5, "single_isolation"), ([1] * 6, "double_isolation"),
+])
+def test_a_mode_promises_only_the_isolation_parity_can_give(sizes: list[int],
+                                                             mode: str) -> None:
+    assert redundancy_mode(sum(sizes), sizes) == mode
+
+
+def test_an_imu_that_lost_an_axis_leaves_a_mode_that_says_so() -> None:
+    engine = FdiEngine(config(imus(3)))
+    engine.exclude_by_hand(["left/y"])
+    assert engine.mode == "detection_only"

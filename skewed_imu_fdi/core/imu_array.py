@@ -15,21 +15,28 @@ leaves ω̈Δt²/8, negligible. An IMU gives a reading at t_j only when two of i
 bracket t_j at most `max_sample_gap` apart (or one sample is stamped exactly t_j); it is never
 extrapolated, so a dropped sample or a dead IMU gives NaN (a missing reading, which the FDI
 counts and, after its timeout, excludes). An epoch goes out once every IMU has a sample at
-or after t_j, or at the latest `max_latency` after t_j in the stamps of the IMU furthest
-ahead (a late IMU then reads NaN). An IMU that cannot bracket t_j and was missing from the
-last DEAD_EPOCHS epochs is dead and not waited for: it delays the others by max_latency for
-those few epochs only. Epochs no IMU can give are skipped.
+or after t_j, or at the latest `max_latency` after t_j in the stamps (how far they have
+come: below; a late IMU then reads NaN). An IMU that cannot bracket t_j and was missing
+from the last DEAD_EPOCHS epochs (or never sent anything) is dead and not waited for: it
+delays the others by max_latency for those few epochs only. Epochs no IMU can give are
+skipped.
 
 The first epoch is the first that every IMU can give, once each has sent a sample (drivers
 start at different times); an IMU still silent `start_wait` after the first sample is left
-out (NaN) instead. Each IMU's stamps must increase; a sample at or before its IMU's last
-one is dropped, and one more than `max_jump` ahead of it is held out until the IMU's next
-sample follows it (a single message stamped far ahead must not silence the IMU until then).
+out (NaN) instead. Each IMU's stamps must increase by at most `max_sample_gap`; a sample
+that does not (at or before its IMU's last one, or too far ahead to interpolate across) is
+held out, and becomes
+the IMU's new time base only if the IMU's next sample follows it: a single stray stamp
+changes nothing, a clock that steps (ahead or back) is followed after one sample. How far
+the stamps have come is, with three IMUs or more, the second furthest IMU's stamp, so that
+one IMU whose clock runs ahead cannot make the others late (its own readings, taken at
+other times, then disagree with the others' in parity, and the FDI excludes it).
 """
 
 from __future__ import annotations
 
 import math
+import operator
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -44,6 +51,11 @@ AXES = ("x", "y", "z")
 #: gives a sample): a dead IMU must not delay the others by max_latency at every epoch, but
 #: after a pause of every IMU, the first to resume must not make the others look dead
 DEAD_EPOCHS = 3
+#: samples an IMU keeps at most (one whose clock runs far ahead of the others')
+MAX_SAMPLES = 4096
+#: samples taken without the consensus of the stamps moving, after which the IMU furthest
+#: ahead alone sets the pace (the others have stopped)
+STALL_SAMPLES = 200
 #: a quaternion's norm may differ from 1 by this much (rounded entries, as in 0.7071); it
 #: is normalised
 QUATERNION_TOLERANCE = 1e-3
@@ -141,7 +153,7 @@ class EpochSynchronizer:
     """
 
     def __init__(self, k: int, rate_hz: float, *, max_sample_gap: float,
-                 max_latency: float, max_jump: float = 1.0, start_wait: float = 1.0) -> None:
+                 max_latency: float, start_wait: float = 1.0) -> None:
         if not rate_hz > 0.0 or not math.isfinite(rate_hz):
             raise ConfigError(f"rate_hz must be a positive number of epochs per second "
                               f"({rate_hz})")
@@ -149,35 +161,51 @@ class EpochSynchronizer:
         self.period_ns = max(1, round(1e9 / rate_hz))
         self.max_gap_ns = round(max_sample_gap * 1e9)
         self.latency_ns = round(max_latency * 1e9)
-        self.jump_ns = round(max_jump * 1e9)
         self.start_wait_ns = round(start_wait * 1e9)
         self.imus = [_Samples() for _ in range(k)]
         self._next: int | None = None  # the index j of the next epoch t_j = j · period
         self.epochs = 0
         self.skipped = 0  # grid epochs no IMU could give
+        self._frontier: int | None = None  # the consensus stamp, at the last sample
+        self._stalled = 0  # samples taken since the consensus moved
 
     def add(self, i: int, stamp_ns: int, rates: Sequence[float]) -> list[tuple[int, np.ndarray]]:
-        """IMU i's sample; the epochs it completes, oldest first."""
+        """IMU i's sample; the epochs it completes, oldest first. TypeError for a stamp
+        that is not an integer (nanoseconds)."""
+        stamp_ns = operator.index(stamp_ns)
         imu = self.imus[i]
         imu.received += 1
         value = np.asarray(rates, dtype=float).reshape(3)  # NaN stays NaN: a missing reading
         last = imu.newest
-        if stamp_ns <= 0 or (last is not None and stamp_ns <= last):
+        if stamp_ns <= 0:
             imu.dropped_backwards += 1
             return []
-        if last is not None and stamp_ns - last > self.jump_ns:
+        if last is None or 0 < stamp_ns - last <= self.max_gap_ns:
+            if imu.jump is not None:  # the held one was an outlier
+                imu.dropped_jumps += 1
+                imu.jump = None
+            self._append(imu, stamp_ns, value)
+        else:
+            # too far ahead to interpolate across, or not after the last one: a new time
+            # base only if the IMU's next sample follows it (one stray stamp changes nothing)
             held = imu.jump
             if held is None or not 0 < stamp_ns - held[0] <= self.max_gap_ns:
                 if held is not None:
-                    imu.dropped_jumps += 1  # the held one was an outlier
+                    imu.dropped_jumps += 1
+                if stamp_ns <= last:
+                    imu.dropped_backwards += 1  # until the next sample says otherwise
                 imu.jump = (stamp_ns, value)
                 return []
-            # the next sample follows the jump: the jump is the new time base
+            imu.jump = None
+            if held[0] <= last:  # the IMU's clock stepped back: start its samples afresh
+                imu.dropped_backwards -= 1
+                imu.stamps.clear()
+                imu.values.clear()
             self._append(imu, *held)
-        elif imu.jump is not None:
-            imu.dropped_jumps += 1
-        imu.jump = None
-        self._append(imu, stamp_ns, value)
+            self._append(imu, stamp_ns, value)
+        if len(imu.stamps) > MAX_SAMPLES:  # an IMU far ahead of the others
+            imu.stamps.popleft()
+            imu.values.popleft()
         if self._next is None and not self._start():
             return []
         return self._emit()
@@ -202,17 +230,34 @@ class EpochSynchronizer:
         imu.stamps.append(stamp_ns)
         imu.values.append(value)
 
+    def _ahead(self, newest: list[int | None]) -> int:
+        """How far the stamps have come: with three IMUs or more, the second furthest (one
+        IMU whose clock runs ahead must not make the others late), unless that has not
+        moved for STALL_SAMPLES samples (the others dead); with two, the furthest."""
+        known = sorted((s for s in newest if s is not None), reverse=True)
+        if self.k < 3 or len(known) < 2:
+            return known[0]
+        consensus = known[1]
+        if consensus != self._frontier:
+            self._frontier, self._stalled = consensus, 0
+        else:
+            self._stalled += 1
+        return known[0] if self._stalled > STALL_SAMPLES else consensus
+
     def _emit(self) -> list[tuple[int, np.ndarray]]:
         out: list[tuple[int, np.ndarray]] = []
         assert self._next is not None
         newest = [imu.newest for imu in self.imus]
-        ahead = max(s for s in newest if s is not None)
+        ahead = self._ahead(newest)
         while True:
             t = self._next * self.period_ns
-            if ahead < t:  # no IMU has reached t: nothing can be given there yet
+            if ahead < t:  # the IMUs have not reached t: nothing can be given there yet
                 break
-            ready = all(s is not None and (s >= t or (
-                s < t - self.max_gap_ns and imu.missing_run >= DEAD_EPOCHS))
+            # an IMU that has no sample at or after t is waited for, unless it is dead: it
+            # cannot bracket t and was missing from the last DEAD_EPOCHS epochs (or never
+            # sent anything)
+            ready = all(s is None or s >= t or (
+                s < t - self.max_gap_ns and imu.missing_run >= DEAD_EPOCHS)
                 for s, imu in zip(newest, self.imus, strict=True))
             if not ready and ahead < t + self.latency_ns:
                 break
@@ -243,12 +288,13 @@ class EpochSynchronizer:
     def _at(self, imu: _Samples, t: int) -> np.ndarray:
         """IMU's rates interpolated at t (NaN: no two samples bracket t close enough)."""
         stamps = imu.stamps
-        # the last sample at or before t (the buffers are short: a few samples)
-        j = len(stamps) - 1
-        while j >= 0 and stamps[j] > t:
-            j -= 1
-        if j < 0:
+        # the last sample at or before t: after `_trim`, the first one (from the oldest,
+        # since an IMU whose clock runs ahead may hold thousands, all after t)
+        if not stamps or stamps[0] > t:
             return _NAN3
+        j, n = 0, len(stamps)
+        while j + 1 < n and stamps[j + 1] <= t:
+            j += 1
         a = stamps[j]
         if a == t:
             return imu.values[j]

@@ -55,6 +55,21 @@ def usage(doc: str, tables: Sequence[tuple[str, Sequence[ParamSpec]]]) -> str:
     return "\n".join(lines)
 
 
+def status_prefix(node: Node) -> str:
+    """What a node's diagnostic statuses' names start with: its name, or in a namespace its
+    fully qualified name (diagnostic_updater's use_fqn), so that two robots' statuses stay
+    two items in diagnostic_aggregator and rqt_robot_monitor."""
+    ns = node.get_namespace()
+    return node.get_name() if ns in ("", "/") else node.get_fully_qualified_name()
+
+
+def hardware_prefix(node: Node) -> str:
+    """What a node's hardware ids start with: '' in the root namespace (the contract's
+    ids), else the namespace and a '/' ('robot1/gyro_1')."""
+    ns = node.get_namespace().strip("/")
+    return f"{ns}/" if ns else ""
+
+
 def cdr(msg: Any) -> bytes:
     """CDR bytes of a `rosbags` message (what rmw publishes and bags hold)."""
     return bytes(bagio.TYPESTORE.serialize_cdr(msg, msg.__msgtype__))

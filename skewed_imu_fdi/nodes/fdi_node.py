@@ -24,6 +24,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterUninitializedException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
@@ -47,7 +49,16 @@ from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
 from ..outputs.reporting import OK, Status, event_text
 from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
-from .common import cdr, imu_cdr, run_node, usage, wants_help
+from .common import (
+    cdr,
+    hardware_prefix,
+    imu_cdr,
+    one_line,
+    run_node,
+    status_prefix,
+    usage,
+    wants_help,
+)
 from .latency import LatencyAccount
 from .params import declare, unknown_overrides
 from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
@@ -112,6 +123,9 @@ class _Publishers:
         self.diagnostics_published = 0
         self.latency = latency
 
+    def publishers(self) -> list[Any]:
+        return list(self._by_topic.values())
+
     def _publisher(self, topic: str) -> Any:
         try:
             return self._by_topic[topic]
@@ -167,31 +181,62 @@ def warm_up(config: FdiConfig, node_name: str, statistics: str) -> FdiEngine:
     return engine
 
 
-class FdiNode(Node):
-    """The FDI engine behind a JointState subscription, an Imu and a diagnostics publisher."""
+class FdiNodeBase:
+    """What fdi_node and its managed (lifecycle) twin share: the parameters, the engine and
+    its outputs, the input, the fault state and the timers. The plain node goes through the
+    phases at construction (`FdiNode`), the managed one on its transitions
+    (`FdiLifecycleNode`): `_declare_parameters`, `_configure` (validates them, builds the
+    engine and the publishers), `_activate` (the subscription and the timers),
+    `_deactivate`, `_cleanup`."""
+
+    engine: FdiEngine | None
 
     @property
     def status_prefix(self) -> str:
-        """What the diagnostic statuses' names start with: the node's name, or in a
-        namespace its fully qualified name (diagnostic_updater's use_fqn), so that two
-        robots' statuses stay two items in diagnostic_aggregator and rqt_robot_monitor."""
-        ns = self.get_namespace()
-        return self.get_name() if ns in ("", "/") else self.get_fully_qualified_name()
+        """`common.status_prefix` of this node."""
+        return status_prefix(self)  # type: ignore[arg-type]
 
     @property
     def hardware_prefix(self) -> str:
-        """What the hardware ids start with: '' in the root namespace (the contract's
-        sensor ids), else the namespace and a '/' ('robot1/gyro_1')."""
-        ns = self.get_namespace().strip("/")
-        return f"{ns}/" if ns else ""
+        """`common.hardware_prefix` of this node."""
+        return hardware_prefix(self)  # type: ignore[arg-type]
 
-    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
-        super().__init__(node_name, **kwargs)
+    def _declare_parameters(self, *, managed: bool = False) -> None:
+        """Declare every parameter (run-time changes of the writable ones are taken; a
+        `managed` node's read-only ones may change until it is configured)."""
         own = tuple(s for s in FDI_NODE_PARAMETERS if s.name != EXCLUDED)
-        values = declare(self, SHARED_PARAMETERS + FDI_PARAMETERS + own, self._on_change)
+        self._specs = SHARED_PARAMETERS + FDI_PARAMETERS + own
+        self.engine = None
+        declare(self, self._specs, self._on_change,
+                configured=(lambda: self.engine is not None) if managed else None)
+        self._declare_excluded()
+        self._syncing = False  # the node itself is setting excluded_sensors
+        self.add_on_set_parameters_callback(self._check_excluded)
+        self.add_post_set_parameters_callback(self._excluded_changed)
+        self.engine = None
+
+    def _parameter_values(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """The parameters as they are now: the FDI's (those set) and the node's own."""
+        values: dict[str, Any] = {}
+        for spec in self._specs:
+            try:
+                p = self.get_parameter(spec.name)
+            except ParameterUninitializedException:
+                continue  # declared by type only and not given: the spec's default applies
+            if p.type_ != Parameter.Type.NOT_SET:
+                values[spec.name] = p.value if isinstance(p.value, str | bool | int | float) \
+                    else list(p.value)
+        own = tuple(s for s in FDI_NODE_PARAMETERS if s.name != EXCLUDED)
         node_values = {s.name: values.pop(s.name, s.default) for s in own}
-        node_values[EXCLUDED] = self._declare_excluded()
-        self.config = FdiConfig.from_parameters(values)  # ConfigError: caught by main
+        ids = _excluded_value(self.get_parameter(EXCLUDED))
+        node_values[EXCLUDED] = [] if isinstance(ids, str) else ids
+        return values, node_values
+
+    def _configure(self) -> None:
+        """Validate the parameters and build the engine, its outputs and the publishers
+        (ConfigError with a one-line reason for a bad parameter)."""
+        values, node_values = self._parameter_values()
+        self.config = FdiConfig.from_parameters(values)
         log = self.get_logger()
         for w in self.config.warnings:
             log.warning(w)
@@ -206,15 +251,13 @@ class FdiNode(Node):
         if unknown:
             raise ConfigError(f"excluded_sensors: unknown sensor id(s) {', '.join(unknown)}")
         self.engine.exclude_by_hand(by_hand)
-        self._syncing = False  # the node itself is setting excluded_sensors
         self._shown_excluded = list(self.engine.excluded_ids)
-        self.add_on_set_parameters_callback(self._check_excluded)
-        self.add_post_set_parameters_callback(self._excluded_changed)
         self.diagnostics_rate = float(node_values["diagnostics_rate"])
         self.stale_timeout = float(node_values["stale_timeout"])
         self.events_file = str(node_values["events_file"])
         self.executor_kind = str(node_values["executor"])  # read by run_node
         self.latency_status = bool(node_values["latency_status"])
+        self._qos_depth = int(node_values["qos_depth"])
         statistics = str(node_values["statistics"])
         # stamps compare with the system clock unless the node runs on /clock
         sim_time = self.has_parameter("use_sim_time") and bool(
@@ -238,6 +281,12 @@ class FdiNode(Node):
         self._kinds_logged: set[str] = set()
         self._noise_warned = False
         self._mode = self.engine.mode
+        self._subscription = None
+        self._timer = None
+        self._take = None
+
+    def _activate(self) -> None:
+        """Start taking the input: the subscription, the wall-clock timer, the fault state."""
         now = time.monotonic()
         self._started = now
         self._last_msg: float | None = None
@@ -245,9 +294,8 @@ class FdiNode(Node):
         self._last_diag = -np.inf
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._timer = self.create_timer(self._tick_period(), self._on_tick, clock=self._steady)
-        depth = int(node_values["qos_depth"])
         self._subscription = self.create_subscription(
-            JointState, self.config.rates_topic, self._on_rates, rates_qos(depth),
+            JointState, self.config.rates_topic, self._on_rates, rates_qos(self._qos_depth),
             qos_overriding_options=QoSOverridingOptions.with_default_policies(),
             # best effort, volatile: no publisher can be incompatible, so no QoS-event
             # waitable in every turn of the executor
@@ -259,16 +307,34 @@ class FdiNode(Node):
         # itself (and cheaply), so the node leaves its queue alone
         self._take = (None if self.executor_kind == "events"
                       else getattr(self._subscription.handle, "take_message", None))
+        self._fault_state_key = None
         self._publish_fault_state(frozenset())
         cfg = self.config
         qos = self._subscription.qos_profile
-        log.info(
+        self.get_logger().info(
             f"{len(cfg.sensor_ids)} sensors ({', '.join(cfg.sensor_ids)}), detector "
             f"{cfg.detector}, window {cfg.window}, compensation "
             f"{'on' if cfg.compensation_enabled else 'off'}, mode {self.engine.mode}; "
             f"listening on {self._subscription.topic_name} ({qos.reliability.name.lower()}, "
             f"{qos.history.name.lower()} {qos.depth}; executor {self.executor_kind})"
         )
+
+    def _deactivate(self) -> None:
+        """Stop taking the input (the engine keeps its state)."""
+        if self._subscription is not None:
+            self.destroy_subscription(self._subscription)
+            self._subscription = None
+            self._take = None
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+
+    def _cleanup(self) -> None:
+        """Drop the engine and the publishers (a later configure starts afresh)."""
+        self._deactivate()
+        for pub in (*self.sink.publishers(), self._fault_state_pub):
+            self.destroy_publisher(pub)
+        self.engine = None
 
     # ------------------------------------------------------------------------------ input
     def _on_rates(self, data: bytes) -> None:
@@ -375,6 +441,8 @@ class FdiNode(Node):
             ids = _excluded_value(p)
             if isinstance(ids, str):
                 return SetParametersResult(successful=False, reason=ids)
+            if self.engine is None:  # not configured yet: configure checks the ids
+                continue
             unknown = sorted(set(ids) - set(self.config.sensor_ids))
             if unknown:
                 return SetParametersResult(successful=False, reason=(
@@ -384,7 +452,7 @@ class FdiNode(Node):
 
     def _excluded_changed(self, params: list[Parameter]) -> None:
         for p in params:
-            if p.name == EXCLUDED and not self._syncing:
+            if p.name == EXCLUDED and not self._syncing and self.engine is not None:
                 ids = _excluded_value(p)
                 assert not isinstance(ids, str)  # _check_excluded refused it otherwise
                 self._set_excluded(ids)
@@ -525,11 +593,13 @@ class FdiNode(Node):
         """Run-time changes of the writable parameters (validated before this is called)."""
         if name == "diagnostics_rate":
             self.diagnostics_rate = float(value)
+            if self.engine is None:  # managed, not configured: configure reads it
+                return
             self.outputs.set_diagnostics_rate(self.diagnostics_rate)
-            self._timer.cancel()
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(self._tick_period(), self._on_tick,
-                                            clock=self._steady)
+            if self._timer is not None:
+                self.destroy_timer(self._timer)
+                self._timer = self.create_timer(self._tick_period(), self._on_tick,
+                                                clock=self._steady)
         elif name == "stale_timeout":
             self.stale_timeout = float(value)
         elif name == "events_file":
@@ -568,6 +638,60 @@ class FdiNode(Node):
                   file=sys.stderr)
 
 
+class FdiNode(FdiNodeBase, Node):
+    """The FDI engine behind a JointState subscription, an Imu and a diagnostics publisher,
+    running from its construction."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._declare_parameters()
+        self._configure()  # ConfigError: caught by main
+        self._activate()
+
+
+class FdiLifecycleNode(FdiNodeBase, LifecycleNode):
+    """fdi_node as a managed node (REP 2002's lifecycle, as navigation stacks drive it):
+    constructed with its parameters declared; configure validates them and builds the
+    engine and the publishers (a bad parameter: the transition fails with the reason in
+    the log, the node stays unconfigured); activate starts the subscription and the
+    timers; deactivate stops taking input, keeping the engine's state; cleanup drops the
+    engine; shutdown writes the events file."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._declare_parameters(managed=True)
+        self.executor_kind = str(self.get_parameter("executor").value)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._configure()
+        except ConfigError as exc:
+            self.get_logger().error(f"configure: {one_line(exc)}")
+            self.engine = None
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._activate()
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._deactivate()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._cleanup()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._deactivate()
+        return TransitionCallbackReturn.SUCCESS
+
+    def finish(self) -> None:
+        if self.engine is not None:
+            super().finish()
+
+
 def main(args: list[str] | None = None) -> int:
     if wants_help(args):
         print(usage(__doc__, [("shared parameters (the contract's)", SHARED_PARAMETERS),
@@ -575,6 +699,16 @@ def main(args: list[str] | None = None) -> int:
                               ("fdi_node's own", FDI_NODE_PARAMETERS)]))
         return 0
     return run_node(NODE_NAME, FdiNode, args)
+
+
+def lifecycle_main(args: list[str] | None = None) -> int:
+    """fdi_lifecycle_node: the same FDI as a managed node, waiting for configure."""
+    if wants_help(args):
+        print(usage(FdiLifecycleNode.__doc__ or "", [
+            ("shared parameters (the contract's)", SHARED_PARAMETERS),
+            ("the FDI's parameters", FDI_PARAMETERS), ("fdi_node's own", FDI_NODE_PARAMETERS)]))
+        return 0
+    return run_node("fdi_lifecycle_node", FdiLifecycleNode, args)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,15 @@ from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
 from ..io.bags import joint_state
 from ..io.messages import stamp_to_ns as stamp_of
 from ..topics import RATES_TOPIC
-from .common import cdr, run_node, usage, wants_help, warm_up_serializers
+from .common import (
+    cdr,
+    hardware_prefix,
+    run_node,
+    status_prefix,
+    usage,
+    wants_help,
+    warm_up_serializers,
+)
 from .params import declare, unknown_overrides
 
 NODE_NAME = "imu_array_adapter"
@@ -59,7 +67,7 @@ IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("rate_hz", "double", 200.0,
               "epochs per second on imu_array/rates (t_j = j / rate_hz): at or below the "
               "slowest IMU's rate, so that no IMU is stretched between samples",
-              minimum=0.0, maximum=100000.0, exclusive_minimum=True),
+              minimum=0.0, maximum=2000.0, exclusive_minimum=True),
     ParamSpec("max_sample_gap", "double", 0.02,
               "longest time between two samples of one IMU that is interpolated across, s; "
               "an epoch inside a longer gap reads NaN for that IMU (about 2.5 sample periods "
@@ -69,10 +77,6 @@ IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
               "longest wait for a late IMU, s of stamp time: an epoch goes out at the latest "
               "when another IMU's stamps are this far past it, the late IMU reading NaN",
               minimum=0.0, maximum=10.0, exclusive_minimum=True),
-    ParamSpec("max_jump", "double", 1.0,
-              "a sample stamped more than this ahead of its IMU's last one, s, is held out "
-              "until the IMU's next sample follows it (one message stamped far ahead)",
-              minimum=0.0, maximum=3600.0, exclusive_minimum=True),
     ParamSpec("start_wait", "double", 1.0,
               "the epochs begin once every IMU has sent a sample, or this long (s of stamp "
               "time) after the first sample, the silent IMUs then reading NaN",
@@ -133,22 +137,28 @@ class ImuArrayAdapter(Node):
         if len(topics) != len(self.geometry.imu_names):
             raise ConfigError(f"imu_topics has {len(topics)} topics for "
                               f"{len(self.geometry.imu_names)} imu_names")
-        if len(set(topics)) != len(topics):
-            raise ConfigError("imu_topics: the same topic twice")
+        resolved = [self.resolve_topic_name(t) for t in topics]
+        twice = sorted({t for t in resolved if resolved.count(t) > 1})
+        if twice:  # one IMU read twice would outvote a healthy one
+            spelled = [t for t, r in zip(topics, resolved, strict=True) if r in twice]
+            raise ConfigError(f"imu_topics: {', '.join(twice)} given twice (as "
+                              f"{', '.join(spelled)})")
         self.frame_id = str(own["frame_id"])
         self.topics = topics
         self.written: Path | None = None
         if write_params is not None:
             text = fdi_parameter_file(self.geometry, self.frame_id, float(own["noise_stddev"]),
                                       topics)
-            write_params.write_text(text, encoding="utf-8")
+            try:
+                write_params.write_text(text, encoding="utf-8")
+            except OSError as exc:
+                raise ConfigError(f"cannot write {write_params}: {exc.strerror}") from None
             self.written = write_params
             log.info(f"wrote {write_params} ({len(self.geometry.sensor_ids)} sensors)")
             return
         self.sync = EpochSynchronizer(
             len(topics), float(own["rate_hz"]), max_sample_gap=float(own["max_sample_gap"]),
-            max_latency=float(own["max_latency"]), max_jump=float(own["max_jump"]),
-            start_wait=float(own["start_wait"]))
+            max_latency=float(own["max_latency"]), start_wait=float(own["start_wait"]))
         depth = int(own["qos_depth"])
         sensor_qos = QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=depth,
@@ -161,6 +171,7 @@ class ImuArrayAdapter(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.published = 0
         self._reported = [(0, 0, 0, 0)] * len(topics)  # per IMU at the last report
+        self._reported_epochs = 0
         warm_up_serializers(joint_state(1, self.frame_id, self.ids, [0.0] * len(self.ids)))
         self._subscriptions_ = [
             self.create_subscription(Imu, topic, self._callback(i), sensor_qos)
@@ -180,9 +191,11 @@ class ImuArrayAdapter(Node):
         return on_imu
 
     def statuses(self) -> list[DiagnosticStatus]:
-        """One status per IMU since the last report: OK, WARN when it dropped samples or was
-        missing from epochs, STALE when it sent nothing."""
+        """One status per IMU since the last report: OK, WARN when it dropped samples, was
+        missing from epochs or sends fewer samples than rate_hz epochs, STALE when it sent
+        nothing; then the array's: ERROR when IMUs send and no epoch goes out."""
         out = []
+        rate = 1e9 / self.sync.period_ns
         for i, (name, topic, imu) in enumerate(zip(self.geometry.imu_names, self.topics,
                                                    self.sync.imus, strict=True)):
             now = (imu.received, imu.dropped_backwards, imu.dropped_jumps, imu.epochs_missing)
@@ -193,11 +206,15 @@ class ImuArrayAdapter(Node):
             elif d[1] or d[2] or d[3]:
                 level, text = DiagnosticStatus.WARN, (
                     f"{d[1] + d[2]} samples dropped, missing from {d[3]} epochs")
+            elif d[0] < 0.9 * rate:
+                level, text = DiagnosticStatus.WARN, (
+                    f"{d[0]} samples a second for {rate:g} epochs: rate_hz above this IMU's "
+                    "rate stretches it between samples (set rate_hz to the slowest IMU's)")
             else:
                 level, text = DiagnosticStatus.OK, "interpolated into every epoch"
             out.append(DiagnosticStatus(
-                level=level, name=f"{self.get_fully_qualified_name()}: {name}",
-                message=text, hardware_id=name, values=[
+                level=level, name=f"{status_prefix(self)}: {name}",
+                message=text, hardware_id=hardware_prefix(self) + name, values=[
                     KeyValue(key="topic", value=topic),
                     KeyValue(key="samples_per_s", value=str(d[0])),
                     KeyValue(key="dropped_not_after_last", value=str(d[1])),
@@ -205,6 +222,25 @@ class ImuArrayAdapter(Node):
                     KeyValue(key="epochs_missing", value=str(d[3])),
                     KeyValue(key="samples", value=str(now[0])),
                 ]))
+        epochs = self.published - self._reported_epochs
+        self._reported_epochs = self.published
+        sending = any(st.level != DiagnosticStatus.STALE for st in out)
+        if epochs == 0 and sending:
+            level, text = DiagnosticStatus.ERROR, (
+                "IMUs send, but no epoch went out in the last second (their stamps do not "
+                "meet: check the drivers' clocks)")
+        elif epochs == 0:
+            level, text = DiagnosticStatus.STALE, "no IMU sends"
+        else:
+            level, text = DiagnosticStatus.OK, f"{epochs} epochs in the last second"
+        out.append(DiagnosticStatus(
+            level=level, name=f"{status_prefix(self)}: array", message=text,
+            hardware_id=hardware_prefix(self) + self.frame_id, values=[
+                KeyValue(key="epochs_per_s", value=str(epochs)),
+                KeyValue(key="rate_hz", value=f"{rate:g}"),
+                KeyValue(key="epochs", value=str(self.published)),
+                KeyValue(key="skipped_epochs", value=str(self.sync.skipped)),
+            ]))
         return out
 
     def _report(self) -> None:
@@ -220,13 +256,24 @@ def main(args: Sequence[str] | None = None) -> int:
         print(usage(__doc__, [("parameters", IMU_ARRAY_PARAMETERS)]))
         return 0
     write: Path | None = None
+    given = [a for a in user if a.startswith("--write-params=")]
+    if given:
+        i = argv.index(given[0])
+        argv[i : i + 1] = ["--write-params", given[0].split("=", 1)[1]]
+        user = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
     if "--write-params" in user:
         i = argv.index("--write-params")
-        if i + 1 >= len(argv) or argv[i + 1].startswith("-"):
+        if i + 1 >= len(argv) or not argv[i + 1] or argv[i + 1].startswith("-"):
             print(f"{PROG}: error: --write-params needs a FILE", file=sys.stderr)
             return 2
         write = Path(argv[i + 1])
         del argv[i : i + 2]
+    unknown = [a for a in (argv[: argv.index("--ros-args")] if "--ros-args" in argv
+                           else argv)[1:]]
+    if unknown:
+        print(f"{PROG}: error: unrecognized arguments: {' '.join(unknown)} (see --help)",
+              file=sys.stderr)
+        return 2
     return run_node(PROG, lambda: ImuArrayAdapter(write_params=write), argv,
                     until=(lambda node: node.written is not None) if write else None)
 

@@ -40,13 +40,15 @@ ROS_TYPES: dict[str, Parameter.Type] = {
 _INT_MAX = 2**63 - 1
 
 
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """The ParameterDescriptor of a spec: type, description, range, choices, read-only."""
+def descriptor(spec: ParamSpec, *, managed: bool = False) -> ParameterDescriptor:
+    """The ParameterDescriptor of a spec: type, description, range, choices, read-only
+    (`managed`: a lifecycle node's, whose read-only parameters may change while it is not
+    configured, so rclpy is not told they are read-only: `declare` refuses the change)."""
     d = ParameterDescriptor(
         name=spec.name,
         type=ROS_TYPES[spec.type].value,
         description=spec.description,
-        read_only=spec.read_only,
+        read_only=spec.read_only and not managed,
     )
     constraints = []
     if spec.type == "double" and (spec.minimum is not None or spec.maximum is not None):
@@ -120,13 +122,17 @@ def declare(
     node: Node,
     specs: Sequence[ParamSpec],
     on_change: Callable[[str, Any], None] | None = None,
+    *,
+    configured: Callable[[], bool] | None = None,
 ) -> dict[str, Any]:
     """Declare `specs` on `node`; return the values that are set (unset ones are omitted).
 
     Installs an on-set callback that rejects a bad value with its reason, at declaration and
     at run time (read-only ones rclpy itself refuses to change), and calls ``on_change(name,
     value)`` after a run-time change of a writable parameter. Raises ConfigError with a
-    one-line message for a bad value at start-up.
+    one-line message for a bad value at start-up. With `configured` (a lifecycle node's),
+    a read-only parameter may change while `configured()` is false (configure reads it)
+    and is refused after.
     """
     by_name = {s.name: s for s in specs}
     declaring = True
@@ -136,6 +142,10 @@ def declare(
             spec = by_name.get(p.name)
             if spec is None or p.type_ == Parameter.Type.NOT_SET:
                 continue
+            if spec.read_only and configured is not None and not declaring and configured():
+                return SetParametersResult(successful=False, reason=(
+                    f"{p.name} is read-only once configured: deactivate and clean up, set "
+                    "it, then configure again"))
             try:
                 check(spec, p.value)
             except ConfigError as exc:
@@ -154,7 +164,7 @@ def declare(
     _coerce_overrides(node, specs)
     for spec in specs:
         ros_type = ROS_TYPES[spec.type]
-        d = descriptor(spec)
+        d = descriptor(spec, managed=configured is not None)
         default = spec.default
         try:
             if default is None or (isinstance(default, list) and not default):

@@ -1,0 +1,105 @@
+"""fdi_node as a managed (lifecycle) node, driven through its lifecycle services over real
+DDS as a navigation stack's lifecycle manager drives it."""
+
+from __future__ import annotations
+
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from ros_helpers import isolated_context, spin_until
+from sensor_msgs.msg import Imu, JointState
+
+from helpers import SIGMA, geometry_params, run_sim
+from skewed_imu_fdi.core.geometry import Geometry, dodecahedron6
+from skewed_imu_fdi.nodes.fdi_node import FdiLifecycleNode
+
+T0 = 1_700_000_000
+
+
+def test_configure_activate_deactivate_cleanup(ros_domain_id: int) -> None:
+    ids, H = dodecahedron6()
+    sim = run_sim(Geometry.from_parameters(ids, H.ravel()), seed=5, duration=3.0)
+    with isolated_context(ros_domain_id) as ctx:
+        # noise_stddev missing: configure must fail and say why
+        params = geometry_params("dodecahedron6")
+        fdi = FdiLifecycleNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+        manager = Node("lifecycle_manager", context=ctx)
+        change = manager.create_client(ChangeState, "fdi_node/change_state")
+        get = manager.create_client(GetState, "fdi_node/get_state")
+        rates: list[Imu] = []
+        manager.create_subscription(Imu, "fdi/imu", rates.append,
+                                    QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        pub = manager.create_publisher(JointState, "imu_array/rates",
+                                       QoSProfile(depth=1000,
+                                                  reliability=ReliabilityPolicy.RELIABLE))
+        executor = SingleThreadedExecutor(context=ctx)
+        for node in (fdi, manager):
+            executor.add_node(node)
+        sent = [0]
+
+        def call(client, request):  # noqa: ANN001, ANN202
+            future = client.call_async(request)
+            spin_until(executor, future.done, 10.0, f"{client.srv_name}")
+            return future.result()
+
+        def transition(tid: int) -> bool:
+            return call(change, ChangeState.Request(transition=Transition(id=tid))).success
+
+        def state() -> str:
+            return call(get, GetState.Request()).current_state.label
+
+        def feed(count: int) -> None:
+            for _ in range(count):
+                j = sent[0]
+                msg = JointState()
+                msg.header.stamp.sec = T0 + j // 200
+                msg.header.stamp.nanosec = (j % 200) * 5_000_000
+                msg.name = list(ids)
+                msg.velocity = [float(v) for v in sim.readings[j]]
+                pub.publish(msg)
+                sent[0] += 1
+            executor.spin_once(timeout_sec=0.0)
+
+        try:
+            spin_until(executor, lambda: change.service_is_ready() and get.service_is_ready(),
+                       10.0, "the lifecycle services")
+            assert state() == "unconfigured"
+            assert not transition(Transition.TRANSITION_CONFIGURE)
+            assert state() == "unconfigured" and fdi.engine is None
+            fdi.set_parameters([Parameter("noise_stddev", value=SIGMA)])
+            assert transition(Transition.TRANSITION_CONFIGURE)
+            assert state() == "inactive" and fdi.engine is not None
+            refused = fdi.set_parameters([Parameter("noise_stddev", value=2 * SIGMA)])[0]
+            assert not refused.successful and "once configured" in refused.reason
+            assert pub.get_subscription_count() == 0  # not listening while inactive
+            assert transition(Transition.TRANSITION_ACTIVATE) and state() == "active"
+            spin_until(executor, lambda: pub.get_subscription_count() > 0, 10.0,
+                       "the subscription")
+            feed(200)
+            spin_until(executor, lambda: fdi.engine.sample + 1 == 200 and len(rates) == 200,
+                       10.0, "200 epochs through the active node")
+            assert transition(Transition.TRANSITION_DEACTIVATE) and state() == "inactive"
+            feed(100)  # nobody listens: nothing is processed
+            for _ in range(50):
+                executor.spin_once(timeout_sec=0.01)
+            assert fdi.engine.sample + 1 == 200
+            assert transition(Transition.TRANSITION_ACTIVATE)
+            spin_until(executor, lambda: pub.get_subscription_count() > 0, 10.0,
+                       "the subscription again")
+            sent[0] = 300
+            feed(100)
+            spin_until(executor, lambda: fdi.engine.sample + 1 == 300, 10.0,
+                       "the engine going on from its state")
+            assert not fdi.engine.events
+            assert transition(Transition.TRANSITION_DEACTIVATE)
+            assert transition(Transition.TRANSITION_CLEANUP) and state() == "unconfigured"
+            assert fdi.engine is None
+        finally:
+            for node in (fdi, manager):
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
