@@ -655,7 +655,7 @@ class FdiLifecycleNode(FdiNodeBase, LifecycleNode):
     engine and the publishers (a bad parameter: the transition fails with the reason in
     the log, the node stays unconfigured); activate starts the subscription and the
     timers; deactivate stops taking input, keeping the engine's state; cleanup drops the
-    engine; shutdown writes the events file."""
+    engine. The events file is written at exit, if an engine is configured then."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
