@@ -13,8 +13,11 @@ from pathlib import Path
 import pytest
 
 from skewed_imu_fdi.core.config import FDI_PARAMETERS, SHARED_PARAMETERS
-from skewed_imu_fdi.nodes.imu_array_adapter import IMU_ARRAY_PARAMETERS
-from skewed_imu_fdi.nodes.specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETERS
+from skewed_imu_fdi.nodes.specs import (
+    FDI_NODE_PARAMETERS,
+    IMU_ARRAY_PARAMETERS,
+    SIMULATOR_NODE_PARAMETERS,
+)
 from skewed_imu_fdi.sim.scenario import SCENARIO_PARAMETERS
 from skewed_imu_fdi.tools.live_demo import executable
 

@@ -32,7 +32,7 @@ ORIENTATIONS = [0.0, 0.0, 0.0, 1.0,
                 0.3535533905932738, 0.3535533905932738, 0.1464466094067262, 0.8535533905932737,
                 -0.2705980500730985, 0.6532814824381882, 0.2705980500730985, 0.6532814824381883]
 ADAPTER = {"imu_topics": TOPICS, "imu_names": NAMES, "imu_orientations": ORIENTATIONS,
-           "rate_hz": 200.0, "noise_stddev": SIGMA}
+           "epoch_rate_hz": 200.0, "noise_stddev": SIGMA}
 T0 = 1_700_000_000.0
 
 
@@ -155,7 +155,7 @@ def test_help_lists_the_parameters() -> None:
     proc = subprocess.run([str(executable("imu_array_adapter")), "--help"],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0
-    for name in ("imu_topics", "imu_names", "imu_orientations", "rate_hz", "max_sample_gap",
+    for name in ("imu_topics", "imu_names", "imu_orientations", "epoch_rate_hz", "max_sample_gap",
                  "max_latency", "--write-params"):
         assert name in proc.stdout
 
@@ -165,7 +165,7 @@ def test_help_lists_the_parameters() -> None:
     ({"imu_orientations": ORIENTATIONS[:8]}, "4 per IMU"),
     ({"imu_orientations": [1.0, 1.0, 1.0, 1.0] + ORIENTATIONS[4:]}, "not a unit quaternion"),
     ({"imu_names": ["a", "a", "b"]}, "duplicate"),
-    ({"rate_hz": -5.0}, "rate_hz"),
+    ({"epoch_rate_hz": -5.0}, "epoch_rate_hz"),
 ])
 def test_bad_parameters_end_in_one_line(ros_domain_id: int, tmp_path: Path, change: dict,
                                         message: str) -> None:

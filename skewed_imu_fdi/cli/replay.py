@@ -26,13 +26,26 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from ..core.config import ConfigError, first_paragraph
+from ..core.config import ConfigError, first_paragraph, resolve
 from ..core.engine import FdiConfig, FdiEngine
+from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
 from ..core.inputs import NameMapper
 from ..core.results import QuietRun, StepResult
-from ..io.bags import BagError, BagTruncated, BagWriter, read_rates_blocks
+from ..io.bags import (
+    BagError,
+    BagTruncated,
+    BagWriter,
+    read_messages,
+    read_rates_blocks,
+    stamp_to_ns,
+)
 from ..io.jsonio import write_json
-from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
+from ..nodes.specs import (
+    FDI_NODE_PARAMETER_NAMES,
+    IMU_ARRAY_PARAMETER_NAMES,
+    IMU_ARRAY_PARAMETERS,
+    SIMULATOR_NODE_PARAMETER_NAMES,
+)
 from ..outputs.fdi_outputs import STATISTICS_MODES, FdiOutputs, emit_epoch, output_topics
 from ..sim.scenario import SCENARIO_PARAMETERS
 from .common import check_writable, fail, load_params
@@ -40,7 +53,8 @@ from .common import check_writable, fail, load_params
 PROG = "replay"
 EXIT_TRUNCATED = 3  # the input bag ended mid-file: results up to the break, flagged
 #: fdi_node's and simulator_node's own parameters: not the engine's, ignored here.
-NODE_PARAMETERS = tuple(dict.fromkeys(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES))
+NODE_PARAMETERS = tuple(dict.fromkeys(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES
+                                      + IMU_ARRAY_PARAMETER_NAMES))
 __all__ = ["NODE_PARAMETERS", "ReplayResult", "replay"]
 
 
@@ -55,6 +69,51 @@ def fdi_config_from_file(path: str | Path, node_name: str = "fdi_node") -> FdiCo
     params = load_params(path, [node_name, "replay"])
     ignore = tuple(s.name for s in SCENARIO_PARAMETERS) + NODE_PARAMETERS
     return FdiConfig.from_parameters(params, ignore=ignore)
+
+
+def imu_array_from_file(path: str | Path, node_name: str = "fdi_node"
+                        ) -> dict[str, Any] | None:
+    """imu_array_adapter's settings in a parameter file (its section, /**, or the FDI's),
+    when it names IMUs (`imu_names`): replay then reads the IMUs' topics and interpolates
+    them to epochs as the adapter does. None for a bag of imu_array/rates."""
+    params = load_params(path, [node_name, "replay", "imu_array_adapter"])
+    if not params.get("imu_names"):
+        return None
+    names = {s.name for s in IMU_ARRAY_PARAMETERS}
+    values, _ = resolve(IMU_ARRAY_PARAMETERS, {k: v for k, v in params.items() if k in names})
+    return values
+
+
+def imu_blocks(path: Path, settings: dict[str, Any]) -> Iterator[Block]:
+    """The epochs imu_array_adapter would publish for the IMU topics of a bag, in blocks:
+    the messages in the bag's order (a recording's arrival order) through the same
+    EpochSynchronizer. BagError for a topic the bag does not have."""
+    geometry = ImuArrayGeometry.from_parameters(settings["imu_names"],
+                                                settings["imu_orientations"])
+    topics = [str(t).strip("/") for t in settings["imu_topics"]]
+    if len(topics) != len(geometry.imu_names):
+        raise ConfigError(f"imu_topics has {len(topics)} topics for "
+                          f"{len(geometry.imu_names)} imu_names")
+    index = {t: i for i, t in enumerate(topics)}
+    sync = EpochSynchronizer(len(topics), settings["epoch_rate_hz"],
+                             max_sample_gap=settings["max_sample_gap"],
+                             max_latency=settings["max_latency"],
+                             start_wait=settings["start_wait"])
+    ids = list(geometry.sensor_ids)
+    run: list[tuple[int, np.ndarray]] = []
+    for topic, _log_ns, msg in read_messages(path, topics):
+        w = msg.angular_velocity
+        run += sync.add(index[topic.strip("/")], stamp_to_ns(msg.header.stamp),
+                        (w.x, w.y, w.z))
+        if len(run) >= READ_AHEAD:
+            yield (np.array([t for t, _ in run], dtype=np.int64), ids,
+                   np.array([r for _, r in run]))
+            run = []
+    if run:
+        yield np.array([t for t, _ in run], dtype=np.int64), ids, np.array([r for _, r in run])
+    elif not sync.epochs:
+        raise BagError(f"the IMU topics {', '.join(topics)} of {path} give no epoch (no "
+                       "messages, or stamps that never meet)")
 
 
 Epoch = tuple[int, list[str], np.ndarray]  # stamp (ns), names, velocities
@@ -224,9 +283,12 @@ def replay(
     keep_rates: bool = False,
     statistics: str = "diagnostics",
     per_epoch: bool = False,
+    imu_array: dict[str, Any] | None = None,
 ) -> ReplayResult:
     """Process every epoch of `input_bag` in stamp order; optionally write fdi_node's topics
-    (`statistics`: when ``fdi/statistics`` is written, one of ``STATISTICS_MODES``).
+    (`statistics`: when ``fdi/statistics`` is written, one of ``STATISTICS_MODES``). With
+    `imu_array` (imu_array_adapter's settings, `imu_array_from_file`), the epochs are those
+    the adapter makes of the bag's IMU topics.
 
     The bag is streamed: memory does not grow with its length. A bag whose stamps never go
     backwards (the usual one) is read once; one whose stamps do is read again and sorted in
@@ -236,7 +298,8 @@ def replay(
     ordered, early = True, True
     while True:
         truncation: list[str] = []
-        blocks = read_blocks(input_bag, config.rates_topic, truncation)
+        blocks = read_blocks(input_bag, config.rates_topic, truncation) if imu_array is None \
+            else imu_blocks(input_bag, imu_array)
         try:
             source = already_sorted(blocks) if ordered else \
                 blocks_of(sorted_by_stamp(epochs_of(blocks)), READ_AHEAD)
@@ -460,7 +523,8 @@ def main(argv: list[str] | None = None) -> int:
             check_writable(args.events, "--events")
         result = replay(args.input_bag, config, output=args.output, overwrite=args.overwrite,
                         node_name=args.node_name, statistics=args.statistics,
-                        per_epoch=args.per_epoch)
+                        per_epoch=args.per_epoch,
+                        imu_array=imu_array_from_file(args.params_file, args.node_name))
         if args.events:
             write_json(args.events, result.summary)
     except (BagError, ConfigError, OSError) as exc:

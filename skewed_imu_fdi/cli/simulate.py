@@ -29,9 +29,15 @@ from ..io.bags import (
     joint_state,
 )
 from ..io.jsonio import write_json
-from ..nodes.specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETER_NAMES
+from ..nodes.specs import (
+    FDI_NODE_PARAMETER_NAMES,
+    IMU_ARRAY_PARAMETER_NAMES,
+    SIMULATOR_NODE_PARAMETER_NAMES,
+)
 from ..sim.fault_reports import fault_report_samples, fault_statuses
+from ..sim.imu_streams import arrivals
 from ..sim.scenario import Scenario
+from ..sim.sensor_model import Simulation
 from ..topics import FAULTS_TOPIC, RATES_TOPIC, TRUTH_TOPIC
 from .common import fail, load_params
 
@@ -44,7 +50,8 @@ def load_scenario(
     params = load_params(path, [node_name, "simulate"])
     return Scenario.from_parameters(params, base_dir=Path(path).resolve().parent,
                                     ignore=FDI_NODE_PARAMETER_NAMES
-                                    + SIMULATOR_NODE_PARAMETER_NAMES)
+                                    + SIMULATOR_NODE_PARAMETER_NAMES
+                                    + IMU_ARRAY_PARAMETER_NAMES)
 
 
 def truth_record(scenario: Scenario) -> dict[str, Any]:
@@ -69,13 +76,16 @@ def truth_record(scenario: Scenario) -> dict[str, Any]:
 
 
 def write_scenario_bag(scenario: Scenario, output: Path, *, overwrite: bool = False) -> int:
-    """Generate the run and write it; returns the number of epochs."""
+    """Generate the run and write it; returns the number of epochs (of an IMU scenario:
+    the IMUs' samples)."""
     sim = scenario.run()
     stamps = scenario.stamps_ns(sim.t)
     ids = list(scenario.geometry.sensor_ids)
     frame = scenario.frame_id
     zero_cov = np.zeros(9)
     reports = set(fault_report_samples(scenario, sim.t))
+    if scenario.imus is not None:
+        return _write_imus_bag(scenario, sim, stamps, reports, output, overwrite)
     with BagWriter(output, overwrite=overwrite) as bag:
         bag.add_topic(RATES_TOPIC, JOINT_STATE_TYPE)
         bag.add_topic(TRUTH_TOPIC, IMU_TYPE)
@@ -87,6 +97,34 @@ def write_scenario_bag(scenario: Scenario, output: Path, *, overwrite: bool = Fa
                 bag.write(FAULTS_TOPIC, ns,
                           diagnostic_array(ns, fault_statuses(scenario, float(sim.t[j]))))
     return len(stamps)
+
+
+def _write_imus_bag(scenario: Scenario, sim: Simulation, stamps: np.ndarray,
+                    reports: set[int], output: Path, overwrite: bool) -> int:
+    """An IMU scenario's bag: each IMU's sensor_msgs/Imu topic (frame_id its name), as
+    its driver would publish it, and the truth and the faults at the simulation's rate;
+    the messages in stamp order (a recording's)."""
+    streams = scenario.imu_streams(sim)
+    zero_cov = np.zeros(9)
+    frame = scenario.frame_id
+    with BagWriter(output, overwrite=overwrite) as bag:
+        for st in streams:
+            bag.add_topic(st.topic, IMU_TYPE)
+        bag.add_topic(TRUTH_TOPIC, IMU_TYPE)
+        bag.add_topic(FAULTS_TOPIC, DIAGNOSTIC_ARRAY_TYPE)
+        items = [(s, 0, i, j) for s, i, j in arrivals(streams)]
+        items += [(int(ns), 1, -1, j) for j, ns in enumerate(stamps.tolist())]
+        items.sort()
+        for ns, kind, i, j in items:
+            if kind == 0:
+                st = streams[i]
+                bag.write(st.topic, ns, imu(ns, st.name, st.rates[j], zero_cov))
+                continue
+            bag.write(TRUTH_TOPIC, ns, imu(ns, frame, sim.truth[j], zero_cov))
+            if j in reports:
+                bag.write(FAULTS_TOPIC, ns,
+                          diagnostic_array(ns, fault_statuses(scenario, float(sim.t[j]))))
+    return sum(st.stamps_ns.size for st in streams)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,7 +145,10 @@ def main(argv: list[str] | None = None) -> int:
             write_json(args.truth, truth_record(scenario))
     except (BagError, ConfigError, OSError, ValueError) as exc:
         fail(PROG, str(exc))
-    print(f"{PROG}: wrote {n} epochs of {scenario.geometry.n} gyros to {args.output}")
+    if scenario.imus is not None:
+        print(f"{PROG}: wrote {n} samples of {len(scenario.imus.topics)} IMUs to {args.output}")
+    else:
+        print(f"{PROG}: wrote {n} epochs of {scenario.geometry.n} gyros to {args.output}")
     return 0
 
 

@@ -37,10 +37,11 @@ from rclpy.qos import (
 )
 from sensor_msgs.msg import Imu, JointState
 
-from ..core.config import ConfigError, ParamSpec
+from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError
 from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
 from ..io.bags import joint_state
 from ..io.messages import stamp_to_ns as stamp_of
+from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import RATES_TOPIC
 from .common import (
     cdr,
@@ -52,45 +53,14 @@ from .common import (
     warm_up_serializers,
 )
 from .params import declare, unknown_overrides
+from .specs import (
+    FDI_NODE_PARAMETER_NAMES,
+    IMU_ARRAY_PARAMETERS,
+    SIMULATOR_NODE_PARAMETER_NAMES,
+)
 
 NODE_NAME = "imu_array_adapter"
 PROG = NODE_NAME
-
-IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
-    ParamSpec("imu_topics", "string[]", None, "the k sensor_msgs/Imu topics, one per IMU"),
-    ParamSpec("imu_names", "string[]", None,
-              "the k IMUs' names: their channels are NAME/x, NAME/y, NAME/z (the FDI's "
-              "sensor_ids) and form the fault group NAME"),
-    ParamSpec("imu_orientations", "double[]", None,
-              "each IMU frame's orientation in the body frame, quaternion x, y, z, w (4k "
-              "values; 0, 0, 0, 1: the IMU's axes are the body's)"),
-    ParamSpec("rate_hz", "double", 200.0,
-              "epochs per second on imu_array/rates (t_j = j / rate_hz): at or below the "
-              "slowest IMU's rate, so that no IMU is stretched between samples",
-              minimum=0.0, maximum=2000.0, exclusive_minimum=True),
-    ParamSpec("max_sample_gap", "double", 0.02,
-              "longest time between two samples of one IMU that is interpolated across, s; "
-              "an epoch inside a longer gap reads NaN for that IMU (about 2.5 sample periods "
-              "of the slowest IMU: one dropped sample is bridged, two are not)",
-              minimum=0.0, maximum=10.0, exclusive_minimum=True),
-    ParamSpec("max_latency", "double", 0.05,
-              "longest wait for a late IMU, s of stamp time: an epoch goes out at the latest "
-              "when another IMU's stamps are this far past it, the late IMU reading NaN",
-              minimum=0.0, maximum=10.0, exclusive_minimum=True),
-    ParamSpec("start_wait", "double", 1.0,
-              "the epochs begin once every IMU has sent a sample, or this long (s of stamp "
-              "time) after the first sample, the silent IMUs then reading NaN",
-              minimum=0.0, maximum=3600.0),
-    ParamSpec("frame_id", "string", "imu_array",
-              "the body frame: header.frame_id of imu_array/rates and of the FDI's axes"),
-    ParamSpec("noise_stddev", "double", 0.0,
-              "the gyros' white-noise standard deviation of one sample, rad/s, written into "
-              "--write-params' file (0 = not known here: the file asks for it)", minimum=0.0),
-    ParamSpec("qos_depth", "integer", 100,
-              "history depth of the IMU subscriptions and of the imu_array/rates publisher",
-              minimum=1, maximum=100000),
-)
-
 
 def fdi_parameter_file(geometry: ImuArrayGeometry, frame_id: str, noise_stddev: float,
                        topics: Sequence[str]) -> str:
@@ -129,7 +99,10 @@ class ImuArrayAdapter(Node):
                               f"{PROG} --help)")
         own = {s.name: values.get(s.name, s.default) for s in IMU_ARRAY_PARAMETERS}
         log = self.get_logger()
-        for name in unknown_overrides(self, ["use_sim_time"]):
+        # one parameter file may serve the scenario, the adapter and the FDI
+        known = [s.name for s in SHARED_PARAMETERS + FDI_PARAMETERS + SCENARIO_PARAMETERS]
+        known += list(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES)
+        for name in unknown_overrides(self, known + ["use_sim_time"]):
             log.warning(f"unknown parameter '{name}' ignored")
         topics = [str(t) for t in own["imu_topics"]]
         self.geometry = ImuArrayGeometry.from_parameters(own["imu_names"],
@@ -145,6 +118,7 @@ class ImuArrayAdapter(Node):
                               f"{', '.join(spelled)})")
         self.frame_id = str(own["frame_id"])
         self.topics = topics
+        self.executor_kind = str(own["executor"])  # read by run_node
         self.written: Path | None = None
         if write_params is not None:
             text = fdi_parameter_file(self.geometry, self.frame_id, float(own["noise_stddev"]),
@@ -157,7 +131,7 @@ class ImuArrayAdapter(Node):
             log.info(f"wrote {write_params} ({len(self.geometry.sensor_ids)} sensors)")
             return
         self.sync = EpochSynchronizer(
-            len(topics), float(own["rate_hz"]), max_sample_gap=float(own["max_sample_gap"]),
+            len(topics), float(own["epoch_rate_hz"]), max_sample_gap=float(own["max_sample_gap"]),
             max_latency=float(own["max_latency"]), start_wait=float(own["start_wait"]))
         depth = int(own["qos_depth"])
         sensor_qos = QoSProfile(
@@ -178,7 +152,7 @@ class ImuArrayAdapter(Node):
             for i, topic in enumerate(topics)]
         self._timer = self.create_timer(1.0, self._report)
         log.info(f"{len(topics)} IMUs ({', '.join(self.geometry.imu_names)}) to "
-                 f"{len(self.ids)} channels on {RATES_TOPIC} at {own['rate_hz']:g} Hz")
+                 f"{len(self.ids)} channels on {RATES_TOPIC} at {own['epoch_rate_hz']:g} Hz")
 
     def _callback(self, i: int):  # noqa: ANN202 (an rclpy callback)
         def on_imu(msg: Imu) -> None:
@@ -192,7 +166,7 @@ class ImuArrayAdapter(Node):
 
     def statuses(self) -> list[DiagnosticStatus]:
         """One status per IMU since the last report: OK, WARN when it dropped samples, was
-        missing from epochs or sends fewer samples than rate_hz epochs, STALE when it sent
+        missing from epochs or sends fewer samples than epoch_rate_hz epochs, STALE when it sent
         nothing; then the array's: ERROR when IMUs send and no epoch goes out."""
         out = []
         rate = 1e9 / self.sync.period_ns
@@ -208,8 +182,8 @@ class ImuArrayAdapter(Node):
                     f"{d[1] + d[2]} samples dropped, missing from {d[3]} epochs")
             elif d[0] < 0.9 * rate:
                 level, text = DiagnosticStatus.WARN, (
-                    f"{d[0]} samples a second for {rate:g} epochs: rate_hz above this IMU's "
-                    "rate stretches it between samples (set rate_hz to the slowest IMU's)")
+                    f"{d[0]} samples a second for {rate:g} epochs: epoch_rate_hz above this IMU's "
+                    "rate stretches it between samples (set epoch_rate_hz to the slowest IMU's)")
             else:
                 level, text = DiagnosticStatus.OK, "interpolated into every epoch"
             out.append(DiagnosticStatus(
@@ -237,7 +211,7 @@ class ImuArrayAdapter(Node):
             level=level, name=f"{status_prefix(self)}: array", message=text,
             hardware_id=hardware_prefix(self) + self.frame_id, values=[
                 KeyValue(key="epochs_per_s", value=str(epochs)),
-                KeyValue(key="rate_hz", value=f"{rate:g}"),
+                KeyValue(key="epoch_rate_hz", value=f"{rate:g}"),
                 KeyValue(key="epochs", value=str(self.published)),
                 KeyValue(key="skipped_epochs", value=str(self.sync.skipped)),
             ]))

@@ -31,6 +31,7 @@ from sensor_msgs.msg import Imu, JointState
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 from ..io.bags import diagnostic_array, joint_state
 from ..sim.fault_reports import fault_report_samples, fault_statuses
+from ..sim.imu_streams import arrivals
 from ..sim.scenario import SCENARIO_PARAMETERS, Scenario
 from ..topics import FAULTS_TOPIC, RATES_TOPIC, TRUTH_TOPIC
 from .common import (
@@ -79,7 +80,12 @@ class SimulatorNode(Node):
             reliability=ReliabilityPolicy.RELIABLE,
             durability=DurabilityPolicy.VOLATILE,
         )
-        self.rates_pub = self.create_publisher(JointState, RATES_TOPIC, qos)
+        self.streams = None if self.scenario.imus is None else self.scenario.imu_streams(self.sim)
+        if self.streams is None:
+            self.rates_pub = self.create_publisher(JointState, RATES_TOPIC, qos)
+        else:  # an array of 3-axis IMUs: each on its own topic, as its driver publishes
+            self.imu_pubs = [self.create_publisher(Imu, st.topic, qos) for st in self.streams]
+            self.rates_pub = self.imu_pubs[0]  # what wait_for_subscribers counts
         self.truth_pub = self.create_publisher(Imu, TRUTH_TOPIC, qos)
         self.faults_pub = self.create_publisher(DiagnosticArray, FAULTS_TOPIC, 10)
 
@@ -142,13 +148,57 @@ class SimulatorNode(Node):
         try:
             self._wait_for_subscribers()
             if not self._stop.is_set():
-                self._publish_all()
+                if self.streams is None:
+                    self._publish_all()
+                else:
+                    self._publish_imus()
         except Exception:
             if self.context.ok() and not self._stop.is_set():
                 raise
             # shut down while publishing (Ctrl-C, SIGTERM): nothing more to send
         finally:
             self.done.set()
+
+    def _publish_imus(self) -> None:
+        """An IMU scenario: every IMU's samples at their time (their stamps' offsets from
+        the run's start, jitter included), and the truth at the fastest IMU's rate."""
+        sc = self.scenario
+        assert self.streams is not None and sc.imus is not None
+        start0 = int(round(sc.start_time * 1e9))
+        every = min(sc.imus.steps)
+        items = [(s - start0, 0, i, j) for s, i, j in arrivals(self.streams)]
+        items += [(int(o), 1, -1, j) for j, o in enumerate(self.offsets_ns.tolist())
+                  if j % every == 0]
+        items += [(int(self.offsets_ns[j]), 2, -1, j) for j in self.reports]
+        items.sort()
+        zero_cov = np.zeros(9)
+        start_ns = self.get_clock().now().nanoseconds
+        t0 = time.monotonic()
+        self.start_ns = start_ns
+        live = dataclasses.replace(sc, start_time=start_ns / 1e9)  # fault starts as stamps
+        self.get_logger().info(f"publishing {len(items)} samples of {len(self.streams)} IMUs "
+                               f"from {start_ns * 1e-9:.3f} s")
+        for offset, kind, i, j in items:
+            while True:
+                delay = t0 + offset * 1e-9 - time.monotonic()
+                if delay <= 0 or self._stop.is_set():
+                    break
+                time.sleep(min(delay, 0.05))
+            if self._stop.is_set():
+                break
+            self.max_late = max(self.max_late, -delay)
+            ns = start_ns + max(offset, 0)
+            if kind == 0:
+                st = self.streams[i]
+                self.imu_pubs[i].publish(imu_cdr(ns, st.name, st.rates[j], zero_cov))
+            elif kind == 2:
+                self.faults_pub.publish(cdr(diagnostic_array(
+                    ns, fault_statuses(live, float(self.sim.t[j])))))
+            else:
+                self.truth_pub.publish(imu_cdr(ns, sc.frame_id, self.sim.truth[j], zero_cov))
+                self.published += 1
+        self.get_logger().info(f"published the IMUs' samples in {time.monotonic() - t0:.2f} s")
+        self._wait_acked((*self.imu_pubs, self.truth_pub, self.faults_pub))
 
     def _publish_all(self) -> None:
         """Publish epoch j at t0 + t_j of wall time; when late, publish at once (catching up)
@@ -185,11 +235,15 @@ class SimulatorNode(Node):
             f"published {self.published} of {self.epochs} epochs in {elapsed:.2f} s (at worst "
             f"{self.max_late * 1e3:.1f} ms behind schedule)"
         )
-        # A reliable subscriber (record) may still miss the last epochs and need them again:
-        # the node stays until they are acknowledged. Fast DDS asks for acknowledgements with
-        # its heartbeat (every 3 s by default), so this can take that long.
+        self._wait_acked((self.rates_pub, self.truth_pub, self.faults_pub))
+
+    def _wait_acked(self, pubs: Sequence[Any]) -> None:
+        """A reliable subscriber (record) may still miss the last messages and need them
+        again: the node stays until they are acknowledged. Fast DDS asks for
+        acknowledgements with its heartbeat (every 3 s by default), so this can take that
+        long."""
         deadline = time.monotonic() + ACK_TIMEOUT
-        for pub in (self.rates_pub, self.truth_pub, self.faults_pub):
+        for pub in pubs:
             while not pub.wait_for_all_acked(Duration(seconds=0.1)):
                 if self._stop.is_set():
                     return

@@ -63,5 +63,47 @@ SIMULATOR_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               "exit (status 0) when the duration ends; false: stay up, publishing nothing"),
 )
 
+IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
+    ParamSpec("imu_topics", "string[]", None, "the k sensor_msgs/Imu topics, one per IMU"),
+    ParamSpec("imu_names", "string[]", None,
+              "the k IMUs' names: their channels are NAME/x, NAME/y, NAME/z (the FDI's "
+              "sensor_ids) and form the fault group NAME"),
+    ParamSpec("imu_orientations", "double[]", None,
+              "each IMU frame's orientation in the body frame, quaternion x, y, z, w (4k "
+              "values; 0, 0, 0, 1: the IMU's axes are the body's)"),
+    ParamSpec("epoch_rate_hz", "double", 200.0,
+              "epochs per second on imu_array/rates (t_j = j / rate_hz): at or below the "
+              "slowest IMU's rate, so that no IMU is stretched between samples",
+              minimum=0.0, maximum=2000.0, exclusive_minimum=True),
+    ParamSpec("max_sample_gap", "double", 0.02,
+              "longest time between two samples of one IMU that is interpolated across, s; "
+              "an epoch inside a longer gap reads NaN for that IMU (about 2.5 sample periods "
+              "of the slowest IMU: one dropped sample is bridged, two are not)",
+              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    ParamSpec("max_latency", "double", 0.05,
+              "longest wait for a late IMU, s of stamp time: an epoch goes out at the latest "
+              "when another IMU's stamps are this far past it, the late IMU reading NaN",
+              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    ParamSpec("start_wait", "double", 1.0,
+              "the epochs begin once every IMU has sent a sample, or this long (s of stamp "
+              "time) after the first sample, the silent IMUs then reading NaN",
+              minimum=0.0, maximum=3600.0),
+    ParamSpec("frame_id", "string", "imu_array",
+              "the body frame: header.frame_id of imu_array/rates and of the FDI's axes"),
+    ParamSpec("noise_stddev", "double", 0.0,
+              "the gyros' white-noise standard deviation of one sample, rad/s, written into "
+              "--write-params' file (0 = not known here: the file asks for it)", minimum=0.0),
+    ParamSpec("qos_depth", "integer", 100,
+              "history depth of the IMU subscriptions and of the imu_array/rates publisher",
+              minimum=1, maximum=100000),
+    ParamSpec("executor", "string", "events",
+              "the rclpy executor: 'events' (the EventsExecutor: the IMUs' messages are "
+              "taken in the order they arrive) or 'single_threaded' (takes one message of "
+              "each topic in turn: a fast IMU's queue then falls behind the slow ones' and "
+              "its samples come too late for their epochs under load)",
+              choices=EXECUTORS),
+)
+
+IMU_ARRAY_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in IMU_ARRAY_PARAMETERS)
 FDI_NODE_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in FDI_NODE_PARAMETERS)
 SIMULATOR_NODE_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in SIMULATOR_NODE_PARAMETERS)

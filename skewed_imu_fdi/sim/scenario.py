@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core.config import SHARED_PARAMETERS, ConfigError, ParamSpec, resolve
 from ..core.geometry import Geometry, GeometryError
+from .imu_streams import IMU_SCENARIO_PARAMETERS, ImuStream, ImuStreams
 from .sensor_model import FAULT_KINDS, Fault, Motion, SensorErrors, Simulation, simulate
 
 SCENARIO_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -54,7 +55,7 @@ SCENARIO_PARAMETERS: tuple[ParamSpec, ...] = (
               "bias rad/s, ramp rad/s², noise std rad/s, spike rad/s, scale factor"),
     ParamSpec("fault_ends", "double[]", [], "fault end, s after the first sample (<= 0: never)"),
     ParamSpec("fault_duties", "double[]", [], "spike probability per sample (intermittent)"),
-)
+) + IMU_SCENARIO_PARAMETERS
 
 
 #: the longest run generated at once (a scenario is simulated whole, vectorised)
@@ -79,6 +80,8 @@ class Scenario:
     motion: Motion
     faults: tuple[Fault, ...]
     errors_seed: int
+    #: an array of 3-axis IMUs, each at its own rate (None: gyros on imu_array/rates)
+    imus: ImuStreams | None = None
 
     @classmethod
     def from_parameters(
@@ -104,6 +107,7 @@ class Scenario:
                 "to generate at once): split the run")
         faults = _faults(v, geometry)
         motion = _motion(v, base_dir)
+        imus = ImuStreams.from_parameters(v, geometry, v["rate_hz"])
         return (
             cls(
                 geometry=geometry,
@@ -120,6 +124,7 @@ class Scenario:
                 motion=motion,
                 faults=faults,
                 errors_seed=v["seed"] if v["true_errors_seed"] < 0 else v["true_errors_seed"],
+                imus=imus,
             ),
             warnings + list(geometry.warnings),
         )
@@ -144,6 +149,12 @@ class Scenario:
             rng=np.random.default_rng([self.seed, 2]),
             bias_random_walk=self.bias_random_walk,
         )
+
+    def imu_streams(self, sim: Simulation) -> list[ImuStream]:
+        """Each IMU's samples of the run (an IMU scenario's), seeded."""
+        assert self.imus is not None, "not a scenario of IMUs"
+        return self.imus.streams(sim.readings, self.stamps_ns(sim.t),
+                                 np.random.default_rng([self.seed, 3]))
 
     def stamps_ns(self, t: np.ndarray) -> np.ndarray:
         return int(round(self.start_time * 1e9)) + np.round(t * 1e9).astype(np.int64)
