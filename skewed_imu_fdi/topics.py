@@ -8,3 +8,4 @@ FAULTS_TOPIC = "sim/faults"  # diagnostic_msgs/DiagnosticArray, the injected fau
 IMU_TOPIC = "fdi/imu"  # sensor_msgs/Imu, the reconfigured body rate
 DIAGNOSTICS_TOPIC = "/diagnostics"  # diagnostic_msgs/DiagnosticArray
 STATISTICS_TOPIC = "fdi/statistics"  # diagnostic_msgs/DiagnosticArray, the test statistics
+FAULT_STATE_TOPIC = "fdi/fault_state"  # diagnostic_msgs/DiagnosticArray, latched: the fault state

@@ -42,6 +42,7 @@ from ..io.bags import TYPESTORE, BagError
 from ..io.durable_bag import FLUSH_PERIOD, DurableBagWriter, recover_bag
 from ..topics import (
     DIAGNOSTICS_TOPIC,
+    FAULT_STATE_TOPIC,
     FAULTS_TOPIC,
     IMU_TOPIC,
     RATES_TOPIC,
@@ -52,7 +53,7 @@ from .common import message_class, one_line, quiet_sigint, shut_down_meanwhile
 
 PROG = "record"
 DEFAULT_TOPICS = (RATES_TOPIC, TRUTH_TOPIC, FAULTS_TOPIC, IMU_TOPIC, DIAGNOSTICS_TOPIC,
-                  STATISTICS_TOPIC)
+                  STATISTICS_TOPIC, FAULT_STATE_TOPIC)
 DEPTH = 1000
 
 

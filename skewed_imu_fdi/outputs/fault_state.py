@@ -24,8 +24,10 @@ from __future__ import annotations
 from ..core.engine import FdiConfig
 from ..core.results import EXCLUDED, SUSPECT, EngineStatus
 from ..io.bags import ERROR, OK, STALE, WARN, Status
+from ..topics import FAULT_STATE_TOPIC
 
-FAULT_STATE_TOPIC = "fdi/fault_state"
+__all__ = ["FAULT_STATE_TOPIC", "fault_state_statuses"]
+
 
 
 def _why(reason: str) -> str:
