@@ -159,6 +159,19 @@ class SimulatorNode(Node):
         finally:
             self.done.set()
 
+    def _wait_until(self, when: float) -> bool:
+        """Sleep until `when` (time.monotonic()); when late, go on at once (catching up)
+        and keep how late in max_late. False if the node is stopping."""
+        while True:
+            delay = when - time.monotonic()
+            if delay <= 0 or self._stop.is_set():
+                break
+            time.sleep(min(delay, 0.05))
+        if self._stop.is_set():
+            return False
+        self.max_late = max(self.max_late, -delay)
+        return True
+
     def _publish_imus(self) -> None:
         """An IMU scenario: every IMU's samples at their time (their stamps' offsets from
         the run's start, jitter included), and the truth at the fastest IMU's rate."""
@@ -179,14 +192,8 @@ class SimulatorNode(Node):
         self.get_logger().info(f"publishing {len(items)} samples of {len(self.streams)} IMUs "
                                f"from {start_ns * 1e-9:.3f} s")
         for offset, kind, i, j in items:
-            while True:
-                delay = t0 + offset * 1e-9 - time.monotonic()
-                if delay <= 0 or self._stop.is_set():
-                    break
-                time.sleep(min(delay, 0.05))
-            if self._stop.is_set():
+            if not self._wait_until(t0 + offset * 1e-9):
                 break
-            self.max_late = max(self.max_late, -delay)
             ns = start_ns + max(offset, 0)
             if kind == 0:
                 st = self.streams[i]
@@ -216,14 +223,8 @@ class SimulatorNode(Node):
         t = sim.t.tolist()
         offsets = self.offsets_ns.tolist()
         for j in range(len(t)):
-            while True:
-                delay = t0 + t[j] - time.monotonic()
-                if delay <= 0 or self._stop.is_set():
-                    break
-                time.sleep(min(delay, 0.05))
-            if self._stop.is_set():
+            if not self._wait_until(t0 + t[j]):
                 break
-            self.max_late = max(self.max_late, -delay)
             ns = start_ns + offsets[j]
             self.rates_pub.publish(cdr(joint_state(ns, frame, ids, sim.readings[j])))
             self.truth_pub.publish(imu_cdr(ns, frame, sim.truth[j], zero_cov))
