@@ -6,6 +6,7 @@ from __future__ import annotations
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -100,6 +101,56 @@ def test_configure_activate_deactivate_cleanup(ros_domain_id: int) -> None:
             assert fdi.engine is None
         finally:
             for node in (fdi, manager):
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+
+
+def test_maintenance_while_inactive_cleanup_and_a_failed_configure(ros_domain_id: int) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy
+
+    params = {**geometry_params("dodecahedron6"), "noise_stddev": SIGMA,
+              "excluded_sensors": ["gyro_6"], "stale_timeout": 0.1}
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiLifecycleNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+        states: list[DiagnosticArray] = []
+        watcher = Node("watcher", context=ctx)
+        watcher.create_subscription(DiagnosticArray, "fdi/fault_state", states.append,
+                                    QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                                               durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        executor = SingleThreadedExecutor(context=ctx)
+        for node in (fdi, watcher):
+            executor.add_node(node)
+        try:
+            assert fdi.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            # maintenance on a configured, inactive node: taken, no crash
+            ok = fdi.set_parameters([Parameter("excluded_sensors", value=["gyro_6", "gyro_3"])])
+            assert ok[0].successful and fdi.engine.excluded_ids == ["gyro_3", "gyro_6"]
+            fdi.trigger_activate()
+            # no input: the latched state says so (every sensor stale, the array STALE)
+            spin_until(executor, lambda: states and {
+                st.name: st.level for st in states[-1].status}.get("array") in (3, b"\x03"),
+                10.0, "a stale fault state")
+            fdi.trigger_deactivate()
+            fdi.trigger_cleanup()
+            # what the user gave, not this run's exclusions, for the next configure
+            assert list(fdi.get_parameter("excluded_sensors").value) == ["gyro_6", "gyro_3"]
+            # a configure with other sensors (and their exclusions) after a cleanup
+            ids = [f"g{i}" for i in range(1, 7)]
+            fdi.set_parameters([Parameter("sensor_ids", value=ids),
+                                Parameter("excluded_sensors", value=["g2"])])
+            assert fdi.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert fdi.engine.sensor_ids == tuple(ids) and fdi.engine.excluded_ids == ["g2"]
+            fdi.trigger_cleanup()
+            # a configure that fails, then the lifecycle manager shuts the node down
+            fdi.set_parameters([Parameter("sensor_ids", value=ids[:4])])
+            assert fdi.trigger_configure() == TransitionCallbackReturn.FAILURE
+            assert fdi.trigger_shutdown() == TransitionCallbackReturn.SUCCESS
+            assert fdi._state_machine.current_state[1] == "finalized"
+        finally:
+            for node in (fdi, watcher):
                 executor.remove_node(node)
                 node.destroy_node()
             executor.shutdown()

@@ -70,3 +70,45 @@ def test_readmitting_a_gyro_that_is_still_faulty_isolates_it_again() -> None:
     results = feed(engine, sim.readings[300:], start=300)
     isolated = [e.sensors for r in results for e in r.events if e.kind == "isolated"]
     assert isolated == [("gyro_5",)]
+
+
+COMP = {"misalignment_stddev": 1e-4, "scale_factor_stddev": 1e-4, "bias_stddev": 3 * SIGMA}
+
+
+@pytest.mark.parametrize("at", range(1000, 1010))
+def test_a_hand_exclusion_with_compensation_at_any_point_of_the_filter_cycle(at: int) -> None:
+    engine = FdiEngine(config(**COMP))
+    sim = run_sim(GEO, seed=6, duration=6.0)
+    feed(engine, sim.readings[:at])
+    assert not engine.calibrating
+    engine.exclude_by_hand(["gyro_3"])
+    results = feed(engine, sim.readings[at:at + 200], start=at)
+    assert all(r.rate is not None for r in results[1:])
+    assert not [e for r in results for e in r.events]
+
+
+def test_a_gyro_readmitted_still_faulty_with_compensation_is_isolated_again() -> None:
+    sim = run_sim(GEO, [Fault("gyro_5", "bias", 6.0, 40 * SIGMA)], seed=4, duration=14.0)
+    engine = FdiEngine(config(**COMP))
+    feed(engine, sim.readings[:1600])
+    assert engine.excluded_ids == ["gyro_5"]
+    engine.readmit(["gyro_5"])
+    results = feed(engine, sim.readings[1600:2800], start=1600)
+    assert [e.sensors for r in results for e in r.events if e.kind == "isolated"] == \
+        [("gyro_5",)]
+    assert "still faulty" in engine.status().exclusions["gyro_5"][1]
+
+
+def test_a_hand_exclusion_that_explains_a_detection_ends_it() -> None:
+    sim = run_sim(GEO, [Fault("gyro_2", "bias", 1.0, 8 * SIGMA)], seed=7, duration=3.0)
+    engine = FdiEngine(config())
+    results = []
+    for j in range(sim.t.size):
+        r = engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
+        results.append(r)
+        if any(e.kind == "detected" for e in r.events):
+            engine.exclude_by_hand(["gyro_2"])
+            break
+    assert not engine.detected  # the episode ends: the rate is not withheld
+    rest = feed(engine, sim.readings[len(results):], start=len(results))
+    assert all(r.rate is not None for r in rest)

@@ -78,6 +78,11 @@ BULK_MIN = 64
 BULK_VALUES = 65_536
 
 
+#: how long a readmitted sensor's bias estimate is watched, windows (`FdiEngine.readmit`)
+PROBATION_WINDOWS = 20
+#: a readmitted sensor whose bias is estimated beyond this many times its prior is faulty
+PROBATION_BIAS = 5.0
+
 #: every default once, from the parameter tables of core/config.py
 _DEFAULTS = {s.name: s.default for s in SHARED_PARAMETERS + FDI_PARAMETERS}
 
@@ -259,6 +264,8 @@ class FdiEngine:
         self._states = [HEALTHY] * n
         self.excluded: list[int] = []
         self.exclusion_log: list[tuple[int, tuple[str, ...], str]] = []
+        #: readmitted sensors whose bias estimate is watched: sensor -> until which sample
+        self._probation: dict[int, int] = {}
         self.events: list[Event] = []
         self.sample = -1
         self.rejected: dict[str, int] = {}
@@ -380,12 +387,17 @@ class FdiEngine:
 
     def exclude_by_hand(self, sensor_ids: Sequence[str]) -> list[str]:
         """Exclude these sensors now (maintenance), as an isolation would; the ids that
-        were active and are now excluded. KeyError for an unknown id."""
+        were active and are now excluded. An open detection ends, as after an isolation:
+        the sensors left are judged afresh (a fault among them is detected again). KeyError
+        for an unknown id."""
         idx = tuple(sorted(self._indices(sensor_ids) & set(self.active)))
         if not idx:
             return []
         self.complete()
         self._exclude(idx, "excluded by hand")
+        self._lin = None  # relinearise without them (the filter's set changed)
+        if self.episode.detected:  # judged afresh without them (a fault left is detected again)
+            self.episode.reset()
         self._refresh_states()
         return [self.sensor_ids[i] for i in idx]
 
@@ -403,6 +415,9 @@ class FdiEngine:
             self._states[i] = HEALTHY
             if self.filter is not None:
                 self.filter.restart_sensor(i)
+                # on probation while the filter learns its bias again: a gyro readmitted
+                # while still faulty must not have its fault learnt as a bias
+                self._probation[i] = self.sample + PROBATION_WINDOWS * self.config.window
         ids = tuple(self.sensor_ids[i] for i in idx)
         self.exclusion_log.append((self.sample, ids, "readmitted by hand"))
         self._set_active(tuple(sorted(set(self.active) | set(idx))))
@@ -415,9 +430,28 @@ class FdiEngine:
         self._design_glr()
         if self._glr is not None:
             self._glr.clear()
-        self.gate._missing_since.clear()
+        for i in idx:  # their silence before counts no more; the others' still does
+            self.gate._missing_since.pop(i, None)
         self._refresh_states()
         return list(ids)
+
+    def _watch_probation(self, stamp_ns: int, events: list[Event]) -> None:
+        """Readmitted sensors on probation (`readmit`): one whose bias the filter now
+        estimates at more than PROBATION_BIAS times its prior (bias_stddev, or the bias
+        walk's over a second) is still faulty, and is isolated again. A bias within that is
+        a replaced gyro's own, and compensated; without a bias prior the tests see it."""
+        flt = self.filter
+        sd = 0.0 if flt is None else flt.sd_b
+        b = flt.biases() if sd > 0 else None
+        for i, until in list(self._probation.items()):
+            if i in self.excluded or b is None or self.sample >= until:
+                del self._probation[i]
+            elif abs(b[i]) > PROBATION_BIAS * sd:
+                del self._probation[i]
+                self._emit(events, stamp_ns, ISOLATED, (i,))
+                self._exclude((i,), f"readmitted, still faulty: bias estimated at "
+                              f"{abs(b[i]) / sd:.3g} times its prior")
+                self._lin = None
 
     def _with_failed_groups(self, sensors: tuple[int, ...]) -> tuple[int, ...]:
         """`sensors` and the rest of every group among them that already lost a sensor: a
@@ -487,6 +521,8 @@ class FdiEngine:
         if held is not None:
             return held if not held.accepted else self._with_statistics(held, bank)
         events: list[Event] = []
+        if self._probation:
+            self._watch_probation(stamp_ns, events)
         comp = self._compensate(stamp_ns, m)
         tests = self._test(stamp_ns, m, comp, events)
         rate, cov = self._rate(stamp_ns, comp, tests)

@@ -208,12 +208,18 @@ class FdiNodeBase:
         self._specs = SHARED_PARAMETERS + FDI_PARAMETERS + own
         self.engine = None
         declare(self, self._specs, self._on_change,
-                configured=(lambda: self.engine is not None) if managed else None)
+                configured=(lambda: self.engine is not None) if managed else None,
+                fixed=("executor",))  # the executor is built once, at start
         self._declare_excluded()
         self._syncing = False  # the node itself is setting excluded_sensors
         self.add_on_set_parameters_callback(self._check_excluded)
         self.add_post_set_parameters_callback(self._excluded_changed)
         self.engine = None
+        self._subscription = self._timer = self._take = None
+        self._active = False
+        #: excluded_sensors as the user gave it (the file, or a set): what a cleanup
+        #: restores (the FDI's own exclusions are this run's)
+        self._user_excluded = list(self._given_excluded)
 
     def _parameter_values(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """The parameters as they are now: the FDI's (those set) and the node's own."""
@@ -281,18 +287,20 @@ class FdiNodeBase:
         self._kinds_logged: set[str] = set()
         self._noise_warned = False
         self._mode = self.engine.mode
-        self._subscription = None
-        self._timer = None
-        self._take = None
-
-    def _activate(self) -> None:
-        """Start taking the input: the subscription, the wall-clock timer, the fault state."""
         now = time.monotonic()
         self._started = now
         self._last_msg: float | None = None
         self._last_seen = np.full(self.engine.n, now)  # a sensor never seen is stale too
         self._last_diag = -np.inf
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+    def _activate(self) -> None:
+        """Start taking the input: the subscription, the wall-clock timer, the fault state."""
+        now = time.monotonic()
+        self._started = now
+        self._last_msg = None
+        self._last_seen[:] = now  # stale counts from the activation
+        self._active = True
         self._timer = self.create_timer(self._tick_period(), self._on_tick, clock=self._steady)
         self._subscription = self.create_subscription(
             JointState, self.config.rates_topic, self._on_rates, rates_qos(self._qos_depth),
@@ -320,7 +328,11 @@ class FdiNodeBase:
         )
 
     def _deactivate(self) -> None:
-        """Stop taking the input (the engine keeps its state)."""
+        """Stop taking the input (the engine keeps its state); the latched fault state then
+        says that nothing is taken (every sensor stale)."""
+        if self._active and self.engine is not None:
+            self._active = False
+            self._publish_fault_state(frozenset(range(self.engine.n)))
         if self._subscription is not None:
             self.destroy_subscription(self._subscription)
             self._subscription = None
@@ -335,6 +347,12 @@ class FdiNodeBase:
         for pub in (*self.sink.publishers(), self._fault_state_pub):
             self.destroy_publisher(pub)
         self.engine = None
+        self._syncing = True  # the next configure starts from what the user gave
+        try:
+            self.set_parameters([Parameter(EXCLUDED, Parameter.Type.STRING_ARRAY,
+                                           self._user_excluded)])
+        finally:
+            self._syncing = False
 
     # ------------------------------------------------------------------------------ input
     def _on_rates(self, data: bytes) -> None:
@@ -391,15 +409,16 @@ class FdiNodeBase:
         if emit_epoch(self.engine, self.outputs, res, stale=stale):
             self._last_diag = now
         self._report(res)
-        self._publish_fault_state(stale)
+        self._publish_fault_state(stale, "" if res.accepted else res.reason)
 
     # ------------------------------------------------------------------ the fault state
-    def _publish_fault_state(self, stale: frozenset[int]) -> None:
+    def _publish_fault_state(self, stale: frozenset[int], problem: str = "") -> None:
         """fdi/fault_state when anything in it changed (states, stale sensors, the mode,
-        the last event); and excluded_sensors kept equal to the engine's exclusions."""
+        the last event, a refused input); and excluded_sensors kept equal to the engine's
+        exclusions."""
         engine = self.engine
         key = (engine.states, stale, engine.mode, len(engine.events), engine.detected,
-               tuple(engine.excluded_ids), engine.calibrating)
+               tuple(engine.excluded_ids), engine.calibrating, problem)
         if key == self._fault_state_key:
             return
         self._fault_state_key = key
@@ -412,7 +431,7 @@ class FdiNodeBase:
             finally:
                 self._syncing = False
         statuses = fault_state_statuses(engine.status(), self.config, stale,
-                                        self.hardware_prefix)
+                                        self.hardware_prefix, problem)
         self._fault_state_pub.publish(cdr(diagnostic_array(self._diagnostics_stamp(),
                                                            statuses)))
 
@@ -431,6 +450,7 @@ class FdiNodeBase:
         ids = _excluded_value(p)
         if isinstance(ids, str):
             raise ConfigError(f"excluded_sensors: {ids}")
+        self._given_excluded = ids
         return ids
 
     def _check_excluded(self, params: list[Parameter]) -> SetParametersResult:
@@ -452,10 +472,12 @@ class FdiNodeBase:
 
     def _excluded_changed(self, params: list[Parameter]) -> None:
         for p in params:
-            if p.name == EXCLUDED and not self._syncing and self.engine is not None:
+            if p.name == EXCLUDED and not self._syncing:
                 ids = _excluded_value(p)
                 assert not isinstance(ids, str)  # _check_excluded refused it otherwise
-                self._set_excluded(ids)
+                self._user_excluded = list(dict.fromkeys(ids))
+                if self.engine is not None:
+                    self._set_excluded(ids)
 
     def _set_excluded(self, wanted: list[str]) -> None:
         """excluded_sensors set from outside: exclude the new ids by hand, readmit the ids
@@ -470,13 +492,17 @@ class FdiNodeBase:
         if back:
             self._last_seen[[self.config.sensor_ids.index(s) for s in back]] = \
                 time.monotonic()
-            log.warning(f"readmitted: {', '.join(back)} (compensation states restarted); "
-                        f"mode {engine.mode}")
+            how = " (compensation states restarted, learnt again after a probation)" \
+                if engine.filter is not None else ""
+            log.warning(f"readmitted: {', '.join(back)}{how}; mode {engine.mode}")
         self._mode = engine.mode
-        self._shown_excluded = list(engine.excluded_ids)
-        self.outputs.diagnostics(self._diagnostics_stamp(), engine.status(),
-                                 stale=self._stale(time.monotonic()))
-        self._publish_fault_state(self._stale(time.monotonic()))
+        stale = self._stale(time.monotonic()) if self._active else frozenset(range(engine.n))
+        if self._active:
+            self.outputs.diagnostics(self._diagnostics_stamp(), engine.status(), stale=stale)
+        # the parameter shows the set as the engine holds it (sorted, once each)
+        self._shown_excluded = None  # type: ignore[assignment]
+        self._fault_state_key = None
+        self._publish_fault_state(stale)
 
     def _report(self, res: StepResult) -> None:
         """One log line per event and per change of redundancy mode; for rejected epochs and
@@ -543,7 +569,7 @@ class FdiNodeBase:
             self._diagnostics_stamp(), self.engine.status(), stale=stale,
             input_problem=problem,
         )
-        self._publish_fault_state(stale)
+        self._publish_fault_state(stale, problem)
         self._last_diag = now
 
     def _diagnostics_stamp(self) -> int:
@@ -587,7 +613,8 @@ class FdiNodeBase:
         name = f"{self.status_prefix}: latency"
         now_ns = self._diagnostics_stamp()
         self.sink.write(DIAGNOSTICS_TOPIC, now_ns, diagnostic_array(
-            now_ns, [Status(OK, name, message, self.config.frame_id, values)]))
+            now_ns, [Status(OK, name, message, self.hardware_prefix + self.config.frame_id,
+                            values)]))
 
     def _on_change(self, name: str, value: Any) -> None:
         """Run-time changes of the writable parameters (validated before this is called)."""

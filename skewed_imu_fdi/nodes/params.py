@@ -124,6 +124,7 @@ def declare(
     on_change: Callable[[str, Any], None] | None = None,
     *,
     configured: Callable[[], bool] | None = None,
+    fixed: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Declare `specs` on `node`; return the values that are set (unset ones are omitted).
 
@@ -132,7 +133,7 @@ def declare(
     value)`` after a run-time change of a writable parameter. Raises ConfigError with a
     one-line message for a bad value at start-up. With `configured` (a lifecycle node's),
     a read-only parameter may change while `configured()` is false (configure reads it)
-    and is refused after.
+    and is refused after, except the `fixed` ones, which never change after start-up.
     """
     by_name = {s.name: s for s in specs}
     declaring = True
@@ -142,6 +143,9 @@ def declare(
             spec = by_name.get(p.name)
             if spec is None or p.type_ == Parameter.Type.NOT_SET:
                 continue
+            if p.name in fixed and configured is not None and not declaring:
+                return SetParametersResult(successful=False, reason=(
+                    f"{p.name} is chosen at start-up: restart the node to change it"))
             if spec.read_only and configured is not None and not declaring and configured():
                 return SetParametersResult(successful=False, reason=(
                     f"{p.name} is read-only once configured: deactivate and clean up, set "

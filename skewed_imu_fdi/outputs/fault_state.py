@@ -12,11 +12,14 @@ Statuses, in this order:
   of its sensors; values ``healthy`` (count), ``sensors`` (its ids, space separated),
   ``state`` (healthy, degraded: some sensors out, excluded: all out);
 * last, ``array``: level OK, WARN (a sensor out, a fault detected, or the mode
-  detection_only or no_redundancy), ERROR (no rate, or the rate withheld: a fault detected
-  and not yet isolated); values ``redundancy_mode``, ``healthy`` (count),
+  detection_only or no_redundancy), ERROR (no rate: fewer than 3 sensors active and with
+  data; the rate withheld: a fault detected and not yet isolated; or the input refused),
+  STALE (no sensor has data); values ``redundancy_mode``, ``healthy`` (active sensors with
+  data),
   ``excluded`` (ids, space separated), ``fault_detected`` (true, false), ``calibrating``,
   ``last_event_kind`` (detected, isolated, ambiguous or empty), ``last_event_sensors``,
-  ``last_event_stamp_ns``, ``last_event_sample``.
+  ``last_event_stamp_ns``, ``last_event_sample``, ``input_problem`` (why the last input
+  was refused, empty when it was taken).
 """
 
 from __future__ import annotations
@@ -47,8 +50,9 @@ def _why(reason: str) -> str:
 
 def fault_state_statuses(status: EngineStatus, config: FdiConfig,
                          stale: frozenset[int] = frozenset(),
-                         hardware_prefix: str = "") -> list[Status]:
-    """The statuses of ``fdi/fault_state`` for an engine's status snapshot."""
+                         hardware_prefix: str = "", input_problem: str = "") -> list[Status]:
+    """The statuses of ``fdi/fault_state`` for an engine's status snapshot (`stale`: the
+    sensors without data; `input_problem`: why the last input was refused, if it was)."""
     ids = status.sensor_ids
     groups = config.sensor_groups or ids
     out: list[Status] = []
@@ -77,8 +81,12 @@ def fault_state_statuses(status: EngineStatus, config: FdiConfig,
                               hardware_prefix + g,
                               (("state", word), ("healthy", str(healthy)),
                                ("sensors", " ".join(ids[i] for i in members)))))
-    healthy = len(ids) - len(status.excluded_ids)
-    if status.mode == "no_rate" or (status.detected and status.withholding):
+    excluded = set(status.excluded_ids)
+    healthy = sum(1 for i, sid in enumerate(ids) if sid not in excluded and i not in stale)
+    if healthy == 0 and len(excluded) < len(ids):
+        level = STALE  # nothing comes in
+    elif status.mode == "no_rate" or healthy < 3 or input_problem or \
+            (status.detected and status.withholding):
         level = ERROR
     elif status.excluded_ids or status.detected or \
             status.mode in ("detection_only", "no_redundancy"):
@@ -96,5 +104,6 @@ def fault_state_statuses(status: EngineStatus, config: FdiConfig,
         ("last_event_sensors", " ".join(ev.sensors) if ev else ""),
         ("last_event_stamp_ns", str(ev.stamp_ns) if ev else ""),
         ("last_event_sample", str(ev.sample) if ev else ""),
+        ("input_problem", input_problem),
     )))
     return out
