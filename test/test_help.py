@@ -25,6 +25,7 @@ SCRIPTS = sorted(set(re.findall(r'"([a-z_]+) = skewed_imu_fdi\.',
                                 (Path(__file__).resolve().parents[1] / "setup.py").read_text())))
 NODES = {
     "fdi_node": SHARED_PARAMETERS + FDI_PARAMETERS + FDI_NODE_PARAMETERS,
+    "fdi_lifecycle_node": SHARED_PARAMETERS + FDI_PARAMETERS + FDI_NODE_PARAMETERS,
     "simulator_node": SHARED_PARAMETERS + SCENARIO_PARAMETERS + SIMULATOR_NODE_PARAMETERS,
     "imu_array_adapter": IMU_ARRAY_PARAMETERS,
 }

@@ -100,13 +100,17 @@ def test_live_run_is_recorded_and_replays_to_the_same_events(
     assert offline["events"] == live["events"]
     # ... and the same messages, byte for byte (up to the zeros DDS pads a message with to a
     # multiple of 4): every rate and test statistic, and every diagnostics message of the
-    # stamp schedule (live adds wall-clock ones while its input is silent)
+    # stamp schedule (live adds wall-clock ones while its input is silent) but its stamp,
+    # the node's clock live (as diagnostic_updater stamps), the bag's time in replay
     def wire(bag: Path, topic: str) -> list[bytes]:
         return [b + b"\0" * (-len(b) % 4) for b in raw_messages(bag, topic)]
 
+    def unstamped(msgs: list[bytes]) -> set[bytes]:
+        return {m[:4] + m[12:] for m in msgs}  # CDR header, then header.stamp (8 bytes)
+
     assert wire(out, "/fdi/imu") == wire(run.bag, "/fdi/imu")
     assert wire(out, "/fdi/statistics") == wire(run.bag, "/fdi/statistics")
-    assert set(wire(out, "/diagnostics")) <= set(wire(run.bag, "/diagnostics"))
+    assert unstamped(wire(out, "/diagnostics")) <= unstamped(wire(run.bag, "/diagnostics"))
     # by default (latency_status false) every /diagnostics array is the FDI's own: one
     # status per sensor and the array's summary
     names = [sorted(st.name for st in msg.status)

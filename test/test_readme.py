@@ -11,11 +11,15 @@ import pytest
 from skewed_imu_fdi.core.config import FDI_PARAMETERS, SHARED_PARAMETERS
 
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+#: the section with the FDI's parameter tables (others document other nodes' parameters,
+#: some of the same name)
+PARAMETERS = README.split("\n## Parameters\n", 1)[1].split("\n## ", 1)[0]
 
 
 @pytest.mark.parametrize("spec", SHARED_PARAMETERS + FDI_PARAMETERS, ids=lambda s: s.name)
 def test_every_parameter_is_in_the_readme_with_its_default(spec) -> None:
-    row = re.search(rf"^\| `{re.escape(spec.name)}` \| ([^|]+) \| ([^|]+) \|", README, re.M)
+    row = re.search(rf"^\| `{re.escape(spec.name)}` \| ([^|]+) \| ([^|]+) \|", PARAMETERS,
+                    re.M)
     assert row, f"{spec.name} is not in a README parameter table"
     assert row.group(1).strip() == spec.type
     shown = row.group(2).strip().strip("`")

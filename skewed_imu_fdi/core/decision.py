@@ -44,6 +44,28 @@ class Decision:
     isolated: tuple[int, ...] | None
 
 
+def _group_members(groups: Sequence[int]) -> dict[int, tuple[int, ...]]:
+    """Each group's sensors (local indices), from each sensor's group."""
+    members: dict[int, tuple[int, ...]] = {}
+    for i, gi in enumerate(groups):
+        members[gi] = (*members.get(gi, ()), i)
+    return members
+
+
+def _group_hypotheses(members: dict[int, tuple[int, ...]], na: int, max_faults: int,
+                      known: set[tuple[int, ...]]) -> list[tuple[int, ...]]:
+    """The hypotheses of up to `max_faults` whole groups (of more than one sensor each in
+    all) that leave at least 3 sensors and are not `known` already."""
+    out: list[tuple[int, ...]] = []
+    for count in range(1, max_faults + 1):
+        for combo in itertools.combinations(sorted(members), count):
+            h = tuple(sorted(i for gi in combo for i in members[gi]))
+            if len(h) > count and na - len(h) >= 3 and h not in known:
+                out.append(h)
+                known.add(h)
+    return out
+
+
 #: above this many stacked parity rows, the hypotheses' sums of squares are segment sums
 #: (`HypothesisBank.statistics`), not a product with the indicator matrix
 SEGMENT_SUMS_ROWS = 256
@@ -92,22 +114,9 @@ class HypothesisBank:
         # pairs of groups); `events` counts the groups a hypothesis touches, the failures it
         # takes (without groups, its size)
         g = list(range(na)) if groups is None else [int(groups[a]) for a in self.active]
-        members: dict[int, tuple[int, ...]] = {}
-        for i, gi in enumerate(g):
-            members[gi] = (*members.get(gi, ()), i)
-        known = set(hyps)
-        for count in range(1, max_faults + 1):
-            for combo in itertools.combinations(sorted(members), count):
-                h = tuple(sorted(i for gi in combo for i in members[gi]))
-                if len(h) > count and na - len(h) >= 3 and h not in known:
-                    hyps.append(h)
-                    known.add(h)
-        #: per hypothesis, how many groups (failures) it takes
-        self.events = np.array([len({g[i] for i in h}) for h in hyps], dtype=int)
-        self.grouped = groups is not None and len(members) < na
-        # per active sensor (geometry index), its group's active sensors
-        self._group_members = {self.active[i]: tuple(self.active[j] for j in members[gi])
-                               for i, gi in enumerate(g)}
+        members = _group_members(g)
+        hyps += _group_hypotheses(members, na, max_faults, set(hyps))
+        self._set_groups(g, members, hyps, grouped=groups is not None and len(members) < na)
         blocks = [V] + [subset_parity_basis(Ha, h) for h in hyps[1:]]
         #: hypotheses as tuples of geometry indices
         self.hypotheses: tuple[tuple[int, ...], ...] = tuple(
@@ -148,6 +157,16 @@ class HypothesisBank:
             self._masks[i, list(h)] = 0.0
         #: the stacked matrix applied to readings: nominal, or corrected for estimated axes
         self.effective = self.stacked
+
+    def _set_groups(self, g: list[int], members: dict[int, tuple[int, ...]],
+                    hyps: list[tuple[int, ...]], *, grouped: bool) -> None:
+        """The groups' attributes: per hypothesis the failures (groups) it takes, and per
+        active sensor (geometry index) its group's active sensors."""
+        #: per hypothesis, how many groups (failures) it takes
+        self.events = np.array([len({g[i] for i in h}) for h in hyps], dtype=int)
+        self.grouped = grouped
+        self._group_members = {self.active[i]: tuple(self.active[j] for j in members[gi])
+                               for i, gi in enumerate(g)}
 
     def set_effective_axes(self, A: np.ndarray | None) -> None:
         """Make every hypothesis' parity blind to the estimated effective axes A (n_a×3).
