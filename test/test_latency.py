@@ -89,3 +89,22 @@ def test_account_splits_the_latency_and_rolls_into_totals() -> None:
     sim.published(t, 7)
     assert {k: v["count"] for k, v in sim.summary().items()} == {
         "stamp_to_publish": 0, "take_to_publish": 1, "stamp_to_take": 0}
+
+
+def test_far_stamps_stop_the_stamp_timing_until_near_ones_come_back() -> None:
+    from skewed_imu_fdi.nodes.latency import FAR_S, NEAR_AGAIN
+
+    acc = LatencyAccount()
+    now = 1_800_000_000_000_000_000
+    assert acc.taken(now - 1_000_000, now) is None  # 1 ms: timed
+    assert acc.taken(now - int(3600e9), now + 1) == pytest.approx(3600.0, rel=1e-6)
+    assert acc.far and acc.recent["stamp_to_take"].count == 0  # what was measured: dropped
+    for k in range(NEAR_AGAIN - 1):  # a bag republished, then live data
+        assert acc.taken(now + k, now + k + 500_000) is None
+    assert acc.taken(now, now + 500_000) == pytest.approx(5e-4)
+    assert not acc.far and acc.wall_stamps
+    acc.taken(now, now + 700_000)
+    assert acc.recent["stamp_to_take"].count == 1
+    assert acc.taken(now - int(2 * FAR_S * 1e9), now) is not None  # far again: said again
+    sim = LatencyAccount(wall_stamps=False)  # /clock: never timed from the stamps
+    assert sim.taken(now - int(3600e9), now) is None and not sim.far

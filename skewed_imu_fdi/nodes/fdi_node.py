@@ -390,11 +390,15 @@ class FdiNodeBase:
         taken_ns = time.time_ns()
         stamp_ns, names, velocities = self._decode(data)
         far = self.latency.taken(stamp_ns, taken_ns)
-        if far is not None:
+        if far is not None and self.latency.far:
             self.get_logger().info(
                 f"input stamped {far:+.6g} s from this node's clock (a bag republished with "
                 "its old stamps, or another machine's clock): latency is timed from the "
                 "taking of each message only, the node's own processing")
+        elif far is not None:
+            self.get_logger().info(
+                f"input stamped near this node's clock again ({far * 1e3:+.3g} ms): latency "
+                "is timed from the stamps again")
         now = time.monotonic()
         self.received += 1
         self._last_msg = now

@@ -97,6 +97,9 @@ LATENCIES = ("stamp_to_publish", "take_to_publish", "stamp_to_take")
 #: this clock (a bag republished with its old stamps, another machine's clock): its
 #: latency from the stamp means nothing
 FAR_S = 10.0
+#: after far stamps, this many near ones in a row make the stamps this clock's again (a
+#: bag republished, then live data)
+NEAR_AGAIN = 200
 
 
 class LatencyAccount:
@@ -106,24 +109,36 @@ class LatencyAccount:
 
     def __init__(self, wall_stamps: bool = True) -> None:
         self.wall_stamps = wall_stamps
+        self.far = False  # the stamps were found far from this clock (and may come back)
+        self._near = 0  # near stamps in a row since
         self.taken_ns = 0
         self.recent = {k: LatencyMeter() for k in LATENCIES}
         self.total = {k: LatencyMeter() for k in LATENCIES}
 
     def taken(self, stamp_ns: int, now_ns: int) -> float | None:
         """An input message was taken at `now_ns` (system clock). Returns how far its stamp
-        is from that clock (s) when it is the first stamp found FAR_S or more away: from
-        then on only the processing is timed (the stamp latencies measured so far are
-        dropped)."""
+        is from that clock (s) when the stamps change sides: the first stamp FAR_S or more
+        away (from then on only the processing is timed, and the stamp latencies measured
+        so far are dropped), and the NEAR_AGAIN-th near one in a row after that (the stamps
+        are this clock's again, and timed again)."""
         self.taken_ns = now_ns
-        if not self.wall_stamps:
-            return None
+        if not self.wall_stamps and not self.far:
+            return None  # stamps on /clock: only the processing counts
         off = (now_ns - stamp_ns) * 1e-9
         if abs(off) >= FAR_S:
-            self.wall_stamps = False
+            self._near = 0
+            if self.far:
+                return None
+            self.far, self.wall_stamps = True, False
             for meters in (self.recent, self.total):
                 for k in ("stamp_to_take", "stamp_to_publish"):
                     meters[k] = LatencyMeter()
+            return off
+        if self.far:
+            self._near += 1
+            if self._near < NEAR_AGAIN:
+                return None
+            self.far, self.wall_stamps = False, True
             return off
         self.recent["stamp_to_take"].add_ns(now_ns - stamp_ns)
         return None
