@@ -421,8 +421,9 @@ class FdiNodeBase:
         the last event, a refused input); and excluded_sensors kept equal to the engine's
         exclusions."""
         engine = self.engine
+        # per epoch: the key holds what is at hand (indices, no id lists built)
         key = (engine.states, stale, engine.mode, len(engine.events), engine.detected,
-               tuple(engine.excluded_ids), engine.calibrating, problem)
+               tuple(engine.excluded), engine.calibrating, problem)
         if key == self._fault_state_key:
             return
         self._fault_state_key = key
