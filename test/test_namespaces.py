@@ -57,7 +57,9 @@ class Feeder(Node):
 def test_two_robots_keep_their_diagnostics_apart(ros_domain_id: int) -> None:
     arrays: list[DiagnosticArray] = []
     with isolated_context(ros_domain_id) as ctx:
-        fdis = [FdiNode(context=ctx, namespace=ns, parameter_overrides=fdi_parameters())
+        # a long stale_timeout: the statuses read after the data stopped must not be stale
+        fdis = [FdiNode(context=ctx, namespace=ns,
+                        parameter_overrides=fdi_parameters(stale_timeout=120.0))
                 for ns in ("robot1", "robot2")]
         feeders = [Feeder(ctx, ns) for ns in ("robot1", "robot2")]
         watcher = Node("watcher", context=ctx)
@@ -77,10 +79,13 @@ def test_two_robots_keep_their_diagnostics_apart(ros_domain_id: int) -> None:
                 executor.spin_once(timeout_sec=0.0)
             spin_until(executor, lambda: all(f.engine.sample + 1 == EPOCHS for f in fdis),
                        20.0, "every epoch at both nodes")
-            names = lambda: {st.name for a in arrays for st in a.status}  # noqa: E731
-            spin_until(executor, lambda: {"/robot1/fdi_node: latency",
-                                          "/robot2/fdi_node: latency"} <= names(),
-                       10.0, "both latency statuses")
+            # statuses published before the data came say "no data": read the arrays
+            # that arrive after every epoch was processed
+            done = len(arrays)
+            names = lambda: {st.name for a in arrays[done:] for st in a.status}  # noqa: E731
+            spin_until(executor, lambda: {f"/{ns}/fdi_node: {k}" for ns in ("robot1", "robot2")
+                                          for k in ("latency", "gyro_1")} <= names(),
+                       10.0, "both latency and gyro statuses after the data")
         finally:
             for node in nodes:
                 executor.remove_node(node)
