@@ -38,8 +38,10 @@ def doc() -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def doc_c() -> dict[str, Any]:
-    """(c), with compensation the slow one: 2 runs per sensor."""
-    return ev.evaluate(ev.Settings(runs=2, seed=1), ["c"], jobs=2, progress=False)
+    """(c), with compensation the slow one: 2 runs per sensor (its calibrated comparison
+    is test_calibrated's)."""
+    return ev.evaluate(ev.Settings(runs=2, seed=1, calibration_runs=0), ["c"], jobs=2,
+                       progress=False)
 
 
 #: (f) in the tests: the paper's noise at α = 1e-4, 6 runs, healthy runs capped at 0.05/α =

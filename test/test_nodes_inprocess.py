@@ -418,6 +418,9 @@ def test_parameters_have_descriptors_and_reject_bad_values(ros_domain_id: int) -
         ({"window": 0}, "parameter 'window' is 0, must be >= 1"),
         ({"detector": "foo"}, "expected one of: mvt, glt"),
         ({"sensor_axes": [1.0, 0.0, 0.0] * 6}, "bad geometry"),
+        ({"parity_dimensions": 5}, "6 sensors have 3 parity directions"),
+        ({"design_rate_stddev": [0.1, 0.1]}, "design_rate_stddev is"),
+        ({"parity_widening": "per_direction", "detector": "glr"}, "not implemented for detector"),
     ],
 )
 def test_bad_parameters_raise_one_clear_error(
@@ -426,6 +429,22 @@ def test_bad_parameters_raise_one_clear_error(
     with isolated_context(ros_domain_id) as ctx, pytest.raises(ConfigError, match=message) as info:
         FdiNode(context=ctx, parameter_overrides=fdi_overrides(**extra))
     assert "\n" not in str(info.value)
+
+
+def test_the_robust_parity_parameters_reach_the_engine(ros_domain_id: int) -> None:
+    """parity_dimensions, parity_widening and design_rate_stddev from
+    a parameter file, as a user sets them for a ground robot."""
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=fdi_overrides(
+            parity_dimensions=2, parity_widening="per_direction",
+            design_rate_stddev=[0.05, 0.05, 1.0], misalignment_stddev=3e-4, compensation="off"))
+        try:
+            cfg = fdi.engine.config
+            assert (cfg.parity_dimensions, cfg.parity_widening, cfg.design_rate_stddev) == \
+                (2, "per_direction", (0.05, 0.05, 1.0))
+            assert fdi.engine.bank.dof[0] == 2
+        finally:
+            fdi.destroy_node()
 
 
 def test_integers_are_accepted_for_double_parameters(ros_domain_id: int) -> None:

@@ -47,6 +47,8 @@ class CompensationError:
         self.rate_factor: np.ndarray | None = None
         self.rate_noise = np.zeros((3, 3))
         self.parity_factor: np.ndarray | None = None
+        self._basis_root: tuple[np.ndarray, np.ndarray] = (np.zeros((4, 0, ne)), np.eye(ne))
+        self._row_factor: tuple[np.ndarray, np.ndarray, int] | None = None
         self._parity_factor_norm = 0.0  # ‖[F_x; F_y; F_z]‖: how fast M moves with ω
         self._parity_rows = 0
         #: per slot (a caller's stream of rates: this epoch's test, the window's, ...), the
@@ -75,6 +77,8 @@ class CompensationError:
         np.matmul(flt.observable_projector(lin.active), L, out=Lr[:, : L.shape[1]])
         self.rate_factor = ((lin.A_pinv @ basis) @ Lr).reshape(4, -1)
         self.rate_noise = self.sigma**2 * lin.AtA_inv
+        self._basis_root = (basis, L)  # for row_uncertainty
+        self._row_factor = None
         r = lin.W.shape[0]
         self._parity_rows = r
         if r:
@@ -126,6 +130,21 @@ class CompensationError:
             lam = tr
         self._cached[slot] = (F, w.copy(), math.sqrt(lam), exact)
         return lam
+
+    def row_uncertainty(self, R: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The variance of each row of R (parity rows over the active sensors) of the
+        compensation error at rate w, in units of σ²: ‖(R Φ(ω) L)_r‖² / σ², the diagonal of
+        R Φ(ω) P_θ Φ(ω)ᵀ Rᵀ / σ² (parity_widening per_direction). Its factor is kept while
+        neither R nor the filter's covariance changes."""
+        basis, L = self._basis_root
+        cached = self._row_factor
+        if cached is None or cached[0] is not R:
+            G = (R @ basis) @ L / self.sigma  # 4 × rows × e
+            cached = self._row_factor = (R, G.reshape(4, -1), G.shape[1])
+        w1 = self._w1
+        w1[1:] = w
+        M = (w1 @ cached[1]).reshape(cached[2], -1)
+        return np.einsum("ij,ij->i", M, M)
 
     def parity_uncertainty_many(self, W: np.ndarray, k: np.ndarray | int, slot: int
                                 ) -> tuple[np.ndarray, list[tuple[int, tuple | None]]]:

@@ -75,6 +75,20 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("parity_design", "string", "optimal_robust",
               "parity basis: 'optimal_robust' (eqs. 6-7) or 'potter'",
               choices=("optimal_robust", "potter")),
+    ParamSpec("parity_dimensions", "integer", 0,
+              "optimal_robust: test within only the m most robust parity directions (smallest "
+              "eigenvalues of eqs. 6-7) and their subspaces blind to each hypothesis; 0 = all "
+              "n - 3. Fewer directions see less of the sensor errors but isolate fewer faults "
+              "(the isolability report says which)", minimum=0, maximum=1000),
+    ParamSpec("parity_widening", "string", "max_eigenvalue",
+              "how sensor errors widen the tests: 'max_eigenvalue' (every direction by the "
+              "largest eigenvalue of the compensation error's parity covariance) or "
+              "'per_direction' (each direction of each hypothesis by its own error variance: "
+              "the compensation filter's remaining uncertainty, or without compensation the "
+              "error priors at the rate)", choices=("max_eigenvalue", "per_direction")),
+    ParamSpec("design_rate_stddev", "double[]", [],
+              "optimal_robust: RMS body rate about x, y, z (rad/s) the robust directions are "
+              "designed for (3 values; empty = the same on every axis)", minimum=0.0),
     ParamSpec("window", "integer", 50,
               "samples k in the sliding mean of the parity vector, eq. (10)",
               minimum=1, maximum=100000),
@@ -82,6 +96,11 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "per-epoch false-alarm probability of the detector (sets the chi-square "
               "thresholds; split between the window and the snapshot test)",
               minimum=1e-15, maximum=0.5),
+    ParamSpec("threshold_scale", "double", 1.0,
+              "multiplies every chi-square threshold of false_alarm_probability (1 = as "
+              "computed): a threshold calibrated by Monte Carlo or on healthy bags where the "
+              "sensor errors are not Gaussian noise (evaluate's calibrated claim (c))",
+              minimum=0.0, exclusive_minimum=True),
     ParamSpec("isolation_probability", "double", 0.0,
               "per-epoch probability of wrongly rejecting the true hypothesis in isolation "
               "(0 = same as false_alarm_probability)", minimum=0.0, maximum=0.5),

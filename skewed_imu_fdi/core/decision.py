@@ -22,7 +22,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
-from .parity import error_covariance, optimal_robust, potter, subset_parity_basis
+from .parity import (
+    error_covariance,
+    optimal_robust,
+    order_by_robustness,
+    potter,
+    reading_error_variances,
+    robust_subset_basis,
+    subset_parity_basis,
+)
 
 
 def hypothesis_name(sensor_ids: Sequence[str], hypothesis: Sequence[int]) -> str:
@@ -89,20 +97,33 @@ class HypothesisBank:
         misalignment_stddev: float = 0.0,
         scale_factor_stddev: float = 0.0,
         groups: Sequence[int] | None = None,
+        parity_dimensions: int = 0,
+        widening: str = "max_eigenvalue",
+        design_rate_stddev: Sequence[float] = (),
+        bias_stddev: float = 0.0,
+        threshold_scale: float = 1.0,
     ) -> None:
         self.active = tuple(active)
         na = len(self.active)
         Ha = H[list(self.active)]
         self.n_active = na
         self.H_active = Ha
+        self.widening = widening
+        self._priors = (misalignment_stddev, scale_factor_stddev, bias_stddev)
+        # the robust design's rate second moment: the rates the array is expected to see
+        Omega = np.diag(np.asarray(design_rate_stddev, dtype=float) ** 2) \
+            if len(design_rate_stddev) else None
+        # (a bias adds the same variance to every sensor: it changes no direction's rank)
+        Q = error_covariance(Ha, misalignment_stddev, scale_factor_stddev, Omega)
         if na > 3:
-            if parity_design == "potter":
-                V = potter(Ha)
-            else:
-                Q = error_covariance(Ha, misalignment_stddev, scale_factor_stddev)
-                V = optimal_robust(Ha, uncertainty=Q)
+            V = potter(Ha) if parity_design == "potter" else optimal_robust(Ha, uncertainty=Q)
         else:
             V = np.zeros((0, na))
+        #: the parity directions the design has (before parity_dimensions keeps fewer)
+        self.design_rows = V.shape[0]
+        reduced = 0 < parity_dimensions < V.shape[0]
+        if reduced:  # the m most robust: optimal_robust orders its rows that way
+            V = V[:parity_dimensions]
         #: the detection parity matrix (rows: parity components, columns: active sensors)
         self.V = V
         hyps: list[tuple[int, ...]] = [()]
@@ -117,7 +138,14 @@ class HypothesisBank:
         members = _group_members(g)
         hyps += _group_hypotheses(members, na, max_faults, set(hyps))
         self._set_groups(g, members, hyps, grouped=groups is not None and len(members) < na)
-        blocks = [V] + [subset_parity_basis(Ha, h) for h in hyps[1:]]
+        if reduced:  # every hypothesis tested within the kept directions
+            blocks = [V] + [robust_subset_basis(V, h) for h in hyps[1:]]
+        else:
+            blocks = [V] + [subset_parity_basis(Ha, h) for h in hyps[1:]]
+        if widening == "per_direction":
+            # each block in the eigenbasis of its own error covariance, so that each
+            # direction can be widened by its own error variance
+            blocks = [V] + [order_by_robustness(b, Q)[0] for b in blocks[1:]]
         #: hypotheses as tuples of geometry indices
         self.hypotheses: tuple[tuple[int, ...], ...] = tuple(
             tuple(self.active[i] for i in h) for h in hyps
@@ -141,7 +169,9 @@ class HypothesisBank:
             if d > 0:
                 a = false_alarm_probability if i == 0 else alpha_iso
                 thr[i] = special.chdtri(int(d), a)
-        self.thresholds = thr
+        #: the χ² thresholds of the probabilities; `thresholds` what the tests use
+        self.base_thresholds = thr
+        self.thresholds = thr if threshold_scale == 1.0 else thr * threshold_scale
         # GLT isolation: columns v_j of the detection matrix
         self._glt_colnorm2 = np.sum(V * V, axis=0) if V.size else np.zeros(na)
         self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
@@ -157,6 +187,11 @@ class HypothesisBank:
             self._masks[i, list(h)] = 0.0
         #: the stacked matrix applied to readings: nominal, or corrected for estimated axes
         self.effective = self.stacked
+        self._stacked_sq = self.stacked * self.stacked
+
+    def set_threshold_scale(self, scale: float) -> None:
+        """Every test's threshold `scale` times its χ² threshold (threshold_scale)."""
+        self.thresholds = self.base_thresholds if scale == 1.0 else self.base_thresholds * scale
 
     def _set_groups(self, g: list[int], members: dict[int, tuple[int, ...]],
                     hyps: list[tuple[int, ...]], *, grouped: bool) -> None:
@@ -194,15 +229,32 @@ class HypothesisBank:
         """Stacked parity values of every hypothesis for readings r (active sensors)."""
         return self.effective @ r
 
+    def prior_row_uncertainty(self, w: np.ndarray, sigma: float) -> np.ndarray:
+        """Each stacked row's error variance at the rate w under the error priors of eq. (16)
+        (misalignment, scale factor, bias), in units of σ²: Σ_i v_ri² q_i(w)
+        (`reading_error_variances`), the per-direction widening without compensation."""
+        q = reading_error_variances(self.H_active, w, *self._priors)
+        return self._stacked_sq @ q / (sigma * sigma)
+
     def statistics(
-        self, z_mean: np.ndarray, k: int, sigma: float, uncertainty: float = 0.0
+        self, z_mean: np.ndarray, k: int, sigma: float,
+        uncertainty: float | np.ndarray = 0.0
     ) -> np.ndarray:
         """T_S for every hypothesis from the window mean of the stacked parity values.
 
         `uncertainty` (in units of σ², the largest eigenvalue of the parity covariance of
         the compensation error) widens the tests: the mean of k samples then has variance at
-        most σ²(1/k + uncertainty) in every parity direction, so T_S stays below χ².
+        most σ²(1/k + uncertainty) in every parity direction, so T_S stays below χ². An
+        array (one per stacked row: parity_widening per_direction) widens each direction by
+        its own error variance: T_S = Σ_r k z̄_r² / (σ²(1 + k c_r)).
         """
+        if isinstance(uncertainty, np.ndarray):
+            sq = z_mean * z_mean / (1.0 + k * uncertainty)
+            if not self._segment_sums:
+                return self._segments @ sq * (k / (sigma * sigma))
+            out = np.zeros(self.dof.size)
+            out[self._nonempty] = np.add.reduceat(sq, self._nonempty_starts)
+            return out * (k / (sigma * sigma))
         scale = k / (sigma * sigma * (1.0 + k * uncertainty))
         if not self._segment_sums:
             return self._segments @ (z_mean * z_mean) * scale

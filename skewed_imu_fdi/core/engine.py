@@ -102,6 +102,10 @@ class FdiConfig:
     glr_window: int = _DEFAULTS["glr_window"]
     glr_arl0: float = _DEFAULTS["glr_arl0"]
     parity_design: str = _DEFAULTS["parity_design"]
+    parity_dimensions: int = _DEFAULTS["parity_dimensions"]
+    threshold_scale: float = _DEFAULTS["threshold_scale"]
+    parity_widening: str = _DEFAULTS["parity_widening"]
+    design_rate_stddev: tuple[float, ...] = ()
     window: int = _DEFAULTS["window"]
     false_alarm_probability: float = _DEFAULTS["false_alarm_probability"]
     isolation_probability: float = _DEFAULTS["isolation_probability"]
@@ -141,6 +145,7 @@ class FdiConfig:
         except GeometryError as exc:
             raise ConfigError(f"bad geometry: {exc}") from None
         values["sensor_groups"] = _groups(values["sensor_groups"], geometry)
+        values["design_rate_stddev"] = _parity_settings(values, geometry)
         return cls(geometry=geometry, warnings=tuple(warnings) + geometry.warnings, **values)
 
     @property
@@ -179,6 +184,27 @@ def _groups(groups: Sequence[str], geometry: Geometry) -> tuple[str, ...]:
     if empty:
         raise ConfigError(f"sensor_groups: an empty group name for {empty[0]}")
     return tuple(groups)
+
+
+def _parity_settings(values: Mapping[str, Any], geometry: Geometry) -> tuple[float, ...]:
+    """parity_dimensions, parity_widening and design_rate_stddev checked against the
+    design, the detector and the geometry; design_rate_stddev as a tuple."""
+    rates = tuple(values["design_rate_stddev"])
+    if rates and (len(rates) != 3 or min(rates) < 0.0):
+        raise ConfigError(f"design_rate_stddev is {list(rates)}: 3 RMS rates (x, y, z) of 0 "
+                          "or more, rad/s, or empty")
+    dims = values["parity_dimensions"]
+    if dims and values["parity_design"] != "optimal_robust":
+        raise ConfigError("parity_dimensions keeps the most robust directions of the "
+                          "optimal_robust design: set parity_design optimal_robust, or 0")
+    full = len(geometry.sensor_ids) - 3
+    if dims > full:
+        raise ConfigError(f"parity_dimensions is {dims}, but {len(geometry.sensor_ids)} "
+                          f"sensors have {full} parity directions")
+    if values["parity_widening"] == "per_direction" and values["detector"] == "glr":
+        raise ConfigError("parity_widening per_direction is not implemented for detector glr "
+                          "(its sums are widened by one λ): use mvt or glt, or max_eigenvalue")
+    return rates
 
 
 class _Compensation:
@@ -358,6 +384,11 @@ class FdiEngine:
                 misalignment_stddev=cfg.misalignment_stddev,
                 scale_factor_stddev=cfg.scale_factor_stddev,
                 groups=cfg.group_index,
+                parity_dimensions=cfg.parity_dimensions,
+                threshold_scale=cfg.threshold_scale,
+                widening=cfg.parity_widening,
+                design_rate_stddev=cfg.design_rate_stddev,
+                bias_stddev=cfg.bias_stddev,
             )
             self._rates[active] = LeastSquaresRate(self.geometry.H[list(active)], self.sigma)
         self.bank = self._banks[active]
@@ -371,6 +402,16 @@ class FdiEngine:
             )
         if self.filter is not None:
             self.bank.set_effective_axes(self.filter.effective_axes()[list(active)])
+
+    def set_threshold_scale(self, scale: float) -> None:
+        """threshold_scale from now on, on every bank (a threshold calibrated by Monte
+        Carlo; evaluate's calibrated claim (c) runs the start-up without decisions, then
+        tests at it)."""
+        if not scale > 0.0:
+            raise ConfigError(f"threshold_scale is {scale!r}, must be > 0")
+        self.config = dataclasses.replace(self.config, threshold_scale=float(scale))
+        for bank in self._banks.values():
+            bank.set_threshold_scale(float(scale))
 
     @property
     def detected(self) -> bool:
@@ -592,8 +633,8 @@ class FdiEngine:
         held = self._window.count if glr is None else \
             glr.detector.count if glr.detector.directions.size else 0
         if self.episode.detected or not self.bank.n_rows or not held or \
-                not self._glitch_gate.quiet:
-            return 0
+                not self._glitch_gate.quiet or self.config.parity_widening == "per_direction":
+            return 0  # (per-direction widening: epoch by epoch only)
         gate = self.gate
         if gate.last_stamp_ns is None or gate._jump_candidate is not None:
             return 0
@@ -886,15 +927,21 @@ class FdiEngine:
         T = T1 = None
         unc, w = comp.uncertainty, comp.rate
         unc_w = 0.0
+        per_direction = self.config.parity_widening == "per_direction"
         if bank.n_rows:
             z = bank.project(comp.residuals[self._active_list])
             sigma = self.sigma
+            if per_direction:  # each direction widened by its own error variance
+                if w is None:  # no filter: the least-squares rate the priors act at
+                    w = self.rate_solver.gain @ comp.residuals[self._active_list]
+                unc = self._row_uncertainty(w)
             # the same tests on this epoch alone catch a large fault at its first sample
             T1 = bank.statistics(z, 1, sigma, unc)
             self.last_snapshot_statistics = T1
             self._statistics_bank = bank
-            if not calibrating and unc <= self.noise.max_uncertainty:
-                self.noise.push(z[: self._dof0], unc, self.episode.detected)
+            unc0 = float(np.max(unc[: self._dof0])) if per_direction else unc
+            if not calibrating and unc0 <= self.noise.max_uncertainty:
+                self.noise.push(z[: self._dof0], unc0, self.episode.detected)
             released = self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0]))
             if self._glr is not None and not windowed:
                 self._glr.idle()  # calibrating: the start-up's residuals say nothing
@@ -911,7 +958,10 @@ class FdiEngine:
                 k = self._window.count
                 if k:
                     zbar = self._window.mean()
-                    if w is not None and windowed:
+                    if per_direction and windowed:
+                        unc_w = self._row_uncertainty(self._window.mean_rate()) + \
+                            self.calibration.staleness**2 / k
+                    elif w is not None and windowed:
                         # the window mean's error is the error at the window-mean rate (Φ
                         # is affine in ω), with the estimates all of its residuals now use
                         unc_w = self.errors.parity_uncertainty(self._window.mean_rate(), k,
@@ -926,8 +976,17 @@ class FdiEngine:
             self.last_statistics = np.zeros(0)
             k = 0
         self.last_decision = decision
-        self.window_widening = math.sqrt(1.0 + k * unc_w)
+        self.window_widening = math.sqrt(1.0 + k * float(np.max(unc_w[: self._dof0], initial=0.0))
+                                         if isinstance(unc_w, np.ndarray) else 1.0 + k * unc_w)
         return _Tests(decision, T, T1, windowed)
+
+    def _row_uncertainty(self, w: np.ndarray) -> np.ndarray:
+        """parity_widening per_direction: each stacked row's error variance at the rate w
+        (σ² units): the compensation filter's remaining uncertainty, or without it the
+        error priors."""
+        if self.errors is None:
+            return self.bank.prior_row_uncertainty(w, self.sigma)
+        return self.errors.row_uncertainty(self.bank.effective, w)
 
     def _design_glr(self) -> None:
         """The GLR stage on the current bank (its sums recomputed with the estimates)."""

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import VISIBILITY_TOLERANCE, Geometry
-from .parity import potter
+from .parity import optimal_robust, potter
 
 
 @dataclass(frozen=True)
@@ -49,16 +49,24 @@ def _column_rank(V: np.ndarray, cols: Sequence[int], tol: float = 1e-9) -> int:
     return int(np.linalg.matrix_rank(V[:, list(cols)], tol=tol))
 
 
-def isolability(geometry: Geometry) -> IsolabilityReport:
+def isolability(geometry: Geometry, parity_dimensions: int = 0,
+                uncertainty: np.ndarray | None = None) -> IsolabilityReport:
     """Detectability and isolability of fault sets from the columns of the parity matrix.
 
     A fault set S is detectable for every magnitude iff the parity columns V[:, S] are
     independent; sets S and S' are told apart for every magnitude iff V[:, S ∪ S'] are.
-    A hypothesis test exists for S only while n − |S| − 3 ≥ 1.
+    A hypothesis test exists for S only while m − |S| ≥ 1, m the parity directions tested:
+    n − 3, or `parity_dimensions` of them, the most robust to the sensor-error covariance
+    `uncertainty` (eqs. (6)–(7)); each direction left out costs one simultaneous fault
+    that can be isolated.
     """
     n = geometry.n
-    V = potter(geometry.H)
-    r = n - 3
+    full = n - 3
+    if 0 < parity_dimensions < full:
+        V = optimal_robust(geometry.H, uncertainty=uncertainty)[:parity_dimensions]
+    else:
+        V = potter(geometry.H)
+    r = V.shape[0]
     ids = geometry.sensor_ids
     detectable = 0
     for size in range(1, r + 1):
@@ -82,10 +90,28 @@ def isolability(geometry: Geometry) -> IsolabilityReport:
         if not ok:
             break
         iso_all = size
-    iso_generic = max(0, min(n - 4, detectable))
+    # a single fault is isolated only if no two sensors share a parity direction
+    iso_generic = max(0, min(r - 1, detectable)) if iso_all >= 1 else 0
     notes: list[str] = []
+    if r < full:
+        notes.append(f"parity_dimensions {r}: {r} of the {full} parity directions tested (the "
+                     "most robust); with all of them up to "
+                     f"{max(0, min(full - 1, n - 4))} simultaneous faults are isolable for "
+                     f"most magnitudes, with these up to {iso_generic}")
+        share = np.sum(V * V, axis=0)
+        notes.append("fault visibility within the directions kept (of 1 - A_ii): " + ", ".join(
+            f"{sid}={v:.3f}" for sid, v in zip(ids, share, strict=True)))
+        missed = [ids[j] for j in range(n) if share[j] < VISIBILITY_TOLERANCE]
+        if missed:
+            notes.append("faults invisible to the directions kept: " + ", ".join(missed))
+        twins = [f"{ids[i]}/{ids[j]}" for i, j in itertools.combinations(range(n), 2)
+                 if ids[i] not in missed and ids[j] not in missed
+                 and _column_rank(V, (i, j)) < 2]
+        if twins:
+            notes.append("single faults the directions kept cannot tell apart (one parity "
+                         "direction each): " + ", ".join(twins))
     ambiguous: list[tuple[tuple[str, str], tuple[str, str]]] = []
-    if n - 4 >= 2 and iso_all < 2:
+    if r - 1 >= 2 and iso_all < 2:
         for p1, p2 in itertools.combinations(itertools.combinations(range(n), 2), 2):
             if set(p1) & set(p2):
                 continue
@@ -98,12 +124,12 @@ def isolability(geometry: Geometry) -> IsolabilityReport:
                 "direction, so for some magnitude ratios two pairs explain the same parity "
                 "vector (Yang & Shim 2009); the FDI reports 'ambiguous' there"
             )
-    if n == 5:
+    if r == 2:
         notes.append(
             "double faults: detected, never isolated (a pair leaves no parity relation); "
             "for some magnitude ratios they mimic a single fault of a third sensor"
         )
-    if n == 4:
+    if r == 1:
         notes.append("single faults: detected, not isolated")
     vis = geometry.fault_visibility
     for sid, v in zip(ids, vis, strict=True):

@@ -163,3 +163,46 @@ def subset_parity_basis(H: np.ndarray, excluded: Sequence[int]) -> np.ndarray:
     out = np.zeros((V.shape[0], n))
     out[:, keep] = V
     return out
+
+
+def robust_subset_basis(V: np.ndarray, excluded: Sequence[int]) -> np.ndarray:
+    """Orthonormal basis of the directions in the row space of V (orthonormal rows: the
+    parity directions kept) that are blind to the sensors in `excluded`: the hypothesis
+    test of `excluded` restricted to the kept directions. m − rank(V[:, S]) rows (none:
+    the kept directions cannot test this hypothesis)."""
+    S = list(excluded)
+    if not V.shape[0]:
+        return np.zeros((0, V.shape[1]))
+    if not S:
+        return np.array(V, dtype=float)
+    # coefficients c with (cᵀV)[S] = 0: the null space of V[:, S]ᵀ, to an absolute
+    # tolerance (V's rows are unit vectors: a direction with 1e-10 on a sensor is blind to it)
+    _, s, Wt = np.linalg.svd(V[:, S].T, full_matrices=True)
+    N = Wt[int(np.sum(s > 1e-9)):].T
+    if not N.shape[1]:
+        return np.zeros((0, V.shape[1]))
+    out = N.T @ V
+    out[:, S] = 0.0  # exactly blind, not to rounding
+    return _orient(out)
+
+
+def order_by_robustness(V: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of V (orthonormal) rotated, within their span, to the eigenvectors of their
+    error covariance V Q Vᵀ, most robust first (eqs. (6)–(7) inside one hypothesis' parity
+    space); returns (rows, their error variances). In this basis the directions' errors are
+    uncorrelated at the rates Q was designed for, so each can be widened by its own."""
+    if not V.shape[0]:
+        return np.array(V, dtype=float), np.zeros(0)
+    a = V @ Q @ V.T
+    vals, W = np.linalg.eigh(0.5 * (a + a.T))
+    return _orient(W.T @ V), np.clip(vals, 0.0, None)
+
+
+def reading_error_variances(H: np.ndarray, w: np.ndarray, misalignment_stddev: float,
+                            scale_factor_stddev: float, bias_stddev: float) -> np.ndarray:
+    """Each sensor's reading-error variance at the rate w under the error priors of eq.
+    (16): σ_s² (h_iᵀw)² + σ_m² (‖w‖² − (h_iᵀw)²) + σ_b² (the diagonal of
+    `error_covariance` at Ω = w wᵀ, plus the bias). Rows of H in the sensors' order."""
+    along = (H @ w) ** 2
+    return (scale_factor_stddev**2 * along
+            + misalignment_stddev**2 * (float(w @ w) - along) + bias_stddev**2)

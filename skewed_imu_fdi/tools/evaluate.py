@@ -69,6 +69,7 @@ from ..cli.common import check_writable, fail
 from ..core.config import ConfigError, first_paragraph
 from ..core.engine import DETECTED, ISOLATED, FdiConfig, FdiEngine
 from ..sim.sensor_model import Motion, SensorErrors, simulate
+from .calibrated import calibrated, calibrated_settings
 from .evaluate_report import write_outputs
 from .evaluate_settings import (
     COMP_OFF,
@@ -800,6 +801,14 @@ def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
             n = build_geometry(MDF_EXPERIMENTS[key].geometry).n
             rows = {(s, r): by[("mdf", key, s, r)] for s in range(n) for r in range(settings.runs)}
             out[key] = aggregate_mdf(settings, key, rows)
+            if key == "c" and settings.calibration_runs:
+                # the claim judged at thresholds calibrated by Monte Carlo
+                out[key]["calibrated"] = calibrated(
+                    settings, cal_runs=settings.calibration_runs,
+                    mdf_runs=settings.calibrated_mdf_runs, jobs=jobs, progress=progress,
+                    scheduler=scheduler)
+                out[key]["calibrated_settings"] = calibrated_settings(
+                    settings.calibration_runs, settings.calibrated_mdf_runs)
             if key == "a":
                 out[key]["delay"] = aggregate_delay(
                     settings, [by[("delay", r)] for r in range(settings.runs)])
@@ -852,6 +861,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--arl0-cap", type=float, default=20.0,
                     help="(f): a healthy run without a detection after this many times "
                          "1/sequential-false-alarm epochs is censored (default 20)")
+    ap.add_argument("--calibration-runs", type=int, default=300,
+                    help="(c), calibrated: healthy runs that calibrate each method's threshold "
+                         "per condition, and as many that validate it (default 300; 0 leaves "
+                         "the calibrated comparison out)")
+    ap.add_argument("--calibrated-mdf-runs", type=int, default=20,
+                    help="(c), calibrated: runs per sensor of each method's MDF (default 20)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
                     help="worker processes (default: the number of cores)")
     ap.add_argument("--scheduler", metavar="ADDRESS",
@@ -867,8 +882,10 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--experiments: unknown {', '.join(bad) or '(none given)'}; "
                  "use a,b,c,d,e,f")
     exps = [e for e in EXPERIMENTS if e in exps]
-    if args.runs < 1 or args.jobs < 1 or args.window < 1 or args.horizon <= 0:
-        ap.error("--runs, --jobs and --window must be at least 1, --horizon positive")
+    if min(args.runs, args.jobs, args.window, args.calibrated_mdf_runs) < 1 or \
+            args.calibration_runs < 0 or args.horizon <= 0:
+        ap.error("--runs, --jobs, --window and --calibrated-mdf-runs must be at least 1, "
+                 "--calibration-runs 0 or more, --horizon positive")
     if not 0 < args.false_alarm < 0.5 or not 0.5 <= args.detection_probability < 1:
         ap.error("--false-alarm must be in (0, 0.5), --detection-probability in [0.5, 1)")
     if args.rate <= 0 or args.seed < 0:
@@ -883,7 +900,9 @@ def main(argv: list[str] | None = None) -> int:
                         detection_probability=args.detection_probability,
                         horizon_windows=args.horizon, runs=args.runs, seed=args.seed,
                         sequential_false_alarm=args.sequential_false_alarm,
-                        arl0_cap_factor=args.arl0_cap)
+                        arl0_cap_factor=args.arl0_cap,
+                        calibration_runs=args.calibration_runs,
+                        calibrated_mdf_runs=args.calibrated_mdf_runs)
     t0 = time.perf_counter()
     with scheduler_client(PROG, args.scheduler) as client:
         where = (f"{args.jobs} process(es)" if client is None else

@@ -52,6 +52,8 @@ def markdown(doc: dict[str, Any]) -> str:
     for key in ("a", "b", "c"):
         if key in doc:
             lines += _mdf_section(key, doc[key])
+    if "calibrated" in doc.get("c", {}):
+        lines += calibrated_section(doc["c"])
     for key in ("d", "e"):
         if key in doc:
             lines += _isolation_section(key, doc[key])
@@ -59,6 +61,33 @@ def markdown(doc: dict[str, Any]) -> str:
     if seq:
         lines += _sequential_section(seq)
     return "\n".join(lines) + "\n"
+
+
+def calibrated_section(r: dict[str, Any]) -> list[str]:
+    """(c) with every method's threshold calibrated by Monte Carlo to the same false-alarm
+    rate: per condition, the measured rate and the MDF per sensor."""
+    cal, st = r["calibrated"], r["calibrated_settings"]
+    methods = list(cal)
+    motion = st["motion"]
+    lines = [
+        "## (c), calibrated: every method at the same false-alarm rate under the errors", "",
+        f"Thresholds calibrated by Monte Carlo to {st['target_false_alarm_rate']:g} false "
+        f"alarms per epoch ({st['calibration_runs']} healthy runs per method and condition; "
+        f"the rate measured on {st['validation_runs']} others), then the MDF per sensor over "
+        f"{st['mdf_runs']} runs per sensor, fault at {st['onset_s']:g} s; the array turning "
+        f"(amplitudes {motion['amplitude']} rad/s at {motion['frequency']} Hz). Compensation "
+        "'calibrating': on, the fault while its filter is still calibrating. MDF in rad/s "
+        "(inf: not detected within 256 times the first bracket).", "",
+        "| condition | method | false alarms / epoch | threshold | MDF per sensor |",
+        "|---|---|---|---|---|",
+    ]
+    for cond in cal[methods[0]]["conditions"]:
+        for m in methods:
+            e = cal[m]["conditions"][cond]
+            mdf = ", ".join("inf" if v is None else f"{v:.3g}" for v in e["mdf"])
+            lines.append(f"| {cond} | {m} | {e['false_alarm_rate']:.2g} | "
+                         f"{e['threshold']:.4g} | {mdf} |")
+    return lines + [""]
 
 
 def _mdf_section(key: str, r: dict[str, Any]) -> list[str]:
@@ -277,7 +306,9 @@ def command(doc: dict[str, Any]) -> str:
                        ("--detection-probability", "detection_probability"),
                        ("--horizon", "horizon_windows"),
                        ("--sequential-false-alarm", "sequential_false_alarm"),
-                       ("--arl0-cap", "arl0_cap_factor")):
+                       ("--arl0-cap", "arl0_cap_factor"),
+                       ("--calibration-runs", "calibration_runs"),
+                       ("--calibrated-mdf-runs", "calibrated_mdf_runs")):
         if st[field] != getattr(default, field):
             args += [opt, f"{st[field]:g}"]
     return " ".join(args + ["--out", "DIR"])

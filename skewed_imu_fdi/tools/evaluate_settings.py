@@ -50,6 +50,10 @@ class Settings:
     #: in multiples of 1/sequential_false_alarm
     sequential_false_alarm: float = 1e-4
     arl0_cap_factor: float = 20.0
+    #: (c), calibrated: healthy runs per method and condition that calibrate its threshold
+    #: (as many again validate it), and runs per sensor of its MDF
+    calibration_runs: int = 300
+    calibrated_mdf_runs: int = 20
 
     @property
     def horizon(self) -> int:

@@ -1,0 +1,308 @@
+"""Claim (c) judged with thresholds calibrated by Monte Carlo (issue 16): the paper's methods
+and the optimal robust design's two ways of using its robustness, each at the same measured
+false-alarm rate under the sensor errors, then the MDF per sensor.
+
+A χ² test with a threshold from the noise alone says nothing about a design's robustness
+when sensor errors are present: every method either false-alarms or is widened until it
+does not. Here every method gets the threshold that gives it the same per-epoch false-alarm
+rate (`TARGET_FALSE_ALARM`) under the errors, measured on healthy runs, and only then are
+their minimum detectable faults compared. The methods (`CALIBRATED_METHODS`):
+
+* ``potter+glt``: Potter's parity, GLT;
+* ``optimal_robust+mvt``: the optimal robust design (eqs. 6-7) with every direction, MVT;
+* ``optimal_robust+mvt, most robust``: its n − 4 most robust directions (parity_dimensions);
+* ``optimal_robust+mvt, per-direction widening``: every direction, each widened by its own
+  error variance (parity_widening per_direction).
+
+The robust designs are designed for the motion's RMS rates (design_rate_stddev).
+
+Conditions: the dodecahedron and the cone; the paper's sensor errors and ten times its
+misalignment; compensation off, and compensation on with the fault while the filter is
+still calibrating (its start-up: the errors it has not yet learnt widen the tests). The
+array turns (`MOTION`, a ground robot: mostly yaw), since on a static array the rate-borne
+errors vanish and only the biases are left, the same for every direction.
+
+Per condition and method:
+
+1. calibration: `cal_runs` healthy runs, the engine run without decisions up to the onset
+   and through the horizon; per epoch of the horizon the smallest threshold scale at which
+   its detection test stays quiet (the window's and this epoch's own statistic over their
+   threshold; while calibrating, this epoch's alone, as the engine decides). The threshold
+   scale is the (1 − target) quantile of them over all epochs;
+2. validation: as many other healthy runs at that scale (the engine deciding from the
+   onset): the false-alarm rate is the share of their horizon epochs whose test rejects;
+3. MDF: the smallest bias step on each sensor detected within the horizon in
+   `detection_probability` of `mdf_runs` runs, by bisection per run with common random
+   numbers (as evaluate's MDF).
+
+The fault, and so the horizon, starts at `ONSET_S` after the start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..core.engine import FdiConfig, FdiEngine
+from ..sim.sensor_model import Motion, SensorErrors, simulate
+from .evaluate_settings import Settings
+from .montecarlo import (
+    EngineSnapshot,
+    Run,
+    build_geometry,
+    engine_parameters,
+    run_pool,
+    seed_sequence,
+    stamps_of,
+)
+
+#: the per-epoch false-alarm rate every method is calibrated to: one a Monte Carlo measures,
+#: low enough that a false alarm within the horizon (100 epochs) stays the exception
+TARGET_FALSE_ALARM = 1e-3
+#: a ground robot turning: mostly yaw (rad/s, Hz)
+MOTION_AMPLITUDE = (0.05, 0.05, 0.5)
+MOTION_FREQUENCY = (0.3, 0.5, 0.7)
+ONSET_S = 1.0  # the fault's start: the compensation filter is still calibrating then
+GEOMETRIES = ("dodecahedron6", "cone5")
+#: a threshold scale that no statistic reaches: the start-up runs without decisions
+QUIET_SCALE = 1e300
+CALIBRATED_METHODS: dict[str, dict[str, Any]] = {
+    "potter+glt": {"parity_design": "potter", "detector": "glt"},
+    "optimal_robust+mvt": {"parity_design": "optimal_robust", "detector": "mvt"},
+    "optimal_robust+mvt, most robust": {"parity_design": "optimal_robust", "detector": "mvt",
+                                        "parity_dimensions": -1},  # n − 4
+    "optimal_robust+mvt, per-direction widening": {
+        "parity_design": "optimal_robust", "detector": "mvt",
+        "parity_widening": "per_direction"},
+}
+_CAL, _VAL, _MDF = 11, 12, 13  # seed streams
+#: the condition of the paper's (c), whose figures stand at the top of each method's entry
+PRIMARY = "dodecahedron6, paper errors, compensation calibrating"
+
+
+def error_levels() -> dict[str, dict[str, float]]:
+    """The sensor errors of the conditions: the paper's, and ten times its misalignment."""
+    from .evaluate import PAPER_ERRORS
+    return {"paper errors": dict(PAPER_ERRORS),
+            "10x misalignment": {**PAPER_ERRORS,
+                                 "misalignment_stddev": 10 * PAPER_ERRORS["misalignment_stddev"]}}
+
+
+@dataclasses.dataclass(frozen=True)
+class Condition:
+    """One geometry, one error level, compensation off or on (still calibrating)."""
+
+    geometry: str
+    errors: str
+    compensation: str  # 'off' or 'calibrating'
+
+    @property
+    def key(self) -> str:
+        return f"{self.geometry}, {self.errors}, compensation {self.compensation}"
+
+
+def conditions() -> list[Condition]:
+    return [Condition(g, e, c) for g in GEOMETRIES for e in error_levels()
+            for c in ("off", "calibrating")]
+
+
+def method_parameters(method: str, cond: Condition) -> dict[str, Any]:
+    """The engine parameters of a method under a condition."""
+    p = dict(CALIBRATED_METHODS[method])
+    n = build_geometry(cond.geometry).n
+    if p.get("parity_dimensions") == -1:
+        p["parity_dimensions"] = n - 4
+    if p["parity_design"] == "optimal_robust":
+        p["design_rate_stddev"] = [a / math.sqrt(2.0) for a in MOTION_AMPLITUDE]
+    return p
+
+
+@functools.cache
+def _config(settings: Settings, cond: Condition, method: str) -> FdiConfig:
+    geom = build_geometry(cond.geometry)
+    p: dict[str, Any] = {**engine_parameters(geom, settings.sigma), "window": settings.window,
+                         "false_alarm_probability": settings.false_alarm,
+                         **error_levels()[cond.errors],
+                         "compensation": "off" if cond.compensation == "off" else "on",
+                         **method_parameters(method, cond)}
+    return dataclasses.replace(FdiConfig.from_parameters(p), threshold_scale=QUIET_SCALE)
+
+
+def _readings(settings: Settings, cond: Condition, seed: np.random.SeedSequence) -> np.ndarray:
+    geom = build_geometry(cond.geometry)
+    s_err, s_noise = seed.spawn(2)
+    err = SensorErrors.draw(geom.n, np.random.default_rng(s_err), **error_levels()[cond.errors])
+    duration = (_onset(settings) + settings.horizon) / settings.rate_hz
+    motion = Motion("sinusoid", amplitude=MOTION_AMPLITUDE, frequency=MOTION_FREQUENCY)
+    return simulate(geom, rate_hz=settings.rate_hz, duration=duration,
+                    noise_stddev=settings.sigma, errors=err, motion=motion,
+                    rng=np.random.default_rng(s_noise)).readings
+
+
+def _onset(settings: Settings) -> int:
+    return int(math.ceil(ONSET_S * settings.rate_hz - 1e-9))
+
+
+def _stamps(settings: Settings, count: int) -> np.ndarray:
+    return stamps_of(np.arange(count) / settings.rate_hz)
+
+
+def _run(settings: Settings, cond: Condition, method: str, stream: int, item: int, run: int,
+         scale: float) -> tuple[Run, np.ndarray]:
+    """A healthy run through the engine without decisions up to the onset, the engine then
+    set to test at `scale` (its snapshot kept for every fault tried)."""
+    readings = _readings(settings, cond,
+                         seed_sequence(settings.seed, cond.key, stream, item, run))
+    onset = _onset(settings)
+    r = Run(_config(settings, cond, method), _stamps(settings, readings.shape[0]), readings,
+            onset)
+    engine = r.engine()
+    engine.set_threshold_scale(scale)
+    r._snapshot = EngineSnapshot(engine)
+    return r, readings
+
+
+def ratio_task(settings: Settings, cond: Condition, method: str, run: int) -> list[float]:
+    """Calibration: per horizon epoch of a healthy run, the smallest threshold scale at which
+    the detection test stays quiet."""
+    r, readings = _run(settings, cond, method, _CAL, 0, run, QUIET_SCALE)
+    engine = r.engine()
+    onset = r.onset
+    out: list[float] = []
+    for j in range(onset, readings.shape[0]):
+        engine.step_array(int(r.stamps[j]), readings[j])
+        base = float(engine.bank.base_thresholds[0])
+        T1 = engine.last_snapshot_statistics
+        T = engine.last_statistics
+        value = float(T1[0]) if T1 is not None and T1.size else 0.0
+        if not engine.calibrating and T is not None and T.size:
+            value = max(value, float(T[0]))
+        out.append(value / base)
+    return out
+
+
+def false_alarm_task(settings: Settings, cond: Condition, method: str, run: int,
+                     scale: float, stream: int = _VAL) -> tuple[int, int]:
+    """Validation: (epochs whose test rejects, epochs) over the horizon of a healthy run
+    (of the validation runs; `stream` _CAL: of the calibration's)."""
+    r, readings = _run(settings, cond, method, stream, 0, run, scale)
+    alarms = epochs = 0
+    engine = r.engine()
+    for j in range(r.onset, readings.shape[0]):
+        engine.step_array(int(r.stamps[j]), readings[j])
+        alarms += bool(engine.last_decision.detected)
+        epochs += 1
+    return alarms, epochs
+
+
+def error_scale(settings: Settings, cond: Condition, sensor: int) -> float:
+    """A size of the order of the sensor's MDF under the errors, the bisection's first
+    bracket: the physical limit; without compensation widened by the error priors at the
+    motion's RMS rate."""
+    from .limits import detection_limit
+    geom = build_geometry(cond.geometry)
+    limit = float(detection_limit(geom.H, *settings.limit_args)[sensor])
+    if cond.compensation != "off":
+        return limit
+    e = error_levels()[cond.errors]
+    w = np.asarray(MOTION_AMPLITUDE) / math.sqrt(2.0)
+    var = (e["misalignment_stddev"] ** 2 + e["scale_factor_stddev"] ** 2) * float(w @ w) + \
+        e["bias_stddev"] ** 2
+    return limit * math.sqrt(1.0 + settings.window * var / settings.sigma**2)
+
+
+def mdf_task(settings: Settings, cond: Condition, method: str, sensor: int, run: int,
+             scale: float) -> float:
+    """The critical size of a bias step on `sensor` in one run (inf: not detected)."""
+    from .evaluate import critical_size
+    r, readings = _run(settings, cond, method, _MDF, sensor, run, scale)
+    n = readings.shape[1]
+    unit = np.zeros(n)
+    unit[sensor] = 1.0
+    onset, stop = r.onset, readings.shape[0]
+
+    def detects(b: float) -> bool:
+        for _, engine, _ in r.stepped(readings[onset:stop] + b * unit, onset):
+            if engine.last_decision.detected:
+                return True
+        return False
+
+    return critical_size(detects, error_scale(settings, cond, sensor))
+
+
+def _task(settings: Settings, task: tuple[Any, ...]) -> Any:
+    kind, *args = task
+    if kind == "ratio":
+        return ratio_task(settings, *args)
+    if kind == "fa":
+        return false_alarm_task(settings, *args)
+    return mdf_task(settings, *args)
+
+
+def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 1,
+               progress: bool = True, scheduler: Any = None,
+               conds: Sequence[Condition] | None = None,
+               methods: Sequence[str] | None = None) -> dict[str, Any]:
+    """Results.json's ``c.calibrated``: per condition, per method, the threshold scale and
+    threshold, the measured false-alarm rate and the MDF per sensor (rad/s)."""
+    conds = list(conds or conditions())
+    methods = list(methods or CALIBRATED_METHODS)
+    pairs = [(c, m) for c in conds for m in methods]
+    pool = functools.partial(run_pool, jobs=jobs, progress=progress, scheduler=scheduler,
+                             unit="run")
+    # 1. calibration
+    tasks = [("ratio", c, m, r) for c, m in pairs for r in range(cal_runs)]
+    ratios = pool(functools.partial(_task, settings), tasks, desc="calibrate")
+    scales: dict[tuple[Condition, str], float] = {}
+    for c, m in pairs:
+        values = np.concatenate([np.asarray(ratios[i], dtype=float)
+                                 for i, t in enumerate(tasks) if t[1] == c and t[2] == m])
+        scales[c, m] = float(np.quantile(values, 1.0 - TARGET_FALSE_ALARM, method="higher"))
+    # 2. validation and 3. MDF
+    tasks = [("fa", c, m, r, scales[c, m]) for c, m in pairs for r in range(cal_runs)]
+    tasks += [("mdf", c, m, s, r, scales[c, m]) for c, m in pairs
+              for s in range(build_geometry(c.geometry).n) for r in range(mdf_runs)]
+    results = pool(functools.partial(_task, settings), tasks, desc="mdf")
+    from .evaluate import _num, quantile_size
+    out: dict[str, Any] = {m: {"conditions": {}} for m in methods}
+    for c in conds:
+        geom = build_geometry(c.geometry)
+        for m in methods:
+            fa = [res for t, res in zip(tasks, results, strict=True)
+                  if t[0] == "fa" and t[1] == c and t[2] == m]
+            alarms, epochs = sum(a for a, _ in fa), sum(e for _, e in fa)
+            mdf = []
+            for s in range(geom.n):
+                sizes = [res for t, res in zip(tasks, results, strict=True)
+                         if t[0] == "mdf" and t[1] == c and t[2] == m and t[3] == s]
+                mdf.append(_num(quantile_size(sizes, settings.detection_probability)))
+            cfg = _config(settings, c, m)
+            base = FdiEngine(dataclasses.replace(cfg, threshold_scale=1.0)).bank.thresholds[0]
+            out[m]["conditions"][c.key] = {
+                "mdf": mdf, "false_alarm_rate": alarms / max(epochs, 1),
+                "threshold": float(base * scales[c, m]), "threshold_scale": scales[c, m],
+                "parameters": method_parameters(m, c)}
+    primary = PRIMARY if PRIMARY in {c.key for c in conds} else conds[0].key
+    for m in methods:  # the paper's (c): the dodecahedron with its errors, compensating
+        out[m].update({k: out[m]["conditions"][primary][k]
+                       for k in ("mdf", "false_alarm_rate", "threshold")})
+        out[m]["condition"] = primary
+    return out
+
+
+def calibrated_settings(cal_runs: int, mdf_runs: int) -> dict[str, Any]:
+    """What results.json's ``c.calibrated_settings`` says of the calibrated comparison."""
+    return {"target_false_alarm_rate": TARGET_FALSE_ALARM, "calibration_runs": cal_runs,
+            "validation_runs": cal_runs, "mdf_runs": mdf_runs,
+            "motion": {"kind": "sinusoid", "amplitude": list(MOTION_AMPLITUDE),
+                       "frequency": list(MOTION_FREQUENCY)},
+            "onset_s": ONSET_S, "primary_condition": PRIMARY,
+            "false_alarm_rate": "share of the horizon epochs of healthy validation runs "
+                                "whose detection test rejects at the calibrated threshold",
+            "threshold": "the window detection test's threshold (the statistic's units) "
+                         "after calibration: threshold_scale times its chi-square value"}

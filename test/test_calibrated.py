@@ -1,0 +1,85 @@
+"""evaluate's claim (c) at thresholds calibrated by Monte Carlo (tools/calibrated.py, issue
+16), on one condition and few runs: its machinery and the facts it rests on."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.tools import calibrated as cal
+from skewed_imu_fdi.tools.evaluate_report import calibrated_section
+from skewed_imu_fdi.tools.evaluate_settings import Settings
+
+SETTINGS = Settings(seed=3)
+OFF = cal.Condition("dodecahedron6", "paper errors", "off")
+METHODS = ("potter+glt", "optimal_robust+mvt", "optimal_robust+mvt, per-direction widening")
+
+
+@pytest.fixture(scope="module")
+def result() -> dict[str, Any]:
+    return cal.calibrated(SETTINGS, cal_runs=24, mdf_runs=3, jobs=2, progress=False,
+                          conds=[OFF], methods=METHODS)
+
+
+def test_every_method_has_its_threshold_rate_and_mdf_per_sensor(result: dict[str, Any]) -> None:
+    assert list(result) == list(METHODS)
+    for m in METHODS:
+        e = result[m]
+        assert e["condition"] == OFF.key
+        assert len(e["mdf"]) == 6 and all(v is None or v > 0 for v in e["mdf"])
+        assert 0.0 <= e["false_alarm_rate"] < 0.1
+        c = e["conditions"][OFF.key]
+        base = FdiEngine(cal.dataclasses.replace(cal._config(SETTINGS, OFF, m),
+                                                 threshold_scale=1.0)).bank.thresholds[0]
+        assert c["threshold"] == pytest.approx(base * c["threshold_scale"], rel=1e-12)
+
+
+def test_potter_and_the_full_robust_design_are_the_same_test(result: dict[str, Any]) -> None:
+    """A χ² over the whole parity space does not see its basis: the same threshold, rate
+    and MDF (to the bisection's tolerance) whatever the design."""
+    a, b = result["potter+glt"], result["optimal_robust+mvt"]
+    assert a["conditions"][OFF.key]["threshold_scale"] == pytest.approx(
+        b["conditions"][OFF.key]["threshold_scale"], rel=1e-6)
+    assert a["false_alarm_rate"] == b["false_alarm_rate"]
+    np.testing.assert_allclose(a["mdf"], b["mdf"], rtol=0.01)
+
+
+def test_per_direction_widening_detects_smaller_faults_on_a_turning_array(
+        result: dict[str, Any]) -> None:
+    """Without compensation the errors grow with the rate: a fixed threshold must cover the
+    fastest turn, a widening at each window's own rate need not."""
+    plain = np.array(result["potter+glt"]["mdf"], dtype=float)
+    widened = np.array(result["optimal_robust+mvt, per-direction widening"]["mdf"], dtype=float)
+    assert np.all(widened < 0.5 * plain), (widened, plain)
+
+
+def test_the_calibrated_scale_is_what_the_engine_decides_at() -> None:
+    """The calibration's per-epoch ratio and the engine's decisions agree: at the scale of
+    the calibration, run on the calibration's own runs, the engine rejects about as many
+    epochs as the ratios say (the glitch gate keeps alarmed epochs out of the window after
+    the first, so not exactly)."""
+    m = "optimal_robust+mvt, per-direction widening"
+    ratios = np.concatenate([cal.ratio_task(SETTINGS, OFF, m, r) for r in range(12)])
+    scale = float(np.quantile(ratios, 0.98, method="higher"))
+    want = int(np.sum(ratios > scale))
+    got = sum(cal.false_alarm_task(SETTINGS, OFF, m, r, scale, stream=cal._CAL)[0]
+              for r in range(12))
+    assert want >= 10 and 0.5 * want <= got <= 2 * want, (got, want)
+
+
+def test_the_report_has_the_calibrated_section(result: dict[str, Any]) -> None:
+    md = "\n".join(calibrated_section(
+        {"calibrated": result, "calibrated_settings": cal.calibrated_settings(24, 3)}))
+    assert "## (c), calibrated" in md
+    assert f"| {OFF.key} | potter+glt |" in md
+
+
+def test_conditions_cover_both_arrays_both_error_levels_and_both_filters() -> None:
+    keys = {c.key for c in cal.conditions()}
+    assert len(keys) == 8 and cal.PRIMARY in keys
+    assert cal.method_parameters("optimal_robust+mvt, most robust",
+                                 cal.Condition("cone5", "paper errors", "off")
+                                 )["parity_dimensions"] == 1
