@@ -225,10 +225,11 @@ def _healthy_still_start(extra: dict[str, object], seed: int) -> FdiEngine:
 def test_without_compensation_the_priors_widen_each_direction_and_nothing_is_blamed() -> None:
     """A careless but honest user: error priors given, compensation off. The plain test
     blames healthy gyros for their biases; per-direction widening does not."""
-    plain = _healthy_still_start({}, seed=5)
+    plain = _healthy_still_start({"parity_widening": "max_eigenvalue"}, seed=5)
     assert plain.excluded_ids  # the biases (10 σ) look like faults
     for seed in (5, 6, 7):
-        widened = _healthy_still_start({"parity_widening": "per_direction"}, seed=seed)
+        widened = _healthy_still_start({}, seed=seed)  # auto: per_direction here
+        assert widened.config.widening == "per_direction"
         assert not widened.excluded_ids and not widened.detected
 
 
@@ -238,7 +239,7 @@ def test_without_compensation_the_priors_widen_each_direction_and_nothing_is_bla
     ({"parity_dimensions": 2, "parity_design": "potter"}, "set parity_design optimal_robust"),
     ({"parity_widening": "per_direction", "detector": "glr"}, "not implemented for detector glr"),
     ({"design_rate_stddev": [1.0, 2.0]}, "3 RMS rates"),
-    ({"parity_widening": "largest"}, "expected one of: max_eigenvalue, per_direction"),
+    ({"parity_widening": "largest"}, "expected one of: auto, max_eigenvalue, per_direction"),
     ({"parity_dimensions": -1}, "must be >= 0"),
 ])
 def test_bad_parity_settings_are_clear_errors(extra: dict[str, object], words: str) -> None:
@@ -251,4 +252,33 @@ def test_the_defaults_keep_todays_design() -> None:
     ids, H = dodecahedron6()
     cfg = FdiConfig.from_parameters(_params(ids, H))
     assert (cfg.parity_dimensions, cfg.parity_widening, cfg.design_rate_stddev) == \
-        (0, "max_eigenvalue", ())
+        (0, "auto", ())
+    assert cfg.widening == "max_eigenvalue"  # no error priors: nothing to widen by
+
+
+@pytest.mark.parametrize("extra, widening", [
+    ({"compensation": "off", "bias_stddev": BIAS}, "per_direction"),
+    ({"compensation": "off", "misalignment_stddev": MISALIGN}, "per_direction"),
+    ({"compensation": "off"}, "max_eigenvalue"),  # no priors: no error to widen by
+    ({"bias_stddev": BIAS}, "max_eigenvalue"),  # compensation auto: on
+    ({"compensation": "off", "bias_stddev": BIAS, "detector": "glr"}, "max_eigenvalue"),
+    ({"compensation": "off", "bias_stddev": BIAS, "parity_widening": "max_eigenvalue"},
+     "max_eigenvalue"),
+])
+def test_auto_widens_per_direction_where_the_figures_say_it_helps(
+        extra: dict[str, object], widening: str) -> None:
+    ids, H = dodecahedron6()
+    assert FdiConfig.from_parameters(_params(ids, H, **extra)).widening == widening
+
+
+def test_fewer_directions_say_their_cost_at_start_up() -> None:
+    """A user who sets parity_dimensions is told, in the node's log, which faults it can no
+    longer isolate on this geometry."""
+    ids, H = dodecahedron6()
+    cfg = FdiConfig.from_parameters(_params(ids, H, parity_dimensions=2,
+                                            design_rate_stddev=[0.1, 0.1, 1.0],
+                                            misalignment_stddev=MISALIGN))
+    said = "\n".join(cfg.warnings)
+    assert "parity_dimensions 2: 2 of the 3 parity directions tested" in said
+    assert "cannot tell apart (one parity direction each): gyro_1/gyro_4" in said
+    assert not FdiConfig.from_parameters(_params(ids, H)).warnings

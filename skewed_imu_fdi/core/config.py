@@ -80,12 +80,14 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "eigenvalues of eqs. 6-7) and their subspaces blind to each hypothesis; 0 = all "
               "n - 3. Fewer directions see less of the sensor errors but isolate fewer faults "
               "(the isolability report says which)", minimum=0, maximum=1000),
-    ParamSpec("parity_widening", "string", "max_eigenvalue",
+    ParamSpec("parity_widening", "string", "auto",
               "how sensor errors widen the tests: 'max_eigenvalue' (every direction by the "
-              "largest eigenvalue of the compensation error's parity covariance) or "
-              "'per_direction' (each direction of each hypothesis by its own error variance: "
-              "the compensation filter's remaining uncertainty, or without compensation the "
-              "error priors at the rate)", choices=("max_eigenvalue", "per_direction")),
+              "largest eigenvalue of the compensation error's parity covariance; without "
+              "compensation, none), 'per_direction' (each direction of each hypothesis by "
+              "its own error variance: the compensation filter's remaining uncertainty, or "
+              "without compensation the error priors at the rate; not with glr) or 'auto' "
+              "(per_direction with compensation off and error priors given, else "
+              "max_eigenvalue)", choices=("auto", "max_eigenvalue", "per_direction")),
     ParamSpec("design_rate_stddev", "double[]", [],
               "optimal_robust: RMS body rate about x, y, z (rad/s) the robust directions are "
               "designed for (3 values; empty = the same on every axis)", minimum=0.0),

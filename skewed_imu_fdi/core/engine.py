@@ -48,7 +48,9 @@ from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import Geometry, GeometryError
 from .glr import GlrStage
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
+from .isolability import isolability
 from .noise import NoiseMonitor
+from .parity import error_covariance
 from .partial import ReportingSets
 from .reconfiguration import LeastSquaresRate, redundancy_mode
 from .results import (
@@ -146,7 +148,8 @@ class FdiConfig:
             raise ConfigError(f"bad geometry: {exc}") from None
         values["sensor_groups"] = _groups(values["sensor_groups"], geometry)
         values["design_rate_stddev"] = _parity_settings(values, geometry)
-        return cls(geometry=geometry, warnings=tuple(warnings) + geometry.warnings, **values)
+        return cls(geometry=geometry, **values,
+                   warnings=(*warnings, *geometry.warnings, *_dimension_costs(values, geometry)))
 
     @property
     def group_index(self) -> tuple[int, ...] | None:
@@ -160,6 +163,18 @@ class FdiConfig:
     @property
     def sensor_ids(self) -> tuple[str, ...]:
         return self.geometry.sensor_ids
+
+    @property
+    def widening(self) -> str:
+        """parity_widening resolved: 'auto' is per_direction where the calibrated claim (c)
+        shows it helps, compensation off with error priors (and not glr, which has no
+        per-direction widening), max_eigenvalue elsewhere."""
+        if self.parity_widening != "auto":
+            return self.parity_widening
+        priors = any(v > 0 for v in (self.misalignment_stddev, self.scale_factor_stddev,
+                                     self.bias_stddev))
+        return "per_direction" if self.compensation == "off" and priors and \
+            self.detector != "glr" else "max_eigenvalue"
 
     @property
     def compensation_enabled(self) -> bool:
@@ -205,6 +220,20 @@ def _parity_settings(values: Mapping[str, Any], geometry: Geometry) -> tuple[flo
         raise ConfigError("parity_widening per_direction is not implemented for detector glr "
                           "(its sums are widened by one λ): use mvt or glt, or max_eigenvalue")
     return rates
+
+
+def _dimension_costs(values: Mapping[str, Any], geometry: Geometry) -> tuple[str, ...]:
+    """What parity_dimensions costs this geometry in isolability, said at start-up."""
+    dims = values["parity_dimensions"]
+    if not 0 < dims < geometry.n - 3:
+        return ()
+    rates = values["design_rate_stddev"]
+    Q = error_covariance(geometry.H, values["misalignment_stddev"],
+                         values["scale_factor_stddev"],
+                         np.diag(np.square(rates)) if rates else None)
+    notes = isolability(geometry, dims, Q).notes
+    return tuple(n for n in notes if n.startswith(("parity_dimensions", "single faults",
+                                                   "faults invisible", "double faults")))
 
 
 class _Compensation:
@@ -386,7 +415,7 @@ class FdiEngine:
                 groups=cfg.group_index,
                 parity_dimensions=cfg.parity_dimensions,
                 threshold_scale=cfg.threshold_scale,
-                widening=cfg.parity_widening,
+                widening=cfg.widening,
                 design_rate_stddev=cfg.design_rate_stddev,
                 bias_stddev=cfg.bias_stddev,
             )
@@ -633,7 +662,7 @@ class FdiEngine:
         held = self._window.count if glr is None else \
             glr.detector.count if glr.detector.directions.size else 0
         if self.episode.detected or not self.bank.n_rows or not held or \
-                not self._glitch_gate.quiet or self.config.parity_widening == "per_direction":
+                not self._glitch_gate.quiet or self.config.widening == "per_direction":
             return 0  # (per-direction widening: epoch by epoch only)
         gate = self.gate
         if gate.last_stamp_ns is None or gate._jump_candidate is not None:
@@ -927,7 +956,7 @@ class FdiEngine:
         T = T1 = None
         unc, w = comp.uncertainty, comp.rate
         unc_w = 0.0
-        per_direction = self.config.parity_widening == "per_direction"
+        per_direction = self.config.widening == "per_direction"
         if bank.n_rows:
             z = bank.project(comp.residuals[self._active_list])
             sigma = self.sigma

@@ -29,8 +29,10 @@ Per condition and method:
    its detection test stays quiet (the window's and this epoch's own statistic over their
    threshold; while calibrating, this epoch's alone, as the engine decides). The threshold
    scale is the (1 − target) quantile of them over all epochs;
-2. validation: as many other healthy runs at that scale (the engine deciding from the
-   onset): the false-alarm rate is the share of their horizon epochs whose test rejects;
+2. validation: as many other healthy runs: the false-alarm rate is the share of their
+   horizon epochs whose test rejects at that scale (the test's own exceedances; without
+   compensation the errors stay fixed through a run and its alarms come in runs of epochs,
+   so calibration and validation there take `OFF_RUNS_FACTOR` times more runs);
 3. MDF: the smallest bias step on each sensor detected within the horizon in
    `detection_probability` of `mdf_runs` runs, by bisection per run with common random
    numbers (as evaluate's MDF).
@@ -64,6 +66,8 @@ from .montecarlo import (
 #: the per-epoch false-alarm rate every method is calibrated to: one a Monte Carlo measures,
 #: low enough that a false alarm within the horizon (100 epochs) stays the exception
 TARGET_FALSE_ALARM = 1e-3
+#: without compensation, calibration and validation take this many times more runs
+OFF_RUNS_FACTOR = 6
 #: a ground robot turning: mostly yaw (rad/s, Hz)
 MOTION_AMPLITUDE = (0.05, 0.05, 0.5)
 MOTION_FREQUENCY = (0.3, 0.5, 0.7)
@@ -72,9 +76,12 @@ GEOMETRIES = ("dodecahedron6", "cone5")
 #: a threshold scale that no statistic reaches: the start-up runs without decisions
 QUIET_SCALE = 1e300
 CALIBRATED_METHODS: dict[str, dict[str, Any]] = {
-    "potter+glt": {"parity_design": "potter", "detector": "glt"},
-    "optimal_robust+mvt": {"parity_design": "optimal_robust", "detector": "mvt"},
+    "potter+glt": {"parity_design": "potter", "detector": "glt",
+                   "parity_widening": "max_eigenvalue"},
+    "optimal_robust+mvt": {"parity_design": "optimal_robust", "detector": "mvt",
+                           "parity_widening": "max_eigenvalue"},
     "optimal_robust+mvt, most robust": {"parity_design": "optimal_robust", "detector": "mvt",
+                                        "parity_widening": "max_eigenvalue",
                                         "parity_dimensions": -1},  # n − 4
     "optimal_robust+mvt, per-direction widening": {
         "parity_design": "optimal_robust", "detector": "mvt",
@@ -167,10 +174,12 @@ def _run(settings: Settings, cond: Condition, method: str, stream: int, item: in
     return r, readings
 
 
-def ratio_task(settings: Settings, cond: Condition, method: str, run: int) -> list[float]:
-    """Calibration: per horizon epoch of a healthy run, the smallest threshold scale at which
-    the detection test stays quiet."""
-    r, readings = _run(settings, cond, method, _CAL, 0, run, QUIET_SCALE)
+def ratio_task(settings: Settings, cond: Condition, method: str, run: int,
+               stream: int = _CAL) -> list[float]:
+    """Per horizon epoch of a healthy run (of the calibration's; `stream` _VAL: of the
+    validation's), the smallest threshold scale at which the detection test stays quiet:
+    the test's own exceedances, whatever the engine would do after the first."""
+    r, readings = _run(settings, cond, method, stream, 0, run, QUIET_SCALE)
     engine = r.engine()
     onset = r.onset
     out: list[float] = []
@@ -188,8 +197,10 @@ def ratio_task(settings: Settings, cond: Condition, method: str, run: int) -> li
 
 def false_alarm_task(settings: Settings, cond: Condition, method: str, run: int,
                      scale: float, stream: int = _VAL) -> tuple[int, int]:
-    """Validation: (epochs whose test rejects, epochs) over the horizon of a healthy run
-    (of the validation runs; `stream` _CAL: of the calibration's)."""
+    """(epochs whose test rejects, epochs) over the horizon of a healthy run (of the
+    validation runs; `stream` _CAL: of the calibration's), the engine deciding at `scale`:
+    what the engine does, its reaction to a false alarm (an isolation, a smaller bank)
+    included."""
     r, readings = _run(settings, cond, method, stream, 0, run, scale)
     alarms = epochs = 0
     engine = r.engine()
@@ -219,7 +230,7 @@ def error_scale(settings: Settings, cond: Condition, sensor: int) -> float:
 def mdf_task(settings: Settings, cond: Condition, method: str, sensor: int, run: int,
              scale: float) -> float:
     """The critical size of a bias step on `sensor` in one run (inf: not detected)."""
-    from .evaluate import critical_size
+    from .evaluate import BRACKET_LIMIT, critical_size
     r, readings = _run(settings, cond, method, _MDF, sensor, run, scale)
     n = readings.shape[1]
     unit = np.zeros(n)
@@ -232,16 +243,27 @@ def mdf_task(settings: Settings, cond: Condition, method: str, sensor: int, run:
                 return True
         return False
 
-    return critical_size(detects, error_scale(settings, cond, sensor))
+    scale = error_scale(settings, cond, sensor)
+    size = critical_size(detects, scale)
+    if math.isinf(size) and cond.compensation != "off":  # more than the filter's start-up
+        size = critical_size(detects, scale * BRACKET_LIMIT)
+    return size
 
 
 def _task(settings: Settings, task: tuple[Any, ...]) -> Any:
     kind, *args = task
     if kind == "ratio":
         return ratio_task(settings, *args)
-    if kind == "fa":
-        return false_alarm_task(settings, *args)
+    if kind == "validate":
+        return ratio_task(settings, *args, stream=_VAL)
     return mdf_task(settings, *args)
+
+
+def runs_for(cond: Condition, cal_runs: int) -> int:
+    """Healthy runs that calibrate (and as many that validate) a method under `cond`:
+    without compensation the errors stay fixed through a run, so its false alarms come in
+    runs of epochs, and measuring the same rate takes OFF_RUNS_FACTOR times more runs."""
+    return cal_runs * (OFF_RUNS_FACTOR if cond.compensation == "off" else 1)
 
 
 def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 1,
@@ -255,27 +277,29 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
     pairs = [(c, m) for c in conds for m in methods]
     pool = functools.partial(run_pool, jobs=jobs, progress=progress, scheduler=scheduler,
                              unit="run")
-    # 1. calibration
-    tasks = [("ratio", c, m, r) for c, m in pairs for r in range(cal_runs)]
+    # 1. calibration, and the validation runs' ratios
+    tasks = [(kind, c, m, r) for kind in ("ratio", "validate") for c, m in pairs
+             for r in range(runs_for(c, cal_runs))]
     ratios = pool(functools.partial(_task, settings), tasks, desc="calibrate")
+
+    def pooled(kind: str, c: Condition, m: str) -> np.ndarray:
+        return np.concatenate([np.asarray(ratios[i], dtype=float) for i, t in enumerate(tasks)
+                               if t[0] == kind and t[1] == c and t[2] == m])
     scales: dict[tuple[Condition, str], float] = {}
+    rates: dict[tuple[Condition, str], float] = {}
     for c, m in pairs:
-        values = np.concatenate([np.asarray(ratios[i], dtype=float)
-                                 for i, t in enumerate(tasks) if t[1] == c and t[2] == m])
-        scales[c, m] = float(np.quantile(values, 1.0 - TARGET_FALSE_ALARM, method="higher"))
-    # 2. validation and 3. MDF
-    tasks = [("fa", c, m, r, scales[c, m]) for c, m in pairs for r in range(cal_runs)]
-    tasks += [("mdf", c, m, s, r, scales[c, m]) for c, m in pairs
-              for s in range(build_geometry(c.geometry).n) for r in range(mdf_runs)]
+        scales[c, m] = float(np.quantile(pooled("ratio", c, m), 1.0 - TARGET_FALSE_ALARM,
+                                         method="higher"))
+        rates[c, m] = float(np.mean(pooled("validate", c, m) > scales[c, m]))
+    # 2. MDF
+    tasks = [("mdf", c, m, s, r, scales[c, m]) for c, m in pairs
+             for s in range(build_geometry(c.geometry).n) for r in range(mdf_runs)]
     results = pool(functools.partial(_task, settings), tasks, desc="mdf")
     from .evaluate import _num, quantile_size
     out: dict[str, Any] = {m: {"conditions": {}} for m in methods}
     for c in conds:
         geom = build_geometry(c.geometry)
         for m in methods:
-            fa = [res for t, res in zip(tasks, results, strict=True)
-                  if t[0] == "fa" and t[1] == c and t[2] == m]
-            alarms, epochs = sum(a for a, _ in fa), sum(e for _, e in fa)
             mdf = []
             for s in range(geom.n):
                 sizes = [res for t, res in zip(tasks, results, strict=True)
@@ -284,7 +308,8 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
             cfg = _config(settings, c, m)
             base = FdiEngine(dataclasses.replace(cfg, threshold_scale=1.0)).bank.thresholds[0]
             out[m]["conditions"][c.key] = {
-                "mdf": mdf, "false_alarm_rate": alarms / max(epochs, 1),
+                "mdf": mdf, "false_alarm_rate": rates[c, m],
+                "runs": runs_for(c, cal_runs),
                 "threshold": float(base * scales[c, m]), "threshold_scale": scales[c, m],
                 "parameters": method_parameters(m, c)}
     primary = PRIMARY if PRIMARY in {c.key for c in conds} else conds[0].key
@@ -302,7 +327,10 @@ def calibrated_settings(cal_runs: int, mdf_runs: int) -> dict[str, Any]:
             "motion": {"kind": "sinusoid", "amplitude": list(MOTION_AMPLITUDE),
                        "frequency": list(MOTION_FREQUENCY)},
             "onset_s": ONSET_S, "primary_condition": PRIMARY,
+            "off_runs_factor": OFF_RUNS_FACTOR,
             "false_alarm_rate": "share of the horizon epochs of healthy validation runs "
-                                "whose detection test rejects at the calibrated threshold",
+                                "(as many as calibrate; compensation off: off_runs_factor "
+                                "times more) whose detection test rejects at the calibrated "
+                                "threshold",
             "threshold": "the window detection test's threshold (the statistic's units) "
                          "after calibration: threshold_scale times its chi-square value"}

@@ -115,6 +115,7 @@ from .montecarlo import (
     Run,
     build_geometry,
     engine_parameters,
+    engine_settings,
     run_pool,
     scheduler_client,
     seed_sequence,
@@ -207,7 +208,7 @@ def applicable(kind: str, condition: str) -> bool:
 
 def engine_config(geometry: Geometry, condition: Condition,
                   detector: str = "mvt") -> FdiConfig:
-    params = {**engine_parameters(geometry, condition.noise), "detector": detector}
+    params = {**engine_parameters(geometry, condition.noise), **engine_settings(detector)}
     if condition.errors:
         params.update({k: v for k, v in ERRORS.items() if k != "noise_stddev"})
     return FdiConfig.from_parameters(params)
@@ -807,11 +808,19 @@ def main(argv: list[str] | None = None) -> int:
                     "tcp://10.0.0.5:8786) instead of --jobs local processes")
     ap.add_argument("--detector", choices=("mvt", "glt", "glr"), default="mvt",
                     help="the engine's detector (mvt)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="an FDI parameter for every case (repeatable), e.g. "
+                         "parity_widening=per_direction or parity_dimensions=2")
     ap.add_argument("--json", type=Path, help="also write every case and row as JSON here")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error("--jobs must be at least 1")
+    detector = ",".join([args.detector, *args.set])
+    try:  # a typo must not cost a whole campaign
+        engine_config(build_geometry("dodecahedron6"), CONDITIONS["clean"], detector)
+    except ConfigError as exc:
+        ap.error(f"--set: {exc}")
     if args.json:
         try:  # before the computation: a long run must not end in a traceback
             check_writable(args.json, "--json")
@@ -820,7 +829,7 @@ def main(argv: list[str] | None = None) -> int:
     args_given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["python", "-m", f"skewed_imu_fdi.tools.{PROG}", *args_given])
     with scheduler_client(PROG, args.scheduler) as client:
-        doc = run_campaign(args.quick, args.jobs, not args.no_progress, args.detector,
+        doc = run_campaign(args.quick, args.jobs, not args.no_progress, detector,
                            scheduler=client)
     doc["command"] = command
     print(f"command: {command}")

@@ -5,7 +5,9 @@ benchmark, not a test).
     python -m skewed_imu_fdi.tools.compensation_report [--minutes M] [--jobs J] [--json FILE]
         [--no-field]
 
-For each scenario, with compensation and without: the healthy run (its faults removed, M
+For each scenario, with compensation, without (and no widening), and without but each
+parity direction widened by the error priors (parity_widening per_direction: what
+compensation off does by default): the healthy run (its faults removed, M
 minutes) gives the calibration time, the alarms raised, the healthy gyros wrongly excluded
 and the share of epochs (once calibrated) whose window statistic exceeds its threshold;
 the scenario as written (with its fault) gives the detection and isolation delay and what
@@ -45,13 +47,22 @@ FIELD_CASES = [(g, "x10", m) for g in ("dodecahedron6", "cone5", "random7")
                for m in (*field.MOTIONS, *field.REFERENCES)]
 
 
+#: the report's modes: the engine's settings and the table's label
+MODES: dict[str, tuple[dict[str, str], str]] = {
+    "auto": ({"compensation": "auto"}, "on"),
+    "off": ({"compensation": "off", "parity_widening": "max_eigenvalue"}, "off"),
+    "off_widened": ({"compensation": "off", "parity_widening": "per_direction"},
+                    "off, widened per direction (the default off)"),
+}
+
+
 def run_case(path: str, compensation: str, healthy: bool, minutes: float) -> dict[str, Any]:
-    """One run of the engine over a scenario; the figures of the report."""
+    """One run of the engine over a scenario in one of MODES; the figures of the report."""
     scenario, _ = load_scenario(path)
     if healthy:
         scenario = dataclasses.replace(scenario, faults=(), duration=60.0 * minutes)
     base = fdi_config_from_file(path)
-    config = dataclasses.replace(base, compensation=compensation)
+    config = dataclasses.replace(base, **MODES[compensation][0])
     sim = scenario.run()
     stamps = scenario.stamps_ns(sim.t)
     engine = FdiEngine(config)
@@ -94,7 +105,9 @@ def table(rows: list[dict[str, Any]]) -> str:
            "| --- | --- | --- | --- | --- |"]
     by = {(r["scenario"], r["compensation"], r["healthy"]): r for r in rows}
     for name in dict.fromkeys(r["scenario"] for r in rows):
-        for comp in ("auto", "off"):
+        for comp in MODES:
+            if (name, comp, True) not in by:
+                continue
             h, f = by[(name, comp, True)], by[(name, comp, False)]
             cal = "-" if h["calibrated"] is None else f"{h['calibrated']:.2f} s"
             wrong = ", ".join(h["wrongly_excluded"]) or "none"
@@ -102,7 +115,7 @@ def table(rows: list[dict[str, Any]]) -> str:
             if f["wrongly_excluded"]:
                 iso += " (WRONG)"
             out.append(
-                f"| {name} | {'on' if comp == 'auto' else 'off'} | {cal} | {h['alarms']} in "
+                f"| {name} | {MODES[comp][1]} | {cal} | {h['alarms']} in "
                 f"{h['duration'] / 60:g} min / {wrong} / {100 * h['exceed_share']:.3g} % | "
                 f"{iso} ({_fmt_delay(f['isolation_delay'])}) |")
     return "\n".join(out)
@@ -116,15 +129,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenarios", default=",".join(SCENARIOS),
                     help="scenario names in config/scenarios, comma separated")
     ap.add_argument("--no-field", action="store_true", help="leave out the field conditions")
+    ap.add_argument("--modes", default=",".join(MODES),
+                    help="comma separated: auto (compensation on), off (off, no widening), "
+                         "off_widened (off, each direction widened by the priors: what "
+                         "compensation off does by default)")
     args = ap.parse_args(argv)
     if args.json:
         try:  # before the computation
             check_writable(args.json, "--json")
         except ConfigError as exc:
             fail(PROG, str(exc))
+    modes = [m.strip() for m in args.modes.split(",") if m.strip()]
+    if not modes or any(m not in MODES for m in modes):
+        ap.error(f"--modes: expected some of {', '.join(MODES)}")
     folder = config_dir() / "scenarios"
     cases = [(str(folder / f"{name}.yaml"), comp, healthy, args.minutes)
-             for name in args.scenarios.split(",") for comp in ("auto", "off")
+             for name in args.scenarios.split(",") for comp in modes
              for healthy in (True, False)]
     fields = [] if args.no_field else FIELD_CASES
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:

@@ -4,6 +4,7 @@ physical limit of a k-sample mean test, and (f), sequential detection against Lo
     evaluate [--experiments a,b,c,d,e,f] [--runs N] [--seed S] --out DIR
              [--rate HZ] [--window K] [--false-alarm P] [--detection-probability P]
              [--horizon WINDOWS] [--sequential-false-alarm P] [--arl0-cap F]
+             [--calibration-runs N] [--calibrated-mdf-runs N]
              [--jobs J | --scheduler ADDRESS]
 
 No ROS: every run is the sensor model of eq. (16) (`simulate`) fed to `FdiEngine.step_array`.
@@ -35,6 +36,12 @@ two-sided mean test of k samples along sensor j's own parity direction detects w
 probability 1 − β at false-alarm probability α'; here α' = α/2, the engine's window test's
 share. Lorden's bound on the mean detection delay: ln(ARL₀)/KL samples with
 KL = b²(1 − A_jj)/(2σ²), ARL₀ ≥ 1/α.
+
+Experiment (c) also runs the comparison of `calibrated` (``c.calibrated`` in results.json):
+claim (c) judged with every method's threshold calibrated by Monte Carlo to the same
+false-alarm rate under the sensor errors (--calibration-runs healthy runs per method and
+condition, as many again to measure the rate; --calibrated-mdf-runs runs per sensor for
+the MDF; --calibration-runs 0 leaves it out).
 
 Experiment (f), sequential detection, runs the detectors mvt, glt and glr (SEQUENTIAL_METHODS)
 on both arrays without sensor errors, with (a)'s motion and delay measurement, at a

@@ -72,12 +72,14 @@ def calibrated_section(r: dict[str, Any]) -> list[str]:
     lines = [
         "## (c), calibrated: every method at the same false-alarm rate under the errors", "",
         f"Thresholds calibrated by Monte Carlo to {st['target_false_alarm_rate']:g} false "
-        f"alarms per epoch ({st['calibration_runs']} healthy runs per method and condition; "
-        f"the rate measured on {st['validation_runs']} others), then the MDF per sensor over "
+        f"alarms per epoch ({st['calibration_runs']} healthy runs per method and condition, "
+        f"{st['calibration_runs'] * st['off_runs_factor']} without compensation; the rate "
+        "measured on as many others), then the MDF per sensor over "
         f"{st['mdf_runs']} runs per sensor, fault at {st['onset_s']:g} s; the array turning "
         f"(amplitudes {motion['amplitude']} rad/s at {motion['frequency']} Hz). Compensation "
         "'calibrating': on, the fault while its filter is still calibrating. MDF in rad/s "
-        "(inf: not detected within 256 times the first bracket).", "",
+        "(inf: not detected below 256 times the physical limit widened by the error priors "
+        "without compensation, 65536 times the limit with it).", "",
         "| condition | method | false alarms / epoch | threshold | MDF per sensor |",
         "|---|---|---|---|---|",
     ]

@@ -43,6 +43,7 @@ from .montecarlo import (
     EngineSnapshot,
     build_geometry,
     engine_parameters,
+    engine_settings,
     seed_sequence,
     stamps_of,
 )
@@ -142,7 +143,7 @@ def field_config(geometry: Any, errors: str, motion: FieldMotion,
     """The FDI of a field case: the contract's shared parameters only (engine defaults but
     the detector)."""
     return FdiConfig.from_parameters({
-        **engine_parameters(geometry, NOISE), "detector": detector,
+        **engine_parameters(geometry, NOISE), **engine_settings(detector),
         "misalignment_stddev": ERROR_LEVELS[errors],
         "scale_factor_stddev": SCALE_FACTOR, "bias_stddev": BIAS_SIGMAS * NOISE,
         "bias_random_walk": motion.drift})

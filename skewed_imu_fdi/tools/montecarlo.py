@@ -19,6 +19,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from ..cli.common import fail
+from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.geometry import Geometry, cone5, dodecahedron6
 
@@ -69,6 +70,22 @@ def engine_parameters(geometry: Geometry, noise: float) -> dict[str, Any]:
     """The parameters every harness gives the engine: the array and its noise."""
     return {"sensor_ids": list(geometry.sensor_ids), "sensor_axes": geometry.flat_axes(),
             "noise_stddev": noise}
+
+
+def engine_settings(spec: str) -> dict[str, Any]:
+    """The engine parameters of a campaign's `detector` string: a detector, then optional
+    ``,NAME=VALUE`` overrides (``mvt,parity_widening=per_direction``; values parsed as
+    YAML), so that a whole configuration travels with every task to any worker."""
+    import yaml
+
+    name, *rest = spec.split(",")
+    out: dict[str, Any] = {"detector": name.strip()}
+    for item in rest:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"engine setting '{item}': expected NAME=VALUE")
+        out[key.strip()] = yaml.safe_load(value)
+    return out
 
 
 def stamps_of(t: np.ndarray) -> np.ndarray:
