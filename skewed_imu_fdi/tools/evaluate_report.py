@@ -80,15 +80,36 @@ def calibrated_section(r: dict[str, Any]) -> list[str]:
         "'calibrating': on, the fault while its filter is still calibrating. MDF in rad/s "
         "(inf: not detected below 256 times the physical limit widened by the error priors "
         "without compensation, 65536 times the limit with it).", "",
-        "| condition | method | false alarms / epoch | threshold | MDF per sensor |",
-        "|---|---|---|---|---|",
+        "| condition | method | false alarms / epoch | within 2 × of the target and of the "
+        "others | threshold | MDF per sensor |",
+        "|---|---|---|---|---|---|",
     ]
+    target = st["target_false_alarm_rate"]
+    held = total = 0
     for cond in cal[methods[0]]["conditions"]:
-        for m in methods:
+        rates = [cal[m]["conditions"][cond]["false_alarm_rate"] for m in methods]
+        for m, rate in zip(methods, rates, strict=True):
             e = cal[m]["conditions"][cond]
+            ok = target / 2 <= rate <= 2 * target and all(
+                rate <= 2 * o and o <= 2 * rate for o in rates)
+            held, total = held + ok, total + 1
             mdf = ", ".join("inf" if v is None else f"{v:.3g}" for v in e["mdf"])
-            lines.append(f"| {cond} | {m} | {e['false_alarm_rate']:.2g} | "
+            lines.append(f"| {cond} | {m} | {rate:.2g} | {'yes' if ok else 'no'} | "
                          f"{e['threshold']:.4g} | {mdf} |")
+    lines += ["", f"False-alarm rates within a factor of 2 of the target and of every other "
+              f"method of their condition: {held} of {total}."]
+    primary = cal[methods[0]]["condition"]
+    paper = r.get("paper_mdf_deg_s", {})
+    if primary.startswith("dodecahedron6") and paper:
+        lines += ["", f"{primary}, in °/s, beside the paper's (c):", "",
+                  "| sensor | " + " | ".join(methods) + " | " +
+                  " | ".join(f"paper {m}" for m in paper) + " |",
+                  "|---" * (1 + len(methods) + len(paper)) + "|"]
+        for i, sid in enumerate(r["sensor_ids"]):
+            ours = ["inf" if cal[m]["mdf"][i] is None else f"{cal[m]['mdf'][i] * DEG:.2g}"
+                    for m in methods]
+            theirs = [f"{paper[m][i]:.2g}" for m in paper]
+            lines.append(f"| {sid} | " + " | ".join(ours + theirs) + " |")
     return lines + [""]
 
 
