@@ -54,7 +54,6 @@ from ..core.engine import FdiConfig, FdiEngine
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from .evaluate_settings import Settings
 from .montecarlo import (
-    EngineSnapshot,
     Run,
     build_geometry,
     engine_parameters,
@@ -168,9 +167,7 @@ def _run(settings: Settings, cond: Condition, method: str, stream: int, item: in
     onset = _onset(settings)
     r = Run(_config(settings, cond, method), _stamps(settings, readings.shape[0]), readings,
             onset)
-    engine = r.engine()
-    engine.set_threshold_scale(scale)
-    r._snapshot = EngineSnapshot(engine)
+    r.change_engine(lambda engine: engine.set_threshold_scale(scale))
     return r, readings
 
 

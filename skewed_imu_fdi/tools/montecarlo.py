@@ -205,6 +205,13 @@ class Run:
         """A fresh copy of the engine at the onset."""
         return self._snapshot.engine()
 
+    def change_engine(self, change: Callable[[FdiEngine], None]) -> None:
+        """Apply `change` to the engine at the onset, for every copy from now on (a
+        threshold set once the start-up is over)."""
+        engine = self._snapshot.engine()
+        change(engine)
+        self._snapshot = EngineSnapshot(engine)
+
     def stepped(self, readings: np.ndarray, first: int
                 ) -> Iterator[tuple[int, FdiEngine, StepResult]]:
         """(epoch, engine, result) of the epochs of `readings` (from epoch `first` on, in
