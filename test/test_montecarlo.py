@@ -244,3 +244,26 @@ def test_lorden_bound() -> None:
     assert limits.lorden_bound(sigma, 0.5, sigma, fa) == \
         pytest.approx(4 * limits.lorden_bound(2 * sigma, 0.5, sigma, fa))
     assert limits.lorden_bound(2 * sigma, 0.25, sigma, 1e-4) == pytest.approx(2 * math.log(1e4))
+
+
+def test_engine_settings_carry_a_whole_configuration_to_the_workers() -> None:
+    from skewed_imu_fdi.core.config import ConfigError
+    from skewed_imu_fdi.tools.montecarlo import engine_settings
+
+    assert engine_settings("mvt") == {"detector": "mvt"}
+    assert engine_settings("glt;parity_widening=per_direction;parity_dimensions=2") == {
+        "detector": "glt", "parity_widening": "per_direction", "parity_dimensions": 2}
+    assert engine_settings("mvt;design_rate_stddev=[0.1, 0.1, 1.0]")["design_rate_stddev"] \
+        == [0.1, 0.1, 1.0]
+    with pytest.raises(ConfigError, match="expected NAME=VALUE"):
+        engine_settings("mvt;parity_dimensions")
+
+
+def test_campaign_refuses_a_bad_setting_before_it_runs(capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    from skewed_imu_fdi.tools import campaign
+
+    with pytest.raises(SystemExit) as exc:
+        campaign.main(["--set", "parity_dimensions=9", "--quick"])
+    assert exc.value.code == 2
+    assert "6 sensors have 3 parity directions" in capsys.readouterr().err

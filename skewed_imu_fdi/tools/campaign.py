@@ -816,7 +816,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.jobs < 1:
         ap.error("--jobs must be at least 1")
-    detector = ",".join([args.detector, *args.set])
+    detector = ";".join([args.detector, *args.set])
     try:  # a typo must not cost a whole campaign
         engine_config(build_geometry("dodecahedron6"), CONDITIONS["clean"], detector)
     except ConfigError as exc:

@@ -74,11 +74,12 @@ def engine_parameters(geometry: Geometry, noise: float) -> dict[str, Any]:
 
 def engine_settings(spec: str) -> dict[str, Any]:
     """The engine parameters of a campaign's `detector` string: a detector, then optional
-    ``,NAME=VALUE`` overrides (``mvt,parity_widening=per_direction``; values parsed as
-    YAML), so that a whole configuration travels with every task to any worker."""
+    ``;NAME=VALUE`` overrides (``mvt;parity_widening=per_direction``; values parsed as
+    YAML, so ``design_rate_stddev=[0.1, 0.1, 1.0]`` is a list), so that a whole
+    configuration travels with every task to any worker."""
     import yaml
 
-    name, *rest = spec.split(",")
+    name, *rest = spec.split(";")
     out: dict[str, Any] = {"detector": name.strip()}
     for item in rest:
         key, sep, value = item.partition("=")
