@@ -100,12 +100,13 @@ def test_constant_thresholds_hold_with_compensation_and_fail_without(name: str) 
     """Healthy maneuvering data with errors. Compensated, the window statistic follows its
     χ² law: it exceeds the 95 % quantile on 5 % of independent epochs (binomial 4.5 sigma;
     the tests are widened by the estimate uncertainty, so somewhat less is fine) and the
-    defaults raise no alarm. Uncompensated, the same data exceeds it nearly always and the
-    FDI blames healthy gyros."""
+    defaults raise no alarm. Uncompensated and unwidened, the same data exceeds it nearly
+    always and the FDI blames healthy gyros (by default compensation off widens each
+    direction by the priors: test_robust_parity)."""
     p = 0.05
     counts = {}
     for comp in ("auto", "off"):
-        cfg = _config(name, compensation=comp)
+        cfg = _config(name, compensation=comp, parity_widening="max_eigenvalue")
         engine = FdiEngine(cfg)
         errors = SensorErrors.draw(cfg.geometry.n, np.random.default_rng(7), MIS, SF, BIAS)
         sim = simulate(cfg.geometry, rate_hz=200.0, duration=60.0, noise_stddev=SIGMA,

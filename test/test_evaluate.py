@@ -13,6 +13,7 @@ import pytest
 from scipy import stats
 
 from skewed_imu_fdi.tools import evaluate as ev
+from skewed_imu_fdi.tools import montecarlo as mc
 from skewed_imu_fdi.tools.evaluate_report import write_outputs
 from skewed_imu_fdi.tools.evaluate_settings import SIGMA
 from skewed_imu_fdi.tools.limits import (
@@ -96,7 +97,7 @@ def test_bisection_and_quantile() -> None:
         return b >= 0.731
 
     c = ev.critical_size(detects, 1.0)
-    assert 0.731 <= c <= 0.731 + ev.BISECTION_TOLERANCE
+    assert 0.731 <= c <= 0.731 + mc.BISECTION_TOLERANCE
     assert len(calls) < 15  # bisection, not a grid
     assert ev.critical_size(lambda b: True, 1.0) == 0.0
     assert ev.critical_size(lambda b: False, 1.0) == math.inf

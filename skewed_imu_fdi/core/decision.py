@@ -74,6 +74,57 @@ def _group_hypotheses(members: dict[int, tuple[int, ...]], na: int, max_faults: 
     return out
 
 
+def _hypotheses(na: int, max_faults: int, members: dict[int, tuple[int, ...]]
+                ) -> list[tuple[int, ...]]:
+    """Detection (the empty set), every set of up to `max_faults` sensors that leaves 3,
+    then the groups' hypotheses."""
+    hyps: list[tuple[int, ...]] = [()]
+    for size in range(1, max_faults + 1):
+        if na - size < 3:
+            break
+        hyps += list(itertools.combinations(range(na), size))
+    return hyps + _group_hypotheses(members, na, max_faults, set(hyps))
+
+
+def _thresholds(dof: np.ndarray, alpha: float, alpha_iso: float) -> np.ndarray:
+    """χ² thresholds: detection (the first) at `alpha`, isolation at `alpha_iso`; inf for
+    a hypothesis without parity rows."""
+    thr = np.full(dof.size, np.inf)
+    for i, d in enumerate(dof):
+        if d > 0:
+            thr[i] = special.chdtri(int(d), alpha if i == 0 else alpha_iso)
+    return thr
+
+
+def _design(Ha: np.ndarray, parity_design: str, misalignment_stddev: float,
+            scale_factor_stddev: float, design_rate_stddev: Sequence[float]
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The detection parity matrix of the design (eqs. (3)–(7)) and the reading-error
+    covariance Q it is robust to, at the design's rates (default: the same on every axis;
+    a bias adds the same variance to every sensor, so it changes no direction's rank)."""
+    na = Ha.shape[0]
+    Omega = np.diag(np.asarray(design_rate_stddev, dtype=float) ** 2) \
+        if len(design_rate_stddev) else None
+    Q = error_covariance(Ha, misalignment_stddev, scale_factor_stddev, Omega)
+    if na <= 3:
+        return np.zeros((0, na)), Q
+    return (potter(Ha) if parity_design == "potter" else optimal_robust(Ha, uncertainty=Q)), Q
+
+
+def _blocks(Ha: np.ndarray, V: np.ndarray, Q: np.ndarray, hyps: list[tuple[int, ...]], *,
+            reduced: bool, per_direction: bool) -> list[np.ndarray]:
+    """Each hypothesis' parity rows: V for detection, then the parity space of the sensors
+    it leaves (within V's directions when parity_dimensions keeps fewer); for per-direction
+    widening, each in the eigenbasis of its own error covariance."""
+    if reduced:
+        blocks = [V] + [robust_subset_basis(V, h) for h in hyps[1:]]
+    else:
+        blocks = [V] + [subset_parity_basis(Ha, h) for h in hyps[1:]]
+    if per_direction:
+        blocks = [V] + [order_by_robustness(b, Q)[0] for b in blocks[1:]]
+    return blocks
+
+
 #: above this many stacked parity rows, the hypotheses' sums of squares are segment sums
 #: (`HypothesisBank.statistics`), not a product with the indicator matrix
 SEGMENT_SUMS_ROWS = 256
@@ -110,15 +161,8 @@ class HypothesisBank:
         self.H_active = Ha
         self.widening = widening
         self._priors = (misalignment_stddev, scale_factor_stddev, bias_stddev)
-        # the robust design's rate second moment: the rates the array is expected to see
-        Omega = np.diag(np.asarray(design_rate_stddev, dtype=float) ** 2) \
-            if len(design_rate_stddev) else None
-        # (a bias adds the same variance to every sensor: it changes no direction's rank)
-        Q = error_covariance(Ha, misalignment_stddev, scale_factor_stddev, Omega)
-        if na > 3:
-            V = potter(Ha) if parity_design == "potter" else optimal_robust(Ha, uncertainty=Q)
-        else:
-            V = np.zeros((0, na))
+        V, Q = _design(Ha, parity_design, misalignment_stddev, scale_factor_stddev,
+                       design_rate_stddev)
         #: the parity directions the design has (before parity_dimensions keeps fewer)
         self.design_rows = V.shape[0]
         reduced = 0 < parity_dimensions < V.shape[0]
@@ -126,26 +170,15 @@ class HypothesisBank:
             V = V[:parity_dimensions]
         #: the detection parity matrix (rows: parity components, columns: active sensors)
         self.V = V
-        hyps: list[tuple[int, ...]] = [()]
-        for size in range(1, max_faults + 1):
-            if na - size < 3:
-                break
-            hyps += list(itertools.combinations(range(na), size))
         # sensor_groups: a group of sensors that fail together is one more hypothesis (and
         # pairs of groups); `events` counts the groups a hypothesis touches, the failures it
         # takes (without groups, its size)
         g = list(range(na)) if groups is None else [int(groups[a]) for a in self.active]
         members = _group_members(g)
-        hyps += _group_hypotheses(members, na, max_faults, set(hyps))
+        hyps = _hypotheses(na, max_faults, members)
         self._set_groups(g, members, hyps, grouped=groups is not None and len(members) < na)
-        if reduced:  # every hypothesis tested within the kept directions
-            blocks = [V] + [robust_subset_basis(V, h) for h in hyps[1:]]
-        else:
-            blocks = [V] + [subset_parity_basis(Ha, h) for h in hyps[1:]]
-        if widening == "per_direction":
-            # each block in the eigenbasis of its own error covariance, so that each
-            # direction can be widened by its own error variance
-            blocks = [V] + [order_by_robustness(b, Q)[0] for b in blocks[1:]]
+        blocks = _blocks(Ha, V, Q, hyps, reduced=reduced,
+                         per_direction=widening == "per_direction")
         #: hypotheses as tuples of geometry indices
         self.hypotheses: tuple[tuple[int, ...], ...] = tuple(
             tuple(self.active[i] for i in h) for h in hyps
@@ -163,15 +196,10 @@ class HypothesisBank:
         self._segment_sums = self.stacked.shape[0] > SEGMENT_SUMS_ROWS
         self._nonempty = self.dof > 0
         self._nonempty_starts = starts[self._nonempty].astype(np.intp)
-        alpha_iso = isolation_probability or false_alarm_probability
-        thr = np.full(len(hyps), np.inf)
-        for i, d in enumerate(self.dof):
-            if d > 0:
-                a = false_alarm_probability if i == 0 else alpha_iso
-                thr[i] = special.chdtri(int(d), a)
         #: the χ² thresholds of the probabilities; `thresholds` what the tests use
-        self.base_thresholds = thr
-        self.thresholds = thr if threshold_scale == 1.0 else thr * threshold_scale
+        self.base_thresholds = _thresholds(self.dof, false_alarm_probability,
+                                           isolation_probability or false_alarm_probability)
+        self.set_threshold_scale(threshold_scale)
         # GLT isolation: columns v_j of the detection matrix
         self._glt_colnorm2 = np.sum(V * V, axis=0) if V.size else np.zeros(na)
         self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
@@ -182,12 +210,16 @@ class HypothesisBank:
         self._untestable_groups = bool(self.grouped and np.any(
             (self.events == 1) & (self.sizes > 1) & (self.dof == 0)))
         self._row_hypothesis = np.repeat(np.arange(len(hyps)), self.dof)
-        self._masks = np.ones((len(hyps), na))
-        for i, h in enumerate(hyps):
-            self._masks[i, list(h)] = 0.0
+        self._masks = np.ones((len(hyps), na))  # 0 on each hypothesis' sensors
+        self._masks[self._row_of(hyps), [i for h in hyps for i in h]] = 0.0
         #: the stacked matrix applied to readings: nominal, or corrected for estimated axes
         self.effective = self.stacked
         self._stacked_sq = self.stacked * self.stacked
+
+    @staticmethod
+    def _row_of(hyps: list[tuple[int, ...]]) -> list[int]:
+        """The hypothesis index of each of their sensors, flattened (for the masks)."""
+        return [k for k, h in enumerate(hyps) for _ in h]
 
     def set_threshold_scale(self, scale: float) -> None:
         """Every test's threshold `scale` times its χ² threshold (threshold_scale)."""

@@ -49,6 +49,27 @@ def _column_rank(V: np.ndarray, cols: Sequence[int], tol: float = 1e-9) -> int:
     return int(np.linalg.matrix_rank(V[:, list(cols)], tol=tol))
 
 
+def _reduced_notes(V: np.ndarray, ids: Sequence[str], full: int, iso_generic: int
+                   ) -> list[str]:
+    """What testing only the r = len(V) kept directions costs (parity_dimensions)."""
+    r, n = V.shape
+    notes = [f"parity_dimensions {r}: {r} of the {full} parity directions tested (the most "
+             f"robust); with all of them up to {max(0, min(full - 1, n - 4))} simultaneous "
+             f"faults are isolable for most magnitudes, with these up to {iso_generic}"]
+    share = np.sum(V * V, axis=0)
+    notes.append("fault visibility within the directions kept (of 1 - A_ii): " + ", ".join(
+        f"{sid}={v:.3f}" for sid, v in zip(ids, share, strict=True)))
+    missed = [ids[j] for j in range(n) if share[j] < VISIBILITY_TOLERANCE]
+    if missed:
+        notes.append("faults invisible to the directions kept: " + ", ".join(missed))
+    twins = [f"{ids[i]}/{ids[j]}" for i, j in itertools.combinations(range(n), 2)
+             if ids[i] not in missed and ids[j] not in missed and _column_rank(V, (i, j)) < 2]
+    if twins:
+        notes.append("single faults the directions kept cannot tell apart (one parity "
+                     "direction each): " + ", ".join(twins))
+    return notes
+
+
 def isolability(geometry: Geometry, parity_dimensions: int = 0,
                 uncertainty: np.ndarray | None = None) -> IsolabilityReport:
     """Detectability and isolability of fault sets from the columns of the parity matrix.
@@ -92,24 +113,7 @@ def isolability(geometry: Geometry, parity_dimensions: int = 0,
         iso_all = size
     # a single fault is isolated only if no two sensors share a parity direction
     iso_generic = max(0, min(r - 1, detectable)) if iso_all >= 1 else 0
-    notes: list[str] = []
-    if r < full:
-        notes.append(f"parity_dimensions {r}: {r} of the {full} parity directions tested (the "
-                     "most robust); with all of them up to "
-                     f"{max(0, min(full - 1, n - 4))} simultaneous faults are isolable for "
-                     f"most magnitudes, with these up to {iso_generic}")
-        share = np.sum(V * V, axis=0)
-        notes.append("fault visibility within the directions kept (of 1 - A_ii): " + ", ".join(
-            f"{sid}={v:.3f}" for sid, v in zip(ids, share, strict=True)))
-        missed = [ids[j] for j in range(n) if share[j] < VISIBILITY_TOLERANCE]
-        if missed:
-            notes.append("faults invisible to the directions kept: " + ", ".join(missed))
-        twins = [f"{ids[i]}/{ids[j]}" for i, j in itertools.combinations(range(n), 2)
-                 if ids[i] not in missed and ids[j] not in missed
-                 and _column_rank(V, (i, j)) < 2]
-        if twins:
-            notes.append("single faults the directions kept cannot tell apart (one parity "
-                         "direction each): " + ", ".join(twins))
+    notes = _reduced_notes(V, ids, full, iso_generic) if r < full else []
     ambiguous: list[tuple[tuple[str, str], tuple[str, str]]] = []
     if r - 1 >= 2 and iso_all < 2:
         for p1, p2 in itertools.combinations(itertools.combinations(range(n), 2), 2):

@@ -52,11 +52,15 @@ import numpy as np
 
 from ..core.engine import FdiConfig, FdiEngine
 from ..sim.sensor_model import Motion, SensorErrors, simulate
-from .evaluate_settings import Settings
+from .evaluate_settings import PAPER_ERRORS, Settings
 from .montecarlo import (
+    BRACKET_LIMIT,
     Run,
     build_geometry,
+    critical_size,
     engine_parameters,
+    finite_or_none,
+    quantile_size,
     run_pool,
     seed_sequence,
     stamps_of,
@@ -93,7 +97,6 @@ PRIMARY = "dodecahedron6, paper errors, compensation calibrating"
 
 def error_levels() -> dict[str, dict[str, float]]:
     """The sensor errors of the conditions: the paper's, and ten times its misalignment."""
-    from .evaluate import PAPER_ERRORS
     return {"paper errors": dict(PAPER_ERRORS),
             "10x misalignment": {**PAPER_ERRORS,
                                  "misalignment_stddev": 10 * PAPER_ERRORS["misalignment_stddev"]}}
@@ -227,7 +230,6 @@ def error_scale(settings: Settings, cond: Condition, sensor: int) -> float:
 def mdf_task(settings: Settings, cond: Condition, method: str, sensor: int, run: int,
              scale: float) -> float:
     """The critical size of a bias step on `sensor` in one run (inf: not detected)."""
-    from .evaluate import BRACKET_LIMIT, critical_size
     r, readings = _run(settings, cond, method, _MDF, sensor, run, scale)
     n = readings.shape[1]
     unit = np.zeros(n)
@@ -292,7 +294,6 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
     tasks = [("mdf", c, m, s, r, scales[c, m]) for c, m in pairs
              for s in range(build_geometry(c.geometry).n) for r in range(mdf_runs)]
     results = pool(functools.partial(_task, settings), tasks, desc="mdf")
-    from .evaluate import _num, quantile_size
     out: dict[str, Any] = {m: {"conditions": {}} for m in methods}
     for c in conds:
         geom = build_geometry(c.geometry)
@@ -301,7 +302,7 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
             for s in range(geom.n):
                 sizes = [res for t, res in zip(tasks, results, strict=True)
                          if t[0] == "mdf" and t[1] == c and t[2] == m and t[3] == s]
-                mdf.append(_num(quantile_size(sizes, settings.detection_probability)))
+                mdf.append(finite_or_none(quantile_size(sizes, settings.detection_probability)))
             cfg = _config(settings, c, m)
             base = FdiEngine(dataclasses.replace(cfg, threshold_scale=1.0)).bank.thresholds[0]
             out[m]["conditions"][c.key] = {

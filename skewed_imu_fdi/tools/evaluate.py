@@ -64,7 +64,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -84,6 +84,7 @@ from .evaluate_settings import (
     EXPERIMENTS,
     ISOLATION_METHODS,
     METHODS,
+    PAPER_ERRORS,
     SEQUENTIAL_KEYS,
     SEQUENTIAL_METHODS,
     Settings,
@@ -99,21 +100,18 @@ from .montecarlo import (
     T0_NS,
     Run,
     build_geometry,
+    critical_size,
     engine_parameters,
+    quantile_size,
     run_pool,
     run_seed,
     scheduler_client,
     stepped_epochs,
     workers,
 )
+from .montecarlo import finite_or_none as _num
 
 PROG = "evaluate"
-#: the paper's sensor errors (section 5), in SI units
-PAPER_ERRORS = {
-    "misalignment_stddev": math.radians(0.018),  # 3.1416e-4 rad
-    "scale_factor_stddev": 0.001,
-    "bias_stddev": math.radians(0.00004),  # 6.9813e-7 rad/s
-}
 #: the paper's minimum detectable faults, deg/s (section 5)
 PAPER_MDF_DEG: dict[str, dict[str, list[float]]] = {
     "a": {"potter+glt": [3.6e-5, 3.6e-5, 3.9e-5, 2.7e-5, 9e-6, 3.9e-5]},
@@ -148,8 +146,6 @@ SEQUENTIAL_SENSOR = 0  # gyro_1, as (a)'s delay
 OUTCOMES = ("correct", "wrong", "ambiguous", "incomplete", "undecided", "missed")
 # seed streams
 _MDF, _DELAY, _ISO, _EXAMPLE, _ARL0, _SEQUENTIAL = 1, 2, 3, 4, 5, 6
-BISECTION_TOLERANCE = 0.002  # of the physical limit
-BRACKET_LIMIT = 256.0  # give up above this many times the physical limit
 
 
 @dataclass(frozen=True)
@@ -168,7 +164,10 @@ def _variants(compensation: Sequence[str]) -> tuple[tuple[str, tuple[tuple[str, 
     out = []
     for comp in compensation:
         for name, params in METHODS.items():
-            extra = {"compensation": comp} if comp != "auto" else {}
+            # the paper's uncompensated test: no widening (parity_widening auto would widen
+            # each direction by the priors; the calibrated comparison has that one)
+            extra = {"compensation": comp, "parity_widening": "max_eigenvalue"} \
+                if comp == "off" else {"compensation": comp} if comp != "auto" else {}
             suffix = COMP_OFF if comp == "off" else ""
             out.append((name + suffix, tuple(sorted({**params, **extra}.items()))))
     return tuple(out)
@@ -310,25 +309,6 @@ class BiasRun(Run):
         if ambiguous:
             return "ambiguous", first
         return ("undecided" if detected else "missed"), first
-
-
-def critical_size(detects: Callable[[float], bool], scale: float) -> float:
-    """Smallest size (to BISECTION_TOLERANCE × scale) at which `detects` holds, by bisection;
-    0 when it holds without a fault, inf when not even at BRACKET_LIMIT × scale."""
-    if detects(0.0):
-        return 0.0
-    lo, hi = 0.0, 2.0 * scale
-    while not detects(hi):
-        lo, hi = hi, 2.0 * hi
-        if hi > BRACKET_LIMIT * scale:
-            return math.inf
-    while hi - lo > BISECTION_TOLERANCE * scale:
-        mid = 0.5 * (lo + hi)
-        if detects(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
 
 
 # ------------------------------------------------------------------------------ the tasks
@@ -552,14 +532,6 @@ def tasks_for(settings: Settings, experiments: Sequence[str]) -> list[tuple[Any,
 
 
 # ---------------------------------------------------------------------------- aggregation
-def quantile_size(sizes: Sequence[float], p: float) -> float:
-    """Smallest size at which the fraction of runs with critical size ≤ it reaches p."""
-    s = sorted(sizes)
-    if not s:
-        return math.nan
-    return s[max(0, math.ceil(p * len(s) - 1e-9) - 1)]
-
-
 def quantile_interval(sizes: Sequence[float], p: float, level: float = 0.9) -> tuple[float, float]:
     """Distribution-free interval of the p-quantile from order statistics (binomial ranks)."""
     s = sorted(sizes)
@@ -581,11 +553,6 @@ def exponential_mean_interval(lengths: Sequence[float], level: float = 0.9
     total = 2.0 * float(sum(lengths))
     return (total / float(stats.chi2.ppf((1 + level) / 2, 2 * n)),
             total / float(stats.chi2.ppf((1 - level) / 2, 2 * n)))
-
-
-def _num(x: float) -> float | None:
-    """JSON-friendly: None for inf and NaN (no such size), else a float at 6 digits."""
-    return None if not math.isfinite(x) else float(f"{x:.6g}")
 
 
 def aggregate_mdf(settings: Settings, key: str, rows: dict[tuple[int, int], dict[str, Any]]

@@ -8,6 +8,12 @@ from dataclasses import dataclass
 
 from .montecarlo import PAPER_NOISE
 
+#: the paper's sensor errors (section 5), in SI units
+PAPER_ERRORS = {
+    "misalignment_stddev": math.radians(0.018),  # 3.1416e-4 rad
+    "scale_factor_stddev": 0.001,
+    "bias_stddev": math.radians(0.00004),  # 6.9813e-7 rad/s
+}
 SIGMA = PAPER_NOISE  # the paper's noise: variance 1.55e-11 (deg/s)^2, in rad/s
 DEG = 180.0 / math.pi
 EXPERIMENTS = ("a", "b", "c", "d", "e", "f")

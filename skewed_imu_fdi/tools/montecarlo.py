@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import pickle
 import re
 import sys
@@ -167,6 +168,43 @@ def _in_blocks(engine: FdiEngine, chunk: list[tuple[int, int, Payload]],
                 yield chunk[i + at][0], engine.step_array(int(stamps[at]), M[at])
                 at += 1
         i = end
+
+
+# ------------------------------------------------------------------ minimum detectable faults
+BISECTION_TOLERANCE = 0.002  # of the physical limit
+BRACKET_LIMIT = 256.0  # give up above this many times the physical limit
+
+
+def critical_size(detects: Callable[[float], bool], scale: float) -> float:
+    """Smallest size (to BISECTION_TOLERANCE × scale) at which `detects` holds, by bisection;
+    0 when it holds without a fault, inf when not even at BRACKET_LIMIT × scale."""
+    if detects(0.0):
+        return 0.0
+    lo, hi = 0.0, 2.0 * scale
+    while not detects(hi):
+        lo, hi = hi, 2.0 * hi
+        if hi > BRACKET_LIMIT * scale:
+            return math.inf
+    while hi - lo > BISECTION_TOLERANCE * scale:
+        mid = 0.5 * (lo + hi)
+        if detects(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def quantile_size(sizes: Sequence[float], p: float) -> float:
+    """Smallest size at which the fraction of runs with critical size ≤ it reaches p."""
+    s = sorted(sizes)
+    if not s:
+        return math.nan
+    return s[max(0, math.ceil(p * len(s) - 1e-9) - 1)]
+
+
+def finite_or_none(x: float) -> float | None:
+    """JSON-friendly: None for inf and NaN (no such size), else a float at 6 digits."""
+    return None if not math.isfinite(x) else float(f"{x:.6g}")
 
 
 class EngineSnapshot:
