@@ -345,6 +345,8 @@ class FdiEngine:
         self._design_glr()
         self._states_tuple = tuple(self._states)
         self._bulk_next = BULK_RUN  # the length of step_block's next quiet run to try
+        #: parity_widening resolved once (the tests ask it at every epoch)
+        self._per_direction = config.widening == "per_direction"
 
     def _init_compensation(self, config: FdiConfig) -> None:
         """The compensation filter (section 4) and what the tests and rates cache of it."""
@@ -662,7 +664,7 @@ class FdiEngine:
         held = self._window.count if glr is None else \
             glr.detector.count if glr.detector.directions.size else 0
         if self.episode.detected or not self.bank.n_rows or not held or \
-                not self._glitch_gate.quiet or self.config.widening == "per_direction":
+                not self._glitch_gate.quiet or self._per_direction:
             return 0  # (per-direction widening: epoch by epoch only)
         gate = self.gate
         if gate.last_stamp_ns is None or gate._jump_candidate is not None:
@@ -956,7 +958,7 @@ class FdiEngine:
         T = T1 = None
         unc, w = comp.uncertainty, comp.rate
         unc_w = 0.0
-        per_direction = self.config.widening == "per_direction"
+        per_direction = self._per_direction
         if bank.n_rows:
             z = bank.project(comp.residuals[self._active_list])
             sigma = self.sigma
