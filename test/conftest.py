@@ -3,10 +3,21 @@
 from __future__ import annotations
 
 import os
+import platform
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import pytest
+# One arithmetic on every x86-64 machine, for the golden outputs (test_golden.py): numpy and
+# OpenBLAS pick their kernels by the CPU they find, and AVX-512 ones round the last bits
+# differently from AVX2 ones. Both read these at import, so they are set before numpy is.
+if platform.machine() in ("x86_64", "AMD64"):
+    if "numpy" in sys.modules:
+        raise RuntimeError("numpy was imported before test/conftest.py could pin its kernels")
+    os.environ["OPENBLAS_CORETYPE"] = "Haswell"
+    os.environ["NPY_DISABLE_CPU_FEATURES"] = "X86_V4 AVX512_ICL AVX512_SPR"
+
+import pytest  # noqa: E402
 
 # Forced, not defaulted: no test may let DDS discovery leave this machine.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
