@@ -12,7 +12,9 @@ behaviour on purpose regenerates them with
 
     SKEWED_IMU_FDI_UPDATE_GOLDEN=1 python -m pytest test/test_golden.py
 
-and says why in its commit.
+and says why in its commit. The bytes are those of one arithmetic: test/conftest.py pins
+numpy and OpenBLAS to their AVX2 kernels on every x86-64 machine (AVX-512 ones round the
+last bits differently).
 """
 
 from __future__ import annotations
