@@ -142,19 +142,21 @@ def test_the_isolability_report_states_what_fewer_directions_cost() -> None:
     assert "fault visibility within the directions kept (of 1 - A_ii): gyro_1=" in one.text()
 
 
-def test_two_directions_still_isolate_a_single_fault_one_cannot() -> None:
+def test_two_directions_still_isolate_a_single_fault() -> None:
+    """Two yaw-designed directions of the dodecahedron isolate a fault on gyro_3 (gyro_1
+    and gyro_4 share one direction; one direction is refused: it does not see two)."""
     ids, H = dodecahedron6()
     sim = run_sim(Geometry.from_parameters(ids, H.ravel()),
-                  [Fault("gyro_1", "bias", 0.5, 30 * SIGMA)], seed=16, duration=1.5)
-    outcome = {}
-    for m in (2, 1):
-        eng = FdiEngine(FdiConfig.from_parameters(_params(ids, H, parity_dimensions=m)))
-        for j, t in enumerate(sim.t):
-            eng.step_array(int(round(t * 1e9)), sim.readings[j])
-        outcome[m] = (eng.detected or bool(eng.events), eng.excluded_ids)
-    assert list(outcome[2][1]) == ["gyro_1"]
-    # detected, never isolated: nothing excluded on a guess
-    assert outcome[1][0] and not outcome[1][1]
+                  [Fault("gyro_3", "bias", 0.5, 30 * SIGMA)], seed=16, duration=1.5)
+    # priors and yaw-heavy design rates: the directions differ, so the m kept are not
+    # arbitrary (without them parity_dimensions is refused)
+    eng = FdiEngine(FdiConfig.from_parameters(_params(
+        ids, H, parity_dimensions=2, misalignment_stddev=MISALIGN,
+        scale_factor_stddev=SCALE, design_rate_stddev=[0.1, 0.1, 1.0],
+        compensation="off", parity_widening="max_eigenvalue")))
+    for j, t in enumerate(sim.t):
+        eng.step_array(int(round(t * 1e9)), sim.readings[j])
+    assert list(eng.excluded_ids) == ["gyro_3"]
 
 
 # ------------------------------------------------------------------------ widening
@@ -282,3 +284,55 @@ def test_fewer_directions_say_their_cost_at_start_up() -> None:
     assert "parity_dimensions 2: 2 of the 3 parity directions tested" in said
     assert "cannot tell apart (one parity direction each): gyro_1/gyro_4" in said
     assert not FdiConfig.from_parameters(_params(ids, H)).warnings
+
+
+def test_a_design_that_cannot_see_a_sensor_is_refused() -> None:
+    """One yaw-designed direction of the dodecahedron does not see gyro_2 and gyro_6 at
+    all: their faults would go undetected and into the rate, so it is refused."""
+    ids, H = dodecahedron6()
+    with pytest.raises(ConfigError, match="do not see gyro_2, gyro_6"):
+        FdiConfig.from_parameters(_params(ids, H, parity_dimensions=1,
+                                          misalignment_stddev=MISALIGN,
+                                          scale_factor_stddev=SCALE,
+                                          design_rate_stddev=[0.1, 0.1, 1.0]))
+
+
+def _tested_and_frozen(dims: int) -> tuple[bool, bool]:
+    """random7 with `dims` parity directions, healthy for a second, then one epoch with
+    gyro_7 12 σ off: (whether that epoch stays below the tests' suspicion threshold,
+    whether the filter froze its errors on it)."""
+    from skewed_imu_fdi.tools.montecarlo import build_geometry
+    geom = build_geometry("random7")
+    eng = FdiEngine(FdiConfig.from_parameters({
+        "sensor_ids": list(geom.sensor_ids), "sensor_axes": geom.H.ravel().tolist(),
+        "noise_stddev": 1e-5, "misalignment_stddev": 3e-3, "scale_factor_stddev": 1e-3,
+        "bias_stddev": 3e-5, "design_rate_stddev": [1.414, 0.707, 0.354],
+        "parity_dimensions": dims}))
+    sim = run_sim(geom, seed=21, duration=1.0, sigma=1e-5)
+    for j in range(sim.t.size - 1):
+        eng.step_array(int(round(sim.t[j] * 1e9)), sim.readings[j])
+    frozen: list[bool] = []
+    update = eng.filter.update
+
+    def spy(lin: object, *, freeze_errors: bool, excluded: tuple[int, ...]) -> None:
+        frozen.append(freeze_errors)
+        update(lin, freeze_errors=freeze_errors, excluded=excluded)
+
+    eng.filter.update = spy  # type: ignore[method-assign]
+    last = sim.readings[-1].copy()
+    last[6] += 12 * 1e-5
+    eng.step_array(int(round(sim.t[-1] * 1e9)), last)
+    eng.complete()
+    quiet = eng._suspicion[eng.bank.active] > float(eng.last_snapshot_statistics[0])
+    return quiet, frozen == [True]
+
+
+def test_the_filter_does_not_learn_what_only_the_dropped_directions_see() -> None:
+    """parity_dimensions: the filter learns from the whole parity space, the tests see only
+    the kept directions. An epoch whose reading is off along a direction left out (random7
+    keeping one: gyro_7 has 0.5 % of its visibility in it) is not suspicious to the tests
+    but is to the filter's own innovation: its errors do not learn from it."""
+    # one direction: the test does not find it suspicious, the filter's innovation does
+    assert _tested_and_frozen(1) == (True, True)
+    # all directions: the test itself sees it (no second gate)
+    assert _tested_and_frozen(0) == (False, True)

@@ -111,6 +111,21 @@ def _design(Ha: np.ndarray, parity_design: str, misalignment_stddev: float,
     return (potter(Ha) if parity_design == "potter" else optimal_robust(Ha, uncertainty=Q)), Q
 
 
+def design_directions(Ha: np.ndarray, *, parity_design: str = "optimal_robust",
+                      misalignment_stddev: float = 0.0, scale_factor_stddev: float = 0.0,
+                      design_rate_stddev: Sequence[float] = (), parity_dimensions: int = 0
+                      ) -> tuple[np.ndarray, np.ndarray, int]:
+    """The parity directions a bank tests for the sensors of `Ha`: the design's detection
+    matrix, its m = `parity_dimensions` most robust rows when that keeps fewer; with the
+    error covariance Q it was designed for and the design's own number of rows."""
+    V, Q = _design(Ha, parity_design, misalignment_stddev, scale_factor_stddev,
+                   design_rate_stddev)
+    rows = V.shape[0]
+    if 0 < parity_dimensions < rows:  # the m most robust: optimal_robust orders them so
+        V = V[:parity_dimensions]
+    return V, Q, rows
+
+
 def _blocks(Ha: np.ndarray, V: np.ndarray, Q: np.ndarray, hyps: list[tuple[int, ...]], *,
             reduced: bool, per_direction: bool) -> list[np.ndarray]:
     """Each hypothesis' parity rows: V for detection, then the parity space of the sensors
@@ -161,13 +176,13 @@ class HypothesisBank:
         self.H_active = Ha
         self.widening = widening
         self._priors = (misalignment_stddev, scale_factor_stddev, bias_stddev)
-        V, Q = _design(Ha, parity_design, misalignment_stddev, scale_factor_stddev,
-                       design_rate_stddev)
+        V, Q, rows = design_directions(
+            Ha, parity_design=parity_design, misalignment_stddev=misalignment_stddev,
+            scale_factor_stddev=scale_factor_stddev, design_rate_stddev=design_rate_stddev,
+            parity_dimensions=parity_dimensions)
         #: the parity directions the design has (before parity_dimensions keeps fewer)
-        self.design_rows = V.shape[0]
-        reduced = 0 < parity_dimensions < V.shape[0]
-        if reduced:  # the m most robust: optimal_robust orders its rows that way
-            V = V[:parity_dimensions]
+        self.design_rows = rows
+        reduced = V.shape[0] < rows
         #: the detection parity matrix (rows: parity components, columns: active sensors)
         self.V = V
         # sensor_groups: a group of sensors that fail together is one more hypothesis (and

@@ -45,12 +45,12 @@ from .decision import (
     hypothesis_name,
 )
 from .episode import NOTHING, EpisodeAction, EpisodeManager
-from .geometry import Geometry, GeometryError
+from .geometry import VISIBILITY_TOLERANCE, Geometry, GeometryError
 from .glr import GlrStage
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
 from .isolability import isolability
 from .noise import NoiseMonitor
-from .parity import error_covariance
+from .parity import error_covariance, optimal_robust
 from .partial import ReportingSets
 from .reconfiguration import LeastSquaresRate, redundancy_mode
 from .results import (
@@ -222,15 +222,50 @@ def _parity_settings(values: Mapping[str, Any], geometry: Geometry) -> tuple[flo
     return rates
 
 
+#: parity_dimensions m: the m kept directions' error variances must stay below the dropped
+#: ones' by more than this share of the largest (else the choice is arbitrary)
+ROBUST_GAP = 1e-6
+
+
+def _design_covariance(values: Mapping[str, Any], geometry: Geometry) -> np.ndarray:
+    """Q of eq. (16) at the design's rates (design_rate_stddev; default 1 rad/s each)."""
+    rates = values["design_rate_stddev"]
+    return error_covariance(geometry.H, values["misalignment_stddev"],
+                            values["scale_factor_stddev"],
+                            np.diag(np.square(rates)) if rates else None)
+
+
 def _dimension_costs(values: Mapping[str, Any], geometry: Geometry) -> tuple[str, ...]:
-    """What parity_dimensions costs this geometry in isolability, said at start-up."""
+    """What parity_dimensions costs this geometry in isolability, said at start-up; a
+    ConfigError where the m directions it keeps are no more robust than the ones it drops
+    (the directions' error variances equal at the cut: no misalignment or scale-factor
+    prior, or an array as symmetric as the cone): which m would be kept is then rounding."""
     dims = values["parity_dimensions"]
     if not 0 < dims < geometry.n - 3:
         return ()
-    rates = values["design_rate_stddev"]
-    Q = error_covariance(geometry.H, values["misalignment_stddev"],
-                         values["scale_factor_stddev"],
-                         np.diag(np.square(rates)) if rates else None)
+    Q = _design_covariance(values, geometry)
+    V = optimal_robust(geometry.H, uncertainty=Q)
+    lam = np.einsum("ij,jk,ik->i", V, Q, V)  # V Q Vᵀ is diagonal: eqs. (6)-(7)'s eigenvalues
+    if not lam[-1] > 0.0 or lam[dims] - lam[dims - 1] <= ROBUST_GAP * lam[-1]:
+        shown = ", ".join(f"{x:.3g}" for x in lam)
+        raise ConfigError(
+            f"parity_dimensions {dims}: the {dims} most robust parity directions are no more "
+            f"robust than the others (their error variances per rad²/s² at the design rates: "
+            f"{shown}), so which are kept would be arbitrary. Directions differ only with a "
+            "misalignment or scale-factor prior and a design_rate_stddev that differs by "
+            "axis (the same rate on every axis makes every direction as robust as any "
+            "other), on an array without the cone's symmetry (README, 'Where directions "
+            "can differ at all'): set those, or parity_dimensions 0 (all directions)")
+    seen = np.sum(V[:dims] ** 2, axis=0)  # the share of each sensor's fault kept
+    lost = [sid for sid, kept, whole in zip(geometry.sensor_ids, seen,
+                                            geometry.fault_visibility, strict=True)
+            if kept < VISIBILITY_TOLERANCE <= whole]
+    if lost:
+        raise ConfigError(
+            f"parity_dimensions {dims}: the directions kept do not see {', '.join(lost)} "
+            f"(fault visibility below {VISIBILITY_TOLERANCE:g} within them): a fault there "
+            "would go undetected, and its reading into the rate; keep more directions, or "
+            "0 (all)")
     notes = isolability(geometry, dims, Q).notes
     return tuple(n for n in notes if n.startswith(("parity_dimensions", "single faults",
                                                    "faults invisible", "double faults")))
@@ -381,6 +416,10 @@ class FdiEngine:
                               missing_timeout=config.missing_timeout,
                               dropout_span=max(config.window, 20))
         self._suspicion: dict[tuple[int, ...], float] = {}
+        #: parity_dimensions keeps fewer directions than the filter learns from: the χ²
+        #: threshold of the filter's own parity innovation over the whole space (None: the
+        #: bank tests the whole space already)
+        self._whole_suspicion: dict[tuple[int, ...], float | None] = {}
         #: what the gyros that reported allow, for epochs with some of them silent
         self.partial = ReportingSets(
             self.geometry.H, config.noise_stddev,
@@ -431,6 +470,10 @@ class FdiEngine:
             self._suspicion[active] = (
                 float(special.chdtri(dof, self.config.suspicion_probability)) if dof else np.inf
             )
+            rows = self.bank.design_rows
+            self._whole_suspicion[active] = (
+                float(special.chdtri(rows, self.config.suspicion_probability))
+                if rows > dof else None)
         if self.filter is not None:
             self.bank.set_effective_axes(self.filter.effective_axes()[list(active)])
 
@@ -1079,6 +1122,7 @@ class FdiEngine:
                 or self.episode.detected
                 or (tests.windowed and T is not None and T[0] > suspicion)
                 or (T1 is not None and T1[0] > suspicion)
+                or self._whole_space_suspicious(comp.linearisation)
             )
             # the filter sees the set as it was tested (an exclusion applies next epoch)
             self._pending = _PendingUpdate(comp.linearisation, suspicious,
@@ -1086,6 +1130,18 @@ class FdiEngine:
         elif relinearise:
             self._lin = None
         return rate, cov
+
+    def _whole_space_suspicious(self, lin: Linearisation) -> bool:
+        """With parity_dimensions, the tests are blind to the directions left out, but the
+        filter learns from all of them: a fault there (a sensor the kept directions barely
+        see) would be learnt as its errors, and spread to the others'. So the filter's own
+        parity innovation over the whole space, a χ² of n − 3 degrees of freedom, must not
+        be suspicious either."""
+        threshold = self._whole_suspicion.get(self.bank.active)
+        if threshold is None or not lin.W.shape[0]:
+            return False
+        nu = lin.W @ lin.innovation
+        return float(nu @ np.linalg.solve(lin.Sp, nu)) > threshold
 
     def complete(self) -> None:
         """Run the filter update that a deferred step left (nothing if there is none): the
