@@ -17,7 +17,7 @@ import pytest
 
 from helpers import SIGMA, T0_NS, config, run_sim
 from skewed_imu_fdi.core.engine import FdiEngine
-from skewed_imu_fdi.tools import campaign, field
+from skewed_imu_fdi.tools import campaign, field, limits
 
 #: quick rows that fail today, and why (see the reproducers): none at present
 KNOWN_ROWS: dict[tuple[str, ...], str] = {}
@@ -194,8 +194,8 @@ def test_limits_follow_design_md() -> None:
     z = stats.norm.isf(2.5e-9) + stats.norm.isf(0.1)
     np.testing.assert_allclose(b, z * SIGMA / np.sqrt(50 * 0.5))
     cone = campaign.build_geometry("cone5")
-    ratio = campaign.isolation_limit(cone.H, 1.0, 50, 1e-8) / \
-        campaign.detection_limit(cone.H, 1.0, 50, 1e-8)
+    ratio = limits.isolation_limit(cone.H, 1.0, 50, 1e-8) / \
+        limits.detection_limit(cone.H, 1.0, 50, 1e-8)
     np.testing.assert_allclose(ratio, 1.70, atol=0.01)  # neighbours nearly explain a fault
 
 
@@ -254,3 +254,71 @@ def test_the_quick_campaign_passes_with_the_glr_detector_and_detects_sooner(
     mvt, glr = delays(quick), delays(doc)
     assert mvt.keys() == glr.keys() and len(glr) == 9
     assert all(glr[k] < mvt[k] for k in glr), (glr, mvt)
+
+
+#: the campaign's 'errors' maneuver as design rates: RMS of (2, 1, 0.5) rad/s sinusoids
+YAW_RATES = "[1.414, 0.707, 0.354]"
+
+
+def _reduced(gname: str, condition: str, parity_dimensions: int) -> Any:
+    geom = campaign.build_geometry(gname)
+    cond = campaign.CONDITIONS[condition]
+    spec = (f"mvt;parity_dimensions={parity_dimensions};design_rate_stddev={YAW_RATES}"
+            if parity_dimensions else "mvt")
+    return geom, cond, campaign.engine_config(geom, cond, spec)
+
+
+def test_sequences_follow_the_limits_of_the_directions_tested() -> None:
+    """parity_dimensions keeps fewer directions: a sequence's parity faults go only on
+    sensors the kept directions can isolate (share at least MIN_SHARE), sized at 3 x their
+    own isolation limit; where none can (one direction: no hypothesis test left), the next
+    sensor reads NaN and is excluded as missing. With every direction, as before."""
+    geom, cond, full = _reduced("dodecahedron6", "errors", 0)
+    order, sizes, over = campaign._sequence_order(geom, cond, full, 0, geom.n - 4)
+    assert order == [0, 1, 2, 3] and not over and all(b is not None for b in sizes)
+    geom, cond, one = _reduced("random7", "errors", 1)
+    order, sizes, _ = campaign._sequence_order(geom, cond, one, 0, geom.n - 4)
+    # one direction (of four with seven sensors, three with six, two with five): nothing
+    # isolable, every step NaN
+    assert sizes == [None, None, None] and order[:3] == [0, 1, 2]
+    geom, cond, two = _reduced("random7", "errors", 2)
+    order, sizes, over = campaign._sequence_order(geom, cond, two, 0, geom.n - 4)
+    shares = campaign.design_shares(two, geom.H)[1]
+    assert shares[order[0]] >= campaign.MIN_SHARE
+    assert {geom.sensor_ids[i] for i in range(order[0])} <= set(over)
+    assert all(shares[geom.sensor_ids.index(sid)] < campaign.MIN_SHARE for sid in over[:1])
+    iso = campaign.design_limits(two, geom.H, cond.noise)[1]
+    full_iso = campaign.design_limits(campaign.engine_config(geom, cond), geom.H, cond.noise)[1]
+    assert sizes[0] == pytest.approx(campaign.SEQUENCE_MULTIPLE * iso[order[0]])
+    assert iso[order[0]] > full_iso[order[0]]
+
+
+def test_a_configuration_refused_by_the_engine_is_not_run_and_said() -> None:
+    """parity_dimensions without error priors (the clean and static conditions) is refused
+    by the engine: the campaign leaves those out and says so; refused everywhere (the
+    same rate on every axis, and the cone's symmetry), `--set` is refused before anything
+    runs."""
+    spec = f"mvt;parity_dimensions=2;design_rate_stddev={YAW_RATES}"
+    refused = campaign.refusals(spec, quick=True)
+    # (the cone has two directions: 2 keeps them all, refused nowhere)
+    assert set(refused) == {f"{g}, {c}" for g in ("dodecahedron6", "random7")
+                            for c in ("clean", "static")}
+    assert all("arbitrary" in why for why in refused.values())
+    with pytest.raises(SystemExit):  # one direction: the cone's two are alike too
+        campaign.main(["--quick", "--set", "parity_dimensions=1", "--no-progress"])
+
+
+def test_field_faults_are_owed_isolation_only_above_the_design_s_limit() -> None:
+    """With every direction, both field faults are far above the isolation limit on every
+    array (so every one must be isolated, as before); a twin of the kept directions
+    (isolation limit inf) need not be, nor one below 1.5 x its limit."""
+    for gname in campaign.GEOMETRIES:
+        geom = campaign.build_geometry(gname)
+        cfg = field.field_config(geom, "paper", field.MOTIONS["still3"], "mvt")
+        iso = campaign.design_limits(cfg, geom.H, field.NOISE)[1]
+        for fault in field.FAULTS.values():
+            assert all(field.must_isolate(fault, float(x)) for x in iso)
+            step = fault.sigmas * field.NOISE * (fault.bound if fault.kind == "ramp" else 1)
+            assert not field.must_isolate(fault, step / 1.49)
+            assert field.must_isolate(fault, step / 1.5)
+        assert not field.must_isolate(field.FAULTS["step"], np.inf)

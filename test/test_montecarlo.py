@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.engine import ISOLATED, FdiConfig, FdiEngine, StepResult
 from skewed_imu_fdi.core.geometry import projection
 from skewed_imu_fdi.sim.sensor_model import Motion, SensorErrors, simulate
@@ -267,3 +268,65 @@ def test_campaign_refuses_a_bad_setting_before_it_runs(capsys: pytest.CaptureFix
         campaign.main(["--set", "parity_dimensions=9", "--quick"])
     assert exc.value.code == 2
     assert "6 sensors have 3 parity directions" in capsys.readouterr().err
+
+
+def _config_of(gname: str, **extra: Any) -> FdiConfig:
+    geom = build_geometry(gname)
+    return FdiConfig.from_parameters({**montecarlo.engine_parameters(geom, NOISE),
+                                      "misalignment_stddev": 3e-3,
+                                      "scale_factor_stddev": 1e-3,
+                                      "design_rate_stddev": [0.1, 0.3, 1.0], **extra})
+
+
+@pytest.mark.parametrize("gname", list(GEOMETRIES))
+def test_design_limits_of_the_whole_parity_space_are_the_geometry_s(gname: str) -> None:
+    """With every direction tested (the default), the campaign's limits are DESIGN.md's,
+    to the bit: parity_dimensions n − 3 keeps them all, and so does any m on a set that
+    has no more (a sequence's last sets)."""
+    H = build_geometry(gname).H
+    n = H.shape[0]
+    four = build_geometry("random7").H[:4]
+    assert limits.kept_directions(_config_of("random7", parity_dimensions=2),
+                                  four) is None
+    for pd in (0, n - 3):
+        cfg = _config_of(gname, parity_dimensions=pd)
+        assert limits.kept_directions(cfg, H) is None
+        det, iso = limits.design_limits(cfg, H, NOISE)
+        np.testing.assert_array_equal(det, limits.detection_limit(H, NOISE, cfg.window,
+                                                                  cfg.false_alarm_probability))
+        np.testing.assert_array_equal(iso, limits.isolation_limit(H, NOISE, cfg.window,
+                                                                  cfg.false_alarm_probability))
+
+
+@pytest.mark.parametrize("gname", ["dodecahedron6", "random7"])
+def test_design_shares_of_fewer_directions(gname: str) -> None:
+    """parity_dimensions m: a fault's share is what the m kept rows see of it, and its
+    isolation share what the hardest 'without i' test within them sees; both brute force
+    from the kept rows, never above the whole space's."""
+    H = build_geometry(gname).H
+    n = H.shape[0]
+    full_det, full_iso = limits.design_shares(_config_of(gname), H)
+    tested = []
+    for m in range(1, n - 3):
+        try:
+            cfg = _config_of(gname, parity_dimensions=m)
+        except ConfigError:  # a kept set blind to a sensor (test_robust_parity)
+            continue
+        tested.append(m)
+        V = limits.kept_directions(cfg, H)
+        assert V is not None and V.shape == (m, n)
+        np.testing.assert_allclose(V @ V.T, np.eye(m), atol=1e-12)
+        det, iso = limits.design_shares(cfg, H)
+        np.testing.assert_allclose(det, np.sum(V * V, axis=0), atol=1e-12)
+        for j in range(n):
+            brute = []
+            for i in range(n):
+                if i == j:
+                    continue
+                # the kept rows' combinations blind to sensor i, orthonormalised
+                c = np.linalg.svd(V[:, [i]].T)[2][1:]
+                B = np.linalg.qr((c @ V).T)[0].T if c.shape[0] else np.zeros((0, n))
+                brute.append(float(np.sum(B[:, j] ** 2)))
+            assert iso[j] == pytest.approx(min(brute), abs=1e-9)
+        assert np.all(det <= full_det + 1e-12) and np.all(iso <= full_iso + 1e-12)
+    assert tested == {"dodecahedron6": [2], "random7": [2, 3]}[gname]

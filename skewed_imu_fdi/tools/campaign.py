@@ -44,6 +44,15 @@ b_iso,j = (z_{a/2} + z_b) sigma / sqrt(k s_j): 1.12 x b_min on the dodecahedron,
 cone (s_j = 0.138: the two neighbours of a cone sensor nearly explain its fault), 1.07 to
 1.33 x on random7.
 
+A configuration that tests fewer parity directions (``--set parity_dimensions=m``) is
+judged by the limits of the directions it keeps (`limits.design_limits`): the shares are
+what the m rows see of a fault, |V_m e_j|^2, and what the hardest 'without i' test within
+them sees; a fault the kept directions cannot isolate (two sensors with one direction
+between them: isolation share 0, limit inf) must be detected, never isolated wrongly, and
+is left out of the sequences' parity steps (where no sensor of the remaining set can be
+isolated at all, the step's sensor reads NaN instead). With every direction (the default)
+these are the limits above, to the bit.
+
 Sizeless faults: stuck-at (output frozen at its last healthy value), NaN readings, +inf
 readings, the sensor missing from the message. Stuck-at on the static array is left out: a
 constant input frozen is the input plus one frozen noise sample, a bias of about 1 sigma
@@ -105,7 +114,7 @@ from ..core.engine import ISOLATED, FdiConfig, StepResult
 from ..core.geometry import Geometry
 from ..sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
 from . import field as field_conditions
-from .limits import POWER, detection_limit, isolation_limit, isolation_shares
+from .limits import POWER, design_limits, design_shares, detection_limit
 from .montecarlo import (
     GEOMETRIES,
     PAPER_NOISE,
@@ -260,6 +269,28 @@ def plan(quick: bool = False, detector: str = "mvt") -> tuple[list[Task], list[S
     return tasks, seqs
 
 
+def refusals(detector: str = "mvt", quick: bool = False) -> dict[str, str]:
+    """Where the engine refuses the configuration `detector` (its ConfigError), keyed
+    'geometry, condition' for the cases and sequences and 'field: geometry, errors, motion'
+    for the field: parity_dimensions, for one, is refused without error priors (the clean
+    and static conditions), since every direction is then as robust as any other. Those
+    are not run, and the report says so."""
+    out: dict[str, str] = {}
+    for cname, cond in CONDITIONS.items():
+        for gname in GEOMETRIES:
+            try:
+                engine_config(build_geometry(gname), cond, detector)
+            except ConfigError as exc:
+                out[f"{gname}, {cname}"] = str(exc)
+    for gname, errors, mname in field_conditions.field_tasks(quick):
+        try:
+            field_conditions.field_config(build_geometry(gname), errors,
+                                          field_conditions.field_motion(mname), detector)
+        except ConfigError as exc:
+            out[f"field: {gname}, {errors}, {mname}"] = str(exc)
+    return out
+
+
 # ------------------------------------------------------------------------------ running
 def _nees(pairs: Sequence[tuple[int, StepResult]], truth: np.ndarray) -> list[float]:
     out = []
@@ -310,8 +341,8 @@ def magnitude(kind: str, multiple: float, j: int, real: Realisation) -> float:
     H = real.geometry.H
     sigma = real.condition.noise
     if kind in ("noise", "intermittent", "glitch"):
-        return float(multiple * detection_limit(H, sigma, 1, cfg.false_alarm_probability)[j])
-    b = float(multiple * detection_limit(H, sigma, cfg.window, cfg.false_alarm_probability)[j])
+        return float(multiple * design_limits(cfg, H, sigma, 1)[0][j])
+    b = float(multiple * design_limits(cfg, H, sigma)[0][j])
     if kind == "scale":
         rms = float(np.sqrt(np.mean((real.truth[real.onset:] @ H[j]) ** 2)))
         return b / rms
@@ -427,11 +458,11 @@ def run_task(task: Task) -> list[dict[str, Any]]:
     cond = CONDITIONS[task.condition]
     real = realise(task.geometry, task.condition, task.sensor, cond.fault_start + AFTER,
                    cond.fault_start, task.detector)
-    vis = float(real.geometry.fault_visibility[task.sensor])
-    mdf = float(detection_limit(real.geometry.H, cond.noise, real.config.window,
-                                real.config.false_alarm_probability)[task.sensor])
-    iso = float(isolation_limit(real.geometry.H, cond.noise, real.config.window,
-                                real.config.false_alarm_probability)[task.sensor])
+    # the limits of the parity directions the configuration tests (parity_dimensions keeps
+    # fewer: a direction left out takes its share of every fault with it)
+    vis = float(design_shares(real.config, real.geometry.H)[0][task.sensor])
+    mdf, iso = (float(x[task.sensor]) for x in design_limits(real.config, real.geometry.H,
+                                                              cond.noise))
     out = []
     for kind_name, multiple in task.cases:
         kind = KINDS[kind_name]
@@ -457,15 +488,17 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
     cond = CONDITIONS[task.condition]
     n = geom.n
     cfg = engine_config(geom, cond, task.detector)
-    parity_steps = n - 4  # isolated by parity: n -> 4
-    kinds = ["bias"] * parity_steps + ["nan", "missing"]
-    order, sizes, passed_over = _sequence_order(geom, cond, cfg, task.first, parity_steps)
+    # isolated by parity: n -> 4 (a step the remaining set cannot isolate by parity: NaN)
+    order, sizes, passed_over = _sequence_order(geom, cond, cfg, task.first, n - 4)
+    parity_steps = n - 4
+    kinds = ["bias" if b is not None else "nan" for b in sizes] + ["nan", "missing"]
     starts = [cond.fault_start + SEQUENCE_SPACING * i for i in range(len(kinds))]
     duration = starts[-1] + SEQUENCE_SPACING
     real = realise(task.geometry, task.condition, f"sequence-{task.first}", duration,
                    starts[0], task.detector)
-    faults = [Fault(geom.sensor_ids[i], "bias", starts[k], sizes[k])
-              for k, i in enumerate(order[:parity_steps])]
+    faults = [Fault(geom.sensor_ids[i], "bias", starts[k], b)
+              for k, (i, b) in enumerate(zip(order[:parity_steps], sizes, strict=True))
+              if b is not None]
     sim = simulate(geom, rate_hz=RATE_HZ, duration=duration, noise_stddev=cond.noise,
                    errors=real.errors, motion=cond.motion, faults=faults,
                    rng=np.random.default_rng(real.noise_seed))
@@ -473,7 +506,9 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
     readings = sim.readings.copy()
     t = real.t
     i_nan, i_missing = order[parity_steps], order[parity_steps + 1]
-    readings[t >= starts[parity_steps] - 1e-12, i_nan] = np.nan
+    for k, kind in enumerate(kinds[:-1]):
+        if kind == "nan":
+            readings[t >= starts[k] - 1e-12, order[k]] = np.nan
     gone = t >= starts[-1] - 1e-12
     ids = geom.sensor_ids
     stream: list[tuple[int, int, Payload]] = []
@@ -521,20 +556,22 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
 
 
 def _sequence_order(geom: Geometry, cond: Condition, cfg: FdiConfig, first: int,
-                    parity_steps: int) -> tuple[list[int], list[float], list[str]]:
+                    parity_steps: int) -> tuple[list[int], list[float | None], list[str]]:
     """Which sensors fail, in order, and the bias sizes of the parity steps: from `first`
-    on, cyclically, the next sensor the remaining set can isolate at all (the ones it cannot
-    are passed over), at SEQUENCE_MULTIPLE times its isolation limit; then two more."""
+    on, cyclically, the next sensor the remaining set can isolate at all in the directions
+    the configuration tests (the ones it cannot are passed over), at SEQUENCE_MULTIPLE times
+    its isolation limit; where it can isolate none (parity_dimensions keeping too few
+    directions), the next sensor reads NaN (size None); then two more."""
     n = geom.n
     cyclic = [(first + i) % n for i in range(n)]
     active = list(range(n))
     order: list[int] = []
-    sizes: list[float] = []
+    sizes: list[float | None] = []
     passed_over: list[str] = []
     for _ in range(parity_steps):
         H = geom.H[active]
-        shares = isolation_shares(H)
-        iso = isolation_limit(H, cond.noise, cfg.window, cfg.false_alarm_probability)
+        shares = design_shares(cfg, H)[1]
+        iso = design_limits(cfg, H, cond.noise)[1]
         pick = None
         for i in cyclic:
             if i in active and shares[active.index(i)] >= MIN_SHARE:
@@ -542,9 +579,12 @@ def _sequence_order(geom: Geometry, cond: Condition, cfg: FdiConfig, first: int,
                 break
             if i in active and geom.sensor_ids[i] not in passed_over:
                 passed_over.append(geom.sensor_ids[i])
-        assert pick is not None
+        if pick is None:
+            pick = next(i for i in cyclic if i in active)
+            sizes.append(None)
+        else:
+            sizes.append(float(SEQUENCE_MULTIPLE * iso[active.index(pick)]))
         order.append(pick)
-        sizes.append(float(SEQUENCE_MULTIPLE * iso[active.index(pick)]))
         active.remove(pick)
     order += [i for i in cyclic if i in active][:2]
     return order, sizes, passed_over
@@ -664,8 +704,8 @@ def summary_of(cases: Sequence[dict[str, Any]], seqs: Sequence[dict[str, Any]],
         "field_false_alarms": sum(f["alarms"] for f in healthy),
         "field_healthy_excluded": sum(len(f["excluded"]) for f in healthy),
         "field_wrong_isolations": sum(len(f["wrong"]) for f in faulty),
-        "field_missed": sum(f["isolation_delay"] is None or f["isolation_delay"] > f["bound"]
-                            for f in faulty),
+        "field_missed": sum(f.get("must_isolate", True) and (
+            f["isolation_delay"] is None or f["isolation_delay"] > f["bound"]) for f in faulty),
         "cases": len(cases), "passed": sum(c["passed"] for c in cases),
         "wrong_isolations": sum(c["wrong_isolations"] for c in cases),
         "missed_above_mdf": sum(c["missed"] for c in cases),
@@ -692,7 +732,9 @@ def format_summary(s: dict[str, Any], seconds: float) -> str:
             f"{s['field_passed']}/{s['field_cases']} passed ({s['field_false_alarms']} false "
             f"alarms, {s['field_healthy_excluded']} healthy gyros excluded, "
             f"{s['field_wrong_isolations']} wrong isolations, {s['field_missed']} missed); "
-            f"{seconds:.0f} s")
+            + (f"{s['refused']} geometry x condition or field runs refused by the "
+               "configuration, not run; " if s.get("refused") else "")
+            + f"{seconds:.0f} s")
 
 
 def limits() -> dict[str, Any]:
@@ -728,9 +770,13 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True,
     """Run the plan over `jobs` processes, or on the Dask cluster of `scheduler` (an address
     or a ``distributed.Client``), with the engine's `detector`; returns the JSON document
     (its cases the same either way)."""
+    refused = refusals(detector, quick)
     tasks, seq_tasks = plan(quick, detector)
+    tasks = [t for t in tasks if f"{t.geometry}, {t.condition}" not in refused]
+    seq_tasks = [t for t in seq_tasks if f"{t.geometry}, {t.condition}" not in refused]
     field_tasks = [(*ft, seed, detector) for seed in ((0,) if quick else FIELD_SEEDS)
-                   for ft in field_conditions.field_tasks(quick)]
+                   for ft in field_conditions.field_tasks(quick)
+                   if f"field: {', '.join(ft)}" not in refused]
     # the longest tasks first (the 30-minute drift, then the compensated ones), so that the
     # pool ends evenly
     field_tasks.sort(key=lambda ft: ft[2] != "drift30")
@@ -776,7 +822,8 @@ def run_campaign(quick: bool = False, jobs: int = 2, progress: bool = True,
                      "field_seeds": [0] if quick else list(FIELD_SEEDS)},
         "limits": limits(),
         "cases": cases, "rows": rows_of(cases), "sequences": seqs, "field": fields,
-        "summary": summary_of(cases, seqs, fields),
+        "refused": refused, "summary": {**summary_of(cases, seqs, fields),
+                                        "refused": len(refused)},
     }
 
 
@@ -817,10 +864,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 1:
         ap.error("--jobs must be at least 1")
     detector = ";".join([args.detector, *args.set])
-    try:  # a typo must not cost a whole campaign
-        engine_config(build_geometry("dodecahedron6"), CONDITIONS["clean"], detector)
-    except ConfigError as exc:
-        ap.error(f"--set: {exc}")
+    # a typo must not cost a whole campaign: refused everywhere, it is not run at all
+    refused = refusals(detector, args.quick)
+    if len(refused) == len(CONDITIONS) * len(GEOMETRIES) + len(
+            field_conditions.field_tasks(args.quick)):
+        ap.error(f"--set: {next(iter(refused.values()))}")
     if args.json:
         try:  # before the computation: a long run must not end in a traceback
             check_writable(args.json, "--json")
@@ -844,6 +892,8 @@ def main(argv: list[str] | None = None) -> int:
     print("Field conditions (tools/field.py), noise 1e-4 rad/s, 200 Hz:")
     print(field_conditions.format_field(doc["field"]))
     print()
+    for where, why in doc["refused"].items():
+        print(f"not run, the engine refuses this configuration there: {where}: {why}")
     print(format_summary(doc["summary"], doc["seconds"]))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,10 @@ the same run with a fault that must be isolated, and only it:
   times it, scale factor 0.001, initial biases of 5 σ, noise σ = 1e-4 rad/s at 200 Hz;
 * faults (`FAULTS`): a bias step of 20 σ (isolated within 1 s) and a ramp of 5 σ per second
   (within 6 s), on one gyro, 2 s after the last change of motion (``drift30``: after 20
-  minutes of drift; ``ardrone``: during the flip).
+  minutes of drift; ``ardrone``: during the flip). With every parity direction tested each
+  is far above its isolation limit; a configuration that tests fewer (parity_dimensions)
+  must isolate it only where it reaches 1.5 times the isolation limit of the directions it
+  keeps by its bound, and must never isolate another gyro.
 
 Every geometry of the campaign (dodecahedron, cone, random7) runs every motion; the faulty
 gyro rotates with the motion so that the cases cover the sensors. Each healthy run is done
@@ -36,7 +39,7 @@ import numpy as np
 
 from ..core.engine import ISOLATED, FdiConfig, FdiEngine
 from ..sim.sensor_model import Fault, Motion, SensorErrors, simulate
-from .limits import detection_limit
+from .limits import design_limits
 from .montecarlo import (
     GEOMETRIES,
     T0_NS,
@@ -132,6 +135,8 @@ class FieldFault:
     after: float  # s of run after the fault start
 
 
+#: a field fault must be isolated when it is this many times the isolation limit by its bound
+MUST_ISOLATE = 1.5
 FAULTS: dict[str, FieldFault] = {f.name: f for f in (
     FieldFault("step", "bias", 20.0, 1.0, 3.0),
     FieldFault("ramp", "ramp", 5.0, 6.0, 8.0),
@@ -208,8 +213,8 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
     cal = None if engine.calibrated_at is None else \
         (engine.calibrated_at[0] - T0_NS) / 1e9
     j = faulty_sensor(gname, mname, geometry.n)
-    mdf = float(detection_limit(geometry.H, NOISE, config.window,
-                                config.false_alarm_probability)[j])
+    # the limits of the directions the configuration tests (parity_dimensions: fewer)
+    mdf, iso_limit = (float(x[j]) for x in design_limits(config, geometry.H, NOISE))
     base = {"geometry": gname, "errors": errors, "motion": mname, "duration": motion.duration,
             "calibrated": cal}
     healthy_events = [e.to_json() for e in engine.events]
@@ -240,13 +245,25 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
                         iso_at = (e.stamp_ns - int(stamps[j0])) / 1e9
                     wrong += [s for s in e.sensors if s != sid]
         delay = iso_at
-        ok = not prefix and not wrong and delay is not None and delay <= fault.bound
+        must = must_isolate(fault, iso_limit)
+        ok = not prefix and not wrong and (
+            not must or (delay is not None and delay <= fault.bound))
         out.append({**base, "case": fname, "sensor": sid, "kind": fault.kind,
                     "magnitude": fault.sigmas * NOISE, "bound": fault.bound,
-                    "isolation_delay": delay, "wrong": wrong,
+                    "isolation_delay": delay, "wrong": wrong, "must_isolate": must,
+                    "isolation_limit": iso_limit,
                     "events": [e.to_json() for e in eng.events[len(prefix):]],
                     "false_alarms_before": len(prefix), "passed": bool(ok)})
     return out
+
+
+def must_isolate(fault: FieldFault, isolation_limit: float) -> bool:
+    """Whether the fault must be isolated within its bound: by then it is at least
+    MUST_ISOLATE times the isolation limit of the directions tested (always with every
+    parity direction; parity_dimensions can leave a sensor that the rest cannot tell apart,
+    limit inf, which is then only to be detected, never wrongly isolated)."""
+    size = fault.sigmas * NOISE * (fault.bound if fault.kind == "ramp" else 1.0)
+    return size >= MUST_ISOLATE * isolation_limit
 
 
 def field_tasks(quick: bool = False) -> list[tuple[str, str, str]]:

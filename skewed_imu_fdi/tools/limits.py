@@ -9,7 +9,10 @@ import math
 import numpy as np
 from scipy import stats
 
+from ..core.decision import design_directions
+from ..core.engine import FdiConfig
 from ..core.geometry import projection
+from ..core.parity import robust_subset_basis
 
 POWER = 0.9  # detection probability at the limit
 
@@ -59,6 +62,50 @@ def isolation_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
     with np.errstate(divide="ignore"):
         return np.where(s > 0, physical_limit(np.maximum(s, 1e-300), sigma, k, false_alarm,
                                               power), np.inf)
+
+
+def kept_directions(config: FdiConfig, H: np.ndarray) -> np.ndarray | None:
+    """The parity directions `config` tests on the sensors of H when parity_dimensions keeps
+    fewer than the design has (None: all of them, the whole parity space)."""
+    V, _, rows = design_directions(
+        H, parity_design=config.parity_design, misalignment_stddev=config.misalignment_stddev,
+        scale_factor_stddev=config.scale_factor_stddev,
+        design_rate_stddev=config.design_rate_stddev,
+        parity_dimensions=config.parity_dimensions)
+    return V if V.shape[0] < rows else None
+
+
+def design_shares(config: FdiConfig, H: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sensor of H, the shares of its fault that `config`'s tests see: for detection and
+    for isolation (the hardest 'without i' test). With the whole parity space, the
+    geometry's 1 - A_jj and s_j (`isolation_shares`); with parity_dimensions m, within the m
+    directions kept: |V_m e_j|^2 and min over i != j of the part of it in the directions
+    blind to i (0 where two sensors share their one direction: they cannot be told apart)."""
+    V = kept_directions(config, H)
+    if V is None:
+        return 1.0 - np.diag(projection(H)), isolation_shares(H)
+    n = H.shape[0]
+    iso = np.full(n, np.inf)
+    for i in range(n):
+        B = robust_subset_basis(V, (i,))
+        seen = np.sum(B * B, axis=0)
+        for j in range(n):
+            if j != i:
+                iso[j] = min(iso[j], float(seen[j]))
+    return np.sum(V * V, axis=0), np.where(np.isfinite(iso), iso, 0.0)
+
+
+def design_limits(config: FdiConfig, H: np.ndarray, sigma: float, k: int | None = None,
+                  power: float = POWER) -> tuple[np.ndarray, np.ndarray]:
+    """`detection_limit` and `isolation_limit` of the parity directions `config` tests
+    (`design_shares`), for a window of k epochs (default: the configuration's window) at
+    its false-alarm probability; inf where the share is 0."""
+    k = config.window if k is None else k
+    det, iso = design_shares(config, H)
+    with np.errstate(divide="ignore"):
+        return tuple(np.where(s > 0, physical_limit(np.maximum(s, 1e-300), sigma, k,
+                                                    config.false_alarm_probability, power),
+                              np.inf) for s in (det, iso))  # type: ignore[return-value]
 
 
 def lorden_bound(size: float, share: float, sigma: float, false_alarm: float) -> float:
