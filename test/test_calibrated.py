@@ -83,3 +83,57 @@ def test_conditions_cover_both_arrays_both_error_levels_and_both_filters() -> No
     assert cal.method_parameters("optimal_robust+mvt, most robust",
                                  cal.Condition("cone5", "paper errors", "off")
                                  )["parity_dimensions"] == 1
+
+
+def test_the_cone_s_most_robust_direction_is_refused_and_reported() -> None:
+    """The cone's two directions are equally robust at any rate (README): keeping one is
+    arbitrary, so the engine refuses it and the comparison says so instead of a figure;
+    on the dodecahedron the yaw-designed directions differ and it runs."""
+    cone = cal.Condition("cone5", "paper errors", "off")
+    why = cal.refused(SETTINGS, cone, "optimal_robust+mvt, most robust")
+    assert why is not None and "arbitrary" in why
+    assert cal.refused(SETTINGS, OFF, "optimal_robust+mvt, most robust") is None
+    out = cal.calibrated(SETTINGS, cal_runs=2, mdf_runs=1, jobs=1, progress=False,
+                         conds=[cone], methods=["optimal_robust+mvt, most robust"])
+    entry = out["optimal_robust+mvt, most robust"]["conditions"][cone.key]
+    assert entry["refused"] == why and "mdf" not in entry
+    md = "\n".join(calibrated_section(
+        {"calibrated": out, "calibrated_settings": cal.calibrated_settings(2, 1)}))
+    assert f"| {cone.key} | optimal_robust+mvt, most robust | - | refused by the engine" in md
+
+
+def test_the_cli_recomputes_the_comparison_into_an_evaluate_output(
+        tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`python -m skewed_imu_fdi.tools.calibrated --out DIR`: c.calibrated again (here a
+    stand-in of the computation, given the recorded settings and the runs asked), the
+    other experiments kept, results.md written again; a folder that is not an evaluate
+    output is refused in one line."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    src = Path(__file__).resolve().parents[1] / "docs" / "evaluation" / "results.json"
+    shutil.copy(src, tmp_path / "results.json")
+    seen: dict[str, Any] = {}
+
+    def fake(settings: Settings, **kw: Any) -> dict[str, Any]:
+        seen.update(settings=settings, **kw)
+        return {"potter+glt": {"conditions": {}, "mdf": [1.0], "false_alarm_rate": 0.01,
+                               "threshold": 2.0, "condition": cal.PRIMARY}}
+
+    monkeypatch.setattr(cal, "calibrated", fake)
+    monkeypatch.setattr("skewed_imu_fdi.tools.evaluate_report.calibrated_section",
+                        lambda r: ["## (c), calibrated", ""])
+    assert cal.main(["--out", str(tmp_path), "--calibration-runs", "7", "--quiet"]) == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    before = json.loads(src.read_text())
+    assert seen["cal_runs"] == 7 and seen["settings"].calibration_runs == 7
+    assert seen["settings"].sigma == before["settings"]["sigma"]
+    assert seen["mdf_runs"] == before["settings"]["calibrated_mdf_runs"]
+    assert doc["c"]["calibrated"]["potter+glt"]["threshold"] == 2.0
+    assert doc["c"]["calibrated_settings"]["calibration_runs"] == 7
+    assert doc["d"] == before["d"] and doc["c"]["mdf"] == before["c"]["mdf"]
+    assert "## (c), calibrated" in (tmp_path / "results.md").read_text()
+    (tmp_path / "results.json").write_text("{}")
+    with pytest.raises(SystemExit):
+        cal.main(["--out", str(tmp_path), "--quiet"])

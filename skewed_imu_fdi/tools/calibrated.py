@@ -42,14 +42,20 @@ The fault, and so the horizon, starts at `ONSET_S` after the start.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import functools
+import json
 import math
+import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..cli.common import check_writable, fail
+from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from .evaluate_settings import PAPER_ERRORS, Settings
@@ -62,15 +68,19 @@ from .montecarlo import (
     finite_or_none,
     quantile_size,
     run_pool,
+    scheduler_client,
     seed_sequence,
     stamps_of,
 )
 
-#: the per-epoch false-alarm rate every method is calibrated to: one a Monte Carlo measures,
-#: low enough that a false alarm within the horizon (100 epochs) stays the exception
-TARGET_FALSE_ALARM = 1e-3
+#: the per-epoch false-alarm rate every method is calibrated to: one the runs measure. Under
+#: sensor errors false alarms come in whole runs (a run's errors hold for its horizon; while
+#: calibrating, about 1 % of runs on the cone is one whose filter has not learnt them by the
+#: onset, alarming at every epoch), so a rate is measured by the runs that reach it: at 1e-3
+#: two to five of 1800, which measures it to a factor of 2-4; at 1e-2 dozens
+TARGET_FALSE_ALARM = 1e-2
 #: without compensation, calibration and validation take this many times more runs
-OFF_RUNS_FACTOR = 6
+OFF_RUNS_FACTOR = 3
 #: a ground robot turning: mostly yaw (rad/s, Hz)
 MOTION_AMPLITUDE = (0.05, 0.05, 0.5)
 MOTION_FREQUENCY = (0.3, 0.5, 0.7)
@@ -265,15 +275,27 @@ def runs_for(cond: Condition, cal_runs: int) -> int:
     return cal_runs * (OFF_RUNS_FACTOR if cond.compensation == "off" else 1)
 
 
+def refused(settings: Settings, cond: Condition, method: str) -> str | None:
+    """Why the engine refuses `method` under `cond` (its ConfigError), or None: the most
+    robust directions of the cone, whose two are equally robust at any rate."""
+    try:
+        _config(settings, cond, method)
+    except ConfigError as exc:
+        return str(exc)
+    return None
+
+
 def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 1,
                progress: bool = True, scheduler: Any = None,
                conds: Sequence[Condition] | None = None,
                methods: Sequence[str] | None = None) -> dict[str, Any]:
     """Results.json's ``c.calibrated``: per condition, per method, the threshold scale and
-    threshold, the measured false-alarm rate and the MDF per sensor (rad/s)."""
+    threshold, the measured false-alarm rate and the MDF per sensor (rad/s); where the
+    engine refuses the method, why (``refused``) instead."""
     conds = list(conds or conditions())
     methods = list(methods or CALIBRATED_METHODS)
-    pairs = [(c, m) for c in conds for m in methods]
+    why = {(c, m): refused(settings, c, m) for c in conds for m in methods}
+    pairs = [(c, m) for c in conds for m in methods if why[c, m] is None]
     pool = functools.partial(run_pool, jobs=jobs, progress=progress, scheduler=scheduler,
                              unit="run")
     # 1. calibration, and the validation runs' ratios
@@ -298,6 +320,10 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
     for c in conds:
         geom = build_geometry(c.geometry)
         for m in methods:
+            if why[c, m] is not None:
+                out[m]["conditions"][c.key] = {"refused": why[c, m],
+                                               "parameters": method_parameters(m, c)}
+                continue
             mdf = []
             for s in range(geom.n):
                 sizes = [res for t, res in zip(tasks, results, strict=True)
@@ -312,8 +338,8 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
                 "parameters": method_parameters(m, c)}
     primary = PRIMARY if PRIMARY in {c.key for c in conds} else conds[0].key
     for m in methods:  # the paper's (c): the dodecahedron with its errors, compensating
-        out[m].update({k: out[m]["conditions"][primary][k]
-                       for k in ("mdf", "false_alarm_rate", "threshold")})
+        top = out[m]["conditions"][primary]
+        out[m].update({k: top.get(k) for k in ("mdf", "false_alarm_rate", "threshold")})
         out[m]["condition"] = primary
     return out
 
@@ -332,3 +358,66 @@ def calibrated_settings(cal_runs: int, mdf_runs: int) -> dict[str, Any]:
                                 "threshold",
             "threshold": "the window detection test's threshold (the statistic's units) "
                          "after calibration: threshold_scale times its chi-square value"}
+
+
+PROG = "calibrated"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Claim (c) at calibrated thresholds again, into an evaluate output that has it.
+
+        python -m skewed_imu_fdi.tools.calibrated [--out DIR] [--calibration-runs N]
+            [--calibrated-mdf-runs N] [--jobs J | --scheduler ADDRESS] [--quiet]
+
+    Recomputes ``c.calibrated`` of DIR/results.json (default docs/evaluation) with the
+    evaluate settings recorded there, keeps its other experiments, and writes results.json
+    and results.md again: more runs, or a cluster, for the comparison alone.
+    """
+    from .evaluate_report import write_outputs  # (it imports nothing of this module)
+
+    ap = argparse.ArgumentParser(prog=PROG, description=(main.__doc__ or "").split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("docs/evaluation"),
+                    help="the evaluate output folder (default docs/evaluation)")
+    ap.add_argument("--calibration-runs", type=int, default=None,
+                    help="healthy runs per method and condition (default: the recorded "
+                         "number)")
+    ap.add_argument("--calibrated-mdf-runs", type=int, default=None,
+                    help="runs per sensor of each MDF (default: the recorded number)")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on the Dask distributed cluster of this scheduler")
+    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    args = ap.parse_args(argv)
+    path = args.out / "results.json"
+    try:
+        doc = json.loads(path.read_text())
+        check_writable(args.out, "--out", folder=True)
+    except (OSError, ValueError, ConfigError) as exc:
+        fail(PROG, f"{path}: cannot be read and written again ({exc})")
+    if not isinstance(doc, dict) or "settings" not in doc or "c" not in doc:
+        fail(PROG, f"{path}: not an evaluate output with experiment (c)")
+    recorded = doc["settings"]
+    names = {f.name for f in dataclasses.fields(Settings)}
+    settings = Settings(**{k: v for k, v in recorded.items() if k in names})
+    cal_runs = settings.calibration_runs if args.calibration_runs is None \
+        else args.calibration_runs
+    mdf_runs = settings.calibrated_mdf_runs if args.calibrated_mdf_runs is None \
+        else args.calibrated_mdf_runs
+    if min(cal_runs, mdf_runs, args.jobs) < 1:
+        ap.error("--calibration-runs, --calibrated-mdf-runs and --jobs must be at least 1")
+    settings = dataclasses.replace(settings, calibration_runs=cal_runs,
+                                   calibrated_mdf_runs=mdf_runs)
+    with scheduler_client(PROG, args.scheduler) as client:
+        doc["c"]["calibrated"] = calibrated(settings, cal_runs=cal_runs, mdf_runs=mdf_runs,
+                                            jobs=args.jobs, progress=not args.quiet,
+                                            scheduler=client)
+    doc["c"]["calibrated_settings"] = calibrated_settings(cal_runs, mdf_runs)
+    doc["settings"].update(calibration_runs=cal_runs, calibrated_mdf_runs=mdf_runs)
+    written = write_outputs(doc, args.out, with_figures=False)
+    if not args.quiet:
+        print(f"{PROG}: wrote {', '.join(str(p) for p in written)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

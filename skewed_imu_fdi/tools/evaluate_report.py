@@ -87,8 +87,13 @@ def calibrated_section(r: dict[str, Any]) -> list[str]:
     target = st["target_false_alarm_rate"]
     held = total = 0
     for cond in cal[methods[0]]["conditions"]:
-        rates = [cal[m]["conditions"][cond]["false_alarm_rate"] for m in methods]
-        for m, rate in zip(methods, rates, strict=True):
+        run = [m for m in methods if "refused" not in cal[m]["conditions"][cond]]
+        rates = [cal[m]["conditions"][cond]["false_alarm_rate"] for m in run]
+        for m in methods:
+            if m not in run:  # the engine refuses it there (its message's first sentence)
+                reason = cal[m]["conditions"][cond]["refused"].split(", so ")[0]
+                lines.append(f"| {cond} | {m} | - | refused by the engine: {reason} | - | - |")
+        for m, rate in zip(run, rates, strict=True):
             e = cal[m]["conditions"][cond]
             ok = target / 2 <= rate <= 2 * target and all(
                 rate <= 2 * o and o <= 2 * rate for o in rates)
@@ -97,7 +102,8 @@ def calibrated_section(r: dict[str, Any]) -> list[str]:
             lines.append(f"| {cond} | {m} | {rate:.2g} | {'yes' if ok else 'no'} | "
                          f"{e['threshold']:.4g} | {mdf} |")
     lines += ["", f"False-alarm rates within a factor of 2 of the target and of every other "
-              f"method of their condition: {held} of {total}."]
+              f"method of their condition: {held} of {total} (methods the engine refuses "
+              "are not run)."]
     primary = cal[methods[0]]["condition"]
     paper = r.get("paper_mdf_deg_s", {})
     if primary.startswith("dodecahedron6") and paper:
