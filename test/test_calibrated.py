@@ -14,6 +14,8 @@ from skewed_imu_fdi.tools.evaluate_report import calibrated_section
 from skewed_imu_fdi.tools.evaluate_settings import Settings
 
 SETTINGS = Settings(seed=3)
+#: the evaluate defaults (seed 0), as `--startup-alarms` runs them
+SETTINGS0 = Settings()
 OFF = cal.Condition("dodecahedron6", "paper errors", "off")
 METHODS = ("potter+glt", "optimal_robust+mvt", "optimal_robust+mvt, per-direction widening")
 
@@ -137,3 +139,20 @@ def test_the_cli_recomputes_the_comparison_into_an_evaluate_output(
     (tmp_path / "results.json").write_text("{}")
     with pytest.raises(SystemExit):
         cal.main(["--out", str(tmp_path), "--quiet"])
+
+
+def test_the_start_up_alarms_at_ten_times_the_misalignment() -> None:
+    """README, 'Compensation': the engine deciding from its first epoch at its own
+    thresholds, the array turning. With the paper's errors the dodecahedron's start-up is
+    quiet; at ten times its misalignment the filter's start-up is not consistent, and these
+    seeded runs alarm and exclude a healthy gyro (the known limit the README states)."""
+    paper = cal.Condition("dodecahedron6", "paper errors", "calibrating")
+    x10 = cal.Condition("dodecahedron6", "10x misalignment", "calibrating")
+    m = "optimal_robust+mvt"
+    assert [cal.startup_task(SETTINGS0, paper, m, r) for r in range(3)] == [(False, False)] * 3
+    assert cal.startup_task(SETTINGS0, x10, m, 0) == (True, True)
+    assert cal.startup_task(SETTINGS0, x10, m, 1) == (False, False)
+    rows = {r["condition"]: r for r in cal.startup_alarms(SETTINGS0, 2, jobs=2)}
+    assert set(rows) == {c.key for c in cal.conditions() if c.compensation != "off"}
+    assert (rows[x10.key]["alarmed"], rows[x10.key]["excluded"]) == (1, 1)
+    assert (rows[paper.key]["alarmed"], rows[paper.key]["excluded"]) == (0, 0)

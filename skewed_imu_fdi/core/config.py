@@ -79,7 +79,9 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "optimal_robust: test within only the m most robust parity directions (smallest "
               "eigenvalues of eqs. 6-7) and their subspaces blind to each hypothesis; 0 = all "
               "n - 3. Fewer directions see less of the sensor errors but isolate fewer faults "
-              "(the isolability report says which)", minimum=0, maximum=1000),
+              "(the isolability report says which); refused where the m are no more robust "
+              "than the rest (needs error priors and design_rate_stddev differing by axis) "
+              "or do not see a sensor", minimum=0, maximum=1000),
     ParamSpec("parity_widening", "string", "auto",
               "how sensor errors widen the tests: 'max_eigenvalue' (every direction by the "
               "largest eigenvalue of the compensation error's parity covariance; without "

@@ -363,6 +363,41 @@ def calibrated_settings(cal_runs: int, mdf_runs: int) -> dict[str, Any]:
 PROG = "calibrated"
 
 
+def startup_task(settings: Settings, cond: Condition, method: str, run: int
+                 ) -> tuple[bool, bool]:
+    """A healthy run of the calibration's (`_CAL`) through the engine deciding from its
+    first epoch at its own thresholds (threshold_scale 1): (whether it alarmed, whether it
+    excluded a gyro, every one healthy)."""
+    readings = _readings(settings, cond, seed_sequence(settings.seed, cond.key, _CAL, 0, run))
+    engine = FdiEngine(dataclasses.replace(_config(settings, cond, method),
+                                           threshold_scale=1.0))
+    for j, stamp in enumerate(_stamps(settings, readings.shape[0])):
+        engine.step_array(int(stamp), readings[j])
+    return (any(e.kind == "detected" for e in engine.events),
+            any(e.kind == "isolated" for e in engine.events))
+
+
+def startup_alarms(settings: Settings, runs: int, method: str = "optimal_robust+mvt",
+                   jobs: int = 1, progress: bool = False) -> list[dict[str, Any]]:
+    """Per compensating condition: of `runs` healthy runs (the array turning from the first
+    epoch), how many the engine alarms on, and how many it excludes a healthy gyro in, at
+    its own thresholds: the start-up's consistency (README, 'Compensation')."""
+    conds = [c for c in conditions() if c.compensation != "off"]
+    tasks = [(c, r) for c in conds for r in range(runs)]
+    res = run_pool(functools.partial(_startup, settings, method), tasks, jobs=jobs,
+                   progress=progress, unit="run", desc="start-up")
+    out = []
+    for c in conds:
+        got = [x for (cc, _), x in zip(tasks, res, strict=True) if cc == c]
+        out.append({"condition": c.key, "method": method, "runs": runs,
+                    "alarmed": sum(a for a, _ in got), "excluded": sum(b for _, b in got)})
+    return out
+
+
+def _startup(settings: Settings, method: str, task: tuple[Condition, int]) -> tuple[bool, bool]:
+    return startup_task(settings, task[0], method, task[1])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Claim (c) at calibrated thresholds again, into an evaluate output that has it.
 
@@ -387,7 +422,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="run on the Dask distributed cluster of this scheduler")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap.add_argument("--startup-alarms", type=int, default=0, metavar="RUNS",
+                    help="instead: print how many of RUNS healthy runs per compensating "
+                         "condition the engine alarms on at its own thresholds (its "
+                         "start-up's consistency), and write nothing")
     args = ap.parse_args(argv)
+    if args.startup_alarms:
+        for row in startup_alarms(Settings(), args.startup_alarms, jobs=args.jobs,
+                                  progress=not args.quiet):
+            print(f"{row['condition']}: {row['alarmed']} of {row['runs']} healthy runs "
+                  f"alarmed, {row['excluded']} excluded a healthy gyro ({row['method']})")
+        return 0
     path = args.out / "results.json"
     try:
         doc = json.loads(path.read_text())
