@@ -239,7 +239,10 @@ def error_scale(settings: Settings, cond: Condition, sensor: int) -> float:
 
 def mdf_task(settings: Settings, cond: Condition, method: str, sensor: int, run: int,
              scale: float) -> float:
-    """The critical size of a bias step on `sensor` in one run (inf: not detected)."""
+    """The critical size of a bias step on `sensor` in one run (inf: not detected; NaN: the
+    run alarms without the fault, a false alarm in its horizon, and is left out of the
+    MDF: at the calibrated rate some runs do, and each would count as a detection of any
+    size)."""
     r, readings = _run(settings, cond, method, _MDF, sensor, run, scale)
     n = readings.shape[1]
     unit = np.zeros(n)
@@ -252,6 +255,8 @@ def mdf_task(settings: Settings, cond: Condition, method: str, sensor: int, run:
                 return True
         return False
 
+    if detects(0.0):
+        return math.nan
     scale = error_scale(settings, cond, sensor)
     size = critical_size(detects, scale)
     if math.isinf(size) and cond.compensation != "off":  # more than the filter's start-up
@@ -288,17 +293,65 @@ def refused(settings: Settings, cond: Condition, method: str) -> str | None:
 def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 1,
                progress: bool = True, scheduler: Any = None,
                conds: Sequence[Condition] | None = None,
-               methods: Sequence[str] | None = None) -> dict[str, Any]:
+               methods: Sequence[str] | None = None,
+               recorded: dict[str, Any] | None = None) -> dict[str, Any]:
     """Results.json's ``c.calibrated``: per condition, per method, the threshold scale and
     threshold, the measured false-alarm rate and the MDF per sensor (rad/s); where the
-    engine refuses the method, why (``refused``) instead."""
+    engine refuses the method, why (``refused``) instead. With `recorded` (an earlier
+    ``c.calibrated``), its calibration (scales and rates) is kept and only the MDFs are
+    measured again."""
     conds = list(conds or conditions())
     methods = list(methods or CALIBRATED_METHODS)
     why = {(c, m): refused(settings, c, m) for c in conds for m in methods}
     pairs = [(c, m) for c in conds for m in methods if why[c, m] is None]
     pool = functools.partial(run_pool, jobs=jobs, progress=progress, scheduler=scheduler,
                              unit="run")
-    # 1. calibration, and the validation runs' ratios
+    if recorded is not None:
+        scales = {(c, m): float(recorded[m]["conditions"][c.key]["threshold_scale"])
+                  for c, m in pairs}
+        rates = {(c, m): float(recorded[m]["conditions"][c.key]["false_alarm_rate"])
+                 for c, m in pairs}
+    else:
+        scales, rates = _calibrate(settings, pairs, cal_runs, pool)
+    # 2. MDF
+    tasks = [("mdf", c, m, s, r, scales[c, m]) for c, m in pairs
+             for s in range(build_geometry(c.geometry).n) for r in range(mdf_runs)]
+    results = pool(functools.partial(_task, settings), tasks, desc="mdf")
+    out: dict[str, Any] = {m: {"conditions": {}} for m in methods}
+    for c in conds:
+        geom = build_geometry(c.geometry)
+        for m in methods:
+            if why[c, m] is not None:
+                out[m]["conditions"][c.key] = {"refused": why[c, m],
+                                               "parameters": method_parameters(m, c)}
+                continue
+            mdf, alarmed = [], []
+            for s in range(geom.n):
+                sizes = [res for t, res in zip(tasks, results, strict=True)
+                         if t[0] == "mdf" and t[1] == c and t[2] == m and t[3] == s]
+                quiet = [x for x in sizes if not math.isnan(x)]
+                alarmed.append(len(sizes) - len(quiet))
+                mdf.append(finite_or_none(quantile_size(quiet, settings.detection_probability)))
+            cfg = _config(settings, c, m)
+            base = FdiEngine(dataclasses.replace(cfg, threshold_scale=1.0)).bank.thresholds[0]
+            out[m]["conditions"][c.key] = {
+                "mdf": mdf, "mdf_runs_left_out": alarmed, "false_alarm_rate": rates[c, m],
+                "runs": runs_for(c, cal_runs),
+                "threshold": float(base * scales[c, m]), "threshold_scale": scales[c, m],
+                "parameters": method_parameters(m, c)}
+    primary = PRIMARY if PRIMARY in {c.key for c in conds} else conds[0].key
+    for m in methods:  # the paper's (c): the dodecahedron with its errors, compensating
+        top = out[m]["conditions"][primary]
+        out[m].update({k: top.get(k) for k in ("mdf", "false_alarm_rate", "threshold")})
+        out[m]["condition"] = primary
+    return out
+
+
+def _calibrate(settings: Settings, pairs: list[tuple[Condition, str]], cal_runs: int,
+               pool: Any) -> tuple[dict[tuple[Condition, str], float],
+                                   dict[tuple[Condition, str], float]]:
+    """Per (condition, method): the threshold scale from the calibration runs' ratios, and
+    the false-alarm rate it gives on the validation runs."""
     tasks = [(kind, c, m, r) for kind in ("ratio", "validate") for c, m in pairs
              for r in range(runs_for(c, cal_runs))]
     ratios = pool(functools.partial(_task, settings), tasks, desc="calibrate")
@@ -312,36 +365,7 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
         scales[c, m] = float(np.quantile(pooled("ratio", c, m), 1.0 - TARGET_FALSE_ALARM,
                                          method="higher"))
         rates[c, m] = float(np.mean(pooled("validate", c, m) > scales[c, m]))
-    # 2. MDF
-    tasks = [("mdf", c, m, s, r, scales[c, m]) for c, m in pairs
-             for s in range(build_geometry(c.geometry).n) for r in range(mdf_runs)]
-    results = pool(functools.partial(_task, settings), tasks, desc="mdf")
-    out: dict[str, Any] = {m: {"conditions": {}} for m in methods}
-    for c in conds:
-        geom = build_geometry(c.geometry)
-        for m in methods:
-            if why[c, m] is not None:
-                out[m]["conditions"][c.key] = {"refused": why[c, m],
-                                               "parameters": method_parameters(m, c)}
-                continue
-            mdf = []
-            for s in range(geom.n):
-                sizes = [res for t, res in zip(tasks, results, strict=True)
-                         if t[0] == "mdf" and t[1] == c and t[2] == m and t[3] == s]
-                mdf.append(finite_or_none(quantile_size(sizes, settings.detection_probability)))
-            cfg = _config(settings, c, m)
-            base = FdiEngine(dataclasses.replace(cfg, threshold_scale=1.0)).bank.thresholds[0]
-            out[m]["conditions"][c.key] = {
-                "mdf": mdf, "false_alarm_rate": rates[c, m],
-                "runs": runs_for(c, cal_runs),
-                "threshold": float(base * scales[c, m]), "threshold_scale": scales[c, m],
-                "parameters": method_parameters(m, c)}
-    primary = PRIMARY if PRIMARY in {c.key for c in conds} else conds[0].key
-    for m in methods:  # the paper's (c): the dodecahedron with its errors, compensating
-        top = out[m]["conditions"][primary]
-        out[m].update({k: top.get(k) for k in ("mdf", "false_alarm_rate", "threshold")})
-        out[m]["condition"] = primary
-    return out
+    return scales, rates
 
 
 def calibrated_settings(cal_runs: int, mdf_runs: int) -> dict[str, Any]:
@@ -422,6 +446,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="run on the Dask distributed cluster of this scheduler")
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap.add_argument("--mdf-only", action="store_true",
+                    help="keep the recorded calibration (thresholds, false-alarm rates) and "
+                         "measure the MDFs again")
     ap.add_argument("--startup-alarms", type=int, default=0, metavar="RUNS",
                     help="instead: print how many of RUNS healthy runs per compensating "
                          "condition the engine alarms on at its own thresholds (its "
@@ -453,9 +480,10 @@ def main(argv: list[str] | None = None) -> int:
     settings = dataclasses.replace(settings, calibration_runs=cal_runs,
                                    calibrated_mdf_runs=mdf_runs)
     with scheduler_client(PROG, args.scheduler) as client:
-        doc["c"]["calibrated"] = calibrated(settings, cal_runs=cal_runs, mdf_runs=mdf_runs,
-                                            jobs=args.jobs, progress=not args.quiet,
-                                            scheduler=client)
+        doc["c"]["calibrated"] = calibrated(
+            settings, cal_runs=cal_runs, mdf_runs=mdf_runs, jobs=args.jobs,
+            progress=not args.quiet, scheduler=client,
+            recorded=doc["c"].get("calibrated") if args.mdf_only else None)
     doc["c"]["calibrated_settings"] = calibrated_settings(cal_runs, mdf_runs)
     doc["settings"].update(calibration_runs=cal_runs, calibrated_mdf_runs=mdf_runs)
     written = write_outputs(doc, args.out, with_figures=False)
