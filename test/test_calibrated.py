@@ -156,3 +156,16 @@ def test_the_start_up_alarms_at_ten_times_the_misalignment() -> None:
     assert set(rows) == {c.key for c in cal.conditions() if c.compensation != "off"}
     assert (rows[x10.key]["alarmed"], rows[x10.key]["excluded"]) == (1, 1)
     assert (rows[paper.key]["alarmed"], rows[paper.key]["excluded"]) == (0, 0)
+
+
+def test_a_run_that_alarms_without_the_fault_is_left_out_of_the_mdf(
+        result: dict[str, Any]) -> None:
+    """At a threshold every healthy epoch exceeds, a run's 'detection' owes nothing to the
+    fault: it is left out (NaN), not counted as a detection of size 0; at the calibrated
+    scale the same run gives a positive size."""
+    import math
+    m = "potter+glt"
+    assert math.isnan(cal.mdf_task(SETTINGS, OFF, m, 0, 0, 1e-9))
+    scale = result[m]["conditions"][OFF.key]["threshold_scale"]
+    assert cal.mdf_task(SETTINGS, OFF, m, 0, 0, scale) > 0
+    assert len(result[m]["conditions"][OFF.key]["mdf_runs_left_out"]) == 6
