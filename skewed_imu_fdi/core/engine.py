@@ -239,7 +239,8 @@ def _dimension_costs(values: Mapping[str, Any], geometry: Geometry) -> tuple[str
     """What parity_dimensions costs this geometry in isolability, said at start-up; a
     ConfigError where the m directions it keeps are no more robust than the ones it drops
     (the directions' error variances equal at the cut: no misalignment or scale-factor
-    prior, or an array as symmetric as the cone): which m would be kept is then rounding."""
+    prior, or an array as symmetric as the cone): which m would be kept is then rounding;
+    and where they do not see a sensor the array sees (its fault would go undetected)."""
     dims = values["parity_dimensions"]
     if not 0 < dims < geometry.n - 3:
         return ()
