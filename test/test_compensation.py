@@ -417,3 +417,85 @@ def test_the_drift_scenario_file_sets_a_matching_random_walk() -> None:
 
     assert fdi_config_from_file(path).bias_random_walk == 2e-6
     assert scenario.faults[0].kind == "ramp" and scenario.faults[0].start == 1200.0
+
+
+PAPER_SIGMA = 6.87e-8  # the paper's noise (variance 1.55e-11 (°/s)²), rad/s
+
+
+def _innovation_consistency(name: str, runs: int, constrained: bool,
+                            monkeypatch: pytest.MonkeyPatch) -> np.ndarray:
+    """Mean normalised parity innovation per run over epochs 100–400 of a start-up at ten
+    times the paper's misalignment with the paper's noise, the array turning from the first
+    epoch (the condition of claim (c) while calibrating)."""
+    if not constrained:
+        monkeypatch.setattr(CompensationFilter, "_unobservable_at_prior", lambda self, a: None)
+    g = Geometry.from_parameters(**geometry_params(name))
+    motion = Motion("sinusoid", amplitude=(0.05, 0.05, 0.5), frequency=(0.3, 0.5, 0.7))
+    out = []
+    for seed in range(runs):
+        errors = SensorErrors.draw(g.n, np.random.default_rng([seed, 11]), MIS, SF, 6.98e-7)
+        sim = simulate(g, rate_hz=200.0, duration=2.0, noise_stddev=PAPER_SIGMA,
+                       errors=errors, motion=motion, rng=np.random.default_rng([seed, 12]))
+        f = CompensationFilter(g.H, noise_stddev=PAPER_SIGMA, misalignment_stddev=MIS,
+                               scale_factor_stddev=SF, bias_stddev=6.98e-7,
+                               rate_process_noise=10.0)
+        active = tuple(range(g.n))
+        nis = []
+        for j, m in enumerate(sim.readings):
+            f.predict(T0_NS + j * 5_000_000)
+            lin = f.linearise(m, active)
+            nu = lin.W @ lin.innovation
+            nis.append(float(nu @ np.linalg.solve(lin.Sp, nu)))
+            f.update(lin, freeze_errors=False, excluded=())
+        out.append(np.mean(nis[100:]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("name", ["dodecahedron6", "cone5"])
+def test_the_start_up_stays_consistent_at_ten_times_the_misalignment(
+        name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The parity innovation's normalised square averages its n − 3 degrees of freedom in
+    every run once the filter is going, with the paper's noise (65 times smaller than the
+    misalignment's second-order effect): all 12 runs within 30 %. The EKF whose updates
+    leave spurious information along the directions parity cannot see (no
+    `_unobservable_at_prior`) does not: a third of its runs or more beyond that, one at
+    three times or more (measured: 3.1–19.4 on the dodecahedron, 2.0–49.7 on the cone)."""
+    dof = Geometry.from_parameters(**geometry_params(name)).n - 3
+    consistent = _innovation_consistency(name, 12, True, monkeypatch)
+    assert np.all(np.abs(consistent / dof - 1.0) < 0.3), consistent
+    plain = _innovation_consistency(name, 12, False, monkeypatch)
+    assert np.sum(plain > 1.3 * dof) >= 4, plain
+    assert plain.max() > 3.0 * dof, plain
+
+
+def test_the_unobservable_directions_keep_their_prior() -> None:
+    """After any update, the covariance along the directions the parity part cannot see at
+    the estimate is the prior's and uncorrelated with the rest (and with ω); they are the
+    directions the next linearisation's parity Jacobian is blind to."""
+    g = Geometry.from_parameters(**geometry_params("dodecahedron6"))
+    errors = SensorErrors.draw(6, np.random.default_rng(21), MIS, SF, BIAS)
+    sim = simulate(g, rate_hz=200.0, duration=1.0, noise_stddev=SIGMA, errors=errors,
+                   motion=MANEUVER, rng=np.random.default_rng(22))
+    f = CompensationFilter(g.H, noise_stddev=SIGMA, misalignment_stddev=MIS,
+                           scale_factor_stddev=SF, bias_stddev=BIAS, rate_process_noise=10.0,
+                           bias_random_walk=1e-6)
+    active = tuple(range(6))
+    for j, m in enumerate(sim.readings):
+        f.predict(T0_NS + j * 5_000_000)
+        f.update(f.linearise(m, active), freeze_errors=j % 7 == 3, excluded=())
+    Nm = f.unobservable_at_estimate(active)
+    assert Nm.shape == (f.N - 3, 12)  # a common linear map of the axes (9), biases in range (3)
+    np.testing.assert_allclose(Nm.T @ Nm, np.eye(12), atol=1e-12)
+    d = f._P0.copy()  # the priors, the biases' grown by their walk over the 199 steps
+    d[f.i_b] += (1e-6 / BIAS) ** 2 * (len(sim.readings) - 1) * 5e-3
+    prior = np.diag(d)
+    np.testing.assert_allclose(Nm.T @ f.P[3:, 3:] @ Nm, Nm.T @ prior[3:, 3:] @ Nm, atol=1e-9)
+    Pc = np.eye(f.N - 3) - Nm @ Nm.T
+    np.testing.assert_allclose(Pc @ f.P[3:, 3:] @ Nm, 0.0, atol=1e-9)
+    np.testing.assert_allclose(f.P[:3, 3:] @ Nm, 0.0, atol=1e-9)
+    lin = f.linearise(sim.readings[-1], active)
+    scale = np.abs(lin.Jp[:, 3:]).max()
+    assert np.abs(lin.Jp[:, 3:] @ Nm).max() < 1e-6 * scale
+    for w in (np.array([1.0, 0.0, 0.0]), np.array([0.3, -2.0, 0.7])):
+        Jw = f.error_jacobian(active, w)
+        assert np.abs(lin.W @ Jw @ Nm).max() < 1e-9 * np.abs(lin.W @ Jw).max()

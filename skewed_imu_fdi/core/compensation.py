@@ -19,7 +19,12 @@ the sensor noise (a maneuvering robot with good gyros). Small dense solves go st
 LAPACK (Cholesky), whose call overhead is a fraction of numpy.linalg's at these sizes.
 
 Only the parity part updates the error states: what the range part could say about them
-is indistinguishable from the body rate (see `update`). Protection against absorbing a
+is indistinguishable from the body rate (see `update`). Nor does the parity part know
+anything of the twelve error directions it cannot see at the estimate (a common linear map
+of the axes, the biases in their range): after each update the covariance along them is
+put back to the prior's (`_unobservable_at_prior`). Without that, the EKF gains spurious
+confidence there as the estimate, and with it those directions, moves, and its parity
+innovations outgrow their covariance (README, 'Compensation'). Protection against absorbing a
 fault: `update(..., freeze_errors=True)` skips the parity update, so nothing the tests find
 suspicious reaches the error estimates; the rows of excluded sensors are dropped and their
 states get no gain at all.
@@ -170,6 +175,9 @@ class CompensationFilter:
         self._projectors: dict[tuple[int, ...], np.ndarray] = {}
         self._nullspaces: dict[tuple[int, ...], np.ndarray] = {}
         self._P0 = np.diag(self.P).copy()  # the priors, for `restart_sensor`
+        #: the prior's variances as they are now (the biases' grow by their random walk):
+        #: what the states parity cannot see are known to
+        self._prior = self._P0.copy()
         self._refresh()
 
     def restart_sensor(self, i: int) -> None:
@@ -182,6 +190,7 @@ class CompensationFilter:
         self.P[own, :] = 0.0
         self.P[:, own] = 0.0
         self.P[own, own] = self._P0[own]
+        self._prior[own] = self._P0[own]
         self._refresh()
 
     # ---------------------------------------------------------------- physical estimates
@@ -242,14 +251,66 @@ class CompensationFilter:
                     L[: 3 * r, col] = np.outer(vi, u * self.sd_m).ravel()
             if self.sd_b > 0:
                 L[3 * r :, self.i_b.start - 3 + i] = vi * self.sd_b
+        Nm = self._nullspaces[active] = self._null_basis(L, act)
+        return np.eye(self.N - 3) - Nm @ Nm.T
+
+    def _null_basis(self, L: np.ndarray, act: list[int]) -> np.ndarray:
+        """Orthonormal basis ((N−3) × d) of the error states, among the active sensors',
+        that L maps to zero."""
         owned = np.isin(self.owner[3:], act)
         _, sv, vt = np.linalg.svd(L[:, owned])
         rank = int(np.sum(sv > 1e-9 * max(sv.max(initial=0.0), 1e-300)))
-        N_own = vt[rank:].T  # null space among the active sensors' states
-        Nm = np.zeros((self.N - 3, N_own.shape[1]))
-        Nm[owned] = N_own
-        self._nullspaces[active] = Nm
-        return np.eye(self.N - 3) - Nm @ Nm.T
+        Nm = np.zeros((self.N - 3, vt.shape[0] - rank))
+        Nm[owned] = vt[rank:].T
+        return Nm
+
+    def unobservable_at_estimate(self, active: tuple[int, ...]) -> np.ndarray:
+        """N(x̂) ((N−3) × d, orthonormal): the error directions the parity part of the
+        active readings cannot see at the current estimate, for any body rate.
+
+        Those of `unobservable_basis` with the estimated axes in place of the nominal ones:
+        δθ with W D(δθ) ω = 0 for every ω (D's rows from the estimated Ht_i, u_i and
+        1 + s_i), and biases with W δb = 0, W = V(I − A A⁺) at the estimated axes A."""
+        idx = self._idx(active)
+        act = idx.list
+        A = self._A[act]
+        W = idx.V - (idx.V @ A) @ lapack.dposv(A.T @ A, A.T)[1]
+        r = W.shape[0]
+        L = np.zeros((4 * r, self.N - 3))
+        if idx.flat.size:  # vec(W[:, j] ⊗ ∂a_j/∂θ) for each axis state of active sensor j
+            rows, cols = np.divmod(idx.flat, self.N)
+            L[: 3 * r, cols - 3] = np.einsum("rc,cd->rdc", W[:, rows],
+                                             self._stack[idx.stack_rows]).reshape(3 * r, -1)
+        if self.sd_b > 0:
+            L[3 * r :, self.i_b.start - 3 + np.asarray(act)] = W * self.sd_b
+        return self._null_basis(L, act)
+
+    def _unobservable_at_prior(self, active: tuple[int, ...]) -> None:
+        """Put the covariance along N(x̂) back to the prior's, uncorrelated with the rest.
+
+        Parity never informs these directions, and the range part informs ω alone, so the
+        prior is all that is known of them. The EKF's linearised updates were blind to the
+        directions at their own estimates only, which move as the estimate does: each leaves
+        information along the next estimate's (as EKF-SLAM's do along its unobservable
+        directions; the remedy of observability-constrained filters). At ten times the
+        paper's misalignment that spurious confidence made the parity innovations outgrow
+        their covariance within a second. The prior is diagonal and the same within each
+        group of states, so it maps span N into itself and P stays consistent."""
+        Nm = self.unobservable_at_estimate(active)
+        if not Nm.shape[1]:
+            return
+        P = self.P
+        Pee = P[3:, 3:]
+        PN = Pee @ Nm
+        # Pc Pee Pc with Pc = I − N Nᵀ, then N (Nᵀ D N) Nᵀ with D the prior now
+        NtPN = Nm.T @ PN
+        Pee_c = Pee - PN @ Nm.T - Nm @ PN.T + Nm @ NtPN @ Nm.T
+        prior = Nm.T @ (self._prior[3:, None] * Nm)
+        P[3:, 3:] = Pee_c + Nm @ prior @ Nm.T
+        cross = P[:3, 3:] - (P[:3, 3:] @ Nm) @ Nm.T
+        P[:3, 3:] = cross
+        P[3:, :3] = cross.T
+        self.P = 0.5 * (P + P.T)
 
     @property
     def rate(self) -> np.ndarray:
@@ -271,6 +332,7 @@ class CompensationFilter:
             self.P[:3, :3] += self._eye3 * (self.q * self.q * dt)
             if self._q_b:
                 self.P[self._bias_diag, self._bias_diag] += self._q_b * dt
+                self._prior[self._bias_diag] += self._q_b * dt
         self.last_stamp_ns = stamp_ns
 
     def _idx(self, active: tuple[int, ...]) -> _ActiveIndex:
@@ -361,6 +423,8 @@ class CompensationFilter:
         P[:3, :3] += K3 @ Rr @ K3.T
         self.P = 0.5 * (P + P.T)
         self._refresh()
+        if self.N > 3:
+            self._unobservable_at_prior(lin.active)
 
     # ------------------------------------------------------------------- uncertainty
     def error_jacobian_basis(self, active: tuple[int, ...]) -> np.ndarray:
