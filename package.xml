@@ -29,6 +29,7 @@
   <exec_depend>python3-distributed</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>lifecycle_msgs</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 
   <export>

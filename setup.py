@@ -24,9 +24,10 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE_NAME]),
         ("share/" + PACKAGE_NAME, ["package.xml"]),
-        # config/**/*.yaml, and the real IMU recordings that scenario files refer to
+        # config/**/*.yaml and *.json, and the real IMU recordings that scenario files refer to
         # (relative paths, ../../bags/real/...: the same from the repository and from share/)
         *data_files_under("config/**/*.yaml"),
+        *data_files_under("config/**/*.json"),  # the Foxglove layout
         *data_files_under("bags/real/**/*"),
     ],
     install_requires=["setuptools"],

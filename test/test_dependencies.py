@@ -31,17 +31,23 @@ KEYS = {
     "diagnostic_msgs": ("diagnostic_msgs", None),
     "ament_index_python": ("ament_index_python", None),
     "domain_coordinator": ("domain_coordinator", None),
+    "lifecycle_msgs": ("lifecycle_msgs", None),
+    "pytest": ("python3-pytest", "pytest"),
+    "hypothesis": ("python3-hypothesis", "hypothesis"),
 }
+#: the tests' own modules (test/, and one test_dask writes for itself), not dependencies
+TEST_MODULES = {p.stem for p in (REPO / "test").glob("*.py")} | {"only_here_skewed"}
 #: keys of ros/rosdistro's rosdep/python.yaml (read 2026-12-21: apt packages on Ubuntu)
 ROSDISTRO_PYTHON_KEYS = {"python3-numpy", "python3-scipy", "python3-yaml",
                          "python3-matplotlib", "python3-tqdm", "python3-pytest",
                          "python3-hypothesis"}
 
 
-def imports() -> set[str]:
-    """The top-level modules the package imports, standard library and itself aside."""
+def imports(folder: Path = PACKAGE) -> set[str]:
+    """The top-level modules a folder's code imports, standard library and the package
+    aside."""
     found: set[str] = set()
-    for path in PACKAGE.rglob("*.py"):
+    for path in folder.rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Import):
                 found |= {a.name.split(".")[0] for a in node.names}
@@ -61,6 +67,16 @@ def test_every_third_party_import_is_declared_in_package_xml() -> None:
     assert not unknown, f"imported but not mapped to a rosdep key here: {sorted(unknown)}"
     missing = {KEYS[m][0] for m in modules} - declared("exec_depend")
     assert not missing, f"imported but not an exec_depend of package.xml: {sorted(missing)}"
+
+
+def test_every_third_party_import_of_the_tests_is_a_dependency() -> None:
+    """What the tests import beyond the package's own dependencies is a test_depend
+    (lifecycle_msgs, pytest, hypothesis)."""
+    modules = imports(REPO / "test") - TEST_MODULES
+    unknown = modules - set(KEYS)
+    assert not unknown, f"imported by the tests but not mapped here: {sorted(unknown)}"
+    missing = {KEYS[m][0] for m in modules} - declared("exec_depend") - declared("test_depend")
+    assert not missing, f"imported by the tests but not declared: {sorted(missing)}"
 
 
 def test_every_key_resolves() -> None:

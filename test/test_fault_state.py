@@ -18,7 +18,7 @@ from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import Geometry, dodecahedron6
 from skewed_imu_fdi.nodes.fdi_node import FdiNode
 from skewed_imu_fdi.outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
-from skewed_imu_fdi.sim.sensor_model import Fault
+from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
 
 T0 = 1_700_000_000
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -65,13 +65,14 @@ def test_groups_have_a_state_of_their_own() -> None:
 
 
 class Feeder(Node):
-    def __init__(self, context) -> None:  # noqa: ANN001
+    def __init__(self, context, sim: Simulation | None = None) -> None:  # noqa: ANN001
         super().__init__("feeder", context=context)
         self.pub = self.create_publisher(JointState, "imu_array/rates", QoSProfile(
             depth=1000, reliability=ReliabilityPolicy.RELIABLE))
         ids, H = dodecahedron6()
         self.ids = ids
-        self.sim = run_sim(Geometry.from_parameters(ids, H.ravel()), seed=8, duration=3.0)
+        self.sim = sim or run_sim(Geometry.from_parameters(ids, H.ravel()), seed=8,
+                                  duration=3.0)
         self.j = 0
 
     def publish(self, count: int) -> None:
@@ -143,3 +144,66 @@ def test_exclude_by_hand_and_readmit_live(ros_domain_id: int) -> None:
             executor.shutdown()
     assert not fdi.engine.events  # healthy data: no event, through every change
     assert np.all([s == "healthy" for s in fdi.engine.states])
+
+
+#: error priors: the compensation filter runs
+COMP = {"misalignment_stddev": 1e-4, "scale_factor_stddev": 1e-4, "bias_stddev": 3 * SIGMA}
+
+
+def test_an_isolated_gyro_readmitted_live_restarts_its_compensation(ros_domain_id: int
+                                                                    ) -> None:
+    """gyro_3 fails and fdi_node isolates it; it is replaced (its fault ends) and an
+    operator readmits it through the parameter: its compensation states are restarted at
+    their priors at once, the others' kept, and it is healthy and used again."""
+    ids, H = dodecahedron6()
+    geo = Geometry.from_parameters(ids, H.ravel())
+    sim = simulate(geo, rate_hz=200.0, duration=4.0, noise_stddev=SIGMA,
+                   errors=SensorErrors.draw(6, np.random.default_rng(31), COMP[
+                       "misalignment_stddev"], COMP["scale_factor_stddev"],
+                       COMP["bias_stddev"]),
+                   motion=Motion("sinusoid", amplitude=(0.5, 0.3, 0.2),
+                                 frequency=(0.4, 0.3, 0.2)),
+                   faults=[Fault("gyro_3", "bias", 0.5, 40 * SIGMA, end=1.5)],
+                   rng=np.random.default_rng(32))
+    with isolated_context(ros_domain_id) as ctx:
+        fdi = FdiNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in {**geometry_params("dodecahedron6"),
+                                               "noise_stddev": SIGMA, **COMP}.items()])
+        feeder = Feeder(ctx, sim)
+        operator = Node("operator", context=ctx)
+        client = AsyncParameterClient(operator, "fdi_node")
+        executor = SingleThreadedExecutor(context=ctx)
+        for node in (fdi, feeder, operator):
+            executor.add_node(node)
+        try:
+            spin_until(executor, lambda: feeder.pub.get_subscription_count() > 0
+                       and client.services_are_ready(), 10.0, "fdi_node and its services")
+            feeder.publish(400)  # to 2 s: the fault came and went, gyro_3 is out
+            spin_until(executor, lambda: fdi.engine.sample + 1 == 400, 10.0, "400 epochs")
+            assert fdi.engine.excluded_ids == ["gyro_3"]
+            flt = fdi.engine.filter
+            assert flt is not None
+            own = np.flatnonzero(flt.owner == 2)
+            others = np.flatnonzero(flt.owner != 2)
+            learnt = flt.P[np.ix_(own, own)].copy()
+            assert np.trace(learnt) < 0.9 * np.sum(flt._P0[own])  # it had learnt
+            kept = flt.P[np.ix_(others, others)].copy()
+            future = client.set_parameters([Parameter("excluded_sensors", value=[])])
+            spin_until(executor, future.done, 10.0, "the parameter service")
+            assert future.result().results[0].successful
+            assert fdi.engine.excluded_ids == [] and fdi.engine.states[2] == "healthy"
+            np.testing.assert_array_equal(flt.x[own], 0.0)
+            np.testing.assert_array_equal(flt.P[np.ix_(own, own)], np.diag(flt._P0[own]))
+            np.testing.assert_array_equal(flt.P[np.ix_(own, others)], 0.0)
+            np.testing.assert_array_equal(flt.P[np.ix_(others, others)], kept)
+            feeder.publish(400)
+            spin_until(executor, lambda: fdi.engine.sample + 1 == 800, 10.0, "800 epochs")
+        finally:
+            for node in (fdi, feeder, operator):
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+    # used again and healthy: no new isolation after the readmission
+    assert fdi.engine.excluded_ids == []
+    assert [e.sensors for e in fdi.engine.events if e.kind == "isolated"] == [("gyro_3",)]
+    assert 2 in fdi.engine.active

@@ -12,11 +12,12 @@ from typing import Any
 
 import pytest
 
-from skewed_imu_fdi.cli.replay import fdi_config_from_file, replay
+from skewed_imu_fdi.cli.replay import fdi_config_from_file, imu_array_from_file, replay
 from skewed_imu_fdi.cli.simulate import load_scenario, write_scenario_bag
 from skewed_imu_fdi.core.engine import FdiEngine
 from skewed_imu_fdi.io.bags import diagnostic_array, read_messages
 from skewed_imu_fdi.outputs.fault_state import fault_state_statuses
+from skewed_imu_fdi.outputs.foxglove import layout, main
 
 REPO = Path(__file__).resolve().parents[1]
 LAYOUT = json.loads((REPO / "config" / "foxglove" / "skewed_imu_fdi.json").read_text())
@@ -49,21 +50,31 @@ def panels(node: Any) -> list[str]:
     return panels(node["first"]) + panels(node["second"])
 
 
-@pytest.fixture(scope="module")
-def published(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Any]]:
-    tmp = tmp_path_factory.mktemp("fox")
-    scenario, _ = load_scenario(SCENARIO)
+def publish(scenario_file: Path, tmp: Path, namespace: str = "") -> dict[str, list[Any]]:
+    """What the nodes publish for a scenario: its input bag, replay's output (the statuses
+    named as fdi_node names them in `namespace`), its fault state; topics under the
+    namespace but /diagnostics."""
+    scenario, _ = load_scenario(scenario_file)
     write_scenario_bag(scenario, tmp / "in")
-    config = fdi_config_from_file(SCENARIO)
-    replay(tmp / "in", config, output=tmp / "out", statistics="every_epoch")
+    config = fdi_config_from_file(scenario_file)
+    ns = namespace.strip("/")
+    replay(tmp / "in", config, output=tmp / "out", statistics="every_epoch",
+           node_name=f"/{ns}/fdi_node" if ns else "fdi_node",
+           imu_array=imu_array_from_file(scenario_file))
     out: dict[str, list[Any]] = {}
     for bag in (tmp / "in", tmp / "out"):
         for topic, _, msg in read_messages(bag):
-            out.setdefault(topic.strip("/"), []).append(msg)
+            t = topic.strip("/")
+            out.setdefault(t if t == "diagnostics" or not ns else f"{ns}/{t}", []).append(msg)
     engine = FdiEngine(config)
-    out["fdi/fault_state"] = [diagnostic_array(1, fault_state_statuses(engine.status(),
-                                                                       config))]
+    out[f"{ns}/fdi/fault_state" if ns else "fdi/fault_state"] = [
+        diagnostic_array(1, fault_state_statuses(engine.status(), config))]
     return out
+
+
+@pytest.fixture(scope="module")
+def published(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[Any]]:
+    return publish(SCENARIO, tmp_path_factory.mktemp("fox"))
 
 
 def test_the_layout_places_every_panel_it_configures() -> None:
@@ -73,8 +84,9 @@ def test_the_layout_places_every_panel_it_configures() -> None:
     assert {"Plot", "DiagnosticSummary", "DiagnosticStatusPanel", "StateTransitions"} <= kinds
 
 
-def test_every_path_finds_values(published: dict[str, list[Any]]) -> None:
-    for pid, cfg in LAYOUT["configById"].items():
+def assert_paths_find_values(lay: dict[str, Any], published: dict[str, list[Any]],
+                             check_array_status: bool = True) -> None:
+    for pid, cfg in lay["configById"].items():
         for series in cfg.get("paths", []):
             values = evaluate(series["value"], published)
             assert values, f"{pid}: {series['value']} finds nothing"
@@ -84,6 +96,63 @@ def test_every_path_finds_values(published: dict[str, list[Any]]) -> None:
         topic = cfg.get("topicToRender")
         if topic:
             assert published[topic.strip("/")], topic
-    status = LAYOUT["configById"]["DiagnosticStatusPanel!array"]
-    names = {(s.name, s.hardware_id) for a in published["diagnostics"] for s in a.status}
-    assert (status["selectedName"], status["selectedHardwareId"]) in names
+    if check_array_status:
+        status = lay["configById"]["DiagnosticStatusPanel!array"]
+        names = {(s.name, s.hardware_id) for a in published["diagnostics"] for s in a.status}
+        assert (status["selectedName"], status["selectedHardwareId"]) in names
+
+
+def test_every_path_finds_values(published: dict[str, list[Any]]) -> None:
+    assert_paths_find_values(LAYOUT, published)
+
+
+def test_the_committed_layout_is_the_generators_for_the_dodecahedron(tmp_path: Path) -> None:
+    config = fdi_config_from_file(REPO / "config" / "dodecahedron6.yaml")
+    assert layout(config) == LAYOUT
+    assert main([str(REPO / "config" / "dodecahedron6.yaml"), "--out",
+                 str(tmp_path / "l.json")]) == 0
+    assert json.loads((tmp_path / "l.json").read_text()) == LAYOUT
+
+
+def test_each_hypothesis_has_its_statistic_and_its_own_threshold() -> None:
+    config = fdi_config_from_file(SCENARIO)
+    bank = FdiEngine(config).bank
+    lay = layout(config)
+    paths = [s["value"] for k in ("Plot!isolation", "Plot!isolation_more")
+             for s in lay["configById"][k]["paths"]]
+    tested = [h for h in bank.hypotheses if h]
+    assert len(tested) == 6 + 15  # leave-one-out and leave-two-out
+    assert len(paths) == 2 * len(tested)
+    for key in ("statistic", "threshold"):
+        assert sum(f'{{key=="{key}"}}' in p for p in paths) == len(tested)
+
+
+def test_a_layout_for_three_imus_shows_their_axes_and_groups(tmp_path: Path) -> None:
+    """The IMU scenario's layout: nine axes, the group hypotheses, the groups' states."""
+    scenario = REPO / "config" / "scenarios" / "imus3_left_fails.yaml"
+    lay = layout(fdi_config_from_file(scenario))
+    rows = [p["value"] for p in lay["configById"]["StateTransitions!events"]["paths"]]
+    assert any('{name=="group:left"}' in r for r in rows)
+    assert any('{name=="left/x"}' in r for r in rows)
+    assert_paths_find_values(lay, publish(scenario, tmp_path))
+
+
+def test_a_namespaced_layout_reads_a_namespaced_fdi_node(tmp_path: Path) -> None:
+    """In /robot1 the topics are /robot1/fdi/..., the statuses '/robot1/fdi_node: ...'
+    (the hardware ids, which replay does not qualify, are not checked here; fdi_node's are
+    in test_namespaces)."""
+    lay = layout(fdi_config_from_file(SCENARIO), "/robot1")
+    assert lay["configById"]["Plot!rate"]["paths"][0]["value"].startswith("/robot1/fdi/imu.")
+    assert lay["configById"]["DiagnosticStatusPanel!array"]["selectedHardwareId"] == \
+        "robot1/imu_array"
+    assert_paths_find_values(lay, publish(SCENARIO, tmp_path, "/robot1"),
+                             check_array_status=False)
+
+
+def test_a_bad_parameter_file_ends_in_one_line(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("fdi_node:\n  ros__parameters:\n    sensor_ids: [a, b]\n")
+    assert main([str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("foxglove: error:")

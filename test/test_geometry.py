@@ -64,6 +64,8 @@ def test_seven_sensors_isolate_two_for_every_magnitude() -> None:
         (["a", "b", "c", "d"], [1, 0, 0, 0, 1, 0, 0, float("nan"), 1, 1, 0, 0], "NaN or inf"),
         (["a", "b", "c", "d"], [1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 1, 0], "fewer than 3 dimensions"),
         (["a", "", "c", "d"], [1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 0, 0], "empty id"),
+        (["a", "gyro 2", "c", "d"], [1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 0, 0], "'gyro 2' contains"),
+        (["a", "b+c", "c", "d"], [1, 0, 0, 0, 1, 0, 0, 0, 1, 1, 0, 0], "'b\\+c' contains"),
     ],
 )
 def test_bad_geometry_gives_a_clear_error(ids: list[str], axes: list[float], message: str) -> None:

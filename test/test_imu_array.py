@@ -160,6 +160,21 @@ def test_one_dropped_sample_is_bridged_and_a_longer_dropout_reads_nan() -> None:
         assert not np.isnan(r[3:]).any()
 
 
+@pytest.mark.parametrize("lost", [1, 2, 3, 4, 5])
+def test_a_gap_of_up_to_max_sample_gap_is_bridged(lost: int) -> None:
+    """The README's rule: at 200 Hz and max_sample_gap 0.02 s, up to three samples lost in a
+    row (a 20 ms gap) are interpolated across; four or more (25 ms) read NaN inside."""
+    streams = three_imus(jitter=0.0)
+    first = streams[0]
+    cut = first[:100] + first[100 + lost:]
+    out = run(sync(), merge([cut, streams[1], streams[2]]))
+    nan = [t for t, r in out if np.isnan(r[:3]).all()]
+    if lost <= 3:
+        assert not nan
+    else:
+        assert nan and all(first[99][0] < t < first[100 + lost][0] for t in nan)
+
+
 def test_a_dead_imu_reads_nan_and_does_not_delay_the_others() -> None:
     streams = three_imus(jitter=0.0)
     dead_at = streams[1][200][0]

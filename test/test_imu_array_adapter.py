@@ -207,3 +207,43 @@ def test_write_params_with_an_equals_sign(ros_domain_id: int, tmp_path: Path) ->
     assert proc.returncode == 0 and out.is_file(), proc.stderr
     proc = run_adapter(["--frobnicate"], ADAPTER, tmp_path)
     assert proc.returncode == 2 and "unrecognized arguments: --frobnicate" in proc.stderr
+
+
+def test_diagnostics_under_sim_time_before_clock_carry_the_last_sample_stamp(
+        ros_domain_id: int) -> None:
+    """Under use_sim_time with no /clock yet the node clock reads 0: the adapter's
+    /diagnostics (every second of wall time) are stamped with the last IMU sample's stamp,
+    not 0, as fdi_node's are."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    samples = drivers(0.1, fault_from=1.0, seed=6)
+    with isolated_context(ros_domain_id) as ctx:
+        adapter = ImuArrayAdapter(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in ADAPTER.items()]
+            + [Parameter("use_sim_time", value=True)])
+        observer = Observer(ctx)
+        got: list[DiagnosticArray] = []
+        observer.create_subscription(DiagnosticArray, "/diagnostics", got.append, 10)
+        pub = Drivers(ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        nodes = (adapter, observer, pub)
+        for node in nodes:
+            executor.add_node(node)
+        try:
+            spin_until(executor, lambda: all(p.get_subscription_count() for p in pub.pubs),
+                       10.0, "the adapter's subscriptions")
+            imus = adapter.sync.imus
+            for n, (stamp, i, v) in enumerate(samples):
+                pub.publish(stamp, i, v)
+                spin_until(executor, lambda n=n: sum(m.received for m in imus) > n, 5.0,
+                           "the sample taken")
+            assert adapter.get_clock().now().nanoseconds == 0  # no /clock
+            spin_until(executor, lambda: got, 5.0, "the adapter's /diagnostics")
+        finally:
+            for node in nodes:
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+    stamp = got[-1].header.stamp.sec * 10**9 + got[-1].header.stamp.nanosec
+    assert stamp == samples[-1][0]
+    assert any(st.name == "imu_array_adapter: array" for st in got[-1].status)

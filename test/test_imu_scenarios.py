@@ -53,6 +53,17 @@ def simulate_and_replay(path: Path, tmp_path: Path):  # noqa: ANN201
     return result, truth, bag
 
 
+def published_rates(bag: Path, path: Path, tmp_path: Path
+                    ) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(stamp, rate, covariance) of each fdi/imu replay writes for the recording."""
+    replay(bag, fdi_config_from_file(path), output=tmp_path / "out",
+           imu_array=imu_array_from_file(path))
+    return [(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+             np.array([m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]),
+             np.array(m.angular_velocity_covariance).reshape(3, 3))
+            for topic, _, m in read_messages(tmp_path / "out") if topic.endswith("fdi/imu")]
+
+
 def test_the_bag_holds_what_the_drivers_publish(tmp_path: Path) -> None:
     _, _, bag = simulate_and_replay(SCENARIO, tmp_path)
     counts: dict[str, int] = {}
@@ -76,26 +87,37 @@ def test_the_bag_holds_what_the_drivers_publish(tmp_path: Path) -> None:
 @pytest.mark.parametrize("kind", ["bias", "stuck", "dead"])
 def test_a_failed_imu_is_isolated_from_its_recording(tmp_path: Path, imu: str,
                                                      kind: str) -> None:
-    result, truth, _ = simulate_and_replay(
-        scenario_file(tmp_path, **faults(imu, kind)), tmp_path)
+    path = scenario_file(tmp_path, **faults(imu, kind))
+    result, truth, bag = simulate_and_replay(path, tmp_path)
     events = result.summary["events"]
     assert events and all(e["stamp"] >= T0 + 2.0 for e in events)
     assert sorted(result.summary["excluded"]) == [f"{imu}/{a}" for a in "xyz"]
-    # the rate from the others, within its covariance, once the IMU is out
+    # the rate, before the fault and once the IMU is out, within the covariance fdi/imu
+    # carries (the jittered, interpolated IMUs' included)
     out = max(e["stamp"] for e in events if e["kind"] == "isolated")
-    checked = 0
-    for stamp, rate in result.rates:
-        if stamp / 1e9 > out + 0.1 and stamp in truth:
-            assert np.abs(rate - truth[stamp]).max() < 6 * SIGMA
-            checked += 1
-    assert checked > 100
+    d2 = {"before": [], "after": []}
+    for stamp, rate, cov in published_rates(bag, path, tmp_path):
+        if stamp not in truth:
+            continue
+        e = rate - truth[stamp]
+        if stamp / 1e9 < T0 + 2.0:
+            d2["before"].append(float(e @ np.linalg.solve(cov, e)))
+        elif stamp / 1e9 > out + 0.1:
+            d2["after"].append(float(e @ np.linalg.solve(cov, e)))
+    for part, values in d2.items():
+        assert len(values) > 100, part
+        # χ² with 3 dof: its mean, and no epoch beyond its 1e-6 quantile (30.7)
+        assert 1.5 < np.mean(values) < 4.5 and max(values) < 30.7, (part, np.mean(values),
+                                                                     max(values))
 
 
-@pytest.mark.parametrize("imu", ["front", "right"])
-def test_one_failed_axis_is_excluded_alone(tmp_path: Path, imu: str) -> None:
+@pytest.mark.parametrize("imu", ["front", "left", "right"])
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_one_failed_axis_is_excluded_alone(tmp_path: Path, imu: str, axis: str) -> None:
     result, _, _ = simulate_and_replay(
-        scenario_file(tmp_path, **faults(imu, "bias", axes="z")), tmp_path)
-    assert result.summary["excluded"] == [f"{imu}/z"]
+        scenario_file(tmp_path, **faults(imu, "bias", axes=axis)), tmp_path)
+    assert result.summary["excluded"] == [f"{imu}/{axis}"]
+    assert all(e["stamp"] >= T0 + 2.0 for e in result.summary["events"])
 
 
 def test_two_imus_detect_and_do_not_guess(tmp_path: Path) -> None:
@@ -174,3 +196,32 @@ def test_live_simulator_adapter_and_fdi_node(ros_domain_id: int) -> None:
                                     i.epochs_missing) for i in adapter.sync.imus])
     assert all(e.stamp_ns >= sim.start_ns + 1.9e9 for e in fdi.engine.events)
     assert observer.rates  # the rate kept coming
+
+
+def test_each_imu_has_its_own_jitter_and_dropout(tmp_path: Path) -> None:
+    """imu_stamp_jitter and imu_dropout per IMU: 'front' clean, 'left' jittered, 'right'
+    losing a fifth of its samples."""
+    path = scenario_file(tmp_path, imu_stamp_jitter=[0.0, 5e-4, 0.0],
+                         imu_dropout=[0.0, 0.0, 0.2])
+    scenario, _ = load_scenario(path)
+    write_scenario_bag(scenario, tmp_path / "bag")
+    stamps: dict[str, list[int]] = {}
+    for topic, _, msg in read_messages(tmp_path / "bag"):
+        if "imu/" in topic:
+            stamps.setdefault(msg.header.frame_id, []).append(
+                msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+    d = {k: np.diff(v) for k, v in stamps.items()}
+    assert np.all(d["front"] == 5_000_000)  # 200 Hz, exact, none lost
+    assert np.std(d["left"]) > 1e5 and len(stamps["left"]) == 4 * 250
+    assert 0.7 * 4 * 400 < len(stamps["right"]) < 0.9 * 4 * 400
+    assert np.all(d["right"] % 2_500_000 == 0)  # on its 400 Hz grid: lost, not jittered
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"imu_stamp_jitter": [1e-4, 2e-4]}, "2 values for 3 imu_names"),
+    ({"imu_dropout": [0.1, 0.6, 0.0]}, "0.6 for left is outside"),
+    ({"imu_stamp_jitter": [-1e-4]}, "outside"),
+])
+def test_bad_per_imu_values_are_refused(tmp_path: Path, change: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_scenario(scenario_file(tmp_path, **change))

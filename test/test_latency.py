@@ -99,6 +99,9 @@ def test_far_stamps_stop_the_stamp_timing_until_near_ones_come_back() -> None:
     assert acc.taken(now - 1_000_000, now) is None  # 1 ms: timed
     assert acc.taken(now - int(3600e9), now + 1) == pytest.approx(3600.0, rel=1e-6)
     assert acc.far and acc.recent["stamp_to_take"].count == 0  # what was measured: dropped
+    for k in range(5):  # said once: the far stamps that follow say nothing (fdi_node logs
+        assert acc.taken(now - int(3600e9) + k, now + 2 + k) is None  # what this returns)
+    assert acc.recent["stamp_to_take"].count == 0
     for k in range(NEAR_AGAIN - 1):  # a bag republished, then live data
         assert acc.taken(now + k, now + k + 500_000) is None
     assert acc.taken(now, now + 500_000) == pytest.approx(5e-4)

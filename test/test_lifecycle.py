@@ -128,7 +128,18 @@ def test_maintenance_while_inactive_cleanup_and_a_failed_configure(ros_domain_id
             # maintenance on a configured, inactive node: taken, no crash
             ok = fdi.set_parameters([Parameter("excluded_sensors", value=["gyro_6", "gyro_3"])])
             assert ok[0].successful and fdi.engine.excluded_ids == ["gyro_3", "gyro_6"]
+            # its publishers are lifecycle ones: nothing goes out while inactive
+            spin_until(executor, lambda: watcher.count_publishers("fdi/fault_state") == 1,
+                       10.0, "the fault state's publisher")
+            for _ in range(30):
+                executor.spin_once(timeout_sec=0.01)
+            assert states == []
             fdi.trigger_activate()
+            # on activation the latched state goes out, the exclusions made while inactive
+            spin_until(executor, lambda: states, 10.0, "the fault state on activation")
+            excluded = [kv.value for st in states[0].status if st.name == "array"
+                        for kv in st.values if kv.key == "excluded"]
+            assert excluded == ["gyro_3 gyro_6"]
             # no input: the latched state says so (every sensor stale, the array STALE)
             spin_until(executor, lambda: states and {
                 st.name: st.level for st in states[-1].status}.get("array") in (3, b"\x03"),

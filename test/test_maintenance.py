@@ -46,7 +46,19 @@ def test_a_repaired_gyro_is_readmitted(compensation: bool) -> None:
     sim = run_sim(GEO, [fault], seed=2, duration=6.0)
     feed(engine, sim.readings[:600])  # to 3 s: detected and isolated
     assert engine.excluded_ids == ["gyro_2"]
+    flt = engine.filter
+    if compensation:
+        assert flt is not None
+        own = np.flatnonzero(flt.owner == 1)
+        others = np.flatnonzero(flt.owner != 1)
+        kept = flt.P[np.ix_(others, others)].copy()
     assert engine.readmit(["gyro_2"]) == ["gyro_2"]
+    if compensation:  # its states restarted: zero, at their priors, uncorrelated
+        assert flt is not None
+        np.testing.assert_array_equal(flt.x[own], 0.0)
+        np.testing.assert_array_equal(flt.P[np.ix_(own, own)], np.diag(flt._P0[own]))
+        np.testing.assert_array_equal(flt.P[np.ix_(own, others)], 0.0)
+        np.testing.assert_array_equal(flt.P[np.ix_(others, others)], kept)  # the rest kept
     assert engine.readmit(["gyro_2"]) == []
     assert engine.excluded_ids == [] and engine.mode == "double_isolation"
     assert engine.states[1] == "healthy"
@@ -54,11 +66,10 @@ def test_a_repaired_gyro_is_readmitted(compensation: bool) -> None:
     # healthy again: no event, and the rate from all six
     assert not [e for r in results for e in r.events]
     assert engine.excluded_ids == []
-    if compensation:
-        flt = engine.filter
+    if compensation:  # and learnt again what parity sees of it
         assert flt is not None
-        own = np.flatnonzero(flt.owner == 1)
-        assert own.size and np.all(np.isfinite(flt.P[np.ix_(own, own)]))
+        assert np.all(np.isfinite(flt.P)) and np.trace(flt.P[np.ix_(own, own)]) < 0.9 * \
+            np.sum(flt._P0[own])
 
 
 def test_readmitting_a_gyro_that_is_still_faulty_isolates_it_again() -> None:

@@ -498,3 +498,30 @@ def test_settle_garbage_freezes_what_start_up_left() -> None:
         assert gc.get_freeze_count() > 0
     finally:
         gc.unfreeze()
+
+
+def test_one_file_for_scenario_adapter_and_fdi_warns_of_nothing_but_a_typo(
+        ros_domain_id: int) -> None:
+    """config/scenarios/imus3_left_fails.yaml serves simulator_node, imu_array_adapter and
+    fdi_node: none of its parameters is 'unknown' to any of them; a misspelt one is."""
+    from skewed_imu_fdi.nodes.imu_array_adapter import ImuArrayAdapter
+
+    path = SCENARIOS / "imus3_left_fails.yaml"
+    with isolated_context(ros_domain_id) as ctx:
+        nodes = [FdiNode(context=ctx, parameter_overrides=overrides(path, "fdi_node")),
+                 SimulatorNode(context=ctx, parameter_overrides=overrides(
+                     path, "simulator_node", wait_for_subscribers=1, wait_timeout=30.0)),
+                 ImuArrayAdapter(context=ctx, parameter_overrides=overrides(
+                     path, "imu_array_adapter"))]
+        nodes[1].finish()  # its publishing thread: not needed here
+        try:
+            assert [n.ignored_parameters for n in nodes] == [[], [], []]
+        finally:
+            for n in nodes:
+                n.destroy_node()
+        typo = FdiNode(context=ctx, parameter_overrides=overrides(
+            path, "fdi_node", windw=50))
+        try:
+            assert typo.ignored_parameters == ["windw"]
+        finally:
+            typo.destroy_node()

@@ -14,7 +14,7 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 PKG = "skewed_imu_fdi"
 EXECUTABLES = ("simulate", "replay", "simulator_node", "fdi_node", "record", "plot", "evaluate",
                "campaign", "compensation_report", "bench", "bench_memory", "bench_node", "soak",
-               "bench_replay", "imu_array_adapter", "fdi_lifecycle_node")
+               "bench_replay", "bench_ab", "imu_array_adapter", "fdi_lifecycle_node")
 SKIP_PARTS = {".git", ".venv", "build", "install", "log", "__pycache__", ".pytest_cache"}
 
 
@@ -81,7 +81,9 @@ def test_colcon_build_in_a_workspace(tmp_path: Path) -> None:
     assert (prefix / "share" / PKG / "package.xml").is_file()
     configs = sorted(p.relative_to(src) for p in (src / "config").rglob("*.yaml"))
     assert configs, "config/ holds no YAML file"
-    for rel in configs:
+    layouts = sorted(p.relative_to(src) for p in (src / "config").rglob("*.json"))
+    assert Path("config/foxglove/skewed_imu_fdi.json") in layouts  # the Foxglove layout
+    for rel in configs + layouts:
         assert (prefix / "share" / PKG / rel).is_file(), f"{rel} not installed"
     # every installed scenario file runs from share/, the recordings it names included
     from skewed_imu_fdi.cli.simulate import load_scenario

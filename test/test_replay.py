@@ -180,3 +180,21 @@ def test_installed_replay_executable(tmp_path: Path) -> None:
     bad = subprocess.run([str(exe), str(bag)], capture_output=True, text=True, env=env,
                          timeout=60, check=False)
     assert bad.returncode != 0 and "--params-file" in bad.stderr
+
+
+def test_fdi_imu_carries_the_configured_body_frame(tmp_path: Path) -> None:
+    """frame_id names the body frame (REP 103/145): fdi/imu carries it, and the array's
+    status's hardware id is it, whatever the input's header says."""
+    import dataclasses
+
+    config = replay_cli.fdi_config_from_file(REPO / "config" / "dodecahedron6.yaml")
+    config = dataclasses.replace(config, frame_id="base_link")
+    replay_cli.replay(REPO / "bags" / "healthy_dodecahedron6", config, output=tmp_path / "o")
+    frames = {m.header.frame_id for t, _, m in read_messages(tmp_path / "o")
+              if t.endswith("fdi/imu")}
+    assert frames == {"base_link"}
+    hw = {s.hardware_id for t, _, m in read_messages(tmp_path / "o")
+          if t.endswith("diagnostics") for s in m.status if s.name == "fdi_node: array"}
+    assert hw == {"base_link"}
+    inputs = {m.frame_id for m in read_rates(REPO / "bags" / "healthy_dodecahedron6")}
+    assert inputs == {"imu_array"}

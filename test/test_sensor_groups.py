@@ -149,6 +149,40 @@ def test_three_imus_stay_quiet_when_healthy() -> None:
     assert not [e for r in results for e in r.events]
 
 
+# -------------------------------------------------------------------- four IMUs
+
+@pytest.mark.parametrize("imu", ["front", "left", "right", "rear"])
+@pytest.mark.parametrize(("kind", "magnitude"), [("bias", 20 * SIGMA), ("stuck", 0.0),
+                                                 ("dead", 0.0)])
+def test_four_imus_isolate_one_failed_imu(imu: str, kind: str, magnitude: float) -> None:
+    engine, results, truth, t = run(imus(4), whole_imu(imu, kind, magnitude), seed=15)
+    assert sorted(s for step in isolations(results) for s in step) == \
+        [f"{imu}/{a}" for a in "xyz"]
+    assert all((e.stamp_ns - T0_NS) / 1e9 >= FAULT_AT for r in results for e in r.events)
+    assert engine.mode == "single_isolation"  # three IMUs left: one more can be isolated
+    assert_rate_within_covariance(results, truth, t, after=FAULT_AT + 0.5)
+
+
+@pytest.mark.parametrize(("first", "second"), [("front", "rear"), ("left", "right"),
+                                               ("rear", "left")])
+def test_four_imus_isolate_two_failed_imus_one_after_the_other(first: str,
+                                                                second: str) -> None:
+    """Four IMUs: double isolation by groups. One IMU fails, then another: both are
+    isolated, whole, and the rate comes from the last two within its covariance."""
+    faults = whole_imu(first, "bias", 20 * SIGMA) + [
+        Fault(f"{second}/{a}", "bias", 2.0, -25 * SIGMA) for a in "xyz"]
+    engine, results, truth, t = run(imus(4), faults, seed=16, duration=4.0)
+    steps = isolations(results)
+    assert sorted(s for step in steps for s in step) == sorted(
+        f"{m}/{a}" for m in (first, second) for a in "xyz")
+    at = {s: (e.stamp_ns - T0_NS) / 1e9 for r in results for e in r.events
+          if e.kind == "isolated" for s in e.sensors}
+    assert all(FAULT_AT <= at[f"{first}/{a}"] < 2.0 for a in "xyz")
+    assert all(at[f"{second}/{a}"] >= 2.0 for a in "xyz")
+    assert engine.mode == "detection_only"  # two IMUs left
+    assert_rate_within_covariance(results, truth, t, after=2.5)
+
+
 # --------------------------------------------------------------------- two IMUs
 
 @pytest.mark.parametrize("faults", [whole_imu("front", "bias", 20 * SIGMA),

@@ -23,8 +23,8 @@
                        -0.2705980500730985, 0.6532814824381882, 0.2705980500730985, 0.6532814824381883]
     imu_topics: [imu/front/data, imu/left/data, imu/right/data]
     imu_rates: [200.0, 250.0, 400.0]
-    imu_stamp_jitter: 2.0e-4
-    imu_dropout: 0.01
+    imu_stamp_jitter: [2.0e-4]
+    imu_dropout: [0.01]
     epoch_rate_hz: 200.0
     rate_hz: 2000.0
     duration: 4.0

@@ -50,6 +50,11 @@ class Geometry:
         for sid in ids:
             if not sid.strip():
                 raise GeometryError("sensor_ids contains an empty id")
+            # the outputs list ids separated by spaces and join hypotheses' with '+'
+            if any(c.isspace() or c == "+" for c in sid):
+                raise GeometryError(f"sensor id {sid!r} contains a space or a '+' (ids are "
+                                    "listed space separated and joined with '+' in the "
+                                    "outputs)")
         dupes = sorted({s for s in ids if ids.count(s) > 1})
         if dupes:
             raise GeometryError(f"duplicate sensor ids: {', '.join(dupes)}")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,7 +62,11 @@ from .common import (
 )
 from .latency import LatencyAccount
 from .params import declare, unknown_overrides
-from .specs import FDI_NODE_PARAMETERS, SIMULATOR_NODE_PARAMETER_NAMES
+from .specs import (
+    FDI_NODE_PARAMETERS,
+    IMU_ARRAY_PARAMETER_NAMES,
+    SIMULATOR_NODE_PARAMETER_NAMES,
+)
 
 NODE_NAME = "fdi_node"
 _NONE: frozenset[int] = frozenset()
@@ -110,15 +115,16 @@ class _Publishers:
     """FdiOutputs' sink: serializes the package's messages and publishes the bytes, and
     tells `latency` when each fdi/imu went out."""
 
-    def __init__(self, node: Node, statistics: bool, latency: LatencyAccount) -> None:
-        self.imu = node.create_publisher(
+    def __init__(self, create: Callable[..., Any], statistics: bool,
+                 latency: LatencyAccount) -> None:
+        """`create`: the node's create_publisher (a managed node's lifecycle publishers)."""
+        self.imu = create(
             Imu, IMU_TOPIC, 100,
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self.diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.diagnostics = create(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self._by_topic = {IMU_TOPIC: self.imu, DIAGNOSTICS_TOPIC: self.diagnostics}
         if statistics:
-            self._by_topic[STATISTICS_TOPIC] = node.create_publisher(
-                DiagnosticArray, STATISTICS_TOPIC, 100)
+            self._by_topic[STATISTICS_TOPIC] = create(DiagnosticArray, STATISTICS_TOPIC, 100)
         self.rates_published = 0
         self.diagnostics_published = 0
         self.latency = latency
@@ -201,6 +207,14 @@ class FdiNodeBase:
         """`common.hardware_prefix` of this node."""
         return hardware_prefix(self)  # type: ignore[arg-type]
 
+    def _create_publisher(self, *args: Any, **kwargs: Any) -> Any:
+        """The outputs' publishers: plain ones (a managed node's are lifecycle publishers,
+        which publish only while it is active)."""
+        return self.create_publisher(*args, **kwargs)  # type: ignore[attr-defined]
+
+    def _destroy_publisher(self, pub: Any) -> None:
+        self.destroy_publisher(pub)  # type: ignore[attr-defined]
+
     def _declare_parameters(self, *, managed: bool = False) -> None:
         """Declare every parameter (run-time changes of the writable ones are taken; a
         `managed` node's read-only ones may change until it is configured)."""
@@ -246,8 +260,12 @@ class FdiNodeBase:
         log = self.get_logger()
         for w in self.config.warnings:
             log.warning(w)
-        known = [s.name for s in SCENARIO_PARAMETERS] + list(SIMULATOR_NODE_PARAMETER_NAMES)
-        for name in unknown_overrides(self, known + ["use_sim_time"]):
+        # one file serves scenario, adapter and FDI: their parameters are not unknown
+        known = [s.name for s in SCENARIO_PARAMETERS] + list(SIMULATOR_NODE_PARAMETER_NAMES) \
+            + list(IMU_ARRAY_PARAMETER_NAMES)
+        #: parameters given that no executable of the package takes (a typo), ignored
+        self.ignored_parameters = unknown_overrides(self, known + ["use_sim_time"])
+        for name in self.ignored_parameters:
             log.warning(f"unknown parameter '{name}' ignored")
 
         self.engine = FdiEngine(self.config)
@@ -269,9 +287,9 @@ class FdiNodeBase:
         sim_time = self.has_parameter("use_sim_time") and bool(
             self.get_parameter("use_sim_time").value)
         self.latency = LatencyAccount(wall_stamps=not sim_time)
-        self.sink = _Publishers(self, statistics != "off", self.latency)
+        self.sink = _Publishers(self._create_publisher, statistics != "off", self.latency)
         # latched: a program that starts later reads the state at once
-        self._fault_state_pub = self.create_publisher(
+        self._fault_state_pub = self._create_publisher(
             DiagnosticArray, FAULT_STATE_TOPIC, QoSProfile(
                 history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                 durability=DurabilityPolicy.TRANSIENT_LOCAL))
@@ -345,7 +363,7 @@ class FdiNodeBase:
         """Drop the engine and the publishers (a later configure starts afresh)."""
         self._deactivate()
         for pub in (*self.sink.publishers(), self._fault_state_pub):
-            self.destroy_publisher(pub)
+            self._destroy_publisher(pub)
         self.engine = None
         self._syncing = True  # the next configure starts from what the user gave
         try:
@@ -684,10 +702,12 @@ class FdiNode(FdiNodeBase, Node):
 class FdiLifecycleNode(FdiNodeBase, LifecycleNode):
     """fdi_node as a managed node (REP 2002's lifecycle, as navigation stacks drive it):
     constructed with its parameters declared; configure validates them and builds the
-    engine and the publishers (a bad parameter: the transition fails with the reason in
-    the log, the node stays unconfigured); activate starts the subscription and the
-    timers; deactivate stops taking input, keeping the engine's state; cleanup drops the
-    engine. The events file is written at exit, if an engine is configured then."""
+    engine and its lifecycle publishers (a bad parameter: the transition fails with the
+    reason in the log, the node stays unconfigured); activate starts the publishers, the
+    subscription and the timers (nothing is published while inactive, a change of
+    excluded_sensors then included: the fault state goes out on activation); deactivate
+    stops taking input, keeping the engine's state; cleanup drops the engine. The events
+    file is written at exit, if an engine is configured then."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
@@ -703,9 +723,16 @@ class FdiLifecycleNode(FdiNodeBase, LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         return TransitionCallbackReturn.SUCCESS
 
+    def _create_publisher(self, *args: Any, **kwargs: Any) -> Any:
+        return self.create_lifecycle_publisher(*args, **kwargs)
+
+    def _destroy_publisher(self, pub: Any) -> None:
+        self.destroy_lifecycle_publisher(pub)
+
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)  # the publishers first: the fault state goes out
         self._activate()
-        return super().on_activate(state)
+        return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._deactivate()

@@ -21,12 +21,14 @@ sensor_axes never has to be computed by hand.
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -102,7 +104,9 @@ class ImuArrayAdapter(Node):
         # one parameter file may serve the scenario, the adapter and the FDI
         known = [s.name for s in SHARED_PARAMETERS + FDI_PARAMETERS + SCENARIO_PARAMETERS]
         known += list(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES)
-        for name in unknown_overrides(self, known + ["use_sim_time"]):
+        #: parameters given that no executable of the package takes (a typo), ignored
+        self.ignored_parameters = unknown_overrides(self, known + ["use_sim_time"])
+        for name in self.ignored_parameters:
             log.warning(f"unknown parameter '{name}' ignored")
         topics = [str(t) for t in own["imu_topics"]]
         self.geometry = ImuArrayGeometry.from_parameters(own["imu_names"],
@@ -144,21 +148,25 @@ class ImuArrayAdapter(Node):
             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.published = 0
+        self._last_stamp_ns = 0  # the last IMU sample's, for /diagnostics before /clock
         self._reported = [(0, 0, 0, 0)] * len(topics)  # per IMU at the last report
         self._reported_epochs = 0
         warm_up_serializers(joint_state(1, self.frame_id, self.ids, [0.0] * len(self.ids)))
         self._subscriptions_ = [
             self.create_subscription(Imu, topic, self._callback(i), sensor_qos)
             for i, topic in enumerate(topics)]
-        self._timer = self.create_timer(1.0, self._report)
+        # steady: the report comes every second of wall time, under use_sim_time too
+        self._timer = self.create_timer(1.0, self._report,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         log.info(f"{len(topics)} IMUs ({', '.join(self.geometry.imu_names)}) to "
                  f"{len(self.ids)} channels on {RATES_TOPIC} at {own['epoch_rate_hz']:g} Hz")
 
     def _callback(self, i: int):  # noqa: ANN202 (an rclpy callback)
         def on_imu(msg: Imu) -> None:
             w = msg.angular_velocity
-            for stamp, readings in self.sync.add(i, stamp_of(msg.header.stamp),
-                                                 (w.x, w.y, w.z)):
+            stamp_ns = stamp_of(msg.header.stamp)
+            self._last_stamp_ns = stamp_ns
+            for stamp, readings in self.sync.add(i, stamp_ns, (w.x, w.y, w.z)):
                 self.rates_pub.publish(cdr(joint_state(stamp, self.frame_id, self.ids,
                                                        readings)))
                 self.published += 1
@@ -217,9 +225,15 @@ class ImuArrayAdapter(Node):
             ]))
         return out
 
+    def diagnostics_stamp(self) -> int:
+        """The node's clock, as diagnostic_updater stamps; under use_sim_time before the
+        first /clock (which reads 0) the last IMU sample's stamp, else the system clock."""
+        return self.get_clock().now().nanoseconds or self._last_stamp_ns or time.time_ns()
+
     def _report(self) -> None:
         msg = DiagnosticArray(status=self.statuses())
-        msg.header.stamp = self.get_clock().now().to_msg()
+        stamp = self.diagnostics_stamp()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         self.diagnostics_pub.publish(msg)
 
 

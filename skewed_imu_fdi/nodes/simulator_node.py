@@ -44,7 +44,11 @@ from .common import (
     warm_up_serializers,
 )
 from .params import declare, unknown_overrides
-from .specs import FDI_NODE_PARAMETER_NAMES, SIMULATOR_NODE_PARAMETERS
+from .specs import (
+    FDI_NODE_PARAMETER_NAMES,
+    IMU_ARRAY_PARAMETER_NAMES,
+    SIMULATOR_NODE_PARAMETERS,
+)
 
 NODE_NAME = "simulator_node"
 ACK_TIMEOUT = 5.0  # s
@@ -63,8 +67,12 @@ class SimulatorNode(Node):
         log = self.get_logger()
         for w in warnings:
             log.warning(w)
-        known = [s.name for s in FDI_PARAMETERS] + list(FDI_NODE_PARAMETER_NAMES)
-        for name in unknown_overrides(self, known + ["use_sim_time"]):
+        # one file serves scenario, adapter and FDI: their parameters are not unknown
+        known = [s.name for s in FDI_PARAMETERS] + list(FDI_NODE_PARAMETER_NAMES) + list(
+            IMU_ARRAY_PARAMETER_NAMES)
+        #: parameters given that no executable of the package takes (a typo), ignored
+        self.ignored_parameters = unknown_overrides(self, known + ["use_sim_time"])
+        for name in self.ignored_parameters:
             log.warning(f"unknown parameter '{name}' ignored")
         self.wait_for_subscribers = int(own["wait_for_subscribers"])
         self.wait_for_sim_topics = bool(own["wait_for_sim_topics"])

@@ -77,8 +77,8 @@ IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=2000.0, exclusive_minimum=True),
     ParamSpec("max_sample_gap", "double", 0.02,
               "longest time between two samples of one IMU that is interpolated across, s; "
-              "an epoch inside a longer gap reads NaN for that IMU (about 2.5 sample periods "
-              "of the slowest IMU: one dropped sample is bridged, two are not)",
+              "an epoch inside a longer gap reads NaN for that IMU (0.02 s: up to three "
+              "samples lost in a row at 200 Hz are bridged, four are not)",
               minimum=0.0, maximum=10.0, exclusive_minimum=True),
     ParamSpec("max_latency", "double", 0.05,
               "longest wait for a late IMU, s of stamp time: an epoch goes out at the latest "

@@ -5,7 +5,8 @@ The array is simulated once at the scenario's `rate_hz` (every IMU's rate must d
 its 3k channels being the IMUs' axes (`sensor_ids` NAME/x, NAME/y, NAME/z and `sensor_axes`
 as `imu_array_adapter --write-params` writes them); IMU i then takes every rate_hz /
 imu_rates[i]-th sample of its three channels, stamped at its true time plus a Gaussian error
-of `imu_stamp_jitter`, and loses each with probability `imu_dropout`. Faults are the
+of its `imu_stamp_jitter`, and loses each with probability its `imu_dropout` (one value for
+every IMU, or one per IMU). Faults are the
 scenario's, per channel: a whole IMU fails with one fault per axis.
 """
 
@@ -31,10 +32,12 @@ IMU_SCENARIO_PARAMETERS: tuple[ParamSpec, ...] = (
               "each IMU's sensor_msgs/Imu topic ([] = imu/NAME/data)"),
     ParamSpec("imu_rates", "double[]", [],
               "each IMU's sample rate, Hz; each must divide rate_hz ([] = rate_hz)"),
-    ParamSpec("imu_stamp_jitter", "double", 0.0,
-              "1-sigma error of each IMU sample's stamp, s", minimum=0.0, maximum=0.01),
-    ParamSpec("imu_dropout", "double", 0.0, "probability that an IMU sample is lost",
-              minimum=0.0, maximum=0.5),
+    ParamSpec("imu_stamp_jitter", "double[]", [],
+              "1-sigma error of an IMU sample's stamp, s, at most 0.01: one value for every "
+              "IMU, or one per IMU ([] = 0)"),
+    ParamSpec("imu_dropout", "double[]", [],
+              "probability that an IMU sample is lost, at most 0.5: one value for every IMU, "
+              "or one per IMU ([] = 0)"),
 )
 
 
@@ -55,8 +58,8 @@ class ImuStreams:
     geometry: ImuArrayGeometry
     topics: tuple[str, ...]
     steps: tuple[int, ...]  # base samples per IMU sample
-    jitter: float
-    dropout: float
+    jitter: tuple[float, ...]  # per IMU, s
+    dropout: tuple[float, ...]  # per IMU
 
     @classmethod
     def from_parameters(cls, v: Mapping[str, Any], geometry: Geometry,
@@ -87,8 +90,9 @@ class ImuStreams:
                                   f"{rate_hz:g} (the simulation's rate: a common multiple of "
                                   "the IMUs' rates)")
             steps.append(int(round(step)))
-        return cls(g, tuple(topics), tuple(steps), float(v["imu_stamp_jitter"]),
-                   float(v["imu_dropout"]))
+        return cls(g, tuple(topics), tuple(steps),
+                   _per_imu(v["imu_stamp_jitter"], "imu_stamp_jitter", g.imu_names, 0.01),
+                   _per_imu(v["imu_dropout"], "imu_dropout", g.imu_names, 0.5))
 
     def streams(self, readings: np.ndarray, stamps_ns: np.ndarray,
                 rng: np.random.Generator) -> list[ImuStream]:
@@ -98,14 +102,29 @@ class ImuStreams:
         for i, (name, topic, step) in enumerate(zip(self.geometry.imu_names, self.topics,
                                                     self.steps, strict=True)):
             take = np.arange(i % step, stamps_ns.size, step)  # not all on the same sample
-            keep = rng.random(take.size) >= self.dropout
+            keep = rng.random(take.size) >= self.dropout[i]
             take = take[keep]
             stamps = stamps_ns[take] + np.round(
-                rng.normal(0.0, self.jitter, take.size) * 1e9).astype(np.int64)
+                rng.normal(0.0, self.jitter[i], take.size) * 1e9).astype(np.int64)
             order = np.argsort(stamps, kind="stable")  # jitter larger than a period
             out.append(ImuStream(name, topic, stamps[order],
                                  readings[take][order][:, 3 * i: 3 * i + 3]))
         return out
+
+
+def _per_imu(values: Any, name: str, imus: tuple[str, ...], most: float
+             ) -> tuple[float, ...]:
+    """One value per IMU from [] (0), one value (every IMU's) or one per IMU."""
+    vals = [float(x) for x in values] or [0.0]
+    if len(vals) == 1:
+        vals *= len(imus)
+    if len(vals) != len(imus):
+        raise ConfigError(f"{name} has {len(vals)} values for {len(imus)} imu_names (one "
+                          "for every IMU, or one per IMU)")
+    for imu, x in zip(imus, vals, strict=True):
+        if not 0.0 <= x <= most:
+            raise ConfigError(f"{name}: {x:g} for {imu} is outside [0, {most:g}]")
+    return tuple(vals)
 
 
 def arrivals(streams: list[ImuStream]) -> list[tuple[int, int, int]]:
