@@ -499,3 +499,30 @@ def test_the_unobservable_directions_keep_their_prior() -> None:
     for w in (np.array([1.0, 0.0, 0.0]), np.array([0.3, -2.0, 0.7])):
         Jw = f.error_jacobian(active, w)
         assert np.abs(lin.W @ Jw @ Nm).max() < 1e-9 * np.abs(lin.W @ Jw).max()
+
+
+def test_with_three_sensors_left_the_filter_updates_the_rate_only() -> None:
+    """Down to three active sensors there is no parity: the update informs ω alone, and
+    what was learnt of the three's errors is kept (nothing is reset)."""
+    g = Geometry.from_parameters(**geometry_params("dodecahedron6"))
+    errors = SensorErrors.draw(6, np.random.default_rng(23), MIS, SF, BIAS)
+    sim = simulate(g, rate_hz=200.0, duration=1.0, noise_stddev=SIGMA, errors=errors,
+                   motion=MANEUVER, rng=np.random.default_rng(24))
+    f = CompensationFilter(g.H, noise_stddev=SIGMA, misalignment_stddev=MIS,
+                           scale_factor_stddev=SF, bias_stddev=BIAS, rate_process_noise=10.0)
+    for j, m in enumerate(sim.readings[:100]):
+        f.predict(T0_NS + j * 5_000_000)
+        f.update(f.linearise(m, tuple(range(6))), freeze_errors=False, excluded=())
+    three = (0, 2, 4)
+    Nm = f.unobservable_at_estimate(three)
+    own = np.isin(f.owner[3:], three)
+    assert Nm.shape[1] == int(own.sum()) and np.allclose(Nm[~own], 0.0)
+    Pee = f.P[3:, 3:].copy()
+    x = f.x[3:].copy()
+    for j, m in enumerate(sim.readings[100:], start=100):
+        f.predict(T0_NS + j * 5_000_000)
+        lin = f.linearise(m, three)
+        assert lin.W.shape[0] == 0
+        f.update(lin, freeze_errors=False, excluded=(1, 3, 5))
+    np.testing.assert_array_equal(f.x[3:], x)
+    np.testing.assert_array_equal(f.P[3:, 3:], Pee)

@@ -276,6 +276,11 @@ class CompensationFilter:
         A = self._A[act]
         W = idx.V - (idx.V @ A) @ lapack.dposv(A.T @ A, A.T)[1]
         r = W.shape[0]
+        if not r:  # three sensors: parity sees none of their states
+            owned = np.flatnonzero(np.isin(self.owner[3:], act))
+            Nm = np.zeros((self.N - 3, owned.size))
+            Nm[owned, np.arange(owned.size)] = 1.0
+            return Nm
         L = np.zeros((4 * r, self.N - 3))
         if idx.flat.size:  # vec(W[:, j] ⊗ ∂a_j/∂θ) for each axis state of active sensor j
             rows, cols = np.divmod(idx.flat, self.N)
@@ -423,7 +428,7 @@ class CompensationFilter:
         P[:3, :3] += K3 @ Rr @ K3.T
         self.P = 0.5 * (P + P.T)
         self._refresh()
-        if self.N > 3:
+        if self.N > 3 and lin.W.shape[0]:  # (three sensors left: no parity, nothing learnt)
             self._unobservable_at_prior(lin.active)
 
     # ------------------------------------------------------------------- uncertainty
