@@ -141,21 +141,23 @@ def test_the_cli_recomputes_the_comparison_into_an_evaluate_output(
         cal.main(["--out", str(tmp_path), "--quiet"])
 
 
-def test_the_start_up_alarms_at_ten_times_the_misalignment() -> None:
+def test_the_start_up_is_quiet_at_ten_times_the_misalignment() -> None:
     """README, 'Compensation': the engine deciding from its first epoch at its own
-    thresholds, the array turning. With the paper's errors the dodecahedron's start-up is
-    quiet; at ten times its misalignment the filter's start-up is not consistent, and these
-    seeded runs alarm and exclude a healthy gyro (the known limit the README states)."""
+    thresholds, the array turning. Run 0 at ten times the misalignment alarmed and excluded
+    a healthy gyro while the filter's updates left spurious information along the
+    directions parity cannot see (163 of 300 runs alarmed); now the start-up is quiet but
+    for a few runs (5 of 300) that alarm within the first 0.3–0.6 s, such as run 204 (no
+    exclusion) and run 243 (one)."""
     paper = cal.Condition("dodecahedron6", "paper errors", "calibrating")
     x10 = cal.Condition("dodecahedron6", "10x misalignment", "calibrating")
     m = "optimal_robust+mvt"
-    assert [cal.startup_task(SETTINGS0, paper, m, r) for r in range(3)] == [(False, False)] * 3
-    assert cal.startup_task(SETTINGS0, x10, m, 0) == (True, True)
-    assert cal.startup_task(SETTINGS0, x10, m, 1) == (False, False)
+    for cond in (paper, x10):
+        assert [cal.startup_task(SETTINGS0, cond, m, r) for r in range(3)] == \
+            [(False, False)] * 3
+    assert cal.startup_task(SETTINGS0, x10, m, 204) == (True, False)
     rows = {r["condition"]: r for r in cal.startup_alarms(SETTINGS0, 2, jobs=2)}
     assert set(rows) == {c.key for c in cal.conditions() if c.compensation != "off"}
-    assert (rows[x10.key]["alarmed"], rows[x10.key]["excluded"]) == (1, 1)
-    assert (rows[paper.key]["alarmed"], rows[paper.key]["excluded"]) == (0, 0)
+    assert all((r["alarmed"], r["excluded"]) == (0, 0) for r in rows.values())
 
 
 def test_a_run_that_alarms_without_the_fault_is_left_out_of_the_mdf(
