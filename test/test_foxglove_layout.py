@@ -12,12 +12,13 @@ from typing import Any
 
 import pytest
 
+from skewed_imu_fdi.cli.foxglove_layout import main
 from skewed_imu_fdi.cli.replay import fdi_config_from_file, imu_array_from_file, replay
 from skewed_imu_fdi.cli.simulate import load_scenario, write_scenario_bag
 from skewed_imu_fdi.core.engine import FdiEngine
 from skewed_imu_fdi.io.bags import diagnostic_array, read_messages
 from skewed_imu_fdi.outputs.fault_state import fault_state_statuses
-from skewed_imu_fdi.outputs.foxglove import layout, main
+from skewed_imu_fdi.outputs.foxglove import layout
 
 REPO = Path(__file__).resolve().parents[1]
 LAYOUT = json.loads((REPO / "config" / "foxglove" / "skewed_imu_fdi.json").read_text())

@@ -1,9 +1,9 @@
 """A Foxglove layout for an FDI configuration (README, 'Foxglove').
 
-    python -m skewed_imu_fdi.outputs.foxglove PARAMS_FILE [--namespace NS] [--out FILE]
+    python -m skewed_imu_fdi.cli.foxglove_layout PARAMS_FILE [--namespace NS] [--out FILE]
 
-writes the layout of the array a parameter file describes: the reconfigured rate `fdi/imu`
-against `sim/truth` per axis; the detection statistic against its threshold; each
+writes (`layout`) the layout of the array a parameter file describes: the reconfigured rate
+`fdi/imu` against `sim/truth` per axis; the detection statistic against its threshold; each
 hypothesis's statistic against its own threshold (the leave-one-out tests in one plot, the
 leave-two-out and group tests in another), from `fdi/statistics`; the `/diagnostics`
 summary and the array's status; and the fault state's transitions, one row per sensor and
@@ -14,17 +14,12 @@ node's fully qualified name, as `fdi_node` publishes them there. The committed
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-from pathlib import Path
 from typing import Any
 
 from ..core.engine import FdiConfig, FdiEngine
 from .fault_state import FAULT_STATE_TOPIC
 from .fdi_outputs import _BankText
 
-PROG = "foxglove"
 #: the colours of the three axes (matplotlib's first three), the truth's half transparent
 AXIS_COLOURS = ("#1f77b4", "#2ca02c", "#d62728")
 THRESHOLD_COLOUR = "#7f7f7f"
@@ -127,32 +122,3 @@ def layout(config: FdiConfig, namespace: str = "", node: str = "fdi_node") -> di
 def _groups(config: FdiConfig) -> list[str]:
     """The fault groups, which have a state of their own when sensor_groups is set."""
     return list(dict.fromkeys(config.sensor_groups))
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Write the Foxglove layout of the array a parameter file describes."""
-    from ..cli.replay import fdi_config_from_file
-    from ..core.config import ConfigError
-
-    ap = argparse.ArgumentParser(prog=PROG, description=(main.__doc__ or "").split("\n")[0])
-    ap.add_argument("params_file", type=Path, help="the FDI's parameter file")
-    ap.add_argument("--namespace", default="", help="the namespace fdi_node runs in (none)")
-    ap.add_argument("--node-name", default="fdi_node",
-                    help="the section of the parameter file, and the node's name (fdi_node)")
-    ap.add_argument("--out", type=Path, default=None, help="the layout file (default: stdout)")
-    args = ap.parse_args(argv)
-    try:
-        config = fdi_config_from_file(args.params_file, args.node_name)
-        text = json.dumps(layout(config, args.namespace, args.node_name), indent=2) + "\n"
-        if args.out is None:
-            sys.stdout.write(text)
-        else:
-            args.out.write_text(text)
-    except (ConfigError, OSError, ValueError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
