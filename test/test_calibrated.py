@@ -171,3 +171,46 @@ def test_a_run_that_alarms_without_the_fault_is_left_out_of_the_mdf(
     scale = result[m]["conditions"][OFF.key]["threshold_scale"]
     assert cal.mdf_task(SETTINGS, OFF, m, 0, 0, scale) > 0
     assert len(result[m]["conditions"][OFF.key]["mdf_runs_left_out"]) == 6
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 16 open: with 1200 runs the cone at ten times the misalignment, calibrating, "
+    "measures 0.0049 with per-direction widening against the others' 0.0118"))
+def test_the_recorded_false_alarm_rates_agree_within_a_factor_of_two() -> None:
+    """Issue 16's 'what must hold', on the committed docs/evaluation/results.json: in every
+    condition each method's measured false-alarm rate is within a factor of 2 of the target
+    and of every other method's (a rerun with too few runs to measure it fails here)."""
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs" / "evaluation" / "results.json"
+    doc = json.loads(path.read_text())["c"]
+    target = doc["calibrated_settings"]["target_false_alarm_rate"]
+    assert target == cal.TARGET_FALSE_ALARM
+    misses = []
+    for cond in cal.conditions():
+        rates = {m: e["conditions"][cond.key]["false_alarm_rate"]
+                 for m, e in doc["calibrated"].items()
+                 if "refused" not in e["conditions"][cond.key]}
+        assert len(rates) >= 3, cond.key
+        for m, r in rates.items():
+            if not target / 2 <= r <= 2 * target:
+                misses.append((cond.key, m, r))
+        if max(rates.values()) > 2 * min(rates.values()):
+            misses.append((cond.key, "max / min", max(rates.values()) / min(rates.values())))
+    assert not misses, misses
+
+
+def test_a_start_up_that_has_not_learnt_its_errors_alarms_through_the_whole_horizon() -> None:
+    """Why the rates need many runs: on the cone with the paper's errors about one run in
+    two hundred reaches the onset with its filter's estimates off (validation run 224, its
+    scale factors drawn at 2.2 and 1.8 σ), its test over the calibrated threshold at every
+    epoch of the horizon, and χ² threshold's own at its end; the calibration's first runs
+    stay below it throughout."""
+    cond = cal.Condition("cone5", "paper errors", "calibrating")
+    m = "optimal_robust+mvt"
+    bad = np.array(cal.ratio_task(SETTINGS0, cond, m, 224, stream=cal._VAL))
+    assert bad.size == SETTINGS0.horizon
+    assert bad.min() > 0.5 and bad[-10:].min() > 1.0
+    good = np.array([cal.ratio_task(SETTINGS0, cond, m, r) for r in range(3)])
+    assert good.max() < 0.5
