@@ -173,13 +173,18 @@ def test_a_run_that_alarms_without_the_fault_is_left_out_of_the_mdf(
     assert len(result[m]["conditions"][OFF.key]["mdf_runs_left_out"]) == 6
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 16 open: with 1200 runs the cone at ten times the misalignment, calibrating, "
-    "measures 0.0049 with per-direction widening against the others' 0.0118"))
+#: the cells of the committed results.json that miss issue 16's factor of 2 (issue 16 open)
+KNOWN_MISSES = [
+    ("cone5, 10x misalignment, compensation calibrating",
+     "optimal_robust+mvt, per-direction widening", 0.0049),
+    ("cone5, 10x misalignment, compensation calibrating", "max / min", 2.41)]
+
+
 def test_the_recorded_false_alarm_rates_agree_within_a_factor_of_two() -> None:
     """Issue 16's 'what must hold', on the committed docs/evaluation/results.json: in every
     condition each method's measured false-alarm rate is within a factor of 2 of the target
-    and of every other method's (a rerun with too few runs to measure it fails here)."""
+    and of every other method's, but for KNOWN_MISSES, which are listed exactly: a rerun
+    that misses elsewhere fails here, and so does one that meets them (update the list)."""
     import json
     from pathlib import Path
 
@@ -198,15 +203,17 @@ def test_the_recorded_false_alarm_rates_agree_within_a_factor_of_two() -> None:
                 misses.append((cond.key, m, r))
         if max(rates.values()) > 2 * min(rates.values()):
             misses.append((cond.key, "max / min", max(rates.values()) / min(rates.values())))
-    assert not misses, misses
+    assert [(c, m) for c, m, _ in misses] == [(c, m) for c, m, _ in KNOWN_MISSES], misses
+    np.testing.assert_allclose([r for *_, r in misses], [r for *_, r in KNOWN_MISSES],
+                               rtol=0.01)
 
 
 def test_a_start_up_that_has_not_learnt_its_errors_alarms_through_the_whole_horizon() -> None:
     """Why the rates need many runs: on the cone with the paper's errors about one run in
     two hundred reaches the onset with its filter's estimates off (validation run 224, its
-    scale factors drawn at 2.2 and 1.8 σ), its test over the calibrated threshold at every
-    epoch of the horizon, and χ² threshold's own at its end; the calibration's first runs
-    stay below it throughout."""
+    scale factors drawn at 2.2 and 1.8 σ): its test is over the calibrated threshold at every
+    epoch of the horizon, and over the χ² threshold itself in its last ten; the
+    calibration's first runs stay below half of that throughout."""
     cond = cal.Condition("cone5", "paper errors", "calibrating")
     m = "optimal_robust+mvt"
     bad = np.array(cal.ratio_task(SETTINGS0, cond, m, 224, stream=cal._VAL))
