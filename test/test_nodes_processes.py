@@ -147,7 +147,7 @@ def test_record_closes_the_bag_on_a_signal(
             # reliable: once acknowledged, record has every message
             assert pub.wait_for_all_acked(Duration(seconds=20.0))
             rec.proc.send_signal(sig)
-            assert rec.proc.wait(20.0) == 0, rec.tail()
+            assert rec.wait(20.0) == 0, rec.tail()
         finally:
             if rec.proc.poll() is None:
                 rec.stop()
@@ -220,7 +220,7 @@ def test_record_killed_keeps_what_came_up_to_a_second_before_and_recover_complet
                 pub.publish(epoch(i))
             assert pub.wait_for_all_acked(Duration(seconds=20.0))
             rec.proc.send_signal(signal.SIGKILL)
-            assert rec.proc.wait(20.0) == -signal.SIGKILL
+            assert rec.wait(20.0) == -signal.SIGKILL
         finally:
             if rec.proc.poll() is None:
                 rec.stop()
@@ -268,7 +268,7 @@ def test_record_over_a_file_size_limit_stops_in_one_line_and_keeps_the_bag(
                     sent += 1
                 # paced by the acknowledgements (over UDP: shared memory fails under ulimit)
                 pub.wait_for_all_acked(Duration(seconds=0.2))
-            assert rec.proc.wait(20.0) == 1, rec.tail()
+            assert rec.wait(20.0) == 1, rec.tail()  # (every line read: the last is the error)
         finally:
             if rec.proc.poll() is None:
                 rec.stop()
@@ -383,7 +383,7 @@ def test_fdi_node_integer_doubles_and_sigterm_writes_events(
     try:
         fdi.wait_for(f"listening on /imu_array/rates .*; executor {kind}\\)", 30.0)
         fdi.proc.send_signal(signal.SIGTERM)
-        assert fdi.proc.wait(20.0) == 0, fdi.tail()
+        assert fdi.wait(20.0) == 0, fdi.tail()
     finally:
         if fdi.proc.poll() is None:
             fdi.stop()
@@ -415,7 +415,7 @@ def test_simulator_node_moves_with_a_real_imu_bag(
         try:
             spin_until(executor, lambda: len(observer.truth) == len(truth), 60.0,
                        "the whole run on sim/truth")
-            assert sim.proc.wait(30.0) == 0, sim.tail()
+            assert sim.wait(30.0) == 0, sim.tail()
         finally:
             if sim.proc.poll() is None:
                 sim.stop()

@@ -142,13 +142,22 @@ class Child:
                         return line
                 seen = len(self.lines)
                 for c in (self, *others):
-                    if c.proc.poll() is not None:
+                    # its last lines may still be in the pipe when it has exited
+                    if c.proc.poll() is not None and not (c is self and
+                                                          self._reader.is_alive()):
                         raise LiveError(f"{c.name} exited with status {c.proc.returncode}: "
                                         f"{c.tail()}")
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise LiveError(f"{self.name}: no '{pattern}' after {timeout:g} s")
                 self._cond.wait(min(left, 0.1))
+
+    def wait(self, timeout: float) -> int:
+        """Its exit status once it has exited and every line it wrote has been read
+        (subprocess.TimeoutExpired if it has not exited in time)."""
+        rc = self.proc.wait(timeout)
+        self._reader.join(timeout=5.0)
+        return rc
 
     def tail(self, n: int = 3) -> str:
         with self._cond:
