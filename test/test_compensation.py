@@ -526,3 +526,40 @@ def test_with_three_sensors_left_the_filter_updates_the_rate_only() -> None:
         f.update(lin, freeze_errors=False, excluded=(1, 3, 5))
     np.testing.assert_array_equal(f.x[3:], x)
     np.testing.assert_array_equal(f.P[3:, 3:], Pee)
+
+
+def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> None:
+    """Errors drawn from the filter's covariance at a 0.5 rad/s turn, the paper's noise: the
+    parity of the exact readings less the linearised measurement's prediction has the
+    covariance `second_order_covariance` states (Monte Carlo, 4000 draws, within 15 %): at
+    the priors, sixteen times the noise's own."""
+    from skewed_imu_fdi.sim.sensor_model import effective_axes
+
+    cfg = FdiConfig.from_parameters({**geometry_params("cone5"), "noise_stddev": 6.9e-8,
+                                     "misalignment_stddev": 3.1416e-4,
+                                     "scale_factor_stddev": 1e-3, "bias_stddev": 7e-7})
+    g = cfg.geometry
+    f = CompensationFilter(g.H, noise_stddev=6.9e-8, misalignment_stddev=3.1416e-4,
+                           scale_factor_stddev=1e-3, bias_stddev=7e-7, rate_process_noise=1.0)
+    rng = np.random.default_rng(16)
+    w = np.array([0.05, 0.1, 0.5])
+    active = tuple(range(g.n))
+    lin0 = f.linearise(g.H @ w, active)
+    idx = f._idx(active)
+    S = f.second_order_covariance(idx, lin0.W, lin0.J, lin0.A_pinv, lin0.AtA_inv, lin0.rate)
+    res = []
+    for _ in range(4000):
+        d = rng.standard_normal(f.N - 3)  # the prior: unit variance in scaled states
+        e = SensorErrors(d[f.i_s.start - 3:f.i_s.stop - 3] * 1e-3,
+                         d[f.i_m.start - 3:f.i_m.stop - 3].reshape(g.n, 2) * 3.1416e-4,
+                         d[f.i_b.start - 3:f.i_b.stop - 3] * 7e-7)
+        n = rng.normal(0.0, 6.9e-8, g.n)
+        m = effective_axes(g.H, e) @ w + e.bias + n
+        lin = f.linearise(m, active)
+        x = np.concatenate([w, d])
+        # the parity the filter sees, less its linear prediction and the noise's own share
+        res.append(lin.W @ lin.innovation - lin.Jp @ (x - f.x) - lin.W @ n / 6.9e-8)
+    emp = np.cov(np.array(res).T)
+    # 16.2, 20.6 measured against 16.8, 19.5 stated (the noise's own variance is 1)
+    np.testing.assert_allclose(emp, S, rtol=0, atol=0.15 * np.diag(S).max())
+    assert np.diag(S).min() > 10.0

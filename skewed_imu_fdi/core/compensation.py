@@ -382,8 +382,44 @@ class CompensationFilter:
         Jp = W @ J  # blind, exactly, to the unobservable directions at the estimate (W A = 0)
         Jpe = Jp[:, 3:]
         Rp = W @ W.T
+        if self.N > 3 and W.shape[0]:
+            Rp = Rp + self.second_order_covariance(idx, W, J, A_pinv, AtA_inv, w_lin)
         return Linearisation(active, (y - A @ self.x[:3]) * inv_sig, J, A, AtA, AtA_inv, A_pinv,
                              W, Jp, Rp, Jpe @ self.P[3:, 3:] @ Jpe.T + Rp, w_lin)
+
+    def second_order_covariance(self, idx: _ActiveIndex, W: np.ndarray, J: np.ndarray,
+                                A_pinv: np.ndarray, AtA_inv: np.ndarray,
+                                w: np.ndarray) -> np.ndarray:
+        """Covariance (whitened) of what the linearised parity measurement leaves out, at
+        second order in the errors.
+
+        The error columns are taken at the least-squares rate w, whose own error
+        δω = A⁺(J_θ δθ + n) is of the order of the errors times the rate, and the axes are
+        bilinear in scale factor and misalignment: the parity misses
+        e_r = δθᵀ T_r δθ − (W D(δθ) A⁺ n)_r, T_r = R_r − Σ_k (W Φ_k)_r G_kᵀ with G = A⁺ J_θ and
+        R_r the products s_i μ_i·U_i ω. For δθ ~ N(0, P): Cov(e_r, e_s) =
+        tr(T_r P T_sᵀ P) + tr(T_r P T_s P) + Σ_kl σ²(AᵀA)⁻¹_kl (W Φ_k P Φ_lᵀ Wᵀ)_rs. With the
+        errors at the paper's priors and a 0.5 rad/s turn this is tens of σ²: left out, the
+        EKF takes it for information, and in the start-ups that alarmed its estimates had
+        drifted from the truth while it claimed them within a few σ."""
+        sig = self.sigma
+        Pe = self.P[3:, 3:]
+        G = A_pinv @ J[:, 3:] * sig  # rad/s per scaled state
+        phi = self.error_jacobian_basis(tuple(idx.list))[1:]  # Φ_x, Φ_y, Φ_z
+        M = np.einsum("rn,kne->kre", W, phi)
+        T = -np.einsum("kre,kf->ref", M, G)
+        if self.sd_s > 0 and self.sd_m > 0:
+            act = np.asarray(idx.list)
+            cs = self.i_s.start - 3 + act
+            for c, U in ((self.i_m.start - 3 + 2 * act, self._U0),
+                         (self.i_m.start - 3 + 2 * act + 1, self._U1)):
+                T[:, cs, c] += W * (self.sd_s * self.sd_m * (U[act] @ w))
+        TP = T @ Pe
+        PT = Pe @ T
+        S = np.einsum("ref,sef->rs", TP, PT) + np.einsum("ref,sfe->rs", TP, TP)
+        MP = M @ Pe
+        S += np.einsum("kl,kre,lse->rs", (sig * sig) * AtA_inv, MP, M)
+        return 0.5 * (S + S.T) / (sig * sig)
 
     def update(self, lin: Linearisation, *, freeze_errors: bool,
                excluded: tuple[int, ...]) -> None:
