@@ -459,13 +459,14 @@ def test_the_start_up_stays_consistent_at_ten_times_the_misalignment(
     misalignment's second-order effect): all 12 runs within 30 %. The EKF whose updates
     leave spurious information along the directions parity cannot see (no
     `_unobservable_at_prior`) does not: a third of its runs or more beyond that, one at
-    three times or more (measured: 3.1–19.4 on the dodecahedron, 2.0–49.7 on the cone)."""
+    2.5 times or more (measured: 3.0–29.1 on the dodecahedron, 2.0–5.7 on the cone; with
+    the second-order term left out of the parity noise, 3.1–19.4 and 2.0–49.7)."""
     dof = Geometry.from_parameters(**geometry_params(name)).n - 3
     consistent = _innovation_consistency(name, 12, True, monkeypatch)
     assert np.all(np.abs(consistent / dof - 1.0) < 0.3), consistent
     plain = _innovation_consistency(name, 12, False, monkeypatch)
     assert np.sum(plain > 1.3 * dof) >= 4, plain
-    assert plain.max() > 3.0 * dof, plain
+    assert plain.max() > 2.5 * dof, plain
 
 
 def test_the_unobservable_directions_keep_their_prior() -> None:
@@ -532,7 +533,7 @@ def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> N
     """Errors drawn from the filter's covariance at a 0.5 rad/s turn, the paper's noise: the
     parity of the exact readings less the linearised measurement's prediction has the
     covariance `second_order_covariance` states (Monte Carlo, 4000 draws, within 15 %): at
-    the priors, sixteen times the noise's own."""
+    the priors, eleven times the noise's own."""
     from skewed_imu_fdi.sim.sensor_model import effective_axes
 
     cfg = FdiConfig.from_parameters({**geometry_params("cone5"), "noise_stddev": 6.9e-8,
@@ -547,9 +548,13 @@ def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> N
     lin0 = f.linearise(g.H @ w, active)
     idx = f._idx(active)
     S = f.second_order_covariance(idx, lin0.W, lin0.J, lin0.A_pinv, lin0.AtA_inv, lin0.rate)
+    Nm = f.unobservable_at_estimate(active)
+    Pc = np.eye(f.N - 3) - Nm @ Nm.T
     res = []
     for _ in range(4000):
-        d = rng.standard_normal(f.N - 3)  # the prior: unit variance in scaled states
+        # the prior (unit variance in scaled states) on what the parity can see: along N(x̂)
+        # an error is absorbed by the rate exactly, not at first order only
+        d = Pc @ rng.standard_normal(f.N - 3)
         e = SensorErrors(d[f.i_s.start - 3:f.i_s.stop - 3] * 1e-3,
                          d[f.i_m.start - 3:f.i_m.stop - 3].reshape(g.n, 2) * 3.1416e-4,
                          d[f.i_b.start - 3:f.i_b.stop - 3] * 7e-7)
@@ -560,6 +565,6 @@ def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> N
         # the parity the filter sees, less its linear prediction and the noise's own share
         res.append(lin.W @ lin.innovation - lin.Jp @ (x - f.x) - lin.W @ n / 6.9e-8)
     emp = np.cov(np.array(res).T)
-    # 16.2, 20.6 measured against 16.8, 19.5 stated (the noise's own variance is 1)
+    # 10.8, 13.1 measured against 11.1, 12.4 stated (the noise's own variance is 1)
     np.testing.assert_allclose(emp, S, rtol=0, atol=0.15 * np.diag(S).max())
     assert np.diag(S).min() > 10.0

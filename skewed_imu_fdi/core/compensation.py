@@ -174,6 +174,8 @@ class CompensationFilter:
         self.last_stamp_ns: int | None = None
         self._projectors: dict[tuple[int, ...], np.ndarray] = {}
         self._nullspaces: dict[tuple[int, ...], np.ndarray] = {}
+        #: N(x̂) of the last update: (active, the error states it was taken at, N)
+        self._unobservable: tuple[tuple[int, ...], np.ndarray, np.ndarray] | None = None
         self._P0 = np.diag(self.P).copy()  # the priors, for `restart_sensor`
         #: the prior's variances as they are now (the biases' grow by their random walk):
         #: what the states parity cannot see are known to
@@ -302,6 +304,7 @@ class CompensationFilter:
         their covariance within a second. The prior is diagonal and the same within each
         group of states, so it maps span N into itself and P stays consistent."""
         Nm = self.unobservable_at_estimate(active)
+        self._unobservable = (active, self.x[3:].copy(), Nm)
         if not Nm.shape[1]:
             return
         P = self.P
@@ -404,6 +407,13 @@ class CompensationFilter:
         drifted from the truth while it claimed them within a few σ."""
         sig = self.sigma
         Pe = self.P[3:, 3:]
+        Nm = self._unobservable_now(tuple(idx.list))
+        if Nm.shape[1]:
+            # Along N(x̂) an error is a common map of the axes the least-squares rate absorbs
+            # exactly, to every order: the data only ever see its observable equivalent,
+            # so its prior spread is no noise the parity meets (left in, it was most of S).
+            PN = Pe @ Nm
+            Pe = Pe - PN @ Nm.T - Nm @ PN.T + Nm @ (Nm.T @ PN) @ Nm.T
         G = A_pinv @ J[:, 3:] * sig  # rad/s per scaled state
         phi = self.error_jacobian_basis(tuple(idx.list))[1:]  # Φ_x, Φ_y, Φ_z
         M = np.einsum("rn,kne->kre", W, phi)
@@ -420,6 +430,14 @@ class CompensationFilter:
         MP = M @ Pe
         S += np.einsum("kl,kre,lse->rs", (sig * sig) * AtA_inv, MP, M)
         return 0.5 * (S + S.T) / (sig * sig)
+
+    def _unobservable_now(self, active: tuple[int, ...]) -> np.ndarray:
+        """N(x̂) at the current estimate: the last update's when the error states have not
+        moved since (predict moves ω alone), else computed."""
+        c = self._unobservable
+        if c is not None and c[0] == active and np.array_equal(c[1], self.x[3:]):
+            return c[2]
+        return self.unobservable_at_estimate(active)
 
     def update(self, lin: Linearisation, *, freeze_errors: bool,
                excluded: tuple[int, ...]) -> None:
