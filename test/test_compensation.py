@@ -568,3 +568,31 @@ def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> N
     # 10.8, 13.1 measured against 11.1, 12.4 stated (the noise's own variance is 1)
     np.testing.assert_allclose(emp, S, rtol=0, atol=0.15 * np.diag(S).max())
     assert np.diag(S).min() > 10.0
+
+
+def test_the_second_order_covariance_leaves_out_what_parity_cannot_see() -> None:
+    """An error along N(x̂) (a common map of the axes) is absorbed by the rate: the
+    second-order covariance does not grow with its prior, and the N(x̂) it uses after an
+    update (kept from the update) is the one at the estimate."""
+    g = Geometry.from_parameters(**geometry_params("dodecahedron6"))
+    errors = SensorErrors.draw(6, np.random.default_rng(31), MIS, SF, BIAS)
+    sim = simulate(g, rate_hz=200.0, duration=0.2, noise_stddev=SIGMA, errors=errors,
+                   motion=MANEUVER, rng=np.random.default_rng(32))
+    f = CompensationFilter(g.H, noise_stddev=SIGMA, misalignment_stddev=MIS,
+                           scale_factor_stddev=SF, bias_stddev=BIAS, rate_process_noise=10.0)
+    active = tuple(range(6))
+    for j, m in enumerate(sim.readings):
+        f.predict(T0_NS + j * 5_000_000)
+        f.update(f.linearise(m, active), freeze_errors=False, excluded=())
+    np.testing.assert_array_equal(f._unobservable_now(active),
+                                  f.unobservable_at_estimate(active))
+    lin = f.linearise(sim.readings[-1], active)
+    idx = f._idx(active)
+    S = f.second_order_covariance(idx, lin.W, lin.J, lin.A_pinv, lin.AtA_inv, lin.rate)
+    Nm = f.unobservable_at_estimate(active)
+    f.P[3:, 3:] += 1e4 * Nm @ Nm.T  # a hundred times the prior's spread along N(x̂)
+    S_wide = f.second_order_covariance(idx, lin.W, lin.J, lin.A_pinv, lin.AtA_inv, lin.rate)
+    np.testing.assert_allclose(S_wide, S, rtol=1e-6, atol=1e-9 * np.abs(S).max())
+    f.P[3:, 3:] *= 4.0  # everywhere: the observable part's share grows as P²
+    S4 = f.second_order_covariance(idx, lin.W, lin.J, lin.A_pinv, lin.AtA_inv, lin.rate)
+    assert np.trace(S4) > 3.0 * np.trace(S)

@@ -400,11 +400,12 @@ class CompensationFilter:
         δω = A⁺(J_θ δθ + n) is of the order of the errors times the rate, and the axes are
         bilinear in scale factor and misalignment: the parity misses
         e_r = δθᵀ T_r δθ − (W D(δθ) A⁺ n)_r, T_r = R_r − Σ_k (W Φ_k)_r G_kᵀ with G = A⁺ J_θ and
-        R_r the products s_i μ_i·U_i ω. For δθ ~ N(0, P): Cov(e_r, e_s) =
-        tr(T_r P T_sᵀ P) + tr(T_r P T_s P) + Σ_kl σ²(AᵀA)⁻¹_kl (W Φ_k P Φ_lᵀ Wᵀ)_rs. With the
-        errors at the paper's priors and a 0.5 rad/s turn this is tens of σ²: left out, the
-        EKF takes it for information, and in the start-ups that alarmed its estimates had
-        drifted from the truth while it claimed them within a few σ."""
+        R_r the products s_i μ_i·U_i ω. For δθ ~ N(0, P), P over the errors parity can see
+        (projected off N(x̂)): Cov(e_r, e_s) = tr(T_r P T_sᵀ P) + tr(T_r P T_s P)
+        + Σ_kl σ²(AᵀA)⁻¹_kl (W Φ_k P Φ_lᵀ Wᵀ)_rs. With the errors at the paper's priors and a
+        0.5 rad/s turn this is about ten σ² on the cone: left out, the EKF takes it for
+        information, and in the start-ups that alarmed its estimates had drifted from the
+        truth while it claimed them within a few σ. It vanishes as P does."""
         sig = self.sigma
         Pe = self.P[3:, 3:]
         Nm = self._unobservable_now(tuple(idx.list))
