@@ -210,14 +210,15 @@ def test_the_recorded_false_alarm_rates_agree_within_a_factor_of_two() -> None:
 
 def test_a_start_up_that_has_not_learnt_its_errors_alarms_through_the_whole_horizon() -> None:
     """Why the rates need many runs: on the cone with the paper's errors about one run in
-    two hundred reaches the onset with its filter's estimates off (validation run 224, its
-    scale factors drawn at 2.2 and 1.8 σ): its test is over the calibrated threshold at every
-    epoch of the horizon, and over the χ² threshold itself in its last ten; the
-    calibration's first runs stay below half of that throughout."""
+    a hundred reaches the onset with its filter's estimates off (3 of the first 300
+    validation runs: 115, 224 and 291). Run 224 (its scale factors drawn at 2.2 and 1.8 σ):
+    its filter's innovation grows from 0.75 s, when the yaw rate crosses zero, its updates
+    freeze as suspicious and its test stays over the χ² threshold itself through the whole
+    horizon (3.6–6.3 times); the calibration's first runs stay below half of it."""
     cond = cal.Condition("cone5", "paper errors", "calibrating")
     m = "optimal_robust+mvt"
     bad = np.array(cal.ratio_task(SETTINGS0, cond, m, 224, stream=cal._VAL))
     assert bad.size == SETTINGS0.horizon
-    assert bad.min() > 0.5 and bad[-10:].min() > 1.0
+    assert bad.min() > 1.0
     good = np.array([cal.ratio_task(SETTINGS0, cond, m, r) for r in range(3)])
     assert good.max() < 0.5
