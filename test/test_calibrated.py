@@ -219,6 +219,6 @@ def test_a_start_up_that_has_not_learnt_its_errors_alarms_through_the_whole_hori
     m = "optimal_robust+mvt"
     bad = np.array(cal.ratio_task(SETTINGS0, cond, m, 224, stream=cal._VAL))
     assert bad.size == SETTINGS0.horizon
-    assert bad.min() > 1.0
+    assert bad.min() > 3.0
     good = np.array([cal.ratio_task(SETTINGS0, cond, m, r) for r in range(3)])
     assert good.max() < 0.5

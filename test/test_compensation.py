@@ -16,7 +16,7 @@ from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import Geometry
 from skewed_imu_fdi.core.parity import potter
 from skewed_imu_fdi.outputs.reporting import WARN, diagnostic_statuses
-from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, simulate
+from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, effective_axes, simulate
 
 REPO = Path(__file__).resolve().parents[1]
 SIGMA = 1e-5  # tactical-grade gyros, rad/s per sample
@@ -593,6 +593,69 @@ def test_the_second_order_covariance_leaves_out_what_parity_cannot_see() -> None
     f.P[3:, 3:] += 1e4 * Nm @ Nm.T  # a hundred times the prior's spread along N(x̂)
     S_wide = f.second_order_covariance(idx, lin.W, lin.J, lin.A_pinv, lin.AtA_inv, lin.rate)
     np.testing.assert_allclose(S_wide, S, rtol=1e-6, atol=1e-9 * np.abs(S).max())
-    f.P[3:, 3:] *= 4.0  # everywhere: the observable part's share grows as P²
+    f.P[3:, 3:] *= 4.0  # everywhere (what is along N(x̂) does not count)
     S4 = f.second_order_covariance(idx, lin.W, lin.J, lin.A_pinv, lin.AtA_inv, lin.rate)
-    assert np.trace(S4) > 3.0 * np.trace(S)
+    # quadratic in P but for the noise's share (linear): here all but 0.03 % of it
+    assert 15.0 * np.trace(S) < np.trace(S4) <= 16.0 * np.trace(S)
+
+
+def test_the_unobservable_basis_it_uses_follows_the_estimate() -> None:
+    """The N(x̂) kept from the last update is used only while the estimate and the active
+    set are the ones it was taken at: after a frozen update (no parity update, same x̂), a
+    gyro's restart (its states back to zero) and with a gyro excluded, the basis used is the
+    one at the estimate."""
+    g = Geometry.from_parameters(**geometry_params("dodecahedron6"))
+    errors = SensorErrors.draw(6, np.random.default_rng(33), MIS, SF, BIAS)
+    sim = simulate(g, rate_hz=200.0, duration=0.2, noise_stddev=SIGMA, errors=errors,
+                   motion=MANEUVER, rng=np.random.default_rng(34))
+    f = CompensationFilter(g.H, noise_stddev=SIGMA, misalignment_stddev=MIS,
+                           scale_factor_stddev=SF, bias_stddev=BIAS, rate_process_noise=10.0)
+    active = tuple(range(6))
+
+    def same_span(a: np.ndarray, b: np.ndarray) -> None:
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a @ a.T, b @ b.T, atol=1e-9)
+
+    for j, m in enumerate(sim.readings):
+        f.predict(T0_NS + j * 5_000_000)
+        f.update(f.linearise(m, active), freeze_errors=j % 5 == 4, excluded=())
+        same_span(f._unobservable_now(active), f.unobservable_at_estimate(active))
+    f.restart_sensor(2)
+    same_span(f._unobservable_now(active), f.unobservable_at_estimate(active))
+    fewer = (0, 1, 3, 4, 5)
+    same_span(f._unobservable_now(fewer), f.unobservable_at_estimate(fewer))
+    Nf, Na = f._unobservable_now(fewer), f._unobservable_now(active)
+    assert not np.allclose(Nf @ Nf.T, Na @ Na.T, atol=1e-3)  # not the cached one
+
+
+def test_in_a_steady_turn_the_parity_noise_is_pessimistic_never_optimistic() -> None:
+    """A steady 0.5 rad/s turn with the paper's noise and priors on the cone: the
+    linearisation's second-order term follows the rate, so here it is nearly constant and
+    the filter absorbs it, while the noise model takes it as white at its start-up size (the
+    rate error's directions are never learnt in a steady turn). The parity innovation's
+    normalised square, averaged over epochs 100–600 of each of 6 runs, is then below its
+    n − 3 = 2 degrees of freedom (measured 0.22–1.19), never above it by more than 30 %
+    (without the term it averages about 2: 1.9–2.1 in other seeds)."""
+    sig, mis, sf, b = 6.9e-8, 3.1416e-4, 1e-3, 7e-7
+    g = Geometry.from_parameters(**geometry_params("cone5"))
+    w = np.array([0.05, 0.1, 0.5])
+    active = tuple(range(g.n))
+    means = []
+    for seed in range(6):
+        rng = np.random.default_rng([seed, 41])
+        e = SensorErrors.draw(g.n, rng, mis, sf, b)
+        A = effective_axes(g.H, e)
+        f = CompensationFilter(g.H, noise_stddev=sig, misalignment_stddev=mis,
+                               scale_factor_stddev=sf, bias_stddev=b, rate_process_noise=1.0)
+        nis = []
+        for j in range(601):
+            f.predict(T0_NS + j * 5_000_000)
+            lin = f.linearise(A @ w + e.bias + rng.normal(0.0, sig, g.n), active)
+            nu = lin.W @ lin.innovation
+            nis.append(float(nu @ np.linalg.solve(lin.Sp, nu)))
+            f.update(lin, freeze_errors=False, excluded=())
+        means.append(np.mean(nis[100:]))
+    means = np.array(means)
+    assert np.all(means < 1.3 * 2), means
+    assert np.all(means > 0.05 * 2), means
+    assert np.mean(means) < 2.0, means

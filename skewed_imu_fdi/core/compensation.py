@@ -53,7 +53,7 @@ class Linearisation:
     A_pinv: np.ndarray  # (AᵀA)⁻¹Aᵀ
     W: np.ndarray  # parity rows blind to A: W A = 0 (the parity part of the measurement)
     Jp: np.ndarray  # W J: the parity part's Jacobian (its ω columns vanish)
-    Rp: np.ndarray  # W Wᵀ: covariance of the parity part's noise (whitened)
+    Rp: np.ndarray  # W Wᵀ + second_order_covariance: the parity part's noise (whitened)
     Sp: np.ndarray  # covariance of the parity innovation (whitened)
     rate: np.ndarray  # least-squares rate through the estimated axes, rad/s
 
@@ -399,20 +399,34 @@ class CompensationFilter:
         The error columns are taken at the least-squares rate w, whose own error
         δω = A⁺(J_θ δθ + n) is of the order of the errors times the rate, and the axes are
         bilinear in scale factor and misalignment: the parity misses
-        e_r = δθᵀ T_r δθ − (W D(δθ) A⁺ n)_r, T_r = R_r − Σ_k (W Φ_k)_r G_kᵀ with G = A⁺ J_θ and
-        R_r the products s_i μ_i·U_i ω. For δθ ~ N(0, P), P over the errors parity can see
-        (projected off N(x̂)): Cov(e_r, e_s) = tr(T_r P T_sᵀ P) + tr(T_r P T_s P)
+        e_r = δθᵀ T_r δθ − (W D(δθ) A⁺ n)_r, T_r = R_r − Σ_k (W Φ_k)_rᵀ G_k (an outer product:
+        T[r, e, f] = −Σ_k (W Φ_k)[r, e] G[k, f]) with G = A⁺ J_θ, and R_r the scale factor ×
+        misalignment products: R_r[s_i, μ_ij] = σ_s σ_μ W[r, i] (u_ij·w), w in place of ω
+        (not symmetrised; the traces below do not need it). For δθ ~ N(0, P), P over the
+        errors parity can see (projected off N(x̂)):
+        Cov(e_r, e_s) = tr(T_r P T_sᵀ P) + tr(T_r P T_s P)
         + Σ_kl σ²(AᵀA)⁻¹_kl (W Φ_k P Φ_lᵀ Wᵀ)_rs. With the errors at the paper's priors and a
         0.5 rad/s turn this is about ten σ² on the cone: left out, the EKF takes it for
         information, and in the start-ups that alarmed its estimates had drifted from the
-        truth while it claimed them within a few σ. It vanishes as P does."""
+        truth while it claimed them within a few σ.
+
+        It is taken as white, as a Gaussian second-order filter takes it, though for a fixed
+        δθ it follows ω: in a steady turn the rate error's directions are never learnt (they
+        are the range part, absorbed by ω) and it stays near its start-up value, so there
+        the filter is pessimistic (its normalised innovation 0.1–0.6 of its degrees of
+        freedom, `test_in_a_steady_turn_the_parity_noise_is_pessimistic_never_optimistic`);
+        it shrinks once the motion has shown the errors. Its mean, tr(T_r P), is left in
+        (zero at the priors' estimate, 0.75 σ at an estimate 1 σ off; subtracting it, tried,
+        freed one of the three cone start-ups of 300 that alarm, not the others)."""
         sig = self.sigma
         Pe = self.P[3:, 3:]
         Nm = self._unobservable_now(tuple(idx.list))
         if Nm.shape[1]:
-            # Along N(x̂) an error is a common map of the axes the least-squares rate absorbs
-            # exactly, to every order: the data only ever see its observable equivalent,
-            # so its prior spread is no noise the parity meets (left in, it was most of S).
+            # Along N(x̂) an error is, to first order, a common map of the axes, and the
+            # orbit of such maps is absorbed by the rate exactly: the data only ever see the
+            # observable error equivalent to it, so its prior spread is no noise the parity
+            # meets (left in, it was most of S; what the straight line along N(x̂) leaves at
+            # second order, 0.4 σ², is left out).
             PN = Pe @ Nm
             Pe = Pe - PN @ Nm.T - Nm @ PN.T + Nm @ (Nm.T @ PN) @ Nm.T
         G = A_pinv @ J[:, 3:] * sig  # rad/s per scaled state

@@ -1137,7 +1137,9 @@ class FdiEngine:
         filter learns from all of them: a fault there (a sensor the kept directions barely
         see) would be learnt as its errors, and spread to the others'. So the filter's own
         parity innovation over the whole space, a χ² of n − 3 degrees of freedom, must not
-        be suspicious either."""
+        be suspicious either (its covariance holds the linearisation's second-order term:
+        in a steady turn the statistic runs below its χ², so this guard is conservative
+        there)."""
         threshold = self._whole_suspicion.get(self.bank.active)
         if threshold is None or not lin.W.shape[0]:
             return False
