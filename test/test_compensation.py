@@ -570,16 +570,22 @@ def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> N
     assert np.diag(S).min() > 10.0
 
 
+def _turning_dodecahedron(seed: int) -> tuple:
+    """0.2 s of the maneuver at ten times the paper's misalignment, and a filter for it."""
+    g = Geometry.from_parameters(**geometry_params("dodecahedron6"))
+    errors = SensorErrors.draw(6, np.random.default_rng(seed), MIS, SF, BIAS)
+    sim = simulate(g, rate_hz=200.0, duration=0.2, noise_stddev=SIGMA, errors=errors,
+                   motion=MANEUVER, rng=np.random.default_rng(seed + 1))
+    f = CompensationFilter(g.H, noise_stddev=SIGMA, misalignment_stddev=MIS,
+                           scale_factor_stddev=SF, bias_stddev=BIAS, rate_process_noise=10.0)
+    return sim, f
+
+
 def test_the_second_order_covariance_leaves_out_what_parity_cannot_see() -> None:
     """An error along N(x̂) (a common map of the axes) is absorbed by the rate: the
     second-order covariance does not grow with its prior, and the N(x̂) it uses after an
     update (kept from the update) is the one at the estimate."""
-    g = Geometry.from_parameters(**geometry_params("dodecahedron6"))
-    errors = SensorErrors.draw(6, np.random.default_rng(31), MIS, SF, BIAS)
-    sim = simulate(g, rate_hz=200.0, duration=0.2, noise_stddev=SIGMA, errors=errors,
-                   motion=MANEUVER, rng=np.random.default_rng(32))
-    f = CompensationFilter(g.H, noise_stddev=SIGMA, misalignment_stddev=MIS,
-                           scale_factor_stddev=SF, bias_stddev=BIAS, rate_process_noise=10.0)
+    sim, f = _turning_dodecahedron(31)
     active = tuple(range(6))
     for j, m in enumerate(sim.readings):
         f.predict(T0_NS + j * 5_000_000)
@@ -604,12 +610,7 @@ def test_the_unobservable_basis_it_uses_follows_the_estimate() -> None:
     set are the ones it was taken at: after a frozen update (no parity update, same x̂), a
     gyro's restart (its states back to zero) and with a gyro excluded, the basis used is the
     one at the estimate."""
-    g = Geometry.from_parameters(**geometry_params("dodecahedron6"))
-    errors = SensorErrors.draw(6, np.random.default_rng(33), MIS, SF, BIAS)
-    sim = simulate(g, rate_hz=200.0, duration=0.2, noise_stddev=SIGMA, errors=errors,
-                   motion=MANEUVER, rng=np.random.default_rng(34))
-    f = CompensationFilter(g.H, noise_stddev=SIGMA, misalignment_stddev=MIS,
-                           scale_factor_stddev=SF, bias_stddev=BIAS, rate_process_noise=10.0)
+    sim, f = _turning_dodecahedron(33)
     active = tuple(range(6))
 
     def same_span(a: np.ndarray, b: np.ndarray) -> None:
