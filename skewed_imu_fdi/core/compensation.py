@@ -418,6 +418,8 @@ class CompensationFilter:
         it shrinks once the motion has shown the errors. Its mean, tr(T_r P), is left in
         (zero at the priors' estimate, 0.75 σ at an estimate 1 σ off; subtracting it, tried,
         freed one of the three cone start-ups of 300 that alarm, not the others)."""
+        if not idx.flat.size:  # biases alone: the columns do not depend on the rate
+            return np.zeros((W.shape[0], W.shape[0]))
         sig = self.sigma
         Pe = self.P[3:, 3:]
         Nm = self._unobservable_now(tuple(idx.list))
