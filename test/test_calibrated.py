@@ -173,11 +173,11 @@ def test_a_run_that_alarms_without_the_fault_is_left_out_of_the_mdf(
     assert len(result[m]["conditions"][OFF.key]["mdf_runs_left_out"]) == 6
 
 
-#: the cells of the committed results.json that miss issue 16's factor of 2 (issue 16 open)
-KNOWN_MISSES = [
-    ("cone5, 10x misalignment, compensation calibrating",
-     "optimal_robust+mvt, per-direction widening", 0.0049),
-    ("cone5, 10x misalignment, compensation calibrating", "max / min", 2.41)]
+#: the cells of the committed results.json that miss issue 16's factor of 2, as (condition,
+#: method or "max / min", rate or ratio): none since the second-order term joined the parity
+#: noise (28 of 28 cells, 8 of 8 conditions; before it the cone at ten times the
+#: misalignment while calibrating missed, per-direction widening at 0.0049, 2.41 times)
+KNOWN_MISSES: list[tuple[str, str, float]] = []
 
 
 def test_the_recorded_false_alarm_rates_agree_within_a_factor_of_two() -> None:
