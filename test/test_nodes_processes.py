@@ -25,8 +25,8 @@ from sensor_msgs.msg import Imu, JointState
 
 from skewed_imu_fdi.cli.simulate import load_scenario
 from skewed_imu_fdi.io.bags import read_messages
-from skewed_imu_fdi.io.durable_bag import METADATA_TMP
-from skewed_imu_fdi.nodes.record import offered_qos_yaml, subscription_qos
+from skewed_imu_fdi.io.durable_bag import METADATA_TMP, DurableBagWriter
+from skewed_imu_fdi.nodes.record import Recorder, offered_qos_yaml, subscription_qos
 from skewed_imu_fdi.nodes.specs import EXECUTORS
 from skewed_imu_fdi.tools.live_demo import Child, executable, ros_env, run_live, summarize
 
@@ -191,6 +191,40 @@ def flushed_count(bag: Path) -> int:
         return int(meta["rosbag2_bagfile_information"]["message_count"])
     except (OSError, TypeError, KeyError, yaml.YAMLError):
         return -1
+
+
+def test_record_takes_what_its_subscriptions_had_received_when_it_stops(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """Why record stops on its own signal handlers: messages DDS has received (and
+    acknowledged to a reliable publisher) wait in the reader's queue until a callback takes
+    them. Here none is taken before the stop; the drain then takes all 50, where shutting
+    the context down at once (rclpy's handler) would have lost them."""
+    with isolated_context(ros_domain_id) as ctx:
+        node = Node("test_talker", context=ctx)
+        pub = node.create_publisher(Imu, "test/imu", QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE))
+        executor, talker = SingleThreadedExecutor(context=ctx), SingleThreadedExecutor(context=ctx)
+        talker.add_node(node)
+        with DurableBagWriter(tmp_path / "bag") as bag:
+            rec = Recorder(bag, ["test/imu"], context=ctx)
+            executor.add_node(rec)
+            try:
+                spin_until(executor, lambda: "/test/imu" in rec.counts, 20.0, "the subscription")
+                spin_until(talker, lambda: pub.get_subscription_count() >= 1, 20.0, "record")
+                for _ in range(50):
+                    pub.publish(Imu())
+                assert pub.wait_for_all_acked(Duration(seconds=20.0))
+                assert rec.counts["/test/imu"] == 0  # nothing taken yet
+                rec.drain()
+                assert rec.counts["/test/imu"] == 50
+            finally:
+                rec.destroy_node()
+                node.destroy_node()
+                executor.shutdown()
+                talker.shutdown()
+    assert rosbags_counts(tmp_path / "bag") == {"/test/imu": 50}
 
 
 def test_record_killed_keeps_what_came_up_to_a_second_before_and_recover_completes_it(

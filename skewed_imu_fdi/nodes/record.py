@@ -7,8 +7,9 @@ Subscribes in raw form (the CDR bytes, never deserialized) to each topic once it
 the ROS graph with a publisher, with the message type the graph reports and a QoS that
 matches every publisher (as ``ros2 bag record`` does: reliable only if all publishers are,
 transient-local only if all are), and stores the publishers' offered QoS in metadata.yaml.
-Stops on Ctrl-C, SIGTERM or after --duration seconds, and then closes the bag properly. An
-existing OUTPUT_BAG is left alone unless --overwrite is given.
+Stops on Ctrl-C, SIGTERM or after --duration seconds, and then takes what the subscriptions
+had already received (a reliable publisher's acknowledged messages are all in the bag) and
+closes the bag properly. An existing OUTPUT_BAG is left alone unless --overwrite is given.
 
 The bag is at OUTPUT_BAG from the start and on disk every 0.5 s (durable_bag): killed
 (SIGKILL, power loss), it holds what came up to the last flush and `replay` reads it as a
@@ -34,6 +35,8 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 from rclpy.utilities import remove_ros_args
 
@@ -49,7 +52,7 @@ from ..topics import (
     STATISTICS_TOPIC,
     TRUTH_TOPIC,
 )
-from .common import message_class, one_line, quiet_sigint, shut_down_meanwhile
+from .common import message_class, one_line, shut_down_meanwhile
 
 PROG = "record"
 DEFAULT_TOPICS = (RATES_TOPIC, TRUTH_TOPIC, FAULTS_TOPIC, IMU_TOPIC, DIAGNOSTICS_TOPIC,
@@ -109,6 +112,7 @@ class Recorder(Node):
         self.bag = bag
         self.pending = {absolute(t) for t in topics}
         self.counts: dict[str, int] = {}
+        self._subscribed: list[tuple[str, Subscription]] = []
         self.deadline = None if duration is None else time.monotonic() + duration
         self._discovery = self.create_timer(0.05, self._discover)
         self._flush = self.create_timer(FLUSH_PERIOD, bag.flush)
@@ -139,9 +143,10 @@ class Recorder(Node):
             self.bag.add_topic(topic, msgtype, offered_qos_yaml(infos))
             qos = subscription_qos(infos)
             self.counts[topic] = 0
-            self.create_subscription(
+            sub = self.create_subscription(
                 message_class(msgtype), topic, partial(self._on_message, topic), qos, raw=True
             )
+            self._subscribed.append((topic, sub))
             self.get_logger().info(
                 f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
                 f"{qos.durability.name.lower()})"
@@ -153,6 +158,20 @@ class Recorder(Node):
     def _on_message(self, topic: str, data: bytes) -> None:
         self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
         self.counts[topic] += 1
+
+    def drain(self) -> None:
+        """Take what the subscriptions hold after a stop: the reader queues keep messages
+        that DDS has received (and acknowledged to a reliable publisher) but no callback has
+        taken yet. Taken straight from each queue until it is empty, and at most its depth:
+        no more can have been waiting at the stop (a fast publisher adds only what comes
+        while its queue empties)."""
+        for topic, sub in self._subscribed:
+            with sub.handle:
+                for _ in range(sub.qos_profile.depth):
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is None:
+                        break
+                    self._on_message(topic, taken[0])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -186,9 +205,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         hint = " (use --overwrite to replace it)" if "exists" in str(exc) else ""
         print(f"{PROG}: error: {exc}{hint}", file=sys.stderr)
         return 2
-    quiet_sigint()
+    # Our handlers, not rclpy's: rclpy's would shut the context down at once, and what the
+    # subscriptions had received but not yet handed over would be lost.
+    stop: list[int] = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     try:
-        rclpy.init(args=args_in)
+        rclpy.init(args=args_in, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:
         print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return 2
@@ -200,8 +223,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                 executor = SingleThreadedExecutor()
                 node = Recorder(bag, args.topics, args.duration)
                 executor.add_node(node)
-                while rclpy.ok() and not node.done:
+                while rclpy.ok() and not node.done and not stop:
                     executor.spin_once(timeout_sec=0.1)
+                if rclpy.ok():
+                    node.drain()
             except BaseException as exc:
                 if not shut_down_meanwhile(exc):
                     raise  # the bag is still closed properly, with what came before
