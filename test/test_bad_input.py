@@ -321,7 +321,7 @@ def test_replay_a_truncated_bag_gives_the_results_up_to_the_break(
     assert got["events"] == [e for e in full["events"] if e["stamp"] <= last]
     assert got["excluded"] == ["gyro_3"]
     rates = list(bagio.read_messages(out, "fdi/imu"))  # a complete, readable output bag
-    assert 0 < len(rates) < got["samples"]
+    assert 0 < len(rates) <= got["samples"]
     # the rates before the break, from a bag cut inside its one chunk, are the bag's own
     msgs = list(bagio.read_rates(REPO / "bags" / name))[: got["samples"]]
     with pytest.raises(BagTruncated) as exc:

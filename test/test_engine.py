@@ -101,9 +101,14 @@ def test_rate_after_exclusion_uses_the_healthy_sensors_only() -> None:
         np.testing.assert_allclose(r.rate_covariance, cov)
         e = r.rate - sim.truth[j]
         assert e @ np.linalg.solve(cov, e) < stats.chi2.isf(1e-6, 3)
-    # while the fault was detected but not yet isolated, no rate went out
-    during = [r for r in results if r.detected]
-    assert during and all(r.rate is None for r in during)
+    # from the fault on, every rate that went out is right within its own covariance
+    onset = [(j, r) for j, r in enumerate(results) if sim.t[j] >= START and r.rate is not None]
+    assert onset
+    for j, r in onset:
+        e = r.rate - sim.truth[j]
+        assert e @ np.linalg.solve(r.rate_covariance, e) < stats.chi2.isf(1e-6, 3), j
+    iso = [e for r in results for e in r.events if e.kind == "isolated"]
+    assert [e.sensors for e in iso] == [("gyro_2",)]
 
 
 def test_sequential_faults_six_to_four_then_detection_only() -> None:

@@ -29,7 +29,11 @@ def test_a_single_spike_is_a_glitch_not_a_failure() -> None:
         assert _isolated(results) == [], (burst, events_of(results))
         assert engine.excluded == []
         assert "detected" in [k for _, k, _ in events_of(results)]  # it was seen
-        assert all(r.rate is None for r in results[300 : 300 + burst])  # and not passed on
+        for j in range(300, 300 + burst):  # and not passed on: no rate, or one without it
+            r = results[j]
+            if r.rate is not None:
+                e = r.rate - sim.truth[j]
+                assert e @ np.linalg.solve(r.rate_covariance, e) < stats.chi2.isf(1e-6, 3)
         assert results[-1].rate is not None and not results[-1].detected
 
 

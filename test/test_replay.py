@@ -57,8 +57,14 @@ def test_replaying_each_bag_gives_its_expected_events(tmp_path: Path, name: str)
     # the output bag holds what fdi_node publishes
     imu = [m for _, _, m in read_messages(out, "fdi/imu")]
     diags = [m for _, _, m in read_messages(out, "/diagnostics")]
+    # a rate at every epoch but those of a detection whose suspects leave no 3-D set
     withheld = epochs - len(imu)
-    assert (withheld == 0) == (not exp["kinds"])
+    if exp["kinds"]:
+        first = got["events"][0]["sample"]
+        last = max(e["sample"] for e in got["events"])
+        assert withheld <= last - first + 1
+    else:
+        assert withheld == 0
     assert all(m.orientation_covariance[0] == -1 and m.linear_acceleration_covariance[0] == -1
                for m in imu)
     # 10 Hz of stamp time, plus one per event

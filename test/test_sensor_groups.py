@@ -199,14 +199,17 @@ def test_two_imus_detect_and_never_guess(faults: list[Fault]) -> None:
 
 def test_without_groups_two_imus_would_blame_an_axis() -> None:
     # what sensor_groups is for: a fault of the whole left IMU along front's x axis is, to
-    # six independent gyros, a fault of front/x (it is the only single-sensor explanation)
+    # six independent gyros, a fault of front/x (it is the only single-sensor explanation);
+    # the paper's rule blames it, the consistent sets only suspect it beside some pair
     g = imus(2)
     R_left = g.H[3:]  # rows: left's axes in the body frame
     b = 20 * SIGMA * (R_left @ g.H[0])  # left's readings of a rate along front/x
     faults = [Fault(f"left/{a}", "bias", FAULT_AT, float(v)) for a, v in zip("xyz", b,
                                                                              strict=True)]
-    _, ungrouped, _, _ = run(g, faults, seed=15, groups=False)
+    _, ungrouped, _, _ = run(g, faults, seed=15, groups=False, isolation_rule="paper")
     assert isolations(ungrouped) == [("front/x",)]  # a healthy gyro blamed
+    _, ungrouped, _, _ = run(g, faults, seed=15, groups=False)
+    assert not isolations(ungrouped)
     _, grouped, _, _ = run(g, faults, seed=15)
     assert not isolations(grouped)
 

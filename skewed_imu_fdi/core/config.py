@@ -108,6 +108,17 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("isolation_probability", "double", 0.0,
               "per-epoch probability of wrongly rejecting the true hypothesis in isolation "
               "(0 = same as false_alarm_probability)", minimum=0.0, maximum=0.5),
+    ParamSpec("isolation_rule", "string", "consistent_sets",
+              "how a detected fault is isolated: 'consistent_sets' (exclude only what every "
+              "minimal consistent fault set blames, quarantine what any blames; a healthy gyro "
+              "is excluded with probability at most isolation_error) or 'paper' (each "
+              "detector's own rule: MVT's smallest quiet set, GLT's largest DFI; a baseline "
+              "that can blame a healthy gyro under two faults)",
+              choices=("consistent_sets", "paper")),
+    ParamSpec("isolation_error", "double", 1e-3,
+              "consistent_sets: the probability, per detected fault, that an isolation "
+              "excludes a healthy gyro (spent over the tests' looks since the detection)",
+              minimum=1e-12, maximum=0.5),
     ParamSpec("max_simultaneous_faults", "integer", 2,
               "largest fault set the isolation hypotheses consider (1 = single faults)",
               minimum=1, maximum=3),

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
+from .isolation import capacity, in_scope, minimal_consistent, verdict
 from .parity import (
     error_covariance,
     optimal_robust,
@@ -31,6 +32,7 @@ from .parity import (
     robust_subset_basis,
     subset_parity_basis,
 )
+from .reconfiguration import redundancy_mode
 
 
 def hypothesis_name(sensor_ids: Sequence[str], hypothesis: Sequence[int]) -> str:
@@ -192,6 +194,9 @@ class HypothesisBank:
         members = _group_members(g)
         hyps = _hypotheses(na, max_faults, members)
         self._set_groups(g, members, hyps, grouped=groups is not None and len(members) < na)
+        #: the redundancy mode of the active set (`reconfiguration.redundancy_mode`)
+        self.mode = redundancy_mode(na, None if groups is None else
+                                    [len(m) for m in members.values()])
         blocks = _blocks(Ha, V, Q, hyps, reduced=reduced,
                          per_direction=widening == "per_direction")
         #: hypotheses as tuples of geometry indices
@@ -219,6 +224,8 @@ class HypothesisBank:
         self._glt_colnorm2 = np.sum(V * V, axis=0) if V.size else np.zeros(na)
         self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
         self.n_rows = self.stacked.shape[0]
+        #: the hypotheses the consistent-sets isolation weighs (`isolation.in_scope`)
+        self.scope = in_scope(self.hypotheses, self.events, capacity(self.mode))
         self.can_detect = self.dof[0] > 0
         #: a group whose exclusion leaves no parity relation: it explains every alarm, so
         #: no sensor outside it can be isolated (two IMUs detect, never isolate)
@@ -238,6 +245,7 @@ class HypothesisBank:
 
     def set_threshold_scale(self, scale: float) -> None:
         """Every test's threshold `scale` times its χ² threshold (threshold_scale)."""
+        self.threshold_scale = scale
         self.thresholds = self.base_thresholds if scale == 1.0 else self.base_thresholds * scale
 
     def _set_groups(self, g: list[int], members: dict[int, tuple[int, ...]],
@@ -271,6 +279,11 @@ class HypothesisBank:
         PE = self.stacked @ E  # rows × 3
         corr = np.einsum("rk,rkj->rj", PE, M[self._row_hypothesis])
         self.effective = self.stacked - corr
+
+    def column_shares(self) -> np.ndarray:
+        """Per hypothesis and active sensor, the squared norm of the sensor's column in the
+        hypothesis' parity rows: how much of a fault on it the hypothesis' test sees."""
+        return self._segments @ (self.effective * self.effective)
 
     def project(self, r: np.ndarray) -> np.ndarray:
         """Stacked parity values of every hypothesis for readings r (active sensors)."""
@@ -374,6 +387,15 @@ class HypothesisBank:
                 return Decision(True, cons, self._least(cons))
         return Decision(True, (), None)
 
+    def decide_sets(self, rejected: np.ndarray) -> Decision:
+        """Detection by the full test; isolation by the minimal consistent hypotheses in
+        scope (`isolation.minimal_consistent`): `consistent` holds them, `isolated` what
+        every one of them blames (None when that is nothing)."""
+        if not self.can_detect or not rejected[0]:
+            return NO_DECISION
+        minimal = minimal_consistent(self.hypotheses, self.scope & ~rejected)
+        return Decision(True, minimal, verdict(minimal, self.active).exclude or None)
+
     def _least(self, cons: tuple[tuple[int, ...], ...]) -> tuple[int, ...] | None:
         """The hypothesis the others of `cons` (as many failures each) all contain, or None
         (ambiguous). Without groups hypotheses of one size never contain each other: it is
@@ -433,7 +455,7 @@ QUIET = EpochDecision(NO_DECISION, False)
 
 def decide_epoch(bank: HypothesisBank, detector: str, *, window: np.ndarray,
                  snapshot: np.ndarray, z_mean: np.ndarray, z: np.ndarray, k: int, sigma: float,
-                 windowed: bool, snapshot_test: bool) -> EpochDecision:
+                 windowed: bool, snapshot_test: bool, sets: bool = False) -> EpochDecision:
     """The decision (GLT or MVT, eqs. (8)–(15)) on the window test `window` (T of the window
     mean `z_mean` of k epochs) and this epoch's own `snapshot` (T of `z`), per hypothesis.
 
@@ -453,19 +475,21 @@ def decide_epoch(bank: HypothesisBank, detector: str, *, window: np.ndarray,
     if use_snapshot:
         rejected |= thr < snapshot
     spike = None
-    if snapshot_alarm and detector == "mvt" and not window_alarm:
+    decide = bank.decide_sets if sets else bank.decide_mvt
+    if snapshot_alarm and (detector == "mvt" or sets) and not window_alarm:
         # this epoch alone alarms, the window does not: a spike, or one of many
-        spike = bank.decide_mvt(thr < snapshot)
+        spike = decide(thr < snapshot)
     if detector == "glt":
         use_window = windowed and (not use_snapshot or window[0] > thr[0])
         dfi = bank.glt_dfi(z_mean, k, sigma) if use_window else bank.glt_dfi(z, 1, sigma)
-        return EpochDecision(bank.decide_glt(rejected, dfi), window_alarm, None, dfi)
-    return EpochDecision(bank.decide_mvt(rejected), window_alarm, spike)
+        d = decide(rejected) if sets else bank.decide_glt(rejected, dfi)
+        return EpochDecision(d, window_alarm, spike, dfi)
+    return EpochDecision(decide(rejected), window_alarm, spike)
 
 
 def decide_glr_epoch(bank: HypothesisBank, *, alarm: bool, lasting: bool,
                      window: np.ndarray | None, snapshot: np.ndarray, windowed: bool,
-                     snapshot_test: bool) -> EpochDecision:
+                     snapshot_test: bool, sets: bool = False) -> EpochDecision:
     """The decision of the GLR detector (`core/glr.py`) and this epoch's own test: `alarm`
     says whether the GLR statistic exceeds its threshold, `lasting` whether its change time
     lies further back than a glitch can last; `window` holds every hypothesis' statistic on
@@ -489,7 +513,8 @@ def decide_glr_epoch(bank: HypothesisBank, *, alarm: bool, lasting: bool,
         rejected = np.zeros(snapshot.size, dtype=bool)
     if use_snapshot:
         rejected |= thr < snapshot
+    decide = bank.decide_sets if sets else bank.decide_mvt
     spike = None
     if not window_alarm and (snapshot_alarm or alarm):
-        spike = bank.decide_mvt(rejected)
-    return EpochDecision(bank.decide_mvt(rejected), window_alarm, spike)
+        spike = decide(rejected)
+    return EpochDecision(decide(rejected), window_alarm, spike)

@@ -48,9 +48,10 @@ from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import VISIBILITY_TOLERANCE, Geometry, GeometryError
 from .glr import GlrStage
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
-from .isolability import isolability
+from .isolability import isolability, pair_separation, separation_text
+from .isolation import IsolationTest, Verdict
 from .noise import NoiseMonitor
-from .parity import error_covariance, optimal_robust
+from .parity import error_covariance, optimal_robust, potter
 from .partial import ReportingSets
 from .reconfiguration import LeastSquaresRate, redundancy_mode
 from .results import (
@@ -111,6 +112,8 @@ class FdiConfig:
     window: int = _DEFAULTS["window"]
     false_alarm_probability: float = _DEFAULTS["false_alarm_probability"]
     isolation_probability: float = _DEFAULTS["isolation_probability"]
+    isolation_rule: str = _DEFAULTS["isolation_rule"]
+    isolation_error: float = _DEFAULTS["isolation_error"]
     max_simultaneous_faults: int = _DEFAULTS["max_simultaneous_faults"]
     confirm_epochs: int = _DEFAULTS["confirm_epochs"]
     ambiguity_epochs: int = _DEFAULTS["ambiguity_epochs"]
@@ -364,6 +367,14 @@ class FdiEngine:
         self.last_snapshot_statistics: np.ndarray = np.zeros(0)
         self.last_dfi: np.ndarray = np.zeros(0)
         self.last_decision = NO_DECISION
+        #: isolation_rule consistent_sets: the episode's isolation test and its last verdict
+        self._sets = config.isolation_rule == "consistent_sets"
+        self.isolation = IsolationTest(n, config.isolation_error)
+        self.verdict: Verdict | None = None
+        #: per sensor outside the suspects, the variance (σ²) of a fault it may still carry
+        self._hidden: dict[int, float] = {}
+        #: the sensors the last rate during a detection came from (consistent_sets)
+        self._rate_from: tuple[int, ...] = ()
         self._init_compensation(config)
         self._init_input_gate(config)
         #: σ measured from the parity residual, against noise_stddev
@@ -403,9 +414,9 @@ class FdiEngine:
         self._lin: Linearisation | None = None
         self._next_update = 0
         #: the error terms of the tests and the rate (slots of parity_uncertainty: this
-        #: epoch's test, the window test, the calibration's fastest rate)
+        #: epoch's test, the window test, the calibration's fastest rate, the isolation test)
         self.errors = None if self.filter is None else \
-            CompensationError(self.filter, config.noise_stddev, slots=3)
+            CompensationError(self.filter, config.noise_stddev, slots=4)
         #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF
         self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
@@ -641,7 +652,7 @@ class FdiEngine:
             self._watch_probation(stamp_ns, events)
         comp = self._compensate(stamp_ns, m)
         tests = self._test(stamp_ns, m, comp, events)
-        rate, cov = self._rate(stamp_ns, comp, tests)
+        rate, cov = self._rate(stamp_ns, m, comp, tests)
         result = StepResult(
             stamp_ns, self.sample, True, "", self._states_tuple, tuple(events), rate, cov,
             self.episode.detected, self.mode, self.calibration.calibrating, self.last_statistics,
@@ -1033,20 +1044,13 @@ class FdiEngine:
                 k = self._window.count
                 if k:
                     zbar = self._window.mean()
-                    if per_direction and windowed:
-                        unc_w = self._row_uncertainty(self._window.mean_rate()) + \
-                            self.calibration.staleness**2 / k
-                    elif w is not None and windowed:
-                        # the window mean's error is the error at the window-mean rate (Φ
-                        # is affine in ω), with the estimates all of its residuals now use
-                        unc_w = self.errors.parity_uncertainty(self._window.mean_rate(), k,
-                                                               1) + \
-                            self.calibration.staleness**2 / k
+                    if windowed and (per_direction or w is not None):
+                        unc_w = self._mean_uncertainty(self._window.mean_rate(), k, 1)
                     T = bank.statistics(zbar, k, sigma, unc_w)
             if not k:  # nothing has cleared the glitch gate yet
                 zbar, T = np.zeros_like(z), np.zeros_like(T1)
                 windowed = False
-            decision = self._decide(stamp_ns, z, zbar, k, T, T1, windowed, comp, events)
+            decision = self._decide(stamp_ns, z, zbar, k, T, T1, windowed, comp, w, events)
         else:
             self.last_statistics = np.zeros(0)
             k = 0
@@ -1054,6 +1058,16 @@ class FdiEngine:
         self.window_widening = math.sqrt(1.0 + k * float(np.max(unc_w[: self._dof0], initial=0.0))
                                          if isinstance(unc_w, np.ndarray) else 1.0 + k * unc_w)
         return _Tests(decision, T, T1, windowed)
+
+    def _mean_uncertainty(self, w: np.ndarray, k: int, slot: int) -> float | np.ndarray:
+        """The compensation error's widening of a test on the mean of k epochs whose mean
+        rate is w: the error at the mean rate (Φ is affine in ω), with the estimates all of
+        its residuals now use, and the design's staleness; per stacked row for
+        per-direction widening."""
+        stale = self.calibration.staleness**2 / k
+        if self._per_direction:
+            return self._row_uncertainty(w) + stale
+        return self.errors.parity_uncertainty(w, k, slot) + stale
 
     def _row_uncertainty(self, w: np.ndarray) -> np.ndarray:
         """parity_widening per_direction: each stacked row's error variance at the rate w
@@ -1069,7 +1083,7 @@ class FdiEngine:
             self._glr.design(self.bank, None if self.filter is None else self.filter.biases())
 
     def _decide(self, stamp_ns: int, z: np.ndarray, zbar: np.ndarray, k: int, T: np.ndarray,
-                T1: np.ndarray, windowed: bool, comp: _Compensation,
+                T1: np.ndarray, windowed: bool, comp: _Compensation, w: np.ndarray | None,
                 events: list[Event]) -> Decision:
         """The decision on this epoch's tests (`decide_epoch`), then the episode and
         redundancy management it calls for."""
@@ -1081,11 +1095,11 @@ class FdiEngine:
                                   window=T, snapshot=T1, windowed=windowed,
                                   # the GLR's lag 1 is the test of one epoch: once it runs,
                                   # the whole false-alarm budget (glr_arl0) is its own
-                                  snapshot_test=False)
+                                  snapshot_test=False, sets=self._sets)
         else:
             ed = decide_epoch(self.bank, self.config.detector, window=T, snapshot=T1,
                               z_mean=zbar, z=z, k=k, sigma=self.sigma, windowed=windowed,
-                              snapshot_test=self._snapshot)
+                              snapshot_test=self._snapshot, sets=self._sets)
         if ed.dfi is not None:
             self.last_dfi = ed.dfi
         self.last_statistics = T
@@ -1096,16 +1110,76 @@ class FdiEngine:
         # while compensating, the first window has too little data to judge; after it
         # the tests are widened by the remaining estimate uncertainty
         if comp.filter is None or self.calibration.judging:
-            self._manage(ed.decision, stamp_ns, events, window_alarm=ed.window_alarm)
+            if self._sets:
+                self._isolate(ed.decision.detected, ed.window_alarm, stamp_ns, comp.residuals,
+                              w, events)
+            else:
+                self._manage(ed.decision, stamp_ns, events, window_alarm=ed.window_alarm)
         return ed.decision
 
-    def _rate(self, stamp_ns: int, comp: _Compensation,
+    def _isolate(self, detected: bool, window_alarm: bool, stamp_ns: int, r: np.ndarray,
+                 w: np.ndarray | None, events: list[Event]) -> None:
+        """isolation_rule consistent_sets: the episode's isolation test on the residuals r
+        (and rate w) of every epoch since the detection, its verdict at the looks, and the
+        episode logic and redundancy management it calls for (`EpisodeManager.
+        update_sets`)."""
+        ep = self.episode
+        if not ep.detected:
+            if not detected:
+                return
+            self.isolation.reset()
+        iso = self.isolation
+        if iso.push(r, w):  # (the first epoch of an episode is a look)
+            bank = self.bank
+            k = iso.samples
+            w_mean = iso.mean_rate()
+            unc = 0.0 if w_mean is None or (self.errors is None and not self._per_direction) \
+                else self._mean_uncertainty(w_mean, k, 3)
+            T = bank.statistics(bank.project(iso.mean()[self._active_list]), k, self.sigma, unc)
+            iso.look(bank.hypotheses, bank.dof, T, self.active, bank.threshold_scale)
+            self.verdict = iso.verdict(bank.hypotheses, bank.scope, self.active)
+            self._hidden = iso.hidden_variance(self.verdict, bank.hypotheses, bank.dof,
+                                               bank.column_shares(), self.active, unc,
+                                               bank.threshold_scale)
+        act = ep.update_sets(detected, self.verdict, self.sample, window_alarm)
+        if act.cleared or (act.isolated is not None and not ep.detected):
+            self.verdict = None
+        self._act(act, stamp_ns, events)
+        if act.isolated is not None and ep.detected:  # the rest, on the reduced bank
+            bank = self.bank
+            self.verdict = iso.verdict(bank.hypotheses, bank.scope, self.active)
+            self._hidden = {}  # (no rate until the next look bounds the sensors left)
+            ep.suspects = self.verdict.suspects
+            self._refresh_states()
+
+    def _quarantined_rate(self, m: np.ndarray, flt: CompensationFilter | None
+                          ) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """During a detection (consistent_sets): the rate through the active sensors no
+        explanation blames, when they span 3-D and every explanation's test bounds the fault
+        they may still carry (their covariance grows by it: `IsolationTest.
+        hidden_variance`); else none."""
+        clear = tuple(i for i in self.active if i not in self.episode.suspects)
+        hidden = [self._hidden.get(i, math.inf) for i in clear]
+        if len(clear) < 3 or not all(math.isfinite(h) for h in hidden):
+            return None, None
+        rate, cov = self.partial.rate(clear, m, flt, None if flt is None else self.errors,
+                                      np.array(hidden) * self.sigma**2)
+        if rate is not None:
+            self._rate_from = clear
+        return rate, cov
+
+    def _rate(self, stamp_ns: int, m: np.ndarray, comp: _Compensation,
               tests: _Tests) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """The reconfigured rate and its covariance from the healthy sensors (none while a
-        detection withholds it); at the filter's epochs, the update it leaves pending."""
+        """The reconfigured rate and its covariance from the healthy sensors (during a
+        detection, from those no explanation blames, or none as withhold_rate_on_detection
+        says); at the filter's epochs, the update it leaves pending."""
         withhold = self.episode.detected and self.config.withhold_rate_on_detection
+        quarantine = withhold and self._sets
+        self._rate_from = ()
         flt = comp.filter
         if flt is None:
+            if quarantine:
+                return self._quarantined_rate(m, self.filter)
             if self.rate_solver.available and not withhold:
                 return (self.rate_solver.gain @ comp.residuals[self._active_list],
                         self.rate_solver.covariance)
@@ -1113,7 +1187,9 @@ class FdiEngine:
         rate = cov = None
         # a sensor excluded this epoch: no rate until the filter relinearises
         relinearise = self._lin.active != self.active
-        if not relinearise and not withhold:
+        if not relinearise and quarantine:
+            rate, cov = self._quarantined_rate(m, flt)
+        elif not relinearise and not withhold:
             rate, cov = comp.rate, self.errors.rate_covariance(comp.rate)
         if comp.linearisation is not None:
             T, T1 = tests.window, tests.snapshot
@@ -1230,8 +1306,11 @@ class FdiEngine:
         disagree = ""
         if 4 <= len(reporting) < len(self.active):
             disagree = self._test_reporting(reporting, m)
-        if len(reporting) >= 3 and not disagree and \
-                not (self.detected and self.config.withhold_rate_on_detection):
+        if self.detected and self.config.withhold_rate_on_detection:
+            # a detection on: only the sensors no explanation blames (consistent_sets)
+            reporting = tuple(i for i in reporting if i not in self.episode.suspects) \
+                if self._sets else ()
+        if len(reporting) >= 3 and not disagree:
             rate, cov = self.partial.rate(reporting, m, self.filter, self.errors)
         who = ", ".join(self.sensor_ids[i] for i in silent) or "-"
         return StepResult(
@@ -1342,6 +1421,15 @@ class FdiEngine:
         return max(self.window_widening, math.sqrt(1.0 + self.compensation_uncertainty))
 
     # ------------------------------------------------------------------------- reporting
+    def isolation_price(self) -> str:
+        """What the consistent-sets rule costs this array in isolation delay (its worst
+        separation of a sensor from the span of a pair, `isolability.pair_separation`), for
+        the start-up log; '' where pairs are not in scope."""
+        if not self._sets or self.mode != "double_isolation":
+            return ""
+        sep = pair_separation(potter(self.geometry.H[self._active_list]))
+        return separation_text([self.sensor_ids[i] for i in self.active], sep) if sep else ""
+
     @property
     def states(self) -> tuple[str, ...]:
         return self._states_tuple
@@ -1419,7 +1507,10 @@ class FdiEngine:
             excluded_ids=tuple(self.excluded_ids),
             mode=self.mode,
             detected=self.detected,
-            withholding=self.detected and self.config.withhold_rate_on_detection,
+            withholding=self.detected and self.config.withhold_rate_on_detection and
+            not self._rate_from,
+            rate_from=tuple(self.sensor_ids[i] for i in self._rate_from)
+            if self.detected else (),
             sample=self.sample,
             last_event=last,
             never_reported=tuple(self.never_reported),

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .decision import Decision
+from .isolation import Verdict
 
 Hypothesis = tuple[int, ...]
 
@@ -107,6 +108,54 @@ class EpisodeManager:
         suspects = frozenset(i for h in d.consistent for i in h) or frozenset(active)
         changed = suspects != self.suspects
         self.suspects = suspects
+        return EpisodeAction(detected=started, ambiguous=ambiguous, suspects_changed=changed)
+
+    def update_sets(self, detected: bool, v: Verdict, sample: int,
+                    window_alarm: bool = True) -> EpisodeAction:
+        """The episode under isolation_rule consistent_sets, after this epoch's detection
+        test (`detected`, by the window when `window_alarm`) and the isolation test's verdict
+        `v`: exclude what every minimal explanation blames once the detection and that
+        verdict have held for `confirm_epochs` epochs in a row (more than a glitch lasts when
+        only the snapshot test alarms); keep the rest of the suspects in quarantine with the
+        episode going on; report ambiguity after `ambiguity_epochs` without an exclusion;
+        clear after `clear_epochs` quiet epochs. (Each verdict is safe on its own, its error
+        spent over the looks, `isolation`: the confirmation keeps a glitch from excluding.)"""
+        if not self.detected and not detected:
+            return NOTHING
+        started = not self.detected
+        if started:
+            self.detected = True
+            self.detected_since = sample
+        if detected:
+            self.quiet = 0
+        else:
+            self.quiet += 1
+            if self.quiet >= self.clear_epochs:
+                self.reset()
+                return EpisodeAction(cleared=True, suspects_changed=True)
+        if v.exclude and detected:
+            if v.exclude == self.candidate:
+                self.candidate_count += 1
+            else:
+                self.candidate, self.candidate_count = v.exclude, 1
+        else:
+            self.candidate, self.candidate_count = None, 0
+        needed = self.confirm_epochs if window_alarm else self.confirm_snapshot_only
+        if self.candidate is not None and self.candidate_count >= needed:
+            left = v.suspects.difference(v.exclude)
+            if left:  # the episode goes on with the others still suspected
+                self.suspects = frozenset(left)
+                self.candidate, self.candidate_count = None, 0
+            else:
+                self.reset()
+            return EpisodeAction(detected=started, isolated=v.exclude, suspects_changed=True)
+        ambiguous = None
+        if not self.ambiguity_reported and sample - self.detected_since + 1 >= \
+                self.ambiguity_epochs:
+            ambiguous = tuple(sorted(v.suspects))
+            self.ambiguity_reported = True
+        changed = v.suspects != self.suspects
+        self.suspects = v.suspects
         return EpisodeAction(detected=started, ambiguous=ambiguous, suspects_changed=changed)
 
     def intermittent_hit(self, d: Decision, stamp_ns: int, calibrating: bool) -> EpisodeAction:

@@ -25,6 +25,9 @@ class IsolabilityReport:
     isolable_faults_generic: int
     ambiguous_pairs: tuple[tuple[tuple[str, str], tuple[str, str]], ...]
     notes: tuple[str, ...]
+    #: per sensor, the smallest sine between its parity column and the span of a pair of
+    #: other sensors' columns (`pair_separation`); () where a pair leaves no parity relation
+    pair_separation: tuple[float, ...] = ()
 
     def text(self) -> str:
         lines = [
@@ -39,8 +42,40 @@ class IsolabilityReport:
             f"simultaneous faults isolable for most magnitudes: up to "
             f"{self.isolable_faults_generic}",
         ]
+        if self.pair_separation:
+            lines.append(separation_text(self.sensor_ids, self.pair_separation))
         lines += self.notes
         return "\n".join(lines)
+
+
+def pair_separation(V: np.ndarray) -> tuple[float, ...]:
+    """Per sensor i, min over pairs {j, k} ∌ i of sin∠(v_i, span(v_j, v_k)), the columns of
+    the parity matrix V: with pairs in scope, a single fault on i is isolated only once every
+    pair without i is rejected, whose test sees (1 − A_ii) sin² of it, so the isolation
+    delay grows as 1 / sin². () where pairs leave no parity relation (n − 3 < 3)."""
+    r, n = V.shape
+    if r < 3:
+        return ()
+    norms = np.linalg.norm(V, axis=0)
+    pairs = np.array(list(itertools.combinations(range(n), 2)))
+    Q, _ = np.linalg.qr(np.stack([V[:, pairs[:, 0]], V[:, pairs[:, 1]]], axis=2).transpose(1, 0, 2))
+    rest = V[None] - Q @ (np.transpose(Q, (0, 2, 1)) @ V[None])  # pairs × r × n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sin = np.linalg.norm(rest, axis=1) / norms  # pairs × n
+    sin[np.arange(len(pairs)), pairs[:, 0]] = np.inf  # a pair does not explain its own
+    sin[np.arange(len(pairs)), pairs[:, 1]] = np.inf
+    worst = np.min(np.nan_to_num(sin, nan=0.0), axis=0)
+    return tuple(float(min(w, 1.0)) for w in worst)
+
+
+def separation_text(ids: Sequence[str], sep: Sequence[float]) -> str:
+    """One line: the worst separation and whose, what it costs (DESIGN: the price)."""
+    worst = int(np.argmin(sep))
+    return (f"isolation: a single fault waits until every pair without its sensor is "
+            f"rejected; the worst separation of a sensor's parity column from the span of "
+            f"a pair without it is sin = {sep[worst]:.3g} ({ids[worst]}): its faults take "
+            f"about {1.0 / max(sep[worst], 1e-6) ** 2:.3g} times as many samples to isolate "
+            f"as one orthogonal to every pair")
 
 
 def _column_rank(V: np.ndarray, cols: Sequence[int], tol: float = 1e-9) -> int:
@@ -148,4 +183,5 @@ def isolability(geometry: Geometry, parity_dimensions: int = 0,
         isolable_faults_generic=iso_generic,
         ambiguous_pairs=tuple(ambiguous),
         notes=tuple(notes),
+        pair_separation=pair_separation(V),
     )

@@ -57,11 +57,12 @@ class ReportingSets:
                 f"{bank.thresholds[0]:.4g}): no rate")
 
     def rate(self, reporting: tuple[int, ...], m: np.ndarray, flt: CompensationFilter | None,
-             errors: CompensationError | None
+             errors: CompensationError | None, bias_variance: np.ndarray | None = None
              ) -> tuple[np.ndarray | None, np.ndarray | None]:
         """The rate through the reporting gyros (their estimated axes, less their biases)
-        and its covariance (noise, and what the compensation error adds); (None, None)
-        when they do not span the space."""
+        and its covariance (noise, what the compensation error adds, and a bias of
+        `bias_variance` per gyro, rad²/s², if given); (None, None) when they do not span the
+        space."""
         rows = list(reporting)
         A = self.H[rows] if flt is None else flt.effective_axes()[rows]
         y = m[rows] - (0.0 if flt is None else flt.biases()[rows])
@@ -72,4 +73,6 @@ class ReportingSets:
         if flt is not None and errors is not None:
             GPhi = A_pinv @ flt.error_jacobian(reporting, rate)
             cov = cov + GPhi @ errors.error_covariance(reporting) @ GPhi.T
+        if bias_variance is not None:
+            cov = cov + (A_pinv * bias_variance) @ A_pinv.T
         return rate, cov

@@ -80,7 +80,10 @@ class EngineStatus:
     excluded_ids: tuple[str, ...]
     mode: str
     detected: bool
-    withholding: bool  # a detection withholds the rate (withhold_rate_on_detection)
+    #: a detection withholds the rate (withhold_rate_on_detection): none goes out (with
+    #: consistent_sets, the sensors no explanation blames do not span 3-D, or their faults
+    #: are not bounded yet)
+    withholding: bool
     sample: int
     last_event: Event | None
     never_reported: tuple[str, ...]
@@ -102,6 +105,9 @@ class EngineStatus:
     gaps: int
     #: the array has sensor_groups (the modes are stated for groups)
     grouped: bool = False
+    #: during a detection (consistent_sets), the sensors the rate comes from: those no
+    #: minimal explanation blames; () when no rate goes out or no detection is on
+    rate_from: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

@@ -344,6 +344,9 @@ class FdiNodeBase:
             f"listening on {self._subscription.topic_name} ({qos.reliability.name.lower()}, "
             f"{qos.history.name.lower()} {qos.depth}; executor {self.executor_kind})"
         )
+        price = self.engine.isolation_price()
+        if price:
+            self.get_logger().info(price)
 
     def _deactivate(self) -> None:
         """Stop taking the input (the engine keeps its state); the latched fault state then

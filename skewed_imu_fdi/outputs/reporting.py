@@ -98,7 +98,16 @@ def _array_level(status: EngineStatus, input_problem: str) -> tuple[int, str]:
     elif input_problem:
         level, msg = ERROR, input_problem
     elif withheld:
-        level, msg = ERROR, "fault detected, not yet isolated: rate withheld"
+        suspects = [s for s, st in zip(status.sensor_ids, status.states, strict=True)
+                    if st == SUSPECT]
+        level, msg = ERROR, "fault detected, not yet isolated: rate withheld" + (
+            f" (suspects {', '.join(suspects)}; the others do not give a rate yet)"
+            if suspects and len(suspects) < _healthy(status) else "")
+    elif status.detected and status.rate_from:
+        suspects = [s for s, st in zip(status.sensor_ids, status.states, strict=True)
+                    if st == SUSPECT]
+        level, msg = WARN, (f"fault detected, suspects {', '.join(suspects)} quarantined: "
+                            f"rate from {', '.join(status.rate_from)}")
     elif status.calibrating:
         level, msg = WARN, "calibrating: the compensation filter is estimating the sensor errors"
     elif status.excluded_ids or status.mode in ("detection_only", "no_redundancy"):
@@ -124,6 +133,10 @@ def _array_values(status: EngineStatus, config: FdiConfig) -> list[tuple[str, st
         ("excluded", ", ".join(status.excluded_ids) or "none"),
         ("redundancy mode", status.mode),
         ("fault detected", "yes" if status.detected else "no"),
+        ("suspects", ", ".join(s for s, st in zip(status.sensor_ids, status.states,
+                                                 strict=True) if st == SUSPECT) or "none"),
+        ("rate from", ", ".join(status.rate_from) if status.rate_from else
+         "none" if status.withholding else "every healthy sensor"),
         ("last event", event_text(last) if last else "none"),
         ("samples", str(status.sample + 1)),
         ("detector", config.detector),

@@ -53,6 +53,12 @@ is left out of the sequences' parity steps (where no sensor of the remaining set
 isolated at all, the step's sensor reads NaN instead). With every direction (the default)
 these are the limits above, to the bit.
 
+Double faults (arrays of six or more, whose redundancy mode isolates pairs): bias steps of
+1.5, 3 and 10 x b_min,j on sensor j and, at the same time, on the next sensor in cyclic
+order with 0.8 (``double``) or -0.6 (``double_opposed``) of that size. Detected at every
+size; never a healthy sensor excluded; isolating both is not required (for some ratios
+another pair explains the same parity vector, and the FDI then says 'ambiguous').
+
 Sizeless faults: stuck-at (output frozen at its last healthy value), NaN readings, +inf
 readings, the sensor missing from the message. Stuck-at on the static array is left out: a
 constant input frozen is the input plus one frozen noise sample, a bias of about 1 sigma
@@ -138,6 +144,7 @@ ERRORS = {"noise_stddev": 1e-5, "misalignment_stddev": 3.1416e-3, "scale_factor_
           "bias_stddev": 3e-5}
 MULTIPLES = (1.0, 1.5, 3.0, 10.0, 100.0, 1000.0)
 GLITCH_MULTIPLES = (10.0, 1000.0)
+DOUBLE_MULTIPLES = (1.5, 3.0, 10.0)
 #: faults at or above this multiple of their MDF must be detected and isolated
 MUST_DETECT = 1.5
 AFTER = 4.0  # s of run after the fault start
@@ -207,11 +214,18 @@ KINDS: dict[str, Kind] = {k.name: k for k in (
     Kind("dropout", None, "ignore"),
     Kind("glitch", GLITCH_MULTIPLES, "ignore", "rad/s", may_detect=True),
     Kind("late", None, "ignore"),
+    Kind("double", DOUBLE_MULTIPLES, "pair", "rad/s"),
+    Kind("double_opposed", DOUBLE_MULTIPLES, "pair", "rad/s"),
 )}
+#: the partner's size over the first sensor's, per double kind
+DOUBLE_RATIOS = {"double": 0.8, "double_opposed": -0.6}
 
 
-def applicable(kind: str, condition: str) -> bool:
-    """Stuck-at on a static array is physically invisible (see the module docstring)."""
+def applicable(kind: str, condition: str, n: int = 6) -> bool:
+    """Stuck-at on a static array is physically invisible (see the module docstring);
+    double faults only where the redundancy mode isolates pairs (n >= 6)."""
+    if kind in DOUBLE_RATIOS:
+        return n >= 6
     return not (kind == "stuck" and condition == "static")
 
 
@@ -254,7 +268,7 @@ def plan(quick: bool = False, detector: str = "mvt") -> tuple[list[Task], list[S
             for j in range(geom.n):
                 cases: list[tuple[str, float | None]] = []
                 for kind in KINDS.values():
-                    if not applicable(kind.name, cname):
+                    if not applicable(kind.name, cname, geom.n):
                         continue
                     if kind.multiples is None:
                         cases.append((kind.name, None))
@@ -349,10 +363,15 @@ def magnitude(kind: str, multiple: float, j: int, real: Realisation) -> float:
     return b  # bias rad/s; ramp rad/s per s
 
 
-def _simulated(real: Realisation, fault: Fault) -> np.ndarray:
+def _partner(j: int, real: Realisation) -> int:
+    """The second sensor of a double fault on sensor j: the next in cyclic order."""
+    return (j + 1) % real.geometry.n
+
+
+def _simulated(real: Realisation, *faults: Fault) -> np.ndarray:
     sim = simulate(real.geometry, rate_hz=RATE_HZ, duration=real.t.size / RATE_HZ,
                    noise_stddev=real.condition.noise, errors=real.errors,
-                   motion=real.condition.motion, faults=[fault],
+                   motion=real.condition.motion, faults=list(faults),
                    rng=np.random.default_rng(real.noise_seed))
     # the same seed: the healthy part is the realisation's, bit for bit
     assert np.array_equal(sim.readings[: real.onset], real.readings[: real.onset])
@@ -368,6 +387,10 @@ def fault_stream(kind: str, size: float | None, j: int, real: Realisation,
     readings = real.readings
     if kind in ("bias", "ramp", "stuck", "noise", "scale", "intermittent"):
         readings = _simulated(real, Fault(sid, kind, start, size or 0.0))
+    elif kind in DOUBLE_RATIOS:
+        other = real.geometry.sensor_ids[_partner(j, real)]
+        readings = _simulated(real, Fault(sid, "bias", start, size or 0.0),
+                              Fault(other, "bias", start, (size or 0.0) * DOUBLE_RATIOS[kind]))
     elif kind in ("nan", "inf", "dropout", "glitch"):
         readings = readings.copy()
         stop = real.t.size
@@ -416,16 +439,24 @@ def evaluate(kind: Kind, multiple: float | None, j: int, real: Realisation,
     isolated_sets = [list(e.sensors) for e in events if e.kind == ISOLATED]
     excluded_now = [s for xs in isolated_sets for s in xs]
     faulty = {sid} if kind.expect == "isolate" else set()
+    if kind.expect == "pair":
+        faulty = {sid, real.geometry.sensor_ids[_partner(j, real)]}
     wrong = len([s for s in pre_isolated + excluded_now if s not in faulty])
     iso_at = next((k for k, (_, r) in enumerate(pairs)
                    if any(e.kind == ISOLATED and sid in e.sensors for e in r.events)), None)
     detected = first is not None
-    must_detect = kind.expect == "isolate" and (multiple is None or multiple >= MUST_DETECT)
-    must_isolate = must_detect and (
+    must_detect = kind.expect in ("isolate", "pair") and (
+        multiple is None or multiple >= MUST_DETECT)
+    must_isolate = kind.expect == "isolate" and must_detect and (
         multiple is None or multiple >= MUST_DETECT * max(1.0, isolation_ratio))
     if kind.expect == "isolate":
         correct = iso_at is not None
         nees = _nees(pairs[iso_at + 1:], real.truth) if iso_at is not None else []
+    elif kind.expect == "pair":  # no healthy sensor excluded; the rate after both are out
+        correct = faulty <= set(excluded_now)
+        last = max((k for k, (_, r) in enumerate(pairs) for e in r.events
+                    if e.kind == ISOLATED), default=None)
+        nees = _nees(pairs[last + 1:], real.truth) if correct and last is not None else []
     else:
         correct = not excluded_now and (kind.may_detect or not detected)
         nees = _nees(pairs, real.truth)
@@ -436,7 +467,7 @@ def evaluate(kind: Kind, multiple: float | None, j: int, real: Realisation,
         late_ok = rejected == rejected_expected
         correct = correct and late_ok
     passed = wrong == 0 and not missed and false_alarms == 0 and \
-        (kind.expect == "isolate" or correct)
+        (kind.expect in ("isolate", "pair") or correct)
     delay = (first.stamp_ns - start_ns) / 1e9 if first is not None else None
     iso_delay = ((pairs[iso_at][1].stamp_ns - start_ns) / 1e9) if iso_at is not None else None
     return {

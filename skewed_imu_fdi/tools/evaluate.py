@@ -1,7 +1,8 @@
 """evaluate: the paper's experiments (a)–(e) by Monte Carlo over the FDI engine, against the
-physical limit of a k-sample mean test, and (f), sequential detection against Lorden's bound.
+physical limit of a k-sample mean test, (f), sequential detection against Lorden's bound,
+and (g), isolation correctness under single, double and sequential faults.
 
-    evaluate [--experiments a,b,c,d,e,f] [--runs N] [--seed S] --out DIR
+    evaluate [--experiments a,b,c,d,e,f,g] [--runs N] [--seed S] --out DIR
              [--rate HZ] [--window K] [--false-alarm P] [--detection-probability P]
              [--horizon WINDOWS] [--sequential-false-alarm P] [--arl0-cap F]
              [--calibration-runs N] [--calibrated-mdf-runs N]
@@ -76,6 +77,7 @@ from ..cli.common import check_writable, fail
 from ..core.config import ConfigError, first_paragraph
 from ..core.engine import DETECTED, ISOLATED, FdiConfig, FdiEngine
 from ..sim.sensor_model import Motion, SensorErrors, simulate
+from . import evaluate_isolation
 from .calibrated import calibrated, calibrated_settings
 from .evaluate_report import write_outputs
 from .evaluate_settings import (
@@ -508,6 +510,8 @@ def _run(settings: Settings, task: tuple[Any, ...]) -> Any:
         return arl0_task(settings, *args)
     if kind == "sequential":
         return sequential_task(settings, *args)
+    if kind == "isolation_g":
+        return evaluate_isolation.run_cell(settings, *args)
     raise ValueError(kind)
 
 
@@ -528,6 +532,8 @@ def tasks_for(settings: Settings, experiments: Sequence[str]) -> list[tuple[Any,
             tasks.append(("example", key))
     if "f" in experiments:
         tasks += [("sequential", g, r) for g in SEQUENTIAL_KEYS for r in range(settings.runs)]
+    if "g" in experiments:
+        tasks += evaluate_isolation.tasks(settings)
     return tasks
 
 
@@ -786,6 +792,9 @@ def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
             if key == "a":
                 out[key]["delay"] = aggregate_delay(
                     settings, [by[("delay", r)] for r in range(settings.runs)])
+        elif key == "g":
+            out[key] = evaluate_isolation.aggregate(
+                settings, {t: r for t, r in by.items() if t[0] == "isolation_g"})
         elif key == "f":
             for g, k in SEQUENTIAL_KEYS.items():
                 out[k] = aggregate_sequential(
@@ -816,7 +825,7 @@ def settings_json(settings: Settings) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--experiments", default=",".join(EXPERIMENTS),
-                    help="comma-separated subset of a,b,c,d,e,f (default all)")
+                    help="comma-separated subset of a,b,c,d,e,f,g (default all)")
     ap.add_argument("--runs", type=int, default=100,
                     help="Monte Carlo runs per sensor and per case (default 100)")
     ap.add_argument("--seed", type=int, default=0, help="seed of every run (default 0)")
@@ -854,7 +863,7 @@ def main(argv: list[str] | None = None) -> int:
     bad = [e for e in exps if e not in EXPERIMENTS]
     if bad or not exps:
         ap.error(f"--experiments: unknown {', '.join(bad) or '(none given)'}; "
-                 "use a,b,c,d,e,f")
+                 "use a,b,c,d,e,f,g")
     exps = [e for e in EXPERIMENTS if e in exps]
     if min(args.runs, args.jobs, args.window, args.calibrated_mdf_runs) < 1 or \
             args.calibration_runs < 0 or args.horizon <= 0:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from .evaluate_isolation import summary_lines
 from .evaluate_settings import (
     COMP_OFF,
     DEG,
@@ -60,6 +61,8 @@ def markdown(doc: dict[str, Any]) -> str:
     seq = [doc[k] for k in SEQUENTIAL_KEYS.values() if k in doc]
     if seq:
         lines += _sequential_section(seq)
+    if "g" in doc:
+        lines += ["", *summary_lines(doc["g"])]
     return "\n".join(lines) + "\n"
 
 

@@ -16,7 +16,7 @@ PAPER_ERRORS = {
 }
 SIGMA = PAPER_NOISE  # the paper's noise: variance 1.55e-11 (deg/s)^2, in rad/s
 DEG = 180.0 / math.pi
-EXPERIMENTS = ("a", "b", "c", "d", "e", "f")
+EXPERIMENTS = ("a", "b", "c", "d", "e", "f", "g")
 #: the paper's methods: parity design + decision test
 METHODS: dict[str, dict[str, str]] = {
     "potter+glt": {"parity_design": "potter", "detector": "glt"},

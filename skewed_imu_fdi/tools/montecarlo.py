@@ -35,16 +35,22 @@ Payload = np.ndarray | dict[str, float]
 
 
 # ----------------------------------------------------------------------- arrays and seeds
-def random7() -> tuple[list[str], np.ndarray]:
-    """Seven seeded random unit axes (the first draw of SeedSequence([7, 7, 0]))."""
-    rng = np.random.default_rng(np.random.SeedSequence([7, 7, 0]))
-    H = rng.normal(size=(7, 3))
+def random_array(n: int) -> tuple[list[str], np.ndarray]:
+    """n seeded random unit axes (the first draw of SeedSequence([n, n, 0]))."""
+    rng = np.random.default_rng(np.random.SeedSequence([n, n, 0]))
+    H = rng.normal(size=(n, 3))
     H /= np.linalg.norm(H, axis=1, keepdims=True)
-    return [f"gyro_{i + 1}" for i in range(7)], H
+    return [f"gyro_{i + 1}" for i in range(n)], H
+
+
+def random7() -> tuple[list[str], np.ndarray]:
+    """Seven seeded random unit axes (`random_array`)."""
+    return random_array(7)
 
 
 GEOMETRIES: dict[str, Callable[[], tuple[list[str], np.ndarray]]] = {
     "dodecahedron6": dodecahedron6, "cone5": cone5, "random7": random7,
+    **{f"random{n}": functools.partial(random_array, n) for n in (8, 9, 10)},
 }
 
 
