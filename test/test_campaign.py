@@ -127,7 +127,7 @@ def test_json_schema_and_the_printed_table(quick: dict[str, Any], tmp_path: Path
             assert isinstance(c[k], t), (k, c[k])
         for k, t in optional.items():
             assert c[k] is None or isinstance(c[k], t | int), (k, c[k])
-        assert c["expect"] in ("isolate", "ignore")
+        assert c["expect"] in ("isolate", "ignore", "pair")
     for r in doc["rows"]:
         assert set(r) >= {"kind", "geometry", "condition", "cases", "detected", "correct",
                           "wrong_isolations", "missed", "median_delay", "max_nees", "failed"}
@@ -290,7 +290,12 @@ def test_sequences_follow_the_limits_of_the_directions_tested() -> None:
     iso = campaign.design_limits(two, geom.H, cond.noise)[1]
     full_iso = campaign.design_limits(campaign.engine_config(geom, cond), geom.H, cond.noise)[1]
     assert sizes[0] == pytest.approx(campaign.SEQUENCE_MULTIPLE * iso[order[0]])
-    assert iso[order[0]] > full_iso[order[0]]
+    # two directions see less of the fault than the whole space; they weigh single faults
+    # only (two directions isolate one), so their isolation limit need not be the larger
+    full = campaign.engine_config(geom, cond)
+    assert campaign.design_shares(two, geom.H)[0][order[0]] < \
+        campaign.design_shares(full, geom.H)[0][order[0]]
+    assert np.isfinite(iso[order[0]]) and np.isfinite(full_iso[order[0]])
 
 
 def test_a_configuration_refused_by_the_engine_is_not_run_and_said() -> None:

@@ -101,7 +101,7 @@ def test_constant_thresholds_hold_with_compensation_and_fail_without(name: str) 
     χ² law: it exceeds the 95 % quantile on 5 % of independent epochs (binomial 4.5 sigma;
     the tests are widened by the estimate uncertainty, so somewhat less is fine) and the
     defaults raise no alarm. Uncompensated and unwidened, the same data exceeds it nearly
-    always and the FDI blames healthy gyros (by default compensation off widens each
+    always and the FDI raises false alarms (by default compensation off widens each
     direction by the priors: test_robust_parity)."""
     p = 0.05
     counts = {}
@@ -127,7 +127,7 @@ def test_constant_thresholds_hold_with_compensation_and_fail_without(name: str) 
     assert events == []
     exceed_off, trials_off, events_off = counts["off"]
     assert exceed_off > 0.9 * trials_off, counts
-    assert "isolated" in events_off  # a healthy gyro excluded: what compensation prevents
+    assert "detected" in events_off  # a false alarm: what compensation prevents
 
 
 @pytest.mark.parametrize("name", ["dodecahedron6", "cone5"])

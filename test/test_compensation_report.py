@@ -17,11 +17,12 @@ def test_report_rows_for_the_paper_cone() -> None:
     assert on_h["calibrated"] is not None and on_h["calibrated"] < 2.0
     assert on_h["alarms"] == 0 and on_h["wrongly_excluded"] == []
     assert on_f["excluded"] == ["gyro_1"] and 0 <= on_f["isolation_delay"] <= 0.1
-    assert off_h["alarms"] > 0 and off_h["wrongly_excluded"]  # the errors look like faults
+    # the errors look like faults: alarms, though no explanation of them names one gyro
+    assert off_h["alarms"] > 0 and off_h["wrongly_excluded"] == []
     assert off_h["exceed_share"] > 0.5
     # widened by its priors, the uncompensated test blames nobody and still sees a fault
     assert wide_h["alarms"] == 0 and wide_h["wrongly_excluded"] == []
     assert not wide_f["wrongly_excluded"]
     text = table(rows)
     assert "| paper_cone5 | off, widened per direction (the default off) | " in text
-    assert "| paper_cone5 | on | " in text and "(WRONG)" in text
+    assert "| paper_cone5 | on | " in text and "| paper_cone5 | off | " in text

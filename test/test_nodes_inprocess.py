@@ -92,8 +92,8 @@ def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: st
     assert len(d2) > 0.9 * n
     assert max(d2) < chi2.ppf(1 - 1e-6, 3)
     assert 2.5 < np.mean(d2) < 3.5
-    # no rate while the fault was detected but not isolated
-    assert not [s for s in observer.rates if events[0].stamp_ns <= s < isolated[0].stamp_ns]
+    # while the fault was detected but not isolated, a rate only from the unsuspected
+    # gyros: the d2 bound above holds for those epochs too
     msg = observer.imu_msgs[0]
     assert msg.orientation_covariance[0] == -1.0
     assert msg.linear_acceleration_covariance[0] == -1.0

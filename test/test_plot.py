@@ -78,8 +78,10 @@ def test_isolation_epoch_reports_the_hypotheses_it_was_tested_with(
     k = every.index(iso[0])
     assert len(iso[0].status) == 23
     by_name = {s.name: s for s in iso[0].status}
-    blind = {kv.key: float(kv.value) for kv in by_name["fdi_node: without gyro_1+gyro_4"].values}
-    assert blind["statistic"] < blind["threshold"]
+    blind = {kv.key: kv.value for kv in by_name["fdi_node: without gyro_1+gyro_4"].values}
+    assert float(blind["statistic"]) < float(blind["threshold"])
+    assert blind["consistent"] == "yes"
+    assert float(blind["isolation statistic"]) < float(blind["isolation threshold"])
     assert by_name["fdi_node: without gyro_1+gyro_4"].level == 0
     for name, st in by_name.items():
         if "without" in name and name != "fdi_node: without gyro_1+gyro_4":
@@ -107,7 +109,9 @@ def test_plot_a_replayed_bag(replayed: dict[str, Path], tmp_path: Path) -> None:
     iso_stamp = next(s for s, e in run.events if e.startswith("isolated"))
     other = run.hypotheses["without gyro_2+gyro_6"]
     at = other.stamps.index(iso_stamp)
-    assert other.statistic[at] > other.threshold[at]
+    # the isolation test (on the mean since the detection) has rejected the other pair
+    assert other.isolation[at] > other.isolation_threshold[at]
+    assert blind.isolation[at] < blind.isolation_threshold[at]
     out = tmp_path / "figure.png"
     assert plot.main([str(replayed["every_epoch"]), "--truth", str(BAG), "--out", str(out)]) == 0
     data = out.read_bytes()

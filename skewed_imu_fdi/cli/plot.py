@@ -44,6 +44,10 @@ class Series:
     statistic: list[float] = field(default_factory=list)
     snapshot: list[float] = field(default_factory=list)
     threshold: list[float] = field(default_factory=list)
+    #: during a detection: the isolation test on the mean since the detection, and its
+    #: look's threshold (NaN outside a detection)
+    isolation: list[float] = field(default_factory=list)
+    isolation_threshold: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -114,6 +118,8 @@ def load_run(bag: Path, truth_bag: Path | None = None) -> RunData:
                     # no parity relation left (a hypothesis that cannot reject): not a test
                     s.statistic[-1] = s.snapshot[-1] = thr = math.nan
                 s.threshold.append(thr)
+                s.isolation.append(_float(values.get("isolation statistic", "nan")))
+                s.isolation_threshold.append(_float(values.get("isolation threshold", "nan")))
     if not run.hypotheses:
         raise BagError(f"{bag}: {STATISTICS_TOPIC} holds no test statistics; {hint}")
     if _topic(topics, IMU_TOPIC):
@@ -230,6 +236,9 @@ def _tests_panel(ax: Any, run: RunData, names: list[str], size: int, t: Times,
                     color="k" if blind else colors[c % 20],
                     marker="." if len(s.stamps) < 200 else None, ms=3,
                     label=name + (" (blind to the faults)" if blind else ""))
+        if size and np.isfinite(s.isolation).any():  # the isolation test, dotted
+            ax.semilogy(t(s.stamps), np.maximum(s.isolation, 1e-3), ":",
+                        lw=1.6 if blind else 0.8, color="k" if blind else colors[c % 20])
         if size == 0:
             ax.semilogy(t(s.stamps), np.maximum(s.snapshot, 1e-3), lw=0.6, color="0.6",
                         label="snapshot (k = 1)")

@@ -194,9 +194,6 @@ class HypothesisBank:
         members = _group_members(g)
         hyps = _hypotheses(na, max_faults, members)
         self._set_groups(g, members, hyps, grouped=groups is not None and len(members) < na)
-        #: the redundancy mode of the active set (`reconfiguration.redundancy_mode`)
-        self.mode = redundancy_mode(na, None if groups is None else
-                                    [len(m) for m in members.values()])
         blocks = _blocks(Ha, V, Q, hyps, reduced=reduced,
                          per_direction=widening == "per_direction")
         #: hypotheses as tuples of geometry indices
@@ -224,8 +221,7 @@ class HypothesisBank:
         self._glt_colnorm2 = np.sum(V * V, axis=0) if V.size else np.zeros(na)
         self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
         self.n_rows = self.stacked.shape[0]
-        #: the hypotheses the consistent-sets isolation weighs (`isolation.in_scope`)
-        self.scope = in_scope(self.hypotheses, self.events, capacity(self.mode))
+        self._set_scope(None if groups is None else [len(m) for m in members.values()])
         self.can_detect = self.dof[0] > 0
         #: a group whose exclusion leaves no parity relation: it explains every alarm, so
         #: no sensor outside it can be isolated (two IMUs detect, never isolate)
@@ -247,6 +243,17 @@ class HypothesisBank:
         """Every test's threshold `scale` times its χ² threshold (threshold_scale)."""
         self.threshold_scale = scale
         self.thresholds = self.base_thresholds if scale == 1.0 else self.base_thresholds * scale
+
+    def _set_scope(self, group_sizes: list[int] | None) -> None:
+        #: each hypothesis' index
+        self.index = {h: i for i, h in enumerate(self.hypotheses)}
+        #: the redundancy mode of the active set (`reconfiguration.redundancy_mode`)
+        self.mode = redundancy_mode(self.n_active, group_sizes)
+        #: the hypotheses the consistent-sets isolation weighs (`isolation.in_scope`): as
+        #: many failures as the mode isolates and the directions tested allow (m of them
+        #: isolate m − 1: parity_dimensions)
+        self.scope = in_scope(self.hypotheses, self.events,
+                              min(capacity(self.mode), self.V.shape[0] - 1))
 
     def _set_groups(self, g: list[int], members: dict[int, tuple[int, ...]],
                     hyps: list[tuple[int, ...]], *, grouped: bool) -> None:

@@ -64,6 +64,7 @@ from .results import (
     BlockResult,
     EngineStatus,
     Event,
+    IsolationLook,
     QuietRun,
     StepResult,
 )
@@ -375,6 +376,10 @@ class FdiEngine:
         self._hidden: dict[int, float] = {}
         #: the sensors the last rate during a detection came from (consistent_sets)
         self._rate_from: tuple[int, ...] = ()
+        #: the isolation test's last look of the episode, and whether an episode was on
+        #: at this epoch (its result then carries the look)
+        self.last_look: IsolationLook | None = None
+        self._in_episode = False
         self._init_compensation(config)
         self._init_input_gate(config)
         #: σ measured from the parity residual, against noise_stddev
@@ -643,6 +648,7 @@ class FdiEngine:
         if self._pending is not None:
             self.complete()
         stamp_ns = int(stamp_ns)
+        self._in_episode = False
         bank = self.bank  # the hypotheses this epoch is tested on
         held = self._input_gate(stamp_ns, m)  # a refused or a partial epoch's result
         if held is not None:
@@ -658,6 +664,7 @@ class FdiEngine:
             self.episode.detected, self.mode, self.calibration.calibrating, self.last_statistics,
             self.last_snapshot_statistics, self.last_dfi, bank,
             glr=None if self._glr is None else self._glr.state,
+            isolation=self.last_look if self._in_episode else None,
         )
         if not defer and self._pending is not None:
             self.complete()
@@ -1120,27 +1127,22 @@ class FdiEngine:
     def _isolate(self, detected: bool, window_alarm: bool, stamp_ns: int, r: np.ndarray,
                  w: np.ndarray | None, events: list[Event]) -> None:
         """isolation_rule consistent_sets: the episode's isolation test on the residuals r
-        (and rate w) of every epoch since the detection, its verdict at the looks, and the
+        (and rate w) of every epoch after the detection, its verdict at the looks, and the
         episode logic and redundancy management it calls for (`EpisodeManager.
-        update_sets`)."""
+        update_sets`). The detection epoch itself is left out: the detection test chose it
+        for its large parity, so its noise does not follow the hypotheses' χ² law."""
         ep = self.episode
+        iso = self.isolation
         if not ep.detected:
             if not detected:
                 return
-            self.isolation.reset()
-        iso = self.isolation
-        if iso.push(r, w):  # (the first epoch of an episode is a look)
-            bank = self.bank
-            k = iso.samples
-            w_mean = iso.mean_rate()
-            unc = 0.0 if w_mean is None or (self.errors is None and not self._per_direction) \
-                else self._mean_uncertainty(w_mean, k, 3)
-            T = bank.statistics(bank.project(iso.mean()[self._active_list]), k, self.sigma, unc)
-            iso.look(bank.hypotheses, bank.dof, T, self.active, bank.threshold_scale)
+            iso.reset()
+            bank = self.bank  # before any look every explanation in scope holds
             self.verdict = iso.verdict(bank.hypotheses, bank.scope, self.active)
-            self._hidden = iso.hidden_variance(self.verdict, bank.hypotheses, bank.dof,
-                                               bank.column_shares(), self.active, unc,
-                                               bank.threshold_scale)
+            self._hidden, self.last_look = {}, None
+        elif iso.push(r, w):  # (the first epoch after the detection is a look)
+            self._look()
+        self._in_episode = True
         act = ep.update_sets(detected, self.verdict, self.sample, window_alarm)
         if act.cleared or (act.isolated is not None and not ep.detected):
             self.verdict = None
@@ -1152,7 +1154,41 @@ class FdiEngine:
             ep.suspects = self.verdict.suspects
             self._refresh_states()
 
-    def _quarantined_rate(self, m: np.ndarray, flt: CompensationFilter | None
+    def _look(self) -> None:
+        """A look of the isolation test: every hypothesis' statistic on the mean since the
+        detection, widened by the compensation error at its mean rate; the rejections, the
+        verdict, and the bias the sensors outside the suspects may still carry."""
+        bank, iso = self.bank, self.isolation
+        k = iso.samples
+        w_mean = iso.mean_rate()
+        unc = 0.0 if w_mean is None or (self.errors is None and not self._per_direction) \
+            else self._mean_uncertainty(w_mean, k, 3)
+        T = bank.statistics(bank.project(iso.mean()[self._active_list]), k, self.sigma, unc)
+        iso.look(bank.hypotheses, bank.dof, T, self.active, bank.threshold_scale)
+        self.verdict = iso.verdict(bank.hypotheses, bank.scope, self.active)
+        self._hidden = iso.hidden_variance(self.verdict, bank.hypotheses, bank.dof,
+                                           bank.column_shares(), self.active, unc,
+                                           bank.threshold_scale)
+        self.last_look = IsolationLook(T, iso.thresholds(bank.dof, bank.threshold_scale),
+                                       iso.consistent(bank.hypotheses, bank.scope,
+                                                      self.active), k)
+
+    def _epoch_explained(self, snapshot: np.ndarray | None) -> bool:
+        """Whether this epoch's own tests (`snapshot`, on the bank they were computed on)
+        accept every minimal explanation of the verdict: one epoch that contradicts them (a
+        new fault, a spike, between two looks) gives no rate."""
+        bank = self._statistics_bank
+        if self.verdict is None or snapshot is None or snapshot.size != len(bank.hypotheses):
+            return False
+        index = bank.index
+        for h in self.verdict.minimal:
+            i = index.get(h)
+            if i is None or snapshot[i] > bank.thresholds[i]:
+                return False
+        return True
+
+    def _quarantined_rate(self, m: np.ndarray, flt: CompensationFilter | None,
+                          snapshot: np.ndarray | None
                           ) -> tuple[np.ndarray | None, np.ndarray | None]:
         """During a detection (consistent_sets): the rate through the active sensors no
         explanation blames, when they span 3-D and every explanation's test bounds the fault
@@ -1160,7 +1196,8 @@ class FdiEngine:
         hidden_variance`); else none."""
         clear = tuple(i for i in self.active if i not in self.episode.suspects)
         hidden = [self._hidden.get(i, math.inf) for i in clear]
-        if len(clear) < 3 or not all(math.isfinite(h) for h in hidden):
+        if len(clear) < 3 or not all(math.isfinite(h) for h in hidden) or \
+                not self._epoch_explained(snapshot):
             return None, None
         rate, cov = self.partial.rate(clear, m, flt, None if flt is None else self.errors,
                                       np.array(hidden) * self.sigma**2)
@@ -1179,7 +1216,7 @@ class FdiEngine:
         flt = comp.filter
         if flt is None:
             if quarantine:
-                return self._quarantined_rate(m, self.filter)
+                return self._quarantined_rate(m, self.filter, tests.snapshot)
             if self.rate_solver.available and not withhold:
                 return (self.rate_solver.gain @ comp.residuals[self._active_list],
                         self.rate_solver.covariance)
@@ -1188,7 +1225,7 @@ class FdiEngine:
         # a sensor excluded this epoch: no rate until the filter relinearises
         relinearise = self._lin.active != self.active
         if not relinearise and quarantine:
-            rate, cov = self._quarantined_rate(m, flt)
+            rate, cov = self._quarantined_rate(m, flt, tests.snapshot)
         elif not relinearise and not withhold:
             rate, cov = comp.rate, self.errors.rate_covariance(comp.rate)
         if comp.linearisation is not None:

@@ -194,6 +194,12 @@ class IsolationTest:
             out[j] = worst
         return out
 
+    def thresholds(self, dof: np.ndarray, scale: float = 1.0) -> np.ndarray:
+        """The last look's threshold per hypothesis (inf without a parity relation)."""
+        look = max(self.looks, 1)
+        return np.array([scale * self.threshold(int(d), look) if d > 0 else math.inf
+                         for d in dof])
+
     def consistent(self, hypotheses: Sequence[Hypothesis], scope: np.ndarray,
                    active: Sequence[int]) -> np.ndarray:
         """Per hypothesis: in `scope` and never rejected in this episode."""

@@ -65,6 +65,21 @@ class StepResult:
     #: detector glr: (its statistic G, its threshold h, the change lag k its maximum found;
     #: `statistics` are then every hypothesis' on the mean of those k epochs)
     glr: tuple[float, float, int] | None = None
+    #: during a detection (isolation_rule consistent_sets): the isolation test's last look
+    isolation: IsolationLook | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class IsolationLook:
+    """The isolation test's last look (`core/isolation.py`): per hypothesis of the bank its
+    statistic on the mean since the detection, that look's threshold (inf: no test), and
+    whether it is still consistent (never rejected in the episode, and in scope); the
+    samples the mean held."""
+
+    statistics: np.ndarray
+    thresholds: np.ndarray
+    consistent: np.ndarray
+    samples: int
 
 
 @dataclass(frozen=True, slots=True)

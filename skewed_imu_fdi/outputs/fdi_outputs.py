@@ -138,16 +138,23 @@ def statistics_statuses(
         return statuses
     t_list = T.tolist()
     t1_list = T1.tolist() if T1.size == n else [float("nan")] * n
+    look = res.isolation if res.isolation is not None and \
+        res.isolation.statistics.size == n else None
     for i in range(n):
         thr = text.thresholds[i]
         t, t1 = t_list[i], t1_list[i]
         rejected = t > thr or t1 > thr  # NaN compares False
+        values = [("statistic", _g(t)), ("snapshot statistic", _g(t1)),
+                  ("threshold", text.threshold_text[i]), ("dof", text.dof_text[i])]
+        if look is not None and i:  # during a detection the isolation test decides
+            rejected = not look.consistent[i]
+            values += [("isolation statistic", _g(float(look.statistics[i]))),
+                       ("isolation threshold", _g(float(look.thresholds[i]))),
+                       ("isolation samples", str(look.samples)),
+                       ("consistent", "yes" if look.consistent[i] else "no")]
         statuses.append(Status(
             WARN if rejected else OK, text.names[i], text.messages[i][rejected],
-            text.hardware_ids[i],
-            [("statistic", _g(t)), ("snapshot statistic", _g(t1)),
-             ("threshold", text.threshold_text[i]), ("dof", text.dof_text[i])],
-        ))
+            text.hardware_ids[i], values))
     dfi = res.dfi
     if cfg.detector == "glt" and dfi is not None and dfi.size == len(text.dfi_keys):
         statuses.append(Status(OK, f"{node_name}: {DFI_STATUS}",
@@ -171,7 +178,13 @@ def statistics_message(config: FdiConfig, node_name: str, res: StepResult) -> An
     accepts and WARN when it rejects, values ``statistic`` (T_S = k‖P_S r̄‖²/σ² of the window
     mean, eq. (10) in χ² form), ``snapshot statistic`` (the same for this epoch alone, k = 1),
     ``threshold`` (the χ² quantile both are compared with), ``dof`` (0: no parity relation
-    left, the test cannot reject). With the GLT detector a last status ``NODE: glt dfi`` holds
+    left, the test cannot reject). During a detection (isolation_rule consistent_sets) each
+    hypothesis also has ``isolation statistic`` (T_S on the mean since the detection, at the
+    isolation test's last look), ``isolation threshold`` (that look's), ``isolation samples``
+    and ``consistent`` (``yes`` while the isolation test has not rejected it in the episode
+    and it is in scope), and its level follows ``consistent``: the isolation decides on
+    those (README, "Isolation that never blames a healthy gyro"). With the GLT detector a
+    last status ``NODE: glt dfi`` holds
     DFI_j = k (v_jᵀp̄)²/(σ² v_jᵀv_j) per active sensor id.
     """
     return diagnostic_array(res.stamp_ns, statistics_statuses(config, node_name, res))

@@ -17,9 +17,10 @@ PAPER_ERRORS = {
 SIGMA = PAPER_NOISE  # the paper's noise: variance 1.55e-11 (deg/s)^2, in rad/s
 DEG = 180.0 / math.pi
 EXPERIMENTS = ("a", "b", "c", "d", "e", "f", "g")
-#: the paper's methods: parity design + decision test
+#: the paper's methods: parity design + decision test (GLT with its own isolation rule, the
+#: paper's baseline; MVT with the FDI's, isolation_rule consistent_sets)
 METHODS: dict[str, dict[str, str]] = {
-    "potter+glt": {"parity_design": "potter", "detector": "glt"},
+    "potter+glt": {"parity_design": "potter", "detector": "glt", "isolation_rule": "paper"},
     "optimal_robust+mvt": {"parity_design": "optimal_robust", "detector": "mvt"},
 }
 #: experiment (f), sequential detection: the detectors compared, each with its parity design

@@ -4,6 +4,7 @@ power, and Lorden's bound on the delay of its detection."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -35,16 +36,19 @@ def detection_limit(H: np.ndarray, sigma: float, k: int, false_alarm: float,
 
 
 def isolation_shares(H: np.ndarray) -> np.ndarray:
-    """s_j = min over i != j of 1 - A^(-i)_jj: the share of a fault on j that reaches the
-    parity space of the hypothesis 'without i' hardest to reject (0: not isolable)."""
+    """s_j = min over the hypotheses S ∌ j in scope of 1 - A^(-S)_jj: the share of a fault on
+    j that reaches the parity space of the hypothesis 'without S' hardest to reject (0: not
+    isolable). In scope: every single, and every pair where a pair leaves a parity relation
+    (n ≥ 6: the consistent-sets isolation excludes j only once those are rejected too)."""
     n = H.shape[0]
     out = np.zeros(n)
+    sizes = (1, 2) if n >= 6 else (1,)
     for f in range(n):
         shares = []
-        for i in range(n):
-            if i == f:
+        for S in (c for size in sizes for c in itertools.combinations(range(n), size)):
+            if f in S:
                 continue
-            keep = [x for x in range(n) if x != i]
+            keep = [x for x in range(n) if x not in S]
             if len(keep) <= 3:
                 shares.append(0.0)
                 continue

@@ -48,16 +48,20 @@ def random7() -> tuple[list[str], np.ndarray]:
     return random_array(7)
 
 
+#: the campaign's arrays
 GEOMETRIES: dict[str, Callable[[], tuple[list[str], np.ndarray]]] = {
     "dodecahedron6": dodecahedron6, "cone5": cone5, "random7": random7,
-    **{f"random{n}": functools.partial(random_array, n) for n in (8, 9, 10)},
+}
+#: every array a harness can name (evaluate's (g) adds random arrays of 8–10 gyros)
+ARRAYS: dict[str, Callable[[], tuple[list[str], np.ndarray]]] = {
+    **GEOMETRIES, **{f"random{n}": functools.partial(random_array, n) for n in (8, 9, 10)},
 }
 
 
 @functools.cache
 def build_geometry(name: str) -> Geometry:
-    """The geometry of GEOMETRIES[name], built once per process."""
-    ids, H = GEOMETRIES[name]()
+    """The geometry of ARRAYS[name], built once per process."""
+    ids, H = ARRAYS[name]()
     return Geometry.from_parameters(ids, H.ravel())
 
 
