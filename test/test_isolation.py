@@ -154,3 +154,20 @@ def test_sequential_faults_down_to_detection_only() -> None:
         engine.step_array(T0_NS + j * 5_000_000, M[j])
     assert engine.excluded == [2, 5, 7], engine.events
     assert engine.mode == "single_isolation"
+
+
+def test_the_price_is_stated_per_geometry() -> None:
+    """The isolability report and the engine's start-up text name the worst separation."""
+    from skewed_imu_fdi.core.isolability import isolability
+
+    cfg = config("dodecahedron6")
+    report = isolability(cfg.geometry)
+    assert report.pair_separation == pytest.approx((0.5257,) * 6, abs=1e-3)
+    assert "sin = 0.526" in report.text()
+    price = FdiEngine(cfg).isolation_price()
+    assert "sin = 0.526" in price and "3.62 times as many samples" in price
+    # five gyros weigh single faults only: nothing to say
+    assert FdiEngine(config("cone5")).isolation_price() == ""
+    assert isolability(config("cone5").geometry).pair_separation == ()
+    # and under the paper's rule, no price
+    assert FdiEngine(config("dodecahedron6", isolation_rule="paper")).isolation_price() == ""
