@@ -4,6 +4,7 @@ physical limits (checked against a seeded simulation of the mean test they descr
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 import zlib
@@ -213,20 +214,31 @@ def test_the_limit_is_detected_with_the_power_it_promises(gname: str) -> None:
         assert power == pytest.approx(limits.POWER, abs=0.01), (j, power)
 
 
+def _weakest_share(H: np.ndarray, j: int, size: int) -> float:
+    """Brute force: min over the sets S of `size` sensors without j of 1 - A^(-S)_jj."""
+    n = H.shape[0]
+    out = math.inf
+    for S in itertools.combinations([i for i in range(n) if i != j], size):
+        keep = [i for i in range(n) if i not in S]
+        out = min(out, 1.0 - projection(H[keep])[keep.index(j), keep.index(j)])
+    return out
+
+
 @pytest.mark.parametrize("gname", list(GEOMETRIES))
-def test_isolation_shares_are_the_weakest_leave_one_out_share(gname: str) -> None:
+def test_isolation_shares_are_the_weakest_leave_out_share(gname: str) -> None:
+    """The weakest test a fault on j must have rejected: every 'without i', and with six or
+    more gyros every 'without i+k' too (the pairs are in scope)."""
     H = build_geometry(gname).H
     n = H.shape[0]
     shares = limits.isolation_shares(H)
     for j in range(n):
-        brute = min(1.0 - projection(np.delete(H, i, axis=0))[j - (i < j), j - (i < j)]
-                    for i in range(n) if i != j)
+        brute = min(_weakest_share(H, j, s) for s in ((1, 2) if n >= 6 else (1,)))
         assert shares[j] == pytest.approx(brute, abs=1e-12)
     # a parity space without a sensor lies inside the full one: never a larger share
     assert np.all(shares <= 1.0 - np.diag(projection(H)) + 1e-12)
     ratio = limits.isolation_limit(H, 1.0, 50, 1e-8) / limits.detection_limit(H, 1.0, 50, 1e-8)
     np.testing.assert_allclose(ratio, np.sqrt((1.0 - np.diag(projection(H))) / shares))
-    expected = {"dodecahedron6": (1.11, 1.13), "cone5": (1.69, 1.71), "random7": (1.06, 1.34)}
+    expected = {"dodecahedron6": (1.89, 1.91), "cone5": (1.69, 1.71), "random7": (1.64, 3.38)}
     lo, hi = expected[gname]  # the campaign's docstring
     assert np.all((ratio >= lo) & (ratio <= hi)), ratio
 
@@ -328,5 +340,9 @@ def test_design_shares_of_fewer_directions(gname: str) -> None:
                 B = np.linalg.qr((c @ V).T)[0].T if c.shape[0] else np.zeros((0, n))
                 brute.append(float(np.sum(B[:, j] ** 2)))
             assert iso[j] == pytest.approx(min(brute), abs=1e-9)
-        assert np.all(det <= full_det + 1e-12) and np.all(iso <= full_iso + 1e-12)
+        # within the whole space's single-fault shares (m directions isolate m - 1 faults:
+        # these weigh singles only, the whole space pairs too, so full_iso may be smaller)
+        single = np.array([_weakest_share(H, j, 1) for j in range(n)])
+        assert np.all(det <= full_det + 1e-12) and np.all(iso <= single + 1e-12)
+        assert np.all(full_iso <= single + 1e-12)
     assert tested == {"dodecahedron6": [2], "random7": [2, 3]}[gname]

@@ -38,11 +38,12 @@ a single epoch (the snapshot test). Multiples 1, 1.5, 3, 10, 100 and 1000 of:
   snapshot test catches);
 * intermittent: spikes of b1_j on 10 % of the epochs.
 
-Isolation has a limit of its own: every test but the faulty sensor's must reject, and the
-hardest, 'without i', sees only the share s_j = min_i (1 - A^(-i)_jj) of the fault, so
-b_iso,j = (z_{a/2} + z_b) sigma / sqrt(k s_j): 1.12 x b_min on the dodecahedron, 1.70 x on the
-cone (s_j = 0.138: the two neighbours of a cone sensor nearly explain its fault), 1.07 to
-1.33 x on random7.
+Isolation has a limit of its own: every test but the faulty sensor's must reject (with six
+or more gyros the pairs' too), and the hardest, 'without S', sees only the share
+s_j = min_S (1 - A^(-S)_jj) of the fault, so b_iso,j = (z_{a/2} + z_b) sigma / sqrt(k s_j):
+1.90 x b_min on the dodecahedron (a pair nearly explains a single fault: sin 0.53), 1.70 x on
+the cone (s_j = 0.138: the two neighbours of a cone sensor nearly explain its fault), 1.65 to
+3.37 x on random7.
 
 A configuration that tests fewer parity directions (``--set parity_dimensions=m``) is
 judged by the limits of the directions it keeps (`limits.design_limits`): the shares are
