@@ -94,13 +94,18 @@ def test_rate_after_exclusion_uses_the_healthy_sensors_only() -> None:
     sim = run_sim(cfg.geometry, [Fault("gyro_2", "bias", START, 1e4 * SIGMA)], seed=6)
     engine = FdiEngine(cfg)
     results = feed(engine, sim)
-    after = [(j, r) for j, r in enumerate(results) if sim.t[j] > START + 0.2]
     Hh = np.delete(cfg.geometry.H, 1, axis=0)
     cov = SIGMA**2 * np.linalg.inv(Hh.T @ Hh)
-    for j, r in after:
-        np.testing.assert_allclose(r.rate_covariance, cov)
-        e = r.rate - sim.truth[j]
-        assert e @ np.linalg.solve(cov, e) < stats.chi2.isf(1e-6, 3)
+    # until the episode clears (clear_epochs: a window) "nothing more" is one explanation
+    # among those the tests still allow, and the covariance holds what they could hide
+    settled = START + 0.2 + cfg.window / 200.0
+    for j, r in enumerate(results):
+        if START + 0.2 < sim.t[j] <= settled and r.rate is not None:
+            assert np.all(np.linalg.eigvalsh(r.rate_covariance - cov) > -1e-30)
+        elif sim.t[j] > settled:
+            np.testing.assert_allclose(r.rate_covariance, cov)
+            e = r.rate - sim.truth[j]
+            assert e @ np.linalg.solve(cov, e) < stats.chi2.isf(1e-6, 3)
     # from the fault on, every rate that went out is right within its own covariance
     onset = [(j, r) for j, r in enumerate(results) if sim.t[j] >= START and r.rate is not None]
     assert onset

@@ -15,6 +15,7 @@ from skewed_imu_fdi.core.decision import HypothesisBank
 from skewed_imu_fdi.core.engine import FdiEngine
 from skewed_imu_fdi.core.geometry import dodecahedron6
 from skewed_imu_fdi.core.isolation import (
+    LOOK_OFFSET,
     IsolationTest,
     capacity,
     in_scope,
@@ -42,8 +43,13 @@ def test_verdict_excludes_the_intersection_and_suspects_the_union() -> None:
 
 
 def test_the_looks_spend_at_most_the_isolation_error() -> None:
-    total = sum(look_alpha(j, 1e-3) for j in range(1, 100_000))
-    assert total < 1e-3 and total > 0.9999e-3
+    J = 100_000
+    total = sum(look_alpha(j, 1e-3) for j in range(1, J + 1))
+    # the sum telescopes: what J looks spend, and the tail left for the later ones
+    assert total == pytest.approx(1e-3 * (1 - LOOK_OFFSET / (J + LOOK_OFFSET)), rel=1e-9)
+    assert total < 1e-3
+    early = sum(look_alpha(j, 1e-3) for j in range(1, LOOK_OFFSET + 1))
+    assert early == pytest.approx(0.5e-3) and look_alpha(1, 1e-3) < 1e-4
     k, looks = 1, [1]
     while k < 10**6:
         k = next_look(k)
@@ -78,9 +84,51 @@ def test_rejections_carry_over_to_the_reduced_array() -> None:
     assert cons.tolist() == [False, True]
 
 
+def test_an_exclusion_spends_the_failures_of_the_episode() -> None:
+    iso = IsolationTest(6, 1e-3)
+    iso.reset(2)
+    events = np.array([0, 1, 1, 2])  # (), (0,), (1,), (0, 1)
+    scope = np.array([False, True, True, True])
+    assert iso.scope(events, scope).tolist() == [False, True, True, True]
+    iso.spend(1)  # one of a pair went: the rest is one failure, or nothing more
+    assert iso.scope(events, scope).tolist() == [True, True, True, False]
+    assert not iso.detects(range(1, 6))
+    iso.push(np.zeros(6), None)
+    iso.look([()], np.array([3]), np.array([1e9]), range(1, 6))  # "nothing more" rejected
+    assert iso.detects(range(1, 6)) and not iso.detects(range(2, 6))
+    iso.reset(2)
+    assert iso.failures == 2 and not iso.spent
+
+
+@pytest.mark.parametrize("run", [9, 92, 220])
+def test_the_rest_of_a_pair_is_found_on_the_reduced_array(run: int) -> None:
+    """random7 (a gyro within sin 0.07 of a pair's span), 20σ pairs: once the first gyro is
+    excluded (by the episode's test, or by the intermittent count), the second is weighed
+    as the one failure left, not against the reduced array's pairs (three failures in one
+    episode), and found with the evidence since the detection, even when one epoch's
+    detection test no longer alarms."""
+    from skewed_imu_fdi.tools import evaluate_isolation as g
+    from skewed_imu_fdi.tools.evaluate_settings import Settings
+
+    out = g.run_cell(Settings(runs=1), "random7", 2, 20.0, run)
+    r = out["consistent_sets"]
+    assert r["full"] and not r["wrong"], out
+
+
+def test_a_single_fault_leaves_no_suspect_and_the_rate_flows() -> None:
+    """On six gyros the episode could take a pair; once the one faulty gyro is excluded,
+    "nothing more" explains the rest, so nothing stays suspected and the rate goes on."""
+    engine, results = _double_fault_run(3, (20.0,), faulty=(0,), epochs=800)
+    assert engine.excluded == [0]
+    at = next(j for j, r in enumerate(results) if r.states[0] == "excluded")
+    after = results[at + 2:]
+    assert all("suspect" not in r.states for r in after)
+    assert all(r.rate is not None for r in after)
+
+
 def _double_fault_run(seed: int, sizes: tuple[float, float], detector: str = "mvt",
                       rule: str = "consistent_sets", epochs: int = 1400, onset: int = 400,
-                      faulty: tuple[int, int] = (0, 3)):
+                      faulty: tuple[int, ...] = (0, 3)):
     """Gyros 1 and 4 of the dodecahedron with bias steps of `sizes` σ, static: the engine's
     events, exclusions and per epoch (rate, covariance)."""
     cfg = config("dodecahedron6", detector=detector, isolation_rule=rule)

@@ -111,7 +111,7 @@ class EpisodeManager:
         return EpisodeAction(detected=started, ambiguous=ambiguous, suspects_changed=changed)
 
     def update_sets(self, detected: bool, v: Verdict, sample: int,
-                    window_alarm: bool = True) -> EpisodeAction:
+                    window_alarm: bool = True, *, goes_on: bool = False) -> EpisodeAction:
         """The episode under isolation_rule consistent_sets, after this epoch's detection
         test (`detected`, by the window when `window_alarm`) and the isolation test's verdict
         `v`: exclude what every minimal explanation blames once the detection and that
@@ -119,7 +119,10 @@ class EpisodeManager:
         only the snapshot test alarms); keep the rest of the suspects in quarantine with the
         episode going on; report ambiguity after `ambiguity_epochs` without an exclusion;
         clear after `clear_epochs` quiet epochs. (Each verdict is safe on its own, its error
-        spent over the looks, `isolation`: the confirmation keeps a glitch from excluding.)"""
+        spent over the looks, `isolation`: the confirmation keeps a glitch from excluding.)
+        With `goes_on` (the episode can explain more failures than this exclusion takes) it
+        continues after an exclusion even with no suspect left, until it clears: the rest
+        of a fault set shows on the reduced array with the evidence since the detection."""
         if not self.detected and not detected:
             return NOTHING
         started = not self.detected
@@ -143,25 +146,28 @@ class EpisodeManager:
         needed = self.confirm_epochs if window_alarm else self.confirm_snapshot_only
         if self.candidate is not None and self.candidate_count >= needed:
             left = v.suspects.difference(v.exclude)
-            if left:  # the episode goes on with the others still suspected
+            if left or goes_on:  # the episode goes on with the others still suspected
                 self.suspects = frozenset(left)
                 self.candidate, self.candidate_count = None, 0
             else:
                 self.reset()
             return EpisodeAction(detected=started, isolated=v.exclude, suspects_changed=True)
         ambiguous = None
-        if not self.ambiguity_reported and sample - self.detected_since + 1 >= \
-                self.ambiguity_epochs:
+        if not self.ambiguity_reported and v.suspects and \
+                sample - self.detected_since + 1 >= self.ambiguity_epochs:
             ambiguous = tuple(sorted(v.suspects))
             self.ambiguity_reported = True
         changed = v.suspects != self.suspects
         self.suspects = v.suspects
         return EpisodeAction(detected=started, ambiguous=ambiguous, suspects_changed=changed)
 
-    def intermittent_hit(self, d: Decision, stamp_ns: int, calibrating: bool) -> EpisodeAction:
+    def intermittent_hit(self, d: Decision, stamp_ns: int, calibrating: bool, *,
+                         keep_episode: bool = False) -> EpisodeAction:
         """An epoch whose own test alone names one hypothesis: a sensor named
         `intermittent_hits` times within `intermittent_period` is isolated even if no window
-        ever fills (spikes); a lone glitch never is, nor anything while calibrating."""
+        ever fills (spikes); a lone glitch never is, nor anything while calibrating. With
+        `keep_episode` the episode goes on after the isolation (consistent_sets: the rest of
+        a fault set may still be in the array)."""
         if d.isolated is None:
             return NOTHING
         hits = self.intermittent.setdefault(d.isolated, [])
@@ -173,5 +179,8 @@ class EpisodeManager:
             return NOTHING
         started = not self.detected
         self.intermittent.clear()
-        self.reset()
+        if keep_episode:
+            self.candidate, self.candidate_count = None, 0
+        else:
+            self.reset()
         return EpisodeAction(detected=started, isolated=d.isolated, suspects_changed=True)

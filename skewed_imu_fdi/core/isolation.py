@@ -18,7 +18,9 @@ The tests run on the mean of the compensated readings since the detection (so a 
 explanation, whose non-centrality grows with every sample, is eventually rejected, where a
 sliding window would hold it for ever), at looks spaced geometrically in the number of
 samples. The probability of wrongly rejecting F is spent over the looks: look j (1, 2, …)
-tests at α_j = isolation_error · 6 / (π² j²), which sums to isolation_error, so by the union
+tests at α_j = isolation_error · j₀ / ((j + j₀)(j + j₀ − 1)), which telescopes to
+isolation_error (j₀ = LOOK_OFFSET: the first looks, on a few samples, get little of it, for a
+false rejection there is the one that can still mislead the verdict), so by the union
 bound P(F ever rejected in an episode) ≤ isolation_error, whatever the fault's size, shape
 (bias, ramp: its mean stays in the span of F's columns) or start. A rejection is kept for the
 episode: the explanations only shrink as data comes in.
@@ -40,10 +42,15 @@ Hypothesis = tuple[int, ...]
 LOOK_GROWTH = 1.1
 
 
+#: j₀ of the α spending: the first j₀ looks spend half of isolation_error between them
+LOOK_OFFSET = 20
+
+
 def look_alpha(look: int, isolation_error: float) -> float:
-    """α of look j (1, 2, …): isolation_error · 6 / (π² j²); the looks' sum is
-    isolation_error."""
-    return isolation_error * 6.0 / (math.pi**2 * look * look)
+    """α of look j (1, 2, …): isolation_error · j₀ / ((j + j₀)(j + j₀ − 1)); the looks'
+    sum is isolation_error."""
+    a = look + LOOK_OFFSET
+    return isolation_error * LOOK_OFFSET / (a * (a - 1))
 
 
 def next_look(samples: int) -> int:
@@ -108,6 +115,12 @@ class IsolationTest:
 
     Rejections are kept by the set of sensors a test keeps (its parity space): after an
     exclusion the reduced bank's hypothesis S keeps what S ∪ excluded kept, the same test.
+    The episode explains at most `failures` failures (the scope at its detection); an
+    exclusion spends what it removed, so the rest is weighed with what is left: after one
+    gyro of a pair goes, the reduced array's pairs would be three failures in the episode.
+    After an exclusion "nothing more" is an explanation too (the empty hypothesis: the
+    reduced array's detection test on the mean since the detection), and the first one
+    the evidence allows when the excluded sensors were the whole fault.
     """
 
     def __init__(self, n: int, isolation_error: float) -> None:
@@ -120,9 +133,13 @@ class IsolationTest:
         self._next = 1
         self._rejected: set[tuple[int, ...]] = set()
         self._thresholds: dict[tuple[int, int], float] = {}
+        self.failures = 0
+        self.spent = False
 
-    def reset(self) -> None:
-        """A new episode: no data, no look, no rejection."""
+    def reset(self, failures: int) -> None:
+        """A new episode of at most `failures` failures: no data, no look, no rejection."""
+        self.failures = failures
+        self.spent = False
         self._sum[:] = 0.0
         self._rate_sum[:] = 0.0
         self._rates = 0
@@ -130,6 +147,25 @@ class IsolationTest:
         self.looks = 0
         self._next = 1
         self._rejected.clear()
+
+    def spend(self, failures: int) -> None:
+        """An exclusion of `failures` failures within the episode."""
+        self.failures = max(0, self.failures - failures)
+        self.spent = True
+
+    def scope(self, events: np.ndarray, scope: np.ndarray) -> np.ndarray:
+        """The bank's `scope` narrowed to the failures the episode has left, with the empty
+        hypothesis (events 0) once an exclusion has been made."""
+        out = scope & (events <= self.failures)
+        if self.spent:
+            out = out | (events == 0)
+        return out
+
+    def detects(self, active: Sequence[int]) -> bool:
+        """After an exclusion: whether the test rejected "nothing more" on the reduced array
+        (the rest of the fault set is there, whatever the detection test of one epoch
+        says)."""
+        return self.spent and tuple(sorted(active)) in self._rejected
 
     def push(self, r: np.ndarray, w: np.ndarray | None) -> bool:
         """Add one epoch's residual readings r (all sensors) and its rate w (None: none);
@@ -164,7 +200,7 @@ class IsolationTest:
         self._next = next_look(self.samples)
         act = frozenset(active)
         for h, d, t in zip(hypotheses, dof, T, strict=True):
-            if h and d > 0 and t > scale * self.threshold(int(d), self.looks):
+            if d > 0 and t > scale * self.threshold(int(d), self.looks):
                 self._rejected.add(tuple(sorted(act.difference(h))))
 
     def hidden_variance(self, v: Verdict, hypotheses: Sequence[Hypothesis], dof: np.ndarray,
