@@ -89,7 +89,8 @@ def test_engine_stamps_zero_duplicated_backwards_and_hours_ahead() -> None:
         r = engine.step_array(stamp, m)
         assert not r.accepted and r.rate is None
         kinds.append(r.reason)
-    assert kinds == ["stamp is zero or negative"] * 2 + ["duplicate stamp", "stamp backwards"]
+    assert kinds[:3] == ["stamp is zero or negative"] * 2 + ["duplicate stamp"]
+    assert kinds[3].startswith("stamp 0.005 s behind the stream")
     assert engine.rejected == {"bad_stamp": 2, "duplicate_stamp": 1, "stamp_backwards": 1}
     # a jump of hours: the first epoch is held out until the next one follows it
     r = engine.step_array(T0_NS + HOURS, m)
@@ -162,8 +163,8 @@ BAD_PARAMETERS = [
     ({"sensor_axes": ["x"] * 18}, "parameter 'sensor_axes' must be a list of numbers"),
     ({"window": 0}, "parameter 'window' is 0, must be >= 1"),
     ({"false_alarm_probability": 0.9}, "parameter 'false_alarm_probability' is 0.9, must be <="),
-    ({"noise_stddev": 0.0}, "parameter 'noise_stddev' is 0.0, must be > 0"),
-    ({"missing_timeout": -1.0}, "parameter 'missing_timeout' is -1.0, must be > 0"),
+    ({"noise_stddev": 0.0}, "parameter 'noise_stddev' is 0.0, must be >= 1e-12"),
+    ({"missing_timeout": -1.0}, "parameter 'missing_timeout' is -1.0, must be >= 0.001"),
     ({"max_simultaneous_faults": 4}, "parameter 'max_simultaneous_faults' is 4, must be <= 3"),
     ({"sensor_axes": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0] * 3}, "fewer than 3 dimensions"),
     ({"sensor_axes": [1.0, 0.0, 0.0] * 6}, "fewer than 3 dimensions"),
@@ -425,8 +426,8 @@ PARAMETER_FILES = [
     ({"snapshot_test": "yes"}, "parameter 'snapshot_test' must be true or false"),
     ({"sensor_ids": "gyro_1"}, "parameter 'sensor_ids' must be a list"),
     ({"false_alarm_probability": 0.9}, "parameter 'false_alarm_probability' is 0.9"),
-    ({"missing_timeout": 0.0}, "parameter 'missing_timeout' is 0.0, must be > 0"),
-    ({"noise_stddev": -1e-5}, "parameter 'noise_stddev' is -1e-05, must be > 0"),
+    ({"missing_timeout": 0.0}, "parameter 'missing_timeout' is 0.0, must be >= 0.001"),
+    ({"noise_stddev": -1e-5}, "parameter 'noise_stddev' is -1e-05, must be >= 1e-12"),
     ({"sensor_axes": [0.6, 0.8, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0] * 2},
      "fewer than 3 dimensions"),
     ({"sensor_axes": [1.0, 0.0, 0.0] * 6}, "fewer than 3 dimensions"),

@@ -245,12 +245,16 @@ def test_over_a_file_size_limit_the_bag_keeps_what_was_written(tmp_path: Path) -
     assert proc.returncode == 1
     last = proc.stderr.strip().splitlines()[-1]
     assert "File too large" in last and "record --recover" in last, proc.stderr
-    assert "the 400 messages written before are kept" in last
+    # the count said is what is on disk (full chunks reach it between flushes), not the
+    # last flush's 400: exactly what the recovery keeps
+    said = int(last.split("; the ")[1].split()[0])
+    assert said >= 400 and last.endswith(f"messages on disk are kept: `record --recover "
+                                         f"{bag}` completes the bag")
     with pytest.raises(BagTruncated) as info:
         list(read_rates(bag))
-    assert info.value.messages >= 400
+    assert info.value.messages == said
     result = recover_bag(bag)
-    assert result.messages["/imu_array/rates"] >= 400
+    assert result.messages["/imu_array/rates"] == said
     got = raw_topic(bag)
     assert got == [message(i) for i in range(len(got))]
     assert mcap_count(bag) == len(got)

@@ -104,3 +104,67 @@ def test_mutated_messages_never_crash_never_give_a_wrong_rate(compensation: str,
     assert {"bad_stamp", "duplicate_stamp", "stamp_backwards", "duplicate_names",
             "unknown_names", "wrong_length"} <= set(engine.rejected)
     assert engine.nonphysical and engine.missing
+
+
+BOUNDS = [
+    {},
+    {"window": 1, "glitch_samples": 0},
+    {"max_gap": 1e-3, "missing_timeout": 1e-3, "intermittent_period": 1e-3},
+    {"max_gap": 3600.0, "missing_timeout": 3600.0, "intermittent_period": 3600.0},
+    {"threshold_scale": 0.01},
+    {"threshold_scale": 1e6, "false_alarm_probability": 1e-15},
+    {"detector": "glr", "glr_window": 2},
+]
+
+
+@pytest.mark.parametrize("bounds", BOUNDS, ids=lambda b: ",".join(b) or "defaults")
+def test_stamp_steps_and_bursts_at_the_parameter_bounds(bounds: dict) -> None:
+    """Steps back (alone, and followed: a clock that restarted), runs of one repeated stamp,
+    bursts of lost messages, under parameters at their bounds: no exception, no NaN
+    statistic, no rate outside its covariance bound, and the array summary never OK on an
+    epoch that gives no rate."""
+    from skewed_imu_fdi.outputs.reporting import OK, diagnostic_statuses
+
+    cfg = config("dodecahedron6", **bounds)
+    epochs = 20_000
+    sim = run_sim(cfg.geometry, seed=12, duration=epochs * DT / 1e9)
+    rng = np.random.default_rng(20261224)
+    engine = FdiEngine(cfg)
+    offset, j, silent_ok = 0, 0, []
+    while j < epochs:
+        r = rng.random()
+        if r < 0.001:  # the clock goes back (0.1 s to an hour) and stays
+            offset -= int(rng.uniform(0.1, 3600.0) * 1e9)
+        elif r < 0.002:  # one message stamped in the past
+            engine.step_array(T0_NS + offset + j * DT - int(rng.uniform(0.01, 100) * 1e9),
+                              sim.readings[j])
+        elif r < 0.003:  # a run of one repeated stamp
+            for _ in range(int(rng.integers(2, 200))):
+                res = engine.step_array(T0_NS + offset + j * DT, sim.readings[j])
+                _check(engine, res, sim.truth[j], cfg, silent_ok, diagnostic_statuses, OK)
+        elif r < 0.005:  # a burst lost
+            j += int(rng.integers(2, 400))
+            continue
+        stamp = T0_NS + offset + j * DT
+        res = engine.step_array(stamp, sim.readings[j])
+        _check(engine, res, sim.truth[j], cfg, silent_ok, diagnostic_statuses, OK)
+        j += 1
+    assert not silent_ok, silent_ok[:5]
+    if cfg.max_gap * 1e9 > DT:  # (below the sample period every epoch is a jump ahead)
+        assert engine.time_restarts > 0 and engine.gate.lost > 0
+    else:
+        assert sum(engine.rejected.values()) == engine.sample  # all but the first refused
+
+
+def _check(engine: FdiEngine, res, truth: np.ndarray, cfg, silent_ok: list,
+           statuses, ok: int) -> None:
+    assert np.all(np.isfinite(engine.last_statistics))
+    assert np.all(np.isfinite(engine.last_snapshot_statistics))
+    if res.rate is not None:
+        e = res.rate - truth
+        assert float(e @ np.linalg.solve(res.rate_covariance, e)) < NEES_BOUND
+        return
+    summary = statuses(engine.status(), cfg, "fdi_node",
+                       input_problem="" if res.accepted else res.reason)[-1]
+    if summary.level == ok:
+        silent_ok.append((res.sample, res.reason, summary.message))

@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from skewed_imu_fdi.core.input_gate import ACCEPTED, GAP, PARTIAL, InputGate
+from skewed_imu_fdi.core.input_gate import (
+    ACCEPTED,
+    GAP,
+    PARTIAL,
+    PERIOD_INTERVALS,
+    RESTART_EPOCHS,
+    InputGate,
+)
 
 IDS = ("a", "b", "c", "d")
 ALL = [0, 1, 2, 3]
@@ -25,8 +32,41 @@ def test_wrong_length_and_stamps_not_after_the_last_are_refused() -> None:
     assert g.admit(-5, np.zeros(4), ALL)[1] == "bad_stamp"
     assert g.admit(MS, np.zeros(4), ALL) == ACCEPTED
     assert g.admit(MS, np.zeros(4), ALL) == ("duplicate stamp", "duplicate_stamp")
-    assert g.admit(MS - 1, np.zeros(4), ALL) == ("stamp backwards", "stamp_backwards")
+    reason, kind = g.admit(MS - 1, np.zeros(4), ALL)
+    assert kind == "stamp_backwards" and reason.startswith("stamp 1e-09 s behind the stream")
     assert g.last_stamp_ns == MS  # refusals move nothing
+
+
+def test_a_step_back_the_next_epoch_follows_is_a_new_time_base() -> None:
+    g = _gate()
+    assert g.admit(100 * MS, np.zeros(4), ALL) == ACCEPTED
+    assert g.admit(40 * MS, np.zeros(4), ALL)[1] == "stamp_backwards"  # alone: an outlier
+    assert g.admit(101 * MS, np.zeros(4), ALL) == ACCEPTED and g.take_restart() is None
+    for t in (30, 31):  # two late messages in a row are late messages still
+        assert g.admit(t * MS, np.zeros(4), ALL)[1] == "stamp_backwards"
+    assert g.admit(102 * MS, np.zeros(4), ALL) == ACCEPTED
+    for t in range(10, 10 + RESTART_EPOCHS - 1):
+        assert g.admit(t * MS, np.zeros(4), ALL)[1] == "stamp_backwards"
+    t = 10 + RESTART_EPOCHS - 1
+    assert g.admit(t * MS, np.zeros(4), ALL) == ACCEPTED  # in a row: the clock went back
+    assert g.take_restart() == (102 * MS, 10 * MS) and g.take_restart() is None
+    assert g.restarts == [(102 * MS, 10 * MS)] and g.last_stamp_ns == t * MS and g.gaps == 0
+
+
+def test_lost_messages_are_counted_from_the_stamps() -> None:
+    g = _gate()
+    t = MS
+    for _ in range(PERIOD_INTERVALS + 1):  # the period is learned first
+        assert g.admit(t, np.zeros(4), ALL) == ACCEPTED
+        t += 5 * MS
+    assert g.period_ns == 5 * MS and g.lost == 0
+    for skip in (2, 1, 4):  # 2 lost, 1 lost, 4 lost
+        t += skip * 5 * MS
+        assert g.admit(t, np.zeros(4), ALL) == ACCEPTED
+        t += 5 * MS
+    assert g.lost == 7 and 0 < g.loss_share < 0.05
+    g.admit(t + 2 * 10**9, np.zeros(4), ALL)  # a gap beyond max_gap is a gap, not losses
+    assert g.lost == 7
 
 
 def test_admit_refuses_takes_or_hands_back_a_partial_epoch() -> None:

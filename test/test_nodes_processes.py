@@ -310,13 +310,13 @@ def test_record_over_a_file_size_limit_stops_in_one_line_and_keeps_the_bag(
             executor.shutdown()
     last = rec.lines[-1]
     assert last.startswith(f"record: error: cannot write bag {bag}: File too large; the ")
-    assert last.endswith(f"written before are kept: `record --recover {bag}` completes the bag")
+    assert last.endswith(f"on disk are kept: `record --recover {bag}` completes the bag")
     kept = int(last.split("; the ")[1].split()[0])
     assert kept > 0
     recover = subprocess.run([str(executable("record")), "--recover", str(bag)],
                              env=ros_env(), capture_output=True, text=True, timeout=120)
     assert recover.returncode == 0, recover.stderr
-    assert published_prefix(bag) >= kept
+    assert published_prefix(bag) == kept  # the count said is the count on disk
 
 
 def _endpoint(reliability: ReliabilityPolicy, durability: DurabilityPolicy) -> object:

@@ -31,8 +31,9 @@ def test_every_parameter_is_in_the_readme_with_its_default(spec) -> None:
         assert shown == str(spec.default).lower(), (spec.name, shown)
     elif isinstance(spec.default, list):
         assert json.loads(shown) == spec.default, (spec.name, shown)
-    else:
-        assert shown == spec.default, (spec.name, shown)
+    else:  # (an empty string shows as '')
+        assert shown == spec.default or (spec.default == "" and shown == "''"), \
+            (spec.name, shown)
 
 
 def test_the_readme_opens_with_the_two_commands() -> None:

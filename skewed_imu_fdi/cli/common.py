@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from ..core.config import ConfigError
+from ..io.jsonio import check_writable
 from ..io.params import load_parameter_file
 
 
@@ -19,25 +20,6 @@ def fail(prog: str, message: str, code: int = 1) -> NoReturn:
 
 def load_params(path: str | Path, node_names: Sequence[str]) -> dict[str, Any]:
     return load_parameter_file(path, node_names)
-
-
-def check_writable(path: Path, what: str, *, folder: bool = False) -> None:
-    """Fail early (ConfigError, one line) when `path` cannot be written, so that a long
-    computation or a half-written output does not come before the error.
-
-    A file: its folder must exist or be creatable, be writable, and the path must not be a
-    folder. A folder (`folder`): it is created if missing and a probe file written in it."""
-    path = Path(path)
-    target = path if folder else path.parent
-    if not folder and path.is_dir():
-        raise ConfigError(f"{what} {path} is a folder, not a file")
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-        probe = target / f".{path.name or 'out'}.write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise ConfigError(f"{what} {path} is not writable: {exc.strerror or exc}") from None
 
 
 __all__ = ["ConfigError", "check_writable", "fail", "load_params"]

@@ -29,6 +29,7 @@ import numpy as np
 from ..core.config import ConfigError, first_paragraph, resolve
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
+from ..core.input_gate import FrameCheck
 from ..core.inputs import NameMapper
 from ..core.results import QuietRun, StepResult
 from ..io.bags import (
@@ -140,11 +141,17 @@ class _LateNames(Exception):
     """The sensor ids appeared only after EARLY_CHECK epochs: replay without the early stop."""
 
 
-def read_blocks(path: Path, topic: str, truncation: list[str]) -> Iterator[Block]:
+def read_blocks(path: Path, topic: str, truncation: list[str],
+                frames: FrameCheck | None = None) -> Iterator[Block]:
     """The epochs of the rates topic in the bag's order, streamed in blocks; a bag truncated
-    mid-file ends at its break, the reason appended to `truncation`."""
+    mid-file ends at its break, the reason appended to `truncation`; a warning on stderr for
+    each frame_id other than `frames` expects."""
     try:
         for b in read_rates_blocks(path, topic):
+            if frames is not None and b.frame_id != frames.expected:
+                text = frames.frame(b.frame_id)
+                if text:
+                    print(f"{PROG}: warning: {text}", file=sys.stderr)
             yield b.stamps_ns, b.names, b.velocities
     except BagTruncated as exc:
         truncation.append(str(exc))
@@ -296,9 +303,11 @@ def replay(
     succeeds (the output bag appears only once complete).
     """
     ordered, early = True, True
+    frames = FrameCheck(config.input_frame_id or config.frame_id)  # (a re-read warns no more)
     while True:
         truncation: list[str] = []
-        blocks = read_blocks(input_bag, config.rates_topic, truncation) if imu_array is None \
+        blocks = read_blocks(input_bag, config.rates_topic, truncation, frames) \
+            if imu_array is None \
             else imu_blocks(input_bag, imu_array)
         try:
             source = already_sorted(blocks) if ordered else \
@@ -487,6 +496,11 @@ def format_summary(summary: dict[str, Any]) -> str:
     if summary["rejected"]:
         lines.append("rejected epochs: " + ", ".join(f"{k} {v}" for k, v in
                                                      summary["rejected"].items()))
+    if summary.get("lost_messages"):
+        lines.append(f"messages lost (from the stamps): {summary['lost_messages']}")
+    if summary.get("time_restarts"):
+        lines.append(f"time base restarted {summary['time_restarts']} time(s): the clock went "
+                     "back (the windows restarted there)")
     measured = summary.get("measured_noise_stddev")
     if measured is not None:
         lines.append(f"noise: noise_stddev {summary['noise_stddev']:.3g} rad/s, measured from "

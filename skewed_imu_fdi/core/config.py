@@ -36,6 +36,8 @@ class ParamSpec:
     choices: tuple[str, ...] = ()
     read_only: bool = True
     exclusive_minimum: bool = False
+    #: why the range is what it is (said in a refusal and in the parameter table)
+    why: str = ""
 
 
 SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
@@ -43,12 +45,15 @@ SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("sensor_axes", "double[]", None,
               "unit input axes in the body frame, row by row (3n values)"),
     ParamSpec("noise_stddev", "double", None, "white-noise standard deviation of one sample, rad/s",
-              minimum=0.0, exclusive_minimum=True),
+              minimum=1e-12, maximum=1.0,
+              why=("below 1e-12 rad/s no gyro samples, and σ² leaves the normal floats; above 1 "
+                   "rad/s (57 °/s) per sample a gyro measures no rate")),
     ParamSpec("misalignment_stddev", "double", 0.0, "prior 1-sigma input-axis misalignment, rad",
               minimum=0.0, maximum=0.1),
     ParamSpec("scale_factor_stddev", "double", 0.0, "prior 1-sigma scale-factor error",
               minimum=0.0, maximum=0.1),
-    ParamSpec("bias_stddev", "double", 0.0, "prior 1-sigma initial bias, rad/s", minimum=0.0),
+    ParamSpec("bias_stddev", "double", 0.0, "prior 1-sigma initial bias, rad/s",
+              minimum=0.0, maximum=10.0, why="a bias beyond 10 rad/s is no gyro's"),
     ParamSpec("bias_random_walk", "double", 0.0,
               "bias instability: density of each bias's random walk, rad/s/sqrt(s) "
               "(0 = constant biases)", minimum=0.0, maximum=1.0),
@@ -71,7 +76,10 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "within it is not detected)", minimum=2, maximum=100000),
     ParamSpec("glr_arl0", "double", 0.0,
               "glr: mean epochs between false alarms its threshold is set for (ARL0; 0 = "
-              "1 / false_alarm_probability)", minimum=0.0),
+              "1 / false_alarm_probability)",
+              minimum=0.0, maximum=1e15,
+              why=("beyond 1e15 epochs (160,000 years at 200 Hz) no false alarm is ever seen: the "
+                   "detector only loses sensitivity")),
     ParamSpec("parity_design", "string", "optimal_robust",
               "parity basis: 'optimal_robust' (eqs. 6-7) or 'potter'",
               choices=("optimal_robust", "potter")),
@@ -104,7 +112,10 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "multiplies every chi-square threshold of false_alarm_probability (1 = as "
               "computed): a threshold calibrated by Monte Carlo or on healthy bags where the "
               "sensor errors are not Gaussian noise (evaluate's calibrated claim (c))",
-              minimum=0.0, exclusive_minimum=True),
+              minimum=0.01, maximum=1e6,
+              why=("below 0.01 every epoch alarms; 1e6 makes the smallest fault detected "
+                   "about a thousand times the default's, and anything above 2 is said at "
+                   "start-up with the MDF it implies")),
     ParamSpec("isolation_probability", "double", 0.0,
               "per-epoch probability of wrongly rejecting the true hypothesis in isolation "
               "(0 = same as false_alarm_probability)", minimum=0.0, maximum=0.5),
@@ -143,7 +154,8 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("rate_process_noise", "double", 10.0,
               "random-walk density of the body rate in the compensation filter, rad/s/sqrt(s) "
               "(eq. (18)); large for a maneuvering robot, ~2e-6 for the paper's static unit",
-              minimum=0.0),
+              minimum=0.0, maximum=1e6,
+              why="beyond 1e6 rad/s/√s the filter follows the noise, not a body"),
     ParamSpec("compensation_period", "integer", 10,
               "once calibrated, epochs between updates of the compensation filter (1 = every "
               "epoch); the estimates are converged by then, and slower adaptation is the "
@@ -160,22 +172,34 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("missing_timeout", "double", 0.1,
               "stamp time a sensor may give no finite reading (missing, NaN, inf) before it is "
               "excluded; until then the epochs skip the tests and the rate uses the others",
-              minimum=0.0, exclusive_minimum=True),
+              minimum=1e-3, maximum=3600.0,
+              why=("stamp time: below 1 ms shorter than a sample period; above an hour "
+                   "no silence is waited out")),
     ParamSpec("max_gap", "double", 1.0,
               "a jump of the stamps longer than this (s) starts the test window afresh",
-              minimum=0.0, exclusive_minimum=True),
+              minimum=1e-3, maximum=3600.0,
+              why=("stamp time: below 1 ms every sample period is a gap; above an hour "
+                   "nothing before a gap is worth keeping")),
     ParamSpec("intermittent_hits", "integer", 5,
               "epochs whose own test names the same sensors, within intermittent_period, "
               "that isolate an intermittent fault (spikes that never fill a window)",
               minimum=2, maximum=100000),
     ParamSpec("intermittent_period", "double", 1.0,
-              "the period, s, over which intermittent_hits are counted", minimum=0.0,
-              exclusive_minimum=True),
+              "the period, s, over which intermittent_hits are counted",
+              minimum=1e-3, maximum=3600.0,
+              why=("below 1 ms no two epochs count together; above an hour spikes a long "
+                   "time apart are not one fault")),
     ParamSpec("max_rate", "double", 1000.0,
               "a reading above this (rad/s) is not physical (a corrupted value): that gyro "
               "counts as silent for the epoch, and is excluded if it stays so for "
-              "missing_timeout", minimum=0.0, exclusive_minimum=True),
+              "missing_timeout",
+              minimum=0.0, exclusive_minimum=True, maximum=1e6,
+              why="1e6 rad/s is no rotation"),
     ParamSpec("rates_topic", "string", RATES_TOPIC, "input topic (sensor_msgs/JointState)"),
+    ParamSpec("input_frame_id", "string", "",
+              "the header.frame_id expected on rates_topic: '' = frame_id (the body frame of "
+              "sensor_axes), '*' = any; another frame is used, with one WARN per frame seen "
+              "(axes given in one frame, rates in another, read as one)"),
 )
 
 
@@ -184,6 +208,8 @@ def _type_ok(spec: ParamSpec, value: Any) -> Any:
     t = spec.type
     name = spec.name
     if t == "string":
+        if {"on", "off"} <= set(spec.choices):
+            value = _on_off(value)
         if not isinstance(value, str):
             raise ConfigError(f"parameter '{name}' must be a string, got {value!r}")
         if spec.choices and value not in spec.choices:
@@ -226,13 +252,32 @@ def _type_ok(spec: ParamSpec, value: Any) -> Any:
     raise AssertionError(t)
 
 
+_ON = ("true", "yes", "on")
+_OFF = ("false", "no", "off")
+
+
+def _on_off(value: Any) -> Any:
+    """An on/off choice written as YAML writes booleans: YAML 1.1 (rcl's parameter files,
+    ``-p``) reads an unquoted on/off, true/false, yes/no as a bool; quoted, any of them."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, str):
+        low = value.strip().lower()
+        if low in _ON:
+            return "on"
+        if low in _OFF:
+            return "off"
+    return value
+
+
 def _range_ok(spec: ParamSpec, value: float) -> None:
     lo, hi = spec.minimum, spec.maximum
+    why = f" ({spec.why})" if spec.why else ""
     if lo is not None and (value < lo or (spec.exclusive_minimum and value <= lo)):
         rel = ">" if spec.exclusive_minimum else ">="
-        raise ConfigError(f"parameter '{spec.name}' is {value!r}, must be {rel} {lo:g}")
+        raise ConfigError(f"parameter '{spec.name}' is {value!r}, must be {rel} {lo:g}{why}")
     if hi is not None and value > hi:
-        raise ConfigError(f"parameter '{spec.name}' is {value!r}, must be <= {hi:g}")
+        raise ConfigError(f"parameter '{spec.name}' is {value!r}, must be <= {hi:g}{why}")
 
 
 def resolve(

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special
 
+from .isolability import isolable_faults
 from .isolation import capacity, in_scope, minimal_consistent, verdict
 from .parity import (
     error_covariance,
@@ -248,7 +249,10 @@ class HypothesisBank:
         #: each hypothesis' index
         self.index = {h: i for i, h in enumerate(self.hypotheses)}
         #: the redundancy mode of the active set (`reconfiguration.redundancy_mode`)
-        self.mode = redundancy_mode(self.n_active, group_sizes)
+        #: how many simultaneous faults the tested directions isolate (None with groups:
+        #: a group's columns are judged together)
+        self.isolable = None if group_sizes is not None else isolable_faults(self.V)
+        self.mode = redundancy_mode(self.n_active, group_sizes, self.isolable)
         #: the hypotheses the consistent-sets isolation weighs (`isolation.in_scope`): as
         #: many failures as the mode isolates and the directions tested allow (m of them
         #: isolate m − 1: parity_dimensions)

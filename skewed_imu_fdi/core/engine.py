@@ -48,7 +48,7 @@ from .episode import NOTHING, EpisodeAction, EpisodeManager
 from .geometry import VISIBILITY_TOLERANCE, Geometry, GeometryError
 from .glr import GlrStage
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
-from .isolability import isolability, pair_separation, separation_text
+from .isolability import isolability, pair_separation, separation_text, twin_warning
 from .isolation import IsolationTest, Verdict
 from .noise import NoiseMonitor
 from .parity import error_covariance, optimal_robust, potter
@@ -68,6 +68,7 @@ from .results import (
     QuietRun,
     StepResult,
 )
+from .sensitivity import check_array_size, sensitivity_cost
 from .window import GlitchGate, SlidingWindow
 
 #: above this factor on the detectable fault the summary diagnostic WARNs "less sensitive"
@@ -132,6 +133,7 @@ class FdiConfig:
     compensation: str = _DEFAULTS["compensation"]
     max_rate: float = _DEFAULTS["max_rate"]
     rates_topic: str = _DEFAULTS["rates_topic"]
+    input_frame_id: str = _DEFAULTS["input_frame_id"]
     #: the group of each sensor (configuration order); () = each sensor its own
     sensor_groups: tuple[str, ...] = ()
     warnings: tuple[str, ...] = field(default=(), compare=False)
@@ -150,10 +152,12 @@ class FdiConfig:
             geometry = Geometry.from_parameters(values.pop("sensor_ids"), values.pop("sensor_axes"))
         except GeometryError as exc:
             raise ConfigError(f"bad geometry: {exc}") from None
+        check_array_size(geometry.n, values["max_simultaneous_faults"])
         values["sensor_groups"] = _groups(values["sensor_groups"], geometry)
         values["design_rate_stddev"] = _parity_settings(values, geometry)
         return cls(geometry=geometry, **values,
-                   warnings=(*warnings, *geometry.warnings, *_dimension_costs(values, geometry)))
+                   warnings=(*warnings, *geometry.warnings, *_dimension_costs(values, geometry),
+                             *twin_warning(geometry), *sensitivity_cost(values, geometry)))
 
     @property
     def group_index(self) -> tuple[int, ...] | None:
@@ -370,6 +374,9 @@ class FdiEngine:
         self.last_decision = NO_DECISION
         #: isolation_rule consistent_sets: the episode's isolation test and its last verdict
         self._sets = config.isolation_rule == "consistent_sets"
+        # an episode counts its failures (IsolationTest.spend) on arrays of single gyros; an
+        # IMU array's group, once one axis is out, loses the rest with it (its own rule)
+        self._counts_failures = config.group_index is None
         self.isolation = IsolationTest(n, config.isolation_error)
         self.verdict: Verdict | None = None
         #: per sensor outside the suspects, the variance (σ²) of a fault it may still carry
@@ -481,7 +488,7 @@ class FdiEngine:
         self.bank = self._banks[active]
         self._dof0 = int(self.bank.dof[0]) if self.bank.dof.size else 0  # detection rows
         self.rate_solver = self._rates[active]
-        self.mode = redundancy_mode(len(active), self._group_sizes(active))
+        self.mode = redundancy_mode(len(active), self._group_sizes(active), self.bank.isolable)
         if active not in self._suspicion:
             dof = int(self.bank.dof[0]) if self.bank.dof.size else 0
             self._suspicion[active] = (
@@ -562,8 +569,8 @@ class FdiEngine:
         self._design_glr()
         if self._glr is not None:
             self._glr.clear()
-        for i in idx:  # their silence before counts no more; the others' still does
-            self.gate._missing_since.pop(i, None)
+        self.gate.forget_silence(idx)  # their silence before counts no more; the others'
+        # still does
         self._refresh_states()
         return list(ids)
 
@@ -729,7 +736,7 @@ class FdiEngine:
                 not self._glitch_gate.quiet or self._per_direction:
             return 0  # (per-direction widening: epoch by epoch only)
         gate = self.gate
-        if gate.last_stamp_ns is None or gate._jump_candidate is not None:
+        if gate.last_stamp_ns is None or gate.holding:
             return 0
         if glr is not None:  # its statistic holds every direction × grid lag per epoch
             cap = max(BULK_MIN, 4 * BULK_VALUES // glr.detector.directions.shape[1]
@@ -853,7 +860,7 @@ class FdiEngine:
         the input gate, the noise monitor, the glitch gate and the window, the last
         statistics; their result."""
         bank, held, window, sigma = self.bank, st.held, self._window, self.sigma
-        self._admit_many(st.S[b - 1])
+        self._admit_many(st.S[:b])
         first = self.sample + 1
         self.sample += b
         rows = st.Z[:b, : self._dof0]
@@ -941,15 +948,10 @@ class FdiEngine:
             (np.abs(Mb[:, self._active_list]) <= gate.max_rate).all(axis=1)
         return S.shape[0] if ok.all() else int(np.argmin(ok))
 
-    def _admit_many(self, last_stamp_ns: int) -> None:
-        """The input gate after epochs `_admitted` passed, the last stamped `last_stamp_ns`:
-        what `InputGate.accept` of each leaves."""
-        gate = self.gate
-        gate.last_stamp_ns = int(last_stamp_ns)
-        if not gate.all_reported:
-            gate.reported[self._active_list] = True
-            gate.all_reported = bool(gate.reported.all())
-        gate._missing_since.clear()
+    def _admit_many(self, stamps: np.ndarray) -> None:
+        """The input gate after the epochs `_admitted` passed (their `stamps`): what
+        `InputGate.accept` of each leaves."""
+        self.gate.accept_many(np.asarray(stamps, dtype=np.int64), self._active_list)
 
     def _with_statistics(self, result: StepResult, bank: HypothesisBank) -> StepResult:
         """A partial epoch's result with the statistics it was tested with."""
@@ -963,6 +965,8 @@ class FdiEngine:
         epoch every active sensor reported (counted; after a long gap the window starts
         afresh)."""
         admitted = self.gate.admit(stamp_ns, m, self._active_list)
+        if self.gate.take_restart() is not None:
+            self._restart_time()
         if admitted == ACCEPTED:
             self.sample += 1
             return None
@@ -977,6 +981,34 @@ class FdiEngine:
         if admitted == PARTIAL:
             return self._partial_epoch(stamp_ns, m)
         return self.reject(stamp_ns, *admitted)
+
+    def _restart_time(self) -> None:
+        """The clock went back and stayed (`InputGate`): what was measured on the old time
+        base starts afresh as after a gap (the windows, the glitch gate, the GLR, the
+        filter's time step, the intermittent counts); exclusions and estimates stay."""
+        self._window.clear()
+        self._glitch_gate.clear()
+        if self._glr is not None:
+            self._glr.clear()
+        if self.filter is not None:
+            self.filter.last_stamp_ns = None
+        self.episode.intermittent.clear()
+
+    @property
+    def time_restarts(self) -> int:
+        """How often the time base restarted (the clock went back, confirmed)."""
+        return len(self.gate.restarts)
+
+    @property
+    def restart_text(self) -> str:
+        """What the last restart of the time base was, for a WARN ('' before any)."""
+        if not self.gate.restarts:
+            return ""
+        before, after = self.gate.restarts[-1]
+        return (f"the clock went back {(before - after) / 1e9:.6g} s (stamp {before / 1e9:.6f} "
+                f"s, then {after / 1e9:.6f} s, confirmed by the epochs that followed): a new "
+                "time base; the test windows and the filter's time restart, exclusions stay "
+                f"({len(self.gate.restarts)} restart(s) so far)")
 
     def _compensate(self, stamp_ns: int, m: np.ndarray) -> _Compensation:
         """The compensation stage (section 4): the residual readings, the body rate and the
@@ -1136,23 +1168,62 @@ class FdiEngine:
         if not ep.detected:
             if not detected:
                 return
-            iso.reset()
             bank = self.bank  # before any look every explanation in scope holds
-            self.verdict = iso.verdict(bank.hypotheses, bank.scope, self.active)
+            iso.reset(int(bank.events[bank.scope].max(initial=0)))
+            self.verdict = iso.verdict(bank.hypotheses, self._scope(bank), self.active)
             self._hidden, self.last_look = {}, None
         elif iso.push(r, w):  # (the first epoch after the detection is a look)
             self._look()
         self._in_episode = True
-        act = ep.update_sets(detected, self.verdict, self.sample, window_alarm)
+        if iso.spent and not self.verdict.minimal:
+            # after an exclusion nothing the episode has left explains the data: a fault
+            # beyond it, so a new episode on the reduced array, from this epoch
+            ep.reset()
+            bank = self.bank
+            iso.reset(int(bank.events[bank.scope].max(initial=0)))
+            self.verdict = iso.verdict(bank.hypotheses, self._scope(bank), self.active)
+            self._hidden, self.last_look = {}, None
+        elif not detected and iso.detects(self.active):
+            detected = window_alarm = True
+        act = ep.update_sets(detected, self.verdict, self.sample, window_alarm,
+                             goes_on=self._failures_left(self.verdict.exclude) > 0)
         if act.cleared or (act.isolated is not None and not ep.detected):
             self.verdict = None
+        self._spend(act)
         self._act(act, stamp_ns, events)
-        if act.isolated is not None and ep.detected:  # the rest, on the reduced bank
-            bank = self.bank
-            self.verdict = iso.verdict(bank.hypotheses, bank.scope, self.active)
-            self._hidden = {}  # (no rate until the next look bounds the sensors left)
-            ep.suspects = self.verdict.suspects
-            self._refresh_states()
+        if act.isolated is not None and ep.detected:
+            self._reduced_verdict()
+
+    def _failures(self, sensors: Sequence[int]) -> int:
+        """The failures (groups) a set of active sensors takes."""
+        i = self.bank.index.get(tuple(sorted(sensors)))
+        return len(sensors) if i is None else int(self.bank.events[i])
+
+    def _failures_left(self, exclude: Sequence[int]) -> int:
+        """The failures the episode could still explain after excluding `exclude`."""
+        if not exclude or not self._counts_failures:
+            return 0
+        return self.isolation.failures - self._failures(exclude)
+
+    def _spend(self, act: EpisodeAction) -> None:
+        """An exclusion within the episode spends the failures it removed
+        (`IsolationTest.spend`)."""
+        if act.isolated is not None and self._counts_failures:
+            self.isolation.spend(self._failures(act.isolated))
+
+    def _reduced_verdict(self) -> None:
+        """After an exclusion the episode goes on: the verdict of its rejections so far on
+        the reduced bank, and the suspects it leaves."""
+        bank = self.bank
+        self.verdict = self.isolation.verdict(bank.hypotheses, self._scope(bank), self.active)
+        self._hidden = {}  # (no rate until the next look bounds the sensors left)
+        self.episode.suspects = self.verdict.suspects
+        self._refresh_states()
+
+    def _scope(self, bank: HypothesisBank) -> np.ndarray:
+        """The hypotheses the episode weighs: the bank's scope, with the failures its
+        exclusions spent taken off (`IsolationTest.scope`)."""
+        return self.isolation.scope(bank.events, bank.scope)
 
     def _look(self) -> None:
         """A look of the isolation test: every hypothesis' statistic on the mean since the
@@ -1165,12 +1236,13 @@ class FdiEngine:
             else self._mean_uncertainty(w_mean, k, 3)
         T = bank.statistics(bank.project(iso.mean()[self._active_list]), k, self.sigma, unc)
         iso.look(bank.hypotheses, bank.dof, T, self.active, bank.threshold_scale)
-        self.verdict = iso.verdict(bank.hypotheses, bank.scope, self.active)
+        scope = self._scope(bank)
+        self.verdict = iso.verdict(bank.hypotheses, scope, self.active)
         self._hidden = iso.hidden_variance(self.verdict, bank.hypotheses, bank.dof,
                                            bank.column_shares(), self.active, unc,
                                            bank.threshold_scale)
         self.last_look = IsolationLook(T, iso.thresholds(bank.dof, bank.threshold_scale),
-                                       iso.consistent(bank.hypotheses, bank.scope,
+                                       iso.consistent(bank.hypotheses, scope,
                                                       self.active), k)
 
     def _epoch_explained(self, snapshot: np.ndarray | None) -> bool:
@@ -1376,8 +1448,19 @@ class FdiEngine:
     def _count_intermittent(self, d: Decision, stamp_ns: int, events: list[Event]) -> bool:
         """An epoch whose own test alone names one hypothesis (`EpisodeManager.
         intermittent_hit`); whether that isolated a sensor."""
-        return self._act(self.episode.intermittent_hit(d, stamp_ns, self.calibrating),
-                         stamp_ns, events, " (intermittent)")
+        # consistent_sets: an isolation within an episode whose verdict suspects more than
+        # it names leaves the episode going (the rest of a fault set may still be there)
+        going = self._sets and self.episode.detected and self.verdict is not None and \
+            d.isolated is not None and (bool(self.verdict.suspects.difference(d.isolated))
+                                        or self._failures_left(d.isolated) > 0)
+        act = self.episode.intermittent_hit(d, stamp_ns, self.calibrating,
+                                            keep_episode=going)
+        if going:
+            self._spend(act)
+        isolated = self._act(act, stamp_ns, events, " (intermittent)")
+        if isolated and going:  # consistent_sets: the episode's test goes on without it
+            self._reduced_verdict()
+        return isolated
 
     def _manage(
         self, d: Decision, stamp_ns: int, events: list[Event], window_alarm: bool = True
@@ -1565,6 +1648,9 @@ class FdiEngine:
             missing=dict(self.missing),
             nonphysical=dict(self.nonphysical),
             gaps=self.gaps,
+            time_restarts=len(self.gate.restarts),
+            lost=self.gate.lost,
+            loss_share=self.gate.loss_share,
             grouped=self.config.group_index is not None,
         )
 
@@ -1584,4 +1670,6 @@ class FdiEngine:
             "noise_stddev": self.sigma,
             "measured_noise_stddev": self.noise.measured,
             "noise_warning": self.noise.warning,
+            **({"time_restarts": len(self.gate.restarts)} if self.gate.restarts else {}),
+            **({"lost_messages": self.gate.lost} if self.gate.lost else {}),
         }

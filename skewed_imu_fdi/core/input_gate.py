@@ -1,6 +1,8 @@
 """The input gate: what the engine lets into an epoch, and what it counts of what it kept
 out. It refuses an epoch with the wrong number of readings or a stamp that is not after
-the last one, holds out one jump ahead until the next epoch confirms it, and tracks per
+the last one, holds out one jump ahead until the next epoch confirms it, takes a step back
+that RESTART_EPOCHS epochs in a row confirm as a new time base (a driver restarted with
+another clock, a bag looped under use_sim_time), and tracks per
 gyro the readings that are silent (missing, NaN, infinite) or non-physical (above
 `max_rate`), the gyros that never reported and the ones that keep dropping out.
 
@@ -17,6 +19,13 @@ import numpy as np
 
 #: what `InputGate.admit` says of an epoch it does not refuse
 ACCEPTED, GAP, PARTIAL = 0, 1, 2
+#: epochs behind the stream, in a row and following each other, that restart the time base
+RESTART_EPOCHS = 5
+#: the input's period is the lower quartile of its first this many intervals
+PERIOD_INTERVALS = 64
+#: a share of lost messages over the last LOSS_SPAN_NS of stamps above this is a WARN
+LOSS_WARNING = 0.01
+LOSS_SPAN_NS = 1_000_000_000
 
 
 class InputGate:
@@ -27,6 +36,10 @@ class InputGate:
         missing: per sensor id, the epochs without a finite, physical reading.
         nonphysical: per sensor id, those of them that were finite but above max_rate.
         gaps: the accepted epochs that came after a gap longer than max_gap.
+        restarts: the time base's restarts, (last stamp before, first stamp after) each.
+        lost: the messages lost, counted from the stamps: an interval of about k periods
+            (the lower quartile of the first PERIOD_INTERVALS) lost k − 1 (gaps above
+            max_gap are counted as gaps, not here).
     """
 
     def __init__(self, sensor_ids: Sequence[str], *, max_rate: float, max_gap: float,
@@ -43,6 +56,13 @@ class InputGate:
         self.nonphysical: dict[str, int] = {}
         self.gaps = 0
         self._jump_candidate: int | None = None  # the stamp of a jump ahead, to be confirmed
+        self._back_run: list[int] = []  # stamps behind the stream that follow each other
+        self.restarts: list[tuple[int, int]] = []
+        self._restarted: tuple[int, int] | None = None  # this epoch's, for `take_restart`
+        self.lost = 0
+        self.period_ns: int | None = None
+        self._intervals: list[int] = []
+        self._recent: deque[tuple[int, int]] = deque()  # (stamp, lost before it), losses only
         self._missing_since: dict[int, int] = {}  # silent gyro -> stamp it fell silent at
         #: per gyro, its recent silent epochs (sample, stamp)
         self._dropouts: dict[int, deque[tuple[int, int]]] = {}
@@ -62,9 +82,25 @@ class InputGate:
         if stamp_ns <= 0:
             return "stamp is zero or negative", "bad_stamp"
         last = self.last_stamp_ns
-        if last is not None and stamp_ns <= last:
-            kind = "duplicate_stamp" if stamp_ns == last else "stamp_backwards"
-            return kind.replace("_", " "), kind
+        if last is not None and stamp_ns == last:
+            return "duplicate stamp", "duplicate_stamp"
+        if last is not None and stamp_ns < last:
+            # A message stamped in the past is a late one (a few of them, out of order, in
+            # a burst); RESTART_EPOCHS in a row, each a period or two after the one before
+            # (max_gap until the period is known), say the clock itself went back: a new
+            # time base.
+            run = self._back_run
+            step = self.max_gap_ns if self.period_ns is None else 2 * self.period_ns
+            if not run or not 0 < stamp_ns - run[-1] <= step:
+                run.clear()
+            run.append(stamp_ns)
+            if len(run) < RESTART_EPOCHS:
+                return (f"stamp {(last - stamp_ns) / 1e9:.6g} s behind the stream (kept out; "
+                        f"{RESTART_EPOCHS} such epochs in a row that follow each other are "
+                        "a clock that went back: the time base restarts)", "stamp_backwards")
+            self._restart(last, run[0], stamp_ns)
+            last = None
+        self._back_run.clear()
         if last is not None and stamp_ns - last > self.max_gap_ns:
             # A jump ahead by more than max_gap becomes the new time base only when the next
             # epoch follows it: one message stamped far in the future is an outlier, and must
@@ -80,6 +116,35 @@ class InputGate:
             return PARTIAL
         return GAP if self.accept(stamp_ns, active) else ACCEPTED
 
+    def _restart(self, last: int, first: int, stamp_ns: int) -> None:
+        """A new time base, its first stamp `first`, taken at `stamp_ns`: the silences'
+        timers restart with it (their stamps are of the old one), the dropout histories are
+        forgotten."""
+        self._back_run.clear()
+        self._jump_candidate = None
+        self.last_stamp_ns = None
+        for i in self._missing_since:
+            self._missing_since[i] = stamp_ns
+        self._dropouts.clear()
+        self.restarts.append((last, first))
+        self._restarted = (last, first)
+
+    @property
+    def holding(self) -> bool:
+        """Whether a jump ahead is held out waiting for the next epoch to confirm it (that
+        epoch goes alone)."""
+        return self._jump_candidate is not None
+
+    def forget_silence(self, sensors: Sequence[int]) -> None:
+        """Forget the silence of `sensors` (readmitted or excluded by hand)."""
+        for i in sensors:
+            self._missing_since.pop(i, None)
+
+    def take_restart(self) -> tuple[int, int] | None:
+        """The time base's restart at the epoch just admitted (once), else None."""
+        out, self._restarted = self._restarted, None
+        return out
+
     def accept(self, stamp_ns: int, active: list[int]) -> bool:
         """Take an epoch with every active gyro reporting; whether it follows a gap longer
         than max_gap (the window then starts afresh)."""
@@ -87,12 +152,77 @@ class InputGate:
             self.reported[active] = True
             self.all_reported = bool(self.reported.all())
         gap = self.last_stamp_ns is not None and stamp_ns - self.last_stamp_ns > self.max_gap_ns
+        if self.last_stamp_ns is not None and not gap:
+            self._count_lost(stamp_ns, stamp_ns - self.last_stamp_ns)
         self.last_stamp_ns = stamp_ns
         if self._missing_since:
             self._missing_since.clear()
         if gap:
             self.gaps += 1
         return gap
+
+    def accept_many(self, stamps: np.ndarray, active: list[int]) -> None:
+        """`accept` of epochs in a row, every active gyro reporting, each after the last by
+        at most max_gap (the engine's quiet runs)."""
+        prev = np.empty(stamps.shape[0], dtype=np.int64)
+        prev[0] = self.last_stamp_ns
+        prev[1:] = stamps[:-1]
+        self.count_lost_many(stamps, stamps - prev)
+        self.last_stamp_ns = int(stamps[-1])
+        self._back_run.clear()
+        if not self.all_reported:
+            self.reported[active] = True
+            self.all_reported = bool(self.reported.all())
+        self._missing_since.clear()
+
+    def _count_lost(self, stamp_ns: int, dt: int) -> None:
+        """The messages an interval of `dt` ns before `stamp_ns` lost, once the period is
+        known (`count_lost_many` for a block: the same counts)."""
+        period = self.period_ns
+        if period is None:
+            self._learn_period([dt])
+            return
+        if dt > 1.5 * period:
+            k = int(round(dt / period)) - 1
+            if k > 0:
+                self.lost += k
+                self._recent.append((stamp_ns, k))
+
+    def count_lost_many(self, stamps: np.ndarray, dts: np.ndarray) -> None:
+        """`_count_lost` of a block of epochs (their stamps and intervals, ns)."""
+        if self.period_ns is None:
+            need = PERIOD_INTERVALS - len(self._intervals)
+            self._learn_period(dts[:need].tolist())
+            stamps, dts = stamps[need:], dts[need:]
+            if self.period_ns is None or not dts.size:
+                return
+        period = self.period_ns
+        late = np.flatnonzero(dts > 1.5 * period)
+        for j in late.tolist():
+            k = int(round(int(dts[j]) / period)) - 1
+            if k > 0:
+                self.lost += k
+                self._recent.append((int(stamps[j]), k))
+
+    def _learn_period(self, dts: list[int]) -> None:
+        self._intervals += dts
+        if len(self._intervals) >= PERIOD_INTERVALS:
+            # the lower quartile: robust to the jitter of the stamps, and to losses among
+            # the first intervals (up to three in four of them)
+            self.period_ns = int(np.percentile(self._intervals[:PERIOD_INTERVALS], 25))
+            self._intervals = []
+
+    @property
+    def loss_share(self) -> float:
+        """The share of the messages expected over the last second of stamps that were
+        lost (0 until the period is known)."""
+        recent, last = self._recent, self.last_stamp_ns
+        if not recent or last is None or self.period_ns is None:
+            return 0.0
+        while recent and recent[0][0] < last - LOSS_SPAN_NS:
+            recent.popleft()
+        lost = sum(k for _, k in recent)
+        return lost / max(lost, LOSS_SPAN_NS / self.period_ns)
 
     def silent(self, m: np.ndarray, active: Sequence[int]) -> list[int]:
         """The active gyros without a finite, physical reading; counts the non-physical."""
@@ -106,6 +236,9 @@ class InputGate:
 
     def accept_partial(self, stamp_ns: int, silent: list[int], active: Sequence[int]) -> None:
         """Take an epoch with the `silent` gyros out: count them, start their timeouts."""
+        last = self.last_stamp_ns
+        if last is not None and stamp_ns - last <= self.max_gap_ns:
+            self._count_lost(stamp_ns, stamp_ns - last)
         self.last_stamp_ns = stamp_ns
         if not self.all_reported:
             self.reported[[i for i in active if i not in silent]] = True
@@ -162,3 +295,30 @@ class InputGate:
         if self.all_reported:
             return []
         return [sid for sid, ok in zip(self.sensor_ids, self.reported, strict=True) if not ok]
+
+
+class FrameCheck:
+    """The input's header.frame_id against the one expected (`expected`; '*' = any), and
+    position/effort, which the FDI does not read: each returns the WARN to give, once per
+    new frame and once for the unread fields, else ''."""
+
+    def __init__(self, expected: str) -> None:
+        self.expected = expected
+        self._seen: set[str] = {expected}
+        self._extra_said = False
+
+    def frame(self, frame_id: str) -> str:
+        if self.expected == "*" or frame_id in self._seen:
+            return ""
+        self._seen.add(frame_id)
+        return (f"input in frame '{frame_id}', not '{self.expected}' (the frame of "
+                "sensor_axes): its rates are read as if about those axes; set "
+                "input_frame_id to the frame they are in, or '*'")
+
+    def extra(self, position: int, effort: int) -> str:
+        if self._extra_said or not (position or effort):
+            return ""
+        self._extra_said = True
+        return (f"input carries position ({position}) and effort ({effort}) values: they are "
+                "not read, the rates come from velocity only")
+

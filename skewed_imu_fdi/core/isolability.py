@@ -68,14 +68,61 @@ def pair_separation(V: np.ndarray) -> tuple[float, ...]:
     return tuple(float(min(w, 1.0)) for w in worst)
 
 
+#: two parity columns (or axes) whose angle has a sine below this read as one direction
+TWIN_SINE = 1e-6
+
+
+def _parallel(M: np.ndarray) -> list[tuple[int, int, float]]:
+    """Pairs (i, j, cos) of the columns of M that are parallel (cos 1) or antiparallel
+    (cos −1), zero columns left out."""
+    norms = np.linalg.norm(M, axis=0)
+    keep = norms > 0.0
+    U = np.zeros_like(M, dtype=float)
+    U[:, keep] = M[:, keep] / norms[keep]
+    G = U.T @ U
+    i, j = np.nonzero(np.triu(1.0 - G * G < TWIN_SINE**2, k=1) & keep[:, None] & keep[None])
+    return [(int(a), int(b), float(np.sign(G[a, b]))) for a, b in zip(i, j, strict=True)]
+
+
+def twin_columns(V: np.ndarray) -> list[tuple[int, int, float]]:
+    """Sensors whose parity columns are parallel or antiparallel: a fault on either gives
+    the same parity vector up to its size, so none of them can be isolated (two gyros on
+    one axis and nothing else there: each one's fault reads as the other's)."""
+    return _parallel(V)
+
+
+def isolable_faults(V: np.ndarray) -> int:
+    """How many simultaneous faults the parity columns V isolate for most magnitudes, up to
+    the two the redundancy modes name: r − 1 for r directions, and none while two columns
+    are (anti)parallel."""
+    r = V.shape[0]
+    if r < 2 or twin_columns(V):
+        return 0
+    return min(r - 1, 2)
+
+
 def separation_text(ids: Sequence[str], sep: Sequence[float]) -> str:
     """One line: the worst separation and whose, what it costs (DESIGN: the price)."""
     worst = int(np.argmin(sep))
+    cost = ("its faults cannot be isolated" if sep[worst] < TWIN_SINE else
+            f"its faults take about {1.0 / sep[worst] ** 2:.3g} times as many samples to "
+            "isolate as one orthogonal to every pair")
     return (f"isolation: a single fault waits until every pair without its sensor is "
             f"rejected; the worst separation of a sensor's parity column from the span of "
-            f"a pair without it is sin = {sep[worst]:.3g} ({ids[worst]}): its faults take "
-            f"about {1.0 / max(sep[worst], 1e-6) ** 2:.3g} times as many samples to isolate "
-            f"as one orthogonal to every pair")
+            f"a pair without it is sin = {sep[worst]:.3g} ({ids[worst]}): {cost}")
+
+
+def twin_warning(geometry: Geometry) -> tuple[str, ...]:
+    """The start-up warning for sensors whose parity columns are (anti)parallel."""
+    if geometry.n < 5:
+        return ()
+    twins = twin_columns(potter(geometry.H))
+    if not twins:
+        return ()
+    ids = geometry.sensor_ids
+    return ("geometry: " + ", ".join(f"{ids[i]}/{ids[j]}" for i, j, _ in twins)
+            + " have parallel parity columns (a fault on either reads the same): their "
+            "faults are detected, never isolated, and the redundancy mode says so",)
 
 
 def _column_rank(V: np.ndarray, cols: Sequence[int], tol: float = 1e-9) -> int:
@@ -105,6 +152,19 @@ def _reduced_notes(V: np.ndarray, ids: Sequence[str], full: int, iso_generic: in
     return notes
 
 
+def _parallel_notes(geometry: Geometry, V: np.ndarray) -> list[str]:
+    """The (anti)parallel axes, and the sensors whose parity columns are (anti)parallel."""
+    ids = geometry.sensor_ids
+    notes = [f"{ids[i]}/{ids[j]}: {'parallel' if c > 0 else 'antiparallel'} axes"
+             for i, j, c in _parallel(geometry.H.T)]
+    twins = twin_columns(V)
+    if twins:
+        notes.append("single faults the array cannot tell apart (parallel parity columns: a "
+                     "fault on either reads the same), detected, never isolated: "
+                     + ", ".join(f"{ids[i]}/{ids[j]}" for i, j, _ in twins))
+    return notes
+
+
 def isolability(geometry: Geometry, parity_dimensions: int = 0,
                 uncertainty: np.ndarray | None = None) -> IsolabilityReport:
     """Detectability and isolability of fault sets from the columns of the parity matrix.
@@ -118,10 +178,8 @@ def isolability(geometry: Geometry, parity_dimensions: int = 0,
     """
     n = geometry.n
     full = n - 3
-    if 0 < parity_dimensions < full:
-        V = optimal_robust(geometry.H, uncertainty=uncertainty)[:parity_dimensions]
-    else:
-        V = potter(geometry.H)
+    V = optimal_robust(geometry.H, uncertainty=uncertainty)[:parity_dimensions] \
+        if 0 < parity_dimensions < full else potter(geometry.H)
     r = V.shape[0]
     ids = geometry.sensor_ids
     detectable = 0
@@ -170,6 +228,7 @@ def isolability(geometry: Geometry, parity_dimensions: int = 0,
         )
     if r == 1:
         notes.append("single faults: detected, not isolated")
+    notes += _parallel_notes(geometry, V)
     vis = geometry.fault_visibility
     for sid, v in zip(ids, vis, strict=True):
         if v < VISIBILITY_TOLERANCE:

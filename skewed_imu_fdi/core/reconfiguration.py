@@ -34,21 +34,25 @@ def mode_text(mode: str, grouped: bool = False) -> str:
     return (GROUPED_MODES if grouped else MODES)[mode]
 
 
-def redundancy_mode(healthy: int, group_sizes: Sequence[int] | None = None) -> str:
+def redundancy_mode(healthy: int, group_sizes: Sequence[int] | None = None,
+                    isolable: int | None = None) -> str:
     """The mode of `healthy` sensors in groups of `group_sizes` healthy sensors (None: each
     sensor its own group). A fault of group j is isolated from one of group i when the
     sensors left without i keep enough parity relations to see every direction of j's
     fault: healthy − s_i − 3 ≥ s_j, for every two groups (single isolation), and with a
     second group k out as well, healthy − s_i − s_k − 3 ≥ s_j (double isolation). Each
-    sensor its own group gives the counts' table (5: single, 6: double)."""
+    sensor its own group gives the counts' table (5: single, 6: double). `isolable` (the
+    geometry's own count, `isolability.isolable_faults`) caps it: two gyros on one axis
+    leave nothing to isolate whatever their number."""
     if healthy < 3:
         return "no_rate"
     if healthy == 3:
         return "no_redundancy"
+    cap = 2 if isolable is None else isolable
     sizes = sorted(group_sizes or [1] * healthy, reverse=True)
-    if len(sizes) >= 3 and healthy - sizes[0] - sizes[1] - 3 >= sizes[2]:
+    if cap >= 2 and len(sizes) >= 3 and healthy - sizes[0] - sizes[1] - 3 >= sizes[2]:
         return "double_isolation"
-    if len(sizes) >= 2 and healthy - sizes[0] - 3 >= sizes[1]:
+    if cap >= 1 and len(sizes) >= 2 and healthy - sizes[0] - 3 >= sizes[1]:
         return "single_isolation"
     return "detection_only"
 

@@ -118,6 +118,12 @@ class EngineStatus:
     missing: dict[str, int]
     nonphysical: dict[str, int]
     gaps: int
+    #: how often the time base restarted (the clock went back, confirmed)
+    time_restarts: int = 0
+    #: messages lost, counted from the stamps (`InputGate.lost`), and their share over the
+    #: last second
+    lost: int = 0
+    loss_share: float = 0.0
     #: the array has sensor_groups (the modes are stated for groups)
     grouped: bool = False
     #: during a detection (consistent_sets), the sensors the rate comes from: those no

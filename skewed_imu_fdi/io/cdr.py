@@ -146,9 +146,11 @@ class JointStateDecoder:
     message and parses that part again only when it changes.
     """
 
-    __slots__ = ("_frame_id", "_names", "_prefix", "_end")
+    __slots__ = ("_frame_id", "_names", "_prefix", "_end", "extra")
 
     def __init__(self) -> None:
+        #: the last message's position[] and effort[] lengths (which the FDI does not read)
+        self.extra = (0, 0)
         self._prefix = b""
         self._frame_id = ""
         self._names: tuple[str, ...] = ()
@@ -170,6 +172,7 @@ class JointStateDecoder:
         if fields is None:
             return None
         velocity_at, velocity_count = fields[1]
+        self.extra = (fields[0][1], fields[2][1])
         sec, nanosec = _STAMP.unpack_from(b, 4)
         velocities = np.frombuffer(b, "<f8", velocity_count, velocity_at).astype(np.float64)
         return sec * 1_000_000_000 + nanosec, frame_id, list(names), velocities

@@ -167,9 +167,17 @@ class DurableBagWriter(BagWriter):
                 storage.bio.close()
         self._failure = BagError(
             f"cannot write bag {self.path}: {err.strerror or _one_line(err)}; the "
-            f"{self.flushed} messages "
-            f"written before are kept: `record --recover {self.path}` completes the bag")
+            f"{self._on_disk()} messages "
+            f"on disk are kept: `record --recover {self.path}` completes the bag")
         return self._failure
+
+    def _on_disk(self) -> int:
+        """The complete messages in the bag's files now (what a recovery keeps): more than
+        the last flush's, as full chunks go to disk between flushes."""
+        try:
+            return sum(1 for f in _storage_files(self.path) for _ in _McapScan(f).messages())
+        except (OSError, BagError):
+            return self.flushed
 
     def _write(self, conn: Connection, stamp_ns: int, data: bytes | memoryview) -> None:
         try:

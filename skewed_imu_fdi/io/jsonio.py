@@ -8,7 +8,9 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["write_json"]
+from ..core.config import ConfigError
+
+__all__ = ["check_writable", "write_json"]
 
 
 def write_json(path: Path, summary: dict[str, Any]) -> None:
@@ -19,3 +21,22 @@ def write_json(path: Path, summary: dict[str, Any]) -> None:
         json.dump(summary, f, indent=2)
         f.write("\n")
     os.replace(tmp, path)
+
+
+def check_writable(path: Path, what: str, *, folder: bool = False) -> None:
+    """Fail early (ConfigError, one line) when `path` cannot be written, so that a long
+    computation or a half-written output does not come before the error.
+
+    A file: its folder must exist or be creatable, be writable, and the path must not be a
+    folder. A folder (`folder`): it is created if missing and a probe file written in it."""
+    path = Path(path)
+    target = path if folder else path.parent
+    if not folder and path.is_dir():
+        raise ConfigError(f"{what} {path} is a folder, not a file")
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        probe = target / f".{path.name or 'out'}.write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"{what} {path} is not writable: {exc.strerror or exc}") from None

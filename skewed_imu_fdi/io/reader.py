@@ -35,6 +35,40 @@ from .mcap_fast import PACK, ChunkMessages, fast_chunks, fast_messages, pack, pa
 from .messages import RatesBlock, RatesMsg, stamp_to_ns
 from .truncated import _recover_rates, _recover_raw, _truncated_mcap_storage, decode_rates
 
+#: metadata.yaml's text fields (rosbag2's), by where they sit
+_TEXT_FIELDS = ("compression_format", "compression_mode", "storage_identifier", "ros_distro")
+_TOPIC_TEXT_FIELDS = ("name", "type", "serialization_format", "type_description_hash")
+
+
+def _check_metadata(path: Path, meta_path: Path) -> None:
+    """A metadata.yaml value of the wrong type, named (rosbags would fail on it somewhere
+    inside, in words that do not say where); YAML that does not parse is left to rosbags."""
+    try:
+        doc = yaml.safe_load(meta_path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return
+    info = doc.get("rosbag2_bagfile_information") if isinstance(doc, dict) else None
+    if not isinstance(info, dict):
+        return
+    found: list[tuple[str, Any]] = [(k, info.get(k)) for k in _TEXT_FIELDS]
+    found += [(f"relative_file_paths[{i}]", p)
+              for i, p in enumerate(_items(info.get("relative_file_paths")))]
+    found += [(f"files[{i}].path", f.get("path")) for i, f in enumerate(_items(info.get("files")))
+              if isinstance(f, dict)]
+    for i, t in enumerate(_items(info.get("topics_with_message_count"))):
+        meta = t.get("topic_metadata") if isinstance(t, dict) else None
+        if isinstance(meta, dict):
+            found += [(f"topics_with_message_count[{i}].topic_metadata.{k}", meta.get(k))
+                      for k in _TOPIC_TEXT_FIELDS]
+    for where, value in found:
+        if value is not None and not isinstance(value, str):
+            raise BagError(f"cannot read bag {path}: metadata.yaml: {where} is {value!r}, "
+                           "where a string belongs")
+
+
+def _items(value: Any) -> list[Any]:
+    return value if isinstance(value, list) else []
+
 
 class _Bag:
     """An open bag of any supported kind, with deserializers built only for what is read."""
@@ -85,6 +119,7 @@ class _Bag:
         meta_path = path / "metadata.yaml"
         if not meta_path.is_file():
             raise BagError(f"not a bag: {path} (a folder without metadata.yaml)")
+        _check_metadata(path, meta_path)
         folder = Reader2(path)
         with folder:  # validates metadata.yaml and that the storage files exist
             pass

@@ -193,7 +193,8 @@ def _recover_raw(path: Path, files: Sequence[Path], topic: str) -> Iterator[tupl
     MCAP file, then BagTruncated."""
     want = _norm_topic(topic)
     count = 0
-    breaks = []
+    breaks: list[str] = []
+    summary_only: list[str] = []
     seen_topics: set[str] = set()
     for f in files:
         scan = _McapScan(f)
@@ -217,9 +218,17 @@ def _recover_raw(path: Path, files: Sequence[Path], topic: str) -> Iterator[tupl
             breaks.append(f"{f.name} stops mid-record after {scan.size} bytes"
                           if scan.good < scan.size else
                           f"{f.name} ends without its summary after {scan.size} bytes")
+        elif _is_truncated_mcap(f):  # every message is there; the summary after them is cut
+            summary_only.append(f"{f.name}'s summary (index and statistics) is cut short "
+                                f"after {scan.size} bytes")
     if not count and not any(_norm_topic(t) == want for t in seen_topics):
         there = ", ".join(sorted(_norm_topic(t) for t in seen_topics if t)) or "none"
         raise BagError(f"topic {want} not in bag {path} (truncated: {'; '.join(breaks)}; "
                        f"topics before the break: {there})")
-    raise BagTruncated(f"bag {path} is truncated ({'; '.join(breaks)}): read the {count} "
-                       f"messages of {want} before the break, the rest is lost", count)
+    if not breaks:
+        raise BagTruncated(f"bag {path} is truncated ({'; '.join(summary_only)}): the {count} "
+                           f"messages of {want} are all there (`record --recover` rebuilds "
+                           "the summary)", count)
+    raise BagTruncated(f"bag {path} is truncated ({'; '.join(breaks + summary_only)}): read "
+                       f"the {count} messages of {want} before the break, the rest is lost",
+                       count)

@@ -30,6 +30,7 @@ from ..core.config import ConfigError, ParamSpec
 from ..io import bags as bagio
 
 EXIT_CONFIG = 2  # bad parameters (the status argparse uses for bad arguments)
+EXIT_WRITE = 1  # an output the node had to write at exit is lost
 
 
 
@@ -210,7 +211,7 @@ def run_node(
         if node is not None:
             finish = getattr(node, "finish", None)
             if finish is not None:
-                finish()
+                status = finish() or status
             node.destroy_node()
         if executor is not None:
             with contextlib.suppress(Exception):

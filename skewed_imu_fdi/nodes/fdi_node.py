@@ -24,7 +24,11 @@ import rclpy.logging
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.event_handler import (
+    PublisherEventCallbacks,
+    SubscriptionEventCallbacks,
+    UnsupportedEventTypeError,
+)
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
@@ -41,16 +45,18 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError
 from ..core.engine import FdiConfig, FdiEngine, StepResult
+from ..core.input_gate import FrameCheck
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import mode_text
 from ..io.bags import JointStateDecoder, diagnostic_array
-from ..io.jsonio import write_json
+from ..io.jsonio import check_writable, write_json
 from ..outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
 from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
 from ..outputs.reporting import OK, Status, event_text
 from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .common import (
+    EXIT_WRITE,
     cdr,
     hardware_prefix,
     imu_cdr,
@@ -223,7 +229,8 @@ class FdiNodeBase:
         self.engine = None
         declare(self, self._specs, self._on_change,
                 configured=(lambda: self.engine is not None) if managed else None,
-                fixed=("executor",))  # the executor is built once, at start
+                fixed=("executor",),  # the executor is built once, at start
+                checks={"events_file": _events_file_ok})
         self._declare_excluded()
         self._syncing = False  # the node itself is setting excluded_sensors
         self.add_on_set_parameters_callback(self._check_excluded)
@@ -301,13 +308,18 @@ class FdiNodeBase:
             clock=lambda: self.get_clock().now().nanoseconds)
         warm_up(self.config, self.status_prefix, statistics)
         self.received = 0
+        self.middleware_lost = 0
         self._decoder = JointStateDecoder()
+        self._frames = FrameCheck(self.config.input_frame_id or self.config.frame_id)
         self._kinds_logged: set[str] = set()
         self._noise_warned = False
         self._mode = self.engine.mode
         now = time.monotonic()
         self._started = now
         self._last_msg: float | None = None
+        self._last_accepted = now
+        self._refusal = ""  # the last refused epoch's reason
+        self._restarts_logged = 0
         self._last_seen = np.full(self.engine.n, now)  # a sensor never seen is stale too
         self._last_diag = -np.inf
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -320,14 +332,22 @@ class FdiNodeBase:
         self._last_seen[:] = now  # stale counts from the activation
         self._active = True
         self._timer = self.create_timer(self._tick_period(), self._on_tick, clock=self._steady)
-        self._subscription = self.create_subscription(
-            JointState, self.config.rates_topic, self._on_rates, rates_qos(self._qos_depth),
-            qos_overriding_options=QoSOverridingOptions.with_default_policies(),
-            # best effort, volatile: no publisher can be incompatible, so no QoS-event
-            # waitable in every turn of the executor
-            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False),
-            raw=True,  # decoded by bagio's JointStateDecoder, as replay decodes bags
-        )
+        def subscribe(events: SubscriptionEventCallbacks) -> Any:
+            return self.create_subscription(
+                JointState, self.config.rates_topic, self._on_rates, rates_qos(self._qos_depth),
+                qos_overriding_options=QoSOverridingOptions.with_default_policies(),
+                event_callbacks=events,
+                raw=True,  # decoded by bagio's JointStateDecoder, as replay decodes bags
+            )
+
+        # best effort, volatile: no publisher can be incompatible, so the one QoS event
+        # taken is the middleware's count of messages it lost (where it reports them)
+        try:
+            self._subscription = subscribe(SubscriptionEventCallbacks(
+                message_lost=self._on_message_lost, use_default_callbacks=False))
+        except UnsupportedEventTypeError:
+            self._subscription = subscribe(SubscriptionEventCallbacks(
+                use_default_callbacks=False))
         # rclpy's own way to take a message (Executor._take_subscription), for draining the
         # queue under the SingleThreadedExecutor; the EventsExecutor takes every message
         # itself (and cheaply), so the node leaves its queue alone
@@ -399,13 +419,26 @@ class FdiNodeBase:
 
     def _decode(self, data: bytes) -> tuple[int, Any, Any]:
         """(stamp ns, names, velocities) of a JointState's CDR bytes: bagio's decoder (the
-        one replay reads bags with), else rclpy's for whatever it does not handle."""
+        one replay reads bags with), else rclpy's for whatever it does not handle; a WARN
+        for a frame other than the one expected, and for position/effort values."""
         fast = self._decoder(data)
         if fast is not None:
-            return fast[0], fast[2], fast[3]
-        msg = deserialize_message(data, JointState)
-        stamp = msg.header.stamp
-        return stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.velocity
+            frame, extra = fast[1], self._decoder.extra
+            out = fast[0], fast[2], fast[3]
+        else:
+            msg = deserialize_message(data, JointState)
+            stamp = msg.header.stamp
+            frame, extra = msg.header.frame_id, (len(msg.position), len(msg.effort))
+            out = stamp.sec * 1_000_000_000 + stamp.nanosec, msg.name, msg.velocity
+        if frame != self._frames.expected or extra != (0, 0):
+            for text in (self._frames.frame(frame), self._frames.extra(*extra)):
+                if text:
+                    self.get_logger().warning(text)
+        return out
+
+    def _on_message_lost(self, info: Any) -> None:
+        """The middleware's count of messages it lost before they reached the node."""
+        self.middleware_lost = int(info.total_count)
 
     def _epoch(self, data: bytes) -> None:
         taken_ns = time.time_ns()
@@ -430,6 +463,10 @@ class FdiNodeBase:
             self._last_seen[np.isfinite(m)] = now
             # the filter update waits until fdi/imu is out (emit_epoch completes it)
             res = self.engine.step_array(stamp_ns, m, defer=True)
+        if res.accepted:
+            self._last_accepted = now
+        else:
+            self._refusal = res.reason
         stale = self._stale(now)
         if emit_epoch(self.engine, self.outputs, res, stale=stale):
             self._last_diag = now
@@ -536,6 +573,9 @@ class FdiNodeBase:
         log = self.get_logger()
         for ev in res.events:
             log.warning(f"event: {event_text(ev)}")
+        if self.engine.time_restarts != self._restarts_logged:
+            self._restarts_logged = self.engine.time_restarts
+            log.warning(self.engine.restart_text)
         if self.engine.noise.warning and not self._noise_warned:
             self._noise_warned = True  # once: the summary diagnostic keeps saying it
             log.warning(self.engine.noise.warning)
@@ -587,9 +627,14 @@ class FdiNodeBase:
             return
         since = now - (self._last_msg if self._last_msg is not None else self._started)
         problem = ""
+        refused = now - max(self._last_accepted, self._started)
         if since > self.stale_timeout:
             problem = ("no input yet" if self._last_msg is None
                        else f"no input for {since:.1f} s") + f" on {self.config.rates_topic}"
+        elif self._last_msg is not None and refused > self.stale_timeout:
+            # messages come, none is taken: no rate goes out, whatever the states say
+            problem = (f"no epoch taken for {refused:.1f} s, no rate: every input refused "
+                       f"({self._refusal})")
         stale = self._stale(now)
         self.outputs.diagnostics(
             self._diagnostics_stamp(), self.engine.status(), stale=stale,
@@ -667,12 +712,13 @@ class FdiNodeBase:
         """The events JSON (replay --events' format) plus the messages received, the rates
         published and the latency totals."""
         return {**self.engine.summary(), "received": self.received,
+                **({"middleware_lost": self.middleware_lost} if self.middleware_lost else {}),
                 "published_rates": self.sink.rates_published,
                 "latency": self.latency.summary()}
 
-    def finish(self) -> None:
+    def finish(self) -> int:
         """Log the latency since the start; write the events file, if one is set (called
-        once, at shutdown)."""
+        once, at shutdown); the exit status: EXIT_WRITE when the events were lost."""
         self.latency.roll()
         if self.sink.rates_published:
             # not the node's logger: the context is shut down by now, and that one would
@@ -682,13 +728,15 @@ class FdiNodeBase:
                 f"{self.latency.total['stamp_to_publish'].text()}; from taking the input: "
                 f"{self.latency.total['take_to_publish'].text()}")
         if not self.events_file:
-            return
+            return 0
         path = Path(self.events_file)
         try:
             write_json(path, self.summary())
         except OSError as exc:
-            print(f"{self.get_name()}: error: cannot write {path}: {exc.strerror}",
-                  file=sys.stderr)
+            print(f"{self.get_name()}: error: cannot write {path}: {exc.strerror}; the "
+                  "events are lost", file=sys.stderr)
+            return EXIT_WRITE
+        return 0
 
 
 class FdiNode(FdiNodeBase, Node):
@@ -749,9 +797,14 @@ class FdiLifecycleNode(FdiNodeBase, LifecycleNode):
         self._deactivate()
         return TransitionCallbackReturn.SUCCESS
 
-    def finish(self) -> None:
-        if self.engine is not None:
-            super().finish()
+    def finish(self) -> int:
+        return super().finish() if self.engine is not None else 0
+
+
+def _events_file_ok(value: str) -> None:
+    """events_file must be writable where it is set, not found out at exit ('' = none)."""
+    if value:
+        check_writable(Path(value), "events_file")
 
 
 def main(args: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ The values are checked by the same `resolve` as the parameter files of `replay` 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -102,7 +102,9 @@ def _coerce_overrides(node: Node, specs: Sequence[ParamSpec]) -> None:
             del overrides[spec.name]  # [] (typed a byte array by rclpy): the default, empty
             continue
         value = check(spec, p.value)  # raises ConfigError on a wrong type or range
-        if spec.type == "double" and p.type_ == Parameter.Type.INTEGER:
+        if spec.type == "string" and p.type_ == Parameter.Type.BOOL:  # on/off, unquoted
+            overrides[spec.name] = Parameter(spec.name, Parameter.Type.STRING, value)
+        elif spec.type == "double" and p.type_ == Parameter.Type.INTEGER:
             overrides[spec.name] = Parameter(spec.name, Parameter.Type.DOUBLE, value)
         elif spec.type == "double[]" and p.type_ == Parameter.Type.INTEGER_ARRAY:
             overrides[spec.name] = Parameter(spec.name, Parameter.Type.DOUBLE_ARRAY, value)
@@ -118,6 +120,10 @@ def unknown_overrides(node: Node, known: Sequence[str]) -> list[str]:
     )
 
 
+def _nothing(_value: Any) -> None:
+    """No check of its own."""
+
+
 def declare(
     node: Node,
     specs: Sequence[ParamSpec],
@@ -125,6 +131,7 @@ def declare(
     *,
     configured: Callable[[], bool] | None = None,
     fixed: Sequence[str] = (),
+    checks: Mapping[str, Callable[[Any], None]] | None = None,
 ) -> dict[str, Any]:
     """Declare `specs` on `node`; return the values that are set (unset ones are omitted).
 
@@ -134,6 +141,7 @@ def declare(
     one-line message for a bad value at start-up. With `configured` (a lifecycle node's),
     a read-only parameter may change while `configured()` is false (configure reads it)
     and is refused after, except the `fixed` ones, which never change after start-up.
+    `checks`: per name, a test of its own (raising ConfigError), at start-up and every set.
     """
     by_name = {s.name: s for s in specs}
     declaring = True
@@ -151,7 +159,7 @@ def declare(
                     f"{p.name} is read-only once configured: deactivate and clean up, set "
                     "it, then configure again"))
             try:
-                check(spec, p.value)
+                (checks or {}).get(p.name, _nothing)(check(spec, p.value))
             except ConfigError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)

@@ -14,10 +14,14 @@ FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("diagnostics_rate", "double", 10.0,
               "/diagnostics publications per second of stamp time (plus one at once on every "
               "event, and from a wall-clock timer while the input is silent)",
-              minimum=0.0, maximum=1000.0, exclusive_minimum=True, read_only=False),
+              minimum=0.01, maximum=1000.0, read_only=False,
+              why=("below 0.01 Hz (one status in 100 s) /diagnostics says nothing a user "
+                   "watches; above 1 kHz it outruns any input")),
     ParamSpec("stale_timeout", "double", 0.5,
               "wall-clock seconds without a finite reading after which a sensor is STALE",
-              minimum=0.0, maximum=3600.0, exclusive_minimum=True, read_only=False),
+              minimum=1e-3, maximum=3600.0, read_only=False,
+              why=("wall clock: below 1 ms every sample is late; above an hour a silent "
+                   "sensor is never reported")),
     ParamSpec("qos_depth", "integer", 1000,
               "history depth of the imu_array/rates subscription (best effort, keep last)",
               minimum=1, maximum=100000),
@@ -74,16 +78,19 @@ IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("epoch_rate_hz", "double", 200.0,
               "epochs per second on imu_array/rates (t_j = j / rate_hz): at or below the "
               "slowest IMU's rate, so that no IMU is stretched between samples",
-              minimum=0.0, maximum=2000.0, exclusive_minimum=True),
+              minimum=0.1, maximum=2000.0,
+              why="below 0.1 Hz an epoch lasts over 10 s: too slow for a rate to steer by"),
     ParamSpec("max_sample_gap", "double", 0.02,
               "longest time between two samples of one IMU that is interpolated across, s; "
               "an epoch inside a longer gap reads NaN for that IMU (0.02 s: up to three "
               "samples lost in a row at 200 Hz are bridged, four are not)",
-              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+              minimum=1e-4, maximum=10.0,
+              why="below 0.1 ms no IMU samples that fast; above 10 s the motion is guessed"),
     ParamSpec("max_latency", "double", 0.05,
               "longest wait for a late IMU, s of stamp time: an epoch goes out at the latest "
               "when another IMU's stamps are this far past it, the late IMU reading NaN",
-              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+              minimum=1e-4, maximum=10.0,
+              why="below 0.1 ms no message arrives in time; above 10 s the rate is history"),
     ParamSpec("start_wait", "double", 1.0,
               "the epochs begin once every IMU has sent a sample, or this long (s of stamp "
               "time) after the first sample, the silent IMUs then reading NaN",

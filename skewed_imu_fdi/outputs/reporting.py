@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.engine import FdiConfig
+from ..core.input_gate import LOSS_WARNING
 from ..core.reconfiguration import mode_text
 from ..core.results import EXCLUDED, SUSPECT, EngineStatus, Event
 from ..io.bags import ERROR, OK, STALE, WARN, Status
@@ -107,7 +108,13 @@ def _array_level(status: EngineStatus, input_problem: str) -> tuple[int, str]:
         suspects = [s for s, st in zip(status.sensor_ids, status.states, strict=True)
                     if st == SUSPECT]
         level, msg = WARN, (f"fault detected, suspects {', '.join(suspects)} quarantined: "
+                            f"rate from {', '.join(status.rate_from)}" if suspects else
+                            f"excluded {', '.join(status.excluded_ids)}; the rest of the "
+                            "episode is watched, its tests' bound in the rate's covariance: "
                             f"rate from {', '.join(status.rate_from)}")
+    elif status.loss_share > LOSS_WARNING:
+        level, msg = WARN, (f"input losing messages: {100 * status.loss_share:.3g} % of the "
+                            f"last second's ({status.lost} lost in all, from the stamps)")
     elif status.calibrating:
         level, msg = WARN, "calibrating: the compensation filter is estimating the sensor errors"
     elif status.excluded_ids or status.mode in ("detection_only", "no_redundancy"):
@@ -169,6 +176,10 @@ def _array_values(status: EngineStatus, config: FdiConfig) -> list[tuple[str, st
         values.append((f"non-physical readings from {sid}", str(count)))
     if status.gaps:
         values.append(("gaps in the stamps (window restarted)", str(status.gaps)))
+    if status.lost:
+        values.append(("messages lost (from the stamps)", str(status.lost)))
+    if status.time_restarts:
+        values.append(("clock went back (time base restarted)", str(status.time_restarts)))
     return values
 
 
