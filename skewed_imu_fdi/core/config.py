@@ -49,14 +49,17 @@ SHARED_PARAMETERS: tuple[ParamSpec, ...] = (
               why=("below 1e-12 rad/s no gyro samples, and σ² leaves the normal floats; above 1 "
                    "rad/s (57 °/s) per sample a gyro measures no rate")),
     ParamSpec("misalignment_stddev", "double", 0.0, "prior 1-sigma input-axis misalignment, rad",
-              minimum=0.0, maximum=0.1),
+              minimum=0.0, maximum=0.1,
+              why=("beyond 0.1 rad the filter's small-angle model of section 4 does not hold")),
     ParamSpec("scale_factor_stddev", "double", 0.0, "prior 1-sigma scale-factor error",
-              minimum=0.0, maximum=0.1),
+              minimum=0.0, maximum=0.1,
+              why=("beyond 10 % the filter's first-order model of section 4 does not hold")),
     ParamSpec("bias_stddev", "double", 0.0, "prior 1-sigma initial bias, rad/s",
               minimum=0.0, maximum=10.0, why="a bias beyond 10 rad/s is no gyro's"),
     ParamSpec("bias_random_walk", "double", 0.0,
               "bias instability: density of each bias's random walk, rad/s/sqrt(s) "
-              "(0 = constant biases)", minimum=0.0, maximum=1.0),
+              "(0 = constant biases)", minimum=0.0, maximum=1.0,
+              why=("beyond 1 rad/s/√s a bias is no bias but noise")),
     ParamSpec("frame_id", "string", "imu_array", "body frame of sensor_axes and of fdi/imu"),
     ParamSpec("sensor_groups", "string[]", [],
               "which sensors fail together (the axes of one IMU), one group name per sensor: "
@@ -73,7 +76,9 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               choices=("mvt", "glt", "glr")),
     ParamSpec("glr_window", "integer", 400,
               "glr: the longest change-time horizon, epochs (a fault too small to be detected "
-              "within it is not detected)", minimum=2, maximum=100000),
+              "within it is not detected)", minimum=2, maximum=100000,
+              why=("at least 2 epochs to tell a change time; above 1e5 the GLR's sums cost more "
+                   "than they find")),
     ParamSpec("glr_arl0", "double", 0.0,
               "glr: mean epochs between false alarms its threshold is set for (ARL0; 0 = "
               "1 / false_alarm_probability)",
@@ -89,7 +94,8 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "n - 3. Fewer directions see less of the sensor errors but isolate fewer faults "
               "(the isolability report says which); refused where the m are no more robust "
               "than the rest (needs error priors and design_rate_stddev differing by axis) "
-              "or do not see a sensor", minimum=0, maximum=1000),
+              "or do not see a sensor", minimum=0, maximum=1000,
+              why=("0 = all; at most n − 3 are there (above, refused with the geometry's count)")),
     ParamSpec("parity_widening", "string", "auto",
               "how sensor errors widen the tests: 'max_eigenvalue' (every direction by the "
               "largest eigenvalue of the compensation error's parity covariance; without "
@@ -100,14 +106,17 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "max_eigenvalue)", choices=("auto", "max_eigenvalue", "per_direction")),
     ParamSpec("design_rate_stddev", "double[]", [],
               "optimal_robust: RMS body rate about x, y, z (rad/s) the robust directions are "
-              "designed for (3 values; empty = the same on every axis)", minimum=0.0),
+              "designed for (3 values; empty = the same on every axis)", minimum=0.0,
+              why=("a standard deviation: not negative")),
     ParamSpec("window", "integer", 50,
               "samples k in the sliding mean of the parity vector, eq. (10)",
-              minimum=1, maximum=100000),
+              minimum=1, maximum=100000,
+              why=("at least one sample; above 1e5 a window lags the fault by minutes")),
     ParamSpec("false_alarm_probability", "double", 1e-8,
               "per-epoch false-alarm probability of the detector (sets the chi-square "
               "thresholds; split between the window and the snapshot test)",
-              minimum=1e-15, maximum=0.5),
+              minimum=1e-15, maximum=0.5,
+              why=("1e-15 is the χ² quantiles' reach; above 0.5 every other epoch alarms")),
     ParamSpec("threshold_scale", "double", 1.0,
               "multiplies every chi-square threshold of false_alarm_probability (1 = as "
               "computed): a threshold calibrated by Monte Carlo or on healthy bags where the "
@@ -118,7 +127,8 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
                    "start-up with the MDF it implies")),
     ParamSpec("isolation_probability", "double", 0.0,
               "per-epoch probability of wrongly rejecting the true hypothesis in isolation "
-              "(0 = same as false_alarm_probability)", minimum=0.0, maximum=0.5),
+              "(0 = same as false_alarm_probability)", minimum=0.0, maximum=0.5,
+              why=("0 = false_alarm_probability; above 0.5 isolation is a coin toss")),
     ParamSpec("isolation_rule", "string", "consistent_sets",
               "how a detected fault is isolated: 'consistent_sets' (exclude only what every "
               "minimal consistent fault set blames, quarantine what any blames; a healthy gyro "
@@ -129,19 +139,24 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("isolation_error", "double", 1e-3,
               "consistent_sets: the probability, per detected fault, that an isolation "
               "excludes a healthy gyro (spent over the tests' looks since the detection)",
-              minimum=1e-12, maximum=0.5),
+              minimum=1e-12, maximum=0.5,
+              why=("1e-12 is the χ² quantiles' reach; above 0.5 the bound means nothing")),
     ParamSpec("max_simultaneous_faults", "integer", 2,
               "largest fault set the isolation hypotheses consider (1 = single faults)",
-              minimum=1, maximum=3),
+              minimum=1, maximum=3,
+              why=("the bank holds every set of that many: above 3 it grows past any array's use")),
     ParamSpec("confirm_epochs", "integer", 3,
               "epochs the same unique hypothesis must hold before its sensors are excluded",
-              minimum=1, maximum=100000),
+              minimum=1, maximum=100000,
+              why=("at least one; above 1e5 nothing is ever excluded")),
     ParamSpec("ambiguity_epochs", "integer", 0,
               "epochs a detected fault may stay unresolved before 'ambiguous' is reported "
-              "(0 = window)", minimum=0, maximum=1000000),
+              "(0 = window)", minimum=0, maximum=1000000,
+              why=("0 = window; above 1e6 (83 min at 200 Hz) never said")),
     ParamSpec("clear_epochs", "integer", 0,
               "quiet epochs after which an unisolated detection is cleared (0 = window)",
-              minimum=0, maximum=1000000),
+              minimum=0, maximum=1000000,
+              why=("0 = window; above 1e6 (83 min at 200 Hz) a detection never clears")),
     ParamSpec("snapshot_test", "bool", True,
               "also test every epoch on its own (k = 1), so that a large fault is caught at "
               "its first sample; the window and the snapshot test each get half of "
@@ -160,15 +175,18 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
               "once calibrated, epochs between updates of the compensation filter (1 = every "
               "epoch); the estimates are converged by then, and slower adaptation is the "
               "bounded adaptation that keeps a slowly growing fault from being learned",
-              minimum=1, maximum=10000),
+              minimum=1, maximum=10000,
+              why=("at least every epoch; above 1e4 the filter stops following drift")),
     ParamSpec("suspicion_probability", "double", 1e-3,
               "per-epoch probability above which an epoch counts as suspicious: the "
-              "compensation filter then does not learn from it", minimum=1e-15, maximum=0.5),
+              "compensation filter then does not learn from it", minimum=1e-15, maximum=0.5,
+              why=("1e-15 is the χ² quantiles' reach; above 0.5 the filter learns from nothing")),
     ParamSpec("glitch_samples", "integer", 3,
               "a burst of up to this many epochs that alarm the snapshot test is a glitch: "
               "it is left out of the window (which lags this many epochs to know), and what "
               "only the snapshot test sees must outlast it before anything is excluded "
-              "(0 = off)", minimum=0, maximum=1000),
+              "(0 = off)", minimum=0, maximum=1000,
+              why=("0 = off; above 1000 (5 s at 200 Hz) a fault passes as a glitch")),
     ParamSpec("missing_timeout", "double", 0.1,
               "stamp time a sensor may give no finite reading (missing, NaN, inf) before it is "
               "excluded; until then the epochs skip the tests and the rate uses the others",
@@ -183,7 +201,8 @@ FDI_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("intermittent_hits", "integer", 5,
               "epochs whose own test names the same sensors, within intermittent_period, "
               "that isolate an intermittent fault (spikes that never fill a window)",
-              minimum=2, maximum=100000),
+              minimum=2, maximum=100000,
+              why=("two at least, or one spike isolates; above 1e5 never")),
     ParamSpec("intermittent_period", "double", 1.0,
               "the period, s, over which intermittent_hits are counted",
               minimum=1e-3, maximum=3600.0,

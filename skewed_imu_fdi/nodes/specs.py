@@ -24,7 +24,8 @@ FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
                    "sensor is never reported")),
     ParamSpec("qos_depth", "integer", 1000,
               "history depth of the imu_array/rates subscription (best effort, keep last)",
-              minimum=1, maximum=100000),
+              minimum=1, maximum=100000,
+              why=("at least one message; above 1e5 the queue holds minutes of input")),
     ParamSpec("statistics", "string", "diagnostics",
               "when fdi/statistics (the test statistics of every hypothesis) is published: "
               "'diagnostics' (with /diagnostics' schedule, as replay writes it by default), "
@@ -53,16 +54,19 @@ FDI_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
 SIMULATOR_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("qos_depth", "integer", 1000,
               "history depth of the publishers (reliable, keep last)", minimum=1,
-              maximum=100000),
+              maximum=100000,
+              why=("at least one message; above 1e5 the queue holds minutes of input")),
     ParamSpec("wait_for_subscribers", "integer", 0,
               "before the first sample, wait until imu_array/rates has this many subscriptions "
-              "(0 = start at once)", minimum=0, maximum=1000),
+              "(0 = start at once)", minimum=0, maximum=1000,
+              why=("0 = start at once; above 1000 no graph has them")),
     ParamSpec("wait_for_sim_topics", "bool", True,
               "with wait_for_subscribers > 0, also wait until sim/truth and sim/faults have a "
               "subscription each (a recorder's)"),
     ParamSpec("wait_timeout", "double", 30.0,
               "longest wait for the subscribers, s; then the run starts anyway, with a warning",
-              minimum=0.0, maximum=3600.0),
+              minimum=0.0, maximum=3600.0,
+              why=("wall clock: 0 = do not wait; above an hour a test or a launch has given up")),
     ParamSpec("exit_when_done", "bool", True,
               "exit (status 0) when the duration ends; false: stay up, publishing nothing"),
 )
@@ -94,15 +98,18 @@ IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
     ParamSpec("start_wait", "double", 1.0,
               "the epochs begin once every IMU has sent a sample, or this long (s of stamp "
               "time) after the first sample, the silent IMUs then reading NaN",
-              minimum=0.0, maximum=3600.0),
+              minimum=0.0, maximum=3600.0,
+              why=("stamp time: 0 = start with the first sample; above an hour no IMU is coming")),
     ParamSpec("frame_id", "string", "imu_array",
               "the body frame: header.frame_id of imu_array/rates and of the FDI's axes"),
     ParamSpec("noise_stddev", "double", 0.0,
               "the gyros' white-noise standard deviation of one sample, rad/s, written into "
-              "--write-params' file (0 = not known here: the file asks for it)", minimum=0.0),
+              "--write-params' file (0 = not known here: the file asks for it)", minimum=0.0,
+              why=("a standard deviation: not negative (0 = not known here)")),
     ParamSpec("qos_depth", "integer", 100,
               "history depth of the IMU subscriptions and of the imu_array/rates publisher",
-              minimum=1, maximum=100000),
+              minimum=1, maximum=100000,
+              why=("at least one message; above 1e5 the queue holds minutes of input")),
     ParamSpec("executor", "string", "events",
               "the rclpy executor: 'events' (the EventsExecutor: the IMUs' messages are "
               "taken in the order they arrive) or 'single_threaded' (takes one message of "
