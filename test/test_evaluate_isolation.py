@@ -18,8 +18,10 @@ def test_a_double_fault_run_judges_both_rules_on_the_same_readings() -> None:
     assert out["faulty"] == [0, 1]
     for m in g.G_METHODS:
         r = out[m]
-        assert set(r) == {"wrong", "full", "delay", "checked", "outside"}
+        assert set(r) == {"wrong", "full", "delay", "checked", "outside", "unseen",
+                          "unseen_outside"}
         assert r["checked"] > 0 and 0 <= r["outside"] <= r["checked"]
+        assert r["unseen"] == 0  # both faults begin together: none is a later one
         assert (r["delay"] is None) == (not r["full"])
     assert not out["consistent_sets"]["wrong"]
 
@@ -62,3 +64,21 @@ def test_results_json_and_md_carry_every_cell(monkeypatch: pytest.MonkeyPatch) -
     assert cells[0]["worst_pair_separation_sin"] == pytest.approx(0.526, abs=1e-3)
     md = markdown(doc)
     assert "## (g) isolation correctness" in md and "cone5 (beyond)" in md
+
+
+def test_outside_limit_is_the_binomial_tail_of_a_right_ellipsoid() -> None:
+    # 100,000 epochs: a right covariance shows above 1.1 % with probability below 1e-3
+    assert 0.0100 < g.outside_limit(100_000) < 0.0111
+    assert g.outside_limit(1_000) > g.outside_limit(100_000)
+
+
+def test_a_later_fault_is_unseen_until_the_fdi_sees_it() -> None:
+    s = Settings(runs=2)
+    row = g.run_cell(s, "random8", 3, 20.0, 1)  # a ramp run: a later onset is seen late
+    r = row["consistent_sets"]
+    assert r["unseen"] > 0 and r["checked"] > 0
+    # before a fault is seen its error is in the rate: far more often outside the ellipsoid
+    assert r["unseen_outside"] / r["unseen"] > 5 * max(r["outside"] / r["checked"], 0.01)
+    summary = g._summary([r])
+    assert summary["unseen_fault_epochs"] == r["unseen"]
+    assert summary["rate_error_outside_bound_limit"] > 0.01

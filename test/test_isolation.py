@@ -16,10 +16,12 @@ from skewed_imu_fdi.core.engine import FdiEngine
 from skewed_imu_fdi.core.geometry import dodecahedron6
 from skewed_imu_fdi.core.isolation import (
     LOOK_OFFSET,
+    FaultEvidence,
     IsolationTest,
     capacity,
     in_scope,
     look_alpha,
+    look_threshold,
     minimal_consistent,
     next_look,
     verdict,
@@ -219,3 +221,43 @@ def test_the_price_is_stated_per_geometry() -> None:
     assert isolability(config("cone5").geometry).pair_separation == ()
     # and under the paper's rule, no price
     assert FdiEngine(config("dodecahedron6", isolation_rule="paper")).isolation_price() == ""
+
+
+def _evidence_run(rng: np.random.Generator, bias: float, epochs: int, dof: int = 3) -> bool:
+    """FaultEvidence over `epochs` unit-noise parity vectors of mean `bias` (on the first
+    direction); whether it showed a fault. Its statistic is the χ² of their mean, ×k."""
+    ev = FaultEvidence(1e-3)
+    shift = np.zeros(dof)
+    shift[0] = bias
+    for _ in range(epochs):
+        if ev.push(rng.standard_normal(dof) + shift, None):
+            m = ev.mean()
+            ev.look(float(ev.samples * m @ m), dof)
+    return ev.shown
+
+
+def test_fault_evidence_stays_quiet_on_noise_and_shows_a_small_bias() -> None:
+    rng = np.random.default_rng(27)
+    false = sum(_evidence_run(rng, 0.0, 400) for _ in range(300))
+    assert false <= 3  # 300 runs at ≤ 1e-3 each: 0.3 expected
+    assert all(_evidence_run(rng, 0.5, 400) for _ in range(20))  # 10σ on the mean by the end
+    assert not any(_evidence_run(rng, 0.5, 5) for _ in range(20))  # too few epochs yet
+
+
+def test_fault_evidence_looks_on_the_isolation_schedule_and_resets() -> None:
+    ev = FaultEvidence(1e-3)
+    looks = []
+    for k in range(1, 200):
+        if ev.push(np.full(2, 100.0), np.ones(3)):
+            looks.append(k)
+            ev.look(float(ev.samples * 2e4), 2)
+    expected, k = [], 1
+    while k < 200:
+        expected.append(k)
+        k = next_look(k)
+    assert looks == expected and ev.shown
+    assert np.allclose(ev.mean_rate(), 1.0)
+    ev.reset()
+    assert not ev.shown and ev.samples == 0 and ev.looks == 0 and ev.mean_rate() is None
+    assert look_threshold(2, 1, 1e-3) == pytest.approx(
+        stats.chi2.isf(look_alpha(1, 1e-3), 2))

@@ -49,7 +49,7 @@ from .geometry import VISIBILITY_TOLERANCE, Geometry, GeometryError
 from .glr import GlrStage
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
 from .isolability import isolability, pair_separation, separation_text, twin_warning
-from .isolation import IsolationTest, Verdict
+from .isolation import FaultEvidence, IsolationTest, Verdict
 from .noise import NoiseMonitor
 from .parity import error_covariance, optimal_robust, potter
 from .partial import ReportingSets
@@ -378,6 +378,8 @@ class FdiEngine:
         # IMU array's group, once one axis is out, loses the rest with it (its own rule)
         self._counts_failures = config.group_index is None
         self.isolation = IsolationTest(n, config.isolation_error)
+        #: and whether the epochs since the detection that passed the glitch gate hold a fault
+        self.evidence = FaultEvidence(config.isolation_error)
         self.verdict: Verdict | None = None
         #: per sensor outside the suspects, the variance (σ²) of a fault it may still carry
         self._hidden: dict[int, float] = {}
@@ -426,9 +428,10 @@ class FdiEngine:
         self._lin: Linearisation | None = None
         self._next_update = 0
         #: the error terms of the tests and the rate (slots of parity_uncertainty: this
-        #: epoch's test, the window test, the calibration's fastest rate, the isolation test)
+        #: epoch's test, the window test, the calibration's fastest rate, the isolation test,
+        #: the fault evidence)
         self.errors = None if self.filter is None else \
-            CompensationError(self.filter, config.noise_stddev, slots=4)
+            CompensationError(self.filter, config.noise_stddev, slots=5)
         #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF
         self.window_widening = 1.0
         # the filter update of the last epoch, when its step was told to defer it
@@ -1067,7 +1070,10 @@ class FdiEngine:
             unc0 = float(np.max(unc[: self._dof0])) if per_direction else unc
             if not calibrating and unc0 <= self.noise.max_uncertainty:
                 self.noise.push(z[: self._dof0], unc0, self.episode.detected)
-            released = self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0]))
+            released = self._glitch_gate.push(m, z, w, bool(T1[0] > bank.thresholds[0]),
+                                              self.sample)
+            if self._sets and self.episode.detected and not self.isolation.spent:
+                self._weigh_evidence(released, self._glitch_gate.released_samples)
             if self._glr is not None and not windowed:
                 self._glr.idle()  # calibrating: the start-up's residuals say nothing
                 k = 0
@@ -1097,6 +1103,24 @@ class FdiEngine:
         self.window_widening = math.sqrt(1.0 + k * float(np.max(unc_w[: self._dof0], initial=0.0))
                                          if isinstance(unc_w, np.ndarray) else 1.0 + k * unc_w)
         return _Tests(decision, T, T1, windowed)
+
+    def _weigh_evidence(self, released: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]],
+                        samples: list[int]) -> None:
+        """consistent_sets, in an episode before its first exclusion: the epochs the glitch
+        gate released since the detection, into the "no fault" test on their mean
+        (`FaultEvidence`), widened as the isolation test's looks are."""
+        ev, bank, since = self.evidence, self.bank, self.episode.detected_since
+        if ev.bank is not bank:  # the parity of another bank: the evidence starts again
+            ev.reset()
+            ev.bank = bank
+        for (_, z0, w0), s0 in zip(released, samples, strict=True):
+            if s0 <= since or not ev.push(z0, w0):
+                continue
+            k, w_mean = ev.samples, ev.mean_rate()
+            unc = 0.0 if w_mean is None or (self.errors is None and not self._per_direction) \
+                else self._mean_uncertainty(w_mean, k, 4)
+            T = bank.statistics(ev.mean(), k, self.sigma, unc)
+            ev.look(float(T[0]), int(bank.dof[0]), bank.threshold_scale)
 
     def _mean_uncertainty(self, w: np.ndarray, k: int, slot: int) -> float | np.ndarray:
         """The compensation error's widening of a test on the mean of k epochs whose mean
@@ -1170,6 +1194,8 @@ class FdiEngine:
                 return
             bank = self.bank  # before any look every explanation in scope holds
             iso.reset(int(bank.events[bank.scope].max(initial=0)))
+            self.evidence.reset()
+            self.evidence.bank = bank
             self.verdict = iso.verdict(bank.hypotheses, self._scope(bank), self.active)
             self._hidden, self.last_look = {}, None
         elif iso.push(r, w):  # (the first epoch after the detection is a look)
@@ -1183,7 +1209,8 @@ class FdiEngine:
             iso.reset(int(bank.events[bank.scope].max(initial=0)))
             self.verdict = iso.verdict(bank.hypotheses, self._scope(bank), self.active)
             self._hidden, self.last_look = {}, None
-        elif not detected and iso.detects(self.active):
+        elif not detected and (iso.detects(self.active) or
+                               (not iso.spent and self.evidence.shown)):
             detected = window_alarm = True
         act = ep.update_sets(detected, self.verdict, self.sample, window_alarm,
                              goes_on=self._failures_left(self.verdict.exclude) > 0)

@@ -28,6 +28,7 @@ episode: the explanations only shrink as data comes in.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -132,7 +133,6 @@ class IsolationTest:
         self.looks = 0
         self._next = 1
         self._rejected: set[tuple[int, ...]] = set()
-        self._thresholds: dict[tuple[int, int], float] = {}
         self.failures = 0
         self.spent = False
 
@@ -184,12 +184,7 @@ class IsolationTest:
         return self._rate_sum / self._rates if self._rates else None
 
     def threshold(self, dof: int, look: int) -> float:
-        key = (dof, look)
-        thr = self._thresholds.get(key)
-        if thr is None:
-            thr = self._thresholds[key] = float(
-                special.chdtri(dof, look_alpha(look, self.isolation_error)))
-        return thr
+        return look_threshold(dof, look, self.isolation_error)
 
     def look(self, hypotheses: Sequence[Hypothesis], dof: np.ndarray, T: np.ndarray,
              active: Sequence[int], scale: float = 1.0) -> None:
@@ -249,3 +244,56 @@ class IsolationTest:
         scope is consistent, so the singles are the minimal ones)."""
         return verdict(minimal_consistent(hypotheses, self.consistent(hypotheses, scope,
                                                                       active)), active)
+
+
+class FaultEvidence:
+    """Whether the epochs since a detection that passed the glitch gate hold a fault: the
+    detection test ("no fault") on their mean, at the isolation test's looks and levels.
+    Once it rejects, the episode goes on whatever the window says (a fault below the
+    window's limit shows on a longer mean and stays suspected until it is isolated); a
+    glitch the gate left out never reaches it. Before an exclusion only: after one,
+    `IsolationTest.detects` weighs "nothing more"."""
+
+    def __init__(self, isolation_error: float) -> None:
+        self.isolation_error = isolation_error
+        #: the hypothesis bank whose parity values it sums (set by the caller)
+        self.bank: object | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        self._sum: np.ndarray | None = None
+        self._rate_sum = np.zeros(3)
+        self._rates = 0
+        self.samples = 0
+        self.looks = 0
+        self._next = 1
+        self.shown = False
+
+    def push(self, z: np.ndarray, w: np.ndarray | None) -> bool:
+        """Add one released epoch's parity values z (and rate w); whether this is a look."""
+        self._sum = z.copy() if self._sum is None else self._sum + z
+        if w is not None:
+            self._rate_sum += w
+            self._rates += 1
+        self.samples += 1
+        return self.samples >= self._next
+
+    def mean(self) -> np.ndarray:
+        return self._sum / self.samples
+
+    def mean_rate(self) -> np.ndarray | None:
+        return self._rate_sum / self._rates if self._rates else None
+
+    def look(self, statistic: float, dof: int, scale: float = 1.0) -> None:
+        """Test "no fault" (`statistic`, χ² of `dof` under it) at this look's level."""
+        self.looks += 1
+        self._next = next_look(self.samples)
+        if dof > 0 and statistic > scale * look_threshold(dof, self.looks,
+                                                          self.isolation_error):
+            self.shown = True
+
+
+@functools.lru_cache(maxsize=4096)
+def look_threshold(dof: int, look: int, isolation_error: float) -> float:
+    """The χ² quantile of look j's level (`look_alpha`)."""
+    return float(special.chdtri(dof, look_alpha(look, isolation_error)))

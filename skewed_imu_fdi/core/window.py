@@ -172,6 +172,7 @@ class _Held:
     parity: np.ndarray
     rate: np.ndarray | None
     run: int | None  # the run it belongs to, None for a quiet epoch
+    sample: int = -1  # the engine's sample number (-1: not given)
 
 
 class GlitchGate:
@@ -191,12 +192,17 @@ class GlitchGate:
         #: (all of them, at the release of its first epoch), for a detector that saw them
         #: at once (GLR)
         self.dropped: list[int] = []
+        #: the sample numbers of the epochs the last push released, in order
+        self.released_samples: list[int] = []
 
     def push(
-        self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None, alarm: bool
+        self, r: np.ndarray, z: np.ndarray, w: np.ndarray | None, alarm: bool,
+        sample: int = -1
     ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
-        """The epochs that leave the gate for the window, after this one came in."""
+        """The epochs that leave the gate for the window, after this one came in (`sample`
+        its number, for `released_samples`)."""
         if self.g <= 0:
+            self.released_samples = [sample]
             return [(r, z, w)]
         run = None
         if alarm:
@@ -209,8 +215,9 @@ class GlitchGate:
         elif self.current is not None:
             self.runs[self.current].ended = True
             self.current = None
-        self.queue.append(_Held(r, z, w, run))
+        self.queue.append(_Held(r, z, w, run, sample))
         out = []
+        samples = self.released_samples = []
         dropped = self.dropped = [] if self.dropped else self.dropped
         while len(self.queue) > self.g:
             held = self.queue.popleft()
@@ -227,6 +234,7 @@ class GlitchGate:
                         dropped.extend(range(age, age - info.length, -1))
                     continue
             out.append((held.readings, held.parity, held.rate))
+            samples.append(held.sample)
         return out
 
     @property
@@ -248,6 +256,7 @@ class GlitchGate:
             queue.append(_Held(r[e].copy(), z[e].copy(), None if w is None else w[e].copy(),
                                None))
         self.dropped = []
+        self.released_samples = []
 
     def reproject(self, bank: HypothesisBank, offset: np.ndarray | None = None) -> None:
         cols = list(bank.active)

@@ -14,9 +14,14 @@ Per method and cell (array, fault count, size): ``runs``; ``wrong_exclusion_rate
 which a healthy gyro was excluded); ``fully_isolated_rate`` (every faulty gyro excluded at
 the end of the horizon); ``mean_isolation_delay_samples`` (from the onset to the exclusion
 of the last faulty gyro, over the fully isolated runs; sequential: from each fault's onset
-to its exclusion); ``rate_error_outside_bound_rate`` (epochs from the first detection on
-whose published rate lies outside its own 99 % covariance ellipsoid; 0.01 is the
-ellipsoid's own share). Beside the single faults, what the array's worst separation of a
+to its exclusion); ``rate_error_outside_bound_rate`` (epochs from the first detection on,
+every fault begun by then seen by the FDI, whose published rate lies outside its own 99 %
+covariance ellipsoid; 0.01 is the ellipsoid's own share) beside
+``rate_error_outside_bound_limit`` (the share a right covariance exceeds with probability
+1e-3 over that many epochs); ``unseen_fault_epochs`` and
+``unseen_fault_outside_bound_rate`` (the epochs of a later fault from its onset until the
+FDI sees it, by a detection or by naming its sensor: no test has seen it yet, so its
+error is in the rate). Beside the single faults, what the array's worst separation of a
 gyro from the span of a pair predicts (`predicted_single_delay`).
 """
 
@@ -29,10 +34,11 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from ..core.engine import ISOLATED, FdiConfig, FdiEngine
+from ..core.engine import FdiConfig, FdiEngine
 from ..core.isolability import pair_separation
 from ..core.isolation import look_alpha, next_look
 from ..core.parity import potter
+from ..core.results import DETECTED, EXCLUDED, ISOLATED, SUSPECT, StepResult
 from .evaluate_settings import Settings
 from .montecarlo import T0_NS, build_geometry, engine_parameters, run_seed
 from .montecarlo import finite_or_none as _num
@@ -48,6 +54,7 @@ G_HORIZON_WINDOWS = 20  # epochs after the onset, in windows
 G_SEQUENTIAL_MIN = 8  # arrays of this many gyros or more also get three sequential faults
 G_SEQUENTIAL_SIZE = 20.0
 NEES_99 = float(stats.chi2.isf(0.01, 3))
+OUTSIDE_LEVEL = 1e-3  # the chance that a right covariance shows above outside_limit
 _G = 7  # the seed stream of (g)
 
 
@@ -115,8 +122,9 @@ def _judge(engine: FdiEngine, stamps: np.ndarray, M: np.ndarray, w0: np.ndarray,
     block = engine.step_block(stamps, M, statistics=False)
     excluded_at: dict[int, int] = {}
     detected_at = None
-    outside = checked = 0
+    outside = checked = unseen_outside = unseen = 0
     index = {s: i for i, s in enumerate(engine.sensor_ids)}
+    seen = [False] * len(faulty)  # each fault: seen by the FDI since its onset
     for r in block.results():
         for e in r.events:
             if e.kind == ISOLATED:
@@ -124,10 +132,17 @@ def _judge(engine: FdiEngine, stamps: np.ndarray, M: np.ndarray, w0: np.ndarray,
                     excluded_at.setdefault(index[s], e.sample)
         if detected_at is None and r.detected:
             detected_at = r.sample
+        for q, (f, t0) in enumerate(zip(faulty, onsets, strict=True)):
+            seen[q] = seen[q] or (r.sample >= t0 and _sees(r, f, t0))
         if detected_at is not None and r.rate is not None:
             err = r.rate - w0
-            checked += 1
-            outside += float(err @ np.linalg.solve(r.rate_covariance, err)) > NEES_99
+            out = float(err @ np.linalg.solve(r.rate_covariance, err)) > NEES_99
+            if all(s or r.sample < t0 for s, t0 in zip(seen, onsets, strict=True)):
+                checked += 1
+                outside += out
+            else:  # a later fault the FDI has not seen yet
+                unseen += 1
+                unseen_outside += out
     wrong = sorted(set(engine.excluded) - set(faulty))
     full = set(faulty) <= set(engine.excluded)
     delays = [excluded_at[f] - int(t0) for f, t0 in zip(faulty, onsets, strict=True)
@@ -135,7 +150,15 @@ def _judge(engine: FdiEngine, stamps: np.ndarray, M: np.ndarray, w0: np.ndarray,
     return {"wrong": bool(wrong), "full": full,
             "delay": (max(delays) if len(faulty) < 3 else float(np.mean(delays)))
             if full else None,
-            "checked": checked, "outside": outside}
+            "checked": checked, "outside": outside, "unseen": unseen,
+            "unseen_outside": unseen_outside}
+
+
+def _sees(r: StepResult, f: int, t0: int) -> bool:
+    """Whether the FDI has seen a fault on sensor f begun at t0 by this epoch: a detection
+    since t0, or f suspected or excluded."""
+    return any(e.kind == DETECTED and e.sample >= t0 for e in r.events) or \
+        r.states[f] in (SUSPECT, EXCLUDED)
 
 
 def predicted_single_delay(settings: Settings, geometry_name: str, size: float,
@@ -203,6 +226,7 @@ def aggregate(settings: Settings, rows: dict[tuple[Any, ...], dict[str, Any]]
 def _summary(xs: list[dict[str, Any]]) -> dict[str, Any]:
     delays = [x["delay"] for x in xs if x["delay"] is not None]
     checked = sum(x["checked"] for x in xs)
+    unseen = sum(x["unseen"] for x in xs)
     return {
         "runs": len(xs),
         "wrong_runs": sum(x["wrong"] for x in xs),
@@ -212,7 +236,18 @@ def _summary(xs: list[dict[str, Any]]) -> dict[str, Any]:
         "rate_epochs_checked": checked,
         "rate_error_outside_bound_rate": _num(sum(x["outside"] for x in xs) / checked)
         if checked else None,
+        "rate_error_outside_bound_limit": _num(outside_limit(checked)) if checked else None,
+        "unseen_fault_epochs": unseen,
+        "unseen_fault_outside_bound_rate": _num(
+            sum(x["unseen_outside"] for x in xs) / unseen) if unseen else None,
     }
+
+
+def outside_limit(epochs: int, level: float = OUTSIDE_LEVEL) -> float:
+    """The share of `epochs` independent epochs outside a right 99 % ellipsoid that is
+    exceeded with probability `level` (binomial): a cell above it holds rates whose
+    covariance is too small."""
+    return float(stats.binom.isf(level, epochs, 0.01)) / epochs
 
 
 def summary_lines(doc: dict[str, Any]) -> list[str]:
@@ -224,7 +259,8 @@ def summary_lines(doc: dict[str, Any]) -> list[str]:
                      f"more); {t['single_and_sequential_wrong_exclusions']} in single and "
                      "sequential ones")
     lines += ["", "| array | faults | size σ | method | wrong | fully isolated | mean delay "
-              "| rate outside 99 % | predicted single delay |", "|" + "---|" * 9]
+              "| rate outside 99 % (limit) | unseen fault: outside | predicted single delay |",
+              "|" + "---|" * 10]
     for c in doc["cells"]:
         for m, r in c["methods"].items():
             pred = c.get("predicted_single_delay_samples")
@@ -232,7 +268,9 @@ def summary_lines(doc: dict[str, Any]) -> list[str]:
                 f"| {c['geometry']}{'' if c['in_scope'] else ' (beyond)'} | {c['faults']} "
                 f"| {c['size_sigma']:g} | {m} | {r['wrong_exclusion_rate']:.3g} "
                 f"| {r['fully_isolated_rate']:.3g} | {_fmt(r['mean_isolation_delay_samples'])} "
-                f"| {_fmt(r['rate_error_outside_bound_rate'])} | {_fmt(pred)} |")
+                f"| {_fmt(r['rate_error_outside_bound_rate'])} "
+                f"({_fmt(r['rate_error_outside_bound_limit'])}) "
+                f"| {_fmt(r['unseen_fault_outside_bound_rate'])} | {_fmt(pred)} |")
     return lines
 
 
