@@ -7,6 +7,8 @@ The values are checked by the same `resolve` as the parameter files of `replay` 
 
 from __future__ import annotations
 
+import copy
+import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -51,7 +53,10 @@ def descriptor(spec: ParamSpec, *, managed: bool = False) -> ParameterDescriptor
         read_only=spec.read_only and not managed,
     )
     constraints = []
-    if spec.type == "double" and (spec.minimum is not None or spec.maximum is not None):
+    # a required double holds NaN until it is given (`placeholder`): its range is then
+    # `declare`'s to check, since rclpy would refuse the NaN
+    if spec.type == "double" and (spec.minimum is not None or spec.maximum is not None) \
+            and spec.default is not None:
         lo = -sys.float_info.max if spec.minimum is None else float(spec.minimum)
         hi = sys.float_info.max if spec.maximum is None else float(spec.maximum)
         d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
@@ -61,12 +66,39 @@ def descriptor(spec: ParamSpec, *, managed: bool = False) -> ParameterDescriptor
         d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
     if spec.exclusive_minimum and spec.minimum is not None:
         constraints.append(f"must be > {spec.minimum:g}")
+    elif spec.type == "double" and spec.default is None and spec.minimum is not None:
+        constraints.append(f"at least {spec.minimum:g}")
+    if spec.type == "double" and spec.default is None and spec.maximum is not None:
+        constraints.append(f"at most {spec.maximum:g}")
     if spec.choices:
         constraints.append("one of: " + ", ".join(spec.choices))
     if spec.default is None:
-        constraints.append("required")
+        constraints.append("required" + (" (NaN until given)" if spec.type == "double"
+                                         else " ([] until given)" if spec.type.endswith("[]")
+                                         else ""))
     d.additional_constraints = "; ".join(constraints)
     return d
+
+
+def placeholder(spec: ParamSpec) -> Any:
+    """The value a parameter holds while it is not given: its default, or for a required
+    one [] (a list), NaN (a double) or '' (a string). Every parameter then has a typed value,
+    so `ros2 param get` and `ros2 param dump` answer (rclpy's get service answers nothing for
+    a request that names one parameter without a value)."""
+    if spec.default is not None:
+        return spec.default
+    if spec.type.endswith("[]"):
+        return []
+    return {"double": math.nan, "string": ""}[spec.type]
+
+
+def is_placeholder(spec: ParamSpec, value: Any) -> bool:
+    """Whether `value` is a required parameter's `placeholder` (not given)."""
+    if spec.default is not None:
+        return False
+    if isinstance(value, float):
+        return math.isnan(value)
+    return len(value) == 0 if isinstance(value, Sequence) else False
 
 
 def _plain(value: Any) -> Any:
@@ -149,7 +181,8 @@ def declare(
     def validate(params: list[Parameter]) -> SetParametersResult:
         for p in params:
             spec = by_name.get(p.name)
-            if spec is None or p.type_ == Parameter.Type.NOT_SET:
+            if spec is None or p.type_ == Parameter.Type.NOT_SET or \
+                    is_placeholder(spec, p.value):
                 continue
             if p.name in fixed and configured is not None and not declaring:
                 return SetParametersResult(successful=False, reason=(
@@ -175,12 +208,11 @@ def declare(
     node.add_post_set_parameters_callback(changed)
     _coerce_overrides(node, specs)
     for spec in specs:
-        ros_type = ROS_TYPES[spec.type]
         d = descriptor(spec, managed=configured is not None)
         default = spec.default
         try:
             if default is None or (isinstance(default, list) and not default):
-                node.declare_parameter(spec.name, ros_type, d)  # unset unless overridden
+                _declare_typed(node, spec, d)
             else:
                 value = [float(v) for v in default] if spec.type == "double[]" else default
                 value = float(value) if spec.type == "double" else value
@@ -196,13 +228,30 @@ def declare(
     declaring = False
     out: dict[str, Any] = {}
     for spec in specs:
-        try:
-            p = node.get_parameter(spec.name)
-        except ParameterUninitializedException:
-            continue  # declared by type only and not given: the spec's default applies
-        if p.type_ != Parameter.Type.NOT_SET:
+        p = node.get_parameter(spec.name)
+        if p.type_ != Parameter.Type.NOT_SET and not is_placeholder(spec, p.value):
             out[spec.name] = _plain(p.value)
     return out
+
+
+def _declare_typed(node: Node, spec: ParamSpec, d: ParameterDescriptor) -> None:
+    """Declare a parameter whose default is empty or absent with a typed value: the given
+    one, or its `placeholder`. rclpy types a bare [] as a byte array, so the parameter is
+    declared by type, given a typed value, and then told its descriptor (read-only
+    afterwards if it is)."""
+    ros_type = ROS_TYPES[spec.type]
+    open_d = copy.deepcopy(d)
+    open_d.read_only = False
+    node.declare_parameter(spec.name, ros_type, open_d)
+    try:
+        node.get_parameter(spec.name)
+    except ParameterUninitializedException:
+        value = placeholder(spec)
+        result = node.set_parameters([Parameter(spec.name, ros_type, value)])[0]
+        if not result.successful:
+            raise ConfigError(f"parameter '{spec.name}': {result.reason}") from None
+    if d.read_only:
+        node.set_descriptor(spec.name, d)
 
 
 def _reason(exc: InvalidParameterValueException, name: str) -> str:

@@ -268,6 +268,11 @@ class SimulatorNode(Node):
         self._stop.set()
         self._thread.join(timeout=5.0)
 
+    def destroy_node(self) -> None:
+        """Stop publishing before the publishers go (no publish on a destroyed handle)."""
+        self.finish()
+        super().destroy_node()
+
 
 def main(args: Sequence[str] | None = None) -> int:
     if wants_help(args):
