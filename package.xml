@@ -16,21 +16,22 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
-  <exec_depend>domain_coordinator</exec_depend>
   <!-- Python packages with rosdep keys in ros/rosdistro (apt on Ubuntu) -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- keys of rosdep/skewed_imu_fdi.yaml (not in ros/rosdistro; README "The ROS way") -->
   <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- a key of rosdep/skewed_imu_fdi.yaml (not in ros/rosdistro; README "The ROS way") -->
   <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-distributed</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>lifecycle_msgs</test_depend>
+  <test_depend>domain_coordinator</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <!-- Dask: evaluate and campaign take a cluster with scheduler only (optional at run time) -->
+  <test_depend>python3-distributed</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

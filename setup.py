@@ -47,16 +47,10 @@ setup(
             "record = skewed_imu_fdi.nodes.record:main",
             "imu_array_adapter = skewed_imu_fdi.nodes.imu_array_adapter:main",
             "plot = skewed_imu_fdi.cli.plot:main",
-            # the harnesses (skewed_imu_fdi.tools)
+            # the evaluation a user reruns (the developer harnesses, bench* and soak,
+            # run as python -m skewed_imu_fdi.tools.NAME)
             "evaluate = skewed_imu_fdi.tools.evaluate:main",
             "campaign = skewed_imu_fdi.tools.campaign:main",
-            "compensation_report = skewed_imu_fdi.tools.compensation_report:main",
-            "bench = skewed_imu_fdi.tools.bench:main",
-            "bench_ab = skewed_imu_fdi.tools.bench_ab:main",
-            "bench_memory = skewed_imu_fdi.tools.bench_memory:main",
-            "bench_replay = skewed_imu_fdi.tools.bench_replay:main",
-            "bench_node = skewed_imu_fdi.tools.bench_node:main",
-            "soak = skewed_imu_fdi.tools.soak:main",
         ],
     },
 )

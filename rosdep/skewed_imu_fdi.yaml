@@ -6,13 +6,6 @@
 #     sudo tee /etc/ros/rosdep/sources.list.d/50-skewed-imu-fdi.list
 #   rosdep update
 #   rosdep install --from-paths src --ignore-src -y
-python3-rosbags-pip:
-  debian:
-    pip:
-      packages: [rosbags]
-  ubuntu:
-    pip:
-      packages: [rosbags]
 python3-mcap-pip:
   debian:
     pip:

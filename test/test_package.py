@@ -13,8 +13,7 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PKG = "skewed_imu_fdi"
 EXECUTABLES = ("simulate", "replay", "simulator_node", "fdi_node", "record", "plot", "evaluate",
-               "campaign", "compensation_report", "bench", "bench_memory", "bench_node", "soak",
-               "bench_replay", "bench_ab", "imu_array_adapter", "fdi_lifecycle_node")
+               "campaign", "imu_array_adapter", "fdi_lifecycle_node")
 SKIP_PARTS = {".git", ".venv", "build", "install", "log", "__pycache__", ".pytest_cache"}
 
 

@@ -327,15 +327,25 @@ CONNECT_TIMEOUT_S = 15.0
 _ADDRESS = re.compile(r"^(?:[a-z][a-z0-9+]*://)?(?:\[[0-9a-fA-F:.]+\]|[^\s:/\[\]]+):\d{1,5}$")
 
 
+def distributed() -> tuple[Any, Any]:
+    """Dask distributed's ``Client`` and ``as_completed``: an optional dependency, needed
+    by ``--scheduler`` only (SchedulerError, saying how to install it, without it)."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError as err:
+        raise SchedulerError(
+            f"--scheduler needs Dask's 'distributed' package, which is not installed ({err}): "
+            "pip install distributed (or apt install python3-distributed), here and on the "
+            "workers") from err
+    return Client, as_completed
+
+
 def connect(scheduler: str) -> Any:
     """A ``distributed.Client`` of the scheduler at `scheduler`, or SchedulerError."""
     if not _ADDRESS.match(scheduler):
         raise SchedulerError(f"--scheduler {scheduler!r} is not an address like "
                              f"tcp://HOST:PORT (dask scheduler prints it as it starts)")
-    try:
-        from distributed import Client
-    except ImportError as err:  # pragma: no cover - distributed is in requirements.txt
-        raise SchedulerError(f"--scheduler needs the 'distributed' package: {err}") from err
+    Client, _ = distributed()
     try:
         return Client(scheduler, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as err:
@@ -402,9 +412,7 @@ def _check_workers(client: Any, fn: Callable[..., Any]) -> None:
 def _on_cluster(fn: Callable[[T], R], items: Sequence[T], scheduler: Any
                 ) -> Iterator[tuple[int, R]]:
     """(index, fn(item)) for every item as the cluster's workers finish them."""
-    from distributed import Client
-    from distributed import as_completed as completed
-
+    Client, completed = distributed()
     own = not isinstance(scheduler, Client)
     client = connect(scheduler) if own else scheduler
     try:
