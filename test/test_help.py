@@ -61,3 +61,11 @@ def test_help_is_whole(helps: dict[str, subprocess.CompletedProcess], name: str)
     description = text.split("\n\n")[1]
     assert description.startswith(f"{name}:"), description
     assert description.rstrip()[-1] in ".:)", f"cut mid-sentence: {description!r}"
+
+
+@pytest.mark.parametrize("name", SCRIPTS)
+def test_help_is_plain_text(helps: dict[str, subprocess.CompletedProcess], name: str) -> None:
+    """No Sphinx markup and no pointer to a file the package does not install."""
+    text = helps[name].stdout
+    assert not re.search(r":[a-z]+:`|``", text), name
+    assert "CONTRACT.md" not in text and "DESIGN.md" not in text, name

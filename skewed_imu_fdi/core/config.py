@@ -5,6 +5,7 @@ README, and the loading of ROS 2 parameter files (``NODE: ros__parameters:`` or 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -13,10 +14,20 @@ from ..topics import RATES_TOPIC
 
 
 def first_paragraph(doc: str | None) -> str:
-    """A module docstring's first paragraph on one line (a command's --help description:
-    its first line alone would stop mid-sentence)."""
+    """A module docstring's first paragraph on one line, in plain text (a command's --help
+    description: its first line alone would stop mid-sentence)."""
     head = (doc or "").strip().split("\n\n", 1)[0]
-    return " ".join(head.split())
+    return " ".join(plain_text(head).split())
+
+
+_ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|exc|obj):`~?\.*([^`]+)`")
+_LITERAL = re.compile(r"``([^`]+)``")
+
+
+def plain_text(doc: str) -> str:
+    """A docstring as --help shows it: Sphinx roles (:class:`X`) and literals (``x``)
+    written as their plain text."""
+    return _LITERAL.sub(r"\1", _ROLE.sub(r"\1", doc))
 
 
 class ConfigError(ValueError):

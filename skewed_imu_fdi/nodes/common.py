@@ -26,7 +26,7 @@ from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
-from ..core.config import ConfigError, ParamSpec
+from ..core.config import ConfigError, ParamSpec, plain_text
 from ..io import bags as bagio
 
 EXIT_CONFIG = 2  # bad parameters (the status argparse uses for bad arguments)
@@ -44,7 +44,7 @@ def wants_help(args: Sequence[str] | None) -> bool:
 def usage(doc: str, tables: Sequence[tuple[str, Sequence[ParamSpec]]]) -> str:
     """A node's --help: its docstring, then each table of parameters (name, type, default
     or 'required', description), whole."""
-    lines = [doc.strip()]
+    lines = [plain_text(doc.strip())]
     for title, specs in tables:
         lines += ["", f"{title}:"]
         for spec in specs:

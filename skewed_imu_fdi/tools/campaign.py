@@ -22,7 +22,7 @@ Conditions (200 Hz, engine defaults: window k = 50, false-alarm probability 1e-8
 
 Every run lasts 4 s after the fault starts.
 
-Sizes. The physical limit of DESIGN.md for a bias on sensor j,
+Sizes. The physical limit for a bias on sensor j,
 b_min,j = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)), with the engine's k = 50, a = 1e-8 / 2
 (the engine gives half of its false-alarm probability to the window test and half to the
 snapshot test) and detection probability 1 - b = 0.9; the k = 1 limit b1_j is the same for
@@ -116,7 +116,7 @@ from typing import Any
 import numpy as np
 
 from ..cli.common import ConfigError, check_writable, fail
-from ..core.config import first_paragraph
+from ..core.config import first_paragraph, plain_text
 from ..core.engine import ISOLATED, FdiConfig, StepResult
 from ..core.geometry import Geometry
 from ..sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
@@ -877,7 +877,7 @@ def _field_task(ft: tuple[str, str, str, int, str]) -> list[dict[str, Any]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
-                                 epilog="\n".join(__doc__.splitlines()[2:]))
+                                 epilog=plain_text("\n".join(__doc__.splitlines()[2:])))
     ap.add_argument("--quick", action="store_true",
                     help="a subset: sizes 1.5x and 1000x only, one sequence per geometry "
                     "and condition")
