@@ -18,6 +18,8 @@ from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import Geometry, dodecahedron6
 from skewed_imu_fdi.nodes.fdi_node import FdiNode
 from skewed_imu_fdi.outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
+from skewed_imu_fdi.outputs.fdi_outputs import statistics_statuses
+from skewed_imu_fdi.outputs.reporting import diagnostic_statuses
 from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
 
 T0 = 1_700_000_000
@@ -207,3 +209,29 @@ def test_an_isolated_gyro_readmitted_live_restarts_its_compensation(ros_domain_i
     assert fdi.engine.excluded_ids == []
     assert [e.sensors for e in fdi.engine.events if e.kind == "isolated"] == [("gyro_3",)]
     assert 2 in fdi.engine.active
+
+
+def test_the_values_read_as_ros_writes_them_in_detection_only() -> None:
+    """Booleans true/false, lists space-separated, and no threshold for a test the
+    redundancy mode does not run (four gyros left: detection only)."""
+    config = FdiConfig.from_parameters({**geometry_params("dodecahedron6"),
+                                        "noise_stddev": SIGMA})
+    engine = FdiEngine(config)
+    assert engine.exclude_by_hand(["gyro_5", "gyro_6"]) == ["gyro_5", "gyro_6"]
+    sim = run_sim(Geometry.from_parameters(*dodecahedron6()), [], seed=4, duration=0.5)
+    for j in range(sim.t.size):
+        res = engine.step_array(T0 * 10**9 + j * 5_000_000, sim.readings[j])
+    status = engine.status()
+    assert status.mode == "detection_only"
+    statuses = (diagnostic_statuses(status, config, "fdi_node")
+                + statistics_statuses(config, "fdi_node", res))
+    values = {(s.name, k): v for s in statuses for k, v in s.values}
+    assert not [kv for kv, v in values.items() if v in ("yes", "no", "inf") or ", " in v]
+    assert values[("fdi_node: array", "fault detected")] == "false"
+    assert values[("fdi_node: array", "excluded")] == "gyro_5 gyro_6"
+    gyro_1 = {k: v for (name, k), v in values.items() if name.endswith("gyro_1")
+              and "leave" not in name}
+    assert gyro_1["test without this sensor"] == "none in detection_only"
+    assert "threshold without this sensor" not in gyro_1
+    untested = [s for s in statuses if s.message.endswith("not run in detection_only")]
+    assert untested and all(dict(s.values).get("threshold", "") == "" for s in untested)

@@ -94,6 +94,15 @@ def test_one_jump_ahead_is_kept_out_until_the_next_epoch_follows_it() -> None:
     assert g.admit(far + MS, np.zeros(4), ALL) == GAP and g.gaps == 1
 
 
+def test_after_a_pause_on_purpose_the_first_epoch_ahead_is_a_gap() -> None:
+    g = _gate()
+    g.accept(MS, ALL)
+    g.resume()  # a lifecycle node deactivated for 13 s, then activated
+    assert g.admit(MS + 13 * 10**9, np.zeros(4), ALL) == GAP and g.gaps == 1
+    # once only: a later outlier is held out as before
+    assert g.admit(MS + 14 * 10**9, np.zeros(4), ALL)[1] == "stamp_jump"
+
+
 def test_nan_inf_and_non_physical_readings_are_not_usable_and_counted_apart() -> None:
     g = _gate()
     assert g.admit(MS, np.array([1.0, -9.9, 0.0, 10.0]), [0, 1, 2, 3]) == ACCEPTED

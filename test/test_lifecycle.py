@@ -145,6 +145,11 @@ def test_maintenance_while_inactive_cleanup_and_a_failed_configure(ros_domain_id
                 st.name: st.level for st in states[-1].status}.get("array") in (3, b"\x03"),
                 10.0, "a stale fault state")
             fdi.trigger_deactivate()
+            # inactive: the latched state is STALE and says why, not a redundancy mode
+            spin_until(executor, lambda: [st.message for st in states[-1].status
+                                          if st.name == "array"] == [
+                "stale: inactive: the node takes no input until it is activated"],
+                10.0, "the inactive fault state")
             fdi.trigger_cleanup()
             # what the user gave, not this run's exclusions, for the next configure
             assert list(fdi.get_parameter("excluded_sensors").value) == ["gyro_6", "gyro_3"]

@@ -543,6 +543,12 @@ class FdiEngine:
         self._refresh_states()
         return [self.sensor_ids[i] for i in idx]
 
+    def resume_input(self) -> None:
+        """The input paused on purpose (a lifecycle node deactivated, then activated): its
+        first epoch after the pause starts the windows afresh as after a gap, however far
+        ahead its stamp, instead of being held out as an outlying jump."""
+        self.gate.resume()
+
     def readmit(self, sensor_ids: Sequence[str]) -> list[str]:
         """Take excluded sensors back (a repaired or replaced gyro): active and healthy
         again, the compensation filter's states of each restarted at their priors, the

@@ -56,6 +56,7 @@ class InputGate:
         self.nonphysical: dict[str, int] = {}
         self.gaps = 0
         self._jump_candidate: int | None = None  # the stamp of a jump ahead, to be confirmed
+        self._resuming = False  # the input paused on purpose: its next jump ahead is a gap
         self._back_run: list[int] = []  # stamps behind the stream that follow each other
         self.restarts: list[tuple[int, int]] = []
         self._restarted: tuple[int, int] | None = None  # this epoch's, for `take_restart`
@@ -101,7 +102,7 @@ class InputGate:
             self._restart(last, run[0], stamp_ns)
             last = None
         self._back_run.clear()
-        if last is not None and stamp_ns - last > self.max_gap_ns:
+        if last is not None and stamp_ns - last > self.max_gap_ns and not self._resuming:
             # A jump ahead by more than max_gap becomes the new time base only when the next
             # epoch follows it: one message stamped far in the future is an outlier, and must
             # not make every later epoch 'stamp backwards'.
@@ -111,6 +112,7 @@ class InputGate:
                 return (f"stamp {(stamp_ns - last) / 1e9:.6g} s ahead of the stream (kept out "
                         "unless the next epoch follows it)", "stamp_jump")
         self._jump_candidate = None
+        self._resuming = False
         # one test for both: NaN and ±inf compare False, and so does a non-physical reading
         if not (np.abs(m[active]) <= self.max_rate).all():
             return PARTIAL
@@ -128,6 +130,12 @@ class InputGate:
         self._dropouts.clear()
         self.restarts.append((last, first))
         self._restarted = (last, first)
+
+    def resume(self) -> None:
+        """The input was paused on purpose (a lifecycle node deactivated): the first epoch
+        after it, however far ahead, is taken as after a gap (the windows restart), not
+        held out as an outlying jump."""
+        self._resuming = True
 
     @property
     def holding(self) -> bool:

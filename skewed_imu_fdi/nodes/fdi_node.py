@@ -78,6 +78,8 @@ NODE_NAME = "fdi_node"
 _NONE: frozenset[int] = frozenset()
 LATENCY_PERIOD = 1.0  # s of wall time between latency statuses
 DRAIN_MAX = 100  # queued epochs taken per callback beyond its own (timers run in between)
+#: the fault state's reason while a lifecycle node is inactive
+INACTIVE = "inactive: the node takes no input until it is activated"
 
 
 def rates_qos(depth: int) -> QoSProfile:
@@ -330,6 +332,7 @@ class FdiNodeBase:
         self._started = now
         self._last_msg = None
         self._last_seen[:] = now  # stale counts from the activation
+        self.engine.resume_input()  # (after a deactivation the stream jumps ahead)
         self._active = True
         self._timer = self.create_timer(self._tick_period(), self._on_tick, clock=self._steady)
         def subscribe(events: SubscriptionEventCallbacks) -> Any:
@@ -373,7 +376,8 @@ class FdiNodeBase:
         says that nothing is taken (every sensor stale)."""
         if self._active and self.engine is not None:
             self._active = False
-            self._publish_fault_state(frozenset(range(self.engine.n)))
+            self._fault_state_key = None
+            self._publish_fault_state(frozenset(range(self.engine.n)), INACTIVE)
         if self._subscription is not None:
             self.destroy_subscription(self._subscription)
             self._subscription = None

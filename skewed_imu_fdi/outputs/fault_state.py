@@ -94,7 +94,10 @@ def fault_state_statuses(status: EngineStatus, config: FdiConfig,
     else:
         level = OK
     ev = status.last_event
-    out.append(Status(level, "array", status.mode, hardware_prefix + config.frame_id, (
+    # a stale array says why (no sensor reports, or the node takes no input), not its mode
+    message = f"stale: {input_problem or 'no sensor reports'}" if level == STALE \
+        else status.mode
+    out.append(Status(level, "array", message, hardware_prefix + config.frame_id, (
         ("redundancy_mode", status.mode),
         ("healthy", str(healthy)),
         ("excluded", " ".join(status.excluded_ids)),

@@ -20,6 +20,7 @@ fdi_node's sink publishes instead of writing.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -99,11 +100,14 @@ class _BankText:
         self.names = [f"{node_name}: {hypothesis_name(ids, h)}" for h in bank.hypotheses]
         kinds = ["detection" if not h else "leave-one-out" if len(h) == 1
                  else f"leave-{len(h)}-out" for h in bank.hypotheses]
-        self.messages = [(f"{k} test accepts", f"{k} test rejects") for k in kinds]
+        self.thresholds = [float(x) for x in bank.thresholds]
+        # a hypothesis this redundancy mode does not test has no threshold (not inf)
+        self.messages = [(f"{k} test accepts", f"{k} test rejects") if math.isfinite(t)
+                         else (f"{k} test not run in {bank.mode}",) * 2
+                         for k, t in zip(kinds, self.thresholds, strict=True)]
         self.hardware_ids = ["+".join(hardware_prefix + ids[j] for j in h)
                              for h in bank.hypotheses]
-        self.thresholds = [float(x) for x in bank.thresholds]
-        self.threshold_text = [_g(x) for x in self.thresholds]
+        self.threshold_text = [_g(x) if math.isfinite(x) else "" for x in self.thresholds]
         self.dof_text = [str(int(d)) for d in bank.dof]
         self.active = " ".join(ids[i] for i in bank.active)
         self.dfi_keys = [ids[a] for a in bank.active]
@@ -127,8 +131,9 @@ def statistics_statuses(
         WARN if res.detected else OK, f"{node_name}: {TESTS_STATUS}",
         text.summary_message + cfg.detector, text.frame,
         [("sample", str(res.sample)), ("detector", cfg.detector), ("window", str(cfg.window)),
-         ("active sensors", text.active), ("calibrating", "yes" if res.calibrating else "no"),
-         ("fault detected", "yes" if res.detected else "no"), ("events", events)]
+         ("active sensors", text.active),
+         ("calibrating", "true" if res.calibrating else "false"),
+         ("fault detected", "true" if res.detected else "false"), ("events", events)]
         + ([] if res.glr is None else [("glr statistic", _g(res.glr[0])),
                                        ("glr threshold", _g(res.glr[1])),
                                        ("glr change lag", str(res.glr[2]))]),
@@ -149,9 +154,10 @@ def statistics_statuses(
         if look is not None and i:  # during a detection the isolation test decides
             rejected = not look.consistent[i]
             values += [("isolation statistic", _g(float(look.statistics[i]))),
-                       ("isolation threshold", _g(float(look.thresholds[i]))),
+                       ("isolation threshold", _g(float(look.thresholds[i]))
+                        if math.isfinite(look.thresholds[i]) else ""),
                        ("isolation samples", str(look.samples)),
-                       ("consistent", "yes" if look.consistent[i] else "no")]
+                       ("consistent", "true" if look.consistent[i] else "false")]
         statuses.append(Status(
             WARN if rejected else OK, text.names[i], text.messages[i][rejected],
             text.hardware_ids[i], values))

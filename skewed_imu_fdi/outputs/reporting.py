@@ -8,6 +8,8 @@ Vocabulary follows ros/diagnostics `diagnostic_updater`: one status per sensor n
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..core.engine import FdiConfig
@@ -73,6 +75,10 @@ def _sensor_status(status: EngineStatus, config: FdiConfig, node_name: str, i: i
     if status.missing.get(sid):
         values.append(("epochs without a finite reading", str(status.missing[sid])))
     stats = status.sensor_statistics[i]
+    if not math.isfinite(stats.get("leave_out_threshold", 0.0)):
+        # no leave-one-out test in this redundancy mode: no statistic, no threshold
+        stats = {k: v for k, v in stats.items() if not k.startswith("leave_out_")}
+        values.append(("test without this sensor", f"none in {status.mode}"))
     for key, label in (("leave_out_statistic", "test statistic without this sensor"),
                        ("leave_out_threshold", "threshold without this sensor"),
                        ("dfi", "GLT isolation function DFI")):
@@ -137,12 +143,12 @@ def _array_values(status: EngineStatus, config: FdiConfig) -> list[tuple[str, st
     last = status.last_event
     values = [
         ("healthy sensors", str(_healthy(status))),
-        ("excluded", ", ".join(status.excluded_ids) or "none"),
+        ("excluded", " ".join(status.excluded_ids) or "none"),
         ("redundancy mode", status.mode),
-        ("fault detected", "yes" if status.detected else "no"),
-        ("suspects", ", ".join(s for s, st in zip(status.sensor_ids, status.states,
+        ("fault detected", "true" if status.detected else "false"),
+        ("suspects", " ".join(s for s, st in zip(status.sensor_ids, status.states,
                                                  strict=True) if st == SUSPECT) or "none"),
-        ("rate from", ", ".join(status.rate_from) if status.rate_from else
+        ("rate from", " ".join(status.rate_from) if status.rate_from else
          "none" if status.withholding else "every healthy sensor"),
         ("last event", event_text(last) if last else "none"),
         ("samples", str(status.sample + 1)),
