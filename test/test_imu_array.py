@@ -69,7 +69,7 @@ def test_a_rounded_quaternion_is_normalised() -> None:
     (["a", "b"], [0, 0, 0, 1] * 2 + [0], "4 per IMU"),
     (["a", "b"], [0, 0, 0, 1, 1, 1, 1, 1], "not a unit quaternion"),
     (["a", "b"], [0, 0, 0, 1, 0, 0, 0, 0], "not a unit quaternion"),
-    (["a", "b"], [0, 0, 0, 1, math.nan, 0, 0, 1], "not a unit quaternion"),
+    (["a", "b"], [0, 0, 0, 1, math.nan, 0, 0, 1], "not finite"),
     (["a", "b"], [0, 0, 0, 1, "x", 0, 0, 1], "must be numbers"),
 ])
 def test_bad_parameters_are_refused_with_a_reason(names: list, q: list, match: str) -> None:

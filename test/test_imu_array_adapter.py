@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -132,6 +133,7 @@ def test_write_params_gives_the_fdi_file(ros_domain_id: int, tmp_path: Path) -> 
          "--params-file", str(own)], env=ros_env(), capture_output=True, text=True,
         timeout=60)
     assert proc.returncode == 0, proc.stderr
+    assert out.read_text().endswith("\n") and not out.read_text().endswith("\n\n")
     values = load_parameter_file(out)
     config = FdiConfig.from_parameters(values)
     assert config.sensor_ids[:3] == ("front/x", "front/y", "front/z")
@@ -247,3 +249,58 @@ def test_diagnostics_under_sim_time_before_clock_carry_the_last_sample_stamp(
     stamp = got[-1].header.stamp.sec * 10**9 + got[-1].header.stamp.nanosec
     assert stamp == samples[-1][0]
     assert any(st.name == "imu_array_adapter: array" for st in got[-1].status)
+
+
+@pytest.mark.parametrize("mistake", ["w_first", "reversed_axis"])
+def test_a_wrong_mounting_is_a_configuration_error_not_an_isolation(
+        ros_domain_id: int, mistake: str) -> None:
+    """The README's three IMUs, 'left' written w-first (Eigen's order) or its driver's y
+    axis reversed: the adapter names left and the cause within its first second, and no
+    epoch reaches fdi_node (nothing isolated, no rate from a wrong mounting)."""
+    orientations = list(ORIENTATIONS)
+    if mistake == "w_first":
+        orientations[4:8] = [ORIENTATIONS[7], *ORIENTATIONS[4:7]]
+    g = ImuArrayGeometry.from_parameters(NAMES, orientations)
+    fdi_values = yaml.safe_load(fdi_parameter_file(g, "imu_array", SIGMA, TOPICS))[
+        "/**"]["ros__parameters"]
+    samples = drivers(1.5, fault_from=99.0, seed=7)
+    if mistake == "reversed_axis":
+        samples = [(s, i, v * np.array([1.0, -1.0, 1.0]) if i == 1 else v)
+                   for s, i, v in samples]
+    with isolated_context(ros_domain_id) as ctx:
+        adapter = ImuArrayAdapter(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in
+            {**ADAPTER, "imu_orientations": orientations}.items()])
+        fdi = FdiNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in fdi_values.items()])
+        pub = Drivers(ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        nodes = (adapter, fdi, pub)
+        for node in nodes:
+            executor.add_node(node)
+        try:
+            spin_until(executor, lambda: all(p.get_subscription_count() for p in pub.pubs)
+                       and adapter.rates_pub.get_subscription_count() >= 1, 10.0,
+                       "the adapter's subscriptions and fdi_node's")
+            imus = adapter.sync.imus
+            for n, (stamp, i, v) in enumerate(samples):
+                pub.publish(stamp, i, v)
+                deadline = time.monotonic() + 5.0
+                while sum(imu.received for imu in imus) <= n and time.monotonic() < deadline:
+                    executor.spin_once(timeout_sec=0.01)
+            for _ in range(20):
+                executor.spin_once(timeout_sec=0.01)
+            statuses = {st.name.split(": ")[-1]: st for st in adapter.statuses()}
+        finally:
+            for node in nodes:
+                executor.remove_node(node)
+                node.destroy_node()
+            executor.shutdown()
+    v = adapter.mounting.verdict
+    assert v is not None and v.error and v.imu == 1, v
+    cause = "w, x, y, z order" if mistake == "w_first" else "its y axis looks reversed"
+    assert v.message.startswith("left is mounted otherwise") and cause in v.message
+    assert adapter.sync.epochs >= 200  # the verdict came within the first second
+    assert adapter.published == 0 and fdi.received == 0 and fdi.engine.events == []
+    assert statuses["left"].level == DiagnosticStatus.ERROR
+    assert "configuration error" in statuses["left"].message

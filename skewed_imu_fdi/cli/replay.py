@@ -1,4 +1,5 @@
-"""replay: run a bag through the same FDI engine as fdi_node (CONTRACT.md, 'replay').
+"""replay: run a bag through the same FDI engine as fdi_node, offline: the same events,
+fault states and rates as the live node gives for that input.
 
     replay INPUT_BAG --params-file PARAMS.yaml [--output OUT_BAG] [--events EVENTS.json]
            [--statistics off|diagnostics|every_epoch] [--per-epoch]
@@ -31,6 +32,7 @@ from ..core.engine import FdiConfig, FdiEngine
 from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
 from ..core.input_gate import FrameCheck
 from ..core.inputs import NameMapper
+from ..core.mounting import MountingCheck, MountingGate
 from ..core.results import QuietRun, StepResult
 from ..io.bags import (
     BagError,
@@ -90,7 +92,8 @@ def imu_blocks(path: Path, settings: dict[str, Any]) -> Iterator[Block]:
     the messages in the bag's order (a recording's arrival order) through the same
     EpochSynchronizer. BagError for a topic the bag does not have."""
     geometry = ImuArrayGeometry.from_parameters(settings["imu_names"],
-                                                settings["imu_orientations"])
+                                                settings["imu_orientations"],
+                                                settings["orientation_format"])
     topics = [str(t).strip("/") for t in settings["imu_topics"]]
     if len(topics) != len(geometry.imu_names):
         raise ConfigError(f"imu_topics has {len(topics)} topics for "
@@ -101,20 +104,34 @@ def imu_blocks(path: Path, settings: dict[str, Any]) -> Iterator[Block]:
                              max_latency=settings["max_latency"],
                              start_wait=settings["start_wait"])
     ids = list(geometry.sensor_ids)
+    # the adapter's mounting check, as it runs live: the same epochs go to the engine
+    gate = MountingGate(MountingCheck(geometry.imu_names, geometry.quaternions,
+                                      settings["noise_stddev"]))
     run: list[tuple[int, np.ndarray]] = []
     for topic, _log_ns, msg in read_messages(path, topics):
         w = msg.angular_velocity
-        run += sync.add(index[topic.strip("/")], stamp_to_ns(msg.header.stamp),
-                        (w.x, w.y, w.z))
+        for stamp, r in sync.add(index[topic.strip("/")], stamp_to_ns(msg.header.stamp),
+                                 (w.x, w.y, w.z)):
+            run += gate.push(stamp, r)
+            _tell(gate)
         if len(run) >= READ_AHEAD:
             yield (np.array([t for t, _ in run], dtype=np.int64), ids,
                    np.array([r for _, r in run]))
             run = []
+    run += gate.flush()
+    _tell(gate)
     if run:
         yield np.array([t for t, _ in run], dtype=np.int64), ids, np.array([r for _, r in run])
     elif not sync.epochs:
         raise BagError(f"the IMU topics {', '.join(topics)} of {path} give no epoch (no "
                        "messages, or stamps that never meet)")
+
+
+def _tell(gate: MountingGate) -> None:
+    """The mounting check's configuration error (ConfigError: replay writes nothing, as
+    for a bad parameter; the check decides before the first block goes out)."""
+    if gate.verdict is not None and gate.verdict.error:
+        raise ConfigError(f"configuration error: {gate.verdict.message}")
 
 
 Epoch = tuple[int, list[str], np.ndarray]  # stamp (ns), names, velocities

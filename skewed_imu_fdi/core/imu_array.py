@@ -71,19 +71,49 @@ def rotation(q: Sequence[float]) -> np.ndarray:
     ])
 
 
+#: the forms imu_orientations may take (orientation_format) and their values per IMU
+ORIENTATION_FORMATS = {"quaternion_xyzw": 4, "quaternion_wxyz": 4, "rpy": 3}
+
+
+def rpy_quaternion(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """URDF's roll-pitch-yaw (radians; fixed axes x, then y, then z: R = Rz Ry Rx) as the
+    quaternion x, y, z, w."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return np.array([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy])
+
+
+def _quaternions(flat: np.ndarray, k: int, form: str) -> np.ndarray:
+    """imu_orientations in `form` as k quaternions x, y, z, w (not yet normalised)."""
+    if form == "rpy":
+        return np.array([rpy_quaternion(*v) for v in flat.reshape(k, 3)])
+    q = flat.reshape(k, 4)
+    return q[:, [1, 2, 3, 0]] if form == "quaternion_wxyz" else q
+
+
 @dataclass(frozen=True)
 class ImuArrayGeometry:
-    """The array k IMUs make: channel ids, axes (rows of H) and fault groups, 3 per IMU."""
+    """The array k IMUs make: channel ids, axes (rows of H) and fault groups, 3 per IMU;
+    and each IMU's stated orientation (quaternion x, y, z, w) for the mounting check."""
 
     imu_names: tuple[str, ...]
     sensor_ids: tuple[str, ...]
     H: np.ndarray
     sensor_groups: tuple[str, ...]
+    quaternions: np.ndarray | None = None
 
     @classmethod
-    def from_parameters(cls, imu_names: Sequence[str],
-                        imu_orientations: Sequence[float]) -> ImuArrayGeometry:
-        """From `imu_names` (k) and `imu_orientations` (4k: x, y, z, w per IMU)."""
+    def from_parameters(cls, imu_names: Sequence[str], imu_orientations: Sequence[float],
+                        orientation_format: str = "quaternion_xyzw") -> ImuArrayGeometry:
+        """From `imu_names` (k) and `imu_orientations`: per IMU a quaternion x, y, z, w
+        (4k values), w, x, y, z (`orientation_format` quaternion_wxyz) or URDF's roll,
+        pitch, yaw in radians (rpy, 3k values)."""
+        if orientation_format not in ORIENTATION_FORMATS:
+            raise ConfigError(f"orientation_format is '{orientation_format}', expected one "
+                              f"of: {', '.join(ORIENTATION_FORMATS)}")
+        per = ORIENTATION_FORMATS[orientation_format]
         names = [str(s) for s in imu_names]
         k = len(names)
         if k < 2:
@@ -101,23 +131,36 @@ class ImuArrayGeometry:
             flat = np.asarray(imu_orientations, dtype=float).ravel()
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"imu_orientations must be numbers: {exc}") from None
-        if flat.size != 4 * k:
+        what = {"quaternion_xyzw": "the quaternion x, y, z, w",
+                "quaternion_wxyz": "the quaternion w, x, y, z",
+                "rpy": "roll, pitch, yaw in radians"}[orientation_format]
+        if flat.size != per * k:
             raise ConfigError(
-                f"imu_orientations has {flat.size} values for {k} IMUs: 4 per IMU are needed "
-                "(the quaternion x, y, z, w of each IMU frame in the body frame)")
-        rows = []
-        for name, q in zip(names, flat.reshape(k, 4), strict=True):
+                f"imu_orientations has {flat.size} values for {k} IMUs: {per} per IMU are "
+                f"needed ({what} of each IMU frame in the body frame; orientation_format "
+                f"{orientation_format})")
+        if not np.isfinite(flat).all():
+            raise ConfigError(f"imu_orientations holds a value that is not finite ({what})")
+        rows, quats = [], []
+        given = flat.reshape(k, per)
+        for name, q, v in zip(names, _quaternions(flat, k, orientation_format), given,
+                              strict=True):
             norm = float(np.linalg.norm(q))
-            if not math.isfinite(norm) or abs(norm - 1.0) > QUATERNION_TOLERANCE:
+            if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+                identity = "1, 0, 0, 0" if orientation_format == "quaternion_wxyz" \
+                    else "0, 0, 0, 1"
                 raise ConfigError(
-                    f"imu_orientations of '{name}': ({', '.join(f'{v:g}' for v in q)}) is not a "
-                    f"unit quaternion x, y, z, w (norm {norm:g}; the identity is 0, 0, 0, 1)")
+                    f"imu_orientations of '{name}': ({', '.join(f'{x:g}' for x in v)}) is not a "
+                    f"unit quaternion (norm {norm:g}; {what}, the identity is {identity})")
+            quats.append(q / norm)
             rows.append(rotation(q / norm).T)  # the columns of R: the IMU's axes in the body
         H = np.vstack(rows)
         H.setflags(write=False)
         ids = tuple(f"{name}/{a}" for name in names for a in AXES)
         groups = tuple(name for name in names for _ in AXES)
-        return cls(tuple(names), ids, H, groups)
+        Q = np.array(quats)
+        Q.setflags(write=False)
+        return cls(tuple(names), ids, H, groups, Q)
 
     def parameters(self) -> dict[str, list]:
         """The contract's shared parameters for this array (for the FDI's parameter file)."""

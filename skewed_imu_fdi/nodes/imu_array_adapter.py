@@ -41,6 +41,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError
 from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
+from ..core.mounting import MountingCheck, MountingGate
 from ..io.bags import joint_state
 from ..io.messages import stamp_to_ns as stamp_of
 from ..sim.scenario import SCENARIO_PARAMETERS
@@ -110,7 +111,8 @@ class ImuArrayAdapter(Node):
             log.warning(f"unknown parameter '{name}' ignored")
         topics = [str(t) for t in own["imu_topics"]]
         self.geometry = ImuArrayGeometry.from_parameters(own["imu_names"],
-                                                         own["imu_orientations"])
+                                                         own["imu_orientations"],
+                                                         own["orientation_format"])
         if len(topics) != len(self.geometry.imu_names):
             raise ConfigError(f"imu_topics has {len(topics)} topics for "
                               f"{len(self.geometry.imu_names)} imu_names")
@@ -143,6 +145,8 @@ class ImuArrayAdapter(Node):
             reliability=qos_profile_sensor_data.reliability,
             durability=qos_profile_sensor_data.durability)
         self.ids = list(self.geometry.sensor_ids)
+        self.mounting = MountingGate(MountingCheck(
+            self.geometry.imu_names, self.geometry.quaternions, float(own["noise_stddev"])))
         self.rates_pub = self.create_publisher(JointState, RATES_TOPIC, QoSProfile(
             history=HistoryPolicy.KEEP_LAST, depth=depth,
             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
@@ -167,10 +171,22 @@ class ImuArrayAdapter(Node):
             stamp_ns = stamp_of(msg.header.stamp)
             self._last_stamp_ns = stamp_ns
             for stamp, readings in self.sync.add(i, stamp_ns, (w.x, w.y, w.z)):
-                self.rates_pub.publish(cdr(joint_state(stamp, self.frame_id, self.ids,
-                                                       readings)))
-                self.published += 1
+                for s, r in self.mounting.push(stamp, readings):
+                    self.rates_pub.publish(cdr(joint_state(s, self.frame_id, self.ids, r)))
+                    self.published += 1
+                self._tell_mounting()
         return on_imu
+
+    def _tell_mounting(self) -> None:
+        """The mounting check's verdict in the log, once: an ERROR naming the IMU."""
+        v = self.mounting.verdict
+        if v is None or self.mounting.told:
+            return
+        self.mounting.told = True
+        if v.error:
+            self.get_logger().error(f"configuration error: {v.message}")
+        else:
+            self.get_logger().info(f"mounting check: {v.message}")
 
     def statuses(self) -> list[DiagnosticStatus]:
         """One status per IMU since the last report: OK, WARN when it dropped samples, was
@@ -183,7 +199,10 @@ class ImuArrayAdapter(Node):
             now = (imu.received, imu.dropped_backwards, imu.dropped_jumps, imu.epochs_missing)
             d = [a - b for a, b in zip(now, self._reported[i], strict=True)]
             self._reported[i] = now
-            if d[0] == 0:
+            v = self.mounting.verdict
+            if v is not None and v.error and v.imu in (i, None):
+                level, text = DiagnosticStatus.ERROR, f"configuration error: {v.message}"
+            elif d[0] == 0:
                 level, text = DiagnosticStatus.STALE, "no samples in the last second"
             elif d[1] or d[2] or d[3]:
                 level, text = DiagnosticStatus.WARN, (

@@ -77,8 +77,13 @@ IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
               "the k IMUs' names: their channels are NAME/x, NAME/y, NAME/z (the FDI's "
               "sensor_ids) and form the fault group NAME"),
     ParamSpec("imu_orientations", "double[]", None,
-              "each IMU frame's orientation in the body frame, quaternion x, y, z, w (4k "
-              "values; 0, 0, 0, 1: the IMU's axes are the body's)"),
+              "each IMU frame's orientation in the body frame, in orientation_format: "
+              "quaternion x, y, z, w (4k values; 0, 0, 0, 1: the IMU's axes are the body's), "
+              "w, x, y, z, or URDF's roll, pitch, yaw in radians (3k values)"),
+    ParamSpec("orientation_format", "string", "quaternion_xyzw",
+              "how imu_orientations is written: quaternion_xyzw (ROS messages' order), "
+              "quaternion_wxyz (Eigen's), rpy (URDF's fixed-axis roll, pitch, yaw)",
+              choices=("quaternion_xyzw", "quaternion_wxyz", "rpy")),
     ParamSpec("epoch_rate_hz", "double", 200.0,
               "epochs per second on imu_array/rates (t_j = j / rate_hz): at or below the "
               "slowest IMU's rate, so that no IMU is stretched between samples",

@@ -27,7 +27,10 @@ IMU_SCENARIO_PARAMETERS: tuple[ParamSpec, ...] = (
               "an array of 3-axis IMUs instead of single-axis gyros: their names ([] = gyros "
               "on imu_array/rates)"),
     ParamSpec("imu_orientations", "double[]", [],
-              "each IMU frame's orientation in the body frame, quaternion x, y, z, w"),
+              "each IMU frame's orientation in the body frame, in orientation_format"),
+    ParamSpec("orientation_format", "string", "quaternion_xyzw",
+              "how imu_orientations is written: quaternion_xyzw, quaternion_wxyz or rpy",
+              choices=("quaternion_xyzw", "quaternion_wxyz", "rpy")),
     ParamSpec("imu_topics", "string[]", [],
               "each IMU's sensor_msgs/Imu topic ([] = imu/NAME/data)"),
     ParamSpec("imu_rates", "double[]", [],
@@ -69,7 +72,8 @@ class ImuStreams:
         names = v["imu_names"]
         if not names:
             return None
-        g = ImuArrayGeometry.from_parameters(names, v["imu_orientations"])
+        g = ImuArrayGeometry.from_parameters(names, v["imu_orientations"],
+                                             v["orientation_format"])
         if tuple(geometry.sensor_ids) != g.sensor_ids or \
                 not np.allclose(geometry.H, g.H, atol=1e-6):
             raise ConfigError(
