@@ -357,7 +357,8 @@ class FdiNodeBase:
         self._take = (None if self.executor_kind == "events"
                       else getattr(self._subscription.handle, "take_message", None))
         self._fault_state_key = None
-        self._publish_fault_state(frozenset())
+        # until the first message every sensor is stale: nothing says healthy before data
+        self._publish_fault_state(frozenset(range(self.engine.n)), self._no_input_yet())
         cfg = self.config
         qos = self._subscription.qos_profile
         self.get_logger().info(
@@ -610,6 +611,9 @@ class FdiNodeBase:
                 log.warning(text, throttle_duration_sec=1.0)
 
     # ----------------------------------------------------------------------------- timers
+    def _no_input_yet(self) -> str:
+        return f"no input yet on {self.config.rates_topic}"
+
     def _tick_period(self) -> float:
         return max(0.005, 0.25 / self.diagnostics_rate)
 
@@ -632,14 +636,16 @@ class FdiNodeBase:
         since = now - (self._last_msg if self._last_msg is not None else self._started)
         problem = ""
         refused = now - max(self._last_accepted, self._started)
-        if since > self.stale_timeout:
-            problem = ("no input yet" if self._last_msg is None
-                       else f"no input for {since:.1f} s") + f" on {self.config.rates_topic}"
+        if self._last_msg is None:
+            problem = self._no_input_yet()
+        elif since > self.stale_timeout:
+            problem = f"no input for {since:.1f} s on {self.config.rates_topic}"
         elif self._last_msg is not None and refused > self.stale_timeout:
             # messages come, none is taken: no rate goes out, whatever the states say
             problem = (f"no epoch taken for {refused:.1f} s, no rate: every input refused "
                        f"({self._refusal})")
-        stale = self._stale(now)
+        stale = self._stale(now) if self._last_msg is not None else frozenset(
+            range(self.engine.n))
         self.outputs.diagnostics(
             self._diagnostics_stamp(), self.engine.status(), stale=stale,
             input_problem=problem,

@@ -76,6 +76,8 @@ def descriptor(spec: ParamSpec, *, managed: bool = False) -> ParameterDescriptor
         constraints.append("required" + (" (NaN until given)" if spec.type == "double"
                                          else " ([] until given)" if spec.type.endswith("[]")
                                          else ""))
+    if spec.why:
+        constraints.append(spec.why)
     d.additional_constraints = "; ".join(constraints)
     return d
 
