@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 from mcap.reader import make_reader
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
@@ -26,7 +27,13 @@ from sensor_msgs.msg import Imu, JointState
 from skewed_imu_fdi.cli.simulate import load_scenario
 from skewed_imu_fdi.io.bags import read_messages
 from skewed_imu_fdi.io.durable_bag import METADATA_TMP, DurableBagWriter
-from skewed_imu_fdi.nodes.record import Recorder, offered_qos_yaml, subscription_qos
+from skewed_imu_fdi.nodes.record import (
+    DEFAULT_TOPICS,
+    Recorder,
+    matches,
+    offered_qos_yaml,
+    subscription_qos,
+)
 from skewed_imu_fdi.nodes.specs import EXECUTORS
 from skewed_imu_fdi.tools.live_demo import Child, executable, ros_env, run_live, summarize
 
@@ -227,6 +234,80 @@ def test_record_takes_what_its_subscriptions_had_received_when_it_stops(
     assert rosbags_counts(tmp_path / "bag") == {"/test/imu": 50}
 
 
+def _offered(bag: Path) -> dict[str, list[dict[str, object]]]:
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+            for t in meta["topics_with_message_count"]}
+
+
+@pytest.mark.parametrize("reliability", [ReliabilityPolicy.RELIABLE,
+                                         ReliabilityPolicy.BEST_EFFORT])
+def test_record_subscribes_to_the_package_topics_before_any_publisher(
+    ros_domain_id: int, tmp_path: Path, reliability: ReliabilityPolicy
+) -> None:
+    """A publisher that comes after record finds its subscription there: the first epoch
+    sent once they match is in the bag. A best-effort publisher (a driver's) is matched by
+    subscribing again; the offered QoS in metadata.yaml is the publisher's."""
+    sent = 200
+    with isolated_context(ros_domain_id) as ctx:
+        node = Node("test_array", context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        with DurableBagWriter(tmp_path / "bag") as bag:
+            rec = Recorder(bag, DEFAULT_TOPICS, context=ctx)
+            executor.add_node(rec)
+            try:
+                # subscribed at once, to every topic of the package, before any publisher
+                assert set(rec.counts) == {"/" + t.lstrip("/") for t in DEFAULT_TOPICS}
+                assert node.get_publishers_info_by_topic("/imu_array/rates") == []
+                pub = node.create_publisher(JointState, "imu_array/rates", QoSProfile(
+                    depth=1000, reliability=reliability))
+                if reliability == ReliabilityPolicy.BEST_EFFORT:  # record subscribes again
+                    spin_until(executor, lambda: rec.get_subscriptions_info_by_topic(
+                        "/imu_array/rates")[0].qos_profile.reliability == reliability, 20.0,
+                        "record's best-effort subscription")
+                spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0, "record")
+                for i in range(sent):
+                    pub.publish(epoch(i))
+                spin_until(executor, lambda: rec.counts["/imu_array/rates"] >= sent, 20.0,
+                           f"{sent} epochs in the bag")
+            finally:
+                rec.destroy_node()
+                node.destroy_node()
+                executor.shutdown()
+    assert published_prefix(tmp_path / "bag") == sent  # epochs 0.. in order
+    assert rosbags_counts(tmp_path / "bag") == {"/imu_array/rates": sent}
+    [offered] = _offered(tmp_path / "bag")["/imu_array/rates"]
+    assert offered["reliability"] == reliability.name.lower()
+
+
+def test_record_started_after_a_latched_fault_state_has_it(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """fdi/fault_state is latched: record, started after it was published, still has it."""
+    with isolated_context(ros_domain_id) as ctx:
+        node = Node("test_fdi", context=ctx)
+        pub = node.create_publisher(DiagnosticArray, "fdi/fault_state", QoSProfile(
+            depth=1, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        pub.publish(DiagnosticArray())
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        with DurableBagWriter(tmp_path / "bag") as bag:
+            rec = Recorder(bag, ["fdi/fault_state"], context=ctx)
+            executor.add_node(rec)
+            try:
+                spin_until(executor, lambda: rec.counts["/fdi/fault_state"] == 1, 20.0,
+                           "the latched fault state")
+            finally:
+                rec.destroy_node()
+                node.destroy_node()
+                executor.shutdown()
+    assert rosbags_counts(tmp_path / "bag") == {"/fdi/fault_state": 1}
+    [offered] = _offered(tmp_path / "bag")["/fdi/fault_state"]
+    assert offered["durability"] == "transient_local"
+
+
 def test_record_killed_keeps_what_came_up_to_a_second_before_and_recover_completes_it(
     ros_domain_id: int, tmp_path: Path
 ) -> None:
@@ -333,6 +414,9 @@ def test_record_matches_every_publisher() -> None:
     qos = subscription_qos([reliable, best_effort])
     assert qos.reliability == ReliabilityPolicy.BEST_EFFORT
     assert qos.durability == DurabilityPolicy.VOLATILE
+    assert matches(subscription_qos([reliable]), [reliable])
+    assert not matches(subscription_qos([reliable]), [reliable, best_effort])
+    assert matches(subscription_qos([reliable, best_effort]), [reliable, best_effort])
     profiles = yaml.safe_load(offered_qos_yaml([reliable, best_effort]))
     assert [p["reliability"] for p in profiles] == ["reliable", "best_effort"]
     assert profiles[1]["deadline"] == {"sec": 0, "nsec": 0}

@@ -3,10 +3,15 @@
     record OUTPUT_BAG [--topics T ...] [--duration S] [--overwrite] [--ros-args ...]
     record --recover BAG
 
-Subscribes in raw form (the CDR bytes, never deserialized) to each topic once it appears in
-the ROS graph with a publisher, with the message type the graph reports and a QoS that
-matches every publisher (as ``ros2 bag record`` does: reliable only if all publishers are,
-transient-local only if all are), and stores the publishers' offered QoS in metadata.yaml.
+Subscribes in raw form (the CDR bytes, never deserialized). The package's own topics (the
+default list) are subscribed at once, before any publisher is discovered, with their known
+types and the QoS the package's nodes offer, so a run recorded from its start is in the bag
+from its first message; should a publisher offer less (best effort, or volatile where the
+package latches), the subscription is made again with what every publisher matches. Any
+other topic is subscribed once it appears in the ROS graph with a publisher, with the type
+the graph reports and a QoS that matches every publisher (as ``ros2 bag record`` does:
+reliable only if all publishers are, transient-local only if all are). metadata.yaml holds
+the publishers' offered QoS.
 Stops on Ctrl-C, SIGTERM or after --duration seconds, and then takes what the subscriptions
 had already received (a reliable publisher's acknowledged messages are all in the bag) and
 closes the bag properly. An existing OUTPUT_BAG is left alone unless --overwrite is given.
@@ -58,6 +63,20 @@ PROG = "record"
 DEFAULT_TOPICS = (RATES_TOPIC, TRUTH_TOPIC, FAULTS_TOPIC, IMU_TOPIC, DIAGNOSTICS_TOPIC,
                   STATISTICS_TOPIC, FAULT_STATE_TOPIC)
 DEPTH = 1000
+_JOINT_STATE, _IMU, _ARRAY = ("sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu",
+                              "diagnostic_msgs/msg/DiagnosticArray")
+#: the package's topics: their type, and the QoS its nodes offer on them (all reliable;
+#: depth, and transient-local for the latched fault state)
+CONTRACT_TOPICS: dict[str, tuple[str, QoSProfile]] = {
+    "/" + topic.lstrip("/"): (msgtype, QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE))
+    for topic, msgtype, depth, latched in (
+        (RATES_TOPIC, _JOINT_STATE, 1000, False), (TRUTH_TOPIC, _IMU, 1000, False),
+        (FAULTS_TOPIC, _ARRAY, 10, False), (IMU_TOPIC, _IMU, 100, False),
+        (DIAGNOSTICS_TOPIC, _ARRAY, 10, False), (STATISTICS_TOPIC, _ARRAY, 100, False),
+        (FAULT_STATE_TOPIC, _ARRAY, 1, True))
+}
 
 
 def absolute(topic: str) -> str:
@@ -69,11 +88,11 @@ def _time(duration: Any) -> dict[str, int]:
     return {"sec": sec, "nsec": nsec}
 
 
-def offered_qos_yaml(infos: Sequence[TopicEndpointInfo]) -> str:
+def offered_qos_yaml(infos: Sequence[TopicEndpointInfo | QoSProfile]) -> str:
     """The publishers' QoS as rosbag2 stores it in metadata.yaml (version 9: named enums)."""
     profiles = []
     for info in infos:
-        q = info.qos_profile
+        q = info if isinstance(info, QoSProfile) else info.qos_profile
         profiles.append({
             "history": q.history.name.lower(),
             "depth": int(q.depth),
@@ -88,6 +107,17 @@ def offered_qos_yaml(infos: Sequence[TopicEndpointInfo]) -> str:
     return yaml.safe_dump(profiles, sort_keys=False)
 
 
+def matches(qos: QoSProfile, infos: Sequence[TopicEndpointInfo]) -> bool:
+    """Whether a subscription with `qos` matches every one of these publishers (it asks
+    for no more reliability and durability than each offers)."""
+    return all(
+        (qos.reliability != ReliabilityPolicy.RELIABLE
+         or i.qos_profile.reliability == ReliabilityPolicy.RELIABLE)
+        and (qos.durability != DurabilityPolicy.TRANSIENT_LOCAL
+             or i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL)
+        for i in infos)
+
+
 def subscription_qos(infos: Sequence[TopicEndpointInfo]) -> QoSProfile:
     """A QoS that every one of these publishers matches, losing as little as possible."""
     reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
@@ -100,9 +130,16 @@ def subscription_qos(infos: Sequence[TopicEndpointInfo]) -> QoSProfile:
     )
 
 
+def _subscriber(offered: QoSProfile) -> QoSProfile:
+    """The early subscription to a contract topic: what its publishers offer, deep."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                      reliability=offered.reliability, durability=offered.durability)
+
+
 class Recorder(Node):
     """Raw subscriptions to the wanted topics, written to an open DurableBagWriter that is
-    flushed to disk every FLUSH_PERIOD seconds."""
+    flushed to disk every FLUSH_PERIOD seconds. The contract's topics are subscribed at
+    once (their publishers' QoS checked once discovered); others once discovered."""
 
     def __init__(
         self, bag: DurableBagWriter, topics: Sequence[str], duration: float | None = None,
@@ -110,9 +147,17 @@ class Recorder(Node):
     ) -> None:
         super().__init__("record", **kwargs)
         self.bag = bag
-        self.pending = {absolute(t) for t in topics}
+        wanted = sorted({absolute(t) for t in topics})
+        self.pending = {t for t in wanted if t not in CONTRACT_TOPICS}
         self.counts: dict[str, int] = {}
-        self._subscribed: list[tuple[str, Subscription]] = []
+        self._recording: dict[str, Subscription] = {}
+        self._types: dict[str, str] = {}
+        self._in_bag: set[str] = set()
+        #: subscribed before discovery: their publishers' QoS is still to be checked
+        self._unchecked = {t for t in wanted if t in CONTRACT_TOPICS}
+        for topic in sorted(self._unchecked):
+            msgtype, qos = CONTRACT_TOPICS[topic]
+            self._subscribe(topic, msgtype, _subscriber(qos))
         self.deadline = None if duration is None else time.monotonic() + duration
         self._discovery = self.create_timer(0.05, self._discover)
         self._flush = self.create_timer(FLUSH_PERIOD, bag.flush)
@@ -122,11 +167,36 @@ class Recorder(Node):
     def done(self) -> bool:
         return self.deadline is not None and time.monotonic() >= self.deadline
 
+    def _subscribe(self, topic: str, msgtype: str, qos: QoSProfile) -> None:
+        old = self._recording.pop(topic, None)
+        if old is not None:
+            self.destroy_subscription(old)
+        self._types[topic] = msgtype
+        self.counts.setdefault(topic, 0)
+        self._recording[topic] = self.create_subscription(
+            message_class(msgtype), topic, partial(self._on_message, topic), qos, raw=True)
+        self.get_logger().info(
+            f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
+            f"{qos.durability.name.lower()})"
+        )
+
     def _discover(self) -> None:
-        """Subscribe to the wanted topics that now have a publisher."""
-        if not self.pending:
+        """Subscribe to the wanted topics that now have a publisher; check the early
+        subscriptions against their publishers' QoS once these are known."""
+        if not self.pending and not self._unchecked:
             return
         types = dict(self.get_topic_names_and_types())
+        for topic in sorted(self._unchecked):
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            self._unchecked.discard(topic)
+            if not matches(self._recording[topic].qos_profile, infos):
+                qos = subscription_qos(infos)
+                self.get_logger().warning(
+                    f"{topic}: a publisher offers less than {PROG} asked for; subscribing "
+                    "again with what every publisher matches")
+                self._subscribe(topic, self._types[topic], qos)
         for topic in sorted(self.pending):
             if topic not in types:
                 continue
@@ -140,22 +210,23 @@ class Recorder(Node):
             if msgtype not in TYPESTORE.types:
                 self.get_logger().error(f"{topic}: type {msgtype} unknown, not recorded")
                 continue
-            self.bag.add_topic(topic, msgtype, offered_qos_yaml(infos))
-            qos = subscription_qos(infos)
-            self.counts[topic] = 0
-            sub = self.create_subscription(
-                message_class(msgtype), topic, partial(self._on_message, topic), qos, raw=True
-            )
-            self._subscribed.append((topic, sub))
-            self.get_logger().info(
-                f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
-                f"{qos.durability.name.lower()})"
-            )
-        if not self.pending:
+            self._subscribe(topic, msgtype, subscription_qos(infos))
+            self._add_to_bag(topic, infos)
+        if not self.pending and not self._unchecked:
             self._discovery.cancel()
             self.get_logger().info("all topics subscribed")
 
+    def _add_to_bag(self, topic: str, infos: Sequence[TopicEndpointInfo]) -> None:
+        """The topic's connection, with its publishers' offered QoS (for a contract topic
+        whose first message came before its publisher was in the graph: the QoS the
+        package's nodes offer)."""
+        offered = list(infos) or [CONTRACT_TOPICS[topic][1]]
+        self.bag.add_topic(topic, self._types[topic], offered_qos_yaml(offered))
+        self._in_bag.add(topic)
+
     def _on_message(self, topic: str, data: bytes) -> None:
+        if topic not in self._in_bag:
+            self._add_to_bag(topic, self.get_publishers_info_by_topic(topic))
         self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
         self.counts[topic] += 1
 
@@ -165,7 +236,7 @@ class Recorder(Node):
         taken yet. Taken straight from each queue until it is empty, and at most its depth:
         no more can have been waiting at the stop (a fast publisher adds only what comes
         while its queue empties)."""
-        for topic, sub in self._subscribed:
+        for topic, sub in self._recording.items():
             with sub.handle:
                 for _ in range(sub.qos_profile.depth):
                     taken = sub.handle.take_message(sub.msg_type, sub.raw)

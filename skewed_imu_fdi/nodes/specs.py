@@ -56,11 +56,11 @@ SIMULATOR_NODE_PARAMETERS: tuple[ParamSpec, ...] = (
               "history depth of the publishers (reliable, keep last)", minimum=1,
               maximum=100000,
               why=("at least one message; above 1e5 the queue holds minutes of input")),
-    ParamSpec("wait_for_subscribers", "integer", 0,
+    ParamSpec("wait_for_subscribers", "integer", 1,
               "before the first sample, wait until imu_array/rates has this many subscriptions "
-              "(0 = start at once)", minimum=0, maximum=1000,
+              "(an FDI node's; 2 with a recorder; 0 = start at once)", minimum=0, maximum=1000,
               why=("0 = start at once; above 1000 no graph has them")),
-    ParamSpec("wait_for_sim_topics", "bool", True,
+    ParamSpec("wait_for_sim_topics", "bool", False,
               "with wait_for_subscribers > 0, also wait until sim/truth and sim/faults have a "
               "subscription each (a recorder's)"),
     ParamSpec("wait_timeout", "double", 30.0,
