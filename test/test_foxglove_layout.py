@@ -92,7 +92,8 @@ def assert_paths_find_values(lay: dict[str, Any], published: dict[str, list[Any]
             values = evaluate(series["value"], published)
             assert values, f"{pid}: {series['value']} finds nothing"
             if pid.startswith("Plot"):
-                numbers = [float(v) for v in values]  # Plot needs numbers
+                # Plot needs numbers; '' (a test the mode does not run) is a gap in the line
+                numbers = [float(v) for v in values if v != ""]
                 assert len(numbers) > 100, (pid, series["value"])
         topic = cfg.get("topicToRender")
         if topic:

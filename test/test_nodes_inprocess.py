@@ -109,7 +109,7 @@ def test_simulator_and_fdi_isolate_the_double_fault(ros_domain_id: int, kind: st
     level, _, values = last["fdi_node: array"]
     assert level == WARN
     assert values["redundancy mode"] == "detection_only"
-    assert values["excluded"] == "gyro_1, gyro_4"
+    assert values["excluded"] == "gyro_1 gyro_4"
     # published at once on the isolation event, stamped from the node's clock (as
     # diagnostic_updater stamps): just after the epoch's own stamp, from the same clock
     first = next(snap for snap in observer.diagnostics

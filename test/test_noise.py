@@ -94,7 +94,8 @@ def test_engine_reports_the_real_noise_when_the_datasheet_is_off() -> None:
     """The data have twice the stated noise: the engine measures the real σ, says so once
     in the summary diagnostic (WARN with the measured value) and in its summary."""
     cfg = config("dodecahedron6", noise_stddev=SIGMA)
-    sim = run_sim(cfg.geometry, seed=4, duration=10.0, sigma=2 * SIGMA)
+    # 15 s: an episode that never isolates counts its blocks after 12 of them (2400 epochs)
+    sim = run_sim(cfg.geometry, seed=4, duration=15.0, sigma=2 * SIGMA)
     engine = FdiEngine(cfg)
     for j, m in enumerate(sim.readings):
         engine.step_array(T0_NS + j * 5_000_000, m)

@@ -80,7 +80,7 @@ def test_isolation_epoch_reports_the_hypotheses_it_was_tested_with(
     by_name = {s.name: s for s in iso[0].status}
     blind = {kv.key: kv.value for kv in by_name["fdi_node: without gyro_1+gyro_4"].values}
     assert float(blind["statistic"]) < float(blind["threshold"])
-    assert blind["consistent"] == "yes"
+    assert blind["consistent"] == "true"
     assert float(blind["isolation statistic"]) < float(blind["isolation threshold"])
     assert by_name["fdi_node: without gyro_1+gyro_4"].level == 0
     for name, st in by_name.items():

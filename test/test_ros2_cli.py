@@ -59,16 +59,42 @@ SIMULATOR_FILE = SCENARIOS / "healthy_dodecahedron6.yaml"
 
 def ros2(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
     """One ros2 call; again while it has not found the node (without the daemon each call
-    discovers afresh, in half a second)."""
-    deadline = time.monotonic() + CALL_TIMEOUT
+    discovers afresh, in half a second) or has not answered: a service call whose request
+    reached the node before the node's reply writer had matched the caller waits for ever
+    (the calls here read, or are checked by reading, so a second one is safe)."""
+    deadline = time.monotonic() + 2 * CALL_TIMEOUT
     while True:
-        out = subprocess.run([ROS2, *args], capture_output=True, text=True, env=ros_env(),
-                             timeout=CALL_TIMEOUT + 30.0, stdin=subprocess.DEVNULL)
+        try:
+            out = subprocess.run([ROS2, *args], capture_output=True, text=True,
+                                 env=ros_env(), timeout=CALL_TIMEOUT, stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            if time.monotonic() > deadline:
+                raise
+            continue
         if "Node not found" not in out.stderr or time.monotonic() > deadline:
             break
     if check:
         assert out.returncode == 0, f"ros2 {' '.join(args)}: {out.stdout}{out.stderr}"
     return out
+
+
+def lifecycle_set(node: str, transition: str, state: str) -> None:
+    """`ros2 lifecycle set`, then `ros2 lifecycle get` says `state`. The set's answer may be
+    lost (above): its success is then read from the state the node is in."""
+    deadline = time.monotonic() + CALL_TIMEOUT
+    while True:
+        try:
+            out = subprocess.run([ROS2, "lifecycle", "set", "--no-daemon", node, transition],
+                                 capture_output=True, text=True, env=ros_env(),
+                                 timeout=CALL_TIMEOUT, stdin=subprocess.DEVNULL)
+        except subprocess.TimeoutExpired:
+            break  # no answer: the state below says whether it was done
+        if "Node not found" not in out.stderr or time.monotonic() > deadline:
+            assert "Transitioning successful" in out.stdout, \
+                f"{transition}: {out.stdout}{out.stderr}"
+            break
+    got = ros2("lifecycle", "get", "--no-daemon", node).stdout
+    assert got.startswith(state), f"after {transition}: {got}"
 
 
 def ros2_until(args: list[str], ready: Callable[[subprocess.CompletedProcess[str]], bool],
@@ -107,15 +133,30 @@ def running(ros_domain_id: int, tmp_path: Path) -> Iterator[Callable[..., Path]]
         return log
 
     yield start
-    for proc, log in children:
+    for proc, _log in children:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(STOP_TIMEOUT)
-        except subprocess.TimeoutExpired:
+    for proc, log in children:
+        # the whole group, not `ros2 run` alone (which may return before its node has
+        # exited): a node left over would share the next test's domain
+        if not group_gone(proc, STOP_TIMEOUT):
             os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+            group_gone(proc, STOP_TIMEOUT)
             pytest.fail(f"{log.stem} did not stop on Ctrl-C: {log.read_text()[-500:]}")
+
+
+def group_gone(proc: subprocess.Popen[bytes], timeout: float) -> bool:
+    """Wait until every process of proc's group has exited."""
+    deadline = time.monotonic() + timeout
+    while True:
+        proc.poll()  # reap the leader
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
 
 
 def declared(ros_domain_id: int, exe: str) -> dict[str, Any]:
@@ -260,19 +301,15 @@ def test_lifecycle_set_through_its_transitions(running: Callable[..., Path],
     log = running("fdi_lifecycle_node", "--params-file",
                   str(params_file(tmp_path / "p.yaml", "fdi_node", params)))
     node = "/fdi_node"
-    out = ros2_until(["lifecycle", "get", "--no-daemon", node],
-                     lambda o: o.returncode == 0 and "unconfigured" in o.stdout, "unconfigured")
+    ros2_until(["lifecycle", "get", "--no-daemon", node],
+               lambda o: o.returncode == 0 and "unconfigured" in o.stdout, "unconfigured")
     for transition, state in (("configure", "inactive"), ("activate", "active"),
                               ("deactivate", "inactive")):
-        out = ros2("lifecycle", "set", "--no-daemon", node, transition)
-        assert "Transitioning successful" in out.stdout, log.read_text()
-        out = ros2("lifecycle", "get", "--no-daemon", node)
-        assert out.stdout.startswith(state), out.stdout
+        lifecycle_set(node, transition, state)
     array = _echo_fault_state()["array"]
     assert array["message"].startswith("stale: inactive"), array
-    out = ros2("lifecycle", "set", "--no-daemon", node, "cleanup")
-    assert "Transitioning successful" in out.stdout
-    assert ros2("lifecycle", "get", "--no-daemon", node).stdout.startswith("unconfigured")
+    lifecycle_set(node, "cleanup", "unconfigured")
+    assert "Traceback" not in log.read_text()
 
 
 @pytest.mark.parametrize("exe", EXECUTABLES)

@@ -67,7 +67,7 @@ from .common import (
     wants_help,
 )
 from .latency import LatencyAccount
-from .params import declare, unknown_overrides
+from .params import declare, is_placeholder, unknown_overrides
 from .specs import (
     FDI_NODE_PARAMETERS,
     IMU_ARRAY_PARAMETER_NAMES,
@@ -252,7 +252,7 @@ class FdiNodeBase:
                 p = self.get_parameter(spec.name)
             except ParameterUninitializedException:
                 continue  # declared by type only and not given: the spec's default applies
-            if p.type_ != Parameter.Type.NOT_SET:
+            if p.type_ != Parameter.Type.NOT_SET and not is_placeholder(spec, p.value):
                 values[spec.name] = p.value if isinstance(p.value, str | bool | int | float) \
                     else list(p.value)
         own = tuple(s for s in FDI_NODE_PARAMETERS if s.name != EXCLUDED)

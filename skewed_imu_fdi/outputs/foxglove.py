@@ -56,8 +56,9 @@ def layout(config: FdiConfig, namespace: str = "", node: str = "fdi_node") -> di
                        _series(f"{topic('sim/truth')}.angular_velocity.{axis}",
                                f"truth {axis}", colour + "80")]
     detection = [i for i, h in enumerate(bank.hypotheses) if not h]
-    singles = [i for i, h in enumerate(bank.hypotheses) if len(h) == 1]
-    more = [i for i, h in enumerate(bank.hypotheses) if len(h) > 1]
+    # a hypothesis that leaves no parity relation is never tested: nothing to plot
+    singles = [i for i, h in enumerate(bank.hypotheses) if len(h) == 1 and bank.dof[i] > 0]
+    more = [i for i, h in enumerate(bank.hypotheses) if len(h) > 1 and bank.dof[i] > 0]
 
     def tests(indices: list[int]) -> list[dict[str, Any]]:
         out = []
