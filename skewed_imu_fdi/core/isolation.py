@@ -110,7 +110,43 @@ def verdict(minimal: tuple[Hypothesis, ...], active: Sequence[int]) -> Verdict:
     return Verdict(minimal, tuple(sorted(inter)), union)
 
 
-class IsolationTest:
+class _MeanSinceDetection:
+    """The running sums since a detection of one vector per epoch (and of the rates), and
+    the schedule of the looks at their mean (`next_look`)."""
+
+    def _clear(self) -> None:
+        self._sum: np.ndarray | None = None
+        self._rate_sum = np.zeros(3)
+        self._rates = 0
+        self.samples = 0
+        self.looks = 0
+        self._next = 1
+
+    def push(self, x: np.ndarray, w: np.ndarray | None) -> bool:
+        """Add one epoch's vector x and its rate w (None: none); whether this is a look."""
+        if self._sum is None:
+            self._sum = np.array(x, dtype=float)
+        else:
+            self._sum += x
+        if w is not None:
+            self._rate_sum += w
+            self._rates += 1
+        self.samples += 1
+        return self.samples >= self._next
+
+    def mean(self) -> np.ndarray:
+        assert self._sum is not None
+        return self._sum / self.samples
+
+    def mean_rate(self) -> np.ndarray | None:
+        return self._rate_sum / self._rates if self._rates else None
+
+    def _count_look(self) -> None:
+        self.looks += 1
+        self._next = next_look(self.samples)
+
+
+class IsolationTest(_MeanSinceDetection):
     """The episode's sequential isolation test: the sum of the compensated readings (and of
     the rates) since the detection, tested at the looks, with the rejections it has made.
 
@@ -126,12 +162,8 @@ class IsolationTest:
 
     def __init__(self, n: int, isolation_error: float) -> None:
         self.isolation_error = isolation_error
-        self._sum = np.zeros(n)
-        self._rate_sum = np.zeros(3)
-        self._rates = 0
-        self.samples = 0
-        self.looks = 0
-        self._next = 1
+        self.n = n
+        self._clear()
         self._rejected: set[tuple[int, ...]] = set()
         self.failures = 0
         self.spent = False
@@ -140,12 +172,7 @@ class IsolationTest:
         """A new episode of at most `failures` failures: no data, no look, no rejection."""
         self.failures = failures
         self.spent = False
-        self._sum[:] = 0.0
-        self._rate_sum[:] = 0.0
-        self._rates = 0
-        self.samples = 0
-        self.looks = 0
-        self._next = 1
+        self._clear()
         self._rejected.clear()
 
     def spend(self, failures: int) -> None:
@@ -167,22 +194,6 @@ class IsolationTest:
         says)."""
         return self.spent and tuple(sorted(active)) in self._rejected
 
-    def push(self, r: np.ndarray, w: np.ndarray | None) -> bool:
-        """Add one epoch's residual readings r (all sensors) and its rate w (None: none);
-        whether this epoch is a look."""
-        self._sum += r
-        if w is not None:
-            self._rate_sum += w
-            self._rates += 1
-        self.samples += 1
-        return self.samples >= self._next
-
-    def mean(self) -> np.ndarray:
-        return self._sum / self.samples
-
-    def mean_rate(self) -> np.ndarray | None:
-        return self._rate_sum / self._rates if self._rates else None
-
     def threshold(self, dof: int, look: int) -> float:
         return look_threshold(dof, look, self.isolation_error)
 
@@ -191,8 +202,7 @@ class IsolationTest:
         """Test every hypothesis in scope on its statistic T (of the mean since the
         detection) at this look's level (χ² quantiles times `scale`, threshold_scale), and
         keep the rejections."""
-        self.looks += 1
-        self._next = next_look(self.samples)
+        self._count_look()
         act = frozenset(active)
         for h, d, t in zip(hypotheses, dof, T, strict=True):
             if d > 0 and t > scale * self.threshold(int(d), self.looks):
@@ -246,7 +256,7 @@ class IsolationTest:
                                                                       active)), active)
 
 
-class FaultEvidence:
+class FaultEvidence(_MeanSinceDetection):
     """Whether the epochs since a detection that passed the glitch gate hold a fault: the
     detection test ("no fault") on their mean, at the isolation test's looks and levels.
     Once it rejects, the episode goes on whatever the window says (a fault below the
@@ -261,33 +271,13 @@ class FaultEvidence:
         self.reset()
 
     def reset(self) -> None:
-        self._sum: np.ndarray | None = None
-        self._rate_sum = np.zeros(3)
-        self._rates = 0
-        self.samples = 0
-        self.looks = 0
-        self._next = 1
+        """No epoch, no look (a new episode, or another bank's parity values)."""
+        self._clear()
         self.shown = False
-
-    def push(self, z: np.ndarray, w: np.ndarray | None) -> bool:
-        """Add one released epoch's parity values z (and rate w); whether this is a look."""
-        self._sum = z.copy() if self._sum is None else self._sum + z
-        if w is not None:
-            self._rate_sum += w
-            self._rates += 1
-        self.samples += 1
-        return self.samples >= self._next
-
-    def mean(self) -> np.ndarray:
-        return self._sum / self.samples
-
-    def mean_rate(self) -> np.ndarray | None:
-        return self._rate_sum / self._rates if self._rates else None
 
     def look(self, statistic: float, dof: int, scale: float = 1.0) -> None:
         """Test "no fault" (`statistic`, χ² of `dof` under it) at this look's level."""
-        self.looks += 1
-        self._next = next_look(self.samples)
+        self._count_look()
         if dof > 0 and statistic > scale * look_threshold(dof, self.looks,
                                                           self.isolation_error):
             self.shown = True
