@@ -281,6 +281,33 @@ def test_record_subscribes_to_the_package_topics_before_any_publisher(
     assert offered["reliability"] == reliability.name.lower()
 
 
+def test_record_takes_another_type_on_a_package_topic_as_published(
+    ros_domain_id: int, tmp_path: Path
+) -> None:
+    """An Imu published on imu_array/rates (not the package's JointState) is recorded as
+    what it is, once its publisher is discovered."""
+    # two contexts: one DDS participant takes one type per topic name
+    with isolated_context(ros_domain_id) as ctx, isolated_context(ros_domain_id) as other:
+        node = Node("test_imu", context=other)
+        executor = SingleThreadedExecutor(context=ctx)
+        with DurableBagWriter(tmp_path / "bag") as bag:
+            rec = Recorder(bag, ["imu_array/rates"], context=ctx)
+            executor.add_node(rec)
+            pub = node.create_publisher(Imu, "imu_array/rates", 10)
+            try:
+                spin_until(executor, lambda: pub.get_subscription_count() >= 1, 20.0, "record")
+                pub.publish(Imu())
+                spin_until(executor, lambda: rec.counts["/imu_array/rates"] == 1, 20.0,
+                           "the Imu in the bag")
+            finally:
+                rec.destroy_node()
+                node.destroy_node()
+                executor.shutdown()
+    with Reader(tmp_path / "bag") as r:
+        assert [(c.topic, c.msgtype, c.msgcount) for c in r.connections] == [
+            ("/imu_array/rates", "sensor_msgs/msg/Imu", 1)]
+
+
 def test_record_started_after_a_latched_fault_state_has_it(
     ros_domain_id: int, tmp_path: Path
 ) -> None:

@@ -191,12 +191,22 @@ class Recorder(Node):
             if not infos:
                 continue
             self._unchecked.discard(topic)
-            if not matches(self._recording[topic].qos_profile, infos):
-                qos = subscription_qos(infos)
+            offered = sorted({i.topic_type for i in infos})  # the publishers' types
+            if self._types[topic] not in offered:
+                # not the package's message on its name: record what is published there
+                if topic in self._in_bag or offered[0] not in TYPESTORE.types:
+                    self.get_logger().error(
+                        f"{topic} carries {offered[0]}, not {self._types[topic]}: not recorded")
+                    self.destroy_subscription(self._recording.pop(topic))
+                    continue
+                self.get_logger().warning(
+                    f"{topic} carries {offered[0]}, not {self._types[topic]}: recording that")
+                self._subscribe(topic, offered[0], subscription_qos(infos))
+            elif not matches(self._recording[topic].qos_profile, infos):
                 self.get_logger().warning(
                     f"{topic}: a publisher offers less than {PROG} asked for; subscribing "
                     "again with what every publisher matches")
-                self._subscribe(topic, self._types[topic], qos)
+                self._subscribe(topic, self._types[topic], subscription_qos(infos))
         for topic in sorted(self.pending):
             if topic not in types:
                 continue
