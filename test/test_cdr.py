@@ -15,6 +15,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from skewed_imu_fdi.cli import replay as replay_cli
 from skewed_imu_fdi.cli.simulate import write_scenario_bag
 from skewed_imu_fdi.core.engine import FdiConfig
+from skewed_imu_fdi.core.status import Status
 from skewed_imu_fdi.io import bags as bagio
 from skewed_imu_fdi.io import reader
 from skewed_imu_fdi.io.bags import BagError, BagWriter, JointStateDecoder, decode_joint_state
@@ -179,7 +180,7 @@ def test_diagnostic_array_encoder_matches_rosbags_byte_for_byte() -> None:
                       for _ in range(int(rng.integers(0, 4)))]
             name = rand_text(rng, 15)
             pads.add(len(name.encode()) % 4)
-            statuses.append(bagio.Status(int(rng.integers(0, 4)), name, rand_text(rng, 30),
+            statuses.append(Status(int(rng.integers(0, 4)), name, rand_text(rng, 30),
                                          rand_text(rng, 7), values))
         stamp = int(rng.integers(0, 2**31 * 10**9))
         ref = bytes(STORE.serialize_cdr(bagio.diagnostic_array(stamp, statuses),
@@ -187,9 +188,9 @@ def test_diagnostic_array_encoder_matches_rosbags_byte_for_byte() -> None:
         assert bagio.encode_diagnostic_array(stamp, statuses) == ref
     assert pads == set(range(4))
     with pytest.raises(BagError, match="level 4 is not OK, WARN, ERROR or STALE"):
-        bagio.diagnostic_array(0, [bagio.Status(4, "n", "m", "h", [])])
+        bagio.diagnostic_array(0, [Status(4, "n", "m", "h", [])])
     with pytest.raises(BagError, match="level 4 is not OK, WARN, ERROR or STALE"):
-        bagio.encode_diagnostic_array(0, [bagio.Status(4, "n", "m", "h", [])])
+        bagio.encode_diagnostic_array(0, [Status(4, "n", "m", "h", [])])
 
 
 def test_imu_encoder_rejects_what_rosbags_cannot_write(tmp_path: Path) -> None:
@@ -378,9 +379,9 @@ def test_diagnostic_texts_remembered_across_messages_encode_the_same(
         monkeypatch.setattr(cdr, "_STRINGS_KEPT", kept)
         for _ in range(200):
             pick = [texts[int(i)] for i in rng.integers(0, len(texts), size=9)]
-            statuses = [bagio.Status(int(rng.integers(0, 4)), pick[0], pick[1], pick[2],
+            statuses = [Status(int(rng.integers(0, 4)), pick[0], pick[1], pick[2],
                                      [(pick[3], pick[4]), (pick[5], pick[6])]),
-                        bagio.Status(0, pick[7], "", pick[8], [])]
+                        Status(0, pick[7], "", pick[8], [])]
             ref = bytes(STORE.serialize_cdr(bagio.diagnostic_array(7, statuses),
                                             bagio.DIAGNOSTIC_ARRAY_TYPE))
             assert bagio.encode_diagnostic_array(7, statuses) == ref

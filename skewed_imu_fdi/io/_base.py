@@ -36,7 +36,7 @@ DEFAULT_QOS = Qos(
     avoid_ros_namespace_conventions=False,
 )
 
-_BAG_SUFFIXES = (".mcap", ".db3", ".bag")
+BAG_SUFFIXES = (".mcap", ".db3", ".bag")
 
 
 class BagError(Exception):
@@ -54,11 +54,11 @@ class BagTruncated(BagError):
         self.messages = messages
 
 
-def _one_line(err: BaseException, limit: int = 300) -> str:
+def error_line(err: BaseException, limit: int = 300) -> str:
     text = " ".join(str(err).split()) or type(err).__name__
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _norm_topic(name: str) -> str:
+def norm_topic(name: str) -> str:
     """Topic names compare with or without their leading slash."""
     return "/" + name.strip().lstrip("/")

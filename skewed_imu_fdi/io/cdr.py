@@ -11,8 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._base import IMU_TYPE, BagError, _one_line
-from .messages import OK, STALE, Status
+from ..core.status import OK, STALE, Status
+from ._base import IMU_TYPE, BagError, error_line
 
 # ---------------------------------------------------------------------------------------------
 # Specialised CDR codecs of sensor_msgs/JointState (decode) and sensor_msgs/Imu (encode)
@@ -205,7 +205,7 @@ def encode_imu_rows(stamps_ns: np.ndarray, frame_id: str, angular_velocities: np
     try:
         text = str(frame_id).encode()
     except UnicodeError as err:
-        raise BagError(f"cannot serialize {IMU_TYPE}: {_one_line(err)}") from err
+        raise BagError(f"cannot serialize {IMU_TYPE}: {error_line(err)}") from err
     body_at = 4 + ((len(text) + 20) & -8)  # where encode_imu's body starts
     size = body_at + _IMU_BODY.size
     buf = np.zeros((B, size), dtype=np.uint8)
@@ -253,7 +253,7 @@ def encode_imu(
         text = str(frame_id).encode()
         head = _IMU_HEAD.pack(0, 1, sec, nanosec, len(text) + 1)
     except (UnicodeError, struct.error) as err:
-        raise BagError(f"cannot serialize {IMU_TYPE}: {_one_line(err)}") from err
+        raise BagError(f"cannot serialize {IMU_TYPE}: {error_line(err)}") from err
     pad = b"\x00" * (((len(text) + 13 + 7) & -8) - len(text) - 12)  # NUL, then to 8
     body = _IMU_BODY.pack(*_IMU_BEFORE_RATE, *w.tolist(), *cov.tolist(), *_IMU_AFTER_COV)
     return b"".join((head, text, pad, body))

@@ -38,9 +38,9 @@ from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefiniti
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 
-from ._base import TYPESTORE, BagError, _one_line
-from .reader import _store_from_text
-from .truncated import _is_truncated_mcap, _McapScan
+from ._base import TYPESTORE, BagError, error_line
+from .reader import store_from_text
+from .truncated import McapScan, is_truncated_mcap
 from .writer import BagWriter
 
 __all__ = ["FLUSH_PERIOD", "DurableBagWriter", "Recovery", "recover_bag"]
@@ -144,7 +144,7 @@ class DurableBagWriter(BagWriter):
             writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
             writer.open()
         except Exception as err:
-            raise BagError(f"cannot create bag {self.path}: {_one_line(err)}") from err
+            raise BagError(f"cannot create bag {self.path}: {error_line(err)}") from err
         self._writer = writer
         self._connections = {}
         self._failure = None
@@ -166,7 +166,7 @@ class DurableBagWriter(BagWriter):
             with contextlib.suppress(OSError):  # the bytes on disk stay a prefix of the stream
                 storage.bio.close()
         self._failure = BagError(
-            f"cannot write bag {self.path}: {err.strerror or _one_line(err)}; the "
+            f"cannot write bag {self.path}: {err.strerror or error_line(err)}; the "
             f"{self._on_disk()} messages "
             f"on disk are kept: `record --recover {self.path}` completes the bag")
         return self._failure
@@ -175,7 +175,7 @@ class DurableBagWriter(BagWriter):
         """The complete messages in the bag's files now (what a recovery keeps): more than
         the last flush's, as full chunks go to disk between flushes."""
         try:
-            return sum(1 for f in _storage_files(self.path) for _ in _McapScan(f).messages())
+            return sum(1 for f in _storage_files(self.path) for _ in McapScan(f).messages())
         except (OSError, BagError):
             return self.flushed
 
@@ -270,7 +270,7 @@ def _storage_files(path: Path) -> list[Path]:
 def _definition_hash(msgtype: str, encoding: str, text: str) -> str:
     """RIHS01 hash of a schema's definition, or of the Jazzy type, or zeros (unknown)."""
     fmt = MessageDefinitionFormat.MSG if encoding == "ros2msg" else MessageDefinitionFormat.IDL
-    for store in (lambda: _store_from_text(msgtype, fmt, text), lambda: TYPESTORE):
+    for store in (lambda: store_from_text(msgtype, fmt, text), lambda: TYPESTORE):
         try:
             return store().hash_rihs01(msgtype)
         except Exception:  # the next way, or no hash at all
@@ -293,13 +293,13 @@ def recover_bag(path: Path | str) -> Recovery:
     if not path.exists():
         raise BagError(f"bag not found: {path}")
     files = _storage_files(path)
-    if not any(_is_truncated_mcap(f) for f in files) and _metadata_agrees(path, files):
+    if not any(is_truncated_mcap(f) for f in files) and _metadata_agrees(path, files):
         return Recovery(path, recovered=False)
     name = path.stem if path.is_file() else path.name
     try:
         work = Path(tempfile.mkdtemp(prefix=f".{name}.recover-", dir=path.parent))
     except OSError as err:
-        raise BagError(f"cannot recover {path}: {_one_line(err)}") from err
+        raise BagError(f"cannot recover {path}: {error_line(err)}") from err
     result = Recovery(path, recovered=True)
     try:
         out = work / name
@@ -307,7 +307,7 @@ def recover_bag(path: Path | str) -> Recovery:
         writer.open()
         conns: dict[tuple[str, str, str], Connection] = {}
         for f in files:
-            scan = _McapScan(f)
+            scan = McapScan(f)
             local: dict[int, Connection | None] = {}
             for cid, log_ns, data in scan.messages():
                 if cid not in local:
@@ -328,7 +328,7 @@ def recover_bag(path: Path | str) -> Recovery:
     except BagError:
         raise
     except Exception as err:
-        raise BagError(f"cannot recover {path}: {_one_line(err)}; {path} is left as it "
+        raise BagError(f"cannot recover {path}: {error_line(err)}; {path} is left as it "
                        f"was") from err
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -336,7 +336,7 @@ def recover_bag(path: Path | str) -> Recovery:
 
 
 def _connection(writer: Writer, conns: dict[tuple[str, str, str], Connection],
-                scan: _McapScan, cid: int) -> Connection | None:
+                scan: McapScan, cid: int) -> Connection | None:
     """The recovered bag's connection for channel ``cid`` of ``scan`` (None: no schema)."""
     channel, schema = scan.channel(cid)
     if channel is None or schema is None:

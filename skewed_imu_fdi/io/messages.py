@@ -7,6 +7,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..core.status import OK, STALE, Status
 from ._base import DIAGNOSTIC_ARRAY_TYPE, IMU_TYPE, JOINT_STATE_TYPE, TYPESTORE, BagError
 
 _T = TYPESTORE.types
@@ -78,21 +79,6 @@ def imu(
         linear_acceleration=_Vector3(x=0.0, y=0.0, z=0.0),
         linear_acceleration_covariance=_NOT_PROVIDED.copy(),
     )
-
-
-#: the levels of diagnostic_msgs/DiagnosticStatus
-OK, WARN, ERROR, STALE = 0, 1, 2, 3
-
-
-class Status(NamedTuple):
-    """One diagnostic_msgs/DiagnosticStatus: the one status type of the package (the
-    diagnostics, fdi/statistics, sim/faults and the latency status are made of it)."""
-
-    level: int  # OK, WARN, ERROR or STALE
-    name: str
-    message: str
-    hardware_id: str
-    values: Sequence[tuple[str, str]]  # (key, value)
 
 
 def diagnostic_array(stamp_ns: int, statuses: Iterable[Status]) -> Any:

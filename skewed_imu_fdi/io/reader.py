@@ -22,18 +22,18 @@ from rosbags.typesys.store import Typestore
 
 from ..topics import RATES_TOPIC
 from ._base import (
-    _BAG_SUFFIXES,
+    BAG_SUFFIXES,
     IMU_TYPE,
     JOINT_STATE_TYPE,
     TYPESTORE,
     BagError,
-    _norm_topic,
-    _one_line,
+    error_line,
+    norm_topic,
 )
 from .cdr import JointStateDecoder, JointStateLayout
 from .mcap_fast import PACK, ChunkMessages, fast_chunks, fast_messages, pack, packed
 from .messages import RatesBlock, RatesMsg, stamp_to_ns
-from .truncated import _recover_rates, _recover_raw, _truncated_mcap_storage, decode_rates
+from .truncated import decode_rates, recover_rates, recover_raw, truncated_mcap_storage
 
 #: metadata.yaml's text fields (rosbag2's), by where they sit
 _TEXT_FIELDS = ("compression_format", "compression_mode", "storage_identifier", "ros_distro")
@@ -95,7 +95,7 @@ class _Bag:
             hint = ""
             if self.path.suffix == ".mcap" and "magic" in str(err).lower():
                 hint = " (truncated, or not an MCAP file)"
-            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}{hint}") from err
+            raise BagError(f"cannot read bag {self.path}: {error_line(err)}{hint}") from err
 
     def _open(self) -> list[Any]:
         path = self.path
@@ -103,7 +103,7 @@ class _Bag:
             raise BagError(f"bag not found: {path}")
         if path.is_dir():
             return self._open_folder(path)
-        if path.suffix not in _BAG_SUFFIXES:
+        if path.suffix not in BAG_SUFFIXES:
             raise BagError(
                 f"not a bag: {path} (expected a rosbag2 folder, a .mcap file or a ROS 1 .bag)"
             )
@@ -151,8 +151,8 @@ class _Bag:
         return {t: ",".join(sorted(types)) for t, types in sorted(out.items())}
 
     def select(self, topic: str, msgtype: str | None = None) -> list[Connection]:
-        want = _norm_topic(topic)
-        conns = [c for c in self.connections if _norm_topic(c.topic) == want]
+        want = norm_topic(topic)
+        conns = [c for c in self.connections if norm_topic(c.topic) == want]
         if not conns:
             there = ", ".join(self.topics()) or "none"
             raise BagError(f"topic {want} not in bag {self.path} (topics: {there})")
@@ -185,7 +185,7 @@ class _Bag:
         try:
             yield from merged
         except Exception as err:
-            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
+            raise BagError(f"cannot read bag {self.path}: {error_line(err)}") from err
 
     def raw_chunks(self, conns: Sequence[Connection]) -> Iterator[ChunkMessages]:
         """:meth:`raw_messages`, a chunk (or a few thousand messages) at a time."""
@@ -201,7 +201,7 @@ class _Bag:
         except BagError:
             raise
         except Exception as err:
-            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
+            raise BagError(f"cannot read bag {self.path}: {error_line(err)}") from err
 
     def decode(self, conn: Connection, raw: bytes | memoryview) -> Any:
         """One message of ``conn``, deserialized by rosbags."""
@@ -211,7 +211,7 @@ class _Bag:
                 return store.deserialize_ros1(raw, typename)
             return store.deserialize_cdr(raw, typename)
         except Exception as err:
-            raise BagError(f"cannot read bag {self.path}: {_one_line(err)}") from err
+            raise BagError(f"cannot read bag {self.path}: {error_line(err)}") from err
 
     def messages(self, conns: Sequence[Connection]) -> Iterator[tuple[Connection, int, Any]]:
         """Deserialized messages of ``conns`` in log time order."""
@@ -253,10 +253,10 @@ class _Bag:
 
 
 def _store_from_definition(conn: Connection) -> Typestore:
-    return _store_from_text(conn.msgtype, conn.msgdef.format, conn.msgdef.data)
+    return store_from_text(conn.msgtype, conn.msgdef.format, conn.msgdef.data)
 
 
-def _store_from_text(msgtype: str, fmt: MessageDefinitionFormat, data: str) -> Typestore:
+def store_from_text(msgtype: str, fmt: MessageDefinitionFormat, data: str) -> Typestore:
     """A type store with ``msgtype`` from its embedded definition (msg or IDL)."""
     if fmt == MessageDefinitionFormat.MSG:
         typs = get_types_from_msg(data, msgtype)
@@ -308,9 +308,9 @@ def read_rates(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[RatesMsg]
     everything else by rosbags; the values are the same either way. A bag truncated mid-file
     yields the messages before the break (in file order), then raises :class:`BagTruncated`.
     """
-    files = _truncated_mcap_storage(Path(path))
+    files = truncated_mcap_storage(Path(path))
     if files is not None:
-        yield from _recover_rates(Path(path), files, topic)
+        yield from recover_rates(Path(path), files, topic)
         return
     with _Bag(path) as bag:
         conns = bag.select(topic, JOINT_STATE_TYPE)
@@ -333,7 +333,7 @@ def read_rates_blocks(path: Path | str, topic: str = RATES_TOPIC) -> Iterator[Ra
     names, the same values in the same order. Where the messages of a chunk repeat one
     message's layout byte for byte (`JointStateLayout`, the usual bag), they are decoded
     together; the others one by one, as read_rates decodes them."""
-    files = _truncated_mcap_storage(Path(path))
+    files = truncated_mcap_storage(Path(path))
     if files is not None:
         yield from _recovered_blocks(Path(path), files, topic)
         return
@@ -362,7 +362,7 @@ def _recovered_blocks(path: Path, files: list[Path], topic: str) -> Iterator[Rat
 
     batch: list[tuple[Any, int, bytes]] = []
     try:
-        for log_ns, raw in _recover_raw(path, files, topic):
+        for log_ns, raw in recover_raw(path, files, topic):
             batch.append((_RECOVERED, log_ns, raw))
             if len(batch) == PACK:
                 yield from _chunk_blocks(pack(batch), np.ones(PACK, dtype=bool), one)
@@ -371,7 +371,7 @@ def _recovered_blocks(path: Path, files: list[Path], topic: str) -> Iterator[Rat
         if batch:
             yield from _chunk_blocks(pack(batch), np.ones(len(batch), dtype=bool), one)
         raise
-    if batch:  # (not reached while _recover_raw ends in BagTruncated, as it does)
+    if batch:  # (not reached while recover_raw ends in BagTruncated, as it does)
         yield from _chunk_blocks(pack(batch), np.ones(len(batch), dtype=bool), one)
 
 

@@ -22,14 +22,14 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, McapRecord, Message, Schema
 from mcap.stream_reader import MAGIC_SIZE, StreamReader, get_chunk_data_stream
 
-from ._base import JOINT_STATE_TYPE, TYPESTORE, BagError, BagTruncated, _norm_topic, _one_line
+from ._base import JOINT_STATE_TYPE, TYPESTORE, BagError, BagTruncated, error_line, norm_topic
 from .cdr import JointStateDecoder
 from .messages import RatesMsg
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-def _is_truncated_mcap(path: Path) -> bool:
+def is_truncated_mcap(path: Path) -> bool:
     """An MCAP file (opening magic, or a part of it) that lacks its closing magic."""
     try:
         with path.open("rb") as f:
@@ -45,7 +45,7 @@ def _is_truncated_mcap(path: Path) -> bool:
         return False
 
 
-def _truncated_mcap_storage(path: Path) -> list[Path] | None:
+def truncated_mcap_storage(path: Path) -> list[Path] | None:
     """The MCAP files of a bag if one of them is truncated, else None (the normal readers)."""
     if path.is_file() and path.suffix == ".mcap":
         files = [path]
@@ -61,7 +61,7 @@ def _truncated_mcap_storage(path: Path) -> list[Path] | None:
             return None
     else:
         return None
-    return files if any(_is_truncated_mcap(f) for f in files) else None
+    return files if any(is_truncated_mcap(f) for f in files) else None
 
 
 class _Cut(Exception):
@@ -99,7 +99,7 @@ def _records(stream: IO[bytes], size: int, offset: int = 0
         return
 
 
-class _McapScan:
+class McapScan:
     """Sequential read of one MCAP file up to its last complete record, streamed from disk
     (one record in memory at a time, a chunk being one record)."""
 
@@ -169,10 +169,10 @@ class _McapScan:
             yield from self._cut_chunk(f.read())
 
 
-def _recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[RatesMsg]:
+def recover_rates(path: Path, files: Sequence[Path], topic: str) -> Iterator[RatesMsg]:
     """read_rates for a bag with a truncated MCAP file: every message before the break."""
     decode = JointStateDecoder()
-    for log_ns, raw in _recover_raw(path, files, topic):
+    for log_ns, raw in recover_raw(path, files, topic):
         yield decode_rates(path, decode, log_ns, raw)
 
 
@@ -184,26 +184,26 @@ def decode_rates(path: Path, decode: JointStateDecoder, log_ns: int, raw: bytes)
         try:
             msg = TYPESTORE.deserialize_cdr(raw, JOINT_STATE_TYPE)
         except Exception as err:
-            raise BagError(f"cannot read bag {path}: {_one_line(err)}") from err
+            raise BagError(f"cannot read bag {path}: {error_line(err)}") from err
     return RatesMsg.of(log_ns, got, msg)
 
 
-def _recover_raw(path: Path, files: Sequence[Path], topic: str) -> Iterator[tuple[int, bytes]]:
+def recover_raw(path: Path, files: Sequence[Path], topic: str) -> Iterator[tuple[int, bytes]]:
     """(log time, CDR) of every message of `topic` before the break of a bag with a truncated
     MCAP file, then BagTruncated."""
-    want = _norm_topic(topic)
+    want = norm_topic(topic)
     count = 0
     breaks: list[str] = []
     summary_only: list[str] = []
     seen_topics: set[str] = set()
     for f in files:
-        scan = _McapScan(f)
+        scan = McapScan(f)
         try:
             for cid, log_ns, raw in scan.messages():
                 channel, schema = scan.channel(cid)
                 t = channel.topic if channel else ""
                 seen_topics.add(t)
-                if _norm_topic(t) != want:
+                if norm_topic(t) != want:
                     continue
                 msgtype = schema.name if schema else ""
                 encoding = channel.message_encoding if channel else ""
@@ -213,16 +213,16 @@ def _recover_raw(path: Path, files: Sequence[Path], topic: str) -> Iterator[tupl
                 count += 1
                 yield log_ns, raw
         except ValueError as err:  # a record that says more than it holds (UnicodeDecodeError)
-            raise BagError(f"cannot read bag {path}: {f.name}: {_one_line(err)}") from err
+            raise BagError(f"cannot read bag {path}: {f.name}: {error_line(err)}") from err
         if not scan.complete:
             breaks.append(f"{f.name} stops mid-record after {scan.size} bytes"
                           if scan.good < scan.size else
                           f"{f.name} ends without its summary after {scan.size} bytes")
-        elif _is_truncated_mcap(f):  # every message is there; the summary after them is cut
+        elif is_truncated_mcap(f):  # every message is there; the summary after them is cut
             summary_only.append(f"{f.name}'s summary (index and statistics) is cut short "
                                 f"after {scan.size} bytes")
-    if not count and not any(_norm_topic(t) == want for t in seen_topics):
-        there = ", ".join(sorted(_norm_topic(t) for t in seen_topics if t)) or "none"
+    if not count and not any(norm_topic(t) == want for t in seen_topics):
+        there = ", ".join(sorted(norm_topic(t) for t in seen_topics if t)) or "none"
         raise BagError(f"topic {want} not in bag {path} (truncated: {'; '.join(breaks)}; "
                        f"topics before the break: {there})")
     if not breaks:

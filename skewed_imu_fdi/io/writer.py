@@ -20,7 +20,7 @@ from rosbags.rosbag2.enums import CompressionMode
 from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys.store import Typestore
 
-from ._base import DEFAULT_QOS, IMU_TYPE, TYPESTORE, BagError, _norm_topic, _one_line
+from ._base import DEFAULT_QOS, IMU_TYPE, TYPESTORE, BagError, error_line, norm_topic
 from .cdr import FAST_CODECS, encode_imu, encode_imu_rows
 from .messages import imu
 
@@ -68,7 +68,7 @@ class BagWriter:
             writer.open()
         except Exception as err:
             self._discard()
-            raise BagError(f"cannot create bag {self.path}: {_one_line(err)}") from err
+            raise BagError(f"cannot create bag {self.path}: {error_line(err)}") from err
         self._writer = writer
         self._connections = {}
         return self
@@ -96,7 +96,7 @@ class BagWriter:
             raise
         except Exception as err:
             self._discard()
-            raise BagError(f"cannot finish bag {self.path}: {_one_line(err)}") from err
+            raise BagError(f"cannot finish bag {self.path}: {error_line(err)}") from err
         return False
 
     def _commit(self) -> None:
@@ -134,7 +134,7 @@ class BagWriter:
         reliable, volatile, what ``ros2 bag record`` stores for a default publisher.
         """
         writer = self._open_writer()
-        topic = _norm_topic(name)
+        topic = norm_topic(name)
         if topic in self._connections:
             raise BagError(f"topic {topic} added twice")
         if msgtype not in TYPESTORE.types:
@@ -142,7 +142,7 @@ class BagWriter:
         try:
             profiles = parse_qos(qos) if qos else [DEFAULT_QOS]
         except Exception as err:
-            raise BagError(f"bad QoS profile for {topic}: {_one_line(err)}") from err
+            raise BagError(f"bad QoS profile for {topic}: {error_line(err)}") from err
         self._connections[topic] = writer.add_connection(
             topic, msgtype, typestore=TYPESTORE, offered_qos_profiles=profiles
         )
@@ -150,9 +150,9 @@ class BagWriter:
     def _connection(self, topic: str) -> Connection:
         self._open_writer()
         try:
-            return self._connections[_norm_topic(topic)]
+            return self._connections[norm_topic(topic)]
         except KeyError:
-            raise BagError(f"topic {_norm_topic(topic)} was not added to {self.path}") from None
+            raise BagError(f"topic {norm_topic(topic)} was not added to {self.path}") from None
 
     def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
         """Serialize ``msg`` (a rosbags message object) and write it with log time ``stamp_ns``."""
@@ -163,7 +163,7 @@ class BagWriter:
         try:
             data = TYPESTORE.serialize_cdr(msg, conn.msgtype)
         except Exception as err:
-            raise BagError(f"cannot serialize {conn.msgtype}: {_one_line(err)}") from err
+            raise BagError(f"cannot serialize {conn.msgtype}: {error_line(err)}") from err
         self._write(conn, stamp_ns, data)
 
     def write_imu(

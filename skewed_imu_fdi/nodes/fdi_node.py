@@ -48,11 +48,12 @@ from ..core.engine import FdiConfig, FdiEngine, StepResult
 from ..core.input_gate import FrameCheck
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import mode_text
+from ..core.status import OK, Status
 from ..io.bags import JointStateDecoder, diagnostic_array
 from ..io.jsonio import check_writable, write_json
 from ..outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
 from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
-from ..outputs.reporting import OK, Status, event_text
+from ..outputs.reporting import event_text
 from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .common import (

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from ..core.engine import FdiConfig
 from ..core.results import EXCLUDED, SUSPECT, EngineStatus
-from ..io.bags import ERROR, OK, STALE, WARN, Status
+from ..core.status import ERROR, OK, STALE, WARN, Status
 from ..topics import FAULT_STATE_TOPIC
 
 __all__ = ["FAULT_STATE_TOPIC", "fault_state_statuses"]

@@ -29,11 +29,11 @@ import numpy as np
 from ..core.decision import HypothesisBank, hypothesis_name
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.results import EngineStatus, QuietRun, StepResult
+from ..core.status import Status
 from ..io.bags import (
     DIAGNOSTIC_ARRAY_TYPE,
     FAST_CODECS,
     IMU_TYPE,
-    Status,
     diagnostic_array,
     encode_diagnostic_array,
     imu,
@@ -90,7 +90,7 @@ def _g(x: float) -> str:
     return f"{x:.9g}"
 
 
-class _BankText:
+class BankText:
     """The constant text of one hypothesis bank's statuses (names, kinds, thresholds)."""
 
     def __init__(self, config: FdiConfig, node_name: str, bank: HypothesisBank,
@@ -115,14 +115,14 @@ class _BankText:
 
 
 def statistics_statuses(
-    config: FdiConfig, node_name: str, res: StepResult, text: _BankText | None = None,
+    config: FdiConfig, node_name: str, res: StepResult, text: BankText | None = None,
     hardware_prefix: str = "",
 ) -> list[Status]:
     """The statuses of ``fdi/statistics`` for one accepted epoch, from its result and the
     engine's configuration (see :func:`statistics_message` for their meaning)."""
     assert res.bank is not None and res.statistics is not None, "an accepted epoch's result"
     if text is None:
-        text = _BankText(config, node_name, res.bank, hardware_prefix)
+        text = BankText(config, node_name, res.bank, hardware_prefix)
     T = res.statistics
     T1 = res.snapshot_statistics
     cfg = config
@@ -232,7 +232,7 @@ class FdiOutputs:
         self.frame_id = config.frame_id
         self.schedule = DiagnosticsSchedule(diagnostics_rate)
         self.statistics_mode = statistics
-        self._bank_text: dict[tuple[int, ...], _BankText] = {}
+        self._bank_text: dict[tuple[int, ...], BankText] = {}
         self._write_imu = getattr(sink, "write_imu", None)
         self._write_raw = getattr(sink, "write_raw", None) if FAST_CODECS else None
 
@@ -290,7 +290,7 @@ class FdiOutputs:
         assert bank is not None, "an accepted epoch's result"
         text = self._bank_text.get(bank.active)
         if text is None:
-            text = self._bank_text[bank.active] = _BankText(self.config, self.node_name, bank,
+            text = self._bank_text[bank.active] = BankText(self.config, self.node_name, bank,
                                                             self.hardware_prefix)
         statuses = statistics_statuses(self.config, self.node_name, res, text)
         if self._write_raw is not None:

@@ -18,7 +18,7 @@ from typing import Any
 
 from ..core.engine import FdiConfig, FdiEngine
 from .fault_state import FAULT_STATE_TOPIC
-from .fdi_outputs import _BankText
+from .fdi_outputs import BankText
 
 #: the colours of the three axes (matplotlib's first three), the truth's half transparent
 AXIS_COLOURS = ("#1f77b4", "#2ca02c", "#d62728")
@@ -47,7 +47,7 @@ def layout(config: FdiConfig, namespace: str = "", node: str = "fdi_node") -> di
     node_name = f"/{ns}/{node}" if ns else node  # nodes.common.status_prefix
     hw_prefix = f"{ns}/" if ns else ""  # nodes.common.hardware_prefix
     bank = FdiEngine(config).bank
-    text = _BankText(config, node_name, bank, hw_prefix)
+    text = BankText(config, node_name, bank, hw_prefix)
     stats = topic("fdi/statistics")
     rate_paths = []
     for axis, colour in zip("xyz", AXIS_COLOURS, strict=True):

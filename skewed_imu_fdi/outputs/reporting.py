@@ -16,7 +16,7 @@ from ..core.engine import FdiConfig
 from ..core.input_gate import LOSS_WARNING
 from ..core.reconfiguration import mode_text
 from ..core.results import EXCLUDED, SUSPECT, EngineStatus, Event
-from ..io.bags import ERROR, OK, STALE, WARN, Status
+from ..core.status import ERROR, OK, STALE, WARN, Status
 
 __all__ = [
     "ERROR", "OK", "STALE", "WARN", "DiagnosticsSchedule", "Status", "diagnostic_statuses",

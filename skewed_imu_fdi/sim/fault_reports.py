@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..io.messages import ERROR, OK, Status
+from ..core.status import ERROR, OK, Status
 from .scenario import Scenario
 
 __all__ = ["fault_report_samples", "fault_statuses"]

@@ -42,8 +42,7 @@ from ..io.params import load_parameter_file
 from ..nodes.common import make_executor
 from ..nodes.latency import summary_text
 from ..nodes.specs import EXECUTORS
-from .live_demo import Child, LiveError, executable, package_prefix, ros_env
-from .live_demo import _domain as private_domain
+from .live_demo import Child, LiveError, executable, own_domain, package_prefix, ros_env
 
 PROG = "bench_node"
 SCENARIO = "maneuvering_dodecahedron6.yaml"
@@ -297,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     duration = args.duration_arg or args.duration
     try:
-        with private_domain():
+        with own_domain():
             report = run(duration, args.rate, args.compensation, args.verbose, args.executor)
     except (LiveError, OSError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)

@@ -449,7 +449,7 @@ def format_summary(run: LiveRun, s: Summary) -> str:
 
 
 @contextmanager
-def _domain() -> Iterator[None]:
+def own_domain() -> Iterator[None]:
     """Keep DDS on loopback; take a free ROS_DOMAIN_ID if none is set."""
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     if "ROS_DOMAIN_ID" in os.environ:
@@ -474,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-q", "--quiet", action="store_true", help="do not echo the nodes' logs")
     args = ap.parse_args(argv)
     try:
-        with _domain():
+        with own_domain():
             params = (args.params_file or default_scenario()).resolve()
             print(f"{PROG}: scenario {params}, ROS_DOMAIN_ID {os.environ['ROS_DOMAIN_ID']}",
                   flush=True)
