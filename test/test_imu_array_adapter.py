@@ -70,6 +70,22 @@ class Drivers(Node):
         self.pubs[i].publish(msg)
 
 
+def feed(executor: SingleThreadedExecutor, pub: Drivers, adapter: ImuArrayAdapter,
+         samples: list[tuple[int, int, np.ndarray]], subscribers: int) -> None:
+    """Once the drivers and `subscribers` of the adapter's rates are matched, each driver
+    sample in turn, taken by the adapter before the next (best effort drops what overflows
+    a history; a real driver's pace is the sensor's)."""
+    spin_until(executor, lambda: all(p.get_subscription_count() for p in pub.pubs)
+               and adapter.rates_pub.get_subscription_count() >= subscribers, 10.0,
+               "the adapter's subscriptions and fdi_node's")
+    imus = adapter.sync.imus
+    for n, (stamp, i, v) in enumerate(samples):
+        pub.publish(stamp, i, v)
+        deadline = time.monotonic() + 5.0  # then it was lost on the way: go on
+        while sum(imu.received for imu in imus) <= n and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+
+
 def test_three_imu_drivers_through_the_adapter_into_fdi_node(ros_domain_id: int,
                                                              tmp_path: Path) -> None:
     g = ImuArrayGeometry.from_parameters(NAMES, ORIENTATIONS)
@@ -93,17 +109,7 @@ def test_three_imu_drivers_through_the_adapter_into_fdi_node(ros_domain_id: int,
         for node in nodes:
             executor.add_node(node)
         try:
-            spin_until(executor, lambda: all(p.get_subscription_count() for p in pub.pubs)
-                       and adapter.rates_pub.get_subscription_count() >= 2, 10.0,
-                       "the adapter's subscriptions and fdi_node's")
-            imus = adapter.sync.imus
-            for n, (stamp, i, v) in enumerate(samples):
-                pub.publish(stamp, i, v)
-                # each driver's sample taken before the next (best effort drops what
-                # overflows a history; a real driver's pace is the sensor's)
-                deadline = time.monotonic() + 5.0
-                while sum(imu.received for imu in imus) <= n and time.monotonic() < deadline:
-                    executor.spin_once(timeout_sec=0.01)
+            feed(executor, pub, adapter, samples, subscribers=2)
             total = adapter.sync.epochs
             spin_until(executor, lambda: fdi.received >= adapter.published
                        and len(arrays) >= adapter.published, 10.0,
@@ -279,17 +285,9 @@ def test_a_wrong_mounting_is_a_configuration_error_not_an_isolation(
         for node in nodes:
             executor.add_node(node)
         try:
-            spin_until(executor, lambda: all(p.get_subscription_count() for p in pub.pubs)
-                       and adapter.rates_pub.get_subscription_count() >= 1, 10.0,
-                       "the adapter's subscriptions and fdi_node's")
-            imus = adapter.sync.imus
-            for n, (stamp, i, v) in enumerate(samples):
-                pub.publish(stamp, i, v)
-                deadline = time.monotonic() + 5.0
-                while sum(imu.received for imu in imus) <= n and time.monotonic() < deadline:
-                    executor.spin_once(timeout_sec=0.01)
-            for _ in range(20):
-                executor.spin_once(timeout_sec=0.01)
+            feed(executor, pub, adapter, samples, subscribers=1)
+            spin_until(executor, lambda: adapter.mounting.verdict is not None, 5.0,
+                       "the mounting check's verdict")
             statuses = {st.name.split(": ")[-1]: st for st in adapter.statuses()}
         finally:
             for node in nodes:
