@@ -81,7 +81,9 @@ def test_live_run_is_recorded_and_replays_to_the_same_events(
     counts = rosbags_counts(run.bag)
     assert counts == mcap_counts(run.bag)
     assert counts["/imu_array/rates"] == n and counts["/sim/truth"] == n
-    assert counts["/fdi/imu"] > 0.9 * n and counts["/diagnostics"] > 0 and counts["/sim/faults"]
+    # every fdi/imu from the first: record was matched to fdi_node before the run began
+    assert counts["/fdi/imu"] == live["published_rates"] > 0.9 * n
+    assert counts["/diagnostics"] > 0 and counts["/sim/faults"]
     assert counts["/fdi/statistics"] > 0
     meta = yaml.safe_load((run.bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == "mcap"

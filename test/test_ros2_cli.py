@@ -62,7 +62,7 @@ def ros2(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
     discovers afresh, in half a second) or has not answered: a service call whose request
     reached the node before the node's reply writer had matched the caller waits for ever
     (the calls here read, or are checked by reading, so a second one is safe)."""
-    deadline = time.monotonic() + 2 * CALL_TIMEOUT
+    deadline = time.monotonic() + 3 * CALL_TIMEOUT
     while True:
         try:
             out = subprocess.run([ROS2, *args], capture_output=True, text=True,

@@ -37,6 +37,11 @@ from typing import Any
 import rclpy
 import yaml
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.event_handler import (
+    QoSSubscriptionMatchedInfo,
+    SubscriptionEventCallbacks,
+    UnsupportedEventTypeError,
+)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -173,8 +178,13 @@ class Recorder(Node):
             self.destroy_subscription(old)
         self._types[topic] = msgtype
         self.counts.setdefault(topic, 0)
-        self._recording[topic] = self.create_subscription(
-            message_class(msgtype), topic, partial(self._on_message, topic), qos, raw=True)
+        make = partial(self.create_subscription, message_class(msgtype), topic,
+                       partial(self._on_message, topic), qos, raw=True)
+        try:  # each match said (a harness waits for it before the run it records starts)
+            self._recording[topic] = make(event_callbacks=SubscriptionEventCallbacks(
+                matched=partial(self._on_matched, topic), use_default_callbacks=False))
+        except UnsupportedEventTypeError:
+            self._recording[topic] = make()
         self.get_logger().info(
             f"recording {topic} ({msgtype}, {qos.reliability.name.lower()}, "
             f"{qos.durability.name.lower()})"
@@ -225,6 +235,10 @@ class Recorder(Node):
         if not self.pending and not self._unchecked:
             self._discovery.cancel()
             self.get_logger().info("all topics subscribed")
+
+    def _on_matched(self, topic: str, info: QoSSubscriptionMatchedInfo) -> None:
+        if info.current_count_change > 0:
+            self.get_logger().info(f"{topic}: matched {info.current_count} publisher(s)")
 
     def _add_to_bag(self, topic: str, infos: Sequence[TopicEndpointInfo]) -> None:
         """The topic's connection, with its publishers' offered QoS (for a contract topic

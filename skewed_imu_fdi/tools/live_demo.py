@@ -258,12 +258,15 @@ def run_live(params_file: Path, out_dir: Path, *, echo: Echo = print) -> LiveRun
         return c
 
     try:
-        # started together, as a user starts them: record subscribes to the package's
-        # topics at once, and the simulator waits for both subscribers of its rates (and
-        # for record's of sim/truth and sim/faults), so the bag holds the run from its start
+        # record subscribes to the package's topics at once, and the simulator waits for
+        # both subscribers of its rates (and for record's of sim/truth and sim/faults), so
+        # the bag holds the run from its start
         rec = start("record", str(bag), "--overwrite")
         fdi = start("fdi_node", "--ros-args", "--params-file", params,
                     "-p", f"events_file:={events_file}")
+        # fdi_node's outputs come once the rates do: record matched to them before
+        for topic in ("/fdi/imu", "/diagnostics", "/fdi/statistics"):
+            rec.wait_for(f"{topic}: matched ", READY_TIMEOUT, (fdi,))
         sim = start("simulator_node", "--ros-args", "--params-file", params,
                     "-p", "wait_for_subscribers:=2", "-p", "wait_for_sim_topics:=true")
         try:
