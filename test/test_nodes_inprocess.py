@@ -339,8 +339,10 @@ def test_silent_input_goes_stale(ros_domain_id: int) -> None:
             for k in range(3):
                 d.good(T0 + k * DT)
             d.wait_processed(3)
-            spin_until(d.executor, lambda: set(_levels(d).values()) == {STALE}, 10.0,
-                       "every sensor STALE after the timeout")
+            # (before the first message every sensor is STALE too: no input yet)
+            spin_until(d.executor, lambda: set(_levels(d).values()) == {STALE}
+                       and "no input for" in d.observer.last_snapshot().statuses[
+                           "fdi_node: array"][1], 10.0, "every sensor STALE after the timeout")
         finally:
             d.close()
     snap = d.observer.last_snapshot()

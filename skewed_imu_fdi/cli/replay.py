@@ -44,21 +44,15 @@ from ..io.bags import (
 )
 from ..io.jsonio import write_json
 from ..nodes.specs import (
-    FDI_NODE_PARAMETER_NAMES,
-    IMU_ARRAY_PARAMETER_NAMES,
     IMU_ARRAY_PARAMETERS,
-    SIMULATOR_NODE_PARAMETER_NAMES,
+    read_elsewhere,
 )
 from ..outputs.fdi_outputs import STATISTICS_MODES, FdiOutputs, emit_epoch, output_topics
-from ..sim.scenario import SCENARIO_PARAMETERS
 from .common import check_writable, fail, load_params
 
 PROG = "replay"
 EXIT_TRUNCATED = 3  # the input bag ended mid-file: results up to the break, flagged
-#: fdi_node's and simulator_node's own parameters: not the engine's, ignored here.
-NODE_PARAMETERS = tuple(dict.fromkeys(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES
-                                      + IMU_ARRAY_PARAMETER_NAMES))
-__all__ = ["NODE_PARAMETERS", "ReplayResult", "replay"]
+__all__ = ["ReplayResult", "replay"]
 
 
 @dataclass
@@ -70,8 +64,7 @@ class ReplayResult:
 def fdi_config_from_file(path: str | Path, node_name: str = "fdi_node") -> FdiConfig:
     """The engine settings in a parameter file (the scenario's own parameters ignored)."""
     params = load_params(path, [node_name, "replay"])
-    ignore = tuple(s.name for s in SCENARIO_PARAMETERS) + NODE_PARAMETERS
-    return FdiConfig.from_parameters(params, ignore=ignore)
+    return FdiConfig.from_parameters(params, ignore=read_elsewhere("replay"))
 
 
 def imu_array_from_file(path: str | Path, node_name: str = "fdi_node"

@@ -30,9 +30,7 @@ from ..io.bags import (
 )
 from ..io.jsonio import write_json
 from ..nodes.specs import (
-    FDI_NODE_PARAMETER_NAMES,
-    IMU_ARRAY_PARAMETER_NAMES,
-    SIMULATOR_NODE_PARAMETER_NAMES,
+    read_elsewhere,
 )
 from ..sim.fault_reports import fault_report_samples, fault_statuses
 from ..sim.imu_streams import arrivals
@@ -49,9 +47,7 @@ def load_scenario(
 ) -> tuple[Scenario, list[str]]:
     params = load_params(path, [node_name, "simulate"])
     return Scenario.from_parameters(params, base_dir=Path(path).resolve().parent,
-                                    ignore=FDI_NODE_PARAMETER_NAMES
-                                    + SIMULATOR_NODE_PARAMETER_NAMES
-                                    + IMU_ARRAY_PARAMETER_NAMES)
+                                    ignore=read_elsewhere("simulate"))
 
 
 def truth_record(scenario: Scenario) -> dict[str, Any]:

@@ -54,7 +54,6 @@ from ..io.jsonio import check_writable, write_json
 from ..outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
 from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
 from ..outputs.reporting import event_text
-from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
 from .common import (
     EXIT_WRITE,
@@ -71,8 +70,7 @@ from .latency import LatencyAccount
 from .params import declare, is_placeholder, unknown_overrides
 from .specs import (
     FDI_NODE_PARAMETERS,
-    IMU_ARRAY_PARAMETER_NAMES,
-    SIMULATOR_NODE_PARAMETER_NAMES,
+    read_elsewhere,
 )
 
 NODE_NAME = "fdi_node"
@@ -270,11 +268,8 @@ class FdiNodeBase:
         log = self.get_logger()
         for w in self.config.warnings:
             log.warning(w)
-        # one file serves scenario, adapter and FDI: their parameters are not unknown
-        known = [s.name for s in SCENARIO_PARAMETERS] + list(SIMULATOR_NODE_PARAMETER_NAMES) \
-            + list(IMU_ARRAY_PARAMETER_NAMES)
         #: parameters given that no executable of the package takes (a typo), ignored
-        self.ignored_parameters = unknown_overrides(self, known + ["use_sim_time"])
+        self.ignored_parameters = unknown_overrides(self, read_elsewhere("fdi_node"))
         for name in self.ignored_parameters:
             log.warning(f"unknown parameter '{name}' ignored")
 

@@ -39,12 +39,11 @@ from rclpy.qos import (
 )
 from sensor_msgs.msg import Imu, JointState
 
-from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError
+from ..core.config import ConfigError
 from ..core.imu_array import EpochSynchronizer, ImuArrayGeometry
 from ..core.mounting import MountingCheck, MountingGate
 from ..io.bags import joint_state
 from ..io.messages import stamp_to_ns as stamp_of
-from ..sim.scenario import SCENARIO_PARAMETERS
 from ..topics import RATES_TOPIC
 from .common import (
     cdr,
@@ -57,9 +56,8 @@ from .common import (
 )
 from .params import declare, unknown_overrides
 from .specs import (
-    FDI_NODE_PARAMETER_NAMES,
     IMU_ARRAY_PARAMETERS,
-    SIMULATOR_NODE_PARAMETER_NAMES,
+    read_elsewhere,
 )
 
 NODE_NAME = "imu_array_adapter"
@@ -102,11 +100,8 @@ class ImuArrayAdapter(Node):
                               f"{PROG} --help)")
         own = {s.name: values.get(s.name, s.default) for s in IMU_ARRAY_PARAMETERS}
         log = self.get_logger()
-        # one parameter file may serve the scenario, the adapter and the FDI
-        known = [s.name for s in SHARED_PARAMETERS + FDI_PARAMETERS + SCENARIO_PARAMETERS]
-        known += list(FDI_NODE_PARAMETER_NAMES + SIMULATOR_NODE_PARAMETER_NAMES)
         #: parameters given that no executable of the package takes (a typo), ignored
-        self.ignored_parameters = unknown_overrides(self, known + ["use_sim_time"])
+        self.ignored_parameters = unknown_overrides(self, read_elsewhere("imu_array_adapter"))
         for name in self.ignored_parameters:
             log.warning(f"unknown parameter '{name}' ignored")
         topics = [str(t) for t in own["imu_topics"]]

@@ -28,7 +28,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS
+from ..core.config import SHARED_PARAMETERS
 from ..io.bags import diagnostic_array, joint_state
 from ..sim.fault_reports import fault_report_samples, fault_statuses
 from ..sim.imu_streams import arrivals
@@ -45,9 +45,8 @@ from .common import (
 )
 from .params import declare, unknown_overrides
 from .specs import (
-    FDI_NODE_PARAMETER_NAMES,
-    IMU_ARRAY_PARAMETER_NAMES,
     SIMULATOR_NODE_PARAMETERS,
+    read_elsewhere,
 )
 
 NODE_NAME = "simulator_node"
@@ -67,11 +66,8 @@ class SimulatorNode(Node):
         log = self.get_logger()
         for w in warnings:
             log.warning(w)
-        # one file serves scenario, adapter and FDI: their parameters are not unknown
-        known = [s.name for s in FDI_PARAMETERS] + list(FDI_NODE_PARAMETER_NAMES) + list(
-            IMU_ARRAY_PARAMETER_NAMES)
         #: parameters given that no executable of the package takes (a typo), ignored
-        self.ignored_parameters = unknown_overrides(self, known + ["use_sim_time"])
+        self.ignored_parameters = unknown_overrides(self, read_elsewhere("simulator_node"))
         for name in self.ignored_parameters:
             log.warning(f"unknown parameter '{name}' ignored")
         self.wait_for_subscribers = int(own["wait_for_subscribers"])

@@ -1,12 +1,14 @@
 """The nodes' own parameters (besides the engine's and the scenario's tables in core/config.py
-and scenario.py), as ParamSpec tables. Pure Python: replay and simulate import the names so
-that a parameter file shared with the nodes gives them no 'unknown parameter' warning.
+and scenario.py), as ParamSpec tables, and the registry of every table of the package: which
+executable reads which, so that one parameter file serves them all and each says only the
+names that none of them takes (a typo) are unknown. Pure Python.
 """
 
 from __future__ import annotations
 
-from ..core.config import ParamSpec
+from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ParamSpec
 from ..outputs.fdi_outputs import STATISTICS_MODES
+from ..sim.scenario import SCENARIO_PARAMETERS
 
 EXECUTORS: tuple[str, ...] = ("events", "single_threaded")
 
@@ -123,6 +125,34 @@ IMU_ARRAY_PARAMETERS: tuple[ParamSpec, ...] = (
               choices=EXECUTORS),
 )
 
-IMU_ARRAY_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in IMU_ARRAY_PARAMETERS)
-FDI_NODE_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in FDI_NODE_PARAMETERS)
-SIMULATOR_NODE_PARAMETER_NAMES: tuple[str, ...] = tuple(s.name for s in SIMULATOR_NODE_PARAMETERS)
+#: every parameter table of the package, by name
+TABLES: dict[str, tuple[ParamSpec, ...]] = {
+    "shared": SHARED_PARAMETERS,
+    "fdi": FDI_PARAMETERS,
+    "scenario": SCENARIO_PARAMETERS,
+    "fdi_node": FDI_NODE_PARAMETERS,
+    "simulator_node": SIMULATOR_NODE_PARAMETERS,
+    "imu_array_adapter": IMU_ARRAY_PARAMETERS,
+}
+#: the tables each executable reads (and checks) itself
+READS: dict[str, tuple[str, ...]] = {
+    "fdi_node": ("shared", "fdi", "fdi_node"),
+    "simulator_node": ("shared", "scenario", "simulator_node"),
+    "imu_array_adapter": ("imu_array_adapter",),
+    "replay": ("shared", "fdi"),
+    "simulate": ("shared", "scenario"),
+}
+#: rclpy's own parameters, which every node has
+ROS_PARAMETERS: tuple[str, ...] = ("use_sim_time",)
+
+
+def names(*tables: str) -> tuple[str, ...]:
+    """The parameter names of these tables, once each, in table order."""
+    return tuple(dict.fromkeys(s.name for t in tables for s in TABLES[t]))
+
+
+def read_elsewhere(reader: str) -> tuple[str, ...]:
+    """The names another executable of the package reads and `reader` does not (and
+    rclpy's own): in a parameter file shared with the others these are not unknown."""
+    own = set(names(*READS[reader]))
+    return tuple(n for n in names(*TABLES) if n not in own) + ROS_PARAMETERS

@@ -95,13 +95,9 @@ class Scenario:
         cls, params: Mapping[str, Any], base_dir: Path | None = None, *,
         ignore: tuple[str, ...] = (),
     ) -> tuple[Scenario, list[str]]:
-        """Validate a scenario's parameters; returns it and the warnings."""
-        from ..core.config import FDI_PARAMETERS
-
-        fdi_names = tuple(s.name for s in FDI_PARAMETERS)
-        v, warnings = resolve(
-            SHARED_PARAMETERS + SCENARIO_PARAMETERS, params, ignore=fdi_names + ignore
-        )
+        """Validate a scenario's parameters; returns it and the warnings (an unknown name
+        is one, unless `ignore`d: the names other readers of the same file take)."""
+        v, warnings = resolve(SHARED_PARAMETERS + SCENARIO_PARAMETERS, params, ignore=ignore)
         try:
             geometry = Geometry.from_parameters(v["sensor_ids"], v["sensor_axes"])
         except GeometryError as exc:
