@@ -79,16 +79,20 @@ def ros2(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
 
 
 def lifecycle_set(node: str, transition: str, state: str) -> None:
-    """`ros2 lifecycle set`, then `ros2 lifecycle get` says `state`. The set's answer may be
-    lost (above): its success is then read from the state the node is in."""
-    deadline = time.monotonic() + CALL_TIMEOUT
+    """`ros2 lifecycle set`, then `ros2 lifecycle get` says `state`. A set without an answer
+    (above) is read from the state the node is in, and made again while it has not been
+    taken."""
+    deadline = time.monotonic() + 3 * CALL_TIMEOUT
     while True:
         try:
             out = subprocess.run([ROS2, "lifecycle", "set", "--no-daemon", node, transition],
                                  capture_output=True, text=True, env=ros_env(),
                                  timeout=CALL_TIMEOUT, stdin=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
-            break  # no answer: the state below says whether it was done
+            got = ros2("lifecycle", "get", "--no-daemon", node).stdout
+            if got.startswith(state) or time.monotonic() > deadline:
+                break
+            continue  # not taken: again
         if "Node not found" not in out.stderr or time.monotonic() > deadline:
             assert "Transitioning successful" in out.stdout, \
                 f"{transition}: {out.stdout}{out.stderr}"

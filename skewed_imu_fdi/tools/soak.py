@@ -36,12 +36,11 @@ from .bench_node import (
     latency_lines,
     machine_ticks,
     percentiles,
-    private_domain,
     steal_share,
     wait_until_quiet,
     write_params,
 )
-from .live_demo import Child, LiveError, executable, ros_env
+from .live_demo import Child, LiveError, executable, own_domain, ros_env
 
 PROG = "soak"
 GROWTH_TARGET_MB = 5.0
@@ -215,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.warmup >= 60.0 * args.minutes:
         ap.error("--warmup must be shorter than the run")
     try:
-        with private_domain():
+        with own_domain():
             report = run(args.minutes, args.rate, args.warmup, args.sample_every, args.verbose)
     except (LiveError, OSError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
