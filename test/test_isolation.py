@@ -75,7 +75,7 @@ def test_scope_follows_the_redundancy_mode() -> None:
 
 
 def test_rejections_carry_over_to_the_reduced_array() -> None:
-    iso = IsolationTest(6, 1e-3)
+    iso = IsolationTest(1e-3)
     hyps6 = [(0,), (1,), (0, 1), (0, 2)]
     iso.push(np.zeros(6), None)
     # {0, 1} rejected on six gyros: the test keeps gyros 2..5
@@ -87,7 +87,7 @@ def test_rejections_carry_over_to_the_reduced_array() -> None:
 
 
 def test_an_exclusion_spends_the_failures_of_the_episode() -> None:
-    iso = IsolationTest(6, 1e-3)
+    iso = IsolationTest(1e-3)
     iso.reset(2)
     events = np.array([0, 1, 1, 2])  # (), (0,), (1,), (0, 1)
     scope = np.array([False, True, True, True])

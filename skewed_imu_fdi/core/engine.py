@@ -377,7 +377,7 @@ class FdiEngine:
         # an episode counts its failures (IsolationTest.spend) on arrays of single gyros; an
         # IMU array's group, once one axis is out, loses the rest with it (its own rule)
         self._counts_failures = config.group_index is None
-        self.isolation = IsolationTest(n, config.isolation_error)
+        self.isolation = IsolationTest(config.isolation_error)
         #: and whether the epochs since the detection that passed the glitch gate hold a fault
         self.evidence = FaultEvidence(config.isolation_error)
         self.verdict: Verdict | None = None

@@ -160,9 +160,8 @@ class IsolationTest(_MeanSinceDetection):
     the evidence allows when the excluded sensors were the whole fault.
     """
 
-    def __init__(self, n: int, isolation_error: float) -> None:
+    def __init__(self, isolation_error: float) -> None:
         self.isolation_error = isolation_error
-        self.n = n
         self._clear()
         self._rejected: set[tuple[int, ...]] = set()
         self.failures = 0
