@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine, StepResult
+from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import Geometry, cone5, dodecahedron6
+from skewed_imu_fdi.core.results import StepResult
 from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
 
 SIGMA = 6.871368e-08  # the paper's noise, rad/s

@@ -137,11 +137,11 @@ def test_step_array_with_the_wrong_length_is_a_counted_rejection() -> None:
     engine = FdiEngine(config("dodecahedron6"))
     assert engine.step_array(T0_NS, np.zeros(6)).accepted
     for k, size in enumerate((5, 7, 0), start=1):
-        before = (engine.sample, engine.last_stamp_ns)
+        before = (engine.sample, engine.gate.last_stamp_ns)
         try:
             r = engine.step_array(T0_NS + k * DT, np.zeros(size))
         except ValueError as exc:  # acceptable only if nothing moved and it says why
-            assert (engine.sample, engine.last_stamp_ns) == before
+            assert (engine.sample, engine.gate.last_stamp_ns) == before
             assert "6" in str(exc)
         else:
             assert not r.accepted and r.rate is None
@@ -554,8 +554,8 @@ def test_a_non_physical_reading_is_never_a_rate_nor_a_nan_statistic(compensation
     results = []
     for j, m in enumerate(readings):
         results.append(engine.step_array(T0_NS + j * DT, m))
-        assert np.all(np.isfinite(engine.last_snapshot_statistics))
-        assert np.all(np.isfinite(engine.last_statistics))
+        assert np.all(np.isfinite(results[-1].snapshot_statistics))
+        assert np.all(np.isfinite(results[-1].statistics))
     r = results[300]
     assert r.accepted and "gyro_2" in r.reason and r.rate is not None
     assert np.abs(r.rate - sim.truth[300]).max() < 1e-5
@@ -563,7 +563,7 @@ def test_a_non_physical_reading_is_never_a_rate_nor_a_nan_statistic(compensation
         if r.rate is not None:
             err = r.rate - sim.truth[j]
             assert err @ np.linalg.solve(r.rate_covariance, err) < 50.0, j
-    assert engine.nonphysical["gyro_2"] == 1
+    assert engine.gate.nonphysical["gyro_2"] == 1
     assert engine.excluded_ids == ["gyro_5"]
     assert [e.kind for e in engine.events] == ["isolated"]
     assert "physical" in engine.exclusion_log[0][2]
@@ -719,7 +719,7 @@ def test_a_gyro_silent_19_epochs_in_20_and_a_fault_on_another(compensation: str)
     iso = [e for e in engine.events if e.kind == "isolated" and e.sensors == ("gyro_3",)]
     assert iso and (iso[0].stamp_ns - T0_NS) / 1e9 - 0.55 < 1.0
     # epochs with gyro_1 silent and the fault present: the reporting gyros' own test saw it
-    assert engine.partial_alarms > 0
+    assert engine.partial.alarms > 0
 
 
 def test_live_a_configured_id_that_never_reports_is_an_error() -> None:

@@ -176,7 +176,7 @@ def assert_same_engines(a: FdiEngine, b: FdiEngine) -> None:
     assert a.events == b.events and a.excluded == b.excluded and a.states == b.states
     assert a.sample == b.sample and a.rejected == b.rejected
     assert_same_summary(a.summary(), b.summary(), "summary")
-    assert np.allclose(a.last_statistics, b.last_statistics, rtol=0.0, atol=STAT_TOLERANCE)
+    assert np.allclose(a.tested.statistics, b.tested.statistics, rtol=0.0, atol=STAT_TOLERANCE)
 
 
 def stream(n: int, epochs: int, compensation: bool, **params: object

@@ -114,10 +114,10 @@ def test_constant_thresholds_hold_with_compensation_and_fail_without(name: str) 
         k = cfg.window
         exceed = trials = 0
         for j, m in enumerate(sim.readings):
-            engine.step_array(T0_NS + j * 5_000_000, m)
+            q95 = stats.chi2.isf(p, int(engine.bank.dof[0]))  # of the current sensor set
+            res = engine.step_array(T0_NS + j * 5_000_000, m)
             if not engine.calibrating and j % k == 0 and engine.sample > 10 * k:
-                q95 = stats.chi2.isf(p, int(engine.bank.dof[0]))  # of the current sensor set
-                exceed += bool(engine.last_statistics[0] > q95)
+                exceed += bool(res.statistics[0] > q95)
                 trials += 1
         counts[comp] = (exceed, trials, [e.kind for e in engine.events])
     exceed, trials, events = counts["auto"]
@@ -242,8 +242,9 @@ def test_isolation_statistics_use_chi_square_thresholds_with_compensation() -> N
 
 @pytest.mark.parametrize("explicit", [True, False])
 def test_a_deferred_filter_update_gives_the_same_results(explicit: bool) -> None:
-    """step_array(defer=True) leaves the update for complete() (fdi_node publishes the rate
-    first) or for the next step: every result, event and estimate is the same as without."""
+    """step_array(defer=True) leaves the update for the engine's next call (fdi_node
+    publishes the rate first): the next step, or `status`: every result, event and estimate
+    is the same as without."""
     cfg = _config("dodecahedron6")
     _, sim, results = _run(cfg, seed=21, duration=4.0,
                            faults=[Fault("gyro_3", "bias", 2.5, 40 * SIGMA)])
@@ -257,8 +258,8 @@ def test_a_deferred_filter_update_gives_the_same_results(explicit: bool) -> None
             np.testing.assert_array_equal(res.rate, ref.rate)
             np.testing.assert_array_equal(res.rate_covariance, ref.rate_covariance)
         if explicit:
-            engine.complete()
-    engine.complete()
+            engine.status()
+    engine.status()
     assert engine.excluded_ids == ["gyro_3"] and engine.calibrated_at is not None
     ref_engine, _, _ = _run(cfg, seed=21, duration=4.0,
                             faults=[Fault("gyro_3", "bias", 2.5, 40 * SIGMA)])
@@ -319,21 +320,22 @@ def test_the_widening_is_the_error_covariance_at_the_epochs_own_rate() -> None:
     from the filter's covariance and Jacobian directly."""
     engine, _, _ = _still_start("dodecahedron6", seed=1, duration=4.0)
     flt = engine.filter
-    lin = engine._lin
+    lin = engine.compensation.lin
     sigma = engine.sigma
     for w in (np.zeros(3), np.array([0.3, -0.2, 0.1]), np.array([2.0, 1.0, -0.5])):
         Jw = flt.error_jacobian(lin.active, w)
         C = lin.W @ Jw @ flt.P[3:, 3:] @ Jw.T @ lin.W.T / sigma**2
         exact = float(np.linalg.eigvalsh(C)[-1])
-        got = engine.errors.parity_uncertainty(w, 1000, 0)
+        got = engine.compensation.errors.parity_uncertainty(w, 1000, 0)
         assert got == pytest.approx(exact, rel=0.05) and got >= exact * (1 - 1e-9)
-    wbar = engine._window.mean_rate()
-    np.testing.assert_allclose(wbar, engine._window.w[: engine._window.count].mean(0))
+    window = engine.tests.window
+    wbar = window.mean_rate()
+    np.testing.assert_allclose(wbar, window.w[: window.count].mean(0))
     Jw = flt.error_jacobian(lin.active, wbar)
     C = lin.W @ Jw @ flt.P[3:, 3:] @ Jw.T @ lin.W.T / sigma**2
-    k = engine._window.count
-    lam = float(np.linalg.eigvalsh(C)[-1]) + engine.calibration.staleness**2 / k
-    assert engine.window_widening == pytest.approx(np.sqrt(1 + k * lam), rel=0.05)
+    k = window.count
+    lam = float(np.linalg.eigvalsh(C)[-1]) + engine.compensation.calibration.staleness**2 / k
+    assert engine.tested.widening == pytest.approx(np.sqrt(1 + k * lam), rel=0.05)
 
 
 def test_bias_random_walk_keeps_the_filter_tracking_drift() -> None:

@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from helpers import SIGMA, T0_NS, config, run_sim
-from skewed_imu_fdi.core.decision import HypothesisBank, decide_epoch
+from skewed_imu_fdi.core.decision import HypothesisBank, decide_epoch, hypothesis_name
 from skewed_imu_fdi.core.engine import FdiEngine
 from skewed_imu_fdi.core.geometry import dodecahedron6
 from skewed_imu_fdi.sim.sensor_model import Motion
@@ -30,12 +30,12 @@ def test_false_alarm_rate_of_every_test_matches_its_probability(name: str, detec
     exceed_window, exceed_snapshot = np.zeros(n_h), np.zeros(n_h)
     detections = trials = 0
     for j in range(sim.t.size):
-        engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
+        res = engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
         if j >= k and (j + 1) % k == 0:  # disjoint windows: independent samples
             thr = engine.bank.thresholds
-            exceed_window += engine.last_statistics > thr
-            exceed_snapshot += engine.last_snapshot_statistics > thr
-            detections += engine.last_decision.detected
+            exceed_window += res.statistics > thr
+            exceed_snapshot += res.snapshot_statistics > thr
+            detections += res.decision.detected
             trials += 1
     assert engine.excluded == []  # nothing isolated: the bank is the same throughout
     p = alpha / 2
@@ -43,10 +43,14 @@ def test_false_alarm_rate_of_every_test_matches_its_probability(name: str, detec
     testable = engine.bank.dof > 0  # a hypothesis with no parity relation left cannot reject
     assert testable.sum() == (22 if name == "dodecahedron6" else 6)
     for exceed in (exceed_window, exceed_snapshot):
-        counts = dict(zip(engine.hypothesis_names(), exceed.astype(int).tolist(), strict=True))
+        counts = dict(zip(names(engine), exceed.astype(int).tolist(), strict=True))
         assert np.all(np.abs(exceed[testable] - p * trials) < tol), (trials, counts)
         assert np.all(exceed[~testable] == 0)
     assert p * trials - tol < detections < alpha * trials + tol
+
+
+def names(engine: FdiEngine) -> list[str]:
+    return [hypothesis_name(engine.sensor_ids, h) for h in engine.bank.hypotheses]
 
 
 def test_thresholds_come_from_the_chi_square_quantiles() -> None:
@@ -86,11 +90,11 @@ def test_statistic_is_the_windowed_mean_of_eq_10() -> None:
     engine = FdiEngine(cfg)
     sim = run_sim(cfg.geometry, seed=3, duration=1.0)
     for j in range(sim.t.size):
-        engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
+        res = engine.step_array(T0_NS + j * 5_000_000, sim.readings[j])
     # the window lags the glitch gate's g epochs
     rbar = sim.readings[-k - g : -g].mean(axis=0)
     p = engine.bank.V @ rbar
-    assert engine.last_statistics[0] == pytest.approx(k * p @ p / SIGMA**2, rel=1e-7)
+    assert res.statistics[0] == pytest.approx(k * p @ p / SIGMA**2, rel=1e-7)
 
 
 @pytest.mark.parametrize("n", [4, 5, 16])

@@ -28,6 +28,7 @@ from sensor_msgs.msg import JointState
 
 from helpers import SIGMA, T0_NS, config
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
+from skewed_imu_fdi.core.engine_report import restart_text
 from skewed_imu_fdi.core.input_gate import RESTART_EPOCHS
 from skewed_imu_fdi.core.isolability import isolability
 from skewed_imu_fdi.io.bags import JOINT_STATE_TYPE, BagWriter, joint_state
@@ -152,7 +153,7 @@ def test_a_clock_that_goes_back_starts_a_new_time_base() -> None:
     assert not any(r.accepted for r in out[600:k])
     assert "behind the stream" in out[600].reason
     assert out[k].accepted and out[k].rate is not None  # within 1 s: at once
-    assert engine.time_restarts == 1 and "went back 3599.99 s" in engine.restart_text
+    assert engine.time_restarts == 1 and "went back 3599.99 s" in restart_text(engine)
     assert all(r.accepted and r.rate is not None for r in out[k:])
     assert engine.excluded_ids == ["gyro_3"]  # exclusions stay
     assert engine.summary()["time_restarts"] == 1

@@ -7,7 +7,8 @@ import pytest
 from scipy import stats
 
 from helpers import SIGMA, T0_NS, config, events_of, feed, run_sim
-from skewed_imu_fdi.core.engine import EXCLUDED, FdiConfig, FdiEngine
+from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
+from skewed_imu_fdi.core.results import EXCLUDED
 from skewed_imu_fdi.sim.sensor_model import Fault
 
 START = 1.25

@@ -87,8 +87,8 @@ def test_mutated_messages_never_crash_never_give_a_wrong_rate(compensation: str,
     for j, stamp, names, values in delivered:
         m, problem, kind = mapper.to_array(names, values)
         res = engine.reject(stamp, problem, kind) if m is None else engine.step_array(stamp, m)
-        assert np.all(np.isfinite(engine.last_snapshot_statistics)), j
-        assert np.all(np.isfinite(engine.last_statistics)), j
+        assert np.all(np.isfinite(engine.tested.snapshot_statistics)), j
+        assert np.all(np.isfinite(engine.tested.statistics)), j
         if res.rate is not None:
             e = res.rate - sim.truth[j]
             nees = float(e @ np.linalg.solve(res.rate_covariance, e))
@@ -103,7 +103,7 @@ def test_mutated_messages_never_crash_never_give_a_wrong_rate(compensation: str,
     # every kind of bad message was met, and counted rather than raised
     assert {"bad_stamp", "duplicate_stamp", "stamp_backwards", "duplicate_names",
             "unknown_names", "wrong_length"} <= set(engine.rejected)
-    assert engine.nonphysical and engine.missing
+    assert engine.gate.nonphysical and engine.gate.missing
 
 
 BOUNDS = [
@@ -158,8 +158,8 @@ def test_stamp_steps_and_bursts_at_the_parameter_bounds(bounds: dict) -> None:
 
 def _check(engine: FdiEngine, res, truth: np.ndarray, cfg, silent_ok: list,
            statuses, ok: int) -> None:
-    assert np.all(np.isfinite(engine.last_statistics))
-    assert np.all(np.isfinite(engine.last_snapshot_statistics))
+    assert np.all(np.isfinite(engine.tested.statistics))
+    assert np.all(np.isfinite(engine.tested.snapshot_statistics))
     if res.rate is not None:
         e = res.rate - truth
         assert float(e @ np.linalg.solve(res.rate_covariance, e)) < NEES_BOUND

@@ -185,11 +185,11 @@ def test_glr_starts_afresh_after_a_gap_in_the_stamps() -> None:
     sim = run_sim(cfg.geometry, seed=4)
     for j in range(300):
         engine.step_array(T0_NS + int(round(sim.t[j] * 1e9)), sim.readings[j])
-    assert engine._glr.detector.count == 300
+    assert engine.tests.glr.detector.count == 300
     later = T0_NS + 10**10  # 10 s later: a gap (max_gap 1 s); the next epoch confirms it
     engine.step_array(later, sim.readings[300])
     engine.step_array(later + 5_000_000, sim.readings[301])
-    assert engine.gaps == 1 and engine._glr.detector.count == 1
+    assert engine.gaps == 1 and engine.tests.glr.detector.count == 1
 
 
 @pytest.mark.parametrize(("faults", "scale"), [

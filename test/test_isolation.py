@@ -13,6 +13,7 @@ from scipy import stats
 from helpers import SIGMA, T0_NS, config
 from skewed_imu_fdi.core.decision import HypothesisBank
 from skewed_imu_fdi.core.engine import FdiEngine
+from skewed_imu_fdi.core.engine_report import isolation_price
 from skewed_imu_fdi.core.geometry import dodecahedron6
 from skewed_imu_fdi.core.isolation import (
     LOOK_OFFSET,
@@ -214,13 +215,14 @@ def test_the_price_is_stated_per_geometry() -> None:
     report = isolability(cfg.geometry)
     assert report.pair_separation == pytest.approx((0.5257,) * 6, abs=1e-3)
     assert "sin = 0.526" in report.text()
-    price = FdiEngine(cfg).isolation_price()
+    price = isolation_price(FdiEngine(cfg))
     assert "sin = 0.526" in price and "3.62 times as many samples" in price
     # five gyros weigh single faults only: nothing to say
-    assert FdiEngine(config("cone5")).isolation_price() == ""
+    assert isolation_price(FdiEngine(config("cone5"))) == ""
     assert isolability(config("cone5").geometry).pair_separation == ()
     # and under the paper's rule, no price
-    assert FdiEngine(config("dodecahedron6", isolation_rule="paper")).isolation_price() == ""
+    assert isolation_price(FdiEngine(config("dodecahedron6",
+                                                     isolation_rule="paper"))) == ""
 
 
 def _evidence_run(rng: np.random.Generator, bias: float, epochs: int, dof: int = 3) -> bool:

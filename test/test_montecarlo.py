@@ -15,8 +15,9 @@ import pytest
 from scipy import stats
 
 from skewed_imu_fdi.core.config import ConfigError
-from skewed_imu_fdi.core.engine import ISOLATED, FdiConfig, FdiEngine, StepResult
+from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import projection
+from skewed_imu_fdi.core.results import ISOLATED, StepResult
 from skewed_imu_fdi.sim.sensor_model import Motion, SensorErrors, simulate
 from skewed_imu_fdi.tools import limits, montecarlo
 from skewed_imu_fdi.tools.montecarlo import (

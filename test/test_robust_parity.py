@@ -196,7 +196,7 @@ def test_the_filters_row_variances_are_the_diagonal_below_its_largest_eigenvalue
     sim = run_sim(cfg.geometry, seed=4, duration=0.3)
     for j, t in enumerate(sim.t):
         eng.step_array(int(round(t * 1e9)), sim.readings[j])
-    errors, lin = eng.errors, eng._lin
+    errors, lin = eng.compensation.errors, eng.compensation.lin
     for w in (np.zeros(3), np.array([0.5, -0.2, 0.1]), np.array([2.0, 1.0, 3.0])):
         rows = errors.row_uncertainty(lin.W, w)
         lam = errors.parity_uncertainty(w, 10**6, 0)  # exact λ_max
@@ -321,9 +321,8 @@ def _tested_and_frozen(dims: int) -> tuple[bool, bool]:
     eng.filter.update = spy  # type: ignore[method-assign]
     last = sim.readings[-1].copy()
     last[6] += 12 * 1e-5
-    eng.step_array(int(round(sim.t[-1] * 1e9)), last)
-    eng.complete()
-    quiet = eng._suspicion[eng.bank.active] > float(eng.last_snapshot_statistics[0])
+    res = eng.step_array(int(round(sim.t[-1] * 1e9)), last)
+    quiet = eng.redundancy.design.suspicion > float(res.snapshot_statistics[0])
     return quiet, frozen == [True]
 
 

@@ -10,10 +10,11 @@ import pytest
 from helpers import T0_NS
 from skewed_imu_fdi.core.config import ConfigError
 from skewed_imu_fdi.core.decision import HypothesisBank
-from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine, StepResult
+from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import Geometry
 from skewed_imu_fdi.core.imu_array import EpochSynchronizer, ImuArrayGeometry
 from skewed_imu_fdi.core.reconfiguration import redundancy_mode
+from skewed_imu_fdi.core.results import StepResult
 from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, simulate
 
 SIGMA = 1e-3  # rad/s: a MEMS gyro sample at a few hundred Hz

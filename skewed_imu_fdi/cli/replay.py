@@ -13,7 +13,6 @@ missing topic or bad parameters (no output is written); 2 for bad command-line u
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import heapq
 import pickle
 import sys
@@ -485,12 +484,7 @@ class _Processing:
                                                 strict=True) if piece.rates is not None else ())
                 due = outputs.publish_quiet(piece)
                 if due is not None:  # at the block's last epoch: the engine's state is its
-                    last = piece.result(len(piece) - 1)
-                    if last.statistics is None:
-                        last = dataclasses.replace(
-                            last, statistics=engine.last_statistics,
-                            snapshot_statistics=engine.last_snapshot_statistics)
-                    outputs.report(last, due, engine.status())
+                    outputs.report(piece.last_result(), due, engine.status())
             i += len(block)
 
 

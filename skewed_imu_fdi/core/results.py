@@ -5,13 +5,14 @@ vocabulary is defined here once."""
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .decision import HypothesisBank
+from .decision import NO_DECISION, Decision, HypothesisBank
 
 #: the states of a sensor
 HEALTHY, SUSPECT, EXCLUDED = "healthy", "suspect", "excluded"
@@ -67,6 +68,11 @@ class StepResult:
     glr: tuple[float, float, int] | None = None
     #: during a detection (isolation_rule consistent_sets): the isolation test's last look
     isolation: IsolationLook | None = None
+    #: the decision on this epoch's tests (NO_DECISION: none, or no test this epoch)
+    decision: Decision = NO_DECISION
+    #: sqrt(1 + k·λ): how much the compensation error widens the window test's MDF (the
+    #: last test's, for an epoch without one)
+    widening: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,6 +159,9 @@ class QuietRun:
     dfi: np.ndarray | None
     #: detector glr: per epoch its statistic G (B), its threshold, its change lag k (B)
     glr: tuple[np.ndarray, float, np.ndarray] | None = None
+    #: the window's and the last epoch's own statistics after the run's last epoch (also
+    #: when `statistics` is None), and the window test's widening then
+    final: tuple[np.ndarray, np.ndarray, float] | None = None
 
     def __len__(self) -> int:
         return int(self.stamps.shape[0])
@@ -161,6 +170,15 @@ class QuietRun:
         """The StepResult of each epoch, as `FdiEngine.step_array` gives it."""
         for e in range(len(self)):
             yield self.result(e)
+
+    def last_result(self) -> StepResult:
+        """The StepResult of the run's last epoch, with its statistics."""
+        last = self.result(len(self) - 1)
+        if self.final is None:
+            return last
+        T, T1, widening = self.final
+        return dataclasses.replace(last, statistics=T, snapshot_statistics=T1,
+                                   widening=widening)
 
     def result(self, e: int) -> StepResult:
         """The StepResult of epoch e of the run (0 ≤ e < len)."""

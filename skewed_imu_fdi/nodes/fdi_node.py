@@ -44,10 +44,12 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError
-from ..core.engine import FdiConfig, FdiEngine, StepResult
+from ..core.engine import FdiConfig, FdiEngine
+from ..core.engine_report import isolation_price, restart_text
 from ..core.input_gate import FrameCheck
 from ..core.inputs import NameMapper
 from ..core.reconfiguration import mode_text
+from ..core.results import StepResult
 from ..core.status import OK, Status
 from ..io.bags import JointStateDecoder, diagnostic_array
 from ..io.jsonio import check_writable, write_json
@@ -364,7 +366,7 @@ class FdiNodeBase:
             f"listening on {self._subscription.topic_name} ({qos.reliability.name.lower()}, "
             f"{qos.history.name.lower()} {qos.depth}; executor {self.executor_kind})"
         )
-        price = self.engine.isolation_price()
+        price = isolation_price(self.engine)
         if price:
             self.get_logger().info(price)
 
@@ -576,7 +578,7 @@ class FdiNodeBase:
             log.warning(f"event: {event_text(ev)}")
         if self.engine.time_restarts != self._restarts_logged:
             self._restarts_logged = self.engine.time_restarts
-            log.warning(self.engine.restart_text)
+            log.warning(restart_text(self.engine))
         if self.engine.noise.warning and not self._noise_warned:
             self._noise_warned = True  # once: the summary diagnostic keeps saying it
             log.warning(self.engine.noise.warning)

@@ -34,7 +34,7 @@ __all__ = ["FAULT_STATE_TOPIC", "fault_state_statuses"]
 
 
 def _why(reason: str) -> str:
-    """A one-word cause from an exclusion's reason (the engine's texts, `FdiEngine._exclude`)."""
+    """A one-word cause from an exclusion's reason (`FdiEngine.exclude_sensors`' texts)."""
     if reason.startswith("isolated"):
         return "isolated"
     if reason.startswith("excluded by hand"):

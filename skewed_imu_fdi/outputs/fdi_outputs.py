@@ -332,11 +332,11 @@ class FdiOutputs:
 
 def emit_epoch(engine: FdiEngine, outputs: FdiOutputs, res: StepResult, *,
                stale: frozenset[int] = frozenset()) -> bool:
-    """One epoch's outputs for `engine`'s result `res`: the rate first, then the filter
-    update a deferred step left (`FdiEngine.step_array`'s `defer`), then the diagnostics if
-    they are due, from the engine's status after it; whether they were emitted."""
+    """One epoch's outputs for `engine`'s result `res`: the rate first, then the diagnostics
+    if they are due, from the engine's status (which the engine gives after the filter
+    update a deferred step left, `FdiEngine.step_array`'s `defer`); whether they were
+    emitted."""
     due = outputs.publish(res)
-    engine.complete()
     if due is None:
         return False
     outputs.report(res, due, engine.status(), stale=stale)

@@ -194,10 +194,10 @@ def ratio_task(settings: Settings, cond: Condition, method: str, run: int,
     onset = r.onset
     out: list[float] = []
     for j in range(onset, readings.shape[0]):
-        engine.step_array(int(r.stamps[j]), readings[j])
         base = float(engine.bank.base_thresholds[0])
-        T1 = engine.last_snapshot_statistics
-        T = engine.last_statistics
+        res = engine.step_array(int(r.stamps[j]), readings[j])
+        T1 = res.snapshot_statistics
+        T = res.statistics
         value = float(T1[0]) if T1 is not None and T1.size else 0.0
         if not engine.calibrating and T is not None and T.size:
             value = max(value, float(T[0]))
@@ -215,8 +215,7 @@ def false_alarm_task(settings: Settings, cond: Condition, method: str, run: int,
     alarms = epochs = 0
     engine = r.engine()
     for j in range(r.onset, readings.shape[0]):
-        engine.step_array(int(r.stamps[j]), readings[j])
-        alarms += bool(engine.last_decision.detected)
+        alarms += bool(engine.step_array(int(r.stamps[j]), readings[j]).decision.detected)
         epochs += 1
     return alarms, epochs
 
@@ -250,8 +249,8 @@ def mdf_task(settings: Settings, cond: Condition, method: str, sensor: int, run:
     onset, stop = r.onset, readings.shape[0]
 
     def detects(b: float) -> bool:
-        for _, engine, _ in r.stepped(readings[onset:stop] + b * unit, onset):
-            if engine.last_decision.detected:
+        for _, _, res in r.stepped(readings[onset:stop] + b * unit, onset):
+            if res.decision.detected:
                 return True
         return False
 

@@ -117,8 +117,9 @@ import numpy as np
 
 from ..cli.common import ConfigError, check_writable, fail
 from ..core.config import first_paragraph, plain_text
-from ..core.engine import ISOLATED, FdiConfig, StepResult
+from ..core.engine import FdiConfig
 from ..core.geometry import Geometry
+from ..core.results import ISOLATED, StepResult
 from ..sim.sensor_model import Fault, Motion, SensorErrors, Simulation, simulate
 from . import field as field_conditions
 from .limits import POWER, design_limits, design_shares, detection_limit

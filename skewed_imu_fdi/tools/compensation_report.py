@@ -68,10 +68,11 @@ def run_case(path: str, compensation: str, healthy: bool, minutes: float) -> dic
     engine = FdiEngine(config)
     exceed = tested = 0
     for j, m in enumerate(sim.readings):
-        engine.step_array(int(stamps[j]), m)
-        if engine.last_statistics.size and not engine.calibrating:
+        bank = engine.bank  # the hypotheses this epoch is tested with
+        res = engine.step_array(int(stamps[j]), m)
+        if res.statistics is not None and res.statistics.size and not engine.calibrating:
             tested += 1
-            exceed += bool(engine.last_statistics[0] > engine.bank.thresholds[0])
+            exceed += bool(res.statistics[0] > bank.thresholds[0])
     faulty = {f.sensor for f in scenario.faults}
     start = scenario.start_time + min((f.start for f in scenario.faults), default=0.0)
     events = [e.to_json() for e in engine.events]

@@ -75,7 +75,8 @@ from scipy import stats
 
 from ..cli.common import check_writable, fail
 from ..core.config import ConfigError, first_paragraph
-from ..core.engine import DETECTED, ISOLATED, FdiConfig, FdiEngine
+from ..core.engine import FdiConfig, FdiEngine
+from ..core.results import DETECTED, ISOLATED
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from . import evaluate_isolation
 from .calibrated import calibrated, calibrated_settings
@@ -255,8 +256,8 @@ class BiasRun(Run):
 
     def detected_within(self, fault: np.ndarray, epochs: int) -> int | None:
         """Epochs since onset of the first detection (test rejects), or None."""
-        for i, engine, _ in self.with_fault(fault, epochs):
-            if engine.last_decision.detected:
+        for i, _, res in self.with_fault(fault, epochs):
+            if res.decision.detected:
                 return i
         return None
 
@@ -295,7 +296,7 @@ class BiasRun(Run):
         first: tuple[str, ...] = ()
         engine = None
         for _, engine, res in self.with_fault(fault, epochs):
-            detected |= engine.last_decision.detected
+            detected |= res.decision.detected
             for ev in res.events:
                 ambiguous |= ev.kind == "ambiguous"
                 if ev.kind == ISOLATED and not first:
@@ -414,9 +415,9 @@ def example_task(settings: Settings, key: str) -> dict[str, Any]:
                 first = iso[0].sensors
                 out["isolated_at"][name] = i
                 if name == "potter+glt":
-                    window = bool(engine.last_statistics[0] > bank.thresholds[0])
+                    window = bool(res.statistics[0] > bank.thresholds[0])
                     out["dfi_test"] = "window" if window else "snapshot"
-                    out["dfi"] = [float(x) for x in engine.last_dfi]
+                    out["dfi"] = [float(x) for x in res.dfi]
         out["isolated"][name] = list(first) if first is not None else []
         out["excluded"][name] = list(engine.excluded_ids)
     # the MVT curves: leave-one-out (d) or leave-two-out (e) statistics without latching
@@ -429,9 +430,10 @@ def example_task(settings: Settings, key: str) -> dict[str, Any]:
     sel = [engine.bank.hypotheses.index(h) for h in names]
     series = []
     for j in range(onset + span):
-        engine.step_array(_stamp(settings, j), readings[j] + (fault if j >= onset else 0.0))
+        res = engine.step_array(_stamp(settings, j),
+                                readings[j] + (fault if j >= onset else 0.0))
         if j >= start:
-            series.append([float(engine.last_statistics[i]) for i in sel])
+            series.append([float(res.statistics[i]) for i in sel])
     out["curves"] = {
         "t": [(j - onset) / settings.rate_hz for j in range(start, onset + span)],
         "hypotheses": ["+".join(geom.sensor_ids[i] for i in h) for h in names],

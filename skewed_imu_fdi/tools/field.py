@@ -37,7 +37,8 @@ from typing import Any
 
 import numpy as np
 
-from ..core.engine import ISOLATED, FdiConfig, FdiEngine
+from ..core.engine import FdiConfig, FdiEngine
+from ..core.results import ISOLATED
 from ..sim.sensor_model import Fault, Motion, SensorErrors, simulate
 from .limits import design_limits
 from .montecarlo import (
@@ -208,8 +209,7 @@ def run_field_task(gname: str, errors: str, mname: str, faults: tuple[str, ...] 
     for j in range(sim.t.size):
         if j == j0:
             snapshot, prefix = EngineSnapshot(engine), list(engine.events)
-        engine.step_array(int(stamps[j]), sim.readings[j])
-        widening[j] = engine.window_widening
+        widening[j] = engine.step_array(int(stamps[j]), sim.readings[j]).widening
     cal = None if engine.calibrated_at is None else \
         (engine.calibrated_at[0] - T0_NS) / 1e9
     j = faulty_sensor(gname, mname, geometry.n)

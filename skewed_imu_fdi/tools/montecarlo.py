@@ -21,8 +21,9 @@ import numpy as np
 
 from ..cli.common import fail
 from ..core.config import ConfigError
-from ..core.engine import FdiConfig, FdiEngine, StepResult
+from ..core.engine import FdiConfig, FdiEngine
 from ..core.geometry import Geometry, cone5, dodecahedron6
+from ..core.results import StepResult
 
 SEED = 20240606  # the campaign's root seed
 T0_NS = 1_700_000_000_000_000_000  # the stamp of a run's first epoch
