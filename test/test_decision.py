@@ -104,24 +104,24 @@ def test_segment_sums_of_a_large_bank_are_the_indicator_products(
     """Both ways of summing each hypothesis' squared parity values agree to rounding: the
     indicator product (small banks) and np.add.reduceat (over SEGMENT_SUMS_ROWS rows),
     with hypotheses of no parity relation left (4 and 5 gyros) at 0 either way."""
-    import skewed_imu_fdi.core.decision as decision
+    import skewed_imu_fdi.core.parity as parity
 
     rng = np.random.default_rng([11, n])
     H = rng.normal(size=(n, 3))
     H /= np.linalg.norm(H, axis=1, keepdims=True)
-    monkeypatch.setattr(decision, "SEGMENT_SUMS_ROWS", 0)  # every bank takes segment sums
+    monkeypatch.setattr(parity, "SEGMENT_SUMS_ROWS", 0)  # every bank takes segment sums
     kw = {"max_faults": 2, "false_alarm_probability": 1e-3, "isolation_probability": 1e-3}
     bank = HypothesisBank(H, tuple(range(n)), **kw)
-    assert bank._segment_sums and (n == 16 or not bank.dof.all())
+    assert bank._sums.reduce and (n == 16 or not bank.dof.all())
     for _ in range(50):
         z = rng.normal(size=bank.n_rows)
         k, lam = int(rng.integers(1, 400)), float(rng.uniform(0, 1e-2))
-        want = bank._segments @ (z * z) * (k / (SIGMA * SIGMA * (1.0 + k * lam)))
+        want = bank._sums.matrix @ (z * z) * (k / (SIGMA * SIGMA * (1.0 + k * lam)))
         got = bank.statistics(z, k, SIGMA, lam)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=0.0)
         assert np.all(got[bank.dof == 0] == 0.0)
     monkeypatch.undo()
-    assert HypothesisBank(H, tuple(range(n)), **kw)._segment_sums == (n == 16)
+    assert HypothesisBank(H, tuple(range(n)), **kw)._sums.reduce == (n == 16)
 
 
 def _bank6() -> HypothesisBank:

@@ -59,7 +59,7 @@ def test_lost_messages_are_counted_from_the_stamps() -> None:
     for _ in range(PERIOD_INTERVALS + 1):  # the period is learned first
         assert g.admit(t, np.zeros(4), ALL) == ACCEPTED
         t += 5 * MS
-    assert g.period_ns == 5 * MS and g.lost == 0
+    assert g.losses.period_ns == 5 * MS and g.lost == 0
     for skip in (2, 1, 4):  # 2 lost, 1 lost, 4 lost
         t += skip * 5 * MS
         assert g.admit(t, np.zeros(4), ALL) == ACCEPTED

@@ -186,9 +186,7 @@ MAX_MODULE_LINES = 600
 #: split: it may shrink, not grow, and once within the caps it leaves this list
 OVER_THE_CAPS: dict[str, tuple[int, int]] = {
     "skewed_imu_fdi.core.compensation.CompensationFilter": (426, 37),
-    "skewed_imu_fdi.core.decision.HypothesisBank": (292, 34),
     "skewed_imu_fdi.core.fdi_config.FdiConfig": (100, 40),
-    "skewed_imu_fdi.core.input_gate.InputGate": (275, 24),
     "skewed_imu_fdi.core.results.EngineStatus": (46, 30),
     "skewed_imu_fdi.nodes.fdi_node": (838, 0),
     "skewed_imu_fdi.nodes.fdi_node.FdiNodeBase": (549, 40),

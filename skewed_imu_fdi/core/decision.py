@@ -25,6 +25,7 @@ from scipy import special
 from .isolability import isolable_faults
 from .isolation import capacity, in_scope, minimal_consistent, verdict
 from .parity import (
+    RowSums,
     error_covariance,
     optimal_robust,
     order_by_robustness,
@@ -143,16 +144,45 @@ def _blocks(Ha: np.ndarray, V: np.ndarray, Q: np.ndarray, hyps: list[tuple[int, 
     return blocks
 
 
-#: above this many stacked parity rows, the hypotheses' sums of squares are segment sums
-#: (`HypothesisBank.statistics`), not a product with the indicator matrix
-SEGMENT_SUMS_ROWS = 256
-
 #: what the tests say when nothing is detected (shared: a Decision is immutable)
 NO_DECISION = Decision(False, (), None)
 
 
 class HypothesisBank:
-    """Parity bases and thresholds of every hypothesis for one active sensor set."""
+    """Parity bases and thresholds of every hypothesis for one active sensor set.
+
+    Attributes
+    ----------
+    active : tuple of int
+        The active sensors (geometry indices); `n_active` of them.
+    V : ndarray (r × n_active)
+        The detection parity matrix (rows: parity components).
+    design_rows : int
+        The parity directions the design has (before parity_dimensions keeps fewer).
+    hypotheses : tuple of tuple of int
+        Every hypothesis as the sensors it excludes (geometry indices); the first, (), is
+        the detection test.
+    dof, sizes, events : ndarray of int
+        Per hypothesis: its parity rows (degrees of freedom), its sensors, the failures
+        (groups) it takes.
+    index : dict
+        Each hypothesis' position.
+    stacked, effective : ndarray (rows × n_active)
+        Every hypothesis' parity rows one below the other: nominal, and blind to the
+        estimated axes (`set_effective_axes`).
+    base_thresholds, thresholds : ndarray
+        Per hypothesis its χ² threshold, and that times `threshold_scale`.
+    threshold_scale : float
+        threshold_scale.
+    isolable : int or None
+        How many simultaneous faults the tested directions isolate (None with groups).
+    mode : str
+        The redundancy mode of the active set.
+    scope : ndarray of bool
+        The hypotheses the consistent-sets isolation weighs.
+    grouped : bool
+        The active set has sensor groups.
+    """
 
     def __init__(
         self,
@@ -175,18 +205,14 @@ class HypothesisBank:
         self.active = tuple(active)
         na = len(self.active)
         Ha = H[list(self.active)]
-        self.n_active = na
-        self.H_active = Ha
-        self.widening = widening
-        self._priors = (misalignment_stddev, scale_factor_stddev, bias_stddev)
+        #: the nominal axes, the error priors (for per-direction widening without a filter)
+        self._priors = (Ha, misalignment_stddev, scale_factor_stddev, bias_stddev)
         V, Q, rows = design_directions(
             Ha, parity_design=parity_design, misalignment_stddev=misalignment_stddev,
             scale_factor_stddev=scale_factor_stddev, design_rate_stddev=design_rate_stddev,
             parity_dimensions=parity_dimensions)
-        #: the parity directions the design has (before parity_dimensions keeps fewer)
         self.design_rows = rows
         reduced = V.shape[0] < rows
-        #: the detection parity matrix (rows: parity components, columns: active sensors)
         self.V = V
         # sensor_groups: a group of sensors that fail together is one more hypothesis (and
         # pairs of groups); `events` counts the groups a hypothesis touches, the failures it
@@ -194,46 +220,56 @@ class HypothesisBank:
         g = list(range(na)) if groups is None else [int(groups[a]) for a in self.active]
         members = _group_members(g)
         hyps = _hypotheses(na, max_faults, members)
-        self._set_groups(g, members, hyps, grouped=groups is not None and len(members) < na)
+        grouped = groups is not None and len(members) < na
+        self._set_groups(g, members, hyps, grouped=grouped)
         blocks = _blocks(Ha, V, Q, hyps, reduced=reduced,
                          per_direction=widening == "per_direction")
-        #: hypotheses as tuples of geometry indices
         self.hypotheses: tuple[tuple[int, ...], ...] = tuple(
             tuple(self.active[i] for i in h) for h in hyps
         )
-        self.sizes = np.array([len(h) for h in hyps], dtype=int)
         self.dof = np.array([b.shape[0] for b in blocks], dtype=int)
         self.stacked = np.vstack(blocks) if any(b.size for b in blocks) else np.zeros((0, na))
-        starts = np.concatenate([[0], np.cumsum(self.dof)[:-1]])
-        # the sum of squares per hypothesis: an indicator matrix for a small bank (one BLAS
-        # call), np.add.reduceat over the non-empty segments for a large one (the matrix
-        # is hypotheses × rows, mostly zeros: 137 × 1525 for 16 gyros, 8 times slower)
-        self._segments = np.zeros((len(hyps), self.stacked.shape[0]))
-        for i, (s, d) in enumerate(zip(starts, self.dof, strict=True)):
-            self._segments[i, s : s + d] = 1.0
-        self._segment_sums = self.stacked.shape[0] > SEGMENT_SUMS_ROWS
-        self._nonempty = self.dof > 0
-        self._nonempty_starts = starts[self._nonempty].astype(np.intp)
-        #: the χ² thresholds of the probabilities; `thresholds` what the tests use
+        self._sums = RowSums(self.dof)
         self.base_thresholds = _thresholds(self.dof, false_alarm_probability,
                                            isolation_probability or false_alarm_probability)
         self.set_threshold_scale(threshold_scale)
-        # GLT isolation: columns v_j of the detection matrix
-        self._glt_colnorm2 = np.sum(V * V, axis=0) if V.size else np.zeros(na)
-        self._VVt_inv = np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0))
-        self.n_rows = self.stacked.shape[0]
+        # GLT isolation: the squared columns v_j of the detection matrix, (V Vᵀ)⁻¹
+        self._glt = (np.sum(V * V, axis=0) if V.size else np.zeros(na),
+                     np.linalg.inv(V @ V.T) if V.shape[0] else np.zeros((0, 0)))
         self._set_scope(None if groups is None else [len(m) for m in members.values()])
-        self.can_detect = self.dof[0] > 0
         #: a group whose exclusion leaves no parity relation: it explains every alarm, so
         #: no sensor outside it can be isolated (two IMUs detect, never isolate)
-        self._untestable_groups = bool(self.grouped and np.any(
+        untestable = bool(grouped and np.any(
             (self.events == 1) & (self.sizes > 1) & (self.dof == 0)))
-        self._row_hypothesis = np.repeat(np.arange(len(hyps)), self.dof)
-        self._masks = np.ones((len(hyps), na))  # 0 on each hypothesis' sensors
-        self._masks[self._row_of(hyps), [i for h in hyps for i in h]] = 0.0
-        #: the stacked matrix applied to readings: nominal, or corrected for estimated axes
+        self._groups = (self._groups[0], self._groups[1], untestable)
+        masks = np.ones((len(hyps), na))  # 0 on each hypothesis' sensors
+        masks[self._row_of(hyps), [i for h in hyps for i in h]] = 0.0
+        #: what `set_effective_axes` blinds each row with: the masks, each row's hypothesis
+        self._blind = (masks, np.repeat(np.arange(len(hyps)), self.dof))
         self.effective = self.stacked
-        self._stacked_sq = self.stacked * self.stacked
+
+    @property
+    def n_rows(self) -> int:
+        """The stacked parity rows of every hypothesis."""
+        return self.stacked.shape[0]
+
+    @property
+    def can_detect(self) -> bool:
+        return bool(self.dof[0] > 0)
+
+    @property
+    def n_active(self) -> int:
+        return len(self.active)
+
+    @property
+    def sizes(self) -> np.ndarray:
+        """Per hypothesis, how many sensors it excludes."""
+        return np.array([len(h) for h in self.hypotheses], dtype=int)
+
+    @property
+    def grouped(self) -> bool:
+        """The active set has sensor groups (fewer groups than sensors)."""
+        return self._groups[1]
 
     @staticmethod
     def _row_of(hyps: list[tuple[int, ...]]) -> list[int]:
@@ -265,9 +301,10 @@ class HypothesisBank:
         active sensor (geometry index) its group's active sensors."""
         #: per hypothesis, how many groups (failures) it takes
         self.events = np.array([len({g[i] for i in h}) for h in hyps], dtype=int)
-        self.grouped = grouped
-        self._group_members = {self.active[i]: tuple(self.active[j] for j in members[gi])
-                               for i, gi in enumerate(g)}
+        #: per active sensor, its group's active sensors; whether there are groups; whether
+        #: a group's exclusion leaves no parity relation (set once the blocks are known)
+        self._groups = ({self.active[i]: tuple(self.active[j] for j in members[gi])
+                         for i, gi in enumerate(g)}, grouped, False)
 
     def set_effective_axes(self, A: np.ndarray | None) -> None:
         """Make every hypothesis' parity blind to the estimated effective axes A (n_a×3).
@@ -280,21 +317,22 @@ class HypothesisBank:
         if A is None or not self.n_rows:
             self.effective = self.stacked
             return
-        E = A - self.H_active
-        At = self._masks[:, :, None] * A[None]  # n_h × n_a × 3, rows of S zeroed
+        masks, row_hypothesis = self._blind
+        E = A - self._priors[0]
+        At = masks[:, :, None] * A[None]  # n_h × n_a × 3, rows of S zeroed
         Att = np.transpose(At, (0, 2, 1))
         try:  # Ã_R⁺ = (Ã_RᵀÃ_R)⁻¹Ã_Rᵀ, batched: far cheaper than an SVD per hypothesis
             M = np.linalg.solve(Att @ At, Att)  # n_h × 3 × n_a
         except np.linalg.LinAlgError:  # a remaining set that does not span 3-D
             M = np.linalg.pinv(At)
         PE = self.stacked @ E  # rows × 3
-        corr = np.einsum("rk,rkj->rj", PE, M[self._row_hypothesis])
+        corr = np.einsum("rk,rkj->rj", PE, M[row_hypothesis])
         self.effective = self.stacked - corr
 
     def column_shares(self) -> np.ndarray:
         """Per hypothesis and active sensor, the squared norm of the sensor's column in the
         hypothesis' parity rows: how much of a fault on it the hypothesis' test sees."""
-        return self._segments @ (self.effective * self.effective)
+        return self._sums.matrix @ (self.effective * self.effective)
 
     def project(self, r: np.ndarray) -> np.ndarray:
         """Stacked parity values of every hypothesis for readings r (active sensors)."""
@@ -304,8 +342,9 @@ class HypothesisBank:
         """Each stacked row's error variance at the rate w under the error priors of eq. (16)
         (misalignment, scale factor, bias), in units of σ²: Σ_i v_ri² q_i(w)
         (`reading_error_variances`), the per-direction widening without compensation."""
-        q = reading_error_variances(self.H_active, w, *self._priors)
-        return self._stacked_sq @ q / (sigma * sigma)
+        Ha, misalignment, scale_factor, bias = self._priors
+        q = reading_error_variances(Ha, w, misalignment, scale_factor, bias)
+        return (self.stacked * self.stacked) @ q / (sigma * sigma)
 
     def statistics(
         self, z_mean: np.ndarray, k: int, sigma: float,
@@ -321,17 +360,9 @@ class HypothesisBank:
         """
         if isinstance(uncertainty, np.ndarray):
             sq = z_mean * z_mean / (1.0 + k * uncertainty)
-            if not self._segment_sums:
-                return self._segments @ sq * (k / (sigma * sigma))
-            out = np.zeros(self.dof.size)
-            out[self._nonempty] = np.add.reduceat(sq, self._nonempty_starts)
-            return out * (k / (sigma * sigma))
+            return self._sums.of(sq) * (k / (sigma * sigma))
         scale = k / (sigma * sigma * (1.0 + k * uncertainty))
-        if not self._segment_sums:
-            return self._segments @ (z_mean * z_mean) * scale
-        out = np.zeros(self.dof.size)
-        out[self._nonempty] = np.add.reduceat(z_mean * z_mean, self._nonempty_starts)
-        return out * scale
+        return self._sums.of(z_mean * z_mean) * scale
 
     def statistics_many(self, z_means: np.ndarray, k: np.ndarray | int, sigma: float,
                         uncertainty: np.ndarray | float = 0.0) -> np.ndarray:
@@ -339,13 +370,7 @@ class HypothesisBank:
         uncertainty (B × hypotheses; equal to the row-by-row values to rounding)."""
         k = np.asarray(k, dtype=float)
         scale = k / (sigma * sigma * (1.0 + k * uncertainty))
-        sq = z_means * z_means
-        if not self._segment_sums:
-            out = sq @ self._segments.T
-        else:
-            out = np.zeros((z_means.shape[0], self.dof.size))
-            out[:, self._nonempty] = np.add.reduceat(sq, self._nonempty_starts, axis=1)
-        return out * np.reshape(scale, (-1, 1))
+        return self._sums.of_many(z_means * z_means) * np.reshape(scale, (-1, 1))
 
     def detection_statistics_many(self, z_means: np.ndarray, k: np.ndarray | int,
                                   sigma: float, uncertainty: np.ndarray | float = 0.0
@@ -363,9 +388,10 @@ class HypothesisBank:
     def glt_dfi(self, z_mean: np.ndarray, k: int, sigma: float) -> np.ndarray:
         """DFI_j = (v_jᵀ p̄)² / (v_jᵀ v_j) for each active sensor, scaled by k/σ²."""
         p = self.parity_mean(z_mean)
-        proj = self.V.T @ (self._VVt_inv @ p) if p.size else np.zeros(self.n_active)
+        colnorm2, VVt_inv = self._glt
+        proj = self.V.T @ (VVt_inv @ p) if p.size else np.zeros(self.n_active)
         with np.errstate(divide="ignore", invalid="ignore"):
-            dfi = np.where(self._glt_colnorm2 > 0, proj**2 / self._glt_colnorm2, 0.0)
+            dfi = np.where(colnorm2 > 0, proj**2 / colnorm2, 0.0)
         return dfi * (k / (sigma * sigma))
 
     def glt_dfi_many(self, z_means: np.ndarray, k: np.ndarray, sigma: float) -> np.ndarray:
@@ -374,9 +400,10 @@ class HypothesisBank:
         P = z_means[:, : self.dof[0]]
         if not P.size:
             return np.zeros((z_means.shape[0], self.n_active))
-        proj = (P @ self._VVt_inv.T) @ self.V
+        colnorm2, VVt_inv = self._glt
+        proj = (P @ VVt_inv.T) @ self.V
         with np.errstate(divide="ignore", invalid="ignore"):
-            dfi = np.where(self._glt_colnorm2 > 0, proj**2 / self._glt_colnorm2, 0.0)
+            dfi = np.where(colnorm2 > 0, proj**2 / colnorm2, 0.0)
         return dfi * (np.asarray(k, dtype=float) / (sigma * sigma))[:, None]
 
     def decide_mvt(self, rejected: np.ndarray) -> Decision:
@@ -424,7 +451,7 @@ class HypothesisBank:
         # often than its axes do), so all of it goes, when that is consistent too
         whole = set()
         for a in least:
-            group = self._group_members[a]
+            group = self._groups[0][a]
             whole |= set(group) if len(s & set(group)) > 1 else {a}
         if whole != s:
             grown = tuple(sorted(whole))
@@ -436,7 +463,7 @@ class HypothesisBank:
         """GLT: detect with the full test, isolate argmax DFI (a single-fault rule)."""
         if not self.can_detect or not rejected[0]:
             return NO_DECISION
-        if self.n_active < 5 or self._untestable_groups:
+        if self.n_active < 5 or self._groups[2]:
             # four sensors: DFI would name a sensor, but parity cannot tell them apart (nor
             # a sensor from a group whose exclusion leaves no parity: two IMUs)
             cons = tuple((a,) for a in self.active)

@@ -283,7 +283,7 @@ class FdiEngine:
         gives, with the quiet stretches between the compensation filter's updates run
         through the stages at once (`block.BlockPath`); every other epoch goes through
         `step_array` itself. The results equal epoch-by-epoch processing to rounding
-        (docs, 'Block processing'). Without `statistics`, the quiet runs carry no
+        (docs/architecture.md, 'Blocks'). Without `statistics`, the quiet runs carry no
         statistics per epoch (None: the caller does not want them), which saves most of
         their cost for large arrays. With `until`, it stops after the first epoch that goes
         through `step_array` and whose result `until` holds for (the block result then

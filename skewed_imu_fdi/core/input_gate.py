@@ -28,6 +28,74 @@ LOSS_WARNING = 0.01
 LOSS_SPAN_NS = 1_000_000_000
 
 
+class LossCounter:
+    """Messages lost, counted from the stamps: an interval of about k periods (the lower
+    quartile of the first PERIOD_INTERVALS) lost k − 1 (gaps above max_gap are counted as
+    gaps, not here).
+
+    Attributes
+    ----------
+    lost : int
+        The messages lost so far.
+    period_ns : int or None
+        The input's period (None until PERIOD_INTERVALS intervals were seen).
+    """
+
+    def __init__(self) -> None:
+        self.lost = 0
+        self.period_ns: int | None = None
+        self._intervals: list[int] = []
+        self._recent: deque[tuple[int, int]] = deque()  # (stamp, lost before it), losses only
+
+    def count(self, stamp_ns: int, dt: int) -> None:
+        """The messages an interval of `dt` ns before `stamp_ns` lost, once the period is
+        known (`count_many` for a block: the same counts)."""
+        period = self.period_ns
+        if period is None:
+            self._learn_period([dt])
+            return
+        if dt > 1.5 * period:
+            k = int(round(dt / period)) - 1
+            if k > 0:
+                self.lost += k
+                self._recent.append((stamp_ns, k))
+
+    def count_many(self, stamps: np.ndarray, dts: np.ndarray) -> None:
+        """`count` of a block of epochs (their stamps and intervals, ns)."""
+        if self.period_ns is None:
+            need = PERIOD_INTERVALS - len(self._intervals)
+            self._learn_period(dts[:need].tolist())
+            stamps, dts = stamps[need:], dts[need:]
+            if self.period_ns is None or not dts.size:
+                return
+        period = self.period_ns
+        late = np.flatnonzero(dts > 1.5 * period)
+        for j in late.tolist():
+            k = int(round(int(dts[j]) / period)) - 1
+            if k > 0:
+                self.lost += k
+                self._recent.append((int(stamps[j]), k))
+
+    def _learn_period(self, dts: list[int]) -> None:
+        self._intervals += dts
+        if len(self._intervals) >= PERIOD_INTERVALS:
+            # the lower quartile: robust to the jitter of the stamps, and to losses among
+            # the first intervals (up to three in four of them)
+            self.period_ns = int(np.percentile(self._intervals[:PERIOD_INTERVALS], 25))
+            self._intervals = []
+
+    def share(self, last: int | None) -> float:
+        """The share of the messages expected over the second of stamps before `last` that
+        were lost (0 until the period is known)."""
+        recent = self._recent
+        if not recent or last is None or self.period_ns is None:
+            return 0.0
+        while recent and recent[0][0] < last - LOSS_SPAN_NS:
+            recent.popleft()
+        lost = sum(k for _, k in recent)
+        return lost / max(lost, LOSS_SPAN_NS / self.period_ns)
+
+
 class InputGate:
     """Stamps, silent readings and their counts for an array of `sensor_ids`.
 
@@ -37,16 +105,13 @@ class InputGate:
         nonphysical: per sensor id, those of them that were finite but above max_rate.
         gaps: the accepted epochs that came after a gap longer than max_gap.
         restarts: the time base's restarts, (last stamp before, first stamp after) each.
-        lost: the messages lost, counted from the stamps: an interval of about k periods
-            (the lower quartile of the first PERIOD_INTERVALS) lost k − 1 (gaps above
-            max_gap are counted as gaps, not here).
+        losses: the messages lost, counted from the stamps (`LossCounter`).
     """
 
     def __init__(self, sensor_ids: Sequence[str], *, max_rate: float, max_gap: float,
                  missing_timeout: float, dropout_span: int) -> None:
         self.sensor_ids = tuple(sensor_ids)
         self.n = len(self.sensor_ids)
-        self._shape = (self.n,)
         self.max_rate = max_rate
         self.max_gap_ns = int(max_gap * 1e9)
         self.missing_timeout_ns = int(missing_timeout * 1e9)
@@ -60,10 +125,7 @@ class InputGate:
         self._back_run: list[int] = []  # stamps behind the stream that follow each other
         self.restarts: list[tuple[int, int]] = []
         self._restarted: tuple[int, int] | None = None  # this epoch's, for `take_restart`
-        self.lost = 0
-        self.period_ns: int | None = None
-        self._intervals: list[int] = []
-        self._recent: deque[tuple[int, int]] = deque()  # (stamp, lost before it), losses only
+        self.losses = LossCounter()
         self._missing_since: dict[int, int] = {}  # silent gyro -> stamp it fell silent at
         #: per gyro, its recent silent epochs (sample, stamp)
         self._dropouts: dict[int, deque[tuple[int, int]]] = {}
@@ -78,7 +140,8 @@ class InputGate:
         jump ahead. PARTIAL when some active gyro is silent or non-physical (the caller then
         takes it with `accept_partial`). Else the epoch is taken (`accept`): ACCEPTED, or
         GAP when it follows a gap longer than max_gap."""
-        if getattr(m, "shape", None) != self._shape and np.shape(m) != self._shape:
+        shape = (self.n,)
+        if getattr(m, "shape", None) != shape and np.shape(m) != shape:
             return f"{np.size(m)} readings for {self.n} sensors", "wrong_length"
         if stamp_ns <= 0:
             return "stamp is zero or negative", "bad_stamp"
@@ -91,7 +154,8 @@ class InputGate:
             # (max_gap until the period is known), say the clock itself went back: a new
             # time base.
             run = self._back_run
-            step = self.max_gap_ns if self.period_ns is None else 2 * self.period_ns
+            period = self.losses.period_ns
+            step = self.max_gap_ns if period is None else 2 * period
             if not run or not 0 < stamp_ns - run[-1] <= step:
                 run.clear()
             run.append(stamp_ns)
@@ -161,7 +225,7 @@ class InputGate:
             self.all_reported = bool(self.reported.all())
         gap = self.last_stamp_ns is not None and stamp_ns - self.last_stamp_ns > self.max_gap_ns
         if self.last_stamp_ns is not None and not gap:
-            self._count_lost(stamp_ns, stamp_ns - self.last_stamp_ns)
+            self.losses.count(stamp_ns, stamp_ns - self.last_stamp_ns)
         self.last_stamp_ns = stamp_ns
         if self._missing_since:
             self._missing_since.clear()
@@ -175,7 +239,7 @@ class InputGate:
         prev = np.empty(stamps.shape[0], dtype=np.int64)
         prev[0] = self.last_stamp_ns
         prev[1:] = stamps[:-1]
-        self.count_lost_many(stamps, stamps - prev)
+        self.losses.count_many(stamps, stamps - prev)
         self.last_stamp_ns = int(stamps[-1])
         self._back_run.clear()
         if not self.all_reported:
@@ -183,54 +247,16 @@ class InputGate:
             self.all_reported = bool(self.reported.all())
         self._missing_since.clear()
 
-    def _count_lost(self, stamp_ns: int, dt: int) -> None:
-        """The messages an interval of `dt` ns before `stamp_ns` lost, once the period is
-        known (`count_lost_many` for a block: the same counts)."""
-        period = self.period_ns
-        if period is None:
-            self._learn_period([dt])
-            return
-        if dt > 1.5 * period:
-            k = int(round(dt / period)) - 1
-            if k > 0:
-                self.lost += k
-                self._recent.append((stamp_ns, k))
-
-    def count_lost_many(self, stamps: np.ndarray, dts: np.ndarray) -> None:
-        """`_count_lost` of a block of epochs (their stamps and intervals, ns)."""
-        if self.period_ns is None:
-            need = PERIOD_INTERVALS - len(self._intervals)
-            self._learn_period(dts[:need].tolist())
-            stamps, dts = stamps[need:], dts[need:]
-            if self.period_ns is None or not dts.size:
-                return
-        period = self.period_ns
-        late = np.flatnonzero(dts > 1.5 * period)
-        for j in late.tolist():
-            k = int(round(int(dts[j]) / period)) - 1
-            if k > 0:
-                self.lost += k
-                self._recent.append((int(stamps[j]), k))
-
-    def _learn_period(self, dts: list[int]) -> None:
-        self._intervals += dts
-        if len(self._intervals) >= PERIOD_INTERVALS:
-            # the lower quartile: robust to the jitter of the stamps, and to losses among
-            # the first intervals (up to three in four of them)
-            self.period_ns = int(np.percentile(self._intervals[:PERIOD_INTERVALS], 25))
-            self._intervals = []
+    @property
+    def lost(self) -> int:
+        """The messages lost, counted from the stamps (`LossCounter`)."""
+        return self.losses.lost
 
     @property
     def loss_share(self) -> float:
         """The share of the messages expected over the last second of stamps that were
         lost (0 until the period is known)."""
-        recent, last = self._recent, self.last_stamp_ns
-        if not recent or last is None or self.period_ns is None:
-            return 0.0
-        while recent and recent[0][0] < last - LOSS_SPAN_NS:
-            recent.popleft()
-        lost = sum(k for _, k in recent)
-        return lost / max(lost, LOSS_SPAN_NS / self.period_ns)
+        return self.losses.share(self.last_stamp_ns)
 
     def silent(self, m: np.ndarray, active: Sequence[int]) -> list[int]:
         """The active gyros without a finite, physical reading; counts the non-physical."""
@@ -246,7 +272,7 @@ class InputGate:
         """Take an epoch with the `silent` gyros out: count them, start their timeouts."""
         last = self.last_stamp_ns
         if last is not None and stamp_ns - last <= self.max_gap_ns:
-            self._count_lost(stamp_ns, stamp_ns - last)
+            self.losses.count(stamp_ns, stamp_ns - last)
         self.last_stamp_ns = stamp_ns
         if not self.all_reported:
             self.reported[[i for i in active if i not in silent]] = True

@@ -206,3 +206,49 @@ def reading_error_variances(H: np.ndarray, w: np.ndarray, misalignment_stddev: f
     along = (H @ w) ** 2
     return (scale_factor_stddev**2 * along
             + misalignment_stddev**2 * (float(w @ w) - along) + bias_stddev**2)
+
+
+#: above this many stacked parity rows, the hypotheses' sums of squares are segment sums
+#: (`HypothesisBank.statistics`), not a product with the indicator matrix
+SEGMENT_SUMS_ROWS = 256
+
+
+class RowSums:
+    """The sum of squares of a stacked parity vector per hypothesis (the rows of each
+    hypothesis' block): an indicator matrix for a small bank (one BLAS call),
+    np.add.reduceat over the non-empty segments for a large one (the matrix is hypotheses
+    × rows, mostly zeros: 137 × 1525 for 16 gyros, 8 times slower).
+
+    Attributes
+    ----------
+    matrix : ndarray (hypotheses × rows)
+        1 on each hypothesis' rows.
+    reduce : bool
+        Sum by np.add.reduceat (a large bank).
+    """
+
+    def __init__(self, dof: np.ndarray) -> None:
+        rows = int(dof.sum())
+        starts = np.concatenate([[0], np.cumsum(dof)[:-1]])
+        self.matrix = np.zeros((dof.size, rows))
+        for i, (s, d) in enumerate(zip(starts, dof, strict=True)):
+            self.matrix[i, s : s + d] = 1.0
+        self.reduce = rows > SEGMENT_SUMS_ROWS
+        self._nonempty = dof > 0
+        self._starts = starts[self._nonempty].astype(np.intp)
+
+    def of(self, sq: np.ndarray) -> np.ndarray:
+        """Per hypothesis, the sum of `sq` (rows) over its rows."""
+        if not self.reduce:
+            return self.matrix @ sq
+        out = np.zeros(self._nonempty.size)
+        out[self._nonempty] = np.add.reduceat(sq, self._starts)
+        return out
+
+    def of_many(self, sq: np.ndarray) -> np.ndarray:
+        """`of` for each row of `sq` (B × rows): B × hypotheses."""
+        if not self.reduce:
+            return sq @ self.matrix.T
+        out = np.zeros((sq.shape[0], self._nonempty.size))
+        out[:, self._nonempty] = np.add.reduceat(sq, self._starts, axis=1)
+        return out
