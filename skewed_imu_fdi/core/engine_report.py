@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 from .isolability import pair_separation, separation_text
 from .parity import potter
 from .parity_tests import Tested
-from .results import EngineStatus
+from .results import CompensationState, EngineStatus, InputCounts, NoiseState
 
 if TYPE_CHECKING:
     from .engine import FdiEngine
@@ -62,24 +62,17 @@ def engine_status(engine: FdiEngine) -> EngineStatus:
         rate_from=tuple(ids[i] for i in rate_from) if engine.detected else (),
         sample=engine.sample,
         last_event=last,
-        never_reported=tuple(gate.never_reported),
-        compensation=engine.filter is not None,
-        calibrating=cal.calibrating,
-        calibrated_at=cal.calibrated_at,
-        compensation_uncertainty=engine.compensation.uncertainty,
-        mdf_widening=engine.mdf_widening,
-        widened=engine.widened,
-        noise_stddev=engine.sigma,
-        measured_noise_stddev=noise.measured,
-        noise_mismatch=noise.text() if noise.mismatch else "",
+        compensation=CompensationState(
+            enabled=engine.filter is not None, calibrating=cal.calibrating,
+            calibrated_at=cal.calibrated_at, uncertainty=engine.compensation.uncertainty,
+            mdf_widening=engine.mdf_widening, widened=engine.widened),
+        noise=NoiseState(engine.sigma, noise.measured,
+                         noise.text() if noise.mismatch else ""),
         detection=detection(engine),
-        rejected=dict(engine.rejected),
-        missing=dict(gate.missing),
-        nonphysical=dict(gate.nonphysical),
-        gaps=gate.gaps,
-        time_restarts=len(gate.restarts),
-        lost=gate.lost,
-        loss_share=gate.loss_share,
+        inputs=InputCounts(
+            never_reported=tuple(gate.never_reported), rejected=dict(engine.rejected),
+            missing=dict(gate.missing), nonphysical=dict(gate.nonphysical), gaps=gate.gaps,
+            time_restarts=len(gate.restarts), lost=gate.lost, loss_share=gate.loss_share),
         grouped=engine.config.group_index is not None,
     )
 

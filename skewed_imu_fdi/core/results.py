@@ -89,6 +89,52 @@ class IsolationLook:
 
 
 @dataclass(frozen=True, slots=True)
+class InputCounts:
+    """What the input gate kept out or missed (`FdiEngine.status`)."""
+
+    never_reported: tuple[str, ...]
+    #: the refused epochs by kind
+    rejected: dict[str, int]
+    #: per sensor id, the epochs without a finite, physical reading; those of them finite
+    #: but above max_rate
+    missing: dict[str, int]
+    nonphysical: dict[str, int]
+    #: the accepted epochs after a gap longer than max_gap (the windows restarted)
+    gaps: int
+    #: how often the time base restarted (the clock went back, confirmed)
+    time_restarts: int = 0
+    #: messages lost, counted from the stamps (`InputGate.lost`), and their share over the
+    #: last second
+    lost: int = 0
+    loss_share: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class CompensationState:
+    """The compensation filter's state (`FdiEngine.status`)."""
+
+    enabled: bool
+    calibrating: bool
+    calibrated_at: tuple[int, int] | None  # (stamp ns, sample)
+    #: compensation_uncertainty (k·λ at the last filter epoch)
+    uncertainty: float
+    #: how much the compensation error widens the detectable fault now, and whether that
+    #: is more than WIDENED_MDF (the FDI is less sensitive)
+    mdf_widening: float
+    widened: bool
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseState:
+    """The noise stated and measured from the parity residual (`noise.NoiseMonitor`)."""
+
+    stated: float
+    measured: float | None
+    #: the monitor's text when it finds a mismatch, else ""
+    mismatch: str
+
+
+@dataclass(frozen=True, slots=True)
 class EngineStatus:
     """The engine's state at one moment, for the diagnostics (`FdiEngine.status`)."""
 
@@ -107,29 +153,12 @@ class EngineStatus:
     withholding: bool
     sample: int
     last_event: Event | None
-    never_reported: tuple[str, ...]
-    compensation: bool
-    calibrating: bool
-    calibrated_at: tuple[int, int] | None  # (stamp ns, sample)
-    compensation_uncertainty: float
-    mdf_widening: float
-    widened: bool
-    noise_stddev: float
-    measured_noise_stddev: float | None
-    noise_mismatch: str  # the noise monitor's text when it finds a mismatch, else ""
+    compensation: CompensationState
+    noise: NoiseState
     #: the detector's statistic and its threshold: the window's χ² (mvt, glt) or the GLR's
     #: (glr); None before the first test
     detection: tuple[float, float] | None
-    rejected: dict[str, int]
-    missing: dict[str, int]
-    nonphysical: dict[str, int]
-    gaps: int
-    #: how often the time base restarted (the clock went back, confirmed)
-    time_restarts: int = 0
-    #: messages lost, counted from the stamps (`InputGate.lost`), and their share over the
-    #: last second
-    lost: int = 0
-    loss_share: float = 0.0
+    inputs: InputCounts
     #: the array has sensor_groups (the modes are stated for groups)
     grouped: bool = False
     #: during a detection (consistent_sets), the sensors the rate comes from: those no

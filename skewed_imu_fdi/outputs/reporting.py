@@ -72,8 +72,8 @@ def _sensor_status(status: EngineStatus, config: FdiConfig, node_name: str, i: i
         level, msg = OK, "healthy"
     values = [("state", "stale" if level == STALE else state),
               ("fault visibility (1 - A_ii)", _fmt(config.geometry.fault_visibility[i]))]
-    if status.missing.get(sid):
-        values.append(("epochs without a finite reading", str(status.missing[sid])))
+    if status.inputs.missing.get(sid):
+        values.append(("epochs without a finite reading", str(status.inputs.missing[sid])))
     stats = status.sensor_statistics[i]
     if not math.isfinite(stats.get("leave_out_threshold", 0.0)):
         # no leave-one-out test in this redundancy mode: no statistic, no threshold
@@ -95,7 +95,7 @@ def _array_level(status: EngineStatus, input_problem: str) -> tuple[int, str]:
     """The array status' level and message: the worst thing there is to say, first."""
     healthy = _healthy(status)
     withheld = status.withholding and status.mode != "no_rate"
-    never = status.never_reported
+    never = status.inputs.never_reported
     epochs = status.sample + 1
     if never and epochs >= NEVER_REPORTED_EPOCHS:
         level, msg = ERROR, (f"{', '.join(never)} never reported in {epochs} "
@@ -118,23 +118,23 @@ def _array_level(status: EngineStatus, input_problem: str) -> tuple[int, str]:
                             f"excluded {', '.join(status.excluded_ids)}; the rest of the "
                             "episode is watched, its tests' bound in the rate's covariance: "
                             f"rate from {', '.join(status.rate_from)}")
-    elif status.loss_share > LOSS_WARNING:
-        level, msg = WARN, (f"input losing messages: {100 * status.loss_share:.3g} % of the "
-                            f"last second's ({status.lost} lost in all, from the stamps)")
-    elif status.calibrating:
+    elif status.inputs.loss_share > LOSS_WARNING:
+        level, msg = WARN, (f"input losing messages: {100 * status.inputs.loss_share:.3g} % of the "
+                            f"last second's ({status.inputs.lost} lost in all, from the stamps)")
+    elif status.compensation.calibrating:
         level, msg = WARN, "calibrating: the compensation filter is estimating the sensor errors"
     elif status.excluded_ids or status.mode in ("detection_only", "no_redundancy"):
         level, msg = WARN, f"degraded: {mode_text(status.mode, status.grouped)}"
-    elif status.widened:
+    elif status.compensation.widened:
         level, msg = WARN, (
             f"less sensitive: the motion shows sensor errors not estimated well enough "
-            f"yet (detectable fault x{status.mdf_widening:.2g})")
+            f"yet (detectable fault x{status.compensation.mdf_widening:.2g})")
     else:
         level, msg = OK, f"all {healthy} sensors healthy"
-    if status.noise_mismatch:
+    if status.noise.mismatch:
         # whatever else is wrong: at the wrong noise every test is off
         level = max(level, WARN)
-        msg = f"{msg}; {status.noise_mismatch}"
+        msg = f"{msg}; {status.noise.mismatch}"
     return level, msg
 
 
@@ -155,37 +155,37 @@ def _array_values(status: EngineStatus, config: FdiConfig) -> list[tuple[str, st
         ("detector", config.detector),
         ("window", str(config.window)),
     ]
-    if status.compensation:
-        cal = status.calibrated_at
+    if status.compensation.enabled:
+        cal = status.compensation.calibrated_at
         values += [
-            ("compensation", "calibrating" if status.calibrating else "on"),
+            ("compensation", "calibrating" if status.compensation.calibrating else "on"),
             ("calibrated at",
              "not yet" if cal is None else f"{cal[0] / 1e9:.3f} s, sample {cal[1]}"),
             ("compensation uncertainty (x noise of the window mean)",
-             _fmt(status.compensation_uncertainty)),
+             _fmt(status.compensation.uncertainty)),
             ("detectable fault widened by (compensation error at this motion)",
-             _fmt(status.mdf_widening)),
+             _fmt(status.compensation.mdf_widening)),
         ]
     else:
         values.append(("compensation", "off"))
-    measured = status.measured_noise_stddev
-    values += [("noise_stddev (stated)", _fmt(status.noise_stddev)),
+    measured = status.noise.measured
+    values += [("noise_stddev (stated)", _fmt(status.noise.stated)),
                ("noise measured from parity", "not yet" if measured is None else _fmt(measured))]
     if status.detection is not None:
         values += [("detection statistic", _fmt(status.detection[0])),
                    ("detection threshold", _fmt(status.detection[1]))]
-    for kind, count in sorted(status.rejected.items()):
+    for kind, count in sorted(status.inputs.rejected.items()):
         values.append((f"rejected epochs: {kind.replace('_', ' ')}", str(count)))
-    for sid, count in sorted(status.missing.items()):
+    for sid, count in sorted(status.inputs.missing.items()):
         values.append((f"epochs without {sid}", str(count)))
-    for sid, count in sorted(status.nonphysical.items()):
+    for sid, count in sorted(status.inputs.nonphysical.items()):
         values.append((f"non-physical readings from {sid}", str(count)))
-    if status.gaps:
-        values.append(("gaps in the stamps (window restarted)", str(status.gaps)))
-    if status.lost:
-        values.append(("messages lost (from the stamps)", str(status.lost)))
-    if status.time_restarts:
-        values.append(("clock went back (time base restarted)", str(status.time_restarts)))
+    if status.inputs.gaps:
+        values.append(("gaps in the stamps (window restarted)", str(status.inputs.gaps)))
+    if status.inputs.lost:
+        values.append(("messages lost (from the stamps)", str(status.inputs.lost)))
+    if status.inputs.time_restarts:
+        values.append(("clock went back (time base restarted)", str(status.inputs.time_restarts)))
     return values
 
 
