@@ -358,11 +358,13 @@ class HypothesisBank:
         array (one per stacked row: parity_widening per_direction) widens each direction by
         its own error variance: T_S = Σ_r k z̄_r² / (σ²(1 + k c_r)).
         """
+        sums = self._sums
         if isinstance(uncertainty, np.ndarray):
             sq = z_mean * z_mean / (1.0 + k * uncertainty)
-            return self._sums.of(sq) * (k / (sigma * sigma))
+            return (sums.of(sq) if sums.reduce else sums.matrix @ sq) * (k / (sigma * sigma))
         scale = k / (sigma * sigma * (1.0 + k * uncertainty))
-        return self._sums.of(z_mean * z_mean) * scale
+        sq = z_mean * z_mean
+        return (sums.of(sq) if sums.reduce else sums.matrix @ sq) * scale
 
     def statistics_many(self, z_means: np.ndarray, k: np.ndarray | int, sigma: float,
                         uncertainty: np.ndarray | float = 0.0) -> np.ndarray:

@@ -247,7 +247,8 @@ class FdiEngine:
         it is next asked anything (the next epoch, `status`, a maintenance call), so that a
         live caller can publish the rate first; the results are the same either way.
         """
-        self._settle()
+        if self.compensation.pending is not None:
+            self._settle()
         stamp_ns = int(stamp_ns)
         bank = self.redundancy.bank  # the hypotheses this epoch is tested on
         held = self._input_gate(stamp_ns, m)  # a refused or a partial epoch's result
@@ -260,17 +261,17 @@ class FdiEngine:
         tested, looked = self._test(at, m, comp)
         self.tested = tested
         rate, cov = epoch_rate(self, stamp_ns, m, comp, tested)
-        glr = self.tests.glr
+        glr, red = self.tests.glr, self.redundancy
         result = StepResult(
-            stamp_ns, self.sample, True, "", self.redundancy.states, tuple(at.events), rate, cov,
-            self.episode.detected, self.redundancy.mode,
+            stamp_ns, self.sample, True, "", red.states, tuple(at.events), rate, cov,
+            self.management.episode.detected, red.mode,
             self.compensation.calibration.calibrating, tested.statistics,
             tested.snapshot_statistics, tested.dfi, bank,
             glr=None if glr is None else glr.state,
-            isolation=self.sets.look if looked else None, decision=tested.decision,
+            isolation=self.management.sets.look if looked else None, decision=tested.decision,
             widening=tested.widening,
         )
-        if not defer:
+        if not defer and self.compensation.pending is not None:
             self._settle()
         return result
 
@@ -396,11 +397,11 @@ class FdiEngine:
         # the same tests on this epoch alone catch a large fault at its first sample
         T1 = bank.statistics(z, 1, sigma, unc)
         unc0 = float(np.max(unc[: red.dof0])) if flags.per_direction else unc
+        mgmt = self.management
         if windowed and unc0 <= self.noise.max_uncertainty:
-            self.noise.push(z[: red.dof0], unc0, self.episode.detected)
+            self.noise.push(z[: red.dof0], unc0, mgmt.episode.detected)
         tests = self.tests
         released = tests.glitch.push(m, z, w, bool(T1[0] > bank.thresholds[0]), self.sample)
-        mgmt = self.management
         if flags.sets and mgmt.episode.detected and not mgmt.sets.test.spent:
             mgmt.sets.weigh(released, tests.glitch.released_samples,
                             mgmt.episode.detected_since, bank, sigma, mgmt.mean_uncertainty)

@@ -23,9 +23,10 @@ def epoch_rate(engine: FdiEngine, stamp_ns: int, m: np.ndarray, comp: Compensati
     """The reconfigured rate and its covariance from the healthy sensors (during a
     detection, from those no explanation blames, or none as withhold_rate_on_detection
     says); at the filter's epochs, the update it leaves pending."""
-    withhold = engine.episode.detected and engine.config.withhold_rate_on_detection
+    mgmt = engine.management
+    withhold = mgmt.episode.detected and engine.config.withhold_rate_on_detection
     quarantine = withhold and engine.flags.sets
-    engine.sets.rate_from = ()
+    mgmt.sets.rate_from = ()
     red, stage = engine.redundancy, engine.compensation
     flt = comp.filter
     if flt is None:
@@ -47,7 +48,7 @@ def epoch_rate(engine: FdiEngine, stamp_ns: int, m: np.ndarray, comp: Compensati
         design = red.design
         suspicious = (
             tested.decision.detected
-            or engine.episode.detected
+            or mgmt.episode.detected
             or (tested.windowed and T is not None and T[0] > design.suspicion)
             or (T1 is not None and T1[0] > design.suspicion)
             or stage.whole_space_suspicious(comp.linearisation, design.whole_suspicion)

@@ -40,6 +40,10 @@ class Redundancy:
         The sensors tested and used for the rate, in configuration order.
     design : Design
         The active set's hypothesis bank, rate solver and suspicion thresholds.
+    bank : HypothesisBank
+        The design's bank.
+    dof0 : int
+        Its detection test's degrees of freedom.
     mode : str
         The redundancy mode of the active set (`reconfiguration.redundancy_mode`).
     states : tuple of str
@@ -63,15 +67,6 @@ class Redundancy:
         self.active: tuple[int, ...] = ()
         self.active_list: list[int] = []
         self.mode = ""
-
-    @property
-    def bank(self) -> HypothesisBank:
-        return self.design.bank
-
-    @property
-    def dof0(self) -> int:
-        """The detection hypothesis' degrees of freedom (its rows of the stacked parity)."""
-        return int(self.bank.dof[0]) if self.bank.dof.size else 0
 
     def _design(self, active: tuple[int, ...]) -> Design:
         cfg = self._config
@@ -106,6 +101,9 @@ class Redundancy:
         if active not in self._designs:
             self._designs[active] = self._design(active)
         self.design = self._designs[active]
+        self.bank = bank = self.design.bank
+        #: the detection hypothesis' degrees of freedom (its rows of the stacked parity)
+        self.dof0 = int(bank.dof[0]) if bank.dof.size else 0
         self.mode = redundancy_mode(len(active), self.group_sizes(active), self.bank.isolable)
         if axes is not None:
             self.bank.set_effective_axes(axes[list(active)])
