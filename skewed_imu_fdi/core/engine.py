@@ -414,7 +414,7 @@ class FdiEngine:
             widen = windowed and (flags.per_direction or w is not None)
             k, zbar, T, unc_w = tests.window_test(
                 bank, m, z, sigma, released, None if w is None else unc + stale, self.sample,
-                (lambda wbar, k: mgmt.mean_uncertainty(wbar, k, 1)) if widen else None)
+                self.compensation if widen else None)
         if not k:  # nothing has cleared the glitch gate yet
             zbar, T = np.zeros_like(z), np.zeros_like(T1)
             windowed = False

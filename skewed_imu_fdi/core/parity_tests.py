@@ -4,8 +4,7 @@ the MVT's and GLT's window mean) or the GLR's sums, and what one epoch's tests f
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -13,6 +12,9 @@ from .decision import NO_DECISION, Decision, HypothesisBank
 from .fdi_config import FdiConfig
 from .glr import GlrStage
 from .window import GlitchGate, SlidingWindow
+
+if TYPE_CHECKING:
+    from .compensation_stage import CompensationStage
 
 
 class Tested(NamedTuple):
@@ -92,11 +94,12 @@ class ParityTests:
     def window_test(self, bank: HypothesisBank, m: np.ndarray, z: np.ndarray, sigma: float,
                     released: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]],
                     glr_uncertainty: float | None, sample: int,
-                    mean_uncertainty: Callable[[np.ndarray, int], float | np.ndarray] | None
+                    widening: CompensationStage | None
                     ) -> tuple[int, np.ndarray | None, np.ndarray | None, float | np.ndarray]:
         """The window's test after this epoch (readings m, parity z): the epochs the gate
         `released` join the window and every hypothesis is tested on its mean, widened by
-        `mean_uncertainty(mean rate, k)` (None: not widened); with the GLR, this epoch
+        the compensation error at the window-mean rate (`widening.mean_uncertainty`;
+        None: not widened); with the GLR, this epoch
         joins its sums (`glr_uncertainty` its λ, None without compensation). (k, the mean,
         the statistics, λ); k = 0 while no epoch has cleared the gate."""
         if self.glr is not None:
@@ -108,6 +111,6 @@ class ParityTests:
         if not k:
             return 0, None, None, 0.0
         zbar = self.window.mean()
-        unc_w = 0.0 if mean_uncertainty is None else \
-            mean_uncertainty(self.window.mean_rate(), k)
+        unc_w = 0.0 if widening is None else \
+            widening.mean_uncertainty(self.window.mean_rate(), k, 1, bank)
         return k, zbar, bank.statistics(zbar, k, sigma, unc_w), unc_w
