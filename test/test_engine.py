@@ -225,7 +225,7 @@ def test_the_status_is_a_snapshot_the_engine_does_not_change_later() -> None:
     engine.step_array(T0_NS - 1, sim.readings[0])  # one rejected epoch (stamp backwards)
     before = engine.status()
     frozen = dataclasses.astuple(before)
-    assert before.rejected == {"stamp_backwards": 1} and before.excluded_ids == ()
+    assert before.inputs.rejected == {"stamp_backwards": 1} and before.excluded_ids == ()
     assert before.detection is not None and before.detection[0] < before.detection[1]
     for j in range(100, len(stamps)):
         engine.step_array(stamps[j], sim.readings[j])
