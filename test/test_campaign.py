@@ -17,7 +17,8 @@ import pytest
 
 from helpers import SIGMA, T0_NS, config, run_sim
 from skewed_imu_fdi.core.engine import FdiEngine
-from skewed_imu_fdi.tools import campaign, field, limits
+from skewed_imu_fdi.tools import campaign, campaign_plan, campaign_run, field, limits
+from skewed_imu_fdi.tools.montecarlo import build_geometry
 
 #: quick rows that fail today, and why (see the reproducers): none at present
 KNOWN_ROWS: dict[tuple[str, ...], str] = {}
@@ -49,7 +50,7 @@ def test_the_quick_subset_covers_every_row_of_the_table() -> None:
     sized = {(k, m) for t in _TASKS for k, m in t.cases if m is not None}
     assert {m for k, m in sized if k == "bias"} == {1.5, 1000.0}
     for g in campaign.GEOMETRIES:  # on every sensor
-        n = campaign.build_geometry(g).n
+        n = build_geometry(g).n
         assert sorted(t.sensor for t in _TASKS if t.geometry == g and t.condition == "clean") \
             == list(range(n))
 
@@ -189,11 +190,11 @@ def test_limits_follow_design_md() -> None:
     """b_min = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)) with a = 1e-8 / 2, 1 - b = 0.9."""
     from scipy import stats
 
-    geom = campaign.build_geometry("dodecahedron6")
-    b = campaign.detection_limit(geom.H, SIGMA, 50, 1e-8)
+    geom = build_geometry("dodecahedron6")
+    b = limits.detection_limit(geom.H, SIGMA, 50, 1e-8)
     z = stats.norm.isf(2.5e-9) + stats.norm.isf(0.1)
     np.testing.assert_allclose(b, z * SIGMA / np.sqrt(50 * 0.5))
-    cone = campaign.build_geometry("cone5")
+    cone = build_geometry("cone5")
     ratio = limits.isolation_limit(cone.H, 1.0, 50, 1e-8) / \
         limits.detection_limit(cone.H, 1.0, 50, 1e-8)
     np.testing.assert_allclose(ratio, 1.70, atol=0.01)  # neighbours nearly explain a fault
@@ -261,11 +262,11 @@ YAW_RATES = "[1.414, 0.707, 0.354]"
 
 
 def _reduced(gname: str, condition: str, parity_dimensions: int) -> Any:
-    geom = campaign.build_geometry(gname)
+    geom = build_geometry(gname)
     cond = campaign.CONDITIONS[condition]
     spec = (f"mvt;parity_dimensions={parity_dimensions};design_rate_stddev={YAW_RATES}"
             if parity_dimensions else "mvt")
-    return geom, cond, campaign.engine_config(geom, cond, spec)
+    return geom, cond, campaign_plan.engine_config(geom, cond, spec)
 
 
 def test_sequences_follow_the_limits_of_the_directions_tested() -> None:
@@ -274,27 +275,27 @@ def test_sequences_follow_the_limits_of_the_directions_tested() -> None:
     own isolation limit; where none can (one direction: no hypothesis test left), the next
     sensor reads NaN and is excluded as missing. With every direction, as before."""
     geom, cond, full = _reduced("dodecahedron6", "errors", 0)
-    order, sizes, over = campaign._sequence_order(geom, cond, full, 0, geom.n - 4)
+    order, sizes, over = campaign_run._sequence_order(geom, cond, full, 0, geom.n - 4)
     assert order == [0, 1, 2, 3] and not over and all(b is not None for b in sizes)
     geom, cond, one = _reduced("random7", "errors", 1)
-    order, sizes, _ = campaign._sequence_order(geom, cond, one, 0, geom.n - 4)
+    order, sizes, _ = campaign_run._sequence_order(geom, cond, one, 0, geom.n - 4)
     # one direction (of four with seven sensors, three with six, two with five): nothing
     # isolable, every step NaN
     assert sizes == [None, None, None] and order[:3] == [0, 1, 2]
     geom, cond, two = _reduced("random7", "errors", 2)
-    order, sizes, over = campaign._sequence_order(geom, cond, two, 0, geom.n - 4)
-    shares = campaign.design_shares(two, geom.H)[1]
-    assert shares[order[0]] >= campaign.MIN_SHARE
+    order, sizes, over = campaign_run._sequence_order(geom, cond, two, 0, geom.n - 4)
+    shares = limits.design_shares(two, geom.H)[1]
+    assert shares[order[0]] >= campaign_plan.MIN_SHARE
     assert {geom.sensor_ids[i] for i in range(order[0])} <= set(over)
-    assert all(shares[geom.sensor_ids.index(sid)] < campaign.MIN_SHARE for sid in over[:1])
-    iso = campaign.design_limits(two, geom.H, cond.noise)[1]
-    full_iso = campaign.design_limits(campaign.engine_config(geom, cond), geom.H, cond.noise)[1]
-    assert sizes[0] == pytest.approx(campaign.SEQUENCE_MULTIPLE * iso[order[0]])
+    assert all(shares[geom.sensor_ids.index(sid)] < campaign_plan.MIN_SHARE for sid in over[:1])
+    iso = limits.design_limits(two, geom.H, cond.noise)[1]
+    full_iso = limits.design_limits(campaign_plan.engine_config(geom, cond), geom.H, cond.noise)[1]
+    assert sizes[0] == pytest.approx(campaign_plan.SEQUENCE_MULTIPLE * iso[order[0]])
     # two directions see less of the fault than the whole space; they weigh single faults
     # only (two directions isolate one), so their isolation limit need not be the larger
-    full = campaign.engine_config(geom, cond)
-    assert campaign.design_shares(two, geom.H)[0][order[0]] < \
-        campaign.design_shares(full, geom.H)[0][order[0]]
+    full = campaign_plan.engine_config(geom, cond)
+    assert limits.design_shares(two, geom.H)[0][order[0]] < \
+        limits.design_shares(full, geom.H)[0][order[0]]
     assert np.isfinite(iso[order[0]]) and np.isfinite(full_iso[order[0]])
 
 
@@ -318,9 +319,9 @@ def test_field_faults_are_owed_isolation_only_above_the_design_s_limit() -> None
     array (so every one must be isolated, as before); a twin of the kept directions
     (isolation limit inf) need not be, nor one below 1.5 x its limit."""
     for gname in campaign.GEOMETRIES:
-        geom = campaign.build_geometry(gname)
+        geom = build_geometry(gname)
         cfg = field.field_config(geom, "paper", field.MOTIONS["still3"], "mvt")
-        iso = campaign.design_limits(cfg, geom.H, field.NOISE)[1]
+        iso = limits.design_limits(cfg, geom.H, field.NOISE)[1]
         for fault in field.FAULTS.values():
             assert all(field.must_isolate(fault, float(x)) for x in iso)
             step = fault.sigmas * field.NOISE * (fault.bound if fault.kind == "ramp" else 1)

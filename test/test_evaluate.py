@@ -14,8 +14,9 @@ from scipy import stats
 
 from skewed_imu_fdi.tools import evaluate as ev
 from skewed_imu_fdi.tools import montecarlo as mc
+from skewed_imu_fdi.tools.evaluate_aggregate import arl0_summary
 from skewed_imu_fdi.tools.evaluate_report import write_outputs
-from skewed_imu_fdi.tools.evaluate_settings import SIGMA
+from skewed_imu_fdi.tools.evaluate_settings import COMP_OFF, SIGMA
 from skewed_imu_fdi.tools.limits import (
     detection_limit,
     isolation_limit,
@@ -103,9 +104,9 @@ def test_bisection_and_quantile() -> None:
     assert ev.critical_size(lambda b: False, 1.0) == math.inf
     # the smallest size at which at least 90 % of the runs detect
     sizes = [float(i) for i in range(1, 11)]
-    assert ev.quantile_size(sizes, 0.9) == 9.0
-    assert ev.quantile_size(sizes, 0.95) == 10.0
-    assert ev.quantile_size([*sizes[:9], math.inf], 0.9) == 9.0
+    assert mc.quantile_size(sizes, 0.9) == 9.0
+    assert mc.quantile_size(sizes, 0.95) == 10.0
+    assert mc.quantile_size([*sizes[:9], math.inf], 0.9) == 9.0
 
 
 @pytest.mark.parametrize("key", ["a", "b"])
@@ -151,7 +152,7 @@ def test_with_errors_compensation_keeps_mdf_and_without_it_false_alarms(
     assert r["false_alarm_before_fault"][MVT] == 0.0
     assert r["calibrating_at_fault"][MVT] == 0.0
     for m in (GLT, MVT):
-        off = m + ev.COMP_OFF
+        off = m + COMP_OFF
         assert r["false_alarm_before_fault"][off] >= 0.9
         assert all(x is None for x in r["mdf"][off])
 
@@ -373,7 +374,7 @@ def test_censored_healthy_runs_count_the_cap(doc_f: dict[str, Any]) -> None:
             assert x["arl0_samples"] == pytest.approx(np.mean([n for n, _ in runs]))
             assert x["arl0_samples"] <= cap
     # by hand: lengths 100, 200 and a run censored at 300
-    got = ev.arl0_summary([(100, False), (300, True), (200, False)])
+    got = arl0_summary([(100, False), (300, True), (200, False)])
     assert got["arl0_samples"] == 200.0 and got["arl0_censored_runs"] == 1
     chi = stats.chi2.ppf([0.95, 0.05], 6)  # 12.592, 1.635
     assert got["arl0_interval_90"] == pytest.approx(list(1200.0 / chi), rel=1e-5)
@@ -387,7 +388,7 @@ def test_a_real_arl0_is_measured_where_false_alarms_are_frequent() -> None:
     s = ev.Settings(runs=6, seed=2, sequential_false_alarm=1e-2, arl0_cap_factor=50.0)
     rows = [ev.arl0_task(s, "dodecahedron6", run) for run in range(s.runs)]
     for name in ("mvt", "glt", "glr"):
-        got = ev.arl0_summary([row[name] for row in rows])
+        got = arl0_summary([row[name] for row in rows])
         assert got["arl0_censored_runs"] == 0
         assert 10 < got["arl0_samples"] < s.arl0_cap
     assert [row["mvt"] for row in rows] == [row["glt"] for row in rows]

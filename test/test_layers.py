@@ -189,8 +189,6 @@ OVER_THE_CAPS: dict[str, tuple[int, int]] = {
     "skewed_imu_fdi.core.fdi_config.FdiConfig": (100, 40),
     "skewed_imu_fdi.nodes.fdi_node": (838, 0),
     "skewed_imu_fdi.nodes.fdi_node.FdiNodeBase": (549, 40),
-    "skewed_imu_fdi.tools.campaign": (938, 0),
-    "skewed_imu_fdi.tools.evaluate": (905, 0),
 }
 
 

@@ -66,12 +66,10 @@ import os
 import sys
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from ..cli.common import check_writable, fail
 from ..core.config import ConfigError, first_paragraph
@@ -80,24 +78,34 @@ from ..core.results import DETECTED, ISOLATED
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from . import evaluate_isolation
 from .calibrated import calibrated, calibrated_settings
+from .evaluate_aggregate import (
+    aggregate_case,
+    aggregate_delay,
+    aggregate_mdf,
+    aggregate_sequential,
+)
 from .evaluate_report import write_outputs
 from .evaluate_settings import (
-    COMP_OFF,
-    DEG,
+    CASE_FAULT_START,
+    CASE_GEOMETRY,
+    CASES,
+    DELAY_CAP_WINDOWS,
+    DELAY_SIZES,
     EXPERIMENTS,
     ISOLATION_METHODS,
+    ISOLATION_SIZES,
+    MDF_EXPERIMENTS,
     METHODS,
     PAPER_ERRORS,
     SEQUENTIAL_KEYS,
     SEQUENTIAL_METHODS,
+    SEQUENTIAL_SENSOR,
+    SEQUENTIAL_SIZES,
     Settings,
+    settings_json,
 )
 from .limits import (
     detection_limit,
-    isolation_limit,
-    isolation_shares,
-    lorden_bound,
-    lorden_bound_at,
 )
 from .montecarlo import (
     T0_NS,
@@ -105,87 +113,16 @@ from .montecarlo import (
     build_geometry,
     critical_size,
     engine_parameters,
-    quantile_size,
     run_pool,
     run_seed,
     scheduler_client,
     stepped_epochs,
     workers,
 )
-from .montecarlo import finite_or_none as _num
 
 PROG = "evaluate"
-#: the paper's minimum detectable faults, deg/s (section 5)
-PAPER_MDF_DEG: dict[str, dict[str, list[float]]] = {
-    "a": {"potter+glt": [3.6e-5, 3.6e-5, 3.9e-5, 2.7e-5, 9e-6, 3.9e-5]},
-    "b": {"potter+glt": [3.1e-5, 2.3e-5, 2.3e-5, 2.5e-5, 2.2e-6],
-          "optimal_robust+mvt": [2.6e-5, 2.4e-5, 2.4e-5, 2.6e-5, 2.2e-6]},
-    "c": {"potter+glt": [3.1e-5, 1.5e-5, 1.6e-5, 1.6e-5, 1.9e-5, 2.2e-5],
-          "optimal_robust+mvt": [3.0e-5, 6.0e-6, 8.0e-6, 1.9e-5, 1.9e-6, 6.0e-6]},
-}
-#: the paper's GLT isolation functions DFI_1..6 ((deg/s)^2 as printed), cases (d) and (e)
-PAPER_DFI: dict[str, list[float]] = {
-    "d": [3.36065e-10, 1.73196e-10, 6.81251e-11, 1.25699e-10, 2.59862e-11, 1.06689e-11],
-    "e": [9.64598e-11, 7.56961e-13, 1.93368e-10, 7.01055e-11, 3.11012e-12, 2.41300e-10],
-}
-#: the cases (d) and (e): faulty sensors and their bias steps, in units of σ (for (e): 40σ and
-#: 32σ; equal magnitudes are truly ambiguous with {gyro_2, gyro_6} on this array)
-CASES: dict[str, tuple[tuple[str, ...], tuple[float, ...]]] = {
-    "d": (("gyro_1",), (20.0,)),
-    "e": (("gyro_1", "gyro_4"), (40.0, 32.0)),
-}
-#: fault sizes (σ of the first faulty sensor, the others scaled as in CASES) of the isolation
-#: curves; they include the sizes of CASES
-ISOLATION_SIZES: dict[str, tuple[float, ...]] = {
-    "d": (1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0, 5.0, 7.0, 10.0, 20.0),
-    "e": (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 7.0, 10.0, 15.0, 20.0, 30.0, 40.0, 60.0),
-}
-#: fault sizes (σ) of the detection-delay curve, gyro_1 of the dodecahedron
-DELAY_SIZES = (1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 15.0, 20.0)
-DELAY_CAP_WINDOWS = 40  # a run without detection after this many windows is censored
-#: fault sizes (σ) of the sequential experiment (f), on SEQUENTIAL_SENSOR of each array
-SEQUENTIAL_SIZES = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
-SEQUENTIAL_SENSOR = 0  # gyro_1, as (a)'s delay
-OUTCOMES = ("correct", "wrong", "ambiguous", "incomplete", "undecided", "missed")
 # seed streams
 _MDF, _DELAY, _ISO, _EXAMPLE, _ARL0, _SEQUENTIAL = 1, 2, 3, 4, 5, 6
-
-
-@dataclass(frozen=True)
-class Experiment:
-    """One of (a)–(c): a geometry, the sensor errors, when the fault starts, the methods."""
-
-    key: str
-    title: str
-    geometry: str
-    errors: bool
-    fault_start: float
-    variants: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]
-
-
-def _variants(compensation: Sequence[str]) -> tuple[tuple[str, tuple[tuple[str, Any], ...]], ...]:
-    out = []
-    for comp in compensation:
-        for name, params in METHODS.items():
-            # the paper's uncompensated test: no widening (parity_widening auto would widen
-            # each direction by the priors; the calibrated comparison has that one)
-            extra = {"compensation": comp, "parity_widening": "max_eigenvalue"} \
-                if comp == "off" else {"compensation": comp} if comp != "auto" else {}
-            suffix = COMP_OFF if comp == "off" else ""
-            out.append((name + suffix, tuple(sorted({**params, **extra}.items()))))
-    return tuple(out)
-
-
-MDF_EXPERIMENTS: dict[str, Experiment] = {
-    "a": Experiment("a", "six gyros (dodecahedron), no sensor errors", "dodecahedron6", False,
-                    1.25, _variants(["auto"])),
-    "b": Experiment("b", "five gyros on a cone, no sensor errors", "cone5", False, 1.25,
-                    _variants(["auto"])),
-    "c": Experiment("c", "six gyros with the paper's sensor errors, compensation on and off",
-                    "dodecahedron6", True, 3.0, _variants(["on", "off"])),
-}
-CASE_GEOMETRY = "dodecahedron6"
-CASE_FAULT_START = 1.25
 
 
 # ------------------------------------------------------------------------------- the model
@@ -539,235 +476,6 @@ def tasks_for(settings: Settings, experiments: Sequence[str]) -> list[tuple[Any,
     return tasks
 
 
-# ---------------------------------------------------------------------------- aggregation
-def quantile_interval(sizes: Sequence[float], p: float, level: float = 0.9) -> tuple[float, float]:
-    """Distribution-free interval of the p-quantile from order statistics (binomial ranks)."""
-    s = sorted(sizes)
-    n = len(s)
-    if not n:
-        return math.nan, math.nan
-    lo = int(stats.binom.ppf((1 - level) / 2, n, p))
-    hi = int(stats.binom.ppf((1 + level) / 2, n, p)) + 1
-    return s[max(0, min(n - 1, lo - 1))], s[max(0, min(n - 1, hi - 1))]
-
-
-def exponential_mean_interval(lengths: Sequence[float], level: float = 0.9
-                              ) -> tuple[float, float]:
-    """The exact interval of the mean of n exponential run lengths:
-    (2Σx / χ²_{(1+level)/2}(2n), 2Σx / χ²_{(1−level)/2}(2n))."""
-    n = len(lengths)
-    if not n:
-        return math.nan, math.nan
-    total = 2.0 * float(sum(lengths))
-    return (total / float(stats.chi2.ppf((1 + level) / 2, 2 * n)),
-            total / float(stats.chi2.ppf((1 - level) / 2, 2 * n)))
-
-
-def aggregate_mdf(settings: Settings, key: str, rows: dict[tuple[int, int], dict[str, Any]]
-                  ) -> dict[str, Any]:
-    exp = MDF_EXPERIMENTS[key]
-    geom = build_geometry(exp.geometry)
-    vis = geom.fault_visibility
-    limit = detection_limit(geom.H, *settings.limit_args)
-    iso_vis = isolation_shares(geom.H)
-    iso_limit = isolation_limit(geom.H, *settings.limit_args)
-    p = settings.detection_probability
-    names = [name for name, _ in exp.variants]
-    mdf: dict[str, list[float | None]] = {}
-    iso: dict[str, list[float | None]] = {}
-    interval: dict[str, list[list[float | None]]] = {}
-    ratio: dict[str, list[float | None]] = {}
-    iso_ratio: dict[str, list[float | None]] = {}
-    false_alarms: dict[str, float] = {}
-    calibrating: dict[str, float] = {}
-    for name in names:
-        mdf[name], iso[name], interval[name], ratio[name], iso_ratio[name] = [], [], [], [], []
-        fa = cal = total = 0
-        for s in range(geom.n):
-            runs = [rows[(s, r)][name] for r in range(settings.runs)]
-            total += len(runs)
-            fa += sum(x["false_alarm"] for x in runs)
-            cal += sum(bool(x["calibrating"]) for x in runs)
-            good = [x for x in runs if not x["false_alarm"]]
-            d = quantile_size([x["detection"] for x in good], p)
-            i = quantile_size([x["isolation"] for x in good], p)
-            mdf[name].append(_num(d))
-            iso[name].append(_num(i))
-            interval[name].append([_num(v) for v in
-                                   quantile_interval([x["detection"] for x in good], p)])
-            ratio[name].append(_num(d / limit[s]))
-            iso_ratio[name].append(_num(i / iso_limit[s]))
-        false_alarms[name] = fa / total
-        calibrating[name] = cal / total
-    return {
-        "title": exp.title,
-        "geometry": exp.geometry,
-        "sensor_ids": list(geom.sensor_ids),
-        "units": "rad/s",
-        "sensor_errors": dict(PAPER_ERRORS) if exp.errors else None,
-        "fault_start_s": exp.fault_start,
-        "runs": settings.runs,
-        "fault_visibility": [_num(v) for v in vis],
-        "mdf": {**mdf, "limit": [_num(v) for v in limit]},
-        "isolation_mdf": {**iso, "limit": [_num(v) for v in iso_limit]},
-        "ratio": ratio,
-        "isolation_visibility": [_num(v) for v in iso_vis],
-        "isolation_ratio": iso_ratio,
-        "mdf_interval_90": interval,
-        "false_alarm_before_fault": false_alarms,
-        "calibrating_at_fault": calibrating,
-        "paper_mdf_deg_s": PAPER_MDF_DEG.get(key, {}),
-    }
-
-
-def aggregate_delay(settings: Settings, rows: list[list[int | None]]) -> dict[str, Any]:
-    vis = float(build_geometry(CASE_GEOMETRY).fault_visibility[0])
-    mean, frac, med = [], [], []
-    for i in range(len(DELAY_SIZES)):
-        d = [r[i] for r in rows if r[i] is not None]
-        frac.append(len(d) / len(rows))
-        mean.append(_num(float(np.mean(d))) if d else None)
-        med.append(_num(float(np.median(d))) if d else None)
-    return {
-        "sensor": build_geometry(CASE_GEOMETRY).sensor_ids[0],
-        "detector": "optimal_robust+mvt (GLT's detection test is the same)",
-        "sizes": [_num(s * settings.sigma) for s in DELAY_SIZES],
-        "sizes_sigma": list(DELAY_SIZES),
-        "mean_delay_samples": mean,
-        "median_delay_samples": med,
-        "detected_fraction": frac,
-        "cap_samples": DELAY_CAP_WINDOWS * settings.window,
-        "lorden_bound_samples": [
-            _num(lorden_bound(s * settings.sigma, vis, settings.sigma, settings.false_alarm))
-            for s in DELAY_SIZES],
-        "arl0_samples": 1.0 / settings.false_alarm,
-    }
-
-
-def aggregate_case(settings: Settings, key: str,
-                   rows: list[dict[str, list[tuple[str, tuple[str, ...]]]]],
-                   example: dict[str, Any]) -> dict[str, Any]:
-    geom = build_geometry(CASE_GEOMETRY)
-    sensors, rel = CASES[key]
-    sizes = ISOLATION_SIZES[key]
-    curve: dict[str, Any] = {"sizes": [_num(s * settings.sigma) for s in sizes],
-                             "sizes_sigma": list(sizes)}
-    at = sizes.index(rel[0])
-    rates: dict[str, dict[str, float]] = {}
-    firsts: dict[str, dict[str, int]] = {}
-    for name in ISOLATION_METHODS:
-        curve[name] = {o: [sum(r[name][i][0] == o for r in rows) / len(rows)
-                           for i in range(len(sizes))] for o in OUTCOMES}
-        rates[name] = {o: curve[name][o][at] for o in OUTCOMES}
-        counts: dict[str, int] = {}
-        for r in rows:
-            label = "+".join(r[name][at][1]) or "none"
-            counts[label] = counts.get(label, 0) + 1
-        firsts[name] = dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
-    dfi = example.get("dfi", [])
-    k = settings.window if example.get("dfi_test") == "window" else 1
-    return {
-        "title": ("one faulty gyro (sensor 1)" if key == "d"
-                  else "gyros 1 and 4 faulty together"),
-        "geometry": CASE_GEOMETRY,
-        "sensor_ids": list(geom.sensor_ids),
-        "units": "rad/s",
-        "faulty": list(sensors),
-        "magnitudes": [_num(m * settings.sigma) for m in rel],
-        "magnitudes_sigma": list(rel),
-        "fault_start_s": CASE_FAULT_START,
-        "isolated": example["isolated"],
-        "isolated_after_samples": {n: v + 1 for n, v in example["isolated_at"].items()},
-        "excluded_after_horizon": example["excluded"],
-        "glt_dfi": [_num(x) for x in dfi],
-        "glt_dfi_test": example.get("dfi_test"),
-        "glt_dfi_deg2_s2": [_num(x * settings.sigma**2 / k * DEG**2) for x in dfi],
-        "paper_dfi": PAPER_DFI[key],
-        "runs": settings.runs,
-        "outcome_rates": rates,
-        "first_isolated_counts": firsts,
-        "isolation_curve": curve,
-        "curves": example["curves"],
-    }
-
-
-def arl0_summary(runs: Sequence[tuple[int, bool]]) -> dict[str, Any]:
-    """The measured ARL₀ of (run length, censored) pairs: the mean run length, a censored
-    run counting its length (the cap: the true mean can only be longer), the exponential
-    90 % interval on the same lengths, and how many were censored."""
-    lengths = [length for length, _ in runs]
-    lo, hi = exponential_mean_interval(lengths)
-    return {"arl0_samples": _num(float(np.mean(lengths))) if lengths else None,
-            "arl0_interval_90": [_num(lo), _num(hi)],
-            "arl0_censored_runs": sum(bool(c) for _, c in runs)}
-
-
-def _sequential_method(settings: Settings, share: float, arl_runs: list[tuple[int, bool]],
-                       rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """One method of (f): its measured ARL₀, and per size the mean delays over the runs
-    that detected (isolated) within the horizon, how many did not, and Lorden's bound at
-    the measured ARL₀."""
-    out = arl0_summary(arl_runs)
-    arl0 = out["arl0_samples"]
-    good = [x for x in rows if not x["false_alarm"]]
-    keys = ("mean_delay_samples", "median_delay_samples", "missed_runs",
-            "mean_isolation_delay_samples", "not_isolated_runs", "wrong_isolation_runs",
-            "lorden_bound_samples", "delay_to_bound")
-    cols: dict[str, list[Any]] = {k: [] for k in keys}
-    for i, size in enumerate(SEQUENTIAL_SIZES):
-        d = [x["detection"][i] for x in good if x["detection"][i] is not None]
-        iso = [x["isolation"][i] for x in good if x["isolation"][i] is not None]
-        mean = float(np.mean(d)) if d else math.nan
-        bound = (lorden_bound_at(size * settings.sigma, share, settings.sigma, arl0)
-                 if arl0 else math.nan)
-        cols["mean_delay_samples"].append(_num(mean))
-        cols["median_delay_samples"].append(_num(float(np.median(d))) if d else None)
-        cols["missed_runs"].append(len(good) - len(d))
-        cols["mean_isolation_delay_samples"].append(_num(float(np.mean(iso))) if iso else None)
-        cols["not_isolated_runs"].append(len(good) - len(iso))
-        cols["wrong_isolation_runs"].append(sum(bool(x["wrong"][i]) for x in good))
-        cols["lorden_bound_samples"].append(_num(bound))
-        cols["delay_to_bound"].append(_num(mean / bound) if bound > 0 else None)
-    return {**out, **cols, "false_alarm_before_onset": len(rows) - len(good)}
-
-
-def aggregate_sequential(settings: Settings, geometry_name: str,
-                         arl_rows: list[dict[str, tuple[int, bool]]],
-                         rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """Experiment (f) on one array: the measured ARL₀ of every method and its delays."""
-    geom = build_geometry(geometry_name)
-    share = float(geom.fault_visibility[SEQUENTIAL_SENSOR])
-    methods = {name: {"parameters": dict(params), **_sequential_method(
-        settings, share, [r[name] for r in arl_rows], [r[name] for r in rows])}
-        for name, params in SEQUENTIAL_METHODS.items()}
-    return {
-        "title": f"sequential detection, {geometry_name}, no sensor errors",
-        "geometry": geometry_name,
-        "sensor_ids": list(geom.sensor_ids),
-        "units": "rad/s",
-        "sensor": geom.sensor_ids[SEQUENTIAL_SENSOR],
-        "fault_visibility": _num(share),
-        "false_alarm_probability": settings.sequential_false_alarm,
-        "stated_arl0_samples": _num(1.0 / settings.sequential_false_alarm),
-        "runs": settings.runs,
-        "arl0_cap_samples": settings.arl0_cap,
-        "arl0_definition": "mean epochs from the engine's start up to and including the first "
-                           "detected event of healthy runs; a run censored at the cap counts "
-                           "the cap (an underestimate); interval: exponential, 2 sum / "
-                           "chi2_{0.95, 0.05}(2n) on the same lengths",
-        "fault_start_s": CASE_FAULT_START,
-        "horizon_samples": DELAY_CAP_WINDOWS * settings.window,
-        "delay_definition": "samples of fault seen up to and including the first detected "
-                            "(isolated naming the faulty sensor) event; runs without one "
-                            "within the horizon are counted in missed_runs (not_isolated_"
-                            "runs), not in the means; runs with a false alarm before the "
-                            "onset are left out",
-        "sizes_sigma": list(SEQUENTIAL_SIZES),
-        "sizes": [_num(s * settings.sigma) for s in SEQUENTIAL_SIZES],
-        "methods": methods,
-    }
-
-
 def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
              progress: bool = True, scheduler: Any = None) -> dict[str, Any]:
     """Run the experiments on `jobs` processes, or on the Dask cluster of `scheduler` (an
@@ -806,22 +514,6 @@ def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
             rows_c = [by[("isolation", key, r)] for r in range(settings.runs)]
             out[key] = aggregate_case(settings, key, rows_c, by[("example", key)])
     return out
-
-
-def settings_json(settings: Settings) -> dict[str, Any]:
-    d = asdict(settings)
-    d.update({
-        "horizon_samples": settings.horizon,
-        "window_test_false_alarm": settings.false_alarm / 2.0,
-        "physical_limit": "b_min = (z_{a/2} + z_b) sigma / sqrt(k (1 - A_jj)), a = "
-                          "false_alarm/2 (the window test's share), b = 1 - detection_probability",
-        "motion": "Earth rate (45 deg latitude) plus a random walk of sigma per sample (eq. 18)",
-        "rate_process_noise": settings.rate_process_noise,
-        "mdf_definition": "smallest bias step detected within the horizon with the detection "
-                          "probability (isolation_mdf: correctly isolated), bisection per run "
-                          "with common random numbers",
-    })
-    return d
 
 
 def main(argv: list[str] | None = None) -> int:
