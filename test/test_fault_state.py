@@ -183,6 +183,7 @@ def test_an_isolated_gyro_readmitted_live_restarts_its_compensation(ros_domain_i
             feeder.publish(400)  # to 2 s: the fault came and went, gyro_3 is out
             spin_until(executor, lambda: fdi.engine.sample + 1 == 400, 10.0, "400 epochs")
             assert fdi.engine.excluded_ids == ["gyro_3"]
+            fdi.engine.status()  # (the engine runs the last epoch's update when asked)
             flt = fdi.engine.filter
             assert flt is not None
             own = np.flatnonzero(flt.owner == 2)

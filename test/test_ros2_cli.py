@@ -34,6 +34,9 @@ VENDOR = REPO.parent / "shared" / "vendor"
 ROS2 = shutil.which("ros2")
 SIGMA = 1e-4
 CALL_TIMEOUT = 30.0  # s for one ros2 call to find the node and answer
+#: s for one `lifecycle set`: a request lost before the node's service matched the caller
+#: is not answered, and is made again sooner than a read
+SET_TIMEOUT = 15.0
 STOP_TIMEOUT = 15.0  # s for a node to exit on Ctrl-C
 
 if not VENDOR.is_dir() and ROS2 is None:
@@ -87,7 +90,7 @@ def lifecycle_set(node: str, transition: str, state: str) -> None:
         try:
             out = subprocess.run([ROS2, "lifecycle", "set", "--no-daemon", node, transition],
                                  capture_output=True, text=True, env=ros_env(),
-                                 timeout=CALL_TIMEOUT, stdin=subprocess.DEVNULL)
+                                 timeout=SET_TIMEOUT, stdin=subprocess.DEVNULL)
         except subprocess.TimeoutExpired:
             got = ros2("lifecycle", "get", "--no-daemon", node).stdout
             if got.startswith(state) or time.monotonic() > deadline:

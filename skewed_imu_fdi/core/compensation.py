@@ -101,15 +101,22 @@ class CompensationFilter:
                             row, / misalignment_stddev
         x[i_b]   b_i        biases, / bias_stddev (or / bias_random_walk·1 s if that is 0)
 
-    Attributes:
-        H (n, 3): nominal unit sensor axes h_i.
-        U (n, 2, 3): each sensor's perpendicular frame [u_i1, u_i2] (misalignment axes).
-        x (N,): state estimate; P (N, N): its covariance (scaled states).
-        N: state size; i_s, i_m, i_b: slices of the groups in x.
-        owner (N,): the sensor each state belongs to, −1 for ω (excluded sensors' states
-            are frozen).
-        sigma: sensor noise σ (rad/s); q: the rate's process noise density.
-        last_stamp_ns: the stamp of the last `predict` (None before the first).
+    Attributes
+    ----------
+    H : ndarray (n, 3)
+        Nominal unit sensor axes h_i.
+    U : ndarray (n, 2, 3)
+        Each sensor's perpendicular frame [u_i1, u_i2] (misalignment axes).
+    x, P : ndarray (N,), ndarray (N, N)
+        The state estimate and its covariance (scaled states).
+    N : int
+        The state size; `i_s`, `i_m`, `i_b` the slices of the groups in x.
+    owner : ndarray (N,)
+        The sensor each state belongs to, −1 for ω (excluded sensors' states are frozen).
+    sigma, q : float
+        The sensor noise σ (rad/s) and the rate's process noise density.
+    last_stamp_ns : int or None
+        The stamp of the last `predict` (None before the first).
 
     One epoch: `predict(stamp)` (ω's random walk and the biases' over the elapsed stamp
     time), `linearise(m, active)` (a :class:`Linearisation`, shared with the tests), then

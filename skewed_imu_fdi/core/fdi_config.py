@@ -22,7 +22,40 @@ _DEFAULTS = {s.name: s.default for s in SHARED_PARAMETERS + FDI_PARAMETERS}
 
 @dataclass(frozen=True)
 class FdiConfig:
-    """Validated engine settings (CONTRACT.md shared parameters + the FDI's own)."""
+    """Validated engine settings: the shared parameters of the interface and the FDI's own.
+
+    Attributes
+    ----------
+    geometry : Geometry
+        The sensor ids and axes (`sensor_ids`, `sensor_axes`), checked.
+    noise_stddev, misalignment_stddev, scale_factor_stddev, bias_stddev, bias_random_walk
+        The sensor model's noise and error priors (eq. (16)).
+    detector, parity_design, parity_dimensions, parity_widening, threshold_scale
+        The test (mvt, glt, glr), the parity design and how the compensation error widens
+        the tests.
+    window, snapshot_test, false_alarm_probability, isolation_probability
+        The window of eq. (10), the test of each epoch, the tests' probabilities.
+    glr_window, glr_arl0
+        The GLR's longest change lag and its mean run length between false alarms.
+    isolation_rule, isolation_error, max_simultaneous_faults
+        How isolation decides (consistent_sets, paper), its error budget, the faults at once.
+    confirm_epochs, ambiguity_epochs, clear_epochs, glitch_samples
+        The episode's timing.
+    intermittent_hits, intermittent_period
+        How many one-epoch alarms on one sensor, within what time, isolate it.
+    compensation, compensation_period, rate_process_noise, suspicion_probability
+        The compensation filter (section 4) and its schedule.
+    design_rate_stddev
+        The rates the parity design is robust at.
+    withhold_rate_on_detection, max_rate, max_gap, missing_timeout
+        The rate during a detection, and the input gate's limits.
+    frame_id, rates_topic, input_frame_id, sensor_groups
+        The output frame, the input topic and frame, the IMU each gyro belongs to.
+    warnings : tuple of str
+        What the configuration costs, said at start-up.
+
+    Every field is a parameter of `config.py`'s tables, documented in docs/parameters.md.
+    """
 
     geometry: Geometry
     noise_stddev: float
