@@ -187,7 +187,7 @@ MAX_MODULE_LINES = 600
 OVER_THE_CAPS: dict[str, tuple[int, int]] = {
     "skewed_imu_fdi.core.compensation.CompensationFilter": (426, 37),
     "skewed_imu_fdi.core.fdi_config.FdiConfig": (100, 40),
-    "skewed_imu_fdi.nodes.fdi_node": (838, 0),
+    "skewed_imu_fdi.nodes.fdi_node": (723, 0),
     "skewed_imu_fdi.nodes.fdi_node.FdiNodeBase": (549, 40),
 }
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +24,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import (
-    PublisherEventCallbacks,
     SubscriptionEventCallbacks,
     UnsupportedEventTypeError,
 )
@@ -41,7 +39,7 @@ from rclpy.qos import (
 )
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import JointState
 
 from ..core.config import FDI_PARAMETERS, SHARED_PARAMETERS, ConfigError
 from ..core.engine import FdiConfig, FdiEngine
@@ -56,18 +54,18 @@ from ..io.jsonio import check_writable, write_json
 from ..outputs.fault_state import FAULT_STATE_TOPIC, fault_state_statuses
 from ..outputs.fdi_outputs import FdiOutputs, emit_epoch
 from ..outputs.reporting import event_text
-from ..topics import DIAGNOSTICS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC
+from ..topics import DIAGNOSTICS_TOPIC
 from .common import (
     EXIT_WRITE,
     cdr,
     hardware_prefix,
-    imu_cdr,
     one_line,
     run_node,
     status_prefix,
     usage,
     wants_help,
 )
+from .fdi_io import EXCLUDED, Publishers, excluded_value, rates_qos, warm_up
 from .latency import LatencyAccount
 from .params import declare, is_placeholder, unknown_overrides
 from .specs import (
@@ -81,119 +79,6 @@ LATENCY_PERIOD = 1.0  # s of wall time between latency statuses
 DRAIN_MAX = 100  # queued epochs taken per callback beyond its own (timers run in between)
 #: the fault state's reason while a lifecycle node is inactive
 INACTIVE = "inactive: the node takes no input until it is activated"
-
-
-def rates_qos(depth: int) -> QoSProfile:
-    """The imu_array/rates subscription: BEST_EFFORT, KEEP_LAST(depth), VOLATILE.
-
-    Why: a subscription matches a publisher only if it asks for no more than the publisher
-    offers. A RELIABLE subscription would not match a best-effort driver at all (rmw reports
-    incompatible QoS and no data flows), whereas a BEST_EFFORT one matches both reliable and
-    best-effort publishers. Between a reliable publisher and this subscription the link is
-    best effort: nothing is re-sent, so an epoch is lost only if it never reaches this
-    process (on loopback or shared memory, practically never) or if this node falls more than
-    `depth` epochs behind. The deep KEEP_LAST history covers the second: 1000 epochs are a
-    second at 1 kHz (bench_node loses none at 1 kHz unless the machine starves the node for
-    a second). A lost epoch is a gap, which the engine handles by stamp, never a wrong rate.
-    Users who want a RELIABLE (or KEEP_ALL) subscription for a reliable driver can set it
-    with ``qos_overrides./imu_array/rates.subscription.reliability`` in the parameter file.
-    """
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.VOLATILE,
-    )
-
-
-EXCLUDED = "excluded_sensors"
-
-
-def _excluded_value(p: Parameter) -> list[str] | str:
-    """excluded_sensors' ids, or why the value is not a list of ids (str)."""
-    if p.type_ == Parameter.Type.NOT_SET:
-        return []
-    if p.type_ == Parameter.Type.STRING_ARRAY:
-        return [str(x) for x in p.value]
-    if p.type_.name.endswith("_ARRAY") and len(p.value) == 0:
-        return []  # [] typed as a byte or bool array by its writer
-    return f"must be a list of sensor ids, got {p.value!r} ({p.type_.name.lower()})"
-
-
-class _Publishers:
-    """FdiOutputs' sink: serializes the package's messages and publishes the bytes, and
-    tells `latency` when each fdi/imu went out."""
-
-    def __init__(self, create: Callable[..., Any], statistics: bool,
-                 latency: LatencyAccount) -> None:
-        """`create`: the node's create_publisher (a managed node's lifecycle publishers)."""
-        self.imu = create(
-            Imu, IMU_TOPIC, 100,
-            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
-        self.diagnostics = create(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
-        self._by_topic = {IMU_TOPIC: self.imu, DIAGNOSTICS_TOPIC: self.diagnostics}
-        if statistics:
-            self._by_topic[STATISTICS_TOPIC] = create(DiagnosticArray, STATISTICS_TOPIC, 100)
-        self.rates_published = 0
-        self.diagnostics_published = 0
-        self.latency = latency
-
-    def publishers(self) -> list[Any]:
-        return list(self._by_topic.values())
-
-    def _publisher(self, topic: str) -> Any:
-        try:
-            return self._by_topic[topic]
-        except KeyError:
-            raise KeyError(f"fdi_node has no publisher for {topic}") from None
-
-    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
-        self.write_raw(topic, stamp_ns, cdr(msg))
-
-    def write_raw(self, topic: str, stamp_ns: int, data: bytes) -> None:
-        self._publisher(topic).publish(bytes(data))
-        if topic == IMU_TOPIC:
-            self.rates_published += 1
-        elif topic == DIAGNOSTICS_TOPIC:
-            self.diagnostics_published += 1
-
-    def write_imu(
-        self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
-    ) -> None:
-        self.imu.publish(imu_cdr(stamp_ns, frame_id, rate, cov))
-        self.latency.published(stamp_ns, time.time_ns())
-        self.rates_published += 1
-
-
-class _Nowhere:
-    """A sink that drops everything (for the warm-up)."""
-
-    def write(self, topic: str, stamp_ns: int, msg: Any) -> None:
-        cdr(msg)
-
-    def write_raw(self, topic: str, stamp_ns: int, data: bytes) -> None:
-        pass
-
-    def write_imu(
-        self, topic: str, stamp_ns: int, frame_id: str, rate: np.ndarray, cov: np.ndarray
-    ) -> None:
-        imu_cdr(stamp_ns, frame_id, rate, cov)
-
-
-def warm_up(config: FdiConfig, node_name: str, statistics: str) -> FdiEngine:
-    """Run a throwaway engine and its outputs (into nothing) over a few exact epochs, with a
-    filter update and a diagnostics message among them: the first call of many numpy,
-    scipy and LAPACK paths costs milliseconds (20 ms for the first compensated epoch),
-    which a live node pays here instead of on its first epochs. Returns the throwaway
-    engine."""
-    engine = FdiEngine(config)
-    outputs = FdiOutputs(config, node_name, _Nowhere(), 10.0, statistics)
-    H = config.geometry.H
-    w = np.array([0.01, -0.02, 0.03])
-    for j in range(2 * config.compensation_period + 1):
-        res = engine.step_array(1 + j * 1_000_000, H @ (w * (1.0 + 0.01 * j)))
-        emit_epoch(engine, outputs, res)
-    return engine
 
 
 class FdiNodeBase:
@@ -258,7 +143,7 @@ class FdiNodeBase:
                     else list(p.value)
         own = tuple(s for s in FDI_NODE_PARAMETERS if s.name != EXCLUDED)
         node_values = {s.name: values.pop(s.name, s.default) for s in own}
-        ids = _excluded_value(self.get_parameter(EXCLUDED))
+        ids = excluded_value(self.get_parameter(EXCLUDED))
         node_values[EXCLUDED] = [] if isinstance(ids, str) else ids
         return values, node_values
 
@@ -294,7 +179,7 @@ class FdiNodeBase:
         sim_time = self.has_parameter("use_sim_time") and bool(
             self.get_parameter("use_sim_time").value)
         self.latency = LatencyAccount(wall_stamps=not sim_time)
-        self.sink = _Publishers(self._create_publisher, statistics != "off", self.latency)
+        self.sink = Publishers(self._create_publisher, statistics != "off", self.latency)
         # latched: a program that starts later reads the state at once
         self._fault_state_pub = self._create_publisher(
             DiagnosticArray, FAULT_STATE_TOPIC, QoSProfile(
@@ -513,7 +398,7 @@ class FdiNodeBase:
         p = self.declare_parameter(EXCLUDED, None, d)
         if p.type_ == Parameter.Type.NOT_SET:  # shown as what it is: no id
             self.set_parameters([Parameter(EXCLUDED, Parameter.Type.STRING_ARRAY, [])])
-        ids = _excluded_value(p)
+        ids = excluded_value(p)
         if isinstance(ids, str):
             raise ConfigError(f"excluded_sensors: {ids}")
         self._given_excluded = ids
@@ -524,7 +409,7 @@ class FdiNodeBase:
         for p in params:
             if p.name != EXCLUDED:
                 continue
-            ids = _excluded_value(p)
+            ids = excluded_value(p)
             if isinstance(ids, str):
                 return SetParametersResult(successful=False, reason=ids)
             if self.engine is None:  # not configured yet: configure checks the ids
@@ -539,7 +424,7 @@ class FdiNodeBase:
     def _excluded_changed(self, params: list[Parameter]) -> None:
         for p in params:
             if p.name == EXCLUDED and not self._syncing:
-                ids = _excluded_value(p)
+                ids = excluded_value(p)
                 assert not isinstance(ids, str)  # _check_excluded refused it otherwise
                 self._user_excluded = list(dict.fromkeys(ids))
                 if self.engine is not None:
