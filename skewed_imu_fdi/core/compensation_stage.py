@@ -120,7 +120,7 @@ class CompensationStage:
         return None if self.filter is None else self.filter.effective_axes()
 
     def compensate(self, stamp_ns: int, m: np.ndarray, active: tuple[int, ...],
-                   sample: int) -> Compensation:
+                   active_list: list[int], sample: int) -> Compensation:
         """The residual readings, the body rate and the compensation error this epoch's
         test sees, with a new linearisation at the filter's epochs."""
         # below three sensors there is no rate to estimate: the filter rests
@@ -136,7 +136,7 @@ class CompensationStage:
             lin = self.lin = flt.linearise(m, active)
         if self.errors.active != self.lin.active:
             self.errors.refresh(self.lin)  # the first epoch, or the first after an exclusion
-        w = self.lin.A_pinv @ r[list(active)]
+        w = self.lin.A_pinv @ r[active_list]
         # the compensation error this epoch's test sees, at this epoch's rate; at the
         # filter's epochs as exact as a window's widening needs, for compensation_uncertainty
         # (k times it), which schedules the filter and the calibration and is reported

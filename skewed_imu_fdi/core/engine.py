@@ -257,11 +257,13 @@ class FdiEngine:
         at = Epoch(stamp_ns, self.sample, [])
         if self.redundancy.probation:
             self.management.watch_probation(at)
-        comp = self.compensation.compensate(stamp_ns, m, self.redundancy.active, self.sample)
+        red = self.redundancy
+        comp = self.compensation.compensate(stamp_ns, m, red.active, red.active_list,
+                                            self.sample)
         tested, looked = self._test(at, m, comp)
         self.tested = tested
         rate, cov = epoch_rate(self, stamp_ns, m, comp, tested)
-        glr, red = self.tests.glr, self.redundancy
+        glr = self.tests.glr
         result = StepResult(
             stamp_ns, self.sample, True, "", red.states, tuple(at.events), rate, cov,
             self.management.episode.detected, red.mode,
