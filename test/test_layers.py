@@ -52,14 +52,16 @@ def _type_checking_only(tree: ast.Module) -> set[int]:
     return out
 
 
-def imports(path: Path, runtime: bool = False) -> tuple[set[str], set[str]]:
-    """(modules of the package, top-level names of everything else) that `path` imports;
-    with `runtime`, without the imports for type checking only."""
+def imports(path: Path, runtime: bool = False, source: str | None = None
+            ) -> tuple[set[str], set[str]]:
+    """(modules of the package, top-level names of everything else) that `path` imports
+    (its text, or `source` as if it were there); with `runtime`, without the imports for
+    type checking only."""
     module = module_name(path)
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     inner: set[str] = set()
     outer: set[str] = set()
-    tree = ast.parse(path.read_text())
+    tree = ast.parse(path.read_text() if source is None else source)
     skip = _type_checking_only(tree) if runtime else set()
     for node in ast.walk(tree):
         if id(node) in skip:
@@ -143,21 +145,17 @@ def test_rclpy_only_in_the_ros_layer_and_the_harnesses() -> None:
             assert layer(module) in ("nodes", "tools"), f"{module} imports {sorted(outer & ROS)}"
 
 
-def test_the_import_reader_sees_every_kind_of_import(tmp_path: Path) -> None:
+def test_the_import_reader_sees_every_kind_of_import() -> None:
     """Relative imports inside functions, `from . import module`, and type-only imports
-    (in the layers' graph, not in the runtime one)."""
-    pkg = PACKAGE.parent / "skewed_imu_fdi" / "core"
-    probe = pkg / "_probe_imports.py"
-    probe.write_text("from __future__ import annotations\n"
-                     "from typing import TYPE_CHECKING\n"
-                     "from . import geometry\n"
-                     "if TYPE_CHECKING:\n    from .engine import FdiEngine\n"
-                     "def f():\n    from ..io.bags import open_bag\n    import rclpy\n")
-    try:
-        inner, outer = imports(probe)
-        runtime = imports(probe, runtime=True)[0]
-    finally:
-        probe.unlink()
+    (in the layers' graph, not in the runtime one), read as a module of core would be."""
+    probe = PACKAGE / "core" / "_probe_imports.py"  # (read as text, never written)
+    source = ("from __future__ import annotations\n"
+              "from typing import TYPE_CHECKING\n"
+              "from . import geometry\n"
+              "if TYPE_CHECKING:\n    from .engine import FdiEngine\n"
+              "def f():\n    from ..io.bags import open_bag\n    import rclpy\n")
+    inner, outer = imports(probe, source=source)
+    runtime = imports(probe, runtime=True, source=source)[0]
     assert {"skewed_imu_fdi.core.geometry", "skewed_imu_fdi.core.engine",
             "skewed_imu_fdi.io.bags"} <= inner
     assert "rclpy" in outer

@@ -33,7 +33,7 @@ import numpy as np
 from .block import BULK_RUN, BlockPath
 from .compensation_stage import Compensation, CompensationStage
 from .config import ConfigError
-from .decision import NO_DECISION
+from .decision import NO_DECISION, HypothesisBank
 from .engine_report import engine_status, engine_summary
 from .fdi_config import FdiConfig
 from .input_gate import ACCEPTED, GAP, PARTIAL, InputGate
@@ -44,7 +44,7 @@ from .partial import ReportingSets
 from .partial_epoch import partial_epoch
 from .rate_stage import epoch_rate
 from .redundancy import Redundancy
-from .results import BlockResult, EngineStatus, StepResult
+from .results import BlockResult, EngineStatus, QuietRun, StepResult
 
 __all__ = ["FdiConfig", "FdiEngine"]
 
@@ -295,7 +295,7 @@ class FdiEngine:
         change)."""
         stamps = np.asarray(stamps, dtype=np.int64).reshape(-1)
         M = np.asarray(readings, dtype=float)
-        pieces: list[Any] = []
+        pieces: list[QuietRun | StepResult] = []
         B = stamps.shape[0]
         if M.shape != (B, self.n):
             raise ValueError(f"readings of shape {M.shape} for {B} stamps of {self.n} sensors")
@@ -314,14 +314,14 @@ class FdiEngine:
         return BlockResult(pieces)
 
     def step_quiet(self, stamps: np.ndarray, readings: np.ndarray, *,
-                   statistics: bool = True) -> Any:
+                   statistics: bool = True) -> QuietRun | None:
         """The quiet run `step_block` would start these epochs with (None: the first one
         must go through `step_array`), processed; the engine is then in the state of the
         run's last epoch (`stamps` int64 and `readings` B × n as for `step_block`)."""
         return self._quiet(stamps, readings, 0, stamps.shape[0], statistics)[0]
 
     def _quiet(self, stamps: np.ndarray, M: np.ndarray, start: int, stop: int,
-               full: bool) -> tuple[Any, bool]:
+               full: bool) -> tuple[QuietRun | None, bool]:
         self._settle()
         run, tested, stepped = self.block.run(stamps, M, start, stop, full, self.block.ready())
         if run is not None:
@@ -350,7 +350,7 @@ class FdiEngine:
         if (redesign.due and not calibrating) or redesign.ended:
             tests.design_glr(red.bank, redesign.biases)
 
-    def _with_statistics(self, result: StepResult, bank: Any) -> StepResult:
+    def _with_statistics(self, result: StepResult, bank: HypothesisBank) -> StepResult:
         """A partial epoch's result with the statistics it was tested with."""
         t = self.tested
         return dataclasses.replace(result, statistics=t.statistics,
