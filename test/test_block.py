@@ -199,7 +199,7 @@ def test_step_block_equals_step_array_through_faults_and_bad_input(
     a duplicate and a backwards stamp, a gap, then a lasting bias fault (isolated), all in
     one stream cut into blocks that do not line up with any of it."""
     config, stamps, m = stream(n, 9000, compensation, **params)
-    sigma = config.noise_stddev
+    sigma = config.model.noise_stddev
     m[3001, 2] += 400 * sigma  # a glitch
     m[3500:3503, 1] += 300 * sigma  # a burst the glitch gate holds out
     m[4000, 0] = np.nan  # a silent gyro
@@ -220,7 +220,7 @@ def test_step_block_without_statistics_keeps_the_engine_state() -> None:
     """statistics=False: the quiet runs carry no per-epoch statistics, the rest is the same,
     and so is the engine's state (its last statistics included)."""
     config, stamps, m = stream(16, 3000, False)
-    m[2000:, 4] += 80 * config.noise_stddev
+    m[2000:, 4] += 80 * config.model.noise_stddev
     ref = FdiEngine(config)
     want = [ref.step_array(int(s), m[j]) for j, s in enumerate(stamps)]
     eng = FdiEngine(config)
@@ -235,7 +235,7 @@ def test_step_block_without_statistics_keeps_the_engine_state() -> None:
 
 def test_step_block_until_stops_after_the_epoch_asked_for() -> None:
     config, stamps, m = stream(6, 2000, False)
-    m[1500:, 0] += 60 * config.noise_stddev
+    m[1500:, 0] += 60 * config.model.noise_stddev
     eng = FdiEngine(config)
     first = eng.step_block(stamps, m, until=lambda r: bool(r.events))
     assert first.events and first.events[0].kind == "detected"

@@ -34,8 +34,8 @@ def test_every_method_has_its_threshold_rate_and_mdf_per_sensor(result: dict[str
         assert len(e["mdf"]) == 6 and all(v is None or v > 0 for v in e["mdf"])
         assert 0.0 <= e["false_alarm_rate"] < 0.1
         c = e["conditions"][OFF.key]
-        base = FdiEngine(cal.dataclasses.replace(cal._config(SETTINGS, OFF, m),
-                                                 threshold_scale=1.0)).bank.thresholds[0]
+        base = FdiEngine(cal._config(SETTINGS, OFF, m).replaced(
+            threshold_scale=1.0)).bank.thresholds[0]
         assert c["threshold"] == pytest.approx(base * c["threshold_scale"], rel=1e-12)
 
 

@@ -15,6 +15,7 @@ from skewed_imu_fdi.core.compensation import CompensationFilter
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 from skewed_imu_fdi.core.geometry import Geometry
 from skewed_imu_fdi.core.parity import potter
+from skewed_imu_fdi.core.unobservable import Unobservable
 from skewed_imu_fdi.outputs.reporting import WARN, diagnostic_statuses
 from skewed_imu_fdi.sim.sensor_model import Fault, Motion, SensorErrors, effective_axes, simulate
 
@@ -50,7 +51,7 @@ def test_compensation_switch_follows_the_priors() -> None:
     forced = FdiConfig.from_parameters({**geometry_params("cone5"), "noise_stddev": SIGMA,
                                         "bias_stddev": BIAS, "compensation": "on"})
     f = FdiEngine(forced).filter
-    assert f is not None and f.N == 3 + 5  # ω and the biases only: zero priors are left out
+    assert f is not None and f.layout.N == 3 + 5  # ω and the biases only: zero priors are left out
 
 
 def test_joseph_update_keeps_the_covariance_symmetric_positive_definite() -> None:
@@ -66,14 +67,14 @@ def test_joseph_update_keeps_the_covariance_symmetric_positive_definite() -> Non
         if j == 600:
             active = (0, 1, 2, 4, 5)  # an exclusion halfway: sensor 3's states freeze
         f.predict(T0_NS + j * 5_000_000)
-        frozen_before = f.x[f.owner == 3].copy()
+        frozen_before = f.x[f.layout.owner == 3].copy()
         lin = f.linearise(m, active)
         f.update(lin, freeze_errors=bool(rng.random() < 0.2),
                  excluded=() if len(active) == 6 else (3,))
         assert np.array_equal(f.P, f.P.T)
         assert np.linalg.eigvalsh(f.P).min() > 0.0, j
         if len(active) == 5:
-            np.testing.assert_array_equal(f.x[f.owner == 3], frozen_before)
+            np.testing.assert_array_equal(f.x[f.layout.owner == 3], frozen_before)
 
 
 def test_filter_learns_what_parity_sees() -> None:
@@ -111,7 +112,7 @@ def test_constant_thresholds_hold_with_compensation_and_fail_without(name: str) 
         errors = SensorErrors.draw(cfg.geometry.n, np.random.default_rng(7), MIS, SF, BIAS)
         sim = simulate(cfg.geometry, rate_hz=200.0, duration=60.0, noise_stddev=SIGMA,
                        errors=errors, motion=MANEUVER, rng=np.random.default_rng(8))
-        k = cfg.window
+        k = cfg.detection.window
         exceed = trials = 0
         for j, m in enumerate(sim.readings):
             q95 = stats.chi2.isf(p, int(engine.bank.dof[0]))  # of the current sensor set
@@ -349,7 +350,7 @@ def test_bias_random_walk_keeps_the_filter_tracking_drift() -> None:
         flt = CompensationFilter(H, noise_stddev=1e-4, misalignment_stddev=0.0,
                                  scale_factor_stddev=0.0, bias_stddev=5e-4,
                                  bias_random_walk=walk, rate_process_noise=1.0)
-        assert flt.bias_random_walk == walk
+        assert flt.layout.bias_random_walk == walk
         rng = np.random.default_rng(0)
         bias = rng.normal(0.0, 5e-4, 6)
         err = []
@@ -360,7 +361,7 @@ def test_bias_random_walk_keeps_the_filter_tracking_drift() -> None:
             flt.update(flt.linearise(m, tuple(range(6))), freeze_errors=False, excluded=())
             err.append(potter(H) @ (flt.biases() - bias))
         V = potter(H)
-        Pb = flt.P[flt.i_b, flt.i_b] * flt.sd_b**2
+        Pb = flt.P[flt.layout.i_b, flt.layout.i_b] * flt.layout.sd_b**2
         sd = np.sqrt(np.diag(V @ Pb @ V.T))  # what parity sees of the bias uncertainty
         out[walk] = (sd, np.array(err))
     sd_walk, err_walk = out[q]
@@ -381,9 +382,9 @@ def test_bias_random_walk_alone_turns_the_compensation_on() -> None:
                                      "bias_random_walk": 2e-6})
     assert cfg.compensation_enabled
     engine = FdiEngine(cfg)
-    assert engine.filter is not None and engine.filter.sd_b == 2e-6
+    assert engine.filter is not None and engine.filter.layout.sd_b == 2e-6
     # no initial prior: the biases start known (zero) and walk from there
-    np.testing.assert_array_equal(np.diag(engine.filter.P)[engine.filter.i_b], 0.0)
+    np.testing.assert_array_equal(np.diag(engine.filter.P)[engine.filter.layout.i_b], 0.0)
 
 
 @pytest.mark.parametrize(("scenario_name", "bound"), [
@@ -417,7 +418,7 @@ def test_the_drift_scenario_file_sets_a_matching_random_walk() -> None:
     assert warnings == [] and scenario.bias_random_walk == 2e-6
     from skewed_imu_fdi.cli.replay import fdi_config_from_file
 
-    assert fdi_config_from_file(path).bias_random_walk == 2e-6
+    assert fdi_config_from_file(path).model.bias_random_walk == 2e-6
     assert scenario.faults[0].kind == "ramp" and scenario.faults[0].start == 1200.0
 
 
@@ -430,7 +431,7 @@ def _innovation_consistency(name: str, runs: int, constrained: bool,
     times the paper's misalignment with the paper's noise, the array turning from the first
     epoch (the condition of claim (c) while calibrating)."""
     if not constrained:
-        monkeypatch.setattr(CompensationFilter, "_unobservable_at_prior", lambda self, a: None)
+        monkeypatch.setattr(Unobservable, "at_prior", lambda self, f, a: None)
     g = Geometry.from_parameters(**geometry_params(name))
     motion = Motion("sinusoid", amplitude=(0.05, 0.05, 0.5), frequency=(0.3, 0.5, 0.7))
     out = []
@@ -460,7 +461,7 @@ def test_the_start_up_stays_consistent_at_ten_times_the_misalignment(
     every run once the filter is going, with the paper's noise (65 times smaller than the
     misalignment's second-order effect): all 12 runs within 30 %. The EKF whose updates
     leave spurious information along the directions parity cannot see (no
-    `_unobservable_at_prior`) does not: a third of its runs or more beyond that, one at
+    `Unobservable.at_prior`) does not: a third of its runs or more beyond that, one at
     2.5 times or more (measured: 3.0–29.1 on the dodecahedron, 2.0–5.7 on the cone; with
     the second-order term left out of the parity noise, 3.1–19.4 and 2.0–49.7)."""
     dof = Geometry.from_parameters(**geometry_params(name)).n - 3
@@ -487,13 +488,14 @@ def test_the_unobservable_directions_keep_their_prior() -> None:
         f.predict(T0_NS + j * 5_000_000)
         f.update(f.linearise(m, active), freeze_errors=j % 7 == 3, excluded=())
     Nm = f.unobservable_at_estimate(active)
-    assert Nm.shape == (f.N - 3, 12)  # a common linear map of the axes (9), biases in range (3)
+    # a common linear map of the axes (9), biases in range (3)
+    assert Nm.shape == (f.layout.N - 3, 12)
     np.testing.assert_allclose(Nm.T @ Nm, np.eye(12), atol=1e-12)
-    d = f._P0.copy()  # the priors, the biases' grown by their walk over the 199 steps
-    d[f.i_b] += (1e-6 / BIAS) ** 2 * (len(sim.readings) - 1) * 5e-3
+    d = f.layout.P0.copy()  # the priors, the biases' grown by their walk over the 199 steps
+    d[f.layout.i_b] += (1e-6 / BIAS) ** 2 * (len(sim.readings) - 1) * 5e-3
     prior = np.diag(d)
     np.testing.assert_allclose(Nm.T @ f.P[3:, 3:] @ Nm, Nm.T @ prior[3:, 3:] @ Nm, atol=1e-9)
-    Pc = np.eye(f.N - 3) - Nm @ Nm.T
+    Pc = np.eye(f.layout.N - 3) - Nm @ Nm.T
     np.testing.assert_allclose(Pc @ f.P[3:, 3:] @ Nm, 0.0, atol=1e-9)
     np.testing.assert_allclose(f.P[:3, 3:] @ Nm, 0.0, atol=1e-9)
     lin = f.linearise(sim.readings[-1], active)
@@ -518,7 +520,7 @@ def test_with_three_sensors_left_the_filter_updates_the_rate_only() -> None:
         f.update(f.linearise(m, tuple(range(6))), freeze_errors=False, excluded=())
     three = (0, 2, 4)
     Nm = f.unobservable_at_estimate(three)
-    own = np.isin(f.owner[3:], three)
+    own = np.isin(f.layout.owner[3:], three)
     assert Nm.shape[1] == int(own.sum()) and np.allclose(Nm[~own], 0.0)
     Pee = f.P[3:, 3:].copy()
     x = f.x[3:].copy()
@@ -548,18 +550,19 @@ def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> N
     w = np.array([0.05, 0.1, 0.5])
     active = tuple(range(g.n))
     lin0 = f.linearise(g.H @ w, active)
-    idx = f._idx(active)
+    idx = f.index(active)
     S = f.second_order_covariance(idx, lin0.W, lin0.J, lin0.A_pinv, lin0.AtA_inv, lin0.rate)
     Nm = f.unobservable_at_estimate(active)
-    Pc = np.eye(f.N - 3) - Nm @ Nm.T
+    Pc = np.eye(f.layout.N - 3) - Nm @ Nm.T
     res = []
     for _ in range(4000):
         # the prior (unit variance in scaled states) on what the parity can see: along N(x̂)
         # an error is absorbed by the rate exactly, not at first order only
-        d = Pc @ rng.standard_normal(f.N - 3)
-        e = SensorErrors(d[f.i_s.start - 3:f.i_s.stop - 3] * 1e-3,
-                         d[f.i_m.start - 3:f.i_m.stop - 3].reshape(g.n, 2) * 3.1416e-4,
-                         d[f.i_b.start - 3:f.i_b.stop - 3] * 7e-7)
+        d = Pc @ rng.standard_normal(f.layout.N - 3)
+        lay = f.layout
+        e = SensorErrors(d[lay.i_s.start - 3:lay.i_s.stop - 3] * 1e-3,
+                         d[lay.i_m.start - 3:lay.i_m.stop - 3].reshape(g.n, 2) * 3.1416e-4,
+                         d[lay.i_b.start - 3:lay.i_b.stop - 3] * 7e-7)
         n = rng.normal(0.0, 6.9e-8, g.n)
         m = effective_axes(g.H, e) @ w + e.bias + n
         lin = f.linearise(m, active)
@@ -592,10 +595,10 @@ def test_the_second_order_covariance_leaves_out_what_parity_cannot_see() -> None
     for j, m in enumerate(sim.readings):
         f.predict(T0_NS + j * 5_000_000)
         f.update(f.linearise(m, active), freeze_errors=False, excluded=())
-    np.testing.assert_array_equal(f._unobservable_now(active),
+    np.testing.assert_array_equal(f.unobservable_now(active),
                                   f.unobservable_at_estimate(active))
     lin = f.linearise(sim.readings[-1], active)
-    idx = f._idx(active)
+    idx = f.index(active)
     S = f.second_order_covariance(idx, lin.W, lin.J, lin.A_pinv, lin.AtA_inv, lin.rate)
     Nm = f.unobservable_at_estimate(active)
     f.P[3:, 3:] += 1e4 * Nm @ Nm.T  # a hundred times the prior's spread along N(x̂)
@@ -622,12 +625,12 @@ def test_the_unobservable_basis_it_uses_follows_the_estimate() -> None:
     for j, m in enumerate(sim.readings):
         f.predict(T0_NS + j * 5_000_000)
         f.update(f.linearise(m, active), freeze_errors=j % 5 == 4, excluded=())
-        same_span(f._unobservable_now(active), f.unobservable_at_estimate(active))
+        same_span(f.unobservable_now(active), f.unobservable_at_estimate(active))
     f.restart_sensor(2)
-    same_span(f._unobservable_now(active), f.unobservable_at_estimate(active))
+    same_span(f.unobservable_now(active), f.unobservable_at_estimate(active))
     fewer = (0, 1, 3, 4, 5)
-    same_span(f._unobservable_now(fewer), f.unobservable_at_estimate(fewer))
-    Nf, Na = f._unobservable_now(fewer), f._unobservable_now(active)
+    same_span(f.unobservable_now(fewer), f.unobservable_at_estimate(fewer))
+    Nf, Na = f.unobservable_now(fewer), f.unobservable_now(active)
     assert not np.allclose(Nf @ Nf.T, Na @ Na.T, atol=1e-3)  # not the cached one
 
 

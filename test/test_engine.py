@@ -99,7 +99,7 @@ def test_rate_after_exclusion_uses_the_healthy_sensors_only() -> None:
     cov = SIGMA**2 * np.linalg.inv(Hh.T @ Hh)
     # until the episode clears (clear_epochs: a window) "nothing more" is one explanation
     # among those the tests still allow, and the covariance holds what they could hide
-    settled = START + 0.2 + cfg.window / 200.0
+    settled = START + 0.2 + cfg.detection.window / 200.0
     for j, r in enumerate(results):
         if START + 0.2 < sim.t[j] <= settled and r.rate is not None:
             assert np.all(np.linalg.eigvalsh(r.rate_covariance - cov) > -1e-30)
@@ -195,20 +195,32 @@ def test_opposed_axes_a_fault_is_ambiguous_between_the_pair() -> None:
 
 
 def test_fdi_config_has_one_field_per_parameter_with_the_table_default() -> None:
-    """FdiConfig takes its defaults from the parameter tables (one source of truth)."""
+    """FdiConfig's groups take their defaults from the parameter tables (one source of
+    truth), one field per parameter, each in one group; `replaced` changes them by name."""
     import dataclasses
 
     from skewed_imu_fdi.core.config import FDI_PARAMETERS, SHARED_PARAMETERS
     from skewed_imu_fdi.core.engine import FdiConfig
+    from skewed_imu_fdi.core.fdi_config import GROUPS
 
     table = {s.name: s.default for s in SHARED_PARAMETERS + FDI_PARAMETERS}
-    fields = {f.name: f.default for f in dataclasses.fields(FdiConfig)}
-    assert set(fields) - {"geometry", "warnings"} == set(table) - {"sensor_ids", "sensor_axes"}
+    top = {f.name: f.default for f in dataclasses.fields(FdiConfig)}
+    fields = {f.name: f.default for cls in GROUPS.values() for f in dataclasses.fields(cls)}
+    assert set(top) == {"geometry", "warnings", "frame_id", *GROUPS}
+    assert len(fields) + 1 == len(table) - 2  # no parameter in two groups
+    fields["frame_id"] = top["frame_id"]
+    assert set(fields) == set(table) - {"sensor_ids", "sensor_axes"}
     for name, default in fields.items():
         if name in table and table[name] is not None:
             want = table[name]
             # a list default is a tuple in the frozen config (sensor_groups: [] -> ())
             assert default == (tuple(want) if isinstance(want, list) else want), name
+    cfg = config("cone5")
+    got = cfg.replaced(window=7, max_rate=3.0, frame_id="x")
+    assert (got.detection.window, got.inputs.max_rate, got.frame_id) == (7, 3.0, "x")
+    assert got.isolation == cfg.isolation and cfg.detection.window != 7
+    with pytest.raises(TypeError, match="no parameter 'windw'"):
+        cfg.replaced(windw=7)
 
 
 def test_the_status_is_a_snapshot_the_engine_does_not_change_later() -> None:

@@ -186,17 +186,17 @@ def test_an_isolated_gyro_readmitted_live_restarts_its_compensation(ros_domain_i
             fdi.engine.status()  # (the engine runs the last epoch's update when asked)
             flt = fdi.engine.filter
             assert flt is not None
-            own = np.flatnonzero(flt.owner == 2)
-            others = np.flatnonzero(flt.owner != 2)
+            own = np.flatnonzero(flt.layout.owner == 2)
+            others = np.flatnonzero(flt.layout.owner != 2)
             learnt = flt.P[np.ix_(own, own)].copy()
-            assert np.trace(learnt) < 0.9 * np.sum(flt._P0[own])  # it had learnt
+            assert np.trace(learnt) < 0.9 * np.sum(flt.layout.P0[own])  # it had learnt
             kept = flt.P[np.ix_(others, others)].copy()
             future = client.set_parameters([Parameter("excluded_sensors", value=[])])
             spin_until(executor, future.done, 10.0, "the parameter service")
             assert future.result().results[0].successful
             assert fdi.engine.excluded_ids == [] and fdi.engine.states[2] == "healthy"
             np.testing.assert_array_equal(flt.x[own], 0.0)
-            np.testing.assert_array_equal(flt.P[np.ix_(own, own)], np.diag(flt._P0[own]))
+            np.testing.assert_array_equal(flt.P[np.ix_(own, own)], np.diag(flt.layout.P0[own]))
             np.testing.assert_array_equal(flt.P[np.ix_(own, others)], 0.0)
             np.testing.assert_array_equal(flt.P[np.ix_(others, others)], kept)
             feeder.publish(400)

@@ -150,7 +150,7 @@ def test_stamp_steps_and_bursts_at_the_parameter_bounds(bounds: dict) -> None:
         _check(engine, res, sim.truth[j], cfg, silent_ok, diagnostic_statuses, OK)
         j += 1
     assert not silent_ok, silent_ok[:5]
-    if cfg.max_gap * 1e9 > DT:  # (below the sample period every epoch is a jump ahead)
+    if cfg.inputs.max_gap * 1e9 > DT:  # (below the sample period every epoch is a jump ahead)
         assert engine.time_restarts > 0 and engine.gate.lost > 0
     else:
         assert sum(engine.rejected.values()) == engine.sample  # all but the first refused

@@ -94,7 +94,7 @@ def test_a_glitch_is_excised_from_the_glr_and_isolates_nothing() -> None:
 def test_glr_arl0_must_be_more_than_one_epoch() -> None:
     with pytest.raises(ConfigError, match="glr_arl0 is 0.5"):
         config("dodecahedron6", detector="glr", glr_arl0=0.5)
-    assert config("dodecahedron6", detector="glr", glr_arl0=0).glr_arl0 == 0
+    assert config("dodecahedron6", detector="glr", glr_arl0=0).detection.glr_arl0 == 0
 
 
 def test_glr_with_compensation_a_still_start_then_a_turn_raises_nothing() -> None:

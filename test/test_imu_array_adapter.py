@@ -144,7 +144,7 @@ def test_write_params_gives_the_fdi_file(ros_domain_id: int, tmp_path: Path) -> 
     config = FdiConfig.from_parameters(values)
     assert config.sensor_ids[:3] == ("front/x", "front/y", "front/z")
     assert config.group_index == (0, 0, 0, 1, 1, 1, 2, 2, 2)
-    assert config.noise_stddev == SIGMA and not config.warnings
+    assert config.model.noise_stddev == SIGMA and not config.warnings
     np.testing.assert_allclose(config.geometry.H,
                                ImuArrayGeometry.from_parameters(NAMES, ORIENTATIONS).H,
                                atol=1e-11)

@@ -183,10 +183,6 @@ MAX_MODULE_LINES = 600
 #: what is still over the caps, at its size now (lines, instance attributes), until it is
 #: split: it may shrink, not grow, and once within the caps it leaves this list
 OVER_THE_CAPS: dict[str, tuple[int, int]] = {
-    "skewed_imu_fdi.core.compensation.CompensationFilter": (433, 37),
-    "skewed_imu_fdi.core.fdi_config.FdiConfig": (133, 40),
-    "skewed_imu_fdi.nodes.fdi_node": (723, 0),
-    "skewed_imu_fdi.nodes.fdi_node.FdiNodeBase": (549, 40),
 }
 
 

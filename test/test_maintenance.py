@@ -49,14 +49,14 @@ def test_a_repaired_gyro_is_readmitted(compensation: bool) -> None:
     flt = engine.filter
     if compensation:
         assert flt is not None
-        own = np.flatnonzero(flt.owner == 1)
-        others = np.flatnonzero(flt.owner != 1)
+        own = np.flatnonzero(flt.layout.owner == 1)
+        others = np.flatnonzero(flt.layout.owner != 1)
         kept = flt.P[np.ix_(others, others)].copy()
     assert engine.readmit(["gyro_2"]) == ["gyro_2"]
     if compensation:  # its states restarted: zero, at their priors, uncorrelated
         assert flt is not None
         np.testing.assert_array_equal(flt.x[own], 0.0)
-        np.testing.assert_array_equal(flt.P[np.ix_(own, own)], np.diag(flt._P0[own]))
+        np.testing.assert_array_equal(flt.P[np.ix_(own, own)], np.diag(flt.layout.P0[own]))
         np.testing.assert_array_equal(flt.P[np.ix_(own, others)], 0.0)
         np.testing.assert_array_equal(flt.P[np.ix_(others, others)], kept)  # the rest kept
     assert engine.readmit(["gyro_2"]) == []
@@ -69,7 +69,7 @@ def test_a_repaired_gyro_is_readmitted(compensation: bool) -> None:
     if compensation:  # and learnt again what parity sees of it
         assert flt is not None
         assert np.all(np.isfinite(flt.P)) and np.trace(flt.P[np.ix_(own, own)]) < 0.9 * \
-            np.sum(flt._P0[own])
+            np.sum(flt.layout.P0[own])
 
 
 def test_readmitting_a_gyro_that_is_still_faulty_isolates_it_again() -> None:

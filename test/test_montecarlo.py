@@ -305,10 +305,10 @@ def test_design_limits_of_the_whole_parity_space_are_the_geometry_s(gname: str) 
         cfg = _config_of(gname, parity_dimensions=pd)
         assert limits.kept_directions(cfg, H) is None
         det, iso = limits.design_limits(cfg, H, NOISE)
-        np.testing.assert_array_equal(det, limits.detection_limit(H, NOISE, cfg.window,
-                                                                  cfg.false_alarm_probability))
-        np.testing.assert_array_equal(iso, limits.isolation_limit(H, NOISE, cfg.window,
-                                                                  cfg.false_alarm_probability))
+        np.testing.assert_array_equal(det, limits.detection_limit(H, NOISE, cfg.detection.window,
+                                                                  cfg.detection.false_alarm_probability))
+        np.testing.assert_array_equal(iso, limits.isolation_limit(H, NOISE, cfg.detection.window,
+                                                                  cfg.detection.false_alarm_probability))
 
 
 @pytest.mark.parametrize("gname", ["dodecahedron6", "random7"])

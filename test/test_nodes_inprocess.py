@@ -442,7 +442,8 @@ def test_the_robust_parity_parameters_reach_the_engine(ros_domain_id: int) -> No
             design_rate_stddev=[0.05, 0.05, 1.0], misalignment_stddev=3e-4, compensation="off"))
         try:
             cfg = fdi.engine.config
-            assert (cfg.parity_dimensions, cfg.parity_widening, cfg.design_rate_stddev) == \
+            par = cfg.parity
+            assert (par.parity_dimensions, par.parity_widening, par.design_rate_stddev) == \
                 (2, "per_direction", (0.05, 0.05, 1.0))
             assert fdi.engine.bank.dof[0] == 2
         finally:
@@ -454,7 +455,7 @@ def test_integers_are_accepted_for_double_parameters(ros_domain_id: int) -> None
         fdi = FdiNode(context=ctx, parameter_overrides=fdi_overrides(
             noise_stddev=1, diagnostics_rate=20, stale_timeout=2))
         try:
-            assert fdi.config.noise_stddev == 1.0
+            assert fdi.config.model.noise_stddev == 1.0
             assert fdi.get_parameter("diagnostics_rate").type_ == Parameter.Type.DOUBLE
             assert fdi.outputs.schedule.period_ns == 50_000_000
         finally:
@@ -489,7 +490,7 @@ def test_warm_up_runs_a_throwaway_engine_and_leaves_the_node_s_alone(
             fdi.destroy_node()
     # exact readings, through the filter's update epochs: every epoch accepted, no alarm
     assert spare is not fdi.engine and spare.filter is not None
-    assert spare.sample == 2 * fdi.config.compensation_period and spare.events == []
+    assert spare.sample == 2 * fdi.config.filtering.compensation_period and spare.events == []
 
 
 def test_settle_garbage_freezes_what_start_up_left() -> None:

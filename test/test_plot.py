@@ -150,9 +150,7 @@ def test_fast_statistics_bytes_are_rosbags_bytes(detector: str) -> None:
 def test_plot_a_glr_run_shows_the_glr_statistic(tmp_path: Path) -> None:
     """A bag replayed with detector glr: plot reads the GLR statistic and threshold of
     every epoch from fdi/statistics and draws them on the detection panel."""
-    import dataclasses
-
-    cfg = dataclasses.replace(fdi_config_from_file(PARAMS), detector="glr")
+    cfg = fdi_config_from_file(PARAMS).replaced(detector="glr")
     out = tmp_path / "glr"
     replay(BAG, cfg, output=out, statistics="every_epoch")
     run = plot.load_run(out, truth_bag=BAG)

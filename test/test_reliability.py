@@ -121,7 +121,7 @@ def test_a_jump_of_hours_in_the_stamps_starts_the_window_afresh() -> None:
     engine = FdiEngine(cfg)
     for j, m in enumerate(sim.readings):
         engine.step_array(T0_NS + j * 5_000_000, m)
-    assert engine.tests.window.count == cfg.window
+    assert engine.tests.window.count == cfg.detection.window
     later = T0_NS + 3 * 3600 * 10**9
     r = engine.step_array(later, sim.readings[0])
     assert not r.accepted  # held out: one far-ahead stamp is an outlier until confirmed

@@ -253,8 +253,8 @@ def test_bad_parity_settings_are_clear_errors(extra: dict[str, object], words: s
 def test_the_defaults_keep_todays_design() -> None:
     ids, H = dodecahedron6()
     cfg = FdiConfig.from_parameters(_params(ids, H))
-    assert (cfg.parity_dimensions, cfg.parity_widening, cfg.design_rate_stddev) == \
-        (0, "auto", ())
+    par = cfg.parity
+    assert (par.parity_dimensions, par.parity_widening, par.design_rate_stddev) == (0, "auto", ())
     assert cfg.widening == "max_eigenvalue"  # no error priors: nothing to widen by
 
 

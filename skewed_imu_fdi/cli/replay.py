@@ -312,10 +312,11 @@ def replay(
     succeeds (the output bag appears only once complete).
     """
     ordered, early = True, True
-    frames = FrameCheck(config.input_frame_id or config.frame_id)  # (a re-read warns no more)
+    # (a re-read warns no more)
+    frames = FrameCheck(config.inputs.input_frame_id or config.frame_id)
     while True:
         truncation: list[str] = []
-        blocks = read_blocks(input_bag, config.rates_topic, truncation, frames) \
+        blocks = read_blocks(input_bag, config.inputs.rates_topic, truncation, frames) \
             if imu_array is None \
             else imu_blocks(input_bag, imu_array)
         try:
@@ -386,7 +387,7 @@ def _replay_once(
                     run.add(stamp_ns, m, None)
         run.flush()
         if not count:
-            raise BagError(f"topic {config.rates_topic} in {input_bag} has no messages")
+            raise BagError(f"topic {config.inputs.rates_topic} in {input_bag} has no messages")
         check.verdict()  # before the output bag is committed
     result.summary = engine.summary()
     return result

@@ -197,7 +197,7 @@ class BlockPath:
         st.released = np.maximum(0, len(st.held) + np.arange(1, b + 1) - eng.tests.glitch.g)
         samples = eng.sample + 1 + np.arange(b)
         if st.W is not None:
-            staleness = eng.compensation.calibration.staleness**2 / eng.config.window
+            staleness = eng.compensation.calibration.staleness**2 / eng.config.detection.window
             st.unc_w = glr.uncertainty_many(st.unc[:b] + staleness, samples)
         else:
             st.unc_w = np.zeros(b)
@@ -247,7 +247,7 @@ class BlockPath:
                                              float(st.unc_w[b - 1]))
         dfi: np.ndarray | None = eng.tested.dfi
         shown_dfi = dfi
-        if eng.config.detector == "glt":  # its isolation functions, at every epoch
+        if eng.config.detection.detector == "glt":  # its isolation functions, at every epoch
             dfi = self._dfi(st, b, full)
             shown_dfi = dfi if dfi.ndim == 1 else dfi[-1]
             dfi = dfi if full else None
@@ -273,7 +273,7 @@ class BlockPath:
         det = glr.detector
         det.push_many(st.Mb[:b], st.Xw, st.Xz)
         if st.W is not None:
-            staleness = eng.compensation.calibration.staleness**2 / eng.config.window
+            staleness = eng.compensation.calibration.staleness**2 / eng.config.detection.window
             glr.uncertainty_many(st.unc[:b] + staleness, first + np.arange(b), commit=True)
         glr.state = (float(st.glr[b - 1]), det.threshold, int(st.k[b - 1]))
         return st.glr[:b], det.threshold, st.k[:b]

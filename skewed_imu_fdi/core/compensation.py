@@ -22,7 +22,7 @@ Only the parity part updates the error states: what the range part could say abo
 is indistinguishable from the body rate (see `update`). Nor does the parity part know
 anything of the twelve error directions it cannot see at the estimate (a common linear map
 of the axes, the biases in their range): after each update the covariance along them is
-put back to the prior's (`_unobservable_at_prior`). Without that, the EKF gains spurious
+put back to the prior's (`unobservable.Unobservable.at_prior`). Without that, the EKF gains spurious
 confidence there as the estimate, and with it those directions, moves, and its parity
 innovations outgrow their covariance (README, 'Compensation'). Protection against absorbing a
 fault: `update(..., freeze_errors=True)` skips the parity update, so nothing the tests find
@@ -37,7 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from .compensation_state import SensorEstimates, StateLayout
 from .parity import perpendicular_frames, potter
+from .unobservable import Unobservable
 
 
 @dataclass
@@ -63,6 +65,7 @@ class _ActiveIndex:
     columns sit (one flat scatter per epoch instead of one assignment per group)."""
 
     def __init__(self, f: CompensationFilter, active: tuple[int, ...]) -> None:
+        lay = f.layout
         act = np.asarray(active, dtype=int)
         na = act.size
         self.list = list(active)
@@ -70,30 +73,30 @@ class _ActiveIndex:
         rows = np.arange(na)
         flat: list[np.ndarray] = []
         stack_rows: list[np.ndarray] = []  # rows of the filter's [Ht; U0; U1] stack
-        if f.sd_s > 0:
-            flat.append(rows * f.N + f.i_s.start + act)
+        if lay.sd_s > 0:
+            flat.append(rows * lay.N + lay.i_s.start + act)
             stack_rows.append(act)
-        if f.sd_m > 0:
-            flat.append(rows * f.N + f.i_m.start + 2 * act)
-            flat.append(rows * f.N + f.i_m.start + 2 * act + 1)
-            stack_rows += [f.n + act, 2 * f.n + act]
+        if lay.sd_m > 0:
+            flat.append(rows * lay.N + lay.i_m.start + 2 * act)
+            flat.append(rows * lay.N + lay.i_m.start + 2 * act + 1)
+            stack_rows += [lay.n + act, 2 * lay.n + act]
         self.flat = np.concatenate(flat) if flat else np.zeros(0, dtype=int)
         self.stack_rows = np.concatenate(stack_rows) if stack_rows else np.zeros(0, dtype=int)
         # constant part of the whitened Jacobian: the bias columns
-        self.template = np.zeros((na, f.N))
-        if f.sd_b > 0:
-            self.template[rows, f.i_b.start + act] = f.sd_b / f.sigma
+        self.template = np.zeros((na, lay.N))
+        if lay.sd_b > 0:
+            self.template[rows, lay.i_b.start + act] = lay.sd_b / f.sigma
         # the same places in an n_a × (N−3) error Jacobian (no ω columns), for the basis
-        ne = f.N - 3
-        self.flat_errors = (self.flat // f.N) * ne + (self.flat % f.N) - 3
+        ne = lay.N - 3
+        self.flat_errors = (self.flat // lay.N) * ne + (self.flat % lay.N) - 3
         self.bias_part = self.template[:, 3:] * f.sigma  # ∂m/∂b, rad/s per scaled state
 
 
 class CompensationFilter:
     """EKF estimating body rate, scale factors, misalignments and biases, eqs. (16)–(18).
 
-    State layout (N = 3 + n_s + 2 n_μ + n_b; a group whose prior σ is 0 is left out, n_s,
-    n_μ, n_b are then 0, else n), every state in units of its prior σ:
+    State layout (`compensation_state.StateLayout`; N = 3 + n_s + 2 n_μ + n_b, a group
+    whose prior σ is 0 is left out), every state in units of its prior σ:
 
         x[0:3]   ω          body rate, rad/s (unscaled; a random walk of density `q`, (18))
         x[i_s]   s_i        scale-factor errors, one per sensor, / scale_factor_stddev
@@ -107,12 +110,17 @@ class CompensationFilter:
         Nominal unit sensor axes h_i.
     U : ndarray (n, 2, 3)
         Each sensor's perpendicular frame [u_i1, u_i2] (misalignment axes).
+    layout : StateLayout
+        Where each state sits in x (N, `i_s`, `i_m`, `i_b`, the sensor that owns it), the
+        σ it is scaled by and the prior variances.
     x, P : ndarray (N,), ndarray (N, N)
         The state estimate and its covariance (scaled states).
-    N : int
-        The state size; `i_s`, `i_m`, `i_b` the slices of the groups in x.
-    owner : ndarray (N,)
-        The sensor each state belongs to, −1 for ω (excluded sensors' states are frozen).
+    prior : ndarray (N,)
+        The prior variances as they are now (the biases' grow by their random walk).
+    est : SensorEstimates
+        The physical estimates at x (scale factors, misalignments, biases, axes).
+    unobservable : Unobservable
+        The error directions parity cannot see, at the nominal axes and at x̂.
     sigma, q : float
         The sensor noise σ (rad/s) and the rate's process noise density.
     last_stamp_ns : int or None
@@ -136,207 +144,68 @@ class CompensationFilter:
         bias_random_walk: float = 0.0,
         initial_rate_stddev: float = 10.0,
     ) -> None:
-        n = H.shape[0]
-        self.n = n
         self.H = np.asarray(H, dtype=float)
         self.U = perpendicular_frames(self.H)  # n×2×3
-        self._U0, self._U1 = self.U[:, 0].copy(), self.U[:, 1].copy()
         self.sigma = float(noise_stddev)
         self.q = float(rate_process_noise)
-        # state layout: ω(3) | s(n) | μ(2n, row by row) | b(n); groups with a zero prior
-        # are left out (known to be zero). States are in units of their prior σ; a bias with
-        # no initial prior but a random walk is scaled by its walk over one second.
-        self.sd_s, self.sd_m = scale_factor_stddev, misalignment_stddev
-        self.bias_random_walk = float(bias_random_walk)
-        self.sd_b = bias_stddev if bias_stddev > 0 else self.bias_random_walk
-        #: growth of each scaled bias variance per second of stamp time
-        self._q_b = (self.bias_random_walk / self.sd_b) ** 2 if self.sd_b > 0 else 0.0
-        sizes = [3, n if self.sd_s > 0 else 0, 2 * n if self.sd_m > 0 else 0,
-                 n if self.sd_b > 0 else 0]
-        offs = np.cumsum([0] + sizes)
-        self.i_s = slice(offs[1], offs[2])
-        self.i_m = slice(offs[2], offs[3])
-        self.i_b = slice(offs[3], offs[4])
-        self.N = int(offs[4])
-        self.x = np.zeros(self.N)
-        self.P = np.eye(self.N)
-        self.P[:3, :3] *= initial_rate_stddev**2
-        if bias_stddev <= 0 and self.sd_b > 0:
-            self.P[self.i_b, self.i_b] = 0.0  # the biases start known (zero) and then walk
-        self._bias_diag = np.arange(self.i_b.start, self.i_b.stop)
-        # which sensor each state belongs to (−1 for ω), to freeze excluded sensors
-        owner = np.full(self.N, -1)
-        if sizes[1]:
-            owner[self.i_s] = np.arange(n)
-        if sizes[2]:
-            owner[self.i_m] = np.repeat(np.arange(n), 2)
-        if sizes[3]:
-            owner[self.i_b] = np.arange(n)
-        self.owner = owner
-        self._eye = np.eye(self.N)
+        self.layout = lay = StateLayout.build(
+            H.shape[0], scale_factor_stddev=scale_factor_stddev,
+            misalignment_stddev=misalignment_stddev, bias_stddev=bias_stddev,
+            bias_random_walk=bias_random_walk, initial_rate_stddev=initial_rate_stddev)
+        self.x = np.zeros(lay.N)
+        self.P = np.diag(lay.P0)
+        #: the prior's variances as they are now (the biases' grow by their random walk):
+        #: what the states parity cannot see are known to
+        self.prior = lay.P0.copy()
+        self._eye = np.eye(lay.N)
         self._eye3 = np.eye(3)
-        self._stack = np.zeros((3 * n, 3))
         self._index: dict[tuple[int, ...], _ActiveIndex] = {}
         self._frozen: dict[tuple[int, ...], np.ndarray] = {}
         self.last_stamp_ns: int | None = None
-        self._projectors: dict[tuple[int, ...], np.ndarray] = {}
-        self._nullspaces: dict[tuple[int, ...], np.ndarray] = {}
-        #: N(x̂) of the last update: (active, the error states it was taken at, N)
-        self._unobservable: tuple[tuple[int, ...], np.ndarray, np.ndarray] | None = None
-        self._P0 = np.diag(self.P).copy()  # the priors, for `restart_sensor`
-        #: the prior's variances as they are now (the biases' grow by their random walk):
-        #: what the states parity cannot see are known to
-        self._prior = self._P0.copy()
-        self._refresh()
+        self.unobservable = Unobservable()
+        self.est = SensorEstimates(self.H, self.U, lay)
+        self.est.refresh(self.x)
 
     def restart_sensor(self, i: int) -> None:
         """Forget what was learnt of sensor i's errors (a repaired or replaced gyro): its
         states back to zero at their prior variance, uncorrelated with the others."""
-        own = np.flatnonzero(self.owner == i)
+        own = np.flatnonzero(self.layout.owner == i)
         if not own.size:
             return
         self.x[own] = 0.0
         self.P[own, :] = 0.0
         self.P[:, own] = 0.0
-        self.P[own, own] = self._P0[own]
-        self._prior[own] = self._P0[own]
-        self._refresh()
+        self.P[own, own] = self.layout.P0[own]
+        self.prior[own] = self.layout.P0[own]
+        self.est.refresh(self.x)
 
-    # ---------------------------------------------------------------- physical estimates
-    def _refresh(self) -> None:
-        """Physical estimates of all n sensors after the state changed."""
-        x = self.x
-        n = self.n
-        self._s = x[self.i_s] * self.sd_s if self.sd_s > 0 else np.zeros(n)
-        self._mu = (x[self.i_m] * self.sd_m).reshape(n, 2) if self.sd_m > 0 else np.zeros((n, 2))
-        self._b = x[self.i_b] * self.sd_b if self.sd_b > 0 else np.zeros(n)
-        self._s1 = 1.0 + self._s
-        self._Ht = self.H + self._mu[:, :1] * self._U0 + self._mu[:, 1:] * self._U1
-        self._A = self._s1[:, None] * self._Ht
-        # ∂m/∂θ per unit rate, rows [s; μ1; μ2]: (Ht·ω) σ_s, (1+s)(u1·ω) σ_μ, (1+s)(u2·ω) σ_μ
-        st = self._stack
-        np.multiply(self._Ht, self.sd_s, out=st[:n])
-        sm = (self._s1 * self.sd_m)[:, None]
-        np.multiply(sm, self._U0, out=st[n:2 * n])
-        np.multiply(sm, self._U1, out=st[2 * n:])
-
+    # ------------------------------------------------------------ unobservable directions
     def observable_projector(self, active: tuple[int, ...]) -> np.ndarray:
-        """I − N Nᵀ over the (scaled) error states, N spanning what parity cannot see.
-
-        An error δθ is invisible when the reading change it causes, D(δθ) ω with rows
-        δs_i h_i + Σ_j δμ_ij u_ij, lies in the range of H for every ω (V D(δθ) = 0), and a
-        bias change when V δb = 0. With scale factors and misalignments both estimated
-        that is any linear map of the body rate (nine directions: a common rotation, scale
-        and strain of the axes), plus the three biases in the range of H: each changes the
-        readings by what a different body rate explains exactly. The parity Jacobian at the
-        estimate is blind to them already (W A = 0), but as the estimate moves, so do they,
-        and the filter's covariance along them shrinks without information (as EKF-SLAM's
-        does along its unobservable directions). Parity does not care; the reconfigured
-        rate does, so its covariance takes these directions at their prior (`engine`).
-        Found at the nominal axes, cached per active set.
-        """
-        proj = self._projectors.get(active)
-        if proj is None:
-            proj = self._projectors[active] = self._projector(active)
-        return proj
+        """I − N Nᵀ at the nominal axes (:class:`unobservable.Unobservable`)."""
+        return self.unobservable.projector(self, active)
 
     def unobservable_basis(self, active: tuple[int, ...]) -> np.ndarray:
-        """N ((N−3) × d, orthonormal columns): I − N Nᵀ is `observable_projector(active)`."""
-        self.observable_projector(active)
-        return self._nullspaces[active]
-
-    def _projector(self, active: tuple[int, ...]) -> np.ndarray:
-        act = list(active)
-        V = potter(self.H[act])  # (n_a−3) × n_a
-        r = V.shape[0]
-        L = np.zeros((4 * r, self.N - 3))  # [vec(V D) for the 3 rate axes; V δb]
-        for j, i in enumerate(act):
-            vi = V[:, j]
-            if self.sd_s > 0:
-                L[: 3 * r, self.i_s.start - 3 + i] = np.outer(vi, self.H[i] * self.sd_s).ravel()
-            if self.sd_m > 0:
-                for k, u in enumerate((self._U0[i], self._U1[i])):
-                    col = self.i_m.start - 3 + 2 * i + k
-                    L[: 3 * r, col] = np.outer(vi, u * self.sd_m).ravel()
-            if self.sd_b > 0:
-                L[3 * r :, self.i_b.start - 3 + i] = vi * self.sd_b
-        Nm = self._nullspaces[active] = self._null_basis(L, act)
-        return np.eye(self.N - 3) - Nm @ Nm.T
-
-    def _null_basis(self, L: np.ndarray, act: list[int]) -> np.ndarray:
-        """Orthonormal basis ((N−3) × d) of the error states, among the active sensors',
-        that L maps to zero."""
-        owned = np.isin(self.owner[3:], act)
-        _, sv, vt = np.linalg.svd(L[:, owned])
-        rank = int(np.sum(sv > 1e-9 * max(sv.max(initial=0.0), 1e-300)))
-        Nm = np.zeros((self.N - 3, vt.shape[0] - rank))
-        Nm[owned] = vt[rank:].T
-        return Nm
+        """N at the nominal axes: I − N Nᵀ is `observable_projector(active)`."""
+        return self.unobservable.basis(self, active)
 
     def unobservable_at_estimate(self, active: tuple[int, ...]) -> np.ndarray:
-        """N(x̂) ((N−3) × d, orthonormal): the error directions the parity part of the
-        active readings cannot see at the current estimate, for any body rate.
+        """N(x̂): what the parity part of the active readings cannot see at the estimate."""
+        return self.unobservable.at_estimate(self, active)
 
-        Those of `unobservable_basis` with the estimated axes in place of the nominal ones:
-        δθ with W D(δθ) ω = 0 for every ω (D's rows from the estimated Ht_i, u_i and
-        1 + s_i), and biases with W δb = 0, W = V(I − A A⁺) at the estimated axes A."""
-        idx = self._idx(active)
-        act = idx.list
-        A = self._A[act]
-        W = idx.V - (idx.V @ A) @ lapack.dposv(A.T @ A, A.T)[1]
-        r = W.shape[0]
-        if not r:  # three sensors: parity sees none of their states
-            owned = np.flatnonzero(np.isin(self.owner[3:], act))
-            Nm = np.zeros((self.N - 3, owned.size))
-            Nm[owned, np.arange(owned.size)] = 1.0
-            return Nm
-        L = np.zeros((4 * r, self.N - 3))
-        if idx.flat.size:  # vec(W[:, j] ⊗ ∂a_j/∂θ) for each axis state of active sensor j
-            rows, cols = np.divmod(idx.flat, self.N)
-            L[: 3 * r, cols - 3] = np.einsum("rc,cd->rdc", W[:, rows],
-                                             self._stack[idx.stack_rows]).reshape(3 * r, -1)
-        if self.sd_b > 0:
-            L[3 * r :, self.i_b.start - 3 + np.asarray(act)] = W * self.sd_b
-        return self._null_basis(L, act)
-
-    def _unobservable_at_prior(self, active: tuple[int, ...]) -> None:
-        """Put the covariance along N(x̂) back to the prior's, uncorrelated with the rest.
-
-        Parity never informs these directions, and the range part informs ω alone, so the
-        prior is all that is known of them. The EKF's linearised updates were blind to the
-        directions at their own estimates only, which move as the estimate does: each leaves
-        information along the next estimate's (as EKF-SLAM's do along its unobservable
-        directions; the remedy of observability-constrained filters). At ten times the
-        paper's misalignment that spurious confidence made the parity innovations outgrow
-        their covariance within a second. The prior is diagonal and the same within each
-        group of states, so it maps span N into itself and P stays consistent."""
-        Nm = self.unobservable_at_estimate(active)
-        self._unobservable = (active, self.x[3:].copy(), Nm)
-        if not Nm.shape[1]:
-            return
-        P = self.P
-        Pee = P[3:, 3:]
-        PN = Pee @ Nm
-        # Pc Pee Pc with Pc = I − N Nᵀ, then N (Nᵀ D N) Nᵀ with D the prior now
-        NtPN = Nm.T @ PN
-        Pee_c = Pee - PN @ Nm.T - Nm @ PN.T + Nm @ NtPN @ Nm.T
-        prior = Nm.T @ (self._prior[3:, None] * Nm)
-        P[3:, 3:] = Pee_c + Nm @ prior @ Nm.T
-        cross = P[:3, 3:] - (P[:3, 3:] @ Nm) @ Nm.T
-        P[:3, 3:] = cross
-        P[3:, :3] = cross.T
-        self.P = 0.5 * (P + P.T)
+    def unobservable_now(self, active: tuple[int, ...]) -> np.ndarray:
+        """N(x̂) at the current estimate (the last update's while the errors stay)."""
+        return self.unobservable.now(self, active)
 
     @property
     def rate(self) -> np.ndarray:
         return self.x[:3]
 
     def biases(self) -> np.ndarray:
-        return self._b
+        return self.est.b
 
     def effective_axes(self) -> np.ndarray:
         """Estimated (I + Ĥ_se)(H + Ĥ_me), eq. (16)."""
-        return self._A
+        return self.est.A
 
     # ------------------------------------------------------------------------- filter
     def predict(self, stamp_ns: int) -> None:
@@ -345,12 +214,14 @@ class CompensationFilter:
         if self.last_stamp_ns is not None:
             dt = max(0.0, (stamp_ns - self.last_stamp_ns) * 1e-9)
             self.P[:3, :3] += self._eye3 * (self.q * self.q * dt)
-            if self._q_b:
-                self.P[self._bias_diag, self._bias_diag] += self._q_b * dt
-                self._prior[self._bias_diag] += self._q_b * dt
+            lay = self.layout
+            if lay.q_b:
+                self.P[lay.bias_diag, lay.bias_diag] += lay.q_b * dt
+                self.prior[lay.bias_diag] += lay.q_b * dt
         self.last_stamp_ns = stamp_ns
 
-    def _idx(self, active: tuple[int, ...]) -> _ActiveIndex:
+    def index(self, active: tuple[int, ...]) -> _ActiveIndex:
+        """The active set's parity rows and Jacobian places (cached)."""
         idx = self._index.get(active)
         if idx is None:
             idx = self._index[active] = _ActiveIndex(self, active)
@@ -358,14 +229,14 @@ class CompensationFilter:
 
     def error_jacobian(self, active: tuple[int, ...], w: np.ndarray) -> np.ndarray:
         """∂m/∂θ of the active readings at rate w, per scaled error state (rad/s), n_a × N−3."""
-        return self._jacobian(self._idx(active), self._A[list(active)], w, 1.0)[:, 3:]
+        return self._jacobian(self.index(active), self.est.A[list(active)], w, 1.0)[:, 3:]
 
     def _jacobian(self, idx: _ActiveIndex, A: np.ndarray, w: np.ndarray,
                   scale: float) -> np.ndarray:
         J = idx.template * (scale * self.sigma)  # the template is whitened (scale 1/σ)
         J[:, :3] = A * scale
         if idx.flat.size:
-            J.flat[idx.flat] = (self._stack[idx.stack_rows] @ w) * scale
+            J.flat[idx.flat] = (self.est.stack[idx.stack_rows] @ w) * scale
         return J
 
     def linearise(self, m: np.ndarray, active: tuple[int, ...]) -> Linearisation:
@@ -377,11 +248,11 @@ class CompensationFilter:
         The error-state columns are evaluated at this epoch's least-squares rate rather than
         the random-walk prediction, which may lag a maneuver by far more than the noise.
         """
-        idx = self._idx(active)
+        idx = self.index(active)
         act = idx.list
         inv_sig = 1.0 / self.sigma
-        A = self._A[act]
-        y = m[act] - self._b[act]
+        A = self.est.A[act]
+        y = m[act] - self.est.b[act]
         At = A.T
         AtA = At @ A
         AtA_inv = lapack.dposv(AtA, self._eye3)[1]
@@ -392,7 +263,7 @@ class CompensationFilter:
         Jp = W @ J  # blind, exactly, to the unobservable directions at the estimate (W A = 0)
         Jpe = Jp[:, 3:]
         Rp = W @ W.T
-        if self.N > 3 and W.shape[0]:
+        if self.layout.N > 3 and W.shape[0]:
             Rp = Rp + self.second_order_covariance(idx, W, J, A_pinv, AtA_inv, w_lin)
         return Linearisation(active, (y - A @ self.x[:3]) * inv_sig, J, A, AtA, AtA_inv, A_pinv,
                              W, Jp, Rp, Jpe @ self.P[3:, 3:] @ Jpe.T + Rp, w_lin)
@@ -429,7 +300,7 @@ class CompensationFilter:
             return np.zeros((W.shape[0], W.shape[0]))
         sig = self.sigma
         Pe = self.P[3:, 3:]
-        Nm = self._unobservable_now(tuple(idx.list))
+        Nm = self.unobservable_now(tuple(idx.list))
         if Nm.shape[1]:
             # Along N(x̂) an error is, to first order, a common map of the axes, and the
             # orbit of such maps is absorbed by the rate exactly: the data only ever see the
@@ -442,12 +313,13 @@ class CompensationFilter:
         phi = self.error_jacobian_basis(tuple(idx.list))[1:]  # Φ_x, Φ_y, Φ_z
         M = np.einsum("rn,kne->kre", W, phi)
         T = -np.einsum("kre,kf->ref", M, G)
-        if self.sd_s > 0 and self.sd_m > 0:
+        lay = self.layout
+        if lay.sd_s > 0 and lay.sd_m > 0:
             act = np.asarray(idx.list)
-            cs = self.i_s.start - 3 + act
-            for c, U in ((self.i_m.start - 3 + 2 * act, self._U0),
-                         (self.i_m.start - 3 + 2 * act + 1, self._U1)):
-                T[:, cs, c] += W * (self.sd_s * self.sd_m * (U[act] @ w))
+            cs = lay.i_s.start - 3 + act
+            for c, U in ((lay.i_m.start - 3 + 2 * act, self.est.U0),
+                         (lay.i_m.start - 3 + 2 * act + 1, self.est.U1)):
+                T[:, cs, c] += W * (lay.sd_s * lay.sd_m * (U[act] @ w))
         TP = T @ Pe
         PT = Pe @ T
         S = np.einsum("ref,sef->rs", TP, PT) + np.einsum("ref,sfe->rs", TP, TP)
@@ -455,24 +327,16 @@ class CompensationFilter:
         S += np.einsum("kl,kre,lse->rs", (sig * sig) * AtA_inv, MP, M)
         return 0.5 * (S + S.T) / (sig * sig)
 
-    def _unobservable_now(self, active: tuple[int, ...]) -> np.ndarray:
-        """N(x̂) at the current estimate: the last update's when the error states have not
-        moved since (predict moves ω alone), else computed."""
-        c = self._unobservable
-        if c is not None and c[0] == active and np.array_equal(c[1], self.x[3:]):
-            return c[2]
-        return self.unobservable_at_estimate(active)
-
     def update(self, lin: Linearisation, *, freeze_errors: bool,
                excluded: tuple[int, ...]) -> None:
         """Parity update (error states), then range update (ω); Joseph form for both."""
         P = self.P
         frozen = self._frozen.get(excluded)
         if frozen is None:
-            frozen = self._frozen[excluded] = np.isin(self.owner, list(excluded))
+            frozen = self._frozen[excluded] = np.isin(self.layout.owner, list(excluded))
         any_frozen = bool(excluded)
         dx = None
-        if not freeze_errors and lin.W.shape[0] and self.N > 3:
+        if not freeze_errors and lin.W.shape[0] and self.layout.N > 3:
             K = lapack.dposv(lin.Sp, lin.Jp @ P)[1].T
             if any_frozen:
                 K[frozen] = 0.0
@@ -505,9 +369,9 @@ class CompensationFilter:
         P[:, :3] = B @ A3.T
         P[:3, :3] += K3 @ Rr @ K3.T
         self.P = 0.5 * (P + P.T)
-        self._refresh()
-        if self.N > 3 and lin.W.shape[0]:  # (three sensors left: no parity, nothing learnt)
-            self._unobservable_at_prior(lin.active)
+        self.est.refresh(self.x)
+        if self.layout.N > 3 and lin.W.shape[0]:  # (three sensors left: no parity, nothing learnt)
+            self.unobservable.at_prior(self, lin.active)
 
     # ------------------------------------------------------------------- uncertainty
     def error_jacobian_basis(self, active: tuple[int, ...]) -> np.ndarray:
@@ -515,10 +379,10 @@ class CompensationFilter:
 
         Φ_b holds the bias columns (constant); Φ_k the scale-factor and misalignment columns
         at a unit rate about body axis k, at the current estimates."""
-        idx = self._idx(active)
-        na, ne = len(idx.list), self.N - 3
+        idx = self.index(active)
+        na, ne = len(idx.list), self.layout.N - 3
         basis = np.zeros((4, na * ne))
         basis[0] = idx.bias_part.ravel()
         if idx.flat.size:
-            basis[1:, idx.flat_errors] = self._stack[idx.stack_rows].T
+            basis[1:, idx.flat_errors] = self.est.stack[idx.stack_rows].T
         return basis.reshape(4, na, ne)

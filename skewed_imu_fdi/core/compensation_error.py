@@ -39,7 +39,7 @@ class CompensationError:
     def __init__(self, flt: CompensationFilter, sigma: float, slots: int = 3) -> None:
         self.filter = flt
         self.sigma = sigma
-        ne = flt.N - 3
+        ne = flt.layout.N - 3
         self._jitter = 1e-12 * np.eye(ne)
         self._lower = np.tri(ne)  # the lower triangle, to clear what dpotrf leaves above it
         self._rate_root: dict[tuple[int, ...], np.ndarray] = {}  # buffers of [Pc L | N]

@@ -82,24 +82,24 @@ class CompensationStage:
         if config.compensation_enabled:
             self.filter = CompensationFilter(
                 config.geometry.H,
-                noise_stddev=config.noise_stddev,
-                misalignment_stddev=config.misalignment_stddev,
-                scale_factor_stddev=config.scale_factor_stddev,
-                bias_stddev=config.bias_stddev,
-                bias_random_walk=config.bias_random_walk,
-                rate_process_noise=config.rate_process_noise,
+                noise_stddev=config.model.noise_stddev,
+                misalignment_stddev=config.model.misalignment_stddev,
+                scale_factor_stddev=config.model.scale_factor_stddev,
+                bias_stddev=config.model.bias_stddev,
+                bias_random_walk=config.model.bias_random_walk,
+                rate_process_noise=config.filtering.rate_process_noise,
             )
-        self.calibration = Calibration(self.filter is not None, config.window,
-                                       config.noise_stddev)
+        self.calibration = Calibration(self.filter is not None, config.detection.window,
+                                       config.model.noise_stddev)
         self.errors = None if self.filter is None else \
-            CompensationError(self.filter, config.noise_stddev, slots=5)
+            CompensationError(self.filter, config.model.noise_stddev, slots=5)
         self.uncertainty = 0.0
         self.lin: Linearisation | None = None
         self.next_update = 0
         self.pending: PendingUpdate | None = None
-        self._window = config.window
-        self._period = config.compensation_period
-        self._sigma = config.noise_stddev
+        self._window = config.detection.window
+        self._period = config.filtering.compensation_period
+        self._sigma = config.model.noise_stddev
         self._per_direction = per_direction
         #: the GLR's sums span up to glr_window epochs: its λ as exact as they need
         self.unc_epochs = glr_window or 1

@@ -101,25 +101,26 @@ class FdiEngine:
         self.config = config
         self.sensor_ids = config.geometry.sensor_ids
         self.n = n = config.geometry.n
-        self.sigma = config.noise_stddev
-        snapshot = config.snapshot_test and config.window > 1
-        sets = config.isolation_rule == "consistent_sets"
+        self.sigma = config.model.noise_stddev
+        snapshot = config.detection.snapshot_test and config.detection.window > 1
+        sets = config.isolation.isolation_rule == "consistent_sets"
         self.flags = flags = Flags(snapshot, 0.5 if snapshot else 1.0,
                                    config.widening == "per_direction", sets)
         self.sample = -1
         self.rejected: dict[str, int] = {}
-        glr_window = config.glr_window if config.detector == "glr" else None
+        glr_window = config.detection.glr_window if config.detection.detector == "glr" else None
         self.compensation = comp = CompensationStage(config, glr_window, flags.per_direction)
-        self.gate = InputGate(self.sensor_ids, max_rate=config.max_rate,
-                              max_gap=config.max_gap, missing_timeout=config.missing_timeout,
-                              dropout_span=max(config.window, 20))
+        inputs = config.inputs
+        self.gate = InputGate(self.sensor_ids, max_rate=inputs.max_rate, max_gap=inputs.max_gap,
+                              missing_timeout=inputs.missing_timeout,
+                              dropout_span=max(config.detection.window, 20))
         self.partial = ReportingSets(
-            config.geometry.H, config.noise_stddev,
-            false_alarm_probability=config.false_alarm_probability * flags.alpha_split,
-            parity_design=config.parity_design,
-            misalignment_stddev=config.misalignment_stddev,
-            scale_factor_stddev=config.scale_factor_stddev)
-        self.noise = NoiseMonitor(config.noise_stddev)
+            config.geometry.H, config.model.noise_stddev,
+            false_alarm_probability=config.detection.false_alarm_probability * flags.alpha_split,
+            parity_design=config.parity.parity_design,
+            misalignment_stddev=config.model.misalignment_stddev,
+            scale_factor_stddev=config.model.scale_factor_stddev)
+        self.noise = NoiseMonitor(config.model.noise_stddev)
         self.redundancy = red = Redundancy(config, flags.alpha_split)
         red.set_active(tuple(range(n)), comp.axes())
         self.tests = ParityTests(config, red.bank.n_rows)
@@ -178,7 +179,7 @@ class FdiEngine:
         tests at it)."""
         if not scale > 0.0:
             raise ConfigError(f"threshold_scale is {scale!r}, must be > 0")
-        self.config = dataclasses.replace(self.config, threshold_scale=float(scale))
+        self.config = self.config.replaced(threshold_scale=float(scale))
         self.redundancy.set_threshold_scale(float(scale))
 
     # ------------------------------------------------------------------------ maintenance
@@ -412,7 +413,7 @@ class FdiEngine:
             k, zbar, T, unc_w = 0, None, None, 0.0
         else:
             # the design's staleness adds to the compensation error, as for the window
-            stale = self.compensation.calibration.staleness**2 / self.config.window
+            stale = self.compensation.calibration.staleness**2 / self.config.detection.window
             widen = windowed and (flags.per_direction or w is not None)
             k, zbar, T, unc_w = tests.window_test(
                 bank, m, z, sigma, released, None if w is None else unc + stale, self.sample,

@@ -47,12 +47,12 @@ def engine_status(engine: FdiEngine) -> EngineStatus:
     cal = engine.compensation.calibration
     ids = engine.sensor_ids
     rate_from = engine.sets.rate_from
-    withhold = engine.detected and engine.config.withhold_rate_on_detection
+    withhold = engine.detected and engine.config.isolation.withhold_rate_on_detection
     return EngineStatus(
         sensor_ids=ids,
         states=red.states,
         sensor_statistics=tuple(sensor_statistics(engine.tested, engine.n,
-                                                  engine.config.detector == "glt")),
+                                                  engine.config.detection.detector == "glt")),
         exclusions={s: (sample, reason) for sample, sensors, reason in red.exclusion_log
                     for s in sensors},
         excluded_ids=tuple(engine.excluded_ids),

@@ -5,7 +5,7 @@ checks that need the geometry (sensor groups, parity dimensions, the design rate
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -21,59 +21,55 @@ _DEFAULTS = {s.name: s.default for s in SHARED_PARAMETERS + FDI_PARAMETERS}
 
 
 @dataclass(frozen=True)
-class FdiConfig:
-    """Validated engine settings: the shared parameters of the interface and the FDI's own.
+class SensorModel:
+    """The sensor model's noise and error priors (eq. (16)): white noise, misalignment,
+    scale factor and bias (rad, -, rad/s, 1σ) and the bias' random walk."""
 
-    Attributes
-    ----------
-    geometry : Geometry
-        The sensor ids and axes (`sensor_ids`, `sensor_axes`), checked.
-    noise_stddev, misalignment_stddev, scale_factor_stddev, bias_stddev, bias_random_walk
-        The sensor model's noise and error priors (eq. (16)).
-    detector, parity_design, parity_dimensions, parity_widening, threshold_scale
-        The test (mvt, glt, glr), the parity design and how the compensation error widens
-        the tests.
-    window, snapshot_test, false_alarm_probability, isolation_probability
-        The window of eq. (10), the test of each epoch, the tests' probabilities.
-    glr_window, glr_arl0
-        The GLR's longest change lag and its mean run length between false alarms.
-    isolation_rule, isolation_error, max_simultaneous_faults
-        How isolation decides (consistent_sets, paper), its error budget, the faults at once.
-    confirm_epochs, ambiguity_epochs, clear_epochs, glitch_samples
-        The episode's timing.
-    intermittent_hits, intermittent_period
-        How many one-epoch alarms on one sensor, within what time, isolate it.
-    compensation, compensation_period, rate_process_noise, suspicion_probability
-        The compensation filter (section 4) and its schedule.
-    design_rate_stddev
-        The rates the parity design is robust at.
-    withhold_rate_on_detection, max_rate, max_gap, missing_timeout
-        The rate during a detection, and the input gate's limits.
-    frame_id, rates_topic, input_frame_id, sensor_groups
-        The output frame, the input topic and frame, the IMU each gyro belongs to.
-    warnings : tuple of str
-        What the configuration costs, said at start-up.
-
-    Every field is a parameter of `config.py`'s tables, documented in docs/parameters.md.
-    """
-
-    geometry: Geometry
     noise_stddev: float
     misalignment_stddev: float = _DEFAULTS["misalignment_stddev"]
     scale_factor_stddev: float = _DEFAULTS["scale_factor_stddev"]
     bias_stddev: float = _DEFAULTS["bias_stddev"]
     bias_random_walk: float = _DEFAULTS["bias_random_walk"]
-    frame_id: str = _DEFAULTS["frame_id"]
+
+    @property
+    def has_priors(self) -> bool:
+        """Any misalignment, scale-factor or bias prior (the errors compensation learns)."""
+        return any(v > 0 for v in (self.misalignment_stddev, self.scale_factor_stddev,
+                                   self.bias_stddev))
+
+
+@dataclass(frozen=True)
+class DetectionSettings:
+    """The test of each epoch: the detector (mvt, glt, glr), the window of eq. (10), the
+    snapshot test beside it, the false-alarm probability and its threshold scale, and the
+    GLR's longest change lag and mean run length between false alarms."""
+
     detector: str = _DEFAULTS["detector"]
+    window: int = _DEFAULTS["window"]
+    snapshot_test: bool = _DEFAULTS["snapshot_test"]
+    false_alarm_probability: float = _DEFAULTS["false_alarm_probability"]
+    threshold_scale: float = _DEFAULTS["threshold_scale"]
     glr_window: int = _DEFAULTS["glr_window"]
     glr_arl0: float = _DEFAULTS["glr_arl0"]
+
+
+@dataclass(frozen=True)
+class ParitySettings:
+    """The parity design (eqs. (6)-(8)): the design, the directions it keeps, the rates it
+    is robust at, and how the compensation error widens the tests."""
+
     parity_design: str = _DEFAULTS["parity_design"]
     parity_dimensions: int = _DEFAULTS["parity_dimensions"]
-    threshold_scale: float = _DEFAULTS["threshold_scale"]
     parity_widening: str = _DEFAULTS["parity_widening"]
     design_rate_stddev: tuple[float, ...] = ()
-    window: int = _DEFAULTS["window"]
-    false_alarm_probability: float = _DEFAULTS["false_alarm_probability"]
+
+
+@dataclass(frozen=True)
+class IsolationSettings:
+    """How isolation decides (consistent_sets, paper), its probability and error budget, the
+    faults at once, the episode's timing, the intermittent rule and the rate during a
+    detection."""
+
     isolation_probability: float = _DEFAULTS["isolation_probability"]
     isolation_rule: str = _DEFAULTS["isolation_rule"]
     isolation_error: float = _DEFAULTS["isolation_error"]
@@ -81,23 +77,101 @@ class FdiConfig:
     confirm_epochs: int = _DEFAULTS["confirm_epochs"]
     ambiguity_epochs: int = _DEFAULTS["ambiguity_epochs"]
     clear_epochs: int = _DEFAULTS["clear_epochs"]
-    withhold_rate_on_detection: bool = _DEFAULTS["withhold_rate_on_detection"]
-    snapshot_test: bool = _DEFAULTS["snapshot_test"]
-    rate_process_noise: float = _DEFAULTS["rate_process_noise"]
-    compensation_period: int = _DEFAULTS["compensation_period"]
-    suspicion_probability: float = _DEFAULTS["suspicion_probability"]
     glitch_samples: int = _DEFAULTS["glitch_samples"]
-    missing_timeout: float = _DEFAULTS["missing_timeout"]
-    max_gap: float = _DEFAULTS["max_gap"]
     intermittent_hits: int = _DEFAULTS["intermittent_hits"]
     intermittent_period: float = _DEFAULTS["intermittent_period"]
+    withhold_rate_on_detection: bool = _DEFAULTS["withhold_rate_on_detection"]
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """The compensation filter (section 4): on, off or auto, its update period, the rate's
+    process noise and the probability below which an epoch counts as suspicious."""
+
     compensation: str = _DEFAULTS["compensation"]
-    max_rate: float = _DEFAULTS["max_rate"]
+    compensation_period: int = _DEFAULTS["compensation_period"]
+    rate_process_noise: float = _DEFAULTS["rate_process_noise"]
+    suspicion_probability: float = _DEFAULTS["suspicion_probability"]
+
+
+@dataclass(frozen=True)
+class InputSettings:
+    """The input: its topic and frame, the IMU each gyro belongs to, and the input gate's
+    limits (a sensor's silence, a gap in the stream, the largest believable rate)."""
+
     rates_topic: str = _DEFAULTS["rates_topic"]
     input_frame_id: str = _DEFAULTS["input_frame_id"]
     #: the group of each sensor (configuration order); () = each sensor its own
     sensor_groups: tuple[str, ...] = ()
+    missing_timeout: float = _DEFAULTS["missing_timeout"]
+    max_gap: float = _DEFAULTS["max_gap"]
+    max_rate: float = _DEFAULTS["max_rate"]
+
+
+#: FdiConfig's groups of parameters, by attribute
+GROUPS: dict[str, type] = {"model": SensorModel, "detection": DetectionSettings,
+                           "parity": ParitySettings, "isolation": IsolationSettings,
+                           "filtering": FilterSettings, "inputs": InputSettings}
+#: the group of each parameter that is a field of one
+GROUP_OF: dict[str, str] = {f.name: group for group, cls in GROUPS.items()
+                            for f in fields(cls)}
+
+
+@dataclass(frozen=True)
+class FdiConfig:
+    """Validated engine settings: the shared parameters of the interface and the FDI's own,
+    in groups, each the settings of one part of the method.
+
+    Attributes
+    ----------
+    geometry : Geometry
+        The sensor ids and axes (`sensor_ids`, `sensor_axes`), checked.
+    model : SensorModel
+        The noise and error priors of eq. (16).
+    detection : DetectionSettings
+        The detector, its window and its false-alarm probability.
+    parity : ParitySettings
+        The parity design and its widening.
+    isolation : IsolationSettings
+        The isolation rule, the episode's timing, the rate during a detection.
+    filtering : FilterSettings
+        The compensation filter and its schedule.
+    inputs : InputSettings
+        The input topic, frame, sensor groups and the input gate's limits.
+    frame_id : str
+        The output frame.
+    warnings : tuple of str
+        What the configuration costs, said at start-up.
+
+    Each group's fields are parameters of `config.py`'s tables, by their names, documented
+    in docs/parameters.md; :meth:`replaced` changes some by those names.
+    """
+
+    geometry: Geometry
+    model: SensorModel
+    detection: DetectionSettings = DetectionSettings()
+    parity: ParitySettings = ParitySettings()
+    isolation: IsolationSettings = IsolationSettings()
+    filtering: FilterSettings = FilterSettings()
+    inputs: InputSettings = InputSettings()
+    frame_id: str = _DEFAULTS["frame_id"]
     warnings: tuple[str, ...] = field(default=(), compare=False)
+
+    def replaced(self, **changes: Any) -> FdiConfig:
+        """A copy with some parameters changed, by their names (unchecked: the caller's
+        values are taken as they are)."""
+        by_group: dict[str, dict[str, Any]] = {}
+        top: dict[str, Any] = {}
+        for name, value in changes.items():
+            if name in GROUP_OF:
+                by_group.setdefault(GROUP_OF[name], {})[name] = value
+            elif name in ("geometry", "frame_id"):
+                top[name] = value
+            else:
+                raise TypeError(f"FdiConfig has no parameter {name!r}")
+        for group, values in by_group.items():
+            top[group] = replace(getattr(self, group), **values)
+        return replace(self, **top)
 
     @classmethod
     def from_parameters(
@@ -116,7 +190,9 @@ class FdiConfig:
         check_array_size(geometry.n, values["max_simultaneous_faults"])
         values["sensor_groups"] = _groups(values["sensor_groups"], geometry)
         values["design_rate_stddev"] = _parity_settings(values, geometry)
-        return cls(geometry=geometry, **values,
+        groups = {group: cls_(**{f.name: values[f.name] for f in fields(cls_)})
+                  for group, cls_ in GROUPS.items()}
+        return cls(geometry=geometry, frame_id=values["frame_id"], **groups,
                    warnings=(*warnings, *geometry.warnings, *_dimension_costs(values, geometry),
                              *twin_warning(geometry), *sensitivity_cost(values, geometry)))
 
@@ -124,10 +200,11 @@ class FdiConfig:
     def group_index(self) -> tuple[int, ...] | None:
         """Each sensor's group as a number (the order groups first appear); None when every
         sensor is its own group."""
-        if not self.sensor_groups or len(set(self.sensor_groups)) == len(self.sensor_groups):
+        groups = self.inputs.sensor_groups
+        if not groups or len(set(groups)) == len(groups):
             return None
         first: dict[str, int] = {}
-        return tuple(first.setdefault(g, len(first)) for g in self.sensor_groups)
+        return tuple(first.setdefault(g, len(first)) for g in groups)
 
     @property
     def sensor_ids(self) -> tuple[str, ...]:
@@ -138,22 +215,16 @@ class FdiConfig:
         """parity_widening resolved: 'auto' is per_direction where the calibrated claim (c)
         shows it helps, compensation off with error priors (and not glr, which has no
         per-direction widening), max_eigenvalue elsewhere."""
-        if self.parity_widening != "auto":
-            return self.parity_widening
-        priors = any(v > 0 for v in (self.misalignment_stddev, self.scale_factor_stddev,
-                                     self.bias_stddev))
-        return "per_direction" if self.compensation == "off" and priors and \
-            self.detector != "glr" else "max_eigenvalue"
+        if self.parity.parity_widening != "auto":
+            return self.parity.parity_widening
+        return "per_direction" if self.filtering.compensation == "off" and \
+            self.model.has_priors and self.detection.detector != "glr" else "max_eigenvalue"
 
     @property
     def compensation_enabled(self) -> bool:
-        if self.compensation == "auto":
-            return any(
-                v > 0
-                for v in (self.misalignment_stddev, self.scale_factor_stddev, self.bias_stddev,
-                          self.bias_random_walk)
-            )
-        return self.compensation == "on"
+        if self.filtering.compensation == "auto":
+            return self.model.has_priors or self.model.bias_random_walk > 0
+        return self.filtering.compensation == "on"
 
 
 def _groups(groups: Sequence[str], geometry: Geometry) -> tuple[str, ...]:

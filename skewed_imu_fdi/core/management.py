@@ -53,13 +53,14 @@ class FaultManagement:
         self._rule = (sets_rule, snapshot)
         self._redundancy, self._compensation = redundancy, compensation
         self._tests, self._noise = tests, noise
+        iso, window = config.isolation, config.detection.window
         self.episode = EpisodeManager(
-            confirm_epochs=config.confirm_epochs, glitch_samples=config.glitch_samples,
-            ambiguity_epochs=config.ambiguity_epochs or config.window,
-            clear_epochs=config.clear_epochs or config.window,
-            intermittent_hits=config.intermittent_hits,
-            intermittent_period=config.intermittent_period)
-        self.sets = SetIsolation(config.isolation_error, config.group_index is None, widens)
+            confirm_epochs=iso.confirm_epochs, glitch_samples=iso.glitch_samples,
+            ambiguity_epochs=iso.ambiguity_epochs or window,
+            clear_epochs=iso.clear_epochs or window,
+            intermittent_hits=iso.intermittent_hits,
+            intermittent_period=iso.intermittent_period)
+        self.sets = SetIsolation(iso.isolation_error, config.group_index is None, widens)
         self.events: list[Event] = []
 
     def mean_uncertainty(self, w: np.ndarray, k: int, slot: int) -> float | np.ndarray:
@@ -78,14 +79,15 @@ class FaultManagement:
         if glr is not None:
             state = glr.state
             ed = decide_glr_epoch(bank, alarm=state is not None and state[0] > state[1],
-                                  lasting=state is not None and state[2] > cfg.glitch_samples,
+                                  lasting=state is not None and
+                                  state[2] > cfg.isolation.glitch_samples,
                                   window=T, snapshot=T1, windowed=windowed,
                                   # the GLR's lag 1 is the test of one epoch: once it runs,
                                   # the whole false-alarm budget (glr_arl0) is its own
                                   snapshot_test=False, sets=sets)
         else:
-            ed = decide_epoch(bank, cfg.detector, window=T, snapshot=T1, z_mean=zbar, z=z,
-                              k=k, sigma=cfg.noise_stddev, windowed=windowed,
+            ed = decide_epoch(bank, cfg.detection.detector, window=T, snapshot=T1, z_mean=zbar, z=z,
+                              k=k, sigma=cfg.model.noise_stddev, windowed=windowed,
                               snapshot_test=snapshot, sets=sets)
         if ed is QUIET and not self.episode.detected:
             return NO_DECISION, ed.dfi, False  # no alarm, no episode (the usual epoch)
@@ -117,7 +119,7 @@ class FaultManagement:
                 return False
             sets.start(red.bank, red.active)
         elif sets.test.push(r, w):  # (the first epoch after the detection is a look)
-            sets.take_look(red.bank, red.active, self._config.noise_stddev,
+            sets.take_look(red.bank, red.active, self._config.model.noise_stddev,
                            self.mean_uncertainty)
         if sets.test.spent and not sets.verdict.minimal:
             # after an exclusion nothing the episode has left explains the data: a fault
@@ -173,7 +175,7 @@ class FaultManagement:
             if isolated != act.isolated:
                 how += " (its group had already lost a sensor)"
             self.emit(at, ISOLATED, isolated)
-            self.exclude(at.sample, isolated, f"isolated by {self._config.detector}{how}")
+            self.exclude(at.sample, isolated, f"isolated by {self._config.detection.detector}{how}")
         elif act.ambiguous is not None:
             self.emit(at, AMBIGUOUS, act.ambiguous)
         if act.cleared:
@@ -228,7 +230,7 @@ class FaultManagement:
         walk's over a second) is still faulty, and is isolated again. A bias within that is
         a replaced gyro's own, and compensated; without a bias prior the tests see it."""
         red, flt = self._redundancy, self._compensation.filter
-        sd = 0.0 if flt is None else flt.sd_b
+        sd = 0.0 if flt is None else flt.layout.sd_b
         b = flt.biases() if sd > 0 else None
         for i, until in list(red.probation.items()):
             if i in red.excluded or b is None or at.sample >= until:

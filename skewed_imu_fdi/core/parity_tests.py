@@ -60,10 +60,11 @@ class ParityTests:
 
     def __init__(self, config: FdiConfig, rows: int) -> None:
         n = config.geometry.n
-        self.window = SlidingWindow(config.window, n, rows)
-        self.glitch = GlitchGate(config.glitch_samples if config.window > 1 else 0)
-        self.glr = None if config.detector != "glr" else GlrStage(
-            n, config.glr_window, config.glr_arl0 or 1.0 / config.false_alarm_probability)
+        det = config.detection
+        self.window = SlidingWindow(det.window, n, rows)
+        self.glitch = GlitchGate(config.isolation.glitch_samples if det.window > 1 else 0)
+        self.glr = None if det.detector != "glr" else GlrStage(
+            n, det.glr_window, det.glr_arl0 or 1.0 / det.false_alarm_probability)
 
     def clear(self) -> None:
         """Forget every epoch (a gap, a new time base, the end of the calibration)."""

@@ -43,7 +43,7 @@ def partial_epoch(engine: FdiEngine, stamp_ns: int, m: np.ndarray) -> StepResult
     disagree = ""
     if 4 <= len(reporting) < len(red.active):
         disagree = _test_reporting(engine, reporting, m)
-    if engine.detected and engine.config.withhold_rate_on_detection:
+    if engine.detected and engine.config.isolation.withhold_rate_on_detection:
         # a detection on: only the sensors no explanation blames (consistent_sets)
         reporting = tuple(i for i in reporting if i not in engine.episode.suspects) \
             if engine.flags.sets else ()

@@ -24,7 +24,7 @@ def epoch_rate(engine: FdiEngine, stamp_ns: int, m: np.ndarray, comp: Compensati
     detection, from those no explanation blames, or none as withhold_rate_on_detection
     says); at the filter's epochs, the update it leaves pending."""
     mgmt = engine.management
-    withhold = mgmt.episode.detected and engine.config.withhold_rate_on_detection
+    withhold = mgmt.episode.detected and engine.config.isolation.withhold_rate_on_detection
     quarantine = withhold and engine.flags.sets
     mgmt.sets.rate_from = ()
     red, stage = engine.redundancy, engine.compensation

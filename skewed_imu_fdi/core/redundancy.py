@@ -73,22 +73,22 @@ class Redundancy:
         bank = HypothesisBank(
             cfg.geometry.H,
             active,
-            max_faults=cfg.max_simultaneous_faults,
-            false_alarm_probability=cfg.false_alarm_probability * self._alpha_split,
-            isolation_probability=cfg.isolation_probability * self._alpha_split,
-            parity_design=cfg.parity_design,
-            misalignment_stddev=cfg.misalignment_stddev,
-            scale_factor_stddev=cfg.scale_factor_stddev,
+            max_faults=cfg.isolation.max_simultaneous_faults,
+            false_alarm_probability=cfg.detection.false_alarm_probability * self._alpha_split,
+            isolation_probability=cfg.isolation.isolation_probability * self._alpha_split,
+            parity_design=cfg.parity.parity_design,
+            misalignment_stddev=cfg.model.misalignment_stddev,
+            scale_factor_stddev=cfg.model.scale_factor_stddev,
             groups=cfg.group_index,
-            parity_dimensions=cfg.parity_dimensions,
-            threshold_scale=cfg.threshold_scale,
+            parity_dimensions=cfg.parity.parity_dimensions,
+            threshold_scale=cfg.detection.threshold_scale,
             widening=cfg.widening,
-            design_rate_stddev=cfg.design_rate_stddev,
-            bias_stddev=cfg.bias_stddev,
+            design_rate_stddev=cfg.parity.design_rate_stddev,
+            bias_stddev=cfg.model.bias_stddev,
         )
-        solver = LeastSquaresRate(cfg.geometry.H[list(active)], cfg.noise_stddev)
+        solver = LeastSquaresRate(cfg.geometry.H[list(active)], cfg.model.noise_stddev)
         dof = int(bank.dof[0]) if bank.dof.size else 0
-        p = cfg.suspicion_probability
+        p = cfg.filtering.suspicion_probability
         rows = bank.design_rows
         return Design(bank, solver, float(special.chdtri(dof, p)) if dof else np.inf,
                       float(special.chdtri(rows, p)) if rows > dof else None)
@@ -161,7 +161,7 @@ class Redundancy:
         self.states = tuple(HEALTHY if i in sensors else s for i, s in enumerate(self.states))
         if probation:
             for i in sensors:
-                self.probation[i] = sample + PROBATION_WINDOWS * self._config.window
+                self.probation[i] = sample + PROBATION_WINDOWS * self._config.detection.window
         ids = tuple(self._config.sensor_ids[i] for i in sensors)
         self.exclusion_log.append((sample, ids, "readmitted by hand"))
         self.set_active(tuple(sorted(set(self.active) | set(sensors))), axes)

@@ -160,3 +160,37 @@ class LatencyAccount:
         """The totals (with the epochs since the last roll), for JSON."""
         self.roll()
         return {k: m.summary() for k, m in self.total.items()}
+
+
+def latency_report(recent: dict[str, LatencyMeter], total: dict[str, LatencyMeter],
+                   period: float) -> tuple[str, list[tuple[str, str]]]:
+    """The latency status' message and values: how late the fdi/imu messages of the last
+    `period` s went out (`recent`, from `LatencyAccount.roll`), from their stamps and from
+    the node's taking of the input, and the same since the start (`total`)."""
+    stamp, take = recent["stamp_to_publish"], recent["take_to_publish"]
+    since = total["stamp_to_publish"]
+
+    def ms(x: float) -> str:
+        return f"{1e3 * x:.3f}"
+
+    values: list[tuple[str, str]] = [("fdi/imu published", str(take.count)),
+                                     ("period (s)", f"{period:.2f}")]
+    for label, meter in (("stamp to publish", stamp), ("take to publish", take)):
+        if meter.count:
+            values += [(f"{label} p50 (ms)", ms(meter.percentile(50.0))),
+                       (f"{label} p99 (ms)", ms(meter.percentile(99.0))),
+                       (f"{label} max (ms)", ms(meter.max_s))]
+    if since.count:
+        values += [("since start: fdi/imu published", str(since.count)),
+                   ("since start: stamp to publish p99 (ms)", ms(since.percentile(99.0))),
+                   ("since start: stamp to publish max (ms)", ms(since.max_s)),
+                   ("stamps ahead of this clock", str(since.ahead))]
+    if not take.count:
+        message = f"no fdi/imu in the last {period:.1f} s"
+    elif stamp.count:
+        message = (f"stamp to fdi/imu p99 {ms(stamp.percentile(99.0))} ms over the last "
+                   f"{period:.1f} s")
+    else:
+        message = (f"take to fdi/imu p99 {ms(take.percentile(99.0))} ms over the last "
+                   f"{period:.1f} s (the stamps are not this clock's time)")
+    return message, values

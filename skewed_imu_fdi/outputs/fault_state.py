@@ -54,7 +54,7 @@ def fault_state_statuses(status: EngineStatus, config: FdiConfig,
     """The statuses of ``fdi/fault_state`` for an engine's status snapshot (`stale`: the
     sensors without data; `input_problem`: why the last input was refused, if it was)."""
     ids = status.sensor_ids
-    groups = config.sensor_groups or ids
+    groups = config.inputs.sensor_groups or ids
     out: list[Status] = []
     levels: list[int] = []
     for i, sid in enumerate(ids):
@@ -71,7 +71,7 @@ def fault_state_statuses(status: EngineStatus, config: FdiConfig,
         levels.append(level)
         out.append(Status(level, sid, word, hardware_prefix + groups[i],
                           (("state", word), ("group", groups[i]), ("excluded_by", why))))
-    if config.sensor_groups:
+    if config.inputs.sensor_groups:
         for g in dict.fromkeys(groups):
             members = [i for i, gi in enumerate(groups) if gi == g]
             healthy = sum(status.states[i] != EXCLUDED for i in members)

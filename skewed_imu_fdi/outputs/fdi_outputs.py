@@ -129,8 +129,9 @@ def statistics_statuses(
     events = "; ".join(f"{e.kind} {'+'.join(e.sensors)}".rstrip() for e in res.events)
     statuses: list[Status] = [Status(
         WARN if res.detected else OK, f"{node_name}: {TESTS_STATUS}",
-        text.summary_message + cfg.detector, text.frame,
-        [("sample", str(res.sample)), ("detector", cfg.detector), ("window", str(cfg.window)),
+        text.summary_message + cfg.detection.detector, text.frame,
+        [("sample", str(res.sample)), ("detector", cfg.detection.detector),
+         ("window", str(cfg.detection.window)),
          ("active sensors", text.active),
          ("calibrating", "true" if res.calibrating else "false"),
          ("fault detected", "true" if res.detected else "false"), ("events", events)]
@@ -162,7 +163,7 @@ def statistics_statuses(
             WARN if rejected else OK, text.names[i], text.messages[i][rejected],
             text.hardware_ids[i], values))
     dfi = res.dfi
-    if cfg.detector == "glt" and dfi is not None and dfi.size == len(text.dfi_keys):
+    if cfg.detection.detector == "glt" and dfi is not None and dfi.size == len(text.dfi_keys):
         statuses.append(Status(OK, f"{node_name}: {DFI_STATUS}",
                          "GLT isolation functions DFI_j (largest: isolated)", text.frame,
                          [(k, _g(v)) for k, v in zip(text.dfi_keys, dfi.tolist(), strict=True)]))

@@ -122,4 +122,4 @@ def layout(config: FdiConfig, namespace: str = "", node: str = "fdi_node") -> di
 
 def _groups(config: FdiConfig) -> list[str]:
     """The fault groups, which have a state of their own when sensor_groups is set."""
-    return list(dict.fromkeys(config.sensor_groups))
+    return list(dict.fromkeys(config.inputs.sensor_groups))

@@ -152,8 +152,8 @@ def _array_values(status: EngineStatus, config: FdiConfig) -> list[tuple[str, st
          "none" if status.withholding else "every healthy sensor"),
         ("last event", event_text(last) if last else "none"),
         ("samples", str(status.sample + 1)),
-        ("detector", config.detector),
-        ("window", str(config.window)),
+        ("detector", config.detection.detector),
+        ("window", str(config.detection.window)),
     ]
     if status.compensation.enabled:
         cal = status.compensation.calibrated_at

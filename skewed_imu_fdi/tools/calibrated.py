@@ -149,7 +149,7 @@ def _config(settings: Settings, cond: Condition, method: str) -> FdiConfig:
                          **error_levels()[cond.errors],
                          "compensation": "off" if cond.compensation == "off" else "on",
                          **method_parameters(method, cond)}
-    return dataclasses.replace(FdiConfig.from_parameters(p), threshold_scale=QUIET_SCALE)
+    return FdiConfig.from_parameters(p).replaced(threshold_scale=QUIET_SCALE)
 
 
 def _readings(settings: Settings, cond: Condition, seed: np.random.SeedSequence) -> np.ndarray:
@@ -332,7 +332,7 @@ def calibrated(settings: Settings, *, cal_runs: int, mdf_runs: int, jobs: int = 
                 alarmed.append(len(sizes) - len(quiet))
                 mdf.append(finite_or_none(quantile_size(quiet, settings.detection_probability)))
             cfg = _config(settings, c, m)
-            base = FdiEngine(dataclasses.replace(cfg, threshold_scale=1.0)).bank.thresholds[0]
+            base = FdiEngine(cfg.replaced(threshold_scale=1.0)).bank.thresholds[0]
             out[m]["conditions"][c.key] = {
                 "mdf": mdf, "mdf_runs_left_out": alarmed, "false_alarm_rate": rates[c, m],
                 "runs": runs_for(c, cal_runs),
@@ -392,8 +392,7 @@ def startup_task(settings: Settings, cond: Condition, method: str, run: int
     first epoch at its own thresholds (threshold_scale 1): (whether it alarmed, whether it
     excluded a gyro, every one healthy)."""
     readings = _readings(settings, cond, seed_sequence(settings.seed, cond.key, _CAL, 0, run))
-    engine = FdiEngine(dataclasses.replace(_config(settings, cond, method),
-                                           threshold_scale=1.0))
+    engine = FdiEngine(_config(settings, cond, method).replaced(threshold_scale=1.0))
     for j, stamp in enumerate(_stamps(settings, readings.shape[0])):
         engine.step_array(int(stamp), readings[j])
     return (any(e.kind == "detected" for e in engine.events),

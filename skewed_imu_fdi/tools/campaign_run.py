@@ -138,7 +138,7 @@ def fault_stream(kind: str, size: float | None, j: int, real: Realisation,
         if kind == "dropout":
             stop = real.onset + int(round(DROPOUT_S * RATE_HZ))
         elif kind == "glitch":
-            stop = real.onset + real.config.glitch_samples
+            stop = real.onset + real.config.isolation.glitch_samples
         if kind == "glitch":
             readings[real.onset:stop, j] += size or 0.0
         else:
@@ -295,7 +295,7 @@ def run_sequence(task: SequenceTask) -> dict[str, Any]:
     iso = [(r.stamp_ns, e.sensors) for _, r in pairs for e in r.events if e.kind == ISOLATED]
     iso_by_sensor = {s: ns for ns, ss in iso for s in ss}
     steps = _sequence_steps(n, ids, order, kinds, starts, start_ns, iso_by_sensor, pairs,
-                            cfg.missing_timeout)
+                            cfg.inputs.missing_timeout)
     expected_sensors = [ids[i] for i in order]
     pre_iso = [e.sensors for e in real.prefix_events if e.kind == ISOLATED]
     wrong = len([s for ss in pre_iso for s in ss]) + len(

@@ -62,7 +62,7 @@ def run_case(path: str, compensation: str, healthy: bool, minutes: float) -> dic
     if healthy:
         scenario = dataclasses.replace(scenario, faults=(), duration=60.0 * minutes)
     base = fdi_config_from_file(path)
-    config = dataclasses.replace(base, **MODES[compensation][0])
+    config = base.replaced(**MODES[compensation][0])
     sim = scenario.run()
     stamps = scenario.stamps_ns(sim.t)
     engine = FdiEngine(config)

@@ -88,8 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         truth_w = truth_rates(bag)
         base = fdi_config_from_file(scenario_file)
         for detector in ("mvt", "glt"):
-            cfg = fdi_config_from_file(scenario_file).__class__(
-                **{**vars(base), "detector": detector})
+            cfg = base.replaced(detector=detector)
             result = replay(bag, cfg, output=out / f"fdi_{detector}", overwrite=True)
             s = result.summary
             write_json(out / f"events_{detector}.json", s)

@@ -72,10 +72,11 @@ def kept_directions(config: FdiConfig, H: np.ndarray) -> np.ndarray | None:
     """The parity directions `config` tests on the sensors of H when parity_dimensions keeps
     fewer than the design has (None: all of them, the whole parity space)."""
     V, _, rows = design_directions(
-        H, parity_design=config.parity_design, misalignment_stddev=config.misalignment_stddev,
-        scale_factor_stddev=config.scale_factor_stddev,
-        design_rate_stddev=config.design_rate_stddev,
-        parity_dimensions=config.parity_dimensions)
+        H, parity_design=config.parity.parity_design,
+        misalignment_stddev=config.model.misalignment_stddev,
+        scale_factor_stddev=config.model.scale_factor_stddev,
+        design_rate_stddev=config.parity.design_rate_stddev,
+        parity_dimensions=config.parity.parity_dimensions)
     return V if V.shape[0] < rows else None
 
 
@@ -104,11 +105,12 @@ def design_limits(config: FdiConfig, H: np.ndarray, sigma: float, k: int | None 
     """`detection_limit` and `isolation_limit` of the parity directions `config` tests
     (`design_shares`), for a window of k epochs (default: the configuration's window) at
     its false-alarm probability; inf where the share is 0."""
-    k = config.window if k is None else k
+    k = config.detection.window if k is None else k
+    alpha = config.detection.false_alarm_probability
     det, iso = design_shares(config, H)
     with np.errstate(divide="ignore"):
         return tuple(np.where(s > 0, physical_limit(np.maximum(s, 1e-300), sigma, k,
-                                                    config.false_alarm_probability, power),
+                                                    alpha, power),
                               np.inf) for s in (det, iso))  # type: ignore[return-value]
 
 
