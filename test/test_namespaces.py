@@ -110,7 +110,7 @@ def test_two_robots_keep_their_diagnostics_apart(ros_domain_id: int) -> None:
     assert all(values[k] in ("nan", "0") for k in values if k.startswith("since start: stamp")), \
         values
     for f in fdis:
-        summary = f.latency.summary()
+        summary = f.sink.latency.summary()
         assert summary["stamp_to_publish"]["count"] == 0
         assert summary["take_to_publish"]["count"] == EPOCHS
 

@@ -7,7 +7,7 @@ import statistics
 from collections.abc import Sequence
 from typing import Any
 
-from ..core.engine import FdiConfig
+from ..core.fdi_config import DetectionSettings
 from .campaign_plan import CONDITIONS, KINDS, MUST_DETECT
 from .limits import detection_limit
 from .montecarlo import (
@@ -134,7 +134,7 @@ def format_summary(s: dict[str, Any], seconds: float) -> str:
 def limits() -> dict[str, Any]:
     """Per geometry and condition: 1 - A_jj and the k = 50 and k = 1 limits per sensor."""
     out: dict[str, Any] = {}
-    defaults = FdiConfig(geometry=build_geometry("cone5"), noise_stddev=1.0)
+    defaults = DetectionSettings()
     for gname in GEOMETRIES:
         g = build_geometry(gname)
         out[gname] = {"sensor_ids": list(g.sensor_ids),
