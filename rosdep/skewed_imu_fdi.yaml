@@ -13,6 +13,9 @@ python3-mcap-pip:
   ubuntu:
     pip:
       packages: [mcap]
+python3-threadpoolctl:
+  debian: [python3-threadpoolctl]
+  ubuntu: [python3-threadpoolctl]
 python3-distributed:
   debian: [python3-distributed]
   ubuntu: [python3-distributed]

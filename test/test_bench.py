@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -127,3 +128,14 @@ def test_bench_replay_prints_and_writes_its_figures(tmp_path: Path) -> None:
                                             "rosbags"}
         assert all(v > 0 for v in row["epochs_per_s"].values())
         assert f"compensation {row['compensation']}: 400 epochs" in proc.stdout
+
+
+def test_bench_blas_runs_each_mode_with_its_thread_count() -> None:
+    """The default run has OpenBLAS's own threads (one per core), the other one."""
+    from skewed_imu_fdi.tools import bench_blas
+
+    default, one = bench_blas.run("default", 6, 20), bench_blas.run("one", 6, 20)
+    assert set(one["threads"]) == {1} and one["epochs"] == 19
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert max(default["threads"]) > 1 or (cores or 1) == 1
+    assert default["wall"] > 0 and one["cpu"] > 0

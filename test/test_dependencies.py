@@ -22,6 +22,7 @@ PACKAGE = REPO / "skewed_imu_fdi"
 KEYS = {
     "numpy": ("python3-numpy", "numpy"),
     "scipy": ("python3-scipy", "scipy"),
+    "threadpoolctl": ("python3-threadpoolctl", "threadpoolctl"),
     "yaml": ("python3-yaml", "pyyaml"),
     "matplotlib": ("python3-matplotlib", "matplotlib"),
     "tqdm": ("python3-tqdm", "tqdm"),

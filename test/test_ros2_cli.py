@@ -84,14 +84,17 @@ def ros2(*args: str, check: bool = True) -> subprocess.CompletedProcess[str]:
 def lifecycle_set(node: str, transition: str, state: str) -> None:
     """`ros2 lifecycle set`, then `ros2 lifecycle get` says `state`. A set without an answer
     (above) is read from the state the node is in, and made again while it has not been
-    taken."""
+    taken; if it never is, the failure says what each unanswered set had printed and which
+    of the node's lifecycle services the graph shows."""
     deadline = time.monotonic() + 3 * CALL_TIMEOUT
+    unanswered: list[str] = []
     while True:
         try:
             out = subprocess.run([ROS2, "lifecycle", "set", "--no-daemon", node, transition],
                                  capture_output=True, text=True, env=ros_env(),
                                  timeout=SET_TIMEOUT, stdin=subprocess.DEVNULL)
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired as exc:
+            unanswered.append(f"{exc.stdout!r} {exc.stderr!r}")
             got = ros2("lifecycle", "get", "--no-daemon", node).stdout
             if got.startswith(state) or time.monotonic() > deadline:
                 break
@@ -101,7 +104,12 @@ def lifecycle_set(node: str, transition: str, state: str) -> None:
                 f"{transition}: {out.stdout}{out.stderr}"
             break
     got = ros2("lifecycle", "get", "--no-daemon", node).stdout
-    assert got.startswith(state), f"after {transition}: {got}"
+    if not got.startswith(state):
+        services = ros2("service", "list", "--no-daemon", check=False).stdout.split()
+        raise AssertionError(
+            f"after {transition}: {got.strip()}; {len(unanswered)} sets unanswered within "
+            f"{SET_TIMEOUT:g} s each (their output: {unanswered}); the graph's services of "
+            f"{node}: {[s for s in services if s.startswith(node + '/')]}")
 
 
 def ros2_until(args: list[str], ready: Callable[[subprocess.CompletedProcess[str]], bool],

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core.config import first_paragraph
 from ..io.bags import BagError, list_topics, read_messages, stamp_to_ns
+from ..io.threads import one_blas_thread
 from ..outputs.fdi_outputs import DFI_STATUS, TESTS_STATUS
 from ..topics import FAULTS_TOPIC, IMU_TOPIC, STATISTICS_TOPIC, TRUTH_TOPIC
 from .common import fail
@@ -318,6 +319,7 @@ def _annotate(top: Any, run: RunData, t0: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("bag", type=Path, help="bag with fdi/statistics (replay --output, record)")
     ap.add_argument("--out", type=Path, help="PNG to write (default: BAG_NAME.png beside it)")

@@ -42,6 +42,7 @@ from ..io.bags import (
     stamp_to_ns,
 )
 from ..io.jsonio import write_json
+from ..io.threads import one_blas_thread
 from ..nodes.specs import (
     IMU_ARRAY_PARAMETERS,
     read_elsewhere,
@@ -514,6 +515,7 @@ def format_summary(summary: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(
         prog=PROG, description=first_paragraph(__doc__),
         epilog="exit status: " + " ".join(__doc__.split("Exit status:", 1)[1].split()))

@@ -29,6 +29,7 @@ from ..io.bags import (
     joint_state,
 )
 from ..io.jsonio import write_json
+from ..io.threads import one_blas_thread
 from ..nodes.specs import (
     read_elsewhere,
 )
@@ -124,6 +125,7 @@ def _write_imus_bag(scenario: Scenario, sim: Simulation, stamps: np.ndarray,
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--params-file", required=True, type=Path, help="scenario parameter file")
     ap.add_argument("--output", required=True, type=Path, help="bag folder to create")

@@ -28,6 +28,7 @@ from rclpy.node import Node
 
 from ..core.config import ConfigError, ParamSpec, plain_text
 from ..io import bags as bagio
+from ..io.threads import one_blas_thread
 
 EXIT_CONFIG = 2  # bad parameters (the status argparse uses for bad arguments)
 EXIT_WRITE = 1  # an output the node had to write at exit is lost
@@ -180,6 +181,7 @@ def run_node(
     :func:`make_executor`; nodes without one get the SingleThreadedExecutor).
     """
     quiet_sigint()
+    one_blas_thread()
     try:
         rclpy.init(args=args)
     except RCLError as exc:

@@ -59,6 +59,7 @@ from ..core.config import first_paragraph
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.geometry import dodecahedron6
 from ..io.bags import TYPESTORE
+from ..io.threads import one_blas_thread
 from ..sim.scenario import Scenario
 from ..topics import RATES_TOPIC
 
@@ -255,6 +256,7 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--epochs", type=int, default=20000, help="epochs per scenario (20000)")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per figure, best kept (3)")

@@ -58,7 +58,8 @@ print(json.dumps(out))
 def time_tree(tree: Path, epochs: int, repeat: int) -> dict[str, float]:
     """Epochs per second of the engine in `tree`, without ("off") and with ("on")
     compensation, in a fresh process."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
+    # one BLAS thread in both trees, whichever of them limits it itself
+    env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
     done = subprocess.run([sys.executable, "-c", CHILD, str(epochs), str(repeat)], env=env,
                           check=True, capture_output=True, text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])

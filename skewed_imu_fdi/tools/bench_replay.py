@@ -34,6 +34,7 @@ import yaml
 
 from ..cli.simulate import load_scenario, write_scenario_bag
 from ..core.config import first_paragraph
+from ..io.threads import one_blas_thread
 from .bench import machine
 
 PROG = "bench_replay"
@@ -108,6 +109,7 @@ def measure(bag: Path, params: Path, epochs: int, repeat: int) -> dict[str, Any]
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--repeat", type=int, default=3, help="alternating runs, best kept (3)")
     ap.add_argument("--duration", type=float, default=1800.0, help="seconds of bag (1800)")

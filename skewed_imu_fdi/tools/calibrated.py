@@ -57,6 +57,7 @@ import numpy as np
 from ..cli.common import check_writable, fail
 from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
+from ..io.threads import one_blas_thread
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from .evaluate_settings import PAPER_ERRORS, Settings
 from .montecarlo import (
@@ -430,6 +431,7 @@ def main(argv: list[str] | None = None) -> int:
     evaluate settings recorded there, keeps its other experiments, and writes results.json
     and results.md again: more runs, or a cluster, for the comparison alone.
     """
+    one_blas_thread()
     from .evaluate_report import write_outputs  # (it imports nothing of this module)
 
     ap = argparse.ArgumentParser(prog=PROG, description=(main.__doc__ or "").split("\n")[0])

@@ -112,6 +112,7 @@ from typing import Any
 
 from ..cli.common import ConfigError, check_writable, fail
 from ..core.config import first_paragraph, plain_text
+from ..io.threads import one_blas_thread
 from . import field as field_conditions
 from .campaign_plan import (
     AFTER,
@@ -226,6 +227,7 @@ def _field_task(ft: tuple[str, str, str, int, str]) -> list[dict[str, Any]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__),
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog=plain_text("\n".join(__doc__.splitlines()[2:])))

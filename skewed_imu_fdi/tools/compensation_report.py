@@ -33,6 +33,7 @@ from ..cli.replay import fdi_config_from_file
 from ..cli.simulate import load_scenario
 from ..core.config import first_paragraph
 from ..core.engine import FdiEngine
+from ..io.threads import one_blas_thread
 from . import field
 from .demo import config_dir
 
@@ -123,6 +124,7 @@ def table(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--minutes", type=float, default=10.0, help="healthy run length (10)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (2)")

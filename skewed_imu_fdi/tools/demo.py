@@ -19,6 +19,7 @@ from ..core.config import ConfigError, first_paragraph
 from ..core.isolability import isolability
 from ..io.bags import BagError, read_messages, stamp_to_ns
 from ..io.jsonio import write_json
+from ..io.threads import one_blas_thread
 
 PROG = "demo"
 DEFAULT_SCENARIO = "scenarios/double_fault_dodecahedron6.yaml"
@@ -60,6 +61,7 @@ def rate_error(output: Path, truth: dict[int, np.ndarray]) -> tuple[int, float, 
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--scenario", type=Path, default=None,
                     help=f"scenario parameter file (default config/{DEFAULT_SCENARIO})")

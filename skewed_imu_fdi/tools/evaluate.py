@@ -75,6 +75,7 @@ from ..cli.common import check_writable, fail
 from ..core.config import ConfigError, first_paragraph
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.results import DETECTED, ISOLATED
+from ..io.threads import one_blas_thread
 from ..sim.sensor_model import Motion, SensorErrors, simulate
 from . import evaluate_isolation
 from .calibrated import calibrated, calibrated_settings
@@ -517,6 +518,7 @@ def evaluate(settings: Settings, experiments: Sequence[str], jobs: int = 1,
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()
     ap = argparse.ArgumentParser(prog=PROG, description=first_paragraph(__doc__))
     ap.add_argument("--experiments", default=",".join(EXPERIMENTS),
                     help="comma-separated subset of a,b,c,d,e,f,g (default all)")

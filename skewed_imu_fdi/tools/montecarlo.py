@@ -24,6 +24,7 @@ from ..core.config import ConfigError
 from ..core.engine import FdiConfig, FdiEngine
 from ..core.geometry import Geometry, cone5, dodecahedron6
 from ..core.results import StepResult
+from ..io.threads import one_blas_thread
 
 SEED = 20240606  # the campaign's root seed
 T0_NS = 1_700_000_000_000_000_000  # the stamp of a run's first epoch
@@ -309,7 +310,7 @@ def run_pool(fn: Callable[[T], R], items: Sequence[T], jobs: int, *, desc: str, 
                 out[i] = fn(item)
                 bar.update(w[i])
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            with ProcessPoolExecutor(max_workers=jobs, initializer=one_blas_thread) as pool:
                 futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
                 for fut in as_completed(futures):
                     i = futures[fut]
@@ -410,6 +411,12 @@ def _check_workers(client: Any, fn: Callable[..., Any]) -> None:
             f"where the workers run")
 
 
+def _on_one_blas_thread(fn: Callable[[T], R], item: T) -> R:
+    """fn(item) in a worker limited to one BLAS thread (`io.threads`)."""
+    one_blas_thread()
+    return fn(item)
+
+
 def _on_cluster(fn: Callable[[T], R], items: Sequence[T], scheduler: Any
                 ) -> Iterator[tuple[int, R]]:
     """(index, fn(item)) for every item as the cluster's workers finish them."""
@@ -418,7 +425,8 @@ def _on_cluster(fn: Callable[[T], R], items: Sequence[T], scheduler: Any
     client = connect(scheduler) if own else scheduler
     try:
         _check_workers(client, fn)
-        futures = client.map(fn, list(items), pure=False)  # every item its own task
+        # every item its own task, on one BLAS thread per worker process
+        futures = client.map(functools.partial(_on_one_blas_thread, fn), list(items), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         for fut in completed(futures, loop=client.loop):
             try:
