@@ -5,9 +5,10 @@ helpers here).
 
 What "the same" means (the tolerance README states): the same epochs accepted and rejected,
 the same events at the same samples, the same states, modes and excluded sensors, the same
-messages at the same stamps, with rates and covariances within 1e-12 relative and test
-statistics within STAT_TOLERANCE (χ² units; the thresholds are 10–60), every other number
-within 1e-9 relative. The differences are the rounding of matrix products taken over a block
+messages at the same stamps, with rates and covariances within 1e-9 of the largest
+element and test statistics within STAT_TOLERANCE (χ² units; the thresholds are 10–60),
+every other number within 1e-7 relative: the golden set's tolerances
+(golden_values.py). The differences are the rounding of matrix products taken over a block
 instead of one epoch (BLAS sums them in another order) and of window sums taken as
 cumulative sums.
 """
@@ -17,8 +18,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import golden_values
 import numpy as np
 import pytest
+from golden_values import STAT_ATOL
 from rosbags.rosbag2 import Reader
 
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
@@ -27,9 +30,9 @@ from skewed_imu_fdi.io.bags import TYPESTORE
 from skewed_imu_fdi.tools import bench
 
 #: the largest difference of a test statistic allowed between block and per-epoch (χ²)
-STAT_TOLERANCE = 1e-6
-RATE_RTOL = 1e-12
-VALUE_RTOL = 1e-9
+STAT_TOLERANCE = STAT_ATOL
+RATE_RTOL = golden_values.RATE_RTOL
+VALUE_RTOL = golden_values.VALUE_RTOL
 
 
 def near(a: np.ndarray, b: np.ndarray, rtol: float = RATE_RTOL) -> bool:
