@@ -8,7 +8,8 @@ message with its floats masked (stamps, names, levels, hardware ids, keys, texts
 integer). Within tolerance: rates and covariances within RATE_RTOL of the largest element
 (per message, on a sample of messages, and their sums over every message), test
 statistics and thresholds within STAT_ATOL (χ² units), every other float within
-VALUE_RTOL. A sampled statistic within STAT_ATOL of its threshold is reported
+VALUE_RTOL; a number a diagnostic prints also within one unit of its last printed digit.
+A statistic within STAT_ATOL of its threshold, in any message, is reported
 (`near_thresholds`): there the decision itself is rounding.
 """
 
@@ -53,16 +54,17 @@ def _is_statistic(key: str, status: str) -> bool:
 PAIRS = (("statistic", "threshold"), ("glr statistic", "glr threshold"))
 
 
-def _diagnostic(msg: Any) -> tuple[bytes, list[float], str, float]:
-    """(its exact part as bytes, its floats in order, each float's kind: s statistic,
-    v other; the smallest distance of a statistic from its threshold, inf if none)."""
+def _diagnostic(msg: Any) -> tuple[bytes, list[str], str, float]:
+    """(its exact part as bytes, its floats in order as printed, each float's kind:
+    s statistic, v other; the smallest distance of a statistic from its threshold, inf if
+    none)."""
     exact: list[Any] = [msg.header.stamp.sec, msg.header.stamp.nanosec]
-    floats: list[float] = []
+    floats: list[str] = []
     kinds: list[str] = []
     margin = math.inf
 
     def take(text: str, kind: str) -> str:
-        found = [float(m.group(0)) for m in FLOAT.finditer(text)]
+        found = [m.group(0) for m in FLOAT.finditer(text)]
         floats.extend(found)
         kinds.extend(kind * len(found))
         return FLOAT.sub("#", text)
@@ -131,7 +133,7 @@ def fingerprint(bag: Path, events_text: str) -> dict[str, Any]:
                                                                           initial=0.0)))
         else:
             exact = hashlib.sha256()
-            sampled: list[list[float]] = []
+            sampled: list[list[str]] = []
             kinds: list[str] = []
             closest = (math.inf, -1)
             chosen = set(keep)
@@ -150,12 +152,28 @@ def fingerprint(bag: Path, events_text: str) -> dict[str, Any]:
             "topics": topics}
 
 
-def _close(a: float, b: float, kind: str) -> bool:
-    if math.isnan(a) or math.isnan(b):
-        return math.isnan(a) and math.isnan(b)
+def _resolution(text: str) -> float:
+    """One unit in the last digit of a number as printed ('7.60657': 1e-5)."""
+    mantissa, _, exponent = text.lower().partition("e")
+    decimals = len(mantissa.partition(".")[2])
+    return 10.0 ** (int(exponent or 0) - decimals)
+
+
+def _close(a: float | str, b: float | str, kind: str) -> bool:
+    """Within the tolerance of its kind, or (a number as printed) within one unit of its
+    last digit: a diagnostic prints 6 or 9 significant digits, and rounding may flip the
+    last."""
+    x, y = float(a), float(b)
+    if math.isnan(x) or math.isnan(y):
+        return math.isnan(x) and math.isnan(y)
+    if x == y:
+        return True
+    if isinstance(a, str) and isinstance(b, str) and \
+            abs(x - y) <= 1.000001 * max(_resolution(a), _resolution(b)):
+        return True
     if kind == "s":
-        return abs(a - b) <= STAT_ATOL or a == b
-    return math.isclose(a, b, rel_tol=VALUE_RTOL, abs_tol=1e-300)
+        return abs(x - y) <= STAT_ATOL
+    return math.isclose(x, y, rel_tol=VALUE_RTOL, abs_tol=1e-300)
 
 
 def differences(got: dict[str, Any], want: dict[str, Any]) -> list[str]:

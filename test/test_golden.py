@@ -29,6 +29,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from golden_values import _close as g_close
 from golden_values import differences, fingerprint, near_thresholds
 from rosbags.rosbag2 import Reader
 from test_block import assert_same_outputs, assert_same_summary
@@ -155,17 +156,18 @@ def test_the_comparison_holds_within_the_tolerances_and_fails_beyond(tmp_path: P
         "a rate by 1e-10 of its scale": lambda d: d["topics"][imu]["values"][0].__setitem__(
             0, d["topics"][imu]["values"][0][0] + 1e-10 * d["topics"][imu]["scale"]),
         "a statistic by 5e-6": lambda d: d["topics"][stats]["values"][i].__setitem__(
-            j, d["topics"][stats]["values"][i][j] + 5e-6),
+            j, repr(float(d["topics"][stats]["values"][i][j]) + 5e-6)),
     }
     beyond = {
         "a rate by 1e-8 of its scale": lambda d: d["topics"][imu]["values"][0].__setitem__(
             0, d["topics"][imu]["values"][0][0] + 1e-8 * d["topics"][imu]["scale"]),
         "a statistic by 1e-4": lambda d: d["topics"][stats]["values"][i].__setitem__(
-            j, d["topics"][stats]["values"][i][j] + 1e-4),
+            j, repr(float(d["topics"][stats]["values"][i][j]) + 1e-4)),
         "a message count": lambda d: d["topics"][imu].__setitem__("messages", 1),
         "an event": lambda d: d["events"]["events"].pop(),
         "the rates' sums": lambda d: d["topics"][imu]["sums"].__setitem__(0, 1.0),
     }
+    assert g_close("7.60657", "7.60658", "v") and not g_close("7.60657", "7.60659", "v")
     for what, edit in within.items():
         assert changed(edit) == [], what
     for what, edit in beyond.items():
