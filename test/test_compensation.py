@@ -3,6 +3,7 @@ under sensor errors while the array maneuvers, faults isolated and not learned a
 
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -665,3 +666,43 @@ def test_in_a_steady_turn_the_parity_noise_is_pessimistic_never_optimistic() -> 
     assert np.all(means < 1.3 * 2), means
     assert np.all(means > 0.05 * 2), means
     assert np.mean(means) < 2.0, means
+
+
+def test_the_built_unobservable_directions_span_what_parity_cannot_see() -> None:
+    """N(x̂) built from the nine axis maps and three biases spans the null space of the
+    parity's map of the error states (found by SVD) for every active set of four or more
+    sensors, on the cone, the dodecahedron and a random array, with and without biases."""
+    from skewed_imu_fdi.core import unobservable
+    from skewed_imu_fdi.tools.bench import geometry as random_geometry
+
+    rng = np.random.default_rng(5)
+    arrays = [Geometry.from_parameters(**geometry_params(name)).H
+              for name in ("cone5", "dodecahedron6")]
+    arrays.append(np.asarray(random_geometry(8)[1], dtype=float).reshape(-1, 3))
+    for H in arrays:
+        for bias in (1e-6, 0.0):
+            f = CompensationFilter(H, noise_stddev=1e-4, misalignment_stddev=3e-3,
+                                   scale_factor_stddev=1e-3, bias_stddev=bias,
+                                   rate_process_noise=1.0)
+            f.x[3:] = 2.0 * rng.standard_normal(f.layout.N - 3)  # far from the priors
+            f.est.refresh(f.x)
+            lay = f.layout
+            for k in range(4, H.shape[0] + 1):
+                for active in itertools.combinations(range(H.shape[0]), k):
+                    built = f.unobservable_at_estimate(active)
+                    idx = f.index(active)
+                    A = f.est.A[idx.list]
+                    W = idx.V - idx.V @ A @ np.linalg.pinv(A)
+                    r = W.shape[0]
+                    L = np.zeros((4 * r, lay.N - 3))
+                    rows, cols = np.divmod(idx.flat, lay.N)
+                    L[: 3 * r, cols - 3] = np.einsum("rc,cd->rdc", W[:, rows],
+                                                     f.est.stack[idx.stack_rows]
+                                                     ).reshape(3 * r, -1)
+                    if lay.sd_b > 0:
+                        L[3 * r:, lay.i_b.start - 3 + np.asarray(active)] = W * lay.sd_b
+                    found = unobservable._null_basis(f, L, list(active))
+                    assert built.shape == found.shape == (lay.N - 3, 12 if bias else 9)
+                    np.testing.assert_allclose(built.T @ built, np.eye(built.shape[1]),
+                                               atol=1e-12)
+                    np.testing.assert_allclose(built @ built.T, found @ found.T, atol=1e-12)

@@ -75,10 +75,14 @@ class Unobservable:
 
         Those of `basis` with the estimated axes in place of the nominal ones: δθ with
         W D(δθ) ω = 0 for every ω (D's rows from the estimated Ht_i, u_i and 1 + s_i), and
-        biases with W δb = 0, W = V(I − A A⁺) at the estimated axes A."""
+        biases with W δb = 0, W = V(I − A A⁺) at the estimated axes A. With scale factors
+        and misalignments both estimated they are known: `_axis_maps_and_biases`; else
+        the null space of the parity's map of the error states."""
         lay = f.layout
         idx = f.index(active)
         act = idx.list
+        if len(act) > 3 and lay.sd_s > 0 and lay.sd_m > 0:
+            return _axis_maps_and_biases(f, act)
         A = f.est.A[act]
         W = idx.V - (idx.V @ A) @ lapack.dposv(A.T @ A, A.T)[1]
         r = W.shape[0]
@@ -132,6 +136,34 @@ class Unobservable:
         P[:3, 3:] = cross
         P[3:, :3] = cross.T
         f.P = 0.5 * (P + P.T)
+
+
+def _axis_maps_and_biases(f: CompensationFilter, act: list[int]) -> np.ndarray:
+    """N(x̂) with scale factors and misalignments both estimated, built: a common linear
+    map M of the body rate changes each active axis a_j by Mᵀa_j, which sensor j's own
+    scale-factor and misalignment states reach exactly (their ∂a_j/∂θ rows B_j span R³:
+    c_j = B_j⁻ᵀ Mᵀ a_j), and the readings by A M ω, which a different body rate explains;
+    a bias change A c likewise. The nine maps E_kl and, with biases estimated, the three
+    c = e_k span the null space of the parity's map of the error states (its dimension is
+    12 whenever that map has full rank 4(n_a − 3)); QR makes them orthonormal."""
+    lay, est = f.layout, f.est
+    a = np.asarray(act)
+    n, na = lay.n, a.size
+    A = est.A[a]  # n_a × 3
+    B = np.stack([est.stack[a], est.stack[n + a], est.stack[2 * n + a]], axis=1)  # n_a×3×3
+    G = np.linalg.inv(np.swapaxes(B, 1, 2))  # B_jᵀ⁻¹: c_j = G_j δa_j
+    # E_klᵀ a_j = a_jk e_l: c_j = a_jk G_j[:, l], for the 9 maps (k, l)
+    C = A[:, :, None, None] * np.swapaxes(G, 1, 2)[:, None, :, :]  # j, k, l, state
+    maps = 9
+    biases = 3 if lay.sd_b > 0 else 0
+    X = np.zeros((lay.N - 3, maps + biases))
+    C = C.reshape(na, maps, 3)
+    X[lay.i_s.start - 3 + a, :maps] = C[:, :, 0]
+    X[lay.i_m.start - 3 + 2 * a, :maps] = C[:, :, 1]
+    X[lay.i_m.start - 2 + 2 * a, :maps] = C[:, :, 2]
+    if biases:
+        X[lay.i_b.start - 3 + a, maps:] = A / lay.sd_b
+    return np.linalg.qr(X)[0]
 
 
 def _null_basis(f: CompensationFilter, L: np.ndarray, act: list[int]) -> np.ndarray:
