@@ -37,16 +37,19 @@ def test_one_blas_thread_limits_numpy_and_scipy() -> None:
 
 
 def test_the_library_alone_leaves_blas_as_it_was() -> None:
-    got = blas_threads("import skewed_imu_fdi.core.engine")
-    if os.cpu_count() == 1:
-        pytest.skip("one core: OpenBLAS starts with one thread anyway")
-    assert max(got) > 1, got
+    """Importing the engine changes nothing: the same threads as numpy alone has here
+    (one per core this process may use)."""
+    assert blas_threads("import skewed_imu_fdi.core.engine") == blas_threads("")
 
 
 def test_the_environment_is_respected() -> None:
+    """With OPENBLAS_NUM_THREADS set, one_blas_thread leaves the threads it gives."""
+    baseline = blas_threads("", OPENBLAS_NUM_THREADS="2")
+    if max(baseline) < 2:
+        pytest.skip("one core for this process: OpenBLAS caps its threads at 1 anyway")
     got = blas_threads("from skewed_imu_fdi.io.threads import one_blas_thread\n"
                        "one_blas_thread()", OPENBLAS_NUM_THREADS="2")
-    assert set(got) == {2}, got
+    assert got == baseline, got
 
 
 #: commands that run no linear algebra: record writes the bytes it receives
