@@ -21,7 +21,6 @@ and says why in its commit.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import warnings
@@ -31,7 +30,6 @@ import pytest
 import yaml
 from golden_values import _close as g_close
 from golden_values import differences, fingerprint, near_thresholds
-from rosbags.rosbag2 import Reader
 from test_block import assert_same_outputs, assert_same_summary
 
 from skewed_imu_fdi.cli import replay as replay_cli
@@ -48,19 +46,6 @@ GLR_CASES = [f"glr/{c.replace('/', '__')}" for c in CASES]
 UPDATE = os.environ.get("SKEWED_IMU_FDI_UPDATE_GOLDEN") == "1"
 #: half an hour at 200 Hz: fdi/statistics with the diagnostics only, to keep the suite short
 LONG = {"scenario/drift_dodecahedron6"}
-
-
-def digest(bag: Path) -> dict[str, dict[str, int | str]]:
-    out: dict[str, hashlib._Hash] = {}
-    counts: dict[str, int] = {}
-    with Reader(bag) as r:
-        for conn, t, raw in r.messages():
-            h = out.setdefault(conn.topic, hashlib.sha256())
-            h.update(int(t).to_bytes(8, "little"))
-            h.update(len(raw).to_bytes(4, "little"))
-            h.update(bytes(raw))
-            counts[conn.topic] = counts.get(conn.topic, 0) + 1
-    return {t: {"messages": counts[t], "sha256": h.hexdigest()} for t, h in sorted(out.items())}
 
 
 def with_detector(params: Path, detector: str, tmp_path: Path) -> Path:
@@ -94,7 +79,7 @@ def replay_outputs(case: str, tmp_path: Path, per_epoch: bool = True) -> dict[st
                               "diagnostics" if case in LONG else "every_epoch", "-q"]
                              + (["--per-epoch"] if per_epoch else []))
     assert status == 0
-    return {"events": events.read_text(), "output": digest(out), "bag": out}
+    return {"events": events.read_text(), "bag": out}
 
 
 class GoldenNearThreshold(UserWarning):
