@@ -576,6 +576,69 @@ def test_the_second_order_covariance_is_what_the_linearisation_leaves_out() -> N
     assert np.diag(S).min() > 10.0
 
 
+def _second_order_direct(f: CompensationFilter, active: tuple[int, ...],
+                         lin) -> np.ndarray:
+    """The second-order covariance with each T_r written out (ne × ne) and the traces
+    taken directly, as its docstring states them."""
+    sig = f.sigma
+    W, w = lin.W, lin.rate
+    Nm = f.unobservable_now(active)
+    Pe = f.P[3:, 3:]
+    Pe = (np.eye(len(Pe)) - Nm @ Nm.T) @ Pe @ (np.eye(len(Pe)) - Nm @ Nm.T)
+    G = lin.A_pinv @ lin.J[:, 3:] * sig
+    phi = f.error_jacobian_basis(active)[1:]
+    M = np.einsum("rn,kne->kre", W, phi)
+    T = -np.einsum("kre,kf->ref", M, G)
+    lay = f.layout
+    if lay.sd_s > 0 and lay.sd_m > 0:
+        for i, s in enumerate(active):
+            for j, U in enumerate((f.est.U0, f.est.U1)):
+                T[:, lay.i_s.start - 3 + s, lay.i_m.start - 3 + 2 * s + j] += (
+                    W[:, i] * lay.sd_s * lay.sd_m * (U[s] @ w))
+    r = W.shape[0]
+    S = np.zeros((r, r))
+    for a in range(r):
+        for b in range(r):
+            S[a, b] = (np.trace(T[a] @ Pe @ T[b].T @ Pe) + np.trace(T[a] @ Pe @ T[b] @ Pe)
+                       + sum(sig * sig * lin.AtA_inv[k, m] * (M[k] @ Pe @ M[m].T)[a, b]
+                             for k in range(3) for m in range(3)))
+    return 0.5 * (S + S.T) / (sig * sig)
+
+
+@pytest.mark.parametrize("name", ["cone5", "dodecahedron6", "random8"])
+@pytest.mark.parametrize("errors", ["all", "no scale factors", "no misalignments"])
+def test_the_second_order_covariance_equals_its_traces_taken_directly(
+        name: str, errors: str) -> None:
+    """Through T_r's low-rank structure (T_r = L_r Qᵀ, q = 3 + n_a columns) the covariance
+    is the one of the traces over the full T_r, to rounding, on a correlated covariance, at
+    an estimate away from zero and with a sensor excluded."""
+    if name == "random8":
+        rng = np.random.default_rng(80)
+        H = rng.normal(size=(8, 3))
+        H /= np.linalg.norm(H, axis=1, keepdims=True)
+    else:
+        H = Geometry.from_parameters(**geometry_params(name)).H
+    n = H.shape[0]
+    f = CompensationFilter(H, noise_stddev=SIGMA,
+                           misalignment_stddev=0.0 if errors == "no misalignments" else MIS,
+                           scale_factor_stddev=0.0 if errors == "no scale factors" else SF,
+                           bias_stddev=BIAS, rate_process_noise=1.0)
+    rng = np.random.default_rng([81, n])
+    N = f.layout.N
+    f.x[3:] = rng.normal(size=N - 3)
+    f.est.refresh(f.x)
+    B = rng.normal(size=(N, N))
+    f.P = B @ B.T / N + np.eye(N)
+    w = np.array([0.4, -1.1, 0.7])
+    for active in (tuple(range(n)), tuple(range(1, n))):
+        lin = f.linearise(f.effective_axes() @ w + f.biases(), active)
+        S = f.second_order_covariance(f.index(active), lin.W, lin.J, lin.A_pinv,
+                                      lin.AtA_inv, lin.rate)
+        ref = _second_order_direct(f, active, lin)
+        assert np.abs(ref).max() > 1e-3  # not vanishing (the noise's own is 1)
+        np.testing.assert_allclose(S, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
 def _turning_dodecahedron(seed: int) -> tuple:
     """0.2 s of the maneuver at ten times the paper's misalignment, and a filter for it."""
     g = Geometry.from_parameters(**geometry_params("dodecahedron6"))

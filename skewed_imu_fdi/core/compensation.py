@@ -311,20 +311,50 @@ class CompensationFilter:
             Pe = Pe - PN @ Nm.T - Nm @ PN.T + Nm @ (Nm.T @ PN) @ Nm.T
         G = A_pinv @ J[:, 3:] * sig  # rad/s per scaled state
         phi = self.error_jacobian_basis(tuple(idx.list))[1:]  # Φ_x, Φ_y, Φ_z
-        M = np.einsum("rn,kne->kre", W, phi)
-        T = -np.einsum("kre,kf->ref", M, G)
+        r, ne = W.shape[0], Pe.shape[0]
+        M = (W @ phi).reshape(3 * r, ne)  # rows (k, r): (W Φ_k)_r
+        # T_r = L_r Qᵀ, one Q for every row r: L_r = [−(W Φ_k)_rᵀ | e_{s_i} W[r, i]] and
+        # Q = [Gᵀ | R], R's column i the misalignment columns of sensor i times
+        # σ_s σ_μ (u_ij·w). The traces then need only q × q products (q = 3 + n_a).
+        PM = Pe @ M.T  # ne × 3r, columns (k, r)
         lay = self.layout
         if lay.sd_s > 0 and lay.sd_m > 0:
             act = np.asarray(idx.list)
+            na = act.size
             cs = lay.i_s.start - 3 + act
-            for c, U in ((lay.i_m.start - 3 + 2 * act, self.est.U0),
-                         (lay.i_m.start - 3 + 2 * act + 1, self.est.U1)):
-                T[:, cs, c] += W * (lay.sd_s * lay.sd_m * (U[act] @ w))
-        TP = T @ Pe
-        PT = Pe @ T
-        S = np.einsum("ref,sef->rs", TP, PT) + np.einsum("ref,sfe->rs", TP, TP)
-        MP = M @ Pe
-        S += np.einsum("kl,kre,lse->rs", (sig * sig) * AtA_inv, MP, M)
+            Q = np.zeros((ne, 3 + na))
+            Q[:, :3] = G.T
+            cols = np.arange(3, 3 + na)
+            c0 = lay.i_m.start - 3 + 2 * act
+            k = lay.sd_s * lay.sd_m
+            Q[c0, cols] = k * (self.est.U0[act] @ w)
+            Q[c0 + 1, cols] = k * (self.est.U1[act] @ w)
+            scale_factors: tuple[np.ndarray, np.ndarray] | None = (cs, cols)
+        else:
+            Q = G.T
+            scale_factors = None
+        q = Q.shape[1]
+        # L_r and P L_r, row r at [r]: columns a < 3 from −(W Φ_a)_rᵀ, a ≥ 3 the scale-factor
+        # state of sensor a − 3 times W[r, a − 3]
+        L = np.zeros((r, ne, q))
+        L[:, :, :3] = -M.reshape(3, r, ne).transpose(1, 2, 0)
+        PL = np.empty((r, ne, q))
+        PL[:, :, :3] = -PM.reshape(ne, 3, r).transpose(2, 0, 1)
+        if scale_factors is not None:
+            cs, cols = scale_factors
+            L[np.arange(r)[:, None], cs[None, :], cols[None, :]] = W
+            PL[:, :, 3:] = Pe[:, cs][None, :, :] * W[:, None, :]
+        C = Q.T @ Pe @ Q  # q × q
+        # tr(T_r P T_sᵀ P) = ⟨L_s, P L_r C⟩ (Frobenius); tr(T_r P T_s P) = tr(E_s E_r) with
+        # E_r = Qᵀ P L_r (q × q)
+        Y = (PL.reshape(r * ne, q) @ C).reshape(r, ne * q)
+        S = L.reshape(r, ne * q) @ Y.T
+        E = Q.T @ PL  # r × q × q
+        S += E.reshape(r, q * q) @ E.transpose(0, 2, 1).reshape(r, q * q).T
+        # Σ_kl σ²(AᵀA)⁻¹_kl (W Φ_k P Φ_lᵀ Wᵀ): Σ_k (Σ_l c_kl W Φ_l) (P Φ_kᵀ Wᵀ)
+        cM = ((sig * sig) * AtA_inv) @ M.reshape(3, r * ne)
+        S += cM.reshape(3, r, ne).transpose(1, 0, 2).reshape(r, 3 * ne) @ \
+            PM.reshape(ne, 3, r).transpose(1, 0, 2).reshape(3 * ne, r)
         return 0.5 * (S + S.T) / (sig * sig)
 
     def update(self, lin: Linearisation, *, freeze_errors: bool,
@@ -341,6 +371,9 @@ class CompensationFilter:
             if any_frozen:
                 K[frozen] = 0.0
             dx = K @ (lin.W @ lin.innovation)
+            # the Joseph form as it stands: expanded on its rank-r structure,
+            # P − K Jp P − (K Jp P)ᵀ + K S Kᵀ, it cancels terms of P's size, and its rounding
+            # carried into the tests beyond the golden set's tolerances
             A = self._eye - K @ lin.Jp
             P = A @ P @ A.T + K @ lin.Rp @ K.T
             P = 0.5 * (P + P.T)

@@ -127,11 +127,10 @@ class Unobservable:
         P = f.P
         Pee = P[3:, 3:]
         PN = Pee @ Nm
-        # Pc Pee Pc with Pc = I − N Nᵀ, then N (Nᵀ D N) Nᵀ with D the prior now
-        NtPN = Nm.T @ PN
-        Pee_c = Pee - PN @ Nm.T - Nm @ PN.T + Nm @ NtPN @ Nm.T
-        prior = Nm.T @ (f.prior[3:, None] * Nm)
-        P[3:, 3:] = Pee_c + Nm @ prior @ Nm.T
+        # Pc Pee Pc with Pc = I − N Nᵀ, plus N (Nᵀ D N) Nᵀ with D the prior now
+        PNt = PN @ Nm.T
+        inner = Nm.T @ PN + Nm.T @ (f.prior[3:, None] * Nm)
+        P[3:, 3:] = Pee - PNt - PNt.T + Nm @ inner @ Nm.T
         cross = P[:3, 3:] - (P[:3, 3:] @ Nm) @ Nm.T
         P[:3, 3:] = cross
         P[3:, :3] = cross.T
@@ -163,7 +162,8 @@ def _axis_maps_and_biases(f: CompensationFilter, act: list[int]) -> np.ndarray:
     X[lay.i_m.start - 2 + 2 * a, :maps] = C[:, :, 2]
     if biases:
         X[lay.i_b.start - 3 + a, maps:] = A / lay.sd_b
-    return np.linalg.qr(X)[0]
+    qr, tau, _, _ = lapack.dgeqrf(X)  # numpy's QR, without its call overhead
+    return lapack.dorgqr(qr, tau)[0]
 
 
 def _null_basis(f: CompensationFilter, L: np.ndarray, act: list[int]) -> np.ndarray:
