@@ -104,11 +104,26 @@ def test_bench_ab_times_both_trees_alternately(capsys: pytest.CaptureFixture[str
     out = capsys.readouterr().out.splitlines()
     assert [line.split(":")[0] for line in out[:4]] == ["run 1 base", "run 1 this",
                                                         "run 2 base", "run 2 this"]
-    assert out[4].startswith("without compensation: best ") and " %)" in out[4]
-    assert out[5].startswith("with compensation: best ")
+    assert out[4].startswith("n = 6 MVT without compensation: best ") and " %)" in out[4]
+    assert out[5].startswith("n = 6 MVT with compensation: best ")
+    assert bench_ab.main(["--base", "HEAD", "--runs", "1", "--repeat", "1", "--epochs", "100",
+                          "--cases", "5:on:glr"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "5:on:glr" in out[0] and out[2].startswith("n = 5 GLR with compensation: best ")
     after = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True,
                            text=True, check=True).stdout
     assert after == before
+
+
+@pytest.mark.parametrize("cases", ["6:on", "3:on:mvt", "6:maybe:mvt", "6:on:cusum", ""])
+def test_bench_ab_refuses_a_case_it_cannot_run(cases: str,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from skewed_imu_fdi.tools import bench_ab
+
+    with pytest.raises(SystemExit) as exc:
+        bench_ab.main(["--base", "HEAD", "--cases", cases])
+    assert exc.value.code == 2
+    assert "--cases: " in capsys.readouterr().err
 
 
 def test_bench_replay_prints_and_writes_its_figures(tmp_path: Path) -> None:

@@ -2,11 +2,14 @@
 
 A shared machine's speed drifts by ±20 % within minutes, so one run of `bench` per commit
 says little about a few per cent. This checks the other commit out in a temporary git
-worktree and times `FdiEngine.step_array` over `bench`'s scenarios (n = 6, without and with
-compensation) in a fresh process per run, alternating the two trees, CPU time, the best
-of `--repeat` passes per run; it prints every run, then the best and the median of each.
+worktree and times `FdiEngine.step_array` over `bench`'s scenarios in a fresh process per
+run, alternating the two trees, CPU time, the best of `--repeat` passes per run; it prints
+every run, then the best and the median of each case. A case is the array size, the
+compensation (on or off) and the detector: by default n = 6 with MVT, without and with
+compensation.
 
     python -m skewed_imu_fdi.tools.bench_ab --base 938561d
+    python -m skewed_imu_fdi.tools.bench_ab --base 007e681 --cases 6:on:mvt,6:on:glr,16:on:mvt
 """
 
 from __future__ import annotations
@@ -32,14 +35,15 @@ try:
 except ImportError:
     from skewed_imu_fdi.cli import bench
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
-epochs, repeat = int(sys.argv[1]), int(sys.argv[2])
+epochs, repeat, cases = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3])
 out = {}
-for comp in (False, True):
-    scen = bench.scenario(6, epochs, comp)
+for n, comp, detector in cases:
+    scen = bench.scenario(n, epochs, comp)
     sim = scen.run()
     stamps = scen.stamps_ns(sim.t).tolist()
     readings = sim.readings
-    config = FdiConfig.from_parameters(bench.shared_parameters(6, comp))
+    config = FdiConfig.from_parameters({**bench.shared_parameters(n, comp),
+                                        "detector": detector})
     best = float("inf")
     for _ in range(repeat):
         engine = FdiEngine(config)
@@ -50,18 +54,40 @@ for comp in (False, True):
             engine.step_array(stamp, readings[k])
         best = min(best, time.process_time() - t0)
         gc.enable()
-    out["on" if comp else "off"] = len(stamps) / best
+    out[f"{n}:{'on' if comp else 'off'}:{detector}"] = len(stamps) / best
 print(json.dumps(out))
 """
 
+#: n = 6, MVT, without and with compensation
+DEFAULT_CASES = "6:off:mvt,6:on:mvt"
 
-def time_tree(tree: Path, epochs: int, repeat: int) -> dict[str, float]:
-    """Epochs per second of the engine in `tree`, without ("off") and with ("on")
-    compensation, in a fresh process."""
+
+def parse_cases(text: str) -> list[tuple[int, bool, str]]:
+    """'n:on|off:detector,...' as (n, compensation, detector) triples."""
+    out = []
+    for item in text.split(","):
+        parts = item.strip().split(":")
+        if len(parts) != 3 or not parts[0].isdigit() or int(parts[0]) < 4 or \
+                parts[1] not in ("on", "off") or parts[2] not in ("mvt", "glt", "glr"):
+            raise ValueError(f"{item!r}: a case is n:on|off:mvt|glt|glr with n at least 4")
+        out.append((int(parts[0]), parts[1] == "on", parts[2]))
+    return out
+
+
+def label(case: str) -> str:
+    n, comp, detector = case.split(":")
+    return f"n = {n} {detector.upper()} {'with' if comp == 'on' else 'without'} compensation"
+
+
+def time_tree(tree: Path, epochs: int, repeat: int,
+              cases: list[tuple[int, bool, str]]) -> dict[str, float]:
+    """Epochs per second of the engine in `tree` for each case ('n:on|off:detector'), in a
+    fresh process."""
     # one BLAS thread in both trees, whichever of them limits it itself
     env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, "-c", CHILD, str(epochs), str(repeat)], env=env,
-                          check=True, capture_output=True, text=True)
+    done = subprocess.run([sys.executable, "-c", CHILD, str(epochs), str(repeat),
+                           json.dumps(cases)], env=env, check=True, capture_output=True,
+                          text=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
@@ -71,7 +97,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=4, help="alternating runs per tree (4)")
     ap.add_argument("--repeat", type=int, default=7, help="passes per run, best kept (7)")
     ap.add_argument("--epochs", type=int, default=20000, help="epochs per scenario (20000)")
+    ap.add_argument("--cases", default=DEFAULT_CASES,
+                    help="comma-separated n:on|off:detector, on or off the compensation "
+                         f"(default {DEFAULT_CASES})")
     args = ap.parse_args(argv)
+    try:
+        cases = parse_cases(args.cases)
+    except ValueError as exc:
+        ap.error(f"--cases: {exc}")
+    if min(args.runs, args.repeat, args.epochs) < 1:
+        ap.error("--runs, --repeat and --epochs must be at least 1")
     rows: dict[str, list[dict[str, float]]] = {"base": [], "this": []}
     with tempfile.TemporaryDirectory(prefix="bench_ab_") as tmp:
         base = Path(tmp) / "base"
@@ -80,17 +115,17 @@ def main(argv: list[str] | None = None) -> int:
         try:
             for i in range(args.runs):
                 for name, tree in (("base", base), ("this", REPO)):
-                    got = time_tree(tree, args.epochs, args.repeat)
+                    got = time_tree(tree, args.epochs, args.repeat, cases)
                     rows[name].append(got)
-                    print(f"run {i + 1} {name:4}: without compensation {got['off']:9,.0f} "
-                          f"epochs/s, with {got['on']:8,.0f}", flush=True)
+                    print(f"run {i + 1} {name:4}: " + ", ".join(
+                        f"{k} {v:,.0f}" for k, v in got.items()) + " epochs/s", flush=True)
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
                             str(base)], check=False, capture_output=True)
-    for key, label in (("off", "without compensation"), ("on", "with compensation")):
+    for key in rows["this"][0]:
         b = [r[key] for r in rows["base"]]
         t = [r[key] for r in rows["this"]]
-        print(f"{label}: best {max(t):,.0f} against {max(b):,.0f} "
+        print(f"{label(key)}: best {max(t):,.0f} against {max(b):,.0f} "
               f"({100 * (max(t) / max(b) - 1):+.1f} %), median {statistics.median(t):,.0f} "
               f"against {statistics.median(b):,.0f} "
               f"({100 * (statistics.median(t) / statistics.median(b) - 1):+.1f} %)")
