@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -113,6 +114,23 @@ def test_bench_ab_times_both_trees_alternately(capsys: pytest.CaptureFixture[str
     after = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True,
                            text=True, check=True).stdout
     assert after == before
+
+
+def test_bench_ab_times_the_tree_it_is_given(tmp_path: Path) -> None:
+    """The child imports the package from the tree it times, not from the working
+    directory; a tree whose package resolves elsewhere is refused."""
+    from skewed_imu_fdi.tools import bench_ab
+
+    copy = tmp_path / "copy"
+    shutil.copytree(REPO / "skewed_imu_fdi", copy / "skewed_imu_fdi",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    got = bench_ab.time_tree(copy, 50, 1, [(6, False, "mvt")])
+    assert list(got) == ["6:off:mvt"] and got["6:off:mvt"] > 0
+    linked = tmp_path / "linked"
+    linked.mkdir()
+    (linked / "skewed_imu_fdi").symlink_to(REPO / "skewed_imu_fdi")
+    with pytest.raises(RuntimeError, match="not the tree"):
+        bench_ab.time_tree(linked, 50, 1, [(6, False, "mvt")])
 
 
 @pytest.mark.parametrize("cases", ["6:on", "3:on:mvt", "6:maybe:mvt", "6:on:cusum", ""])

@@ -30,6 +30,7 @@ REPO = Path(__file__).resolve().parents[2]
 #: timed in a child process with PYTHONPATH set to the tree; older trees had bench in cli/
 CHILD = r"""
 import gc, json, sys, time
+import skewed_imu_fdi
 try:
     from skewed_imu_fdi.tools import bench
 except ImportError:
@@ -55,7 +56,7 @@ for n, comp, detector in cases:
         best = min(best, time.process_time() - t0)
         gc.enable()
     out[f"{n}:{'on' if comp else 'off'}:{detector}"] = len(stamps) / best
-print(json.dumps(out))
+print(json.dumps({"package": skewed_imu_fdi.__file__, "cases": out}))
 """
 
 #: n = 6, MVT, without and with compensation
@@ -82,13 +83,18 @@ def label(case: str) -> str:
 def time_tree(tree: Path, epochs: int, repeat: int,
               cases: list[tuple[int, bool, str]]) -> dict[str, float]:
     """Epochs per second of the engine in `tree` for each case ('n:on|off:detector'), in a
-    fresh process."""
+    fresh process that imports the package from `tree` (run in it: `python -c` puts its
+    working directory before PYTHONPATH)."""
     # one BLAS thread in both trees, whichever of them limits it itself
     env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
     done = subprocess.run([sys.executable, "-c", CHILD, str(epochs), str(repeat),
                            json.dumps(cases)], env=env, check=True, capture_output=True,
-                          text=True)
-    return json.loads(done.stdout.strip().splitlines()[-1])
+                          text=True, cwd=tree)
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    package = Path(got["package"]).resolve()
+    if not package.is_relative_to(tree.resolve()):
+        raise RuntimeError(f"the child timed {package}, not the tree {tree}")
+    return got["cases"]
 
 
 def main(argv: list[str] | None = None) -> int:
