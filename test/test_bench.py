@@ -108,9 +108,11 @@ def test_bench_ab_times_both_trees_alternately(capsys: pytest.CaptureFixture[str
     assert out[4].startswith("n = 6 MVT without compensation: best ") and " %)" in out[4]
     assert out[5].startswith("n = 6 MVT with compensation: best ")
     assert bench_ab.main(["--base", "HEAD", "--runs", "1", "--repeat", "1", "--epochs", "100",
-                          "--cases", "5:on:glr"]) == 0
+                          "--cases", "5:on:glr,5:filter"]) == 0
     out = capsys.readouterr().out.splitlines()
-    assert "5:on:glr" in out[0] and out[2].startswith("n = 5 GLR with compensation: best ")
+    assert "5:on:glr" in out[0] and "5:filter" in out[0]
+    assert out[2].startswith("n = 5 GLR with compensation: best ")
+    assert out[3].startswith("n = 5 compensation filter alone (steps/s): best ")
     after = subprocess.run(["git", "-C", str(repo), "worktree", "list"], capture_output=True,
                            text=True, check=True).stdout
     assert after == before
@@ -124,16 +126,17 @@ def test_bench_ab_times_the_tree_it_is_given(tmp_path: Path) -> None:
     copy = tmp_path / "copy"
     shutil.copytree(REPO / "skewed_imu_fdi", copy / "skewed_imu_fdi",
                     ignore=shutil.ignore_patterns("__pycache__"))
-    got = bench_ab.time_tree(copy, 50, 1, [(6, False, "mvt")])
+    got = bench_ab.time_tree(copy, 50, 1, [(6, "off", "mvt")])
     assert list(got) == ["6:off:mvt"] and got["6:off:mvt"] > 0
     linked = tmp_path / "linked"
     linked.mkdir()
     (linked / "skewed_imu_fdi").symlink_to(REPO / "skewed_imu_fdi")
     with pytest.raises(RuntimeError, match="not the tree"):
-        bench_ab.time_tree(linked, 50, 1, [(6, False, "mvt")])
+        bench_ab.time_tree(linked, 50, 1, [(6, "off", "mvt")])
 
 
-@pytest.mark.parametrize("cases", ["6:on", "3:on:mvt", "6:maybe:mvt", "6:on:cusum", ""])
+@pytest.mark.parametrize("cases", ["6:on", "3:on:mvt", "6:maybe:mvt", "6:on:cusum", "",
+                                   "6:filter:x"])
 def test_bench_ab_refuses_a_case_it_cannot_run(cases: str,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     from skewed_imu_fdi.tools import bench_ab

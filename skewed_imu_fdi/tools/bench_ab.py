@@ -6,10 +6,12 @@ worktree and times `FdiEngine.step_array` over `bench`'s scenarios in a fresh pr
 run, alternating the two trees, CPU time, the best of `--repeat` passes per run; it prints
 every run, then the best and the median of each case. A case is the array size, the
 compensation (on or off) and the detector: by default n = 6 with MVT, without and with
-compensation.
+compensation; or ``n:filter``, the compensation filter alone (predict, linearise and update
+at every epoch, all sensors active: filter steps per second).
 
     python -m skewed_imu_fdi.tools.bench_ab --base 938561d
     python -m skewed_imu_fdi.tools.bench_ab --base 007e681 --cases 6:on:mvt,6:on:glr,16:on:mvt
+    python -m skewed_imu_fdi.tools.bench_ab --base 007e681 --cases 6:filter,16:filter
 """
 
 from __future__ import annotations
@@ -38,12 +40,38 @@ except ImportError:
 from skewed_imu_fdi.core.engine import FdiConfig, FdiEngine
 epochs, repeat, cases = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[3])
 out = {}
-for n, comp, detector in cases:
-    scen = bench.scenario(n, epochs, comp)
+
+
+def filter_alone(n, scen, sim, stamps):
+    from skewed_imu_fdi.core.compensation import CompensationFilter
+    p = bench.shared_parameters(n, True)
+    active = tuple(range(n))
+    best = float("inf")
+    for _ in range(repeat):
+        f = CompensationFilter(bench.geometry(n)[1], noise_stddev=p["noise_stddev"],
+                               misalignment_stddev=p["misalignment_stddev"],
+                               scale_factor_stddev=p["scale_factor_stddev"],
+                               bias_stddev=p["bias_stddev"], rate_process_noise=1.0)
+        gc.collect()
+        gc.disable()
+        t0 = time.process_time()
+        for k, stamp in enumerate(stamps):
+            f.predict(stamp)
+            f.update(f.linearise(sim.readings[k], active), freeze_errors=False, excluded=())
+        best = min(best, time.process_time() - t0)
+        gc.enable()
+    return len(stamps) / best
+
+
+for n, mode, detector in cases:
+    scen = bench.scenario(n, epochs, mode != "off")
     sim = scen.run()
     stamps = scen.stamps_ns(sim.t).tolist()
+    if mode == "filter":
+        out[f"{n}:filter"] = filter_alone(n, scen, sim, stamps)
+        continue
     readings = sim.readings
-    config = FdiConfig.from_parameters({**bench.shared_parameters(n, comp),
+    config = FdiConfig.from_parameters({**bench.shared_parameters(n, mode == "on"),
                                         "detector": detector})
     best = float("inf")
     for _ in range(repeat):
@@ -55,7 +83,7 @@ for n, comp, detector in cases:
             engine.step_array(stamp, readings[k])
         best = min(best, time.process_time() - t0)
         gc.enable()
-    out[f"{n}:{'on' if comp else 'off'}:{detector}"] = len(stamps) / best
+    out[f"{n}:{mode}:{detector}"] = len(stamps) / best
 print(json.dumps({"package": skewed_imu_fdi.__file__, "cases": out}))
 """
 
@@ -63,25 +91,31 @@ print(json.dumps({"package": skewed_imu_fdi.__file__, "cases": out}))
 DEFAULT_CASES = "6:off:mvt,6:on:mvt"
 
 
-def parse_cases(text: str) -> list[tuple[int, bool, str]]:
-    """'n:on|off:detector,...' as (n, compensation, detector) triples."""
+def parse_cases(text: str) -> list[tuple[int, str, str]]:
+    """'n:on|off:detector' or 'n:filter', comma-separated, as (n, mode, detector) triples."""
     out = []
     for item in text.split(","):
         parts = item.strip().split(":")
+        if len(parts) == 2 and parts[1] == "filter":
+            parts.append("mvt")
         if len(parts) != 3 or not parts[0].isdigit() or int(parts[0]) < 4 or \
-                parts[1] not in ("on", "off") or parts[2] not in ("mvt", "glt", "glr"):
-            raise ValueError(f"{item!r}: a case is n:on|off:mvt|glt|glr with n at least 4")
-        out.append((int(parts[0]), parts[1] == "on", parts[2]))
+                parts[1] not in ("on", "off", "filter") or \
+                parts[2] not in ("mvt", "glt", "glr"):
+            raise ValueError(f"{item!r}: a case is n:on|off:mvt|glt|glr or n:filter with n "
+                             "at least 4")
+        out.append((int(parts[0]), parts[1], parts[2]))
     return out
 
 
 def label(case: str) -> str:
-    n, comp, detector = case.split(":")
-    return f"n = {n} {detector.upper()} {'with' if comp == 'on' else 'without'} compensation"
+    n, mode, *detector = case.split(":")
+    if mode == "filter":
+        return f"n = {n} compensation filter alone (steps/s)"
+    return f"n = {n} {detector[0].upper()} {'with' if mode == 'on' else 'without'} compensation"
 
 
 def time_tree(tree: Path, epochs: int, repeat: int,
-              cases: list[tuple[int, bool, str]]) -> dict[str, float]:
+              cases: list[tuple[int, str, str]]) -> dict[str, float]:
     """Epochs per second of the engine in `tree` for each case ('n:on|off:detector'), in a
     fresh process that imports the package from `tree` (run in it: `python -c` puts its
     working directory before PYTHONPATH)."""
@@ -104,8 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=7, help="passes per run, best kept (7)")
     ap.add_argument("--epochs", type=int, default=20000, help="epochs per scenario (20000)")
     ap.add_argument("--cases", default=DEFAULT_CASES,
-                    help="comma-separated n:on|off:detector, on or off the compensation "
-                         f"(default {DEFAULT_CASES})")
+                    help="comma-separated n:on|off:detector (on or off the compensation) "
+                         f"or n:filter (the filter alone) (default {DEFAULT_CASES})")
     args = ap.parse_args(argv)
     try:
         cases = parse_cases(args.cases)
