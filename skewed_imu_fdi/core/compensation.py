@@ -317,22 +317,7 @@ class CompensationFilter:
         # Q = [Gᵀ | R], R's column i the misalignment columns of sensor i times
         # σ_s σ_μ (u_ij·w). The traces then need only q × q products (q = 3 + n_a).
         PM = Pe @ M.T  # ne × 3r, columns (k, r)
-        lay = self.layout
-        if lay.sd_s > 0 and lay.sd_m > 0:
-            act = np.asarray(idx.list)
-            na = act.size
-            cs = lay.i_s.start - 3 + act
-            Q = np.zeros((ne, 3 + na))
-            Q[:, :3] = G.T
-            cols = np.arange(3, 3 + na)
-            c0 = lay.i_m.start - 3 + 2 * act
-            k = lay.sd_s * lay.sd_m
-            Q[c0, cols] = k * (self.est.U0[act] @ w)
-            Q[c0 + 1, cols] = k * (self.est.U1[act] @ w)
-            scale_factors: tuple[np.ndarray, np.ndarray] | None = (cs, cols)
-        else:
-            Q = G.T
-            scale_factors = None
+        Q, scale_factors = self._shared_factor(idx, G, w)
         q = Q.shape[1]
         # L_r and P L_r, row r at [r]: columns a < 3 from −(W Φ_a)_rᵀ, a ≥ 3 the scale-factor
         # state of sensor a − 3 times W[r, a − 3]
@@ -356,6 +341,26 @@ class CompensationFilter:
         S += cM.reshape(3, r, ne).transpose(1, 0, 2).reshape(r, 3 * ne) @ \
             PM.reshape(ne, 3, r).transpose(1, 0, 2).reshape(3 * ne, r)
         return 0.5 * (S + S.T) / (sig * sig)
+
+    def _shared_factor(self, idx: _ActiveIndex, G: np.ndarray, w: np.ndarray
+                       ) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+        """Q = [Gᵀ | R] of `second_order_covariance` (n_e × q): R's column i the
+        misalignment states of active sensor i times σ_s σ_μ (u_ij·w); with it, where each
+        sensor's scale-factor state sits and its column in Q (None without scale factors
+        and misalignments both)."""
+        lay = self.layout
+        if not (lay.sd_s > 0 and lay.sd_m > 0):
+            return G.T, None
+        act = np.asarray(idx.list)
+        na = act.size
+        Q = np.zeros((G.shape[1], 3 + na))
+        Q[:, :3] = G.T
+        cols = np.arange(3, 3 + na)
+        c0 = lay.i_m.start - 3 + 2 * act
+        k = lay.sd_s * lay.sd_m
+        Q[c0, cols] = k * (self.est.U0[act] @ w)
+        Q[c0 + 1, cols] = k * (self.est.U1[act] @ w)
+        return Q, (lay.i_s.start - 3 + act, cols)
 
     def update(self, lin: Linearisation, *, freeze_errors: bool,
                excluded: tuple[int, ...]) -> None:
