@@ -42,7 +42,7 @@ epochs, repeat, cases = int(sys.argv[1]), int(sys.argv[2]), json.loads(sys.argv[
 out = {}
 
 
-def filter_alone(n, scen, sim, stamps):
+def filter_alone(n, readings, stamps):
     from skewed_imu_fdi.core.compensation import CompensationFilter
     p = bench.shared_parameters(n, True)
     active = tuple(range(n))
@@ -57,7 +57,7 @@ def filter_alone(n, scen, sim, stamps):
         t0 = time.process_time()
         for k, stamp in enumerate(stamps):
             f.predict(stamp)
-            f.update(f.linearise(sim.readings[k], active), freeze_errors=False, excluded=())
+            f.update(f.linearise(readings[k], active), freeze_errors=False, excluded=())
         best = min(best, time.process_time() - t0)
         gc.enable()
     return len(stamps) / best
@@ -68,7 +68,7 @@ for n, mode, detector in cases:
     sim = scen.run()
     stamps = scen.stamps_ns(sim.t).tolist()
     if mode == "filter":
-        out[f"{n}:filter"] = filter_alone(n, scen, sim, stamps)
+        out[f"{n}:filter"] = filter_alone(n, sim.readings, stamps)
         continue
     readings = sim.readings
     config = FdiConfig.from_parameters({**bench.shared_parameters(n, mode == "on"),
@@ -116,7 +116,7 @@ def label(case: str) -> str:
 
 def time_tree(tree: Path, epochs: int, repeat: int,
               cases: list[tuple[int, str, str]]) -> dict[str, float]:
-    """Epochs per second of the engine in `tree` for each case ('n:on|off:detector'), in a
+    """Epochs (filter steps for 'n:filter') per second in `tree` for each case, in a
     fresh process that imports the package from `tree` (run in it: `python -c` puts its
     working directory before PYTHONPATH)."""
     # one BLAS thread in both trees, whichever of them limits it itself
